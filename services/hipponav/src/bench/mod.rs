@@ -1,0 +1,31 @@
+//! `hipponav bench ...`: benchmarks that print (and optionally write) a table.
+//! Never timed asserts in tests: the figures come from here.
+use clap::Subcommand;
+
+mod bus;
+mod core;
+mod run;
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    which: Which,
+}
+
+#[derive(Subcommand)]
+enum Which {
+    /// Spiking core speed (memory + PPC under a navigation-like schedule) vs Brian2.
+    Core(core::Args),
+    /// iceoryx2 and Zenoh publish→receive latency between processes.
+    Bus(bus::Args),
+    /// Whole-experiment wall time, in-process and multi-process.
+    Run(run::Args),
+}
+
+pub fn main(args: Args) -> anyhow::Result<()> {
+    match args.which {
+        Which::Core(a) => core::main(a),
+        Which::Bus(a) => bus::main(a),
+        Which::Run(a) => run::main(a),
+    }
+}

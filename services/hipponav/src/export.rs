@@ -1,0 +1,8 @@
+//! `hipponav export` (not yet implemented).
+
+#[derive(clap::Args)]
+pub struct Args {}
+
+pub fn main(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("`hipponav export` is not implemented yet")
+}

@@ -1,0 +1,8 @@
+//! `hipponav launch` (not yet implemented).
+
+#[derive(clap::Args)]
+pub struct Args {}
+
+pub fn main(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("`hipponav launch` is not implemented yet")
+}

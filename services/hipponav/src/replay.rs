@@ -1,0 +1,8 @@
+//! `hipponav replay` (not yet implemented).
+
+#[derive(clap::Args)]
+pub struct Args {}
+
+pub fn main(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("`hipponav replay` is not implemented yet")
+}

@@ -1,0 +1,8 @@
+//! `hipponav run` (not yet implemented).
+
+#[derive(clap::Args)]
+pub struct Args {}
+
+pub fn main(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("`hipponav run` is not implemented yet")
+}

@@ -1,0 +1,1 @@
+//! Network models built on snn: sPyBlocks gates, hippocampal memory, PPC.

@@ -1,0 +1,1 @@
+//! Typed publish/subscribe: iceoryx2 (local), in-memory (tests), Zenoh bridge (remote).

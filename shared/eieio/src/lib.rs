@@ -1,0 +1,1 @@
+//! SpiNNaker EIEIO codec, SDP/SCP framing, database notification handshake (SPEC §8).

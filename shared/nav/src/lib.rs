@@ -1,0 +1,1 @@
+//! Navigation: world files, the global-planner controller (SPEC §5), memory sweep.

@@ -1,0 +1,1 @@
+//! Spiking neural network engine with sPyNNaker semantics (LIF curr-exp, delays, STDP).

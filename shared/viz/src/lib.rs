@@ -1,0 +1,1 @@
+//! PNG rendering: maps and spike rasters.
