@@ -1,1 +1,467 @@
-//! Typed publish/subscribe: iceoryx2 (local), in-memory (tests), Zenoh bridge (remote).
+//! Typed publish/subscribe for hipponav: iceoryx2 shared memory between local
+//! processes, an in-memory broker for unit tests, and a Zenoh bridge ([`zenoh`])
+//! for remote peers.
+//!
+//! # Usage
+//!
+//! ```
+//! use bus::{Bus, MemHub};
+//! use protocol::{topics, Grant, Reached};
+//! use std::time::Duration;
+//!
+//! # fn main() -> Result<(), bus::BusError> {
+//! // Unit tests: an in-process hub. Services use `Bus::iceoryx2("r1", "spiking-core")?`
+//! // instead; the rest of the code is the same.
+//! let hub = MemHub::new();
+//! let planner = Bus::in_memory("r1", &hub);
+//! let core = Bus::in_memory("r1", &hub);
+//!
+//! // Create subscribers before the peer publishes: a subscriber only sees
+//! // messages sent after it exists (no history).
+//! let grants = core.subscriber(topics::CORE_GRANT)?;
+//! let reached = planner.subscriber(topics::CORE_REACHED)?;
+//! let grant_pub = planner.publisher(topics::CORE_GRANT)?;
+//! let reached_pub = core.publisher(topics::CORE_REACHED)?;
+//!
+//! grant_pub.send(&Grant { seq: 1, until: 63 })?;
+//! let g = grants.recv_timeout(Duration::from_secs(1))?.expect("grant");
+//! reached_pub.send(&Reached { seq: g.seq, tick: g.until, ..Default::default() })?;
+//! assert_eq!(reached.recv_timeout(Duration::from_secs(1))?.map(|r| r.tick), Some(63));
+//!
+//! // Wait on several topics at once (e.g. spikes and reached):
+//! let ready = bus::wait_any(&[&grants, &reached], Duration::from_millis(1))?;
+//! assert!(!ready);
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! # Semantics (both backends)
+//!
+//! * Topic names are `protocol::Topic::name(robot)` = `hipponav/<robot>/<suffix>`,
+//!   used as iceoryx2 service name and Zenoh key expression.
+//! * Every subscriber has its own bounded queue, sized by [`BusConfig::buffer_for`]
+//!   (≈ 1 MiB per subscriber, 16..=4096 messages). When a queue is full the
+//!   publisher **blocks** (up to [`BusConfig::send_timeout`]) instead of dropping:
+//!   the lockstep protocol (all spikes ≤ T, then Reached) must not lose anything.
+//!   After the timeout the message is still delivered to every other subscriber
+//!   and `send` returns [`BusError::BufferFull`]. A consumer that waits on one topic
+//!   while its peer publishes a lot on another (the planner: spikes + reached) must
+//!   drain both, e.g. with [`wait_any`].
+//! * No history: a subscriber receives what is sent after it was created; use
+//!   [`Publisher::wait_for_subscribers`] or a Status handshake at start-up.
+//! * `recv_timeout` / [`wait_any`] block in an iceoryx2 event listener paired
+//!   with each topic: wake-up is a syscall away (tens of µs), no polling.
+//! * Every process of one system must use the same [`BusConfig`] limits:
+//!   iceoryx2 fixes buffer sizes and port counts when the first process creates a
+//!   topic, and a later process asking for more gets a clear [`BusError::Open`].
+//! * A topic opened with another message type or layout fails with
+//!   [`BusError::IncompatibleType`] (iceoryx2 compares type name, size and
+//!   alignment; protocol type names carry the protocol version).
+//! * Crashed (SIGKILLed) peers: iceoryx2 resources of dead nodes are removed
+//!   when a node is created, when a topic is opened, and when a send is blocked
+//!   by a full buffer, so a restarted service reopens its topics.
+//! * Garbage from a misbehaving peer: messages are copied out of shared memory as
+//!   plain data. Every [`Message`] type must be valid for any bit pattern (only
+//!   integers, floats and arrays of them; no `bool`, Rust `enum`, `char` or
+//!   references). The protocol types are: codes travel as raw integers decoded
+//!   with `TryFrom` (error names the field), `FixedVec`/`FixedStr` clamp a corrupt
+//!   length and show invalid UTF-8 lossily. So a receiver never crashes on them.
+//! * iceoryx2 does not install signal handlers here (services use their own).
+//! * Ports are `Send + Sync` (iceoryx2's thread-safe service flavour), [`Bus`] is
+//!   `Clone + Send + Sync`.
+use serde::{de::DeserializeOwned, Serialize};
+use std::fmt::Debug;
+use std::time::{Duration, Instant};
+
+mod ipc;
+mod mem;
+pub mod zenoh;
+
+pub use mem::MemHub;
+pub use protocol::Topic;
+
+/// A payload that can travel on the bus. Blanket-implemented; see the crate docs
+/// for the "any bit pattern is valid" requirement.
+pub trait Message:
+    Copy + Debug + Send + Sync + Serialize + DeserializeOwned + iceoryx2::prelude::ZeroCopySend + 'static
+{
+}
+impl<T> Message for T where
+    T: Copy + Debug + Send + Sync + Serialize + DeserializeOwned + iceoryx2::prelude::ZeroCopySend + 'static
+{
+}
+
+/// iceoryx2 type name of `T` (e.g. `hipponav.v1.SpikeBatch`).
+pub fn type_name<T: Message>() -> String {
+    // SAFETY: only reads the name; the layout guarantee is the type's own business.
+    unsafe { <T as iceoryx2::prelude::ZeroCopySend>::type_name() }.to_string()
+}
+
+/// Everything that can go wrong on the bus; every variant names the topic or
+/// object involved.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum BusError {
+    #[error("invalid robot id: {0}")]
+    InvalidRobotId(String),
+    #[error("invalid name {name:?}: {detail}")]
+    InvalidName { name: String, detail: String },
+    #[error("iceoryx2 node: {0}")]
+    Node(String),
+    #[error("topic {topic}: message type {type_name} does not match: {detail}")]
+    IncompatibleType { topic: String, type_name: String, detail: String },
+    #[error("topic {topic}: cannot open: {detail}")]
+    Open { topic: String, detail: String },
+    #[error("topic {topic}: cannot create port: {detail}")]
+    Port { topic: String, detail: String },
+    #[error("topic {topic}: send failed: {detail}")]
+    Send { topic: String, detail: String },
+    #[error("topic {topic}: a subscriber did not drain its buffer within {waited:?}: {detail}")]
+    BufferFull { topic: String, waited: Duration, detail: String },
+    #[error("topic {topic}: receive failed: {detail}")]
+    Receive { topic: String, detail: String },
+    #[error("unsupported: {0}")]
+    Unsupported(String),
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+}
+
+/// Limits and behaviour shared by all processes of one system.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BusConfig {
+    /// Memory budget of one subscriber queue; the capacity in messages is this
+    /// divided by the message size, clamped to `min_buffer..=max_buffer`.
+    pub buffer_bytes: usize,
+    pub min_buffer: usize,
+    pub max_buffer: usize,
+    /// Most subscribers / publishers / processes per topic.
+    pub max_subscribers: usize,
+    pub max_publishers: usize,
+    pub max_nodes: usize,
+    /// How long `send` blocks on a full subscriber queue before reporting
+    /// [`BusError::BufferFull`].
+    pub send_timeout: Duration,
+    /// iceoryx2 resource prefix (isolates test runs on one host). Default: the
+    /// `HIPPONAV_BUS_PREFIX` environment variable, else iceoryx2's default.
+    pub prefix: Option<String>,
+}
+
+impl Default for BusConfig {
+    fn default() -> Self {
+        Self {
+            buffer_bytes: 1 << 20,
+            min_buffer: 16,
+            max_buffer: 4096,
+            max_subscribers: 8,
+            max_publishers: 8,
+            max_nodes: 16,
+            send_timeout: Duration::from_secs(2),
+            prefix: std::env::var("HIPPONAV_BUS_PREFIX").ok().filter(|s| !s.is_empty()),
+        }
+    }
+}
+
+impl BusConfig {
+    /// Queue capacity (messages) of a subscriber of `T`.
+    pub fn buffer_for<T>(&self) -> usize {
+        let size = std::mem::size_of::<T>().max(1);
+        (self.buffer_bytes / size).clamp(self.min_buffer.max(1), self.max_buffer.max(self.min_buffer.max(1)))
+    }
+}
+
+/// Which transport a [`Bus`] uses.
+#[derive(Clone)]
+pub enum Backend {
+    Iceoryx2,
+    InMemory(MemHub),
+}
+
+#[derive(Clone)]
+enum Inner {
+    Ipc(ipc::IpcNode),
+    Mem(MemHub),
+}
+
+/// A process's (or test's) handle on the bus, bound to one robot id.
+#[derive(Clone)]
+pub struct Bus {
+    robot: String,
+    config: BusConfig,
+    inner: Inner,
+}
+
+impl Debug for Bus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let backend = match &self.inner {
+            Inner::Ipc(n) => format!("iceoryx2 node {:?}", n.name),
+            Inner::Mem(_) => "in-memory".to_string(),
+        };
+        f.debug_struct("Bus").field("robot", &self.robot).field("backend", &backend).finish()
+    }
+}
+
+impl Bus {
+    /// iceoryx2 shared memory with default limits. `node_name` shows in iceoryx2
+    /// tools (use the service name).
+    pub fn iceoryx2(robot: &str, node_name: &str) -> Result<Bus, BusError> {
+        Self::iceoryx2_with(robot, node_name, BusConfig::default())
+    }
+
+    pub fn iceoryx2_with(robot: &str, node_name: &str, config: BusConfig) -> Result<Bus, BusError> {
+        protocol::validate_robot_id(robot).map_err(BusError::InvalidRobotId)?;
+        let node = ipc::IpcNode::new(node_name, &config)?;
+        Ok(Bus { robot: robot.to_string(), config, inner: Inner::Ipc(node) })
+    }
+
+    /// In-process broker (unit tests). An invalid robot id is reported by the
+    /// first `publisher`/`subscriber` call.
+    pub fn in_memory(robot: &str, hub: &MemHub) -> Bus {
+        Self::in_memory_with(robot, hub, BusConfig::default())
+    }
+
+    pub fn in_memory_with(robot: &str, hub: &MemHub, config: BusConfig) -> Bus {
+        Bus { robot: robot.to_string(), config, inner: Inner::Mem(hub.clone()) }
+    }
+
+    /// Either backend, e.g. from a CLI flag.
+    pub fn new(backend: Backend, robot: &str, node_name: &str, config: BusConfig) -> Result<Bus, BusError> {
+        match backend {
+            Backend::Iceoryx2 => Self::iceoryx2_with(robot, node_name, config),
+            Backend::InMemory(h) => Ok(Self::in_memory_with(robot, &h, config)),
+        }
+    }
+
+    pub fn robot(&self) -> &str {
+        &self.robot
+    }
+
+    pub fn config(&self) -> &BusConfig {
+        &self.config
+    }
+
+    pub fn is_iceoryx2(&self) -> bool {
+        matches!(self.inner, Inner::Ipc(_))
+    }
+
+    /// Full topic name for this robot (`hipponav/<robot>/<suffix>`).
+    pub fn topic_name<T>(&self, topic: Topic<T>) -> String {
+        topic.name(&self.robot)
+    }
+
+    fn check(&self) -> Result<(), BusError> {
+        protocol::validate_robot_id(&self.robot).map_err(BusError::InvalidRobotId)
+    }
+
+    pub fn publisher<T: Message>(&self, topic: Topic<T>) -> Result<Publisher<T>, BusError> {
+        self.publisher_named(&topic.name(&self.robot))
+    }
+
+    pub fn subscriber<T: Message>(&self, topic: Topic<T>) -> Result<Subscriber<T>, BusError> {
+        self.subscriber_named(&topic.name(&self.robot))
+    }
+
+    /// Publisher on an arbitrary full topic name (benchmarks, tools).
+    pub fn publisher_named<T: Message>(&self, name: &str) -> Result<Publisher<T>, BusError> {
+        self.check()?;
+        let inner = match &self.inner {
+            Inner::Ipc(n) => PubInner::Ipc(ipc::IpcPub::new(n, name, &self.config)?),
+            Inner::Mem(h) => PubInner::Mem(mem::MemPub::new(h, name, self.config.send_timeout)?),
+        };
+        Ok(Publisher { topic: name.to_string(), inner })
+    }
+
+    /// Subscriber on an arbitrary full topic name (benchmarks, tools).
+    pub fn subscriber_named<T: Message>(&self, name: &str) -> Result<Subscriber<T>, BusError> {
+        self.check()?;
+        let inner = match &self.inner {
+            Inner::Ipc(n) => SubInner::Ipc(ipc::IpcSub::new(n, name, &self.config)?),
+            Inner::Mem(h) => SubInner::Mem(mem::MemSub::new(h, name, self.config.buffer_for::<T>())?),
+        };
+        Ok(Subscriber { topic: name.to_string(), inner })
+    }
+
+    /// Removes iceoryx2 resources of dead processes now; returns (cleaned, failed).
+    /// Happens automatically at node creation, topic open and blocked sends.
+    pub fn cleanup_dead_nodes(&self) -> (u64, u64) {
+        match &self.inner {
+            Inner::Ipc(n) => n.cleanup_dead_nodes(),
+            Inner::Mem(_) => (0, 0),
+        }
+    }
+}
+
+enum PubInner<T: Message> {
+    Ipc(ipc::IpcPub<T>),
+    Mem(mem::MemPub<T>),
+}
+
+/// Sends messages of type `T` on one topic.
+pub struct Publisher<T: Message> {
+    topic: String,
+    inner: PubInner<T>,
+}
+
+impl<T: Message> Publisher<T> {
+    pub fn topic(&self) -> &str {
+        &self.topic
+    }
+
+    /// Copies `msg` into a loaned shared-memory sample and delivers it to every
+    /// subscriber (blocking while one's queue is full, see the crate docs).
+    pub fn send(&self, msg: &T) -> Result<(), BusError> {
+        match &self.inner {
+            PubInner::Ipc(p) => p.send(msg),
+            PubInner::Mem(p) => p.send(msg),
+        }
+    }
+
+    /// Builds the message in place (true zero copy for big messages such as
+    /// checkpoints): `f` gets a `T::default()` living in shared memory.
+    pub fn send_with<F: FnOnce(&mut T)>(&self, f: F) -> Result<(), BusError>
+    where
+        T: Default,
+    {
+        match &self.inner {
+            PubInner::Ipc(p) => p.send_with(f),
+            PubInner::Mem(p) => {
+                let mut m = T::default();
+                f(&mut m);
+                p.send(&m)
+            }
+        }
+    }
+
+    /// Subscribers currently connected to the topic (all processes).
+    pub fn subscriber_count(&self) -> usize {
+        match &self.inner {
+            PubInner::Ipc(p) => p.subscribers(),
+            PubInner::Mem(p) => p.subscribers(),
+        }
+    }
+
+    /// Waits until at least `n` subscribers exist (start-up handshake); false on timeout.
+    pub fn wait_for_subscribers(&self, n: usize, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if self.subscriber_count() >= n {
+                return true;
+            }
+            if Instant::now() >= deadline {
+                return false;
+            }
+            // Start-up only, not a hot path.
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}
+
+enum SubInner<T: Message> {
+    Ipc(ipc::IpcSub<T>),
+    Mem(mem::MemSub<T>),
+}
+
+/// Receives messages of type `T` from one topic.
+pub struct Subscriber<T: Message> {
+    topic: String,
+    inner: SubInner<T>,
+}
+
+impl<T: Message> Subscriber<T> {
+    pub fn topic(&self) -> &str {
+        &self.topic
+    }
+
+    /// The next message, if any, without blocking.
+    pub fn try_recv(&self) -> Result<Option<T>, BusError> {
+        self.try_recv_with(|m| *m)
+    }
+
+    /// The next message, waiting at most `d` (wakes as soon as one arrives).
+    pub fn recv_timeout(&self, d: Duration) -> Result<Option<T>, BusError> {
+        self.recv_timeout_with(d, |m| *m)
+    }
+
+    /// Like [`try_recv`](Self::try_recv) but looks at the message where it lies
+    /// (shared memory) instead of copying it out.
+    pub fn try_recv_with<R>(&self, f: impl FnOnce(&T) -> R) -> Result<Option<R>, BusError> {
+        match &self.inner {
+            SubInner::Ipc(s) => s.try_recv_with(f),
+            SubInner::Mem(s) => Ok(s.try_recv()?.map(|m| f(&m))),
+        }
+    }
+
+    pub fn recv_timeout_with<R>(&self, d: Duration, f: impl FnOnce(&T) -> R) -> Result<Option<R>, BusError> {
+        match &self.inner {
+            SubInner::Ipc(s) => s.recv_timeout_with(d, f),
+            SubInner::Mem(s) => Ok(s.recv_timeout(d)?.map(|m| f(&m))),
+        }
+    }
+
+    /// Appends every message waiting now to `out`; returns how many.
+    pub fn drain_into(&self, out: &mut Vec<T>) -> Result<usize, BusError> {
+        let mut n = 0;
+        while let Some(m) = self.try_recv()? {
+            out.push(m);
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    /// True if a message is waiting.
+    pub fn has_data(&self) -> Result<bool, BusError> {
+        match &self.inner {
+            SubInner::Ipc(s) => s.has_data(),
+            SubInner::Mem(s) => Ok(s.pending() > 0),
+        }
+    }
+}
+
+/// Something [`wait_any`] can wait on: any [`Subscriber`].
+pub trait Waitable: sealed::Sealed {
+    #[doc(hidden)]
+    fn waiter(&self) -> Waiter<'_>;
+}
+
+mod sealed {
+    pub trait Sealed {}
+    impl<T: crate::Message> Sealed for crate::Subscriber<T> {}
+}
+
+#[doc(hidden)]
+pub enum Waiter<'a> {
+    #[allow(private_interfaces)]
+    Ipc(&'a dyn ipc::IpcPending),
+    #[allow(private_interfaces)]
+    Mem(&'a dyn mem::MemPending),
+}
+
+impl<T: Message> Waitable for Subscriber<T> {
+    fn waiter(&self) -> Waiter<'_> {
+        match &self.inner {
+            SubInner::Ipc(s) => Waiter::Ipc(s),
+            SubInner::Mem(s) => Waiter::Mem(s),
+        }
+    }
+}
+
+/// Blocks until one of `subs` has a message (true) or `timeout` passes (false).
+/// Does not consume anything: follow with `try_recv` on each. All subscribers
+/// must belong to the same backend (and the same [`MemHub`]).
+pub fn wait_any(subs: &[&dyn Waitable], timeout: Duration) -> Result<bool, BusError> {
+    let mut ipcs = Vec::new();
+    let mut mems = Vec::new();
+    for s in subs {
+        match s.waiter() {
+            Waiter::Ipc(i) => ipcs.push(i),
+            Waiter::Mem(m) => mems.push(m),
+        }
+    }
+    match (ipcs.is_empty(), mems.is_empty()) {
+        (true, true) => Ok(false),
+        (false, true) => ipc::wait_any(&ipcs, timeout),
+        (true, false) => mem::wait_any(&mems, timeout),
+        (false, false) => Err(BusError::Unsupported("wait_any over iceoryx2 and in-memory subscribers at once".into())),
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,1 +1,21 @@
-//! The original robot's UDP protocol (SPEC §7), link client, firmware emulator, pose geometry.
+//! The original robot's UDP protocol (SPEC §7), link client, firmware emulator,
+//! grid simulator, pose geometry, and the logic of the robot-link / robot-sim
+//! services (kept here so it is testable in one process).
+//!
+//! * [`wire`]: the bytes on the wire, with typed decode errors.
+//! * [`geometry`]: cell + heading ↔ metric pose, right/front/left cells by rotation.
+//! * [`link`]: blocking UDP client for the physical robot (timeouts, retries, health).
+//! * [`emu`]: firmware emulator (logic + UDP server), with quirks and fault injection.
+//! * [`sim`]: a simulated grid robot (robot-sim).
+//! * [`world`]: the grid world the emulator and simulator move in.
+//! * [`service`]: seq-idempotent command handling shared by robot-link and robot-sim.
+pub mod emu;
+pub mod geometry;
+pub mod link;
+pub mod service;
+pub mod sim;
+pub mod wire;
+pub mod world;
+
+pub use geometry::Cell;
+pub use protocol::{Direction, Reading};

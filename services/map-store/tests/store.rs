@@ -1,0 +1,91 @@
+use map_store::store::{Store, Sync};
+use protocol::{Checkpoint, FixedStr, FixedVec, MapUpdate, WeightChunk};
+
+fn upd(seq: u64, position: u32, state: u8) -> MapUpdate {
+    MapUpdate { seq, tick: seq * 63, position, state, _pad: [0; 3] }
+}
+
+#[test]
+fn updates_dedup_by_seq_and_survive_reopen() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("map.db");
+    {
+        let mut s = Store::open(&db, Sync::Normal).unwrap();
+        s.bind_world("w", 6, 6).unwrap();
+        assert!(s.apply_update(&upd(1, 3, 1)).unwrap());
+        assert!(s.apply_update(&upd(2, 36, 2)).unwrap());
+        // A resend with the same seq (even with other content) changes nothing.
+        assert!(!s.apply_update(&upd(2, 36, 5)).unwrap());
+        assert!(s.apply_update(&upd(3, 4, 5)).unwrap());
+        assert!(s.apply_update(&upd(4, 4, 3)).unwrap());
+        assert_eq!(s.update_count().unwrap(), 4);
+    }
+    // Reopen: everything committed is there, and resends are still duplicates.
+    let mut s = Store::open(&db, Sync::Normal).unwrap();
+    s.bind_world("w", 6, 6).unwrap();
+    assert!(s.bind_world("other", 6, 6).is_err());
+    assert!(!s.apply_update(&upd(3, 4, 5)).unwrap());
+    assert_eq!(s.update_count().unwrap(), 4);
+    assert_eq!(s.max_update_seq().unwrap(), 4);
+    let map = s.current_map(6, 6).unwrap();
+    assert_eq!(map[2], 1);
+    assert_eq!(map[3], 3, "last learn (seq 4: step) wins over free");
+    assert_eq!(map[35], 2);
+    assert_eq!(map.iter().filter(|&&x| x != 0).count(), 3);
+}
+
+#[test]
+fn checkpoints_and_read_only_open() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("map.db");
+    assert!(Store::open_read_only(&db).unwrap().is_none());
+    let mut s = Store::open(&db, Sync::Full).unwrap();
+    for it in 1..=3u64 {
+        let c = Checkpoint {
+            seq: it,
+            iteration: it,
+            tick: 100 * it,
+            last_update: 2 * it,
+            json: FixedStr::try_from_str(&format!("{{\"it\":{it}}}")).unwrap(),
+        };
+        assert!(s.apply_checkpoint(&c).unwrap());
+        assert!(!s.apply_checkpoint(&c).unwrap());
+    }
+    let ro = Store::open_read_only(&db).unwrap().unwrap();
+    let c = ro.latest_checkpoint().unwrap().unwrap();
+    assert_eq!((c.seq, c.iteration, c.tick, c.last_update), (3, 3, 300, 6));
+    assert_eq!(c.json, "{\"it\":3}");
+}
+
+#[test]
+fn weight_snapshot_assembles_from_chunks_in_any_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = Store::open(&dir.path().join("m.db"), Sync::Normal).unwrap();
+    let (cues, contents) = (100u32, 8u32);
+    let all: Vec<f32> = (0..cues * contents).map(|x| x as f32 * 0.125).collect();
+    let chunks: Vec<WeightChunk> = all
+        .chunks(512)
+        .enumerate()
+        .map(|(j, w)| WeightChunk {
+            snapshot: 7,
+            tick: 999,
+            cues,
+            contents,
+            offset: (j * 512) as u32,
+            chunks: 2,
+            weights: FixedVec::from_slice(w).unwrap(),
+        })
+        .collect();
+    assert!(s.add_weight_chunk(&chunks[1]).unwrap().is_none());
+    assert!(s.add_weight_chunk(&chunks[1]).unwrap().is_none(), "duplicate chunk");
+    let snap = s.add_weight_chunk(&chunks[0]).unwrap().expect("complete");
+    assert_eq!(snap.weights, all);
+    let t = snap.triples();
+    assert_eq!(t[9], (1, 1, 9.0 * 0.125));
+    assert_eq!(s.latest_snapshot().unwrap().unwrap(), snap);
+    // A malformed chunk is a clear error, not a panic.
+    let mut bad = chunks[0];
+    bad.offset = 700;
+    let e = s.add_weight_chunk(&bad).unwrap_err().to_string();
+    assert!(e.contains("exceeds 100x8"), "{e}");
+}

@@ -1,0 +1,378 @@
+//! iceoryx2 backend: one publish-subscribe service per topic for the data and
+//! one event service of the same name for wake-ups.
+//!
+//! * `send` loans a sample in shared memory, writes the message into it, sends
+//!   the offset, then notifies the topic's event service; receivers block in
+//!   the event listener (a unix datagram socket underneath), so a wake-up costs
+//!   a syscall, not a polling period.
+//! * Safe overflow is off: a subscriber's full buffer makes the publisher retry
+//!   (spin, then yield/sleep adaptively) up to `send_timeout`, after which the
+//!   message is delivered to the others and `send` reports `BufferFull`. Nothing
+//!   is dropped silently.
+//! * Dead nodes (SIGKILLed processes) are cleaned up when a node is created, when
+//!   a service is opened (iceoryx2 defaults), and again before `send` gives up.
+use crate::{BusConfig, BusError, Message};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventOpenOrCreateError;
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
+use iceoryx2::service::port_factory::{event as ev, publish_subscribe as ps};
+use iceoryx2::port::SendError;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+/// Thread-safe flavour: ports are `Send + Sync`, so services may move them into
+/// threads; the cost is an uncontended mutex per operation.
+pub(crate) type Svc = ipc_threadsafe::Service;
+
+#[derive(Clone)]
+pub(crate) struct IpcNode {
+    node: Arc<Mutex<Node<Svc>>>,
+    pub(crate) name: String,
+}
+
+impl IpcNode {
+    pub(crate) fn new(node_name: &str, cfg: &BusConfig) -> Result<Self, BusError> {
+        // Logging of iceoryx2 itself: warnings and errors only unless IOX2_LOG_LEVEL says otherwise.
+        set_log_level_from_env_or(LogLevel::Warn);
+        let name = NodeName::new(node_name).map_err(|e| BusError::InvalidName {
+            name: node_name.to_string(),
+            detail: format!("not a valid iceoryx2 node name: {e:?}"),
+        })?;
+        let mut config = Config::global_config().clone();
+        if let Some(prefix) = &cfg.prefix {
+            config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| BusError::InvalidName {
+                name: prefix.clone(),
+                detail: format!("not a valid iceoryx2 prefix (a file name): {e:?}"),
+            })?;
+        }
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&config)
+            // Services do their own signal handling (signal-hook); iceoryx2 must not install handlers.
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Svc>()
+            .map_err(|e| BusError::Node(format!("creating iceoryx2 node {node_name:?}: {e:?}")))?;
+        let c = node.try_cleanup_dead_nodes();
+        if c.cleanups > 0 || c.failed_cleanups > 0 {
+            tracing::info!(
+                cleaned = c.cleanups,
+                failed = c.failed_cleanups,
+                "iceoryx2: removed resources of dead nodes"
+            );
+        }
+        Ok(Self { node: Arc::new(Mutex::new(node)), name: node_name.to_string() })
+    }
+
+    fn lock(&self) -> MutexGuard<'_, Node<Svc>> {
+        self.node.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    pub(crate) fn cleanup_dead_nodes(&self) -> (u64, u64) {
+        let c = self.lock().try_cleanup_dead_nodes();
+        (c.cleanups, c.failed_cleanups)
+    }
+
+    fn service_name(topic: &str) -> Result<ServiceName, BusError> {
+        ServiceName::new(topic).map_err(|e| BusError::InvalidName {
+            name: topic.to_string(),
+            detail: format!("not a valid iceoryx2 service name: {e:?}"),
+        })
+    }
+
+    fn pubsub<T: Message>(&self, topic: &str, cfg: &BusConfig) -> Result<ps::PortFactory<Svc, T, ()>, BusError> {
+        let name = Self::service_name(topic)?;
+        let node = self.lock();
+        let r = node
+            .service_builder(&name)
+            .publish_subscribe::<T>()
+            .enable_safe_overflow(false)
+            .subscriber_max_buffer_size(cfg.buffer_for::<T>())
+            .subscriber_max_borrowed_samples(2)
+            .history_size(0)
+            .max_subscribers(cfg.max_subscribers)
+            .max_publishers(cfg.max_publishers)
+            .max_nodes(cfg.max_nodes)
+            .open_or_create();
+        r.map_err(|e| map_open_error::<T>(topic, e))
+    }
+
+    fn event(&self, topic: &str, cfg: &BusConfig) -> Result<ev::PortFactory<Svc>, BusError> {
+        let name = Self::service_name(topic)?;
+        let node = self.lock();
+        node.service_builder(&name)
+            .event()
+            .max_listeners(cfg.max_subscribers)
+            .max_notifiers(cfg.max_publishers)
+            .max_nodes(cfg.max_nodes)
+            .open_or_create()
+            .map_err(|e: EventOpenOrCreateError| BusError::Open {
+                topic: topic.to_string(),
+                detail: format!("event service: {e:?}"),
+            })
+    }
+}
+
+fn map_open_error<T: Message>(topic: &str, e: PublishSubscribeOpenOrCreateError) -> BusError {
+    match e {
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(PublishSubscribeOpenError::IncompatibleTypes) => {
+            BusError::IncompatibleType {
+                topic: topic.to_string(),
+                type_name: crate::type_name::<T>(),
+                detail: format!(
+                    "the existing service was created with another payload type or layout \
+                     (this side: size {} align {}); rebuild every service against the same protocol crate",
+                    std::mem::size_of::<T>(),
+                    std::mem::align_of::<T>()
+                ),
+            }
+        }
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+            o @ (PublishSubscribeOpenError::DoesNotSupportRequestedMinBufferSize
+            | PublishSubscribeOpenError::DoesNotSupportRequestedAmountOfPublishers
+            | PublishSubscribeOpenError::DoesNotSupportRequestedAmountOfSubscribers
+            | PublishSubscribeOpenError::DoesNotSupportRequestedAmountOfNodes
+            | PublishSubscribeOpenError::DoesNotSupportRequestedMinSubscriberBorrowedSamples
+            | PublishSubscribeOpenError::IncompatibleOverflowBehavior),
+        ) => BusError::Open {
+            topic: topic.to_string(),
+            detail: format!(
+                "{o:?}: the existing service was created with other buffer/port limits; \
+                 every process must use the same BusConfig"
+            ),
+        },
+        other => BusError::Open { topic: topic.to_string(), detail: format!("{other:?}") },
+    }
+}
+
+pub(crate) struct IpcPub<T: Message> {
+    // Ports before their factories (fields drop in order).
+    publisher: Publisher<Svc, T, ()>,
+    notifier: Notifier<Svc>,
+    service: ps::PortFactory<Svc, T, ()>,
+    _event: ev::PortFactory<Svc>,
+    node: IpcNode,
+    topic: String,
+    timeout: Duration,
+}
+
+impl<T: Message> IpcPub<T> {
+    pub(crate) fn new(node: &IpcNode, topic: &str, cfg: &BusConfig) -> Result<Self, BusError> {
+        let service = node.pubsub::<T>(topic, cfg)?;
+        let event = node.event(topic, cfg)?;
+        let timeout = cfg.send_timeout;
+        let publisher = service
+            .publisher_builder()
+            .max_loaned_samples(2)
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .set_backpressure_handler(move |info: &BackpressureInfo| {
+                if info.elapsed_time < timeout {
+                    BackpressureAction::Retry
+                } else {
+                    BackpressureAction::DiscardDataAndFail
+                }
+            })
+            .create()
+            .map_err(|e| BusError::Port { topic: topic.to_string(), detail: format!("publisher: {e:?}") })?;
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| BusError::Port { topic: topic.to_string(), detail: format!("notifier: {e:?}") })?;
+        Ok(Self { publisher, notifier, service, _event: event, node: node.clone(), topic: topic.to_string(), timeout })
+    }
+
+    pub(crate) fn subscribers(&self) -> usize {
+        self.service.dynamic_config().number_of_subscribers()
+    }
+
+    fn send_once(&self, msg: &T) -> Result<(), SendError> {
+        let s = self.publisher.loan_uninit()?;
+        s.write_payload(*msg).send()?;
+        Ok(())
+    }
+
+    fn send_with_once<F: FnOnce(&mut T)>(&self, f: F) -> Result<(), SendError>
+    where
+        T: Default,
+    {
+        let mut s = self.publisher.loan_uninit()?.write_payload(T::default());
+        f(s.payload_mut());
+        s.send()?;
+        Ok(())
+    }
+
+    fn finish(&self, r: Result<(), SendError>, retry: impl FnOnce() -> Result<(), SendError>) -> Result<(), BusError> {
+        let r = match r {
+            Err(SendError::UnableToDeliver) => {
+                // Maybe the full buffer belongs to a dead process: clean up and try once more.
+                let (cleaned, _) = self.node.cleanup_dead_nodes();
+                if cleaned > 0 {
+                    tracing::warn!(topic = %self.topic, cleaned, "send blocked by dead node(s); cleaned up, retrying");
+                    retry()
+                } else {
+                    Err(SendError::UnableToDeliver)
+                }
+            }
+            r => r,
+        };
+        // Notify even after a partial delivery: the others did get the message.
+        let notified = self.notifier.notify();
+        match r {
+            Ok(()) => {}
+            Err(SendError::UnableToDeliver) => {
+                return Err(BusError::BufferFull {
+                    topic: self.topic.clone(),
+                    waited: self.timeout,
+                    detail: "a subscriber's buffer stayed full (delivered to the others)".into(),
+                })
+            }
+            Err(e) => return Err(BusError::Send { topic: self.topic.clone(), detail: format!("{e:?}") }),
+        }
+        notified.map(|_| ()).map_err(|e| BusError::Send { topic: self.topic.clone(), detail: format!("notify: {e:?}") })
+    }
+
+    pub(crate) fn send(&self, msg: &T) -> Result<(), BusError> {
+        let r = self.send_once(msg);
+        self.finish(r, || self.send_once(msg))
+    }
+
+    pub(crate) fn send_with<F: FnOnce(&mut T)>(&self, f: F) -> Result<(), BusError>
+    where
+        T: Default,
+    {
+        // The closure builds the message in shared memory; a retry after a dead-node
+        // cleanup cannot rerun it, so in that rare case the partially delivered
+        // sample stands and the error is reported.
+        let r = self.send_with_once(f);
+        self.finish(r, || Err(SendError::UnableToDeliver))
+    }
+}
+
+pub(crate) struct IpcSub<T: Message> {
+    subscriber: Subscriber<Svc, T, ()>,
+    listener: Listener<Svc>,
+    _service: ps::PortFactory<Svc, T, ()>,
+    _event: ev::PortFactory<Svc>,
+    topic: String,
+}
+
+impl<T: Message> IpcSub<T> {
+    pub(crate) fn new(node: &IpcNode, topic: &str, cfg: &BusConfig) -> Result<Self, BusError> {
+        let service = node.pubsub::<T>(topic, cfg)?;
+        let event = node.event(topic, cfg)?;
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(cfg.buffer_for::<T>())
+            .create()
+            .map_err(|e| BusError::Port { topic: topic.to_string(), detail: format!("subscriber: {e:?}") })?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| BusError::Port { topic: topic.to_string(), detail: format!("listener: {e:?}") })?;
+        Ok(Self { subscriber, listener, _service: service, _event: event, topic: topic.to_string() })
+    }
+
+    pub(crate) fn try_recv_with<R>(&self, f: impl FnOnce(&T) -> R) -> Result<Option<R>, BusError> {
+        match self.subscriber.receive() {
+            Ok(Some(s)) => Ok(Some(f(s.payload()))),
+            Ok(None) => Ok(None),
+            Err(e) => Err(BusError::Receive { topic: self.topic.clone(), detail: format!("{e:?}") }),
+        }
+    }
+
+    pub(crate) fn recv_timeout_with<R>(&self, d: Duration, f: impl FnOnce(&T) -> R) -> Result<Option<R>, BusError> {
+        let deadline = Instant::now() + d;
+        let mut f = Some(f);
+        loop {
+            // Check, then wait: a sample sent after the check is notified after the
+            // check too, so the wait below cannot miss it.
+            if let Some(s) = self.subscriber.receive().map_err(|e| BusError::Receive {
+                topic: self.topic.clone(),
+                detail: format!("{e:?}"),
+            })? {
+                let f = f.take().expect("returns right after");
+                return Ok(Some(f(s.payload())));
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(None);
+            }
+            self.listener
+                .timed_wait(|_| {}, deadline - now)
+                .map_err(|e| BusError::Receive { topic: self.topic.clone(), detail: format!("listener: {e:?}") })?;
+        }
+    }
+
+    pub(crate) fn has_data(&self) -> Result<bool, BusError> {
+        self.subscriber
+            .has_samples()
+            .map_err(|e| BusError::Receive { topic: self.topic.clone(), detail: format!("{e:?}") })
+    }
+
+    pub(crate) fn listener(&self) -> &Listener<Svc> {
+        &self.listener
+    }
+}
+
+/// Object-safe view of an [`IpcSub`] for [`wait_any`].
+pub(crate) trait IpcPending {
+    fn has_data(&self) -> Result<bool, BusError>;
+    fn listener(&self) -> &Listener<Svc>;
+}
+
+impl<T: Message> IpcPending for IpcSub<T> {
+    fn has_data(&self) -> Result<bool, BusError> {
+        IpcSub::has_data(self)
+    }
+    fn listener(&self) -> &Listener<Svc> {
+        IpcSub::listener(self)
+    }
+}
+
+pub(crate) fn wait_any(subs: &[&dyn IpcPending], timeout: Duration) -> Result<bool, BusError> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        for s in subs {
+            if s.has_data()? {
+                return Ok(true);
+            }
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            return Ok(false);
+        }
+        if let [one] = subs {
+            one.listener()
+                .timed_wait(|_| {}, deadline - now)
+                .map_err(|e| BusError::Receive { topic: String::new(), detail: format!("listener: {e:?}") })?;
+            continue;
+        }
+        let ws = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Svc>()
+            .map_err(|e| BusError::Receive { topic: String::new(), detail: format!("waitset: {e:?}") })?;
+        let mut guards = Vec::with_capacity(subs.len());
+        for s in subs {
+            guards.push(
+                ws.attach_notification(s.listener())
+                    .map_err(|e| BusError::Receive { topic: String::new(), detail: format!("waitset attach: {e:?}") })?,
+            );
+        }
+        ws.wait_and_process_once_with_timeout(
+            |_| CallbackProgression::Stop,
+            deadline.saturating_duration_since(Instant::now()),
+        )
+        .map_err(|e| BusError::Receive { topic: String::new(), detail: format!("waitset wait: {e:?}") })?;
+        drop(guards);
+        // Drain the wake-ups so the next wait blocks until new data.
+        for s in subs {
+            let _ = s.listener().try_wait(|_| {});
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Zenoh bridge (in progress).

@@ -1,0 +1,868 @@
+//! The navigation controller (global planner), SPEC §5, in lockstep with the core
+//! (SPEC §2). It talks to the spiking core only through injected spikes and observed
+//! output spikes ([`CoreIo`]) and to the robot through [`RobotIo`].
+//!
+//! Paper-compatible behaviour is the default ([`Quirks::Paper`]);
+//! [`Quirks::Corrected`] changes exactly two things, both marked in the code:
+//! the initial "last chosen free cell" m is none instead of cell (0,0), and in
+//! [`Sensing::Scan`] the right/left replies use directions d−1 / d+1 wrapped modulo 4.
+use crate::coding::{state, Coding};
+use crate::world::{Cell, Heading, World};
+use serde::{Deserialize, Serialize};
+use std::collections::HashSet;
+
+/// Output population of a spike observed from the core.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+pub enum Pop {
+    /// Echo of injected spikes.
+    Il,
+    Ol,
+    PpcOut,
+}
+
+impl Pop {
+    pub fn name(self) -> &'static str {
+        match self {
+            Pop::Il => "il",
+            Pop::Ol => "ol",
+            Pop::PpcOut => "ppc",
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Spike {
+    pub tick: u64,
+    pub pop: Pop,
+    pub neuron: u32,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum NavError {
+    #[error("spiking core: {0}")]
+    Core(String),
+    #[error("robot: {0}")]
+    Robot(String),
+    #[error(transparent)]
+    World(#[from] crate::world::WorldError),
+    #[error("{path}: {msg}")]
+    Io { path: String, msg: String },
+    #[error("checkpoint: {0}")]
+    Checkpoint(String),
+}
+
+/// The spiking core as the controller sees it.
+pub trait CoreIo {
+    /// Queue IL spikes `(tick, il_neuron)`; every tick is ≥ the core's next tick.
+    fn inject(&mut self, spikes: &[(u64, u32)]) -> Result<(), NavError>;
+    /// Simulate up to and including `tick`, delivering every output spike in tick order.
+    fn run_until(&mut self, tick: u64, sink: &mut dyn FnMut(Spike)) -> Result<(), NavError>;
+}
+
+/// One ultrasound reading.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Reading {
+    Free,
+    Obstacle,
+    /// The neighbour is outside the grid (the physical robot reports the arena wall
+    /// as an obstacle; the host ignores it because the cell is outside the grid).
+    Wall,
+}
+
+pub trait RobotIo {
+    /// Readings right, front, left of `heading` (the controller's heading; a physical
+    /// robot scans relative to its own body, which differs after a dead-end reversal
+    /// because the original host sends no turn then).
+    fn scan(&mut self, heading: Heading) -> Result<[Reading; 3], NavError>;
+    /// Move one cell in the allocentric direction `dir`.
+    fn step(&mut self, dir: Heading) -> Result<(), NavError>;
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum Sensing {
+    /// SPEC §5 simulator sensing: up, left, down, right skipping behind; obstacle
+    /// knowledge comes from the robot's scan readings.
+    #[default]
+    World,
+    /// SPEC §5 physical-robot host rules: replies right, front, left; known obstacles.
+    Scan,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum Quirks {
+    #[default]
+    Paper,
+    Corrected,
+}
+
+/// Host-side waits, in ticks (= ms).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Timing {
+    /// Tick of the first operation.
+    pub start_tick: u64,
+    /// Wait after the sensing learns.
+    pub sense_wait: u64,
+    /// Recall slot length in the neighbour window (= PPC opDelay).
+    pub slot: u64,
+    /// Wait after a scan command (physical robot: 3.2 s command wait + 3 × 200 ms).
+    pub scan_wait: u64,
+    /// Wait after a move command (physical robot: 3.2 s).
+    pub move_wait: u64,
+}
+
+impl Timing {
+    /// Simulated robot: scans and moves take no time.
+    pub fn simulator() -> Timing {
+        Timing {
+            start_tick: 1,
+            sense_wait: 15,
+            slot: 30,
+            scan_wait: 0,
+            move_wait: 0,
+        }
+    }
+    /// Physical robot host waits (matches the gaps in reference/robotDemo spikes).
+    pub fn physical() -> Timing {
+        Timing {
+            scan_wait: 3800,
+            move_wait: 3200,
+            ..Timing::simulator()
+        }
+    }
+}
+
+impl Default for Timing {
+    fn default() -> Timing {
+        Timing::simulator()
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Config {
+    pub sensing: Sensing,
+    pub quirks: Quirks,
+    pub timing: Timing,
+    /// SPEC §5 repeats limit.
+    pub repeats_limit: u32,
+    /// Hard cap on iterations (None: 16·W·H + 64); reaching it is "unachievable".
+    pub max_iterations: Option<u64>,
+}
+
+impl Default for Config {
+    fn default() -> Config {
+        Config {
+            sensing: Sensing::World,
+            quirks: Quirks::Paper,
+            timing: Timing::simulator(),
+            repeats_limit: 3,
+            max_iterations: None,
+        }
+    }
+}
+
+/// What the controller knows about the task: geometry, start, goal, initial heading.
+/// It never sees the world's obstacles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Task {
+    pub width: u32,
+    pub height: u32,
+    pub start: Cell,
+    pub goal: Cell,
+    pub heading: Heading,
+}
+
+impl Task {
+    pub fn from_world(w: &World) -> Task {
+        Task {
+            width: w.width,
+            height: w.height,
+            start: w.start,
+            goal: w.goal,
+            heading: w.heading,
+        }
+    }
+    pub fn pos(&self, c: Cell) -> u32 {
+        c.1 * self.width + c.0 + 1
+    }
+    pub fn cell(&self, p: u32) -> Cell {
+        if p == 0 {
+            return (self.width - 1, 0);
+        }
+        ((p - 1) % self.width, (p - 1) / self.width)
+    }
+    pub fn neighbour(&self, c: Cell, d: Heading) -> Option<Cell> {
+        let (dx, dy) = d.delta();
+        let (x, y) = (c.0 as i64 + dx, c.1 as i64 + dy);
+        (x >= 0 && y >= 0 && x < self.width as i64 && y < self.height as i64)
+            .then_some((x as u32, y as u32))
+    }
+    fn manhattan(&self, a: Cell) -> u64 {
+        (a.0 as i64 - self.goal.0 as i64).unsigned_abs()
+            + (a.1 as i64 - self.goal.1 as i64).unsigned_abs()
+    }
+}
+
+/// Counters reported in the summary.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Counts {
+    pub learns: u64,
+    pub recalls: u64,
+    pub scans: u64,
+    pub moves: u64,
+    pub backtrack_moves: u64,
+    pub dead_ends: u64,
+    /// Windows that closed without PPC output where a move was needed (move derived
+    /// from geometry instead; the original host would wait forever).
+    pub ppc_fallbacks: u64,
+    /// PPC command disagreeing with the geometry of c → n (the PPC command is used).
+    pub ppc_geometry_mismatches: u64,
+}
+
+/// Why the run ended unachievable.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Unachievable {
+    /// SPEC §5: `repeats` reached the limit.
+    Repeats,
+    /// The hipponav iteration cap was reached.
+    IterationCap(u64),
+    /// A move was needed but neither the PPC nor the geometry gave one.
+    Stuck(String),
+}
+
+/// The controller state at an iteration boundary; enough to resume.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    pub task: Task,
+    /// Iterations completed (0: only the start/goal learns done).
+    pub iteration: u64,
+    /// Next free tick (the core's `now`).
+    pub tick: u64,
+    pub c: Cell,
+    pub l: Option<Cell>,
+    pub d: Heading,
+    pub path: Vec<u32>,
+    pub backtracking: bool,
+    pub next_found: bool,
+    pub goal_next: bool,
+    pub crossroad_next: bool,
+    pub finish: bool,
+    pub unachievable: Option<Unachievable>,
+    pub n: Option<Cell>,
+    pub m: Option<Cell>,
+    pub repeats: u32,
+    /// Scan sensing: obstacles known from earlier replies (positions).
+    pub known_obstacles: Vec<u32>,
+    pub counts: Counts,
+    /// Whether the start/goal learns have been done.
+    pub initialised: bool,
+}
+
+/// What an iteration decided.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Decision {
+    /// Followed a found next cell (moved forward along the path).
+    Advance,
+    /// Chose the free cell m as the next step (no move).
+    Pick { m: u32 },
+    /// No next and no free cell: start backtracking (no move).
+    DeadEnd,
+    /// Backtracking move.
+    Backtrack { ended: bool },
+    /// Nothing moved (unachievable or stuck).
+    Stop,
+}
+
+impl Decision {
+    pub fn label(&self) -> String {
+        match self {
+            Decision::Advance => "advance".into(),
+            Decision::Pick { m } => format!("pick {m}"),
+            Decision::DeadEnd => "dead end".into(),
+            Decision::Backtrack { ended: false } => "backtrack".into(),
+            Decision::Backtrack { ended: true } => "backtrack (crossroad, resume)".into(),
+            Decision::Stop => "stop".into(),
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct IterationReport {
+    pub iteration: u64,
+    /// Position at the start of the iteration.
+    pub cell: u32,
+    pub heading: Heading,
+    pub backtracking: bool,
+    /// Decoded from the window.
+    pub free: Vec<u32>,
+    pub obstacles: Vec<u32>,
+    pub next: Option<u32>,
+    pub ppc_command: Option<Heading>,
+    pub decision: Decision,
+    /// Position after the iteration.
+    pub to: u32,
+    pub tick_start: u64,
+    pub tick_end: u64,
+}
+
+/// Hooks for map stores, recorders and progress output. All optional.
+pub trait Observer {
+    fn spike(&mut self, _s: &Spike) {}
+    /// A reinforced learn of state `k` at position `p` started at `tick` (a map update).
+    fn learn(&mut self, _p: u32, _k: u8, _tick: u64) {}
+    fn moved(&mut self, _from: u32, _to: u32, _dir: Heading, _tick: u64) {}
+    /// An iteration ended; `cp` is the state to resume from.
+    fn iteration(&mut self, _r: &IterationReport, _cp: &Checkpoint) {}
+}
+
+/// An observer that does nothing.
+pub struct NoObserver;
+impl Observer for NoObserver {}
+
+/// Final result of a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub goal_reached: bool,
+    pub unachievable: bool,
+    pub reason: Option<Unachievable>,
+    pub iterations: u64,
+    pub path: Vec<u32>,
+    /// Ticks simulated (= biological ms).
+    pub ticks: u64,
+    pub wall_s: f64,
+    pub final_cell: u32,
+    #[serde(flatten)]
+    pub counts: Counts,
+}
+
+pub struct Controller {
+    cfg: Config,
+    coding: Coding,
+    st: Checkpoint,
+    on_path: HashSet<u32>,
+    known_obst: HashSet<u32>,
+}
+
+/// Spikes of a neighbour-recall window.
+#[derive(Default)]
+struct Window {
+    ol: Vec<(u64, u32)>,
+    ppc: Vec<(u64, u32)>,
+}
+
+impl Controller {
+    pub fn new(task: Task, cfg: Config) -> Controller {
+        let m = match cfg.quirks {
+            // Quirk of the original: m starts as cell (0,0), so (0,0) is never learned
+            // as a neighbour until another cell is picked.
+            Quirks::Paper => Some((0, 0)),
+            Quirks::Corrected => None,
+        };
+        let st = Checkpoint {
+            task,
+            iteration: 0,
+            tick: cfg.timing.start_tick,
+            c: task.start,
+            l: Some(task.start),
+            d: task.heading,
+            path: vec![task.pos(task.start)],
+            backtracking: false,
+            next_found: false,
+            goal_next: false,
+            crossroad_next: false,
+            finish: false,
+            unachievable: None,
+            n: None,
+            m,
+            repeats: 0,
+            known_obstacles: Vec::new(),
+            counts: Counts::default(),
+            initialised: false,
+        };
+        Controller::resume(cfg, st)
+    }
+
+    /// Continue from a checkpoint (e.g. after a planner restart). The core must be at
+    /// the checkpoint's tick with the weights it had then.
+    pub fn resume(cfg: Config, cp: Checkpoint) -> Controller {
+        let coding = Coding::new(cp.task.width, cp.task.height);
+        Controller {
+            on_path: cp.path.iter().copied().collect(),
+            known_obst: cp.known_obstacles.iter().copied().collect(),
+            cfg,
+            coding,
+            st: cp,
+        }
+    }
+
+    pub fn checkpoint(&self) -> &Checkpoint {
+        &self.st
+    }
+    pub fn coding(&self) -> Coding {
+        self.coding
+    }
+    pub fn done(&self) -> bool {
+        self.st.finish || self.st.unachievable.is_some()
+    }
+    fn max_iterations(&self) -> u64 {
+        self.cfg
+            .max_iterations
+            .unwrap_or(16 * self.coding.positions() as u64 + 64)
+    }
+
+    /// Run to the end (goal or unachievable).
+    pub fn run(
+        &mut self,
+        core: &mut dyn CoreIo,
+        robot: &mut dyn RobotIo,
+        obs: &mut dyn Observer,
+    ) -> Result<Summary, NavError> {
+        let t0 = std::time::Instant::now();
+        while !self.done() {
+            self.step(core, robot, obs)?;
+        }
+        let mut s = self.summary();
+        s.wall_s = t0.elapsed().as_secs_f64();
+        Ok(s)
+    }
+
+    pub fn summary(&self) -> Summary {
+        let st = &self.st;
+        Summary {
+            goal_reached: st.finish && st.c == st.task.goal,
+            unachievable: st.unachievable.is_some(),
+            reason: st.unachievable.clone(),
+            iterations: st.iteration,
+            path: st.path.clone(),
+            ticks: st.tick,
+            wall_s: 0.0,
+            final_cell: st.task.pos(st.c),
+            counts: st.counts.clone(),
+        }
+    }
+
+    /// One unit of work: the start/goal learns first, then one SPEC §5 iteration.
+    pub fn step(
+        &mut self,
+        core: &mut dyn CoreIo,
+        robot: &mut dyn RobotIo,
+        obs: &mut dyn Observer,
+    ) -> Result<(), NavError> {
+        if self.done() {
+            return Ok(());
+        }
+        if !self.st.initialised {
+            let task = self.st.task;
+            self.learn(core, obs, task.pos(task.start), state::START)?;
+            self.learn(core, obs, task.pos(task.goal), state::GOAL)?;
+            self.st.initialised = true;
+            return Ok(());
+        }
+        self.iteration(core, robot, obs)
+    }
+
+    // ---- core plumbing ----------------------------------------------------------
+
+    /// Simulate up to (excluding) `until`, forwarding spikes to the observer and,
+    /// if given, into the window.
+    fn advance(
+        &mut self,
+        core: &mut dyn CoreIo,
+        obs: &mut dyn Observer,
+        until: u64,
+        mut win: Option<&mut Window>,
+    ) -> Result<(), NavError> {
+        if until > self.st.tick {
+            core.run_until(until - 1, &mut |s: Spike| {
+                obs.spike(&s);
+                if let Some(w) = win.as_deref_mut() {
+                    match s.pop {
+                        Pop::Ol => w.ol.push((s.tick, s.neuron)),
+                        Pop::PpcOut => w.ppc.push((s.tick, s.neuron)),
+                        Pop::Il => {}
+                    }
+                }
+            })?;
+            self.st.tick = until;
+        }
+        Ok(())
+    }
+
+    fn wait(
+        &mut self,
+        core: &mut dyn CoreIo,
+        obs: &mut dyn Observer,
+        ticks: u64,
+    ) -> Result<(), NavError> {
+        let until = self.st.tick + ticks;
+        self.advance(core, obs, until, None)
+    }
+
+    /// Reinforced learn (SPEC §4.2) of state k at position p.
+    fn learn(
+        &mut self,
+        core: &mut dyn CoreIo,
+        obs: &mut dyn Observer,
+        p: u32,
+        k: u8,
+    ) -> Result<(), NavError> {
+        let t = self.st.tick;
+        let (inj, next) = self.coding.reinforced_learn(t, p, k);
+        core.inject(&inj)?;
+        obs.learn(p, k, t);
+        self.st.counts.learns += 1;
+        self.advance(core, obs, next, None)
+    }
+
+    fn learn_cell(
+        &mut self,
+        core: &mut dyn CoreIo,
+        obs: &mut dyn Observer,
+        c: Cell,
+        k: u8,
+    ) -> Result<(), NavError> {
+        let p = self.st.task.pos(c);
+        self.learn(core, obs, p, k)
+    }
+
+    fn in_path(&self, c: Cell) -> bool {
+        self.on_path.contains(&self.st.task.pos(c))
+    }
+
+    // ---- SPEC §5 iteration ----------------------------------------------------------
+
+    fn sense(
+        &mut self,
+        core: &mut dyn CoreIo,
+        robot: &mut dyn RobotIo,
+        obs: &mut dyn Observer,
+    ) -> Result<(), NavError> {
+        let task = self.st.task;
+        let d = self.st.d;
+        let readings = robot.scan(d)?;
+        self.st.counts.scans += 1;
+        if self.cfg.timing.scan_wait > 0 {
+            self.wait(core, obs, self.cfg.timing.scan_wait)?;
+        }
+        let c = self.st.c;
+        match self.cfg.sensing {
+            Sensing::World => {
+                for i in Heading::ALL {
+                    if i.reverse() == d {
+                        continue;
+                    }
+                    let Some(q) = task.neighbour(c, i) else { continue };
+                    // readings are right (d−1), front (d), left (d+1) of d
+                    let r = readings[((i.code() + 5 - d.code()) % 4) as usize];
+                    if Some(q) == self.st.m || q == task.goal {
+                        continue;
+                    }
+                    if r != Reading::Free {
+                        self.learn_cell(core, obs, q, state::OBSTACLE)?;
+                    } else if !self.in_path(q) && !self.st.backtracking {
+                        self.learn_cell(core, obs, q, state::FREE)?;
+                    }
+                }
+            }
+            Sensing::Scan => {
+                for (j, r) in readings.iter().enumerate() {
+                    let code = d.code() as i64 - 1 + j as i64;
+                    let dir = match self.cfg.quirks {
+                        // The original does not wrap d−1 / d+1: −1 and 4 match no
+                        // direction and the reply lands on the robot's own cell,
+                        // which is always skipped (it is on the path).
+                        Quirks::Paper => match code {
+                            0..=3 => Heading::from_code(code as u32),
+                            _ => None,
+                        },
+                        Quirks::Corrected => Heading::from_code(code.rem_euclid(4) as u32),
+                    };
+                    let Some(dir) = dir else { continue };
+                    let Some(q) = task.neighbour(c, dir) else { continue };
+                    let qp = task.pos(q);
+                    if Some(q) == self.st.m
+                        || q == task.goal
+                        || self.in_path(q)
+                        || self.st.backtracking
+                        || self.known_obst.contains(&qp)
+                    {
+                        continue;
+                    }
+                    let k = if *r == Reading::Free {
+                        state::FREE
+                    } else {
+                        state::OBSTACLE
+                    };
+                    self.learn(core, obs, qp, k)?;
+                    if k == state::OBSTACLE {
+                        self.known_obst.insert(qp);
+                        self.st.known_obstacles.push(qp);
+                    }
+                }
+            }
+        }
+        self.wait(core, obs, self.cfg.timing.sense_wait)
+    }
+
+    /// Recall the neighbours with the PPC searching; returns the window's spikes.
+    fn recall_window(
+        &mut self,
+        core: &mut dyn CoreIo,
+        obs: &mut dyn Observer,
+    ) -> Result<Window, NavError> {
+        let task = self.st.task;
+        let s = self.st.tick;
+        let slot = self.cfg.timing.slot;
+        let mut win = Window::default();
+        core.inject(&[(s, self.coding.search())])?;
+        for (k, i) in Heading::ALL.into_iter().enumerate() {
+            let t = s + slot * k as u64;
+            if let Some(q) = task.neighbour(self.st.c, i) {
+                if Some(q) != self.st.l && (self.st.backtracking || !self.in_path(q)) {
+                    core.inject(&self.coding.recall(t, task.pos(q)))?;
+                    self.st.counts.recalls += 1;
+                }
+            }
+            self.advance(core, obs, t + slot, Some(&mut win))?;
+        }
+        Ok(win)
+    }
+
+    /// Decode a window (SPEC §5 "Output decoding"): returns (free, obstacles, PPC command).
+    fn decode(&mut self, win: &Window) -> (Vec<Cell>, Vec<Cell>, Option<Heading>) {
+        let task = self.st.task;
+        let (mut free, mut obst) = (Vec::new(), Vec::new());
+        let mut last_cue: u32 = 0;
+        let mut i = 0;
+        while i < win.ol.len() {
+            let tick = win.ol[i].0;
+            let mut j = i;
+            while j < win.ol.len() && win.ol[j].0 == tick {
+                j += 1;
+            }
+            let ids: Vec<u32> = win.ol[i..j].iter().map(|x| x.1).collect();
+            let has = |k: u8| self.coding.contents(&ids).any(|c| c == k);
+            if has(state::DEAD_END) {
+                // ignored
+            } else if has(state::OBSTACLE) {
+                obst.push(task.cell(last_cue));
+            } else if has(state::GOAL) || has(state::STEP) || has(state::CROSSROAD) {
+                self.st.n = Some(task.cell(last_cue));
+                self.st.next_found = true;
+                if has(state::GOAL) {
+                    self.st.goal_next = true;
+                }
+                if has(state::CROSSROAD) {
+                    self.st.crossroad_next = true;
+                }
+            } else if has(state::FREE) {
+                free.push(task.cell(last_cue));
+            } else {
+                last_cue = self.coding.decode_cue(&ids);
+            }
+            i = j;
+        }
+        let cmd = win.ppc.iter().map(|x| x.0).max().and_then(|last| {
+            let id = win.ppc.iter().filter(|x| x.0 == last).map(|x| x.1).max()?;
+            Heading::from_code(id)
+        });
+        (free, obst, cmd)
+    }
+
+    /// The direction to move: the PPC command, or (if none) the geometry of c → n.
+    fn move_dir(&mut self, cmd: Option<Heading>) -> Result<Heading, String> {
+        let task = self.st.task;
+        let c = self.st.c;
+        let geo = self
+            .st
+            .n
+            .and_then(|n| Heading::ALL.into_iter().find(|&h| task.neighbour(c, h) == Some(n)));
+        match cmd {
+            Some(h) => {
+                if geo != Some(h) {
+                    self.st.counts.ppc_geometry_mismatches += 1;
+                    tracing::warn!(
+                        cell = task.pos(c),
+                        next = ?self.st.n.map(|n| task.pos(n)),
+                        command = %h,
+                        "PPC command disagrees with the geometry of c → n; following the PPC"
+                    );
+                }
+                Ok(h)
+            }
+            None => match geo {
+                Some(h) => {
+                    self.st.counts.ppc_fallbacks += 1;
+                    tracing::warn!(
+                        cell = task.pos(c),
+                        command = %h,
+                        "recall window closed without PPC output; moving by geometry"
+                    );
+                    Ok(h)
+                }
+                None => Err(format!(
+                    "no PPC output and next cell {:?} is not adjacent to cell {}",
+                    self.st.n.map(|n| task.pos(n)),
+                    task.pos(c)
+                )),
+            },
+        }
+    }
+
+    fn do_move(
+        &mut self,
+        core: &mut dyn CoreIo,
+        robot: &mut dyn RobotIo,
+        obs: &mut dyn Observer,
+        from: Cell,
+        dir: Heading,
+    ) -> Result<(), NavError> {
+        robot.step(dir)?;
+        self.st.counts.moves += 1;
+        self.st.d = dir;
+        let task = self.st.task;
+        obs.moved(task.pos(from), task.pos(self.st.c), dir, self.st.tick);
+        if self.cfg.timing.move_wait > 0 {
+            self.wait(core, obs, self.cfg.timing.move_wait)?;
+        }
+        Ok(())
+    }
+
+    fn bump_repeats(&mut self) {
+        self.st.repeats += 1;
+        if self.st.repeats >= self.cfg.repeats_limit {
+            self.st.unachievable = Some(Unachievable::Repeats);
+        }
+    }
+
+    fn iteration(
+        &mut self,
+        core: &mut dyn CoreIo,
+        robot: &mut dyn RobotIo,
+        obs: &mut dyn Observer,
+    ) -> Result<(), NavError> {
+        let task = self.st.task;
+        let tick_start = self.st.tick;
+        let cell0 = self.st.c;
+        let heading0 = self.st.d;
+        let backtracking0 = self.st.backtracking;
+
+        self.sense(core, robot, obs)?;
+        let win = self.recall_window(core, obs)?;
+        let (free, obstacles, cmd) = self.decode(&win);
+
+        let decision;
+        if !backtracking0 {
+            if self.st.next_found {
+                self.st.next_found = false;
+                let n = self.st.n.expect("next_found sets n");
+                let dir = self.move_dir(cmd);
+                self.st.l = Some(self.st.c);
+                let from = self.st.c;
+                self.st.c = n;
+                self.st.path.push(task.pos(n));
+                self.on_path.insert(task.pos(n));
+                match dir {
+                    Ok(dir) => self.do_move(core, robot, obs, from, dir)?,
+                    // unreachable in practice: n came from a recalled neighbour
+                    Err(e) => self.st.unachievable = Some(Unachievable::Stuck(e)),
+                }
+                if self.st.goal_next {
+                    self.st.finish = true;
+                }
+                self.st.crossroad_next = false;
+                self.st.repeats = 0;
+                decision = Decision::Advance;
+            } else if !free.is_empty() {
+                let best = free.iter().map(|&q| task.manhattan(q)).min().unwrap_or(0);
+                let m = *free
+                    .iter()
+                    .rev()
+                    .find(|&&q| task.manhattan(q) == best)
+                    .expect("free is non-empty");
+                self.st.m = Some(m);
+                self.learn_cell(core, obs, m, state::STEP)?;
+                let c = self.st.c;
+                if free.len() > 1 {
+                    self.learn_cell(core, obs, c, state::CROSSROAD)?;
+                }
+                if self.st.crossroad_next {
+                    self.st.crossroad_next = false;
+                    if free.len() == 1 {
+                        self.learn_cell(core, obs, c, state::STEP)?;
+                    }
+                }
+                self.bump_repeats();
+                decision = Decision::Pick { m: task.pos(m) };
+            } else {
+                let c = self.st.c;
+                if self.st.crossroad_next {
+                    self.learn_cell(core, obs, c, state::DEAD_END)?;
+                    self.st.crossroad_next = false;
+                }
+                self.st.backtracking = true;
+                self.st.d = self.st.d.reverse();
+                self.st.repeats = 0;
+                self.st.l = None;
+                self.st.counts.dead_ends += 1;
+                self.bump_repeats();
+                decision = Decision::DeadEnd;
+            }
+        } else {
+            if self.st.crossroad_next {
+                self.st.backtracking = false;
+                self.st.next_found = false;
+            } else if self.st.next_found {
+                self.st.next_found = false;
+                self.st.repeats = 0;
+            }
+            let c = self.st.c;
+            self.learn_cell(core, obs, c, state::DEAD_END)?;
+            let dir = self.move_dir(cmd);
+            match (dir, self.st.n) {
+                (Ok(dir), Some(n)) => {
+                    self.st.l = Some(c);
+                    self.st.c = n;
+                    self.do_move(core, robot, obs, c, dir)?;
+                    self.st.counts.backtrack_moves += 1;
+                    self.bump_repeats();
+                    if !self.st.backtracking {
+                        self.st.repeats = 0;
+                    }
+                    decision = Decision::Backtrack {
+                        ended: !self.st.backtracking,
+                    };
+                }
+                (Err(e), _) => {
+                    self.st.unachievable = Some(Unachievable::Stuck(e));
+                    decision = Decision::Stop;
+                }
+                (Ok(_), None) => {
+                    self.st.unachievable =
+                        Some(Unachievable::Stuck("backtracking with no next cell".into()));
+                    decision = Decision::Stop;
+                }
+            }
+        }
+
+        self.st.iteration += 1;
+        if !self.done() && self.st.iteration >= self.max_iterations() {
+            self.st.unachievable = Some(Unachievable::IterationCap(self.st.iteration));
+        }
+        let report = IterationReport {
+            iteration: self.st.iteration,
+            cell: task.pos(cell0),
+            heading: heading0,
+            backtracking: backtracking0,
+            free: free.iter().map(|&q| task.pos(q)).collect(),
+            obstacles: obstacles.iter().map(|&q| task.pos(q)).collect(),
+            next: self.st.n.map(|n| task.pos(n)),
+            ppc_command: cmd,
+            decision,
+            to: task.pos(self.st.c),
+            tick_start,
+            tick_end: self.st.tick,
+        };
+        obs.iteration(&report, &self.st);
+        Ok(())
+    }
+}

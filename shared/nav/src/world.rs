@@ -1,0 +1,441 @@
+//! Grid worlds: the TOML world-file format, parsing with precise errors, and a
+//! deterministic maze generator for large grids.
+//!
+//! ```toml
+//! name = "test6x6simple"
+//! heading = "down"          # up | left | down | right
+//! grid = """
+//! ..S.#.
+//! .....#
+//! """
+//! ```
+//! `.` free, `#` obstacle, `S` start, `G` goal. Row 0 is y = 0 (top); the position of
+//! cell (x, y) is `p = y·W + x + 1` (SPEC §4.1).
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::Path;
+
+/// Allocentric direction; the discriminant is the PPC command / SPEC §5 code.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Heading {
+    Up = 0,
+    Left = 1,
+    Down = 2,
+    Right = 3,
+}
+
+impl Heading {
+    pub const ALL: [Heading; 4] = [Heading::Up, Heading::Left, Heading::Down, Heading::Right];
+
+    pub fn from_code(c: u32) -> Option<Heading> {
+        Heading::ALL.get(c as usize).copied()
+    }
+    pub fn code(self) -> u32 {
+        self as u32
+    }
+    /// (dx, dy) with y growing downwards.
+    pub fn delta(self) -> (i64, i64) {
+        match self {
+            Heading::Up => (0, -1),
+            Heading::Left => (-1, 0),
+            Heading::Down => (0, 1),
+            Heading::Right => (1, 0),
+        }
+    }
+    pub fn reverse(self) -> Heading {
+        Heading::ALL[((self as u32 + 2) % 4) as usize]
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Heading::Up => "up",
+            Heading::Left => "left",
+            Heading::Down => "down",
+            Heading::Right => "right",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Heading> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "up" => Some(Heading::Up),
+            "left" => Some(Heading::Left),
+            "down" => Some(Heading::Down),
+            "right" => Some(Heading::Right),
+            _ => None,
+        }
+    }
+}
+
+impl fmt::Display for Heading {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A cell (x, y), 0-based, y down.
+pub type Cell = (u32, u32);
+
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum WorldError {
+    #[error("{file}: {msg}")]
+    Toml { file: String, msg: String },
+    #[error("{file}: grid line {line}, column {col}: {msg}")]
+    Grid { file: String, line: usize, col: usize, msg: String },
+    #[error("{file}: field `{field}`: {msg}")]
+    Field { file: String, field: &'static str, msg: String },
+    #[error("{file}: {e}")]
+    Io { file: String, e: String },
+}
+
+/// A grid world.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct World {
+    pub name: String,
+    pub width: u32,
+    pub height: u32,
+    pub start: Cell,
+    pub goal: Cell,
+    pub heading: Heading,
+    /// Row-major, `obstacles[y*W + x]`.
+    pub obstacles: Vec<bool>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WorldFile {
+    name: Option<String>,
+    heading: Option<String>,
+    grid: String,
+}
+
+/// Largest side accepted (the brain supports up to 256×256).
+pub const MAX_SIDE: u32 = 256;
+
+impl World {
+    pub fn load(path: &Path) -> Result<World, WorldError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| WorldError::Io {
+            file: file.clone(),
+            e: e.to_string(),
+        })?;
+        let stem = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "world".into());
+        World::parse(&text, &file, &stem)
+    }
+
+    /// Parse a world file's text; `file` names it in errors, `default_name` is used
+    /// when the file has no `name`.
+    pub fn parse(text: &str, file: &str, default_name: &str) -> Result<World, WorldError> {
+        let wf: WorldFile = toml::from_str(text).map_err(|e| WorldError::Toml {
+            file: file.into(),
+            msg: e.to_string().trim_end().to_string(),
+        })?;
+        let heading = match &wf.heading {
+            None => Heading::Down, // the paper's experiments start facing down
+            Some(h) => Heading::parse(h).ok_or_else(|| WorldError::Field {
+                file: file.into(),
+                field: "heading",
+                msg: format!("`{h}` is not one of up, left, down, right"),
+            })?,
+        };
+        let mut w = World::parse_grid(&wf.grid, file)?;
+        w.heading = heading;
+        w.name = wf.name.unwrap_or_else(|| default_name.to_string());
+        Ok(w)
+    }
+
+    /// Parse only the grid text (lines numbered from 1 among non-blank lines of the
+    /// string, columns from 1). Leading/trailing whitespace on a line is ignored.
+    pub fn parse_grid(grid: &str, file: &str) -> Result<World, WorldError> {
+        let gerr = |line: usize, col: usize, msg: String| WorldError::Grid {
+            file: file.into(),
+            line,
+            col,
+            msg,
+        };
+        let mut rows: Vec<(usize, Vec<char>)> = Vec::new();
+        for (i, raw) in grid.lines().enumerate() {
+            let t = raw.trim();
+            if t.is_empty() {
+                continue;
+            }
+            rows.push((i + 1, t.chars().collect()));
+        }
+        if rows.is_empty() {
+            return Err(WorldError::Field {
+                file: file.into(),
+                field: "grid",
+                msg: "the grid is empty".into(),
+            });
+        }
+        let width = rows[0].1.len();
+        let height = rows.len();
+        if width < 2 || height < 2 || width > MAX_SIDE as usize || height > MAX_SIDE as usize {
+            return Err(WorldError::Field {
+                file: file.into(),
+                field: "grid",
+                msg: format!("grid is {width}×{height}; each side must be 2..={MAX_SIDE}"),
+            });
+        }
+        let mut obstacles = vec![false; width * height];
+        let mut start: Option<(Cell, usize, usize)> = None;
+        let mut goal: Option<(Cell, usize, usize)> = None;
+        for (y, (line, chars)) in rows.iter().enumerate() {
+            if chars.len() != width {
+                return Err(gerr(
+                    *line,
+                    chars.len().min(width) + 1,
+                    format!(
+                        "row has {} cells, expected {width} like the first row",
+                        chars.len()
+                    ),
+                ));
+            }
+            for (x, &c) in chars.iter().enumerate() {
+                let cell = (x as u32, y as u32);
+                match c {
+                    '.' => {}
+                    '#' => obstacles[y * width + x] = true,
+                    'S' | 'G' => {
+                        let slot = if c == 'S' { &mut start } else { &mut goal };
+                        if let Some((_, l0, c0)) = slot {
+                            return Err(gerr(
+                                *line,
+                                x + 1,
+                                format!("second `{c}` (the first is at line {l0}, column {c0})"),
+                            ));
+                        }
+                        *slot = Some((cell, *line, x + 1));
+                    }
+                    other => {
+                        return Err(gerr(
+                            *line,
+                            x + 1,
+                            format!("unknown cell `{other}` (expected `.`, `#`, `S` or `G`)"),
+                        ))
+                    }
+                }
+            }
+        }
+        let missing = |what: &str| WorldError::Field {
+            file: file.into(),
+            field: "grid",
+            msg: format!("no {what} cell in the grid"),
+        };
+        let start = start.ok_or_else(|| missing("start (`S`)"))?.0;
+        let goal = goal.ok_or_else(|| missing("goal (`G`)"))?.0;
+        Ok(World {
+            name: String::new(),
+            width: width as u32,
+            height: height as u32,
+            start,
+            goal,
+            heading: Heading::Down,
+            obstacles,
+        })
+    }
+
+    pub fn positions(&self) -> u32 {
+        self.width * self.height
+    }
+    /// 1-based position of a cell.
+    pub fn pos(&self, c: Cell) -> u32 {
+        c.1 * self.width + c.0 + 1
+    }
+    /// Cell of a 1-based position (position 0 decodes as (W−1, 0) like the original's
+    /// `(p−1) mod W, (p−1) div W` with Python's floor semantics; SPEC §5).
+    pub fn cell(&self, p: u32) -> Cell {
+        if p == 0 {
+            return (self.width - 1, 0);
+        }
+        ((p - 1) % self.width, (p - 1) / self.width)
+    }
+    pub fn in_grid(&self, x: i64, y: i64) -> bool {
+        x >= 0 && y >= 0 && x < self.width as i64 && y < self.height as i64
+    }
+    pub fn neighbour(&self, c: Cell, d: Heading) -> Option<Cell> {
+        let (dx, dy) = d.delta();
+        let (x, y) = (c.0 as i64 + dx, c.1 as i64 + dy);
+        self.in_grid(x, y).then_some((x as u32, y as u32))
+    }
+    pub fn is_obstacle(&self, c: Cell) -> bool {
+        self.obstacles[(c.1 * self.width + c.0) as usize]
+    }
+    /// Obstacle positions (1-based), ascending.
+    pub fn obstacle_positions(&self) -> Vec<u32> {
+        (0..self.positions())
+            .filter(|&i| self.obstacles[i as usize])
+            .map(|i| i + 1)
+            .collect()
+    }
+    /// The initial map of the reference files: 1 at start, 2 at goal, 0 elsewhere.
+    pub fn initial_map(&self) -> Vec<u8> {
+        let mut m = vec![0u8; self.positions() as usize];
+        m[(self.pos(self.start) - 1) as usize] = 1;
+        m[(self.pos(self.goal) - 1) as usize] = 2;
+        m
+    }
+    /// Breadth-first check whether the goal is reachable from the start through free cells.
+    pub fn goal_reachable(&self) -> bool {
+        let n = self.positions() as usize;
+        let mut seen = vec![false; n];
+        let mut q = std::collections::VecDeque::new();
+        seen[(self.pos(self.start) - 1) as usize] = true;
+        q.push_back(self.start);
+        while let Some(c) = q.pop_front() {
+            if c == self.goal {
+                return true;
+            }
+            for d in Heading::ALL {
+                if let Some(nb) = self.neighbour(c, d) {
+                    let i = (self.pos(nb) - 1) as usize;
+                    if !seen[i] && !self.is_obstacle(nb) {
+                        seen[i] = true;
+                        q.push_back(nb);
+                    }
+                }
+            }
+        }
+        false
+    }
+    /// The grid in world-file syntax.
+    pub fn grid_text(&self) -> String {
+        let mut s = String::new();
+        for y in 0..self.height {
+            for x in 0..self.width {
+                let c = (x, y);
+                s.push(if c == self.start {
+                    'S'
+                } else if c == self.goal {
+                    'G'
+                } else if self.is_obstacle(c) {
+                    '#'
+                } else {
+                    '.'
+                });
+            }
+            s.push('\n');
+        }
+        s
+    }
+    /// The whole world file.
+    pub fn to_toml(&self) -> String {
+        format!(
+            "name = \"{}\"\nheading = \"{}\"\ngrid = \"\"\"\n{}\"\"\"\n",
+            self.name,
+            self.heading,
+            self.grid_text()
+        )
+    }
+
+    /// Deterministic random world for large-grid tests and benchmarks: start at the
+    /// top-left, goal at the bottom-right, each other cell an obstacle with probability
+    /// `density_pct`%, re-drawn (next seed) until the goal is reachable. xorshift64*,
+    /// so the same arguments give the same world on every platform.
+    pub fn generate(width: u32, height: u32, density_pct: u32, seed: u64) -> World {
+        let mut seed = seed;
+        loop {
+            let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+            let mut next = || {
+                s ^= s >> 12;
+                s ^= s << 25;
+                s ^= s >> 27;
+                s.wrapping_mul(0x2545_F491_4F6C_DD1D)
+            };
+            let n = (width * height) as usize;
+            let mut obstacles = vec![false; n];
+            for o in obstacles.iter_mut() {
+                *o = (next() % 100) < density_pct as u64;
+            }
+            let start = (0, 0);
+            let goal = (width - 1, height - 1);
+            obstacles[0] = false;
+            obstacles[n - 1] = false;
+            let w = World {
+                name: format!("gen{width}x{height}d{density_pct}s{seed}"),
+                width,
+                height,
+                start,
+                goal,
+                heading: Heading::Down,
+                obstacles,
+            };
+            if w.goal_reachable() {
+                return w;
+            }
+            seed = seed.wrapping_add(1);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SIX: &str = "name = \"t\"\nheading = \"down\"\ngrid = \"\"\"\n..S.#.\n.....#\n..#...\n....#.\n.....#\n...#.G\n\"\"\"\n";
+
+    #[test]
+    fn parses_6x6() {
+        let w = World::parse(SIX, "six.toml", "six").unwrap();
+        assert_eq!((w.width, w.height), (6, 6));
+        assert_eq!(w.start, (2, 0));
+        assert_eq!(w.goal, (5, 5));
+        assert_eq!(w.pos(w.start), 3);
+        assert_eq!(w.pos(w.goal), 36);
+        assert_eq!(w.obstacle_positions(), vec![5, 12, 15, 23, 30, 34]);
+        assert_eq!(w.cell(36), (5, 5));
+        assert_eq!(w.cell(0), (5, 0));
+        let again = World::parse(&w.to_toml(), "x", "x").unwrap();
+        assert_eq!(again.obstacles, w.obstacles);
+    }
+
+    fn grid_err(grid: &str) -> String {
+        let t = format!("grid = \"\"\"\n{grid}\"\"\"\n");
+        World::parse(&t, "w.toml", "w").unwrap_err().to_string()
+    }
+
+    #[test]
+    fn errors_name_line_and_column() {
+        assert_eq!(
+            grid_err("S..\n..\n..G\n"),
+            "w.toml: grid line 2, column 3: row has 2 cells, expected 3 like the first row"
+        );
+        assert_eq!(
+            grid_err("S.x\n..G\n"),
+            "w.toml: grid line 1, column 3: unknown cell `x` (expected `.`, `#`, `S` or `G`)"
+        );
+        assert_eq!(
+            grid_err("S.S\n..G\n"),
+            "w.toml: grid line 1, column 3: second `S` (the first is at line 1, column 1)"
+        );
+        assert_eq!(
+            grid_err("...\n..G\n"),
+            "w.toml: field `grid`: no start (`S`) cell in the grid"
+        );
+        assert_eq!(
+            grid_err("S..\n...\n"),
+            "w.toml: field `grid`: no goal (`G`) cell in the grid"
+        );
+        assert!(grid_err("SG\n").contains("each side must be 2..=256"));
+        let e = World::parse("heading = \"north\"\ngrid = \"S.\\n.G\"", "w.toml", "w")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "w.toml: field `heading`: `north` is not one of up, left, down, right"
+        );
+        let e = World::parse("grid = 3", "w.toml", "w").unwrap_err().to_string();
+        assert!(e.starts_with("w.toml: "), "{e}");
+        let e = World::parse("gird = \"S.\\n.G\"", "w.toml", "w").unwrap_err().to_string();
+        assert!(e.contains("gird"), "{e}");
+    }
+
+    #[test]
+    fn generator_is_deterministic_and_reachable() {
+        let a = World::generate(64, 64, 25, 7);
+        let b = World::generate(64, 64, 25, 7);
+        assert_eq!(a, b);
+        assert!(a.goal_reachable());
+    }
+}
