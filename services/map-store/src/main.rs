@@ -1,4 +1,75 @@
-fn main() -> anyhow::Result<()> {
-    runtime::logging::init("map-store");
+//! map-store binary: CLI → [`map_store::service::MapStore::run`].
+use clap::{Parser, ValueEnum};
+use map_store::service::{MapStore, Options, SERVICE};
+use map_store::store::{Store, Sync};
+use std::io::Write;
+use std::path::PathBuf;
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum DecoderArg {
+    Gate,
+    Compact,
+}
+
+/// The map-store: durable map updates, checkpoints, poses and weight snapshots
+/// (SQLite, WAL); writes the final map files when the run ends.
+#[derive(Parser, Debug)]
+#[command(name = "map-store", version)]
+struct Args {
+    /// Robot id (topic namespace hipponav/<robot>/...).
+    #[arg(long, default_value = "r1", env = "HIPPONAV_ROBOT")]
+    robot: String,
+    /// World file (TOML): size, and the initial map for the outputs.
+    #[arg(long)]
+    world: PathBuf,
+    /// Database file (created if missing; reopened after a restart).
+    #[arg(long)]
+    db: PathBuf,
+    /// Output directory for final_map.txt, final_w.txt, summary.json, spike lists.
+    #[arg(long)]
+    out: PathBuf,
+    /// Decoder of the sweep network (must match the core's).
+    #[arg(long, value_enum, default_value = "gate")]
+    decoder: DecoderArg,
+    /// Durability of each commit: normal (survives process crashes) or full (also
+    /// power loss; one fsync per commit).
+    #[arg(long, value_enum, default_value = "normal")]
+    sync: Sync,
+    /// Do not subscribe to core/spikes (no spike lists in the outputs).
+    #[arg(long)]
+    no_spikes: bool,
+    /// Keep serving after the outputs are written (default: exit 0).
+    #[arg(long)]
+    stay: bool,
+}
+
+fn main() {
+    runtime::logging::init(SERVICE);
+    if let Err(e) = real_main() {
+        tracing::error!("{e:#}");
+        eprintln!("map-store: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn real_main() -> anyhow::Result<()> {
+    let a = Args::parse();
+    let stop = runtime::shutdown::flag();
+    let world = nav::World::load(&a.world)?;
+    let store = Store::open(&a.db, a.sync)?;
+    let bus = bus::Bus::iceoryx2(&a.robot, SERVICE)?;
+    let opts = Options {
+        out: a.out.clone(),
+        decoder: match a.decoder {
+            DecoderArg::Gate => brain::Decoder::GateLevel,
+            DecoderArg::Compact => brain::Decoder::Compact,
+        },
+        record_spikes: !a.no_spikes,
+        exit_when_done: !a.stay,
+    };
+    let mut ms = MapStore::open(&bus, store, world, opts)?;
+    println!("READY");
+    std::io::stdout().flush()?;
+    ms.run(&stop)?;
     Ok(())
 }

@@ -1,5 +1,62 @@
-//! robot-emu service (not yet implemented).
+//! robot-emu: plays the original robot's firmware on UDP (SPEC §7) in a grid world,
+//! so robot-link (or the original host script) can be tested without the robot.
+use anyhow::Context;
+use clap::Parser;
+use robot::emu::{EmuConfig, Emulator, Fault, ReplyTo, UdpEmulator};
+use robot::world::GridWorld;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Emulate the robot: one-byte commands on --listen (1 up, 2 left, 3 down, 4 right,
+/// 5 scan); after a scan three one-byte readings (right, front, left; 5 free,
+/// 6 obstacle, the arena wall counts as obstacle) to --reply-to; nothing after a move.
+#[derive(Parser, Debug)]
+#[command(name = "robot-emu", version)]
+struct Args {
+    /// World file (TOML: name, heading, grid of . # S G). The robot starts on S
+    /// facing `heading`; the firmware itself always believes it faces down.
+    #[arg(long)]
+    world: PathBuf,
+    /// Address the robot listens on (the real robot: 192.168.4.1:8888).
+    #[arg(long, default_value = "127.0.0.1:8888")]
+    listen: SocketAddr,
+    /// Where readings go: IP:PORT (the real robot: the host at port 8889), or
+    /// `sender` to answer the scan's source address.
+    #[arg(long, default_value = "127.0.0.1:8889")]
+    reply_to: ReplyTo,
+    /// How long a move keeps the robot busy (the real one needs up to 3200 ms).
+    #[arg(long, default_value_t = 0)]
+    move_delay_ms: u64,
+    /// Model the firmware's non-wrapping turn logic (SPEC §7).
+    #[arg(long)]
+    quirks: bool,
+    /// Inject a fault (repeatable): drop:SCAN[:REPLY], garbage:SCAN[:REPLY[:BYTES]],
+    /// late:SCAN:MS, silent:COMMAND:COUNT, restart:COMMAND[:BOOT]. SCAN/COMMAND
+    /// count from 1, REPLY 0 right / 1 front / 2 left, BYTES like 0x07,1.
+    #[arg(long = "fault")]
+    faults: Vec<Fault>,
+}
+
 fn main() -> anyhow::Result<()> {
     runtime::logging::init("robot-emu");
-    anyhow::bail!("robot-emu: not implemented yet")
+    let args = Args::parse();
+    let world = GridWorld::load(&args.world)?;
+    let cfg = EmuConfig { move_delay: Duration::from_millis(args.move_delay_ms), quirks: args.quirks, faults: args.faults };
+    let emu = Emulator::new(world, cfg);
+    let server = UdpEmulator::bind(args.listen, args.reply_to, emu)
+        .with_context(|| format!("robot-emu: cannot listen on {}", args.listen))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;
+    }
+    let addr = server.local_addr()?;
+    tracing::info!(%addr, reply_to = ?args.reply_to, world = %args.world.display(), "robot-emu listening");
+    // One machine-readable line on stdout for scripts that bind port 0.
+    println!("listening {addr}");
+    server.run(&stop).context("robot-emu: socket error")?;
+    tracing::info!(stats = ?server.stats(), "robot-emu stopped");
+    Ok(())
 }

@@ -1,5 +1,104 @@
-//! robot-link service (not yet implemented).
+//! robot-link: drives the physical robot over its UDP protocol (SPEC §7) for the
+//! bus topics `robot/cmd` → `robot/reply`, `robot/pose`, `robot/health`, `status`.
+//! The logic lives in `robot::service` (tested in-process); this is wiring.
+use anyhow::Context;
+use clap::Parser;
+use robot::link::{LinkConfig, RobotLink};
+use robot::service::{serve, Core, LinkBackend, ServeOptions};
+use robot::world::{parse_direction, GridWorld};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Physical robot link: moves are sent once and "done" after --move-time-ms (the
+/// robot never answers them); scans are re-sent after --scan-timeout-ms, up to
+/// --scan-attempts in all. A command whose seq was already executed gets the same
+/// reply again without touching the robot. A scan that fails completely latches
+/// the link into an error state (the pose can no longer be trusted) until a Reset
+/// command gives the robot's pose.
+#[derive(Parser, Debug)]
+#[command(name = "robot-link", version)]
+struct Args {
+    /// Robot id: topics are hipponav/<ID>/...
+    #[arg(long, default_value = "r1", env = "HIPPONAV_ROBOT")]
+    robot: String,
+    /// The robot's command address.
+    #[arg(long, default_value = "192.168.4.1:8888")]
+    robot_addr: SocketAddr,
+    /// Local address for sending commands and receiving readings (the robot sends
+    /// them to the host's port 8889).
+    #[arg(long, default_value = "0.0.0.0:8889")]
+    bind: SocketAddr,
+    /// World file giving the start cell and heading of the pose bookkeeping.
+    #[arg(long)]
+    world: Option<PathBuf>,
+    /// Start cell X,Y (overrides the world file's S).
+    #[arg(long, value_parser = parse_cell)]
+    start: Option<(i32, i32)>,
+    /// Start heading: up, left, down, right (overrides the world file's).
+    #[arg(long, value_parser = parse_heading)]
+    heading: Option<protocol::Direction>,
+    /// Time a move takes; "move done" is published after it.
+    #[arg(long, default_value_t = 3200)]
+    move_time_ms: u64,
+    /// Per scan attempt: how long to wait for the three readings.
+    #[arg(long, default_value_t = 1000)]
+    scan_timeout_ms: u64,
+    /// Scan attempts in total (1 = never re-send).
+    #[arg(long, default_value_t = 3)]
+    scan_attempts: u32,
+    /// Quiet time that ends a failed scan attempt (late replies are discarded).
+    #[arg(long, default_value_t = 200)]
+    settle_ms: u64,
+    /// Accept readings from any IP, not only the robot's.
+    #[arg(long)]
+    any_source: bool,
+    /// Health / heartbeat period.
+    #[arg(long, default_value_t = 1000)]
+    heartbeat_ms: u64,
+}
+
+fn parse_cell(s: &str) -> Result<(i32, i32), String> {
+    let (x, y) = s.split_once(',').ok_or_else(|| format!("`{s}`: expected X,Y"))?;
+    let n = |t: &str| t.trim().parse::<i32>().map_err(|_| format!("`{s}`: `{t}` is not an integer"));
+    Ok((n(x)?, n(y)?))
+}
+
+fn parse_heading(s: &str) -> Result<protocol::Direction, String> {
+    parse_direction(s).ok_or_else(|| format!("`{s}`: expected up, left, down or right"))
+}
+
 fn main() -> anyhow::Result<()> {
     runtime::logging::init("robot-link");
-    anyhow::bail!("robot-link: not implemented yet")
+    let a = Args::parse();
+    protocol::validate_robot_id(&a.robot).map_err(anyhow::Error::msg)?;
+    let world = a.world.as_deref().map(GridWorld::load).transpose()?;
+    let start = a.start.or(world.as_ref().map(|w| w.start)).context("robot-link: give --world FILE or --start X,Y")?;
+    let heading = a.heading.or(world.as_ref().map(|w| w.heading)).unwrap_or(protocol::Direction::Down);
+    let cfg = LinkConfig {
+        robot: a.robot_addr,
+        bind: a.bind,
+        move_time: Duration::from_millis(a.move_time_ms),
+        scan_timeout: Duration::from_millis(a.scan_timeout_ms),
+        scan_attempts: a.scan_attempts,
+        settle: Duration::from_millis(a.settle_ms),
+        check_source: !a.any_source,
+    };
+    let link = RobotLink::open(cfg).with_context(|| format!("robot-link: cannot bind {}", a.bind))?;
+    let local = link.local_addr()?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;
+    }
+    let bus = bus::Bus::iceoryx2(&a.robot, "robot-link")?;
+    let mut core = Core::new(LinkBackend::new(link, start, heading));
+    let opts = ServeOptions {
+        service: "robot-link".into(),
+        detail: format!("robot {} via {local}, start {start:?} facing {heading:?}", a.robot_addr),
+        heartbeat: Duration::from_millis(a.heartbeat_ms),
+    };
+    serve(&bus, &mut core, &opts, &stop)?;
+    Ok(())
 }

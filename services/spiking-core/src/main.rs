@@ -1,5 +1,141 @@
-//! spiking-core service (not yet implemented).
-fn main() -> anyhow::Result<()> {
-    runtime::logging::init("spiking-core");
-    anyhow::bail!("spiking-core: not implemented yet")
+//! spiking-core binary: CLI, brain construction / restore, then [`spiking_core::Core::run`].
+use anyhow::Context;
+use brain::{Brain, BrainConfig, Decoder};
+use clap::{Parser, ValueEnum};
+use spiking_core::{parse_weights, Clock, Core, Options};
+use std::io::Write;
+use std::path::PathBuf;
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum DecoderArg {
+    /// Paper-compatible gate-level decoder.
+    Gate,
+    /// Compact decoder for large grids.
+    Compact,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ClockArg {
+    /// Simulate only what the planner grants (deterministic).
+    Lockstep,
+    /// 1 tick = 1 ms of wall clock.
+    Realtime,
+}
+
+/// The spiking core: the hippocampal memory + PPC network behind the core/* topics.
+#[derive(Parser, Debug)]
+#[command(name = "spiking-core", version)]
+struct Args {
+    /// Robot id (topic namespace hipponav/<robot>/...).
+    #[arg(long, default_value = "r1", env = "HIPPONAV_ROBOT")]
+    robot: String,
+    /// World file (TOML); only its size is used.
+    #[arg(long, conflicts_with_all = ["width", "height"])]
+    world: Option<PathBuf>,
+    /// Grid width (instead of --world).
+    #[arg(long, requires = "height")]
+    width: Option<u32>,
+    /// Grid height (instead of --world).
+    #[arg(long, requires = "width")]
+    height: Option<u32>,
+    /// Output decoder of the memory.
+    #[arg(long, value_enum, default_value = "gate")]
+    decoder: DecoderArg,
+    /// Clock mode.
+    #[arg(long, value_enum, default_value = "lockstep")]
+    clock: ClockArg,
+    /// Real-time mode: publish a periodic core/reached every N ticks.
+    #[arg(long, default_value_t = 100)]
+    report_every: u64,
+    /// Load CA3 weights from a final_w.txt-style file ([[cue, content, w], ...]).
+    #[arg(long, conflicts_with = "restore_db")]
+    restore_from: Option<PathBuf>,
+    /// Load CA3 weights from the latest complete snapshot in a map-store database
+    /// (and continue the clock after the snapshot's tick).
+    #[arg(long)]
+    restore_db: Option<PathBuf>,
+    /// Keep serving after the FINISH grant (default: exit 0 after answering it).
+    #[arg(long)]
+    stay: bool,
+    /// Do not echo injected IL spikes on core/spikes.
+    #[arg(long)]
+    no_il_echo: bool,
+}
+
+fn main() {
+    runtime::logging::init(spiking_core::SERVICE);
+    if let Err(e) = real_main() {
+        tracing::error!("{e:#}");
+        eprintln!("spiking-core: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn real_main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let stop = runtime::shutdown::flag();
+    let (width, height) = match (&args.world, args.width, args.height) {
+        (Some(w), _, _) => {
+            let world = nav::World::load(w)?;
+            (world.width, world.height)
+        }
+        (None, Some(w), Some(h)) => (w, h),
+        _ => anyhow::bail!("give --world FILE or --width W --height H"),
+    };
+    let decoder = match args.decoder {
+        DecoderArg::Gate => Decoder::GateLevel,
+        DecoderArg::Compact => Decoder::Compact,
+    };
+    let t0 = std::time::Instant::now();
+    let mut brain = Brain::new(&BrainConfig { width, height, decoder })
+        .with_context(|| format!("building the {width}x{height} network"))?;
+    tracing::info!(width, height, ?decoder, build_ms = t0.elapsed().as_millis() as u64, "network built");
+    if let Some(f) = &args.restore_from {
+        let text = std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
+        let w = parse_weights(&text, &f.display().to_string())?;
+        brain.set_ca3_weights(&w).with_context(|| format!("{}: restoring CA3 weights", f.display()))?;
+        tracing::info!(file = %f.display(), weights = w.len(), "CA3 weights restored");
+    }
+    if let Some(db) = &args.restore_db {
+        let store = map_store::store::Store::open_read_only(db)?
+            .with_context(|| format!("{}: no map-store database there", db.display()))?;
+        match store.latest_snapshot()? {
+            Some(s) => {
+                if s.cues != brain.layout().positions() || s.contents != 8 {
+                    anyhow::bail!(
+                        "{}: snapshot {} is {}x{} weights, the network needs {}x8",
+                        db.display(),
+                        s.snapshot,
+                        s.cues,
+                        s.contents,
+                        brain.layout().positions()
+                    );
+                }
+                brain
+                    .set_ca3_weights(&s.triples())
+                    .with_context(|| format!("{}: restoring snapshot {}", db.display(), s.snapshot))?;
+                // Continue the clock where the snapshot was taken (idle ticks, no spikes).
+                brain.run_until(s.tick, &mut |_| {});
+                tracing::info!(db = %db.display(), tick = s.tick, "CA3 weights restored from snapshot");
+            }
+            None => tracing::warn!(db = %db.display(), "no complete weight snapshot; starting from fresh weights"),
+        }
+    }
+    let bus = bus::Bus::iceoryx2(&args.robot, spiking_core::SERVICE)?;
+    let opts = Options {
+        clock: match args.clock {
+            ClockArg::Lockstep => Clock::Lockstep,
+            ClockArg::Realtime => Clock::Realtime,
+        },
+        report_every: args.report_every,
+        exit_on_finish: !args.stay,
+        echo_il: !args.no_il_echo,
+    };
+    let mut core = Core::open(&bus, brain, opts)?;
+    // The launcher waits for this line: every topic is open.
+    println!("READY");
+    std::io::stdout().flush()?;
+    core.run(&stop)?;
+    tracing::info!(?core.stats, "spiking-core exiting");
+    Ok(())
 }

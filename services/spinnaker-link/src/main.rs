@@ -1,5 +1,113 @@
-//! spinnaker-link service (not yet implemented).
+//! spinnaker-link: forwards hipponav's core topics to a SpiNNaker board running
+//! the network under sPyNNaker (EIEIO live spikes + database notification), so it
+//! can replace spiking-core in a launch manifest. `board-emu` plays the board.
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use eieio::link::{Clock, LinkConfig};
+use std::net::SocketAddr;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ClockArg {
+    /// Real board: Reached(T) once board time ≥ T + slack (timestamps / wall clock).
+    Realtime,
+    /// hipponav's board side only (`board-emu --pacing granted`): deterministic lockstep.
+    Granted,
+}
+
+#[derive(Args, Debug)]
+struct RunArgs {
+    /// Robot id (topic namespace hipponav/<robot>/...).
+    #[arg(long, default_value = "r1", env = "HIPPONAV_ROBOT")]
+    robot: String,
+    /// Where to listen for the tool chain's database notification.
+    #[arg(long, default_value = "0.0.0.0:19999")]
+    notify: SocketAddr,
+    /// Local address of the live-output socket the IP tag is pointed at.
+    #[arg(long, default_value = "0.0.0.0:0")]
+    receive: SocketAddr,
+    /// Label of the SpikeInjector population (IL) in the database.
+    #[arg(long, default_value = eieio::board::LABEL_IL)]
+    il_label: String,
+    /// Label of the output layer population.
+    #[arg(long, default_value = eieio::board::LABEL_OL)]
+    ol_label: String,
+    /// Label of the PPC output population.
+    #[arg(long, default_value = eieio::board::LABEL_PPC)]
+    ppc_label: String,
+    /// Label (prefix) of the live packet gatherer vertex.
+    #[arg(long, default_value = "LiveSpikeReceiver")]
+    lpg_label: String,
+    /// SCAMP port on the board.
+    #[arg(long, default_value_t = eieio::SCAMP_PORT)]
+    scamp_port: u16,
+    #[arg(long, value_enum, default_value_t = ClockArg::Realtime)]
+    clock: ClockArg,
+    /// Real-time clock: ticks past T to wait before answering Reached(T).
+    #[arg(long, default_value_t = 2)]
+    slack_ticks: u64,
+    /// Exit after one run (pause/stop) instead of waiting for a rerun.
+    #[arg(long)]
+    once: bool,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Play the board + tool chain (hipponav's network on an emulated SpiNNaker board).
+    BoardEmu(eieio::board_cli::BoardArgs),
+}
+
+/// Bridge hipponav's core/* topics to a SpiNNaker board (sPyNNaker live I/O).
+#[derive(Parser, Debug)]
+#[command(name = "spinnaker-link", version, args_conflicts_with_subcommands = true)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Option<Cmd>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone())?;
+    }
+    Ok(stop)
+}
+
 fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
     runtime::logging::init("spinnaker-link");
-    anyhow::bail!("spinnaker-link: not implemented yet")
+    let stop = stop_flag()?;
+    if let Some(Cmd::BoardEmu(a)) = cli.cmd {
+        let stats = eieio::board_cli::run(&a, &stop)?;
+        tracing::info!(?stats, "board emulation finished");
+        return Ok(());
+    }
+    let a = cli.run;
+    protocol::validate_robot_id(&a.robot).map_err(anyhow::Error::msg)?;
+    let bus = bus::Bus::iceoryx2(&a.robot, "spinnaker-link")?;
+    let mut io = spinnaker_link::BusIo::new(&bus)?;
+    let cfg = LinkConfig {
+        notify_bind: a.notify,
+        receive_bind: a.receive,
+        lpg_label: a.lpg_label,
+        inject_label: a.il_label.clone(),
+        outputs: vec![
+            (a.il_label, eieio::link::POP_IL),
+            (a.ol_label, eieio::link::POP_OL),
+            (a.ppc_label, eieio::link::POP_PPC_OUT),
+        ],
+        scamp_port: a.scamp_port,
+        clock: match a.clock {
+            ClockArg::Realtime => Clock::RealTime { slack_ticks: a.slack_ticks },
+            ClockArg::Granted => Clock::Granted,
+        },
+        once: a.once,
+        notify_timeout: None::<Duration>,
+    };
+    let stats = eieio::link::run(&cfg, &mut io, &stop)?;
+    tracing::info!(?stats, "spinnaker-link stopped");
+    Ok(())
 }

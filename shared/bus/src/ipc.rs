@@ -193,7 +193,7 @@ impl<T: Message> IpcPub<T> {
 
     fn send_once(&self, msg: &T) -> Result<(), SendError> {
         let s = self.publisher.loan_uninit()?;
-        s.write_payload(*msg).send()?;
+        let n = s.write_payload(*msg).send()?; eprintln!("DEBUG sent to {n}");
         Ok(())
     }
 

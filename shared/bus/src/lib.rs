@@ -23,7 +23,7 @@
 //! let grant_pub = planner.publisher(topics::CORE_GRANT)?;
 //! let reached_pub = core.publisher(topics::CORE_REACHED)?;
 //!
-//! grant_pub.send(&Grant { seq: 1, until: 63 })?;
+//! grant_pub.send(&Grant { seq: 1, until: 63, ..Default::default() })?;
 //! let g = grants.recv_timeout(Duration::from_secs(1))?.expect("grant");
 //! reached_pub.send(&Reached { seq: g.seq, tick: g.until, ..Default::default() })?;
 //! assert_eq!(reached.recv_timeout(Duration::from_secs(1))?.map(|r| r.tick), Some(63));

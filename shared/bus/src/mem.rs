@@ -134,7 +134,7 @@ impl<T: Message> MemPub<T> {
     }
 }
 
-pub(crate) struct MemSub<T> {
+pub(crate) struct MemSub<T: Message> {
     hub: MemHub,
     topic: String,
     id: u64,
@@ -188,7 +188,7 @@ impl<T: Message> MemSub<T> {
 
 }
 
-impl<T> Drop for MemSub<T> {
+impl<T: Message> Drop for MemSub<T> {
     fn drop(&mut self) {
         let mut st = self.hub.lock();
         if let Some(slot) = st.topics.get_mut(&self.topic) {

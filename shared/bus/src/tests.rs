@@ -1,5 +1,5 @@
 use super::*;
-use protocol::{topics, Grant, SpikeBatch, Population};
+use protocol::{topics, Population, SpikeBatch};
 
 #[test]
 fn in_memory_pub_sub() {

@@ -141,7 +141,7 @@ pub fn write(path: &Path, spec: &DbSpec) -> Result<(), DbError> {
         )
         .map_err(&e)?;
     }
-    let mut vertex = |app: &str, mach: &str, x: u8, y: u8, p: u8| -> Result<i64, DbError> {
+    let vertex = |app: &str, mach: &str, x: u8, y: u8, p: u8| -> Result<i64, DbError> {
         t.execute("INSERT INTO Application_vertices(vertex_label) VALUES (?1)", params![app]).map_err(&e)?;
         let a = t.last_insert_rowid();
         t.execute("INSERT INTO Machine_vertices(label) VALUES (?1)", params![mach]).map_err(&e)?;

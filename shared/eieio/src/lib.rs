@@ -14,6 +14,8 @@
 //! behaviour (spinnman 7.4); the byte-compatibility tests in
 //! `tests/python/spinnaker_eieio_compat.py` check it against that package.
 pub mod board;
+#[cfg(feature = "brain")]
+pub mod board_cli;
 pub mod command;
 pub mod data;
 pub mod db;

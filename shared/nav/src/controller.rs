@@ -550,7 +550,9 @@ impl Controller {
                     if i.reverse() == d {
                         continue;
                     }
-                    let Some(q) = task.neighbour(c, i) else { continue };
+                    let Some(q) = task.neighbour(c, i) else {
+                        continue;
+                    };
                     // readings are right (d−1), front (d), left (d+1) of d
                     let r = readings[((i.code() + 5 - d.code()) % 4) as usize];
                     if Some(q) == self.st.m || q == task.goal {
@@ -577,7 +579,9 @@ impl Controller {
                         Quirks::Corrected => Heading::from_code(code.rem_euclid(4) as u32),
                     };
                     let Some(dir) = dir else { continue };
-                    let Some(q) = task.neighbour(c, dir) else { continue };
+                    let Some(q) = task.neighbour(c, dir) else {
+                        continue;
+                    };
                     let qp = task.pos(q);
                     if Some(q) == self.st.m
                         || q == task.goal
@@ -672,10 +676,11 @@ impl Controller {
     fn move_dir(&mut self, cmd: Option<Heading>) -> Result<Heading, String> {
         let task = self.st.task;
         let c = self.st.c;
-        let geo = self
-            .st
-            .n
-            .and_then(|n| Heading::ALL.into_iter().find(|&h| task.neighbour(c, h) == Some(n)));
+        let geo = self.st.n.and_then(|n| {
+            Heading::ALL
+                .into_iter()
+                .find(|&h| task.neighbour(c, h) == Some(n))
+        });
         match cmd {
             Some(h) => {
                 if geo != Some(h) {

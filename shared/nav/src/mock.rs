@@ -51,10 +51,14 @@ impl MockCore {
                 self.last_learn = Some((t, p));
             }
         } else if p != 0 {
-            let mut cue: Vec<(Pop, u32)> = self.coding.cue_neurons(p).map(|n| (Pop::Ol, n)).collect();
+            let mut cue: Vec<(Pop, u32)> =
+                self.coding.cue_neurons(p).map(|n| (Pop::Ol, n)).collect();
             self.out.entry(t + 6).or_default().append(&mut cue);
             if let Some(&k) = self.map.get(&p) {
-                self.out.entry(t + 7).or_default().push((Pop::Ol, b + k as u32));
+                self.out
+                    .entry(t + 7)
+                    .or_default()
+                    .push((Pop::Ol, b + k as u32));
                 if let Some(s) = self.last_search {
                     let dt = t - s;
                     if (2..=4).contains(&k) && dt % 30 == 0 && dt / 30 < 4 {
@@ -91,14 +95,22 @@ impl CoreIo for MockCore {
             let t = self.now;
             if let Some(ids) = self.pending.remove(&t) {
                 for &n in &ids {
-                    sink(Spike { tick: t, pop: Pop::Il, neuron: n });
+                    sink(Spike {
+                        tick: t,
+                        pop: Pop::Il,
+                        neuron: n,
+                    });
                 }
                 self.process(t, &ids);
             }
             if let Some(mut v) = self.out.remove(&t) {
                 v.sort();
                 for (pop, n) in v {
-                    sink(Spike { tick: t, pop, neuron: n });
+                    sink(Spike {
+                        tick: t,
+                        pop,
+                        neuron: n,
+                    });
                 }
             }
             self.now += 1;

@@ -79,9 +79,18 @@ pub enum WorldError {
     #[error("{file}: {msg}")]
     Toml { file: String, msg: String },
     #[error("{file}: grid line {line}, column {col}: {msg}")]
-    Grid { file: String, line: usize, col: usize, msg: String },
+    Grid {
+        file: String,
+        line: usize,
+        col: usize,
+        msg: String,
+    },
     #[error("{file}: field `{field}`: {msg}")]
-    Field { file: String, field: &'static str, msg: String },
+    Field {
+        file: String,
+        field: &'static str,
+        msg: String,
+    },
     #[error("{file}: {e}")]
     Io { file: String, e: String },
 }
@@ -425,9 +434,13 @@ mod tests {
             e,
             "w.toml: field `heading`: `north` is not one of up, left, down, right"
         );
-        let e = World::parse("grid = 3", "w.toml", "w").unwrap_err().to_string();
+        let e = World::parse("grid = 3", "w.toml", "w")
+            .unwrap_err()
+            .to_string();
         assert!(e.starts_with("w.toml: "), "{e}");
-        let e = World::parse("gird = \"S.\\n.G\"", "w.toml", "w").unwrap_err().to_string();
+        let e = World::parse("gird = \"S.\\n.G\"", "w.toml", "w")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("gird"), "{e}");
     }
 

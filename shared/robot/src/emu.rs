@@ -374,6 +374,9 @@ impl UdpEmulator {
     pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
         self.socket.local_addr()
     }
+    pub fn stats(&self) -> EmuStats {
+        self.emu.lock().map(|e| e.stats().clone()).unwrap_or_else(|p| p.into_inner().stats().clone())
+    }
 
     /// Serve until `stop` is set. Commands are handled one at a time, like the
     /// firmware's loop: while a move is "driving" further datagrams wait in the socket.
@@ -385,6 +388,8 @@ impl UdpEmulator {
                 Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => continue,
                 // ICMP port unreachable from an earlier send shows up here on some OSes.
                 Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => continue,
+                // A signal (SIGTERM for shutdown) interrupts the wait: look at `stop`.
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
                 Err(e) => return Err(e),
             };
             let resp = match self.emu.lock() {

@@ -1,0 +1,100 @@
+//! Planner + spiking-core + map-store + a simulated robot, each on its own thread over
+//! the in-memory hub: the multi-service run must give byte-identical result files to
+//! the in-process `nav::runner::run_world`, and the map-store must match the reference.
+use brain::{Brain, BrainConfig, Decoder};
+use bus::{Bus, MemHub};
+use global_planner::planner::{self, Options};
+use map_store::service::{MapStore, Options as StoreOptions};
+use map_store::store::{Store, Sync};
+use nav::World;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn world_file(name: &str) -> PathBuf {
+    repo().join(format!("launch/worlds/{name}.toml"))
+}
+
+/// robot-sim's own service logic (robot::service) on a thread.
+fn robot(bus: Bus, w: &Path, stop: Arc<AtomicBool>) -> JoinHandle<()> {
+    let world = robot::world::GridWorld::load(w).unwrap();
+    std::thread::spawn(move || {
+        let cfg = robot::sim::SimConfig { move_delay: Duration::ZERO, scan_delay: Duration::ZERO };
+        let mut core = robot::service::Core::new(robot::service::SimBackend(robot::sim::SimRobot::new(world, cfg)));
+        let opts = robot::service::ServeOptions {
+            service: "robot-sim".into(),
+            detail: "test".into(),
+            heartbeat: Duration::from_secs(1),
+        };
+        robot::service::serve(&bus, &mut core, &opts, &stop).unwrap();
+    })
+}
+
+struct System {
+    stop: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<()>>,
+    store: JoinHandle<MapStore>,
+}
+
+fn start(hub: &MemHub, w: &World, world_file: &Path, db: &Path, out: &Path) -> System {
+    let stop = Arc::new(AtomicBool::new(false));
+    let brain = Brain::new(&BrainConfig { width: w.width, height: w.height, decoder: Decoder::GateLevel }).unwrap();
+    let mut core = spiking_core::Core::open(&Bus::in_memory("r1", hub), brain, Default::default()).unwrap();
+    let s = stop.clone();
+    let core_t = std::thread::spawn(move || core.run(&s).unwrap());
+    let mut ms = MapStore::open(
+        &Bus::in_memory("r1", hub),
+        Store::open(db, Sync::Normal).unwrap(),
+        w.clone(),
+        StoreOptions { out: out.to_path_buf(), decoder: Decoder::GateLevel, record_spikes: true, exit_when_done: true },
+    )
+    .unwrap();
+    let s = stop.clone();
+    let store = std::thread::spawn(move || {
+        ms.run(&s).unwrap();
+        ms
+    });
+    let robot_t = robot(Bus::in_memory("r1", hub), world_file, stop.clone());
+    System { stop, threads: vec![core_t, robot_t], store }
+}
+
+#[test]
+fn six_by_six_matches_in_process_run_and_reference() {
+    let wf = world_file("test6x6simple");
+    let w = World::load(&wf).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (db, out) = (dir.path().join("map.db"), dir.path().join("out"));
+    let hub = MemHub::new();
+    let sys = start(&hub, &w, &wf, &db, &out);
+    let opts = Options { store: Some(db.clone()), ..Options::default() };
+    let outcome = planner::run(&Bus::in_memory("r1", &hub), nav::Task::from_world(&w), &opts, &AtomicBool::new(false)).unwrap();
+    assert!(outcome.summary.goal_reached);
+    let ms = sys.store.join().unwrap();
+    sys.stop.store(true, Ordering::Relaxed);
+    for t in sys.threads {
+        t.join().unwrap();
+    }
+    let fin = ms.finished.clone().expect("map-store wrote outputs");
+    let reference = std::fs::read_to_string("/work/shared/reference/test6x6simple/final_map.txt").unwrap();
+    let got_map = std::fs::read_to_string(out.join("final_map.txt")).unwrap();
+    assert_eq!(got_map, reference);
+    // Byte-identical to the in-process run.
+    let r = nav::runner::run_world(&w, &nav::runner::RunOptions::default(), nav::record::Recorder::default()).unwrap();
+    assert_eq!(got_map, nav::output::format_map(&r.final_map, w.width, w.height));
+    assert_eq!(std::fs::read_to_string(out.join("final_w.txt")).unwrap(), nav::output::format_weights(&r.weights));
+    assert_eq!(fin.final_map, r.final_map);
+    assert_eq!(outcome.summary.path, r.summary.path);
+    assert_eq!(outcome.summary.ticks, r.summary.ticks);
+    // Every learn reached the store exactly once.
+    assert_eq!(ms.store.update_count().unwrap(), r.summary.counts.learns);
+    assert_eq!(outcome.map_resends, 0);
+    assert_eq!(outcome.robot_resends, 0);
+    // The robot's body was turned after the dead-end reversal (see BusRobot::realign).
+    assert!(outcome.robot_realigns >= 1);
+}

@@ -1,0 +1,304 @@
+//! map-store bus glue: commit every map update / checkpoint / pose / weight chunk,
+//! acknowledge commits on `map/ack`, and at the end of the run (a terminal
+//! checkpoint plus a complete weight snapshot taken at or after it) run the memory
+//! sweep and write the result files, then publish `Status Done`.
+use crate::store::{Snapshot, Store};
+use bus::{Bus, BusError, Publisher, Subscriber};
+use nav::{Pop, Spike, World};
+use protocol::{
+    topics, Checkpoint, MapAck, MapUpdate, Population, Pose, ServiceState, SpikeBatch, Status,
+    WeightChunk,
+};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+pub const SERVICE: &str = "map-store";
+
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// Directory for final_map.txt, final_w.txt, summary.json, spike lists.
+    pub out: PathBuf,
+    pub decoder: brain::Decoder,
+    /// Keep the spikes seen on core/spikes for out_mem_spikes.txt etc.
+    pub record_spikes: bool,
+    /// Return from `run` once the outputs are written.
+    pub exit_when_done: bool,
+}
+
+/// What the end of the run produced.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Finished {
+    pub final_map: Vec<u8>,
+    pub files: Vec<String>,
+    pub snapshot_tick: u64,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Stats {
+    pub updates: u64,
+    pub duplicate_updates: u64,
+    pub checkpoints: u64,
+    pub chunks: u64,
+    pub snapshots: u64,
+    pub poses: u64,
+    pub bad: u64,
+}
+
+pub struct MapStore {
+    pub store: Store,
+    world: World,
+    opts: Options,
+    updates: Subscriber<MapUpdate>,
+    checkpoints: Subscriber<Checkpoint>,
+    weights: Subscriber<WeightChunk>,
+    poses: Subscriber<Pose>,
+    spikes: Option<Subscriber<SpikeBatch>>,
+    ack: Publisher<MapAck>,
+    status: Publisher<Status>,
+    recorded: Vec<Spike>,
+    pub stats: Stats,
+    pub finished: Option<Finished>,
+}
+
+fn be(e: BusError) -> anyhow::Error {
+    anyhow::anyhow!(e)
+}
+
+impl MapStore {
+    pub fn open(bus: &Bus, mut store: Store, world: World, opts: Options) -> anyhow::Result<MapStore> {
+        store.bind_world(&world.name, world.width, world.height)?;
+        let status = bus.publisher(topics::STATUS).map_err(be)?;
+        let _ = status.send(&Status::new(SERVICE, ServiceState::Starting, "opening topics"));
+        let ms = MapStore {
+            updates: bus.subscriber(topics::MAP_UPDATE).map_err(be)?,
+            checkpoints: bus.subscriber(topics::MAP_CHECKPOINT).map_err(be)?,
+            weights: bus.subscriber(topics::CORE_WEIGHTS).map_err(be)?,
+            poses: bus.subscriber(topics::ROBOT_POSE).map_err(be)?,
+            spikes: if opts.record_spikes { Some(bus.subscriber(topics::CORE_SPIKES).map_err(be)?) } else { None },
+            ack: bus.publisher(topics::MAP_ACK).map_err(be)?,
+            status,
+            store,
+            world,
+            opts,
+            recorded: Vec::new(),
+            stats: Stats::default(),
+            finished: None,
+        };
+        // Ready tells a running planner to resend whatever we have not acknowledged.
+        let detail = format!(
+            "{}: {} updates committed",
+            ms.store.path().display(),
+            ms.store.update_count()?
+        );
+        let _ = ms.status.send(&Status::new(SERVICE, ServiceState::Ready, &detail));
+        Ok(ms)
+    }
+
+    fn send_ack(&self, seq: u64, kind: u8) -> anyhow::Result<()> {
+        self.ack.send(&MapAck { seq, kind, _pad: [0; 7] }).map_err(be)
+    }
+
+    /// Handle everything queued now. Returns the number of messages handled.
+    pub fn poll(&mut self) -> anyhow::Result<usize> {
+        let mut n = 0;
+        if let Some(s) = &self.spikes {
+            while let Some(b) = s.try_recv().map_err(be)? {
+                n += 1;
+                let pop = match b.population() {
+                    Ok(Population::Il) => Pop::Il,
+                    Ok(Population::Ol) => Pop::Ol,
+                    Ok(Population::PpcOut) => Pop::PpcOut,
+                    _ => continue,
+                };
+                for &neuron in b.neurons.as_slice() {
+                    self.recorded.push(Spike { tick: b.tick, pop, neuron });
+                }
+            }
+        }
+        while let Some(u) = self.updates.try_recv().map_err(be)? {
+            n += 1;
+            let np = self.world.positions();
+            if u.position == 0 || u.position > np || u.state > 7 {
+                self.stats.bad += 1;
+                tracing::warn!(seq = u.seq, position = u.position, state = u.state, positions = np, "map/update out of range; dropped (not acknowledged)");
+                continue;
+            }
+            if self.store.apply_update(&u)? {
+                self.stats.updates += 1;
+            } else {
+                self.stats.duplicate_updates += 1;
+            }
+            // Duplicates are acknowledged too: the first ack may have been lost.
+            self.send_ack(u.seq, 1)?;
+        }
+        let mut check_finish = false;
+        while let Some(c) = self.checkpoints.try_recv().map_err(be)? {
+            n += 1;
+            if self.store.apply_checkpoint(&c)? {
+                self.stats.checkpoints += 1;
+            }
+            self.send_ack(c.seq, 2)?;
+            check_finish = true;
+        }
+        while let Some(p) = self.poses.try_recv().map_err(be)? {
+            n += 1;
+            if self.store.apply_pose(&p)? {
+                self.stats.poses += 1;
+            }
+        }
+        while let Some(c) = self.weights.try_recv().map_err(be)? {
+            n += 1;
+            self.stats.chunks += 1;
+            match self.store.add_weight_chunk(&c) {
+                Ok(Some(s)) => {
+                    self.stats.snapshots += 1;
+                    tracing::info!(snapshot = s.snapshot, tick = s.tick, "weight snapshot committed");
+                    check_finish = true;
+                }
+                Ok(None) => {}
+                Err(e) => {
+                    self.stats.bad += 1;
+                    tracing::warn!(error = %e, "core/weights chunk dropped");
+                }
+            }
+        }
+        if check_finish && self.finished.is_none() {
+            self.try_finish()?;
+        }
+        Ok(n)
+    }
+
+    /// The run is over when the newest checkpoint is terminal and a complete snapshot
+    /// was taken at or after its tick.
+    fn try_finish(&mut self) -> anyhow::Result<()> {
+        let Some(row) = self.store.latest_checkpoint()? else { return Ok(()) };
+        let cp: nav::Checkpoint = match serde_json::from_str(&row.json) {
+            Ok(c) => c,
+            Err(e) => {
+                tracing::warn!(seq = row.seq, error = %e, "checkpoint JSON is not a controller checkpoint");
+                return Ok(());
+            }
+        };
+        if !(cp.finish || cp.unachievable.is_some()) {
+            return Ok(());
+        }
+        let Some(snap) = self.store.latest_snapshot()? else { return Ok(()) };
+        if snap.tick + 1 < cp.tick {
+            return Ok(());
+        }
+        match self.write_outputs(&cp, &snap) {
+            Ok(f) => {
+                let detail = format!(
+                    "outputs written to {}: {}",
+                    self.opts.out.display(),
+                    f.files.join(", ")
+                );
+                tracing::info!("{detail}");
+                let _ = self.status.send(&Status::new(SERVICE, ServiceState::Done, &detail));
+                self.finished = Some(f);
+            }
+            Err(e) => {
+                let _ = self.status.send(&Status::new(SERVICE, ServiceState::Failed, &format!("{e:#}")));
+                return Err(e);
+            }
+        }
+        Ok(())
+    }
+
+    fn write_outputs(&mut self, cp: &nav::Checkpoint, snap: &Snapshot) -> anyhow::Result<Finished> {
+        let w = &self.world;
+        if snap.cues != w.positions() || snap.contents != 8 {
+            anyhow::bail!(
+                "snapshot {} is {}x{} weights, world {} needs {}x8",
+                snap.snapshot,
+                snap.cues,
+                snap.contents,
+                w.name,
+                w.positions()
+            );
+        }
+        let weights = snap.triples();
+        let t = std::time::Instant::now();
+        let (final_map, _) = nav::brain_io::sweep(w.width, w.height, self.opts.decoder, &weights)?;
+        let sweep_s = t.elapsed().as_secs_f64();
+        let task = cp.task;
+        let summary = nav::Summary {
+            goal_reached: cp.finish && cp.c == task.goal,
+            unachievable: cp.unachievable.is_some(),
+            reason: cp.unachievable.clone(),
+            iterations: cp.iteration,
+            path: cp.path.clone(),
+            ticks: cp.tick,
+            wall_s: 0.0,
+            final_cell: task.pos(cp.c),
+            counts: cp.counts.clone(),
+        };
+        let cue_bits = 32 - w.positions().leading_zeros();
+        let mut files = nav::output::write_run(
+            &self.opts.out,
+            &nav::output::RunOutputs {
+                width: w.width,
+                height: w.height,
+                cue_bits,
+                initial_map: &w.initial_map(),
+                final_map: &final_map,
+                weights: &weights,
+                spikes: &self.recorded,
+                summary: &summary,
+                extra: serde_json::json!({
+                    "world": w.name,
+                    "width": w.width,
+                    "height": w.height,
+                    "service": SERVICE,
+                    "db": self.store.path().display().to_string(),
+                    "snapshot_tick": snap.tick,
+                    "sweep_s": sweep_s,
+                    "map_updates": self.store.update_count()?,
+                    "spikes_recorded": self.recorded.len(),
+                    "current_map": self.store.current_map(w.width, w.height)?,
+                }),
+            },
+        )?;
+        files.retain(|f| self.opts.record_spikes || !(f.contains("spikes")));
+        for f in &files {
+            self.store.record_output(f, &self.opts.out.join(f))?;
+        }
+        Ok(Finished { final_map, files, snapshot_tick: snap.tick })
+    }
+
+    /// The current decoded map as JSON (what the `map/current` query serves).
+    pub fn current_map_json(&self) -> anyhow::Result<serde_json::Value> {
+        let w = &self.world;
+        Ok(serde_json::json!({
+            "world": w.name,
+            "width": w.width,
+            "height": w.height,
+            "cells": self.store.current_map(w.width, w.height)?,
+            "path": self.store.path_cells()?,
+            "updates": self.store.update_count()?,
+        }))
+    }
+
+    fn wait(&self, d: Duration) -> anyhow::Result<()> {
+        match &self.spikes {
+            Some(s) => bus::wait_any(&[&self.updates, &self.checkpoints, &self.weights, &self.poses, s], d),
+            None => bus::wait_any(&[&self.updates, &self.checkpoints, &self.weights, &self.poses], d),
+        }
+        .map_err(be)?;
+        Ok(())
+    }
+
+    pub fn run(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
+        let _ = self.status.send(&Status::new(SERVICE, ServiceState::Running, "serving"));
+        while !stop.load(Ordering::Relaxed) {
+            self.wait(Duration::from_millis(200))?;
+            self.poll()?;
+            if self.finished.is_some() && self.opts.exit_when_done {
+                break;
+            }
+        }
+        tracing::info!(?self.stats, "map-store exiting");
+        Ok(())
+    }
+}

@@ -1,0 +1,388 @@
+//! spiking-core: owns the SNN ([`brain::Brain`]) and its tick clock (SPEC §1, §2).
+//!
+//! In: `core/inject` (IL spike batches stamped with the tick the injector emits
+//! them) and `core/grant`. Out: `core/spikes` (every IL echo / OL / PPC-out spike,
+//! one batch per tick and population, split at [`protocol::MAX_SPIKES`]),
+//! `core/weights` (snapshots on request), `core/reached`, `status`.
+//!
+//! * **Lockstep**: a grant `until = T` simulates every tick ≤ T, publishes all their
+//!   spikes, then (with [`grant_flags::SNAPSHOT`]) a weight snapshot, then
+//!   `reached{seq, tick = T}`. A grant with `T < now` is answered at once with the
+//!   last simulated tick, which is how a restarted planner learns the core's time.
+//! * **Real-time**: tick k is due at `start + k ms` (absolute deadlines, no drift);
+//!   injections are applied at their tick, or at the next simulated tick if they
+//!   arrive late (counted). Grants are answered once their tick has passed, and a
+//!   `reached{seq: 0}` with the worst lateness goes out every `report_every` ticks.
+use brain::{Brain, OutPop, OutSpike};
+use bus::{Bus, BusError, Publisher, Subscriber};
+use protocol::{
+    grant_flags, topics, FixedVec, Grant, Population, Reached, ServiceState, SpikeBatch, Status,
+    WeightChunk, MAX_SPIKES, WEIGHT_CHUNK,
+};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+pub const SERVICE: &str = "spiking-core";
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Clock {
+    Lockstep,
+    Realtime,
+}
+
+#[derive(Clone, Debug)]
+pub struct Options {
+    pub clock: Clock,
+    /// Real-time: publish a periodic `reached` every this many ticks.
+    pub report_every: u64,
+    /// Return from `run` after a grant with [`grant_flags::FINISH`] was answered.
+    pub exit_on_finish: bool,
+    /// Publish the IL echo of injected spikes on `core/spikes`.
+    pub echo_il: bool,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options { clock: Clock::Lockstep, report_every: 100, exit_on_finish: true, echo_il: true }
+    }
+}
+
+/// Counters, reported in the final status and tests.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Stats {
+    pub grants: u64,
+    pub injected: u64,
+    /// Injections dropped: unknown population, bad neuron, or (lockstep) past tick.
+    pub rejected: u64,
+    /// Real-time: injections that arrived after their tick and were applied later.
+    pub late: u64,
+    pub batches: u64,
+    pub snapshots: u64,
+    /// Real-time: worst lateness of a tick start over the whole run, µs.
+    pub max_late_us: u64,
+}
+
+pub struct Core {
+    brain: Brain,
+    opts: Options,
+    injects: Subscriber<SpikeBatch>,
+    grants: Subscriber<Grant>,
+    spikes: Publisher<SpikeBatch>,
+    reached: Publisher<Reached>,
+    weights: Publisher<WeightChunk>,
+    status: Publisher<Status>,
+    out: Vec<OutSpike>,
+    pub stats: Stats,
+    running: bool,
+    finished: bool,
+}
+
+fn bus_err(e: BusError) -> anyhow::Error {
+    anyhow::anyhow!(e)
+}
+
+impl Core {
+    /// Open every topic (subscribers first, so nothing sent after this returns is lost).
+    pub fn open(bus: &Bus, brain: Brain, opts: Options) -> anyhow::Result<Core> {
+        let status = bus.publisher(topics::STATUS).map_err(bus_err)?;
+        let _ = status.send(&Status::new(SERVICE, ServiceState::Starting, "opening topics"));
+        let core = Core {
+            injects: bus.subscriber(topics::CORE_INJECT).map_err(bus_err)?,
+            grants: bus.subscriber(topics::CORE_GRANT).map_err(bus_err)?,
+            spikes: bus.publisher(topics::CORE_SPIKES).map_err(bus_err)?,
+            reached: bus.publisher(topics::CORE_REACHED).map_err(bus_err)?,
+            weights: bus.publisher(topics::CORE_WEIGHTS).map_err(bus_err)?,
+            status,
+            brain,
+            opts,
+            out: Vec::with_capacity(4096),
+            stats: Stats::default(),
+            running: false,
+            finished: false,
+        };
+        let l = core.brain.layout();
+        let detail = format!(
+            "{}x{} grid, {:?} clock, now {}",
+            l.width,
+            l.height,
+            core.opts.clock,
+            core.brain.now()
+        );
+        let _ = core.status.send(&Status::new(SERVICE, ServiceState::Ready, &detail));
+        Ok(core)
+    }
+
+    pub fn brain(&self) -> &Brain {
+        &self.brain
+    }
+
+    pub fn finished(&self) -> bool {
+        self.finished
+    }
+
+    /// The last simulated tick (0 before anything ran).
+    fn last_tick(&self) -> u64 {
+        self.brain.now().saturating_sub(1)
+    }
+
+    /// Apply every queued injection. Lockstep: a spike for a past tick is rejected;
+    /// real-time: it is applied at the next tick and counted late.
+    pub fn drain_injects(&mut self) -> anyhow::Result<usize> {
+        let mut n = 0;
+        while let Some(b) = self.injects.try_recv().map_err(bus_err)? {
+            n += 1;
+            match b.population() {
+                Ok(Population::Il) => {}
+                Ok(p) => {
+                    tracing::warn!(tick = b.tick, population = ?p, "core/inject: only IL can be injected; batch dropped");
+                    self.stats.rejected += b.neurons.len() as u64;
+                    continue;
+                }
+                Err(e) => {
+                    tracing::warn!(error = %e, "core/inject: batch dropped");
+                    self.stats.rejected += b.neurons.len() as u64;
+                    continue;
+                }
+            }
+            let mut tick = b.tick;
+            if tick < self.brain.now() && self.opts.clock == Clock::Realtime {
+                self.stats.late += b.neurons.len() as u64;
+                tick = self.brain.now();
+            }
+            for &neuron in b.neurons.as_slice() {
+                match self.brain.inject(tick, neuron) {
+                    Ok(()) => self.stats.injected += 1,
+                    Err(e) => {
+                        self.stats.rejected += 1;
+                        tracing::warn!(error = %e, "core/inject: spike dropped");
+                    }
+                }
+            }
+        }
+        Ok(n)
+    }
+
+    /// Simulate up to `until` and publish the spikes (no-op if already there).
+    fn simulate(&mut self, until: u64) -> anyhow::Result<()> {
+        if until < self.brain.now() {
+            return Ok(());
+        }
+        let mut out = std::mem::take(&mut self.out);
+        out.clear();
+        self.brain.run_until(until, &mut |s| out.push(s));
+        let r = self.publish_spikes(&out);
+        self.out = out;
+        r
+    }
+
+    /// One batch per (tick, population) in the order Il, Ol, PpcOut, split at 64.
+    fn publish_spikes(&mut self, out: &[OutSpike]) -> anyhow::Result<()> {
+        let mut i = 0;
+        while i < out.len() {
+            let tick = out[i].tick;
+            let mut j = i;
+            while j < out.len() && out[j].tick == tick {
+                j += 1;
+            }
+            let seg = &out[i..j];
+            for (pop, code) in [
+                (OutPop::Il, Population::Il),
+                (OutPop::Ol, Population::Ol),
+                (OutPop::PpcOut, Population::PpcOut),
+            ] {
+                if pop == OutPop::Il && !self.opts.echo_il {
+                    continue;
+                }
+                let mut b = SpikeBatch::new(tick, code);
+                for s in seg.iter().filter(|s| s.pop == pop) {
+                    if b.neurons.len() == MAX_SPIKES {
+                        self.spikes.send(&b).map_err(bus_err)?;
+                        self.stats.batches += 1;
+                        b.neurons.clear();
+                    }
+                    // Capacity checked just above.
+                    let _ = b.neurons.push(s.neuron);
+                }
+                if !b.neurons.is_empty() {
+                    self.spikes.send(&b).map_err(bus_err)?;
+                    self.stats.batches += 1;
+                }
+            }
+            i = j;
+        }
+        Ok(())
+    }
+
+    /// Publish the CA3cue→CA3cont matrix in chunks; id = the tick it was taken at.
+    pub fn publish_snapshot(&mut self) -> anyhow::Result<()> {
+        let tick = self.last_tick();
+        let cues = self.brain.layout().positions();
+        let contents = 8u32;
+        let mut flat = vec![0f32; (cues * contents) as usize];
+        for (c, k, w) in self.brain.ca3_weights() {
+            if c < cues && k < contents {
+                // Weights are multiples of 2^-n (n ≤ 15) below 2^4: exact in f32.
+                flat[(c * contents + k) as usize] = w as f32;
+            }
+        }
+        let chunks = flat.len().div_ceil(WEIGHT_CHUNK) as u32;
+        for (j, w) in flat.chunks(WEIGHT_CHUNK).enumerate() {
+            let msg = WeightChunk {
+                snapshot: tick,
+                tick,
+                cues,
+                contents,
+                offset: (j * WEIGHT_CHUNK) as u32,
+                chunks,
+                weights: FixedVec::from_slice(w).map_err(|e| anyhow::anyhow!("{e:?}"))?,
+            };
+            self.weights.send(&msg).map_err(bus_err)?;
+        }
+        self.stats.snapshots += 1;
+        Ok(())
+    }
+
+    fn send_reached(&mut self, seq: u64, max_late_us: u64) -> anyhow::Result<()> {
+        let r = Reached { seq, tick: self.last_tick(), batches: self.stats.batches, max_late_us };
+        self.reached.send(&r).map_err(bus_err)
+    }
+
+    fn finish_flags(&mut self, g: &Grant) -> anyhow::Result<()> {
+        if g.flags & grant_flags::SNAPSHOT != 0 {
+            self.publish_snapshot()?;
+        }
+        Ok(())
+    }
+
+    fn after_reached(&mut self, g: &Grant) {
+        if g.flags & grant_flags::FINISH != 0 {
+            self.finished = true;
+            let s = &self.stats;
+            let detail = format!(
+                "finished at tick {}: {} grants, {} spikes injected, {} rejected, {} late, {} batches, max late {} us",
+                self.last_tick(),
+                s.grants,
+                s.injected,
+                s.rejected,
+                s.late,
+                s.batches,
+                s.max_late_us
+            );
+            tracing::info!("{detail}");
+            let _ = self.status.send(&Status::new(SERVICE, ServiceState::Done, &detail));
+        }
+    }
+
+    fn mark_running(&mut self) {
+        if !self.running {
+            self.running = true;
+            let _ = self.status.send(&Status::new(SERVICE, ServiceState::Running, "first grant"));
+        }
+    }
+
+    /// Lockstep handling of one grant: injections queued before it are applied first.
+    pub fn handle_grant(&mut self, g: Grant) -> anyhow::Result<()> {
+        let _span = tracing::debug_span!("grant", seq = g.seq, until = g.until, flags = g.flags).entered();
+        self.mark_running();
+        self.stats.grants += 1;
+        // The planner publishes its injections before the grant; they are queued now.
+        self.drain_injects()?;
+        self.simulate(g.until)?;
+        self.finish_flags(&g)?;
+        self.send_reached(g.seq, 0)?;
+        tracing::debug!(now = self.brain.now(), batches = self.stats.batches, "reached");
+        self.after_reached(&g);
+        Ok(())
+    }
+
+    /// Serve until shutdown (or FINISH with `exit_on_finish`).
+    pub fn run(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
+        match self.opts.clock {
+            Clock::Lockstep => self.run_lockstep(stop),
+            Clock::Realtime => self.run_realtime(stop),
+        }
+    }
+
+    fn done(&self, stop: &AtomicBool) -> bool {
+        stop.load(Ordering::Relaxed) || (self.finished && self.opts.exit_on_finish)
+    }
+
+    fn run_lockstep(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
+        while !self.done(stop) {
+            // Bounded wait so a shutdown signal is noticed; wakes at once on a message.
+            bus::wait_any(&[&self.grants, &self.injects], Duration::from_millis(200))
+                .map_err(bus_err)?;
+            self.drain_injects()?;
+            while let Some(g) = self.grants.try_recv().map_err(bus_err)? {
+                self.handle_grant(g)?;
+                if self.done(stop) {
+                    break;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn run_realtime(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
+        let start = Instant::now();
+        let t0 = self.brain.now();
+        let mut pending: Vec<Grant> = Vec::new();
+        let mut late_window = 0u64;
+        let mut next_report = t0 + self.opts.report_every.max(1);
+        while !self.done(stop) {
+            let k = self.brain.now();
+            let due = start + Duration::from_millis(k - t0);
+            loop {
+                let now = Instant::now();
+                if now >= due {
+                    break;
+                }
+                // Sleeps in the bus's event listener: wakes early for a message.
+                bus::wait_any(&[&self.grants, &self.injects], due - now).map_err(bus_err)?;
+                self.drain_injects()?;
+                while let Some(g) = self.grants.try_recv().map_err(bus_err)? {
+                    pending.push(g);
+                }
+                if stop.load(Ordering::Relaxed) {
+                    return Ok(());
+                }
+            }
+            self.drain_injects()?;
+            while let Some(g) = self.grants.try_recv().map_err(bus_err)? {
+                pending.push(g);
+            }
+            let late = Instant::now().saturating_duration_since(due).as_micros() as u64;
+            late_window = late_window.max(late);
+            self.stats.max_late_us = self.stats.max_late_us.max(late);
+            self.simulate(k)?;
+            // Grants whose tick has passed are answered now, in arrival order.
+            let mut i = 0;
+            while i < pending.len() {
+                if pending[i].until <= k {
+                    let g = pending.remove(i);
+                    self.mark_running();
+                    self.stats.grants += 1;
+                    self.finish_flags(&g)?;
+                    self.send_reached(g.seq, late_window)?;
+                    self.after_reached(&g);
+                } else {
+                    i += 1;
+                }
+            }
+            if k + 1 >= next_report {
+                self.send_reached(0, late_window)?;
+                late_window = 0;
+                next_report = k + 1 + self.opts.report_every.max(1);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Parse a final_w.txt-style weight list `[[cue, content, w], ...]`.
+pub fn parse_weights(text: &str, file: &str) -> anyhow::Result<Vec<(u32, u32, f64)>> {
+    let v: Vec<(u32, u32, f64)> = serde_json::from_str(text).map_err(|e| {
+        anyhow::anyhow!("{file}: expected a list of [cue_index, content_index, weight] triples: {e}")
+    })?;
+    Ok(v)
+}

@@ -1,0 +1,146 @@
+//! spinnaker-link: the bus side of [`eieio::link`] — core/inject + core/grant in,
+//! core/spikes + core/reached out, the same topics as spiking-core.
+use bus::{Bus, BusError, Publisher, Subscriber};
+use eieio::link::LinkIo;
+use protocol::{topics, Grant, Population, Reached, ServiceState, SpikeBatch, Status};
+
+pub struct BusIo {
+    inject: Subscriber<SpikeBatch>,
+    grant: Subscriber<Grant>,
+    spikes: Publisher<SpikeBatch>,
+    reached: Publisher<Reached>,
+    status: Publisher<Status>,
+    /// Injection batches of another population than IL (dropped).
+    pub wrong_population: u64,
+}
+
+impl BusIo {
+    pub fn new(bus: &Bus) -> Result<BusIo, BusError> {
+        Ok(BusIo {
+            inject: bus.subscriber(topics::CORE_INJECT)?,
+            grant: bus.subscriber(topics::CORE_GRANT)?,
+            spikes: bus.publisher(topics::CORE_SPIKES)?,
+            reached: bus.publisher(topics::CORE_REACHED)?,
+            status: bus.publisher(topics::STATUS)?,
+            wrong_population: 0,
+        })
+    }
+}
+
+impl LinkIo for BusIo {
+    fn poll_inject(&mut self) -> Option<(u64, Vec<u32>)> {
+        loop {
+            match self.inject.try_recv() {
+                Ok(Some(b)) => match b.population() {
+                    Ok(Population::Il) => return Some((b.tick, b.neurons.as_slice().to_vec())),
+                    other => {
+                        self.wrong_population += 1;
+                        tracing::warn!(?other, tick = b.tick, "core/inject: only IL can be injected; batch dropped");
+                    }
+                },
+                Ok(None) => return None,
+                Err(e) => {
+                    tracing::warn!("core/inject: {e}");
+                    return None;
+                }
+            }
+        }
+    }
+
+    fn poll_grant(&mut self) -> Option<(u64, u64)> {
+        match self.grant.try_recv() {
+            Ok(g) => g.map(|g| (g.seq, g.until)),
+            Err(e) => {
+                tracing::warn!("core/grant: {e}");
+                None
+            }
+        }
+    }
+
+    fn spikes(&mut self, tick: u64, population: u32, neurons: &[u32]) {
+        let mut b = SpikeBatch { tick, population, ..Default::default() };
+        if b.neurons.extend_from_slice(neurons).is_err() {
+            tracing::error!(n = neurons.len(), "spike batch over capacity (link splits at 64)");
+            return;
+        }
+        if let Err(e) = self.spikes.send(&b) {
+            tracing::warn!("core/spikes: {e}");
+        }
+    }
+
+    fn reached(&mut self, seq: u64, tick: u64, batches: u64, max_late_us: u64) {
+        if let Err(e) = self.reached.send(&Reached { seq, tick, batches, max_late_us }) {
+            tracing::warn!("core/reached: {e}");
+        }
+    }
+
+    fn state(&mut self, what: &str) {
+        let state = match what {
+            "running" => ServiceState::Running,
+            "stopped" => ServiceState::Done,
+            _ => ServiceState::Ready,
+        };
+        let _ = self.status.send(&Status::new("spinnaker-link", state, what));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bus::MemHub;
+    use eieio::board::{self, BoardConfig, EchoNetwork, Pacing};
+    use eieio::link::{Clock, LinkConfig};
+    use eieio::notify::Listener;
+    use std::net::Ipv4Addr;
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Arc;
+    use std::time::Duration;
+
+    /// The whole path over the in-memory bus: planner-side publishes inject + grant,
+    /// reads spikes + reached produced by the link from the emulated board.
+    #[test]
+    fn bus_round_trip_through_emulated_board() {
+        let hub = MemHub::new();
+        let planner = Bus::in_memory("t1", &hub);
+        let linkbus = Bus::in_memory("t1", &hub);
+        let spikes = planner.subscriber(topics::CORE_SPIKES).unwrap();
+        let reached = planner.subscriber(topics::CORE_REACHED).unwrap();
+        let inject = planner.publisher(topics::CORE_INJECT).unwrap();
+        let grant = planner.publisher(topics::CORE_GRANT).unwrap();
+        let mut io = BusIo::new(&linkbus).unwrap();
+
+        let dir = std::env::temp_dir().join(format!("spinnaker-link-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut listener = Listener::bind("127.0.0.1:0".parse().unwrap()).unwrap();
+        let pid = std::process::id();
+        let ip = Ipv4Addr::new(127, 10 + (pid % 200) as u8, (pid / 200 % 250) as u8, 77);
+        let mut cfg = BoardConfig::new(ip, listener.local_addr().unwrap(), dir.join("db.sqlite3"));
+        cfg.pacing = Pacing::Granted;
+        cfg.runtime_ticks = Some(50);
+        let stop = Arc::new(AtomicBool::new(false));
+        let s2 = stop.clone();
+        let b = std::thread::spawn(move || board::run(&mut EchoNetwork::new(13, 3), &cfg, &s2));
+        let lstop = Arc::new(AtomicBool::new(false));
+        let l2 = lstop.clone();
+        let mut batch = SpikeBatch::new(4, Population::Il);
+        batch.neurons.extend_from_slice(&[0, 9]).unwrap();
+        inject.send(&batch).unwrap();
+        grant.send(&Grant { seq: 1, until: 49, ..Default::default() }).unwrap();
+        let l = std::thread::spawn(move || {
+            let c = LinkConfig { clock: Clock::Granted, once: true, notify_timeout: Some(Duration::from_secs(30)), ..Default::default() };
+            eieio::link::run_with(&c, &mut listener, &mut io, &l2)
+        });
+        let r = reached.recv_timeout(Duration::from_secs(30)).unwrap().expect("reached");
+        assert_eq!((r.seq, r.tick), (1, 49));
+        let mut got = Vec::new();
+        while let Ok(Some(s)) = spikes.try_recv() {
+            got.push((s.tick, s.population, s.neurons.as_slice().to_vec()));
+        }
+        assert_eq!(got, vec![(4, 0, vec![0, 9]), (7, 1, vec![0, 9])]);
+        assert_eq!(r.batches, 2);
+        b.join().unwrap().unwrap();
+        let st = l.join().unwrap().unwrap();
+        assert_eq!(st.runs, 1);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -1,0 +1,245 @@
+//! iceoryx2 backend: threads, processes, crashes.
+//!
+//! Child processes are this test binary re-invoked on one `#[ignore]`d test
+//! (`child`) with `BUS_TEST_ROLE` set; they print `READY` once their ports exist.
+use bus::{Bus, BusConfig, BusError};
+use protocol::{topics, Grant, Population, Reached, SpikeBatch, Status, ServiceState};
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::Duration;
+
+const LONG: Duration = Duration::from_secs(10);
+
+fn unique_robot(tag: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!("t{}{}{}", std::process::id(), tag, N.fetch_add(1, Ordering::Relaxed))
+}
+
+fn config() -> BusConfig {
+    BusConfig { prefix: Some(format!("hnbt{}_", std::process::id())), ..BusConfig::default() }
+}
+
+fn spawn_child(role: &str, robot: &str, prefix: &str) -> (Child, BufReader<std::process::ChildStdout>) {
+    let mut child = Command::new(std::env::current_exe().unwrap())
+        .args(["child", "--exact", "--ignored", "--nocapture", "--test-threads=1"])
+        .env("BUS_TEST_ROLE", role)
+        .env("BUS_TEST_ROBOT", robot)
+        .env("HIPPONAV_BUS_PREFIX", prefix)
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("spawn child test process");
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    loop {
+        line.clear();
+        let n = out.read_line(&mut line).unwrap();
+        assert!(n > 0, "child {role} exited before READY");
+        if line.trim() == "READY" {
+            break;
+        }
+    }
+    (child, out)
+}
+
+/// Child entry point (not a test on its own).
+#[test]
+#[ignore]
+fn child() {
+    let Ok(role) = std::env::var("BUS_TEST_ROLE") else { return };
+    let robot = std::env::var("BUS_TEST_ROBOT").unwrap();
+    let mut cfg = BusConfig::default(); // prefix from HIPPONAV_BUS_PREFIX
+    if role == "holder" {
+        cfg.max_publishers = 1;
+    }
+    let bus = Bus::iceoryx2_with(&robot, &format!("child-{role}"), cfg).unwrap();
+    match role.as_str() {
+        // Lockstep core stand-in: per grant, 3 spike batches then Reached.
+        "echo" => {
+            let grants = bus.subscriber(topics::CORE_GRANT).unwrap();
+            let spikes = bus.publisher(topics::CORE_SPIKES).unwrap();
+            let reached = bus.publisher(topics::CORE_REACHED).unwrap();
+            println!("READY");
+            let mut batches = 0;
+            loop {
+                let Some(g) = grants.recv_timeout(LONG).unwrap() else { panic!("no grant") };
+                if g.until == u64::MAX {
+                    return;
+                }
+                for k in 0..3u32 {
+                    let mut b = SpikeBatch::new(g.until, Population::Ol);
+                    b.neurons.extend_from_slice(&[k, g.seq as u32]).unwrap();
+                    spikes.send(&b).unwrap();
+                    batches += 1;
+                }
+                reached.send(&Reached { seq: g.seq, tick: g.until, batches, max_late_us: 0 }).unwrap();
+            }
+        }
+        // Holds the only publisher slot of `status` and a never-drained subscriber, until killed.
+        "holder" => {
+            let _p = bus.publisher(topics::STATUS).unwrap();
+            let _s = bus.subscriber(topics::CORE_SPIKES).unwrap();
+            println!("READY");
+            std::thread::sleep(Duration::from_secs(120));
+        }
+        r => panic!("unknown role {r}"),
+    }
+}
+
+#[test]
+fn ports_are_send_and_sync() {
+    fn check<X: Send + Sync>() {}
+    check::<Bus>();
+    check::<bus::Publisher<SpikeBatch>>();
+    check::<bus::Subscriber<SpikeBatch>>();
+}
+
+#[test]
+fn pub_sub_between_threads() {
+    let robot = unique_robot("th");
+    let bus = Bus::iceoryx2_with(&robot, "test-threads", config()).unwrap();
+    let sub = bus.subscriber(topics::CORE_SPIKES).unwrap();
+    let bus2 = bus.clone();
+    let t = std::thread::spawn(move || {
+        let p = bus2.publisher(topics::CORE_SPIKES).unwrap();
+        for tick in 0..100u64 {
+            let mut b = SpikeBatch::new(tick, Population::Il);
+            b.neurons.push(tick as u32 * 2).unwrap();
+            p.send(&b).unwrap();
+        }
+    });
+    let mut got = Vec::new();
+    while got.len() < 100 {
+        match sub.recv_timeout(LONG).unwrap() {
+            Some(b) => got.push(b),
+            None => panic!("timeout after {} batches", got.len()),
+        }
+    }
+    t.join().unwrap();
+    for (i, b) in got.iter().enumerate() {
+        assert_eq!(b.tick, i as u64);
+        assert_eq!(b.neurons.as_slice(), &[i as u32 * 2]);
+        assert_eq!(b.population(), Ok(Population::Il));
+    }
+}
+
+#[test]
+fn lockstep_round_trips_between_processes() {
+    let robot = unique_robot("pr");
+    let cfg = config();
+    let bus = Bus::iceoryx2_with(&robot, "test-planner", cfg.clone()).unwrap();
+    let spikes = bus.subscriber(topics::CORE_SPIKES).unwrap();
+    let reached = bus.subscriber(topics::CORE_REACHED).unwrap();
+    let grant = bus.publisher(topics::CORE_GRANT).unwrap();
+    let (mut child, _out) = spawn_child("echo", &robot, cfg.prefix.as_deref().unwrap());
+    assert!(grant.wait_for_subscribers(1, LONG));
+    let mut total = 0;
+    for seq in 1..=200u64 {
+        grant.send(&Grant { seq, until: seq * 63, ..Default::default() }).unwrap();
+        // Wait on both topics the way the planner does.
+        let r = loop {
+            assert!(bus::wait_any(&[&spikes, &reached], LONG).unwrap(), "no answer to grant {seq}");
+            if let Some(r) = reached.try_recv().unwrap() {
+                break r;
+            }
+        };
+        assert_eq!((r.seq, r.tick), (seq, seq * 63));
+        let mut batch = Vec::new();
+        spikes.drain_into(&mut batch).unwrap();
+        // Every spike ≤ T was published before Reached, so all are here now.
+        assert_eq!(batch.len(), 3, "grant {seq}");
+        for (k, b) in batch.iter().enumerate() {
+            assert_eq!(b.tick, seq * 63);
+            assert_eq!(b.neurons.as_slice(), &[k as u32, seq as u32]);
+        }
+        total += 3;
+        assert_eq!(r.batches, total);
+    }
+    grant.send(&Grant { seq: 0, until: u64::MAX, ..Default::default() }).unwrap();
+    assert!(child.wait().unwrap().success());
+}
+
+#[test]
+fn restart_after_sigkill_reopens_topics() {
+    let robot = unique_robot("rs");
+    let cfg = BusConfig { send_timeout: Duration::from_millis(200), ..config() };
+    let prefix = cfg.prefix.clone().unwrap();
+    let bus = Bus::iceoryx2_with(&robot, "test-survivor", cfg.clone()).unwrap();
+    let spikes = bus.publisher(topics::CORE_SPIKES).unwrap();
+
+    let (mut child, _out) = spawn_child("holder", &robot, &prefix);
+    child.kill().unwrap(); // SIGKILL: no destructor runs
+    child.wait().unwrap();
+
+    // The dead subscriber's queue fills up; send must recover (dead-node cleanup), not fail.
+    let n = cfg.buffer_for::<SpikeBatch>() + 10;
+    for tick in 0..n as u64 {
+        spikes.send(&SpikeBatch::new(tick, Population::Ol)).unwrap();
+    }
+
+    // A restarted holder gets the single publisher slot of `status` back.
+    let (mut child, _out) = spawn_child("holder", &robot, &prefix);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // And so does this process once the second holder is dead too.
+    let one_pub = BusConfig { max_publishers: 1, ..cfg };
+    let bus1 = Bus::iceoryx2_with(&robot, "test-restarted", one_pub).unwrap();
+    let st = bus1.publisher(topics::STATUS).unwrap();
+    let sub = bus1.subscriber(topics::STATUS).unwrap();
+    st.send(&Status::new("x", ServiceState::Ready, "ok")).unwrap();
+    let got = sub.recv_timeout(LONG).unwrap().unwrap();
+    assert_eq!(got.service.as_str(), "x");
+    assert_eq!(got.state(), Ok(ServiceState::Ready));
+}
+
+#[test]
+fn wrong_message_type_is_a_clear_error() {
+    let robot = unique_robot("ty");
+    let bus = Bus::iceoryx2_with(&robot, "test-types", config()).unwrap();
+    let _p = bus.publisher(topics::CORE_GRANT).unwrap();
+    let e = bus.subscriber_named::<Reached>(&bus.topic_name(topics::CORE_GRANT)).err().unwrap();
+    match &e {
+        BusError::IncompatibleType { topic, type_name, .. } => {
+            assert_eq!(topic, &format!("hipponav/{robot}/core/grant"));
+            assert_eq!(type_name, "hipponav.v1.Reached");
+        }
+        other => panic!("unexpected {other:?}"),
+    }
+    assert!(e.to_string().contains("core/grant"), "{e}");
+}
+
+#[test]
+fn different_limits_are_a_clear_error() {
+    let robot = unique_robot("lim");
+    let bus = Bus::iceoryx2_with(&robot, "test-limits", config()).unwrap();
+    let _p = bus.publisher(topics::CORE_GRANT).unwrap();
+    let big = BusConfig { max_buffer: 100_000, buffer_bytes: 1 << 30, ..config() };
+    let bus2 = Bus::iceoryx2_with(&robot, "test-limits2", big).unwrap();
+    let e = bus2.subscriber(topics::CORE_GRANT).err().unwrap();
+    assert!(matches!(e, BusError::Open { .. }), "{e:?}");
+    assert!(e.to_string().contains("same BusConfig"), "{e}");
+}
+
+#[test]
+fn corrupt_fixed_vec_length_does_not_crash_receiver() {
+    let robot = unique_robot("cr");
+    let bus = Bus::iceoryx2_with(&robot, "test-corrupt", config()).unwrap();
+    let sub = bus.subscriber(topics::CORE_SPIKES).unwrap();
+    let p = bus.publisher(topics::CORE_SPIKES).unwrap();
+    // A misbehaving peer writes length 1_000_000 and population 99 into shared memory.
+    p.send_with(|b: &mut SpikeBatch| {
+        b.tick = 7;
+        b.population = 99;
+        b.neurons.push(3).unwrap();
+        // SAFETY: test-only: overwrite FixedVec's leading u32 length.
+        unsafe { *(&mut b.neurons as *mut _ as *mut u32) = 1_000_000 };
+    })
+    .unwrap();
+    let got = sub.recv_timeout(LONG).unwrap().unwrap();
+    assert_eq!(got.tick, 7);
+    assert!(!got.neurons.is_valid());
+    assert_eq!(got.neurons.len(), protocol::MAX_SPIKES);
+    assert!(got.population().is_err());
+    // JSON of it stays bounded too.
+    assert!(serde_json::to_string(&got).unwrap().len() < 1000);
+}

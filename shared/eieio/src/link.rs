@@ -1,0 +1,520 @@
+//! Host logic of the spinnaker-link service, independent of the bus: it talks to
+//! the rest of hipponav through [`LinkIo`] (the service adapts that to its topics).
+//!
+//! Sequence, as sPyNNaker's LiveEventConnection does it:
+//! 1. listen for the database notification (UDP 19999 by default), read the
+//!    database: injector population → placement, Ethernet IP, atom → key;
+//!    each live-output population → key → atom, IP tag, its Ethernet chip;
+//! 2. point each live-output tag at our receive socket with SCP "IP tag set"
+//!    (use sender, strip SDP) and wait for the OK; then confirm the database;
+//! 3. after start/resume: injection batches go out as 32-bit-key EIEIO in SDP to
+//!    `<board IP>:17893` (core of the injector's placement, port 1); live output
+//!    becomes spike batches with the tick taken from the packet timestamps;
+//! 4. pause/stop ends the run (the link then waits for the next database: reruns).
+//!
+//! Time. A board runs in real time, so a `Grant{until: T}` cannot hold it back.
+//! In [`Clock::RealTime`] the link answers `Reached(T)` once board time ≥ T +
+//! `slack` ticks, where board time is the larger of the newest packet timestamp
+//! and the wall-clock ticks since start/resume; `max_late_us` reports how far the
+//! board was already past T when the grant arrived (injections stamped for ticks
+//! the board has passed land late). In [`Clock::Granted`] (hipponav's board side
+//! only) the link forwards grants as `CMD_RUN_UNTIL` — before each injected
+//! tick t it first lets the board run to t − 1, so spikes land on their stamped
+//! tick — and answers Reached when the board reports `CMD_REACHED`: deterministic
+//! lockstep.
+use crate::board::{CMD_REACHED, CMD_RUN_UNTIL};
+use crate::command::Command;
+use crate::data::{DataBuilder, DataMessage, EieioType};
+use crate::db::{Database, DbError};
+use crate::notify::{Listener, Notification, NotifyError};
+use crate::sdp::{looks_like_scp_ok, IpTagSet, SdpDatagram, SdpHeader};
+use std::collections::{BTreeMap, HashMap};
+use std::io;
+use std::net::{IpAddr, SocketAddr, ToSocketAddrs, UdpSocket};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Population codes of hipponav's protocol (`protocol::Population`).
+pub const POP_IL: u32 = 0;
+pub const POP_OL: u32 = 1;
+pub const POP_PPC_OUT: u32 = 2;
+/// Most neurons per published batch (`protocol::MAX_SPIKES`).
+pub const MAX_BATCH: usize = 64;
+
+/// The link's view of the bus.
+pub trait LinkIo {
+    /// Next injection request (tick, IL neuron ids), without blocking.
+    fn poll_inject(&mut self) -> Option<(u64, Vec<u32>)>;
+    /// Next grant (seq, until), without blocking.
+    fn poll_grant(&mut self) -> Option<(u64, u64)>;
+    /// Spikes of one population in one tick (≤ MAX_BATCH neurons).
+    fn spikes(&mut self, tick: u64, population: u32, neurons: &[u32]);
+    fn reached(&mut self, seq: u64, tick: u64, batches: u64, max_late_us: u64);
+    /// Lifecycle for logs / status.
+    fn state(&mut self, _what: &str) {}
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Clock {
+    RealTime { slack_ticks: u64 },
+    Granted,
+}
+
+#[derive(Debug, Clone)]
+pub struct LinkConfig {
+    pub notify_bind: SocketAddr,
+    /// Local address of the live-output receive socket (port 0 = any).
+    pub receive_bind: SocketAddr,
+    pub lpg_label: String,
+    pub inject_label: String,
+    /// Live-output population labels and the population code to publish them as.
+    pub outputs: Vec<(String, u32)>,
+    pub scamp_port: u16,
+    pub clock: Clock,
+    /// Stop after one run (pause/stop) instead of waiting for a rerun.
+    pub once: bool,
+    /// Give up waiting for the notification after this long.
+    pub notify_timeout: Option<Duration>,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        LinkConfig {
+            notify_bind: SocketAddr::from(([0, 0, 0, 0], crate::NOTIFY_PORT)),
+            receive_bind: SocketAddr::from(([0, 0, 0, 0], 0)),
+            lpg_label: "LiveSpikeReceiver".into(),
+            inject_label: crate::board::LABEL_IL.into(),
+            outputs: vec![
+                (crate::board::LABEL_IL.into(), POP_IL),
+                (crate::board::LABEL_OL.into(), POP_OL),
+                (crate::board::LABEL_PPC.into(), POP_PPC_OUT),
+            ],
+            scamp_port: crate::SCAMP_PORT,
+            clock: Clock::RealTime { slack_ticks: 2 },
+            once: false,
+            notify_timeout: None,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    #[error("spinnaker-link: {0}")]
+    Io(#[from] io::Error),
+    #[error("spinnaker-link: {0}")]
+    Notify(#[from] NotifyError),
+    #[error("spinnaker-link: {0}")]
+    Db(#[from] DbError),
+    #[error("spinnaker-link: database {db}: {what}")]
+    Config { db: String, what: String },
+    #[error("spinnaker-link: no SCP OK from {0} for IP tag {1} after {2} tries")]
+    NoTagOk(SocketAddr, u8, u32),
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct LinkStats {
+    pub runs: u64,
+    pub injected_spikes: u64,
+    pub injected_packets: u64,
+    pub received_spikes: u64,
+    pub batches: u64,
+    pub unknown_keys: u64,
+    pub bad_datagrams: u64,
+    pub reached: u64,
+}
+
+/// Resolved from the database.
+struct Plan {
+    inject_dest: SocketAddr,
+    inject_core: (u8, u8, u8),
+    inject_keys: BTreeMap<u32, u32>,
+    /// key → (population code, atom)
+    keys: HashMap<u32, (u32, u32)>,
+    /// (board address, tag, chip x, y)
+    tags: Vec<(SocketAddr, u8, u8, u8)>,
+}
+
+fn resolve(addr: &str, port: u16) -> io::Result<SocketAddr> {
+    (addr, port)
+        .to_socket_addrs()?
+        .find(|a| a.is_ipv4())
+        .ok_or_else(|| io::Error::new(io::ErrorKind::NotFound, format!("no IPv4 address for {addr}")))
+}
+
+fn plan(cfg: &LinkConfig, path: &Path) -> Result<Plan, LinkError> {
+    let db = Database::open(path)?;
+    let bad = |what: String| LinkError::Config { db: path.display().to_string(), what };
+    let places = db.placements(&cfg.inject_label)?;
+    let &(x, y, p) = places.first().ok_or_else(|| bad(format!("no placement for injector population {:?}", cfg.inject_label)))?;
+    let ip = db.ip_address(x, y)?.ok_or_else(|| bad(format!("no Ethernet IP address for chip ({x}, {y})")))?;
+    let inject_dest = resolve(&ip, cfg.scamp_port).map_err(|e| bad(format!("board address {ip:?}: {e}")))?;
+    let inject_keys = db.atom_to_key(&cfg.inject_label)?;
+    if inject_keys.is_empty() {
+        return Err(bad(format!("no atom → key mapping for {:?}", cfg.inject_label)));
+    }
+    let mut keys = HashMap::new();
+    let mut tags = Vec::new();
+    for (label, code) in &cfg.outputs {
+        let Some(lo) = db.live_output(label, &cfg.lpg_label)? else {
+            tracing::warn!(label, "no live output for this population in the database; it will not be published");
+            continue;
+        };
+        if !lo.strip_sdp {
+            return Err(bad(format!("live output of {label:?} does not strip SDP headers")));
+        }
+        let board = resolve(&lo.board_address, cfg.scamp_port).map_err(|e| bad(format!("board address {:?}: {e}", lo.board_address)))?;
+        if !tags.iter().any(|t: &(SocketAddr, u8, u8, u8)| t.0 == board && t.1 == lo.tag) {
+            tags.push((board, lo.tag, lo.chip_x, lo.chip_y));
+        }
+        for (atom, key) in db.atom_to_key(label)? {
+            keys.insert(key, (*code, atom));
+        }
+    }
+    Ok(Plan { inject_dest, inject_core: (x, y, p), inject_keys, keys, tags })
+}
+
+struct Running<'a> {
+    cfg: &'a LinkConfig,
+    plan: Plan,
+    send: UdpSocket,
+    recv: UdpSocket,
+    stats: &'a mut LinkStats,
+    start: Instant,
+    /// Newest timestamp seen in live output.
+    board_tick: Option<u64>,
+    /// Granted: the board reported reaching this tick.
+    board_reached: Option<u64>,
+    /// Granted: highest RUN_UNTIL sent.
+    sent_until: Option<u64>,
+    grants: Vec<(u64, u64, u64)>, // (seq, until, max_late_us)
+    /// Granted: injections waiting for their tick.
+    pending: BTreeMap<u64, Vec<u32>>,
+}
+
+impl Running<'_> {
+    fn sdp(&self, payload: &[u8]) -> Vec<u8> {
+        let (x, y, p) = self.plan.inject_core;
+        SdpDatagram::encode(&SdpHeader::injection(x, y, p), payload)
+    }
+
+    fn send_spikes(&mut self, tick: u64, neurons: &[u32]) {
+        let mut b = DataBuilder::keys(EieioType::Key32);
+        let mut packets = Vec::new();
+        for &n in neurons {
+            let Some(&k) = self.plan.inject_keys.get(&n) else {
+                tracing::warn!(tick, neuron = n, "injection: neuron not in the injector population; dropped");
+                continue;
+            };
+            // LiveEventConnection sends at most 63 full keys per packet.
+            if b.len() == 63 {
+                packets.extend(b.finish());
+                b.clear();
+            }
+            let _ = b.add_key(k);
+            self.stats.injected_spikes += 1;
+        }
+        if !b.is_empty() {
+            packets.extend(b.finish());
+        }
+        for p in packets {
+            let d = self.sdp(&p);
+            if let Err(e) = self.send.send_to(&d, self.plan.inject_dest) {
+                tracing::warn!("injection to {}: {e}", self.plan.inject_dest);
+            } else {
+                self.stats.injected_packets += 1;
+            }
+        }
+    }
+
+    fn run_until(&mut self, t: u64) {
+        if self.sent_until.is_some_and(|s| s >= t) {
+            return;
+        }
+        let c = Command::Other { id: CMD_RUN_UNTIL, payload: &t.to_le_bytes() }.encode();
+        let d = self.sdp(&c);
+        if let Err(e) = self.send.send_to(&d, self.plan.inject_dest) {
+            tracing::warn!("run-until to {}: {e}", self.plan.inject_dest);
+        }
+        self.sent_until = Some(t);
+    }
+
+    fn now_tick(&self) -> u64 {
+        let wall = self.start.elapsed().as_millis() as u64;
+        self.board_tick.map_or(wall, |b| b.max(wall))
+    }
+
+    fn injection(&mut self, tick: u64, neurons: Vec<u32>) {
+        match self.cfg.clock {
+            Clock::RealTime { .. } => {
+                let now = self.now_tick();
+                if tick < now {
+                    tracing::debug!(tick, now, "injection stamped for a tick the board has passed");
+                }
+                self.send_spikes(tick, &neurons);
+            }
+            Clock::Granted => self.pending.entry(tick).or_default().extend(neurons),
+        }
+    }
+
+    fn grant(&mut self, seq: u64, until: u64) {
+        let late = match self.cfg.clock {
+            Clock::RealTime { .. } => {
+                let now = self.now_tick();
+                if now > until {
+                    (now - until) * 1000
+                } else {
+                    0
+                }
+            }
+            Clock::Granted => {
+                // Let the board reach t-1 before each injected tick t ≤ until.
+                let ticks: Vec<u64> = self.pending.range(..=until).map(|(t, _)| *t).collect();
+                for t in ticks {
+                    if let Some(ns) = self.pending.remove(&t) {
+                        if t > 0 {
+                            self.run_until(t - 1);
+                        }
+                        self.send_spikes(t, &ns);
+                    }
+                }
+                self.run_until(until);
+                0
+            }
+        };
+        self.grants.push((seq, until, late));
+    }
+
+    fn check_grants<I: LinkIo + ?Sized>(&mut self, io: &mut I) {
+        let done = match self.cfg.clock {
+            Clock::RealTime { slack_ticks } => {
+                let now = self.now_tick();
+                now.checked_sub(slack_ticks)
+            }
+            Clock::Granted => self.board_reached,
+        };
+        let Some(done) = done else { return };
+        let batches = self.stats.batches;
+        let mut i = 0;
+        while i < self.grants.len() {
+            let (seq, until, late) = self.grants[i];
+            if until <= done {
+                io.reached(seq, until, batches, late);
+                self.stats.reached += 1;
+                self.grants.remove(i);
+            } else {
+                i += 1;
+            }
+        }
+    }
+
+    fn datagram<I: LinkIo + ?Sized>(&mut self, b: &[u8], io: &mut I) {
+        if looks_like_scp_ok(b) {
+            return; // a repeated tag OK
+        }
+        match crate::Message::parse(b) {
+            Ok(crate::Message::Data(m)) => self.live(&m, io),
+            Ok(crate::Message::Command(Command::Other { id: CMD_REACHED, payload })) if payload.len() == 8 => {
+                let mut a = [0u8; 8];
+                a.copy_from_slice(payload);
+                let t = u64::from_le_bytes(a);
+                self.board_reached = Some(self.board_reached.map_or(t, |r| r.max(t)));
+            }
+            Ok(crate::Message::Command(_)) => {}
+            Err(e) => {
+                self.stats.bad_datagrams += 1;
+                tracing::warn!(len = b.len(), "live output: malformed datagram: {e}");
+            }
+        }
+    }
+
+    fn live<I: LinkIo + ?Sized>(&mut self, m: &DataMessage<'_>, io: &mut I) {
+        let fallback = self.now_tick();
+        // (tick, population) → atoms, in packet order.
+        let mut groups: BTreeMap<(u64, u32), Vec<u32>> = BTreeMap::new();
+        for e in m.iter() {
+            let tick = if m.header.is_time { e.payload.map_or(fallback, |p| p as u64) } else { fallback };
+            match self.plan.keys.get(&e.key) {
+                Some(&(pop, atom)) => {
+                    groups.entry((tick, pop)).or_default().push(atom);
+                    self.stats.received_spikes += 1;
+                    self.board_tick = Some(self.board_tick.map_or(tick, |b| b.max(tick)));
+                }
+                None => {
+                    self.stats.unknown_keys += 1;
+                    tracing::debug!(key = e.key, "live output: key of no known population");
+                }
+            }
+        }
+        for ((tick, pop), atoms) in groups {
+            for chunk in atoms.chunks(MAX_BATCH) {
+                io.spikes(tick, pop, chunk);
+                self.stats.batches += 1;
+            }
+        }
+    }
+}
+
+/// Point every live-output tag at `recv` and wait for the OKs (3 tries, 1 s apart).
+fn set_tags(plan: &Plan, recv: &UdpSocket) -> Result<(), LinkError> {
+    let mut buf = [0u8; 512];
+    for &(board, tag, x, y) in &plan.tags {
+        let req = IpTagSet::to_sender(x, y, tag).encode();
+        let mut ok = false;
+        for _ in 0..3 {
+            recv.send_to(&req, board)?;
+            let t0 = Instant::now();
+            recv.set_read_timeout(Some(Duration::from_millis(100)))?;
+            while t0.elapsed() < Duration::from_secs(1) {
+                match recv.recv_from(&mut buf) {
+                    Ok((n, _)) if looks_like_scp_ok(&buf[..n]) => {
+                        ok = true;
+                        break;
+                    }
+                    Ok(_) => {} // early live output: dropped during setup
+                    Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut | io::ErrorKind::ConnectionRefused) => {}
+                    Err(e) => return Err(e.into()),
+                }
+            }
+            if ok {
+                break;
+            }
+        }
+        if !ok {
+            return Err(LinkError::NoTagOk(board, tag, 3));
+        }
+        tracing::info!(%board, tag, "live-output IP tag points at us");
+    }
+    Ok(())
+}
+
+/// Run the link until `stop` (or, with `once`, the end of one run).
+pub fn run<I: LinkIo + ?Sized>(cfg: &LinkConfig, io: &mut I, stop: &AtomicBool) -> Result<LinkStats, LinkError> {
+    let mut listener = Listener::bind(cfg.notify_bind)
+        .map_err(|e| io::Error::new(e.kind(), format!("binding the notification port {}: {e}", cfg.notify_bind)))?;
+    tracing::info!(addr = %listener.local_addr()?, "waiting for the database notification");
+    run_with(cfg, &mut listener, io, stop)
+}
+
+/// As [`run`], on an already bound listener (tests bind port 0 and read it back).
+pub fn run_with<I: LinkIo + ?Sized>(
+    cfg: &LinkConfig,
+    listener: &mut Listener,
+    io: &mut I,
+    stop: &AtomicBool,
+) -> Result<LinkStats, LinkError> {
+    let mut stats = LinkStats::default();
+    let stopped = || stop.load(Ordering::Relaxed);
+    loop {
+        io.state("waiting for the database notification");
+        let (path, from) = match listener.next(cfg.notify_timeout, &stopped) {
+            Ok(Notification::Database { path, from }) => (path, from),
+            Ok(other) => {
+                tracing::warn!(?other, "expected the database notification; ignored");
+                continue;
+            }
+            Err(NotifyError::Stopped(_)) => return Ok(stats),
+            Err(e) => return Err(e.into()),
+        };
+        let Some(path) = path else {
+            tracing::warn!("database notification without a path: nothing to read; confirming anyway");
+            listener.confirm(from)?;
+            continue;
+        };
+        tracing::info!(db = %path.display(), "reading the database");
+        let plan = plan(cfg, &path)?;
+        let ip: IpAddr = plan.inject_dest.ip();
+        let send = UdpSocket::bind(SocketAddr::new(if ip.is_loopback() { ip_any_loopback() } else { [0, 0, 0, 0].into() }, 0))?;
+        let recv = UdpSocket::bind(cfg.receive_bind)?;
+        set_tags(&plan, &recv)?;
+        listener.confirm(from)?;
+        io.state("database read; waiting for start");
+        // Wait for start/resume (a repeated database notification is re-confirmed).
+        loop {
+            match listener.next(cfg.notify_timeout, &stopped) {
+                Ok(Notification::StartResume) => break,
+                Ok(Notification::Database { from, .. }) => listener.confirm(from)?,
+                Ok(Notification::PauseStop) => tracing::warn!("pause/stop before start; ignored"),
+                Err(NotifyError::Stopped(_)) => return Ok(stats),
+                Err(e) => return Err(e.into()),
+            }
+        }
+        stats.runs += 1;
+        io.state("running");
+        tracing::info!(inject = %plan.inject_dest, core = ?plan.inject_core, "run started");
+        recv.set_read_timeout(Some(Duration::from_micros(500)))?;
+        let mut r = Running {
+            cfg,
+            plan,
+            send,
+            recv,
+            stats: &mut stats,
+            start: Instant::now(),
+            board_tick: None,
+            board_reached: None,
+            sent_until: None,
+            grants: Vec::new(),
+            pending: BTreeMap::new(),
+        };
+        let mut buf = vec![0u8; 65536];
+        let mut last_notify_poll = Instant::now();
+        let ended = loop {
+            if stopped() {
+                break false;
+            }
+            // Injections before grants: the planner publishes its spikes before the grant.
+            while let Some((t, ns)) = io.poll_inject() {
+                r.injection(t, ns);
+            }
+            while let Some((seq, until)) = io.poll_grant() {
+                while let Some((t, ns)) = io.poll_inject() {
+                    r.injection(t, ns);
+                }
+                r.grant(seq, until);
+            }
+            // Drain live output.
+            loop {
+                match r.recv.recv_from(&mut buf) {
+                    Ok((n, _)) => {
+                        let d = std::mem::take(&mut buf);
+                        r.datagram(&d[..n], io);
+                        buf = d;
+                        r.recv.set_read_timeout(Some(Duration::from_micros(10)))?;
+                    }
+                    Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut | io::ErrorKind::ConnectionRefused) => {
+                        break
+                    }
+                    Err(e) => return Err(e.into()),
+                }
+            }
+            r.recv.set_read_timeout(Some(Duration::from_micros(500)))?;
+            r.check_grants(io);
+            if last_notify_poll.elapsed() >= Duration::from_millis(5) {
+                last_notify_poll = Instant::now();
+                match listener.poll(Duration::from_micros(10))? {
+                    Some(Notification::PauseStop) => break true,
+                    Some(other) => tracing::warn!(?other, "unexpected notification while running; ignored"),
+                    None => {}
+                }
+            }
+        };
+        // Drain what is still in flight.
+        r.recv.set_read_timeout(Some(Duration::from_millis(20)))?;
+        while let Ok((n, _)) = r.recv.recv_from(&mut buf) {
+            let d = std::mem::take(&mut buf);
+            r.datagram(&d[..n], io);
+            buf = d;
+        }
+        r.check_grants(io);
+        tracing::info!(stats = ?r.stats, "run ended");
+        io.state("stopped");
+        if !ended || cfg.once {
+            return Ok(stats);
+        }
+    }
+}
+
+/// Loopback boards (hipponav's board side) get a loopback sender.
+fn ip_any_loopback() -> IpAddr {
+    [127, 0, 0, 1].into()
+}

@@ -1,0 +1,102 @@
+//! The host link against the emulated board on loopback: handshake, IP tag,
+//! injection, live output, granted lockstep.
+use eieio::board::{self, BoardConfig, EchoNetwork, Pacing};
+use eieio::link::{self, Clock, LinkConfig, LinkIo};
+use eieio::notify::Listener;
+use std::net::{Ipv4Addr, SocketAddr};
+use std::sync::atomic::AtomicBool;
+use std::sync::mpsc;
+use std::time::Duration;
+
+#[derive(Debug, Clone, PartialEq)]
+enum Ev {
+    Spikes(u64, u32, Vec<u32>),
+    Reached(u64, u64),
+}
+
+struct Io {
+    inject: mpsc::Receiver<(u64, Vec<u32>)>,
+    grant: mpsc::Receiver<(u64, u64)>,
+    out: mpsc::Sender<Ev>,
+}
+
+impl LinkIo for Io {
+    fn poll_inject(&mut self) -> Option<(u64, Vec<u32>)> {
+        self.inject.try_recv().ok()
+    }
+    fn poll_grant(&mut self) -> Option<(u64, u64)> {
+        self.grant.try_recv().ok()
+    }
+    fn spikes(&mut self, tick: u64, population: u32, neurons: &[u32]) {
+        let _ = self.out.send(Ev::Spikes(tick, population, neurons.to_vec()));
+    }
+    fn reached(&mut self, seq: u64, tick: u64, _batches: u64, _late: u64) {
+        let _ = self.out.send(Ev::Reached(seq, tick));
+    }
+}
+
+/// A loopback address of its own per test process, so the fixed SCAMP port does not collide.
+fn board_ip(n: u8) -> Ipv4Addr {
+    let pid = std::process::id();
+    Ipv4Addr::new(127, 10 + (pid % 200) as u8, (pid / 200 % 250) as u8, n)
+}
+
+#[test]
+fn granted_lockstep_injection_and_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut listener = Listener::bind("127.0.0.1:0".parse().unwrap()).unwrap();
+    let host: SocketAddr = listener.local_addr().unwrap();
+    let mut cfg = BoardConfig::new(board_ip(1), host, dir.path().join("input_output_database.sqlite3"));
+    cfg.pacing = Pacing::Granted;
+    cfg.runtime_ticks = Some(101);
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let s2 = stop.clone();
+    let b = std::thread::spawn(move || {
+        let mut net = EchoNetwork::new(13, 3);
+        board::run(&mut net, &cfg, &s2)
+    });
+    let (it, ir) = mpsc::channel();
+    let (gt, gr) = mpsc::channel();
+    let (ot, or) = mpsc::channel();
+    let lstop = std::sync::Arc::new(AtomicBool::new(false));
+    let l2 = lstop.clone();
+    let l = std::thread::spawn(move || {
+        let cfg = LinkConfig { clock: Clock::Granted, once: true, notify_timeout: Some(Duration::from_secs(30)), ..Default::default() };
+        let mut io = Io { inject: ir, grant: gr, out: ot };
+        link::run_with(&cfg, &mut listener, &mut io, &l2)
+    });
+    it.send((5, vec![1, 2])).unwrap();
+    it.send((7, vec![12])).unwrap();
+    gt.send((1, 20)).unwrap();
+    let mut evs = Vec::new();
+    loop {
+        let e = or.recv_timeout(Duration::from_secs(30)).expect("link output");
+        let done = e == Ev::Reached(1, 20);
+        evs.push(e);
+        if done {
+            break;
+        }
+    }
+    assert_eq!(
+        evs,
+        vec![
+            Ev::Spikes(5, link::POP_IL, vec![1, 2]),
+            Ev::Spikes(7, link::POP_IL, vec![12]),
+            Ev::Spikes(8, link::POP_OL, vec![1, 2]),
+            Ev::Spikes(10, link::POP_OL, vec![12]),
+            Ev::Reached(1, 20),
+        ]
+    );
+    // Run to the end: the board sends pause/stop and the link (once) returns.
+    gt.send((2, 100)).unwrap();
+    let stats = b.join().unwrap().unwrap();
+    assert_eq!(stats.injected, 3);
+    assert_eq!(stats.tag_sets, 1);
+    assert_eq!(stats.bad_datagrams, 0);
+    let ls = l.join().unwrap().unwrap();
+    assert_eq!(ls.runs, 1);
+    assert_eq!(ls.injected_spikes, 3);
+    assert_eq!(ls.received_spikes, 6);
+    assert_eq!(or.try_iter().collect::<Vec<_>>(), vec![Ev::Reached(2, 100)]);
+    let _ = lstop;
+}

@@ -1,0 +1,83 @@
+//! One experiment end to end in one process: brain + controller + simulated robot,
+//! then the memory sweep.
+use crate::brain_io::{new_brain, sweep, Realtime};
+use crate::controller::{Config, Controller, CoreIo, NavError, Summary, Task};
+use crate::record::Recorder;
+use crate::sim::SimRobot;
+use crate::world::World;
+pub use brain::Decoder;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ClockMode {
+    #[default]
+    Lockstep,
+    Realtime,
+}
+
+pub struct RunOptions {
+    pub config: Config,
+    pub decoder: Decoder,
+    pub clock: ClockMode,
+    /// Skip the final sweep (benchmarks of the loop alone).
+    pub sweep: bool,
+}
+
+impl Default for RunOptions {
+    fn default() -> RunOptions {
+        RunOptions {
+            config: Config::default(),
+            decoder: Decoder::GateLevel,
+            clock: ClockMode::Lockstep,
+            sweep: true,
+        }
+    }
+}
+
+pub struct RunResult {
+    pub summary: Summary,
+    /// Swept map (SPEC §6); empty if the sweep was skipped.
+    pub final_map: Vec<u8>,
+    pub weights: Vec<(u32, u32, f64)>,
+    pub recorder: Recorder,
+    /// Wall seconds of the sweep.
+    pub sweep_s: f64,
+}
+
+/// Run `world`; `rec` collects spikes/reports (pass `Recorder::default()`).
+pub fn run_world(
+    world: &World,
+    opts: &RunOptions,
+    mut rec: Recorder,
+) -> Result<RunResult, NavError> {
+    let brain = new_brain(world.width, world.height, opts.decoder)?;
+    let mut robot = SimRobot::new(world);
+    let mut ctl = Controller::new(Task::from_world(world), opts.config.clone());
+    let (summary, weights) = match opts.clock {
+        ClockMode::Lockstep => {
+            let mut b = brain;
+            let s = ctl.run(&mut b as &mut dyn CoreIo, &mut robot, &mut rec)?;
+            (s, b.ca3_weights())
+        }
+        ClockMode::Realtime => {
+            let mut rt = Realtime::new(brain);
+            let s = ctl.run(&mut rt, &mut robot, &mut rec)?;
+            if rt.late_ticks > 0 {
+                tracing::warn!(late_ticks = rt.late_ticks, max_lateness = ?rt.max_lateness, "real-time ticks started late");
+            }
+            (s, rt.inner.ca3_weights())
+        }
+    };
+    let t = std::time::Instant::now();
+    let final_map = if opts.sweep {
+        sweep(world.width, world.height, opts.decoder, &weights)?.0
+    } else {
+        Vec::new()
+    };
+    Ok(RunResult {
+        summary,
+        final_map,
+        weights,
+        recorder: rec,
+        sweep_s: t.elapsed().as_secs_f64(),
+    })
+}

@@ -1,0 +1,98 @@
+//! Memory sweep (SPEC §6): read the map out of a memory by recalling every position.
+use crate::coding::{state, Coding};
+use crate::controller::{CoreIo, NavError, Pop, Spike};
+use std::collections::BTreeMap;
+
+/// Ticks between consecutive recalls of the sweep.
+pub const SWEEP_SPACING: u64 = 10;
+/// Tick of the first recall.
+pub const SWEEP_START: u64 = 5;
+
+/// Recall positions 1..=W·H on `core` (a fresh memory holding the learned weights)
+/// and decode the map. Returns the map (row-major state ids) and the spikes seen.
+pub fn sweep_core(
+    core: &mut dyn CoreIo,
+    coding: Coding,
+) -> Result<(Vec<u8>, Vec<Spike>), NavError> {
+    let n = coding.positions();
+    let mut spikes = Vec::new();
+    let mut by_tick: BTreeMap<u64, Vec<u32>> = BTreeMap::new();
+    // inject in chunks so huge grids do not queue everything at once
+    let chunk = 1024u32;
+    let mut p = 1u32;
+    while p <= n {
+        let hi = (p + chunk - 1).min(n);
+        let mut inj = Vec::new();
+        for q in p..=hi {
+            inj.extend(coding.recall(SWEEP_START + SWEEP_SPACING * (q - 1) as u64, q));
+        }
+        core.inject(&inj)?;
+        let end = SWEEP_START + SWEEP_SPACING * hi as u64 - 1;
+        core.run_until(end, &mut |s: Spike| {
+            if s.pop == Pop::Ol {
+                by_tick.entry(s.tick).or_default().push(s.neuron);
+            }
+            spikes.push(s);
+        })?;
+        p = hi + 1;
+    }
+    Ok((decode_sweep(coding, &by_tick), spikes))
+}
+
+/// SPEC §6 decoding of OL spikes grouped by tick.
+pub fn decode_sweep(coding: Coding, by_tick: &BTreeMap<u64, Vec<u32>>) -> Vec<u8> {
+    let n = coding.positions();
+    let mut map = vec![state::UNEXPLORED; n as usize];
+    for (&t, ids) in by_tick {
+        let p = coding.decode_cue(ids);
+        if p == 0 || p > n {
+            continue;
+        }
+        let Some(next) = by_tick.get(&(t + 1)) else {
+            continue;
+        };
+        let mut fired = [false; 8];
+        for k in coding.contents(next) {
+            fired[k as usize] = true;
+        }
+        if fired[state::STEP as usize] || fired[state::CROSSROAD as usize] {
+            fired[state::FREE as usize] = false;
+        }
+        if let Some(k) = (0..8).rev().find(|&k| fired[k]) {
+            map[(p - 1) as usize] = k as u8;
+        }
+    }
+    map
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mock::MockCore;
+    #[test]
+    fn sweep_reads_mock_map() {
+        let mut core = MockCore::new(4, 4);
+        core.map.insert(3, 4);
+        core.map.insert(11, 6);
+        core.map.insert(16, 7);
+        let (m, _) = sweep_core(&mut core, Coding::new(4, 4)).unwrap();
+        let mut want = vec![0u8; 16];
+        want[2] = 4;
+        want[10] = 6;
+        want[15] = 7;
+        assert_eq!(m, want);
+    }
+    #[test]
+    fn priority_rule() {
+        let c = Coding::new(4, 4);
+        let mut bt = BTreeMap::new();
+        // position 3 (bits 0,1): step + free → step; position 4: free + obstacle → obstacle
+        bt.insert(10, vec![0, 1]);
+        bt.insert(11, vec![c.content(3), c.content(5)]);
+        bt.insert(20, vec![2]);
+        bt.insert(21, vec![c.content(5), c.content(6)]);
+        let m = decode_sweep(c, &bt);
+        assert_eq!(m[2], 3);
+        assert_eq!(m[3], 6);
+    }
+}

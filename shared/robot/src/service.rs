@@ -1,0 +1,355 @@
+//! The logic of the robot-link and robot-sim services, shared and bus-agnostic.
+//!
+//! [`Core`] turns `robot/cmd` messages into `robot/reply` (same seq) and
+//! `robot/pose`, over a [`Backend`]: [`LinkBackend`] (the physical robot over UDP)
+//! or [`SimBackend`] (a simulated grid robot). [`serve`] runs a core on the bus.
+//!
+//! Idempotency: every executed command's reply is kept by seq. A command whose seq
+//! was already executed (a restarted planner re-sending what was not acknowledged)
+//! gets the kept reply again and is **not** executed a second time (never a second
+//! physical move). The same seq with a different command is refused with an error.
+use crate::geometry::{self, Cell};
+use crate::link::{Health, LinkError, RobotLink};
+use crate::sim::SimRobot;
+use crate::world::direction_name;
+use bus::{Bus, BusError};
+use protocol::{
+    topics, CmdKind, Direction, FixedStr, LinkHealth, Pose, Reading, ReplyKind, RobotCmd, RobotReply,
+    ServiceState, Status,
+};
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// A decoded command.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Command {
+    Move(Direction),
+    Scan,
+    /// Put the robot (simulator) / tell the link where the robot was put (physical).
+    Reset { cell: Cell, heading: Direction },
+}
+
+impl Command {
+    pub fn decode(c: &RobotCmd) -> Result<Command, protocol::DecodeError> {
+        Ok(match c.kind()? {
+            CmdKind::Move => Command::Move(c.direction()?),
+            CmdKind::Scan => Command::Scan,
+            CmdKind::Reset => Command::Reset { cell: (c.x, c.y), heading: c.direction()? },
+        })
+    }
+    pub fn encode(self, seq: u64) -> RobotCmd {
+        let (kind, direction, x, y) = match self {
+            Command::Move(d) => (CmdKind::Move, d, 0, 0),
+            Command::Scan => (CmdKind::Scan, Direction::Up, 0, 0),
+            Command::Reset { cell, heading } => (CmdKind::Reset, heading, cell.0, cell.1),
+        };
+        RobotCmd { seq, kind: kind.code(), direction: direction.code(), _pad: [0; 2], x, y }
+    }
+}
+
+/// What a backend did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    MoveDone,
+    /// Right, front, left.
+    Scan([Reading; 3]),
+    Reset,
+}
+
+/// A robot the service drives.
+pub trait Backend {
+    fn execute(&mut self, cmd: Command) -> Result<Outcome, String>;
+    fn pose(&self) -> (Cell, Direction);
+    /// Link health (physical link only).
+    fn health(&self) -> Option<&Health> {
+        None
+    }
+}
+
+/// The physical robot: UDP link + dead-reckoned pose.
+///
+/// The robot knows nothing of cells, so the pose is the link's own bookkeeping,
+/// from the start pose and the moves sent. A failed scan means the robot was
+/// unreachable for a while — long enough that a move sent around then may have
+/// been lost (e.g. a firmware restart), so the pose can no longer be trusted: the
+/// backend latches *faulted* and answers every command except Reset with an error
+/// until a Reset says where the robot is. That keeps wrong readings out of the map.
+pub struct LinkBackend {
+    link: RobotLink,
+    cell: Cell,
+    heading: Direction,
+    faulted: Option<String>,
+}
+
+impl LinkBackend {
+    pub fn new(link: RobotLink, cell: Cell, heading: Direction) -> LinkBackend {
+        LinkBackend { link, cell, heading, faulted: None }
+    }
+    pub fn link(&self) -> &RobotLink {
+        &self.link
+    }
+    pub fn faulted(&self) -> Option<&str> {
+        self.faulted.as_deref()
+    }
+}
+
+impl Backend for LinkBackend {
+    fn execute(&mut self, cmd: Command) -> Result<Outcome, String> {
+        if let Command::Reset { cell, heading } = cmd {
+            if let Some(f) = self.faulted.take() {
+                tracing::info!(was = %f, "robot link: fault cleared by reset");
+            }
+            self.cell = cell;
+            self.heading = heading;
+            return Ok(Outcome::Reset);
+        }
+        if let Some(f) = &self.faulted {
+            return Err(format!("link faulted ({f}); send Reset with the robot's pose to resume"));
+        }
+        let r = match cmd {
+            Command::Move(d) => self.link.send_move(d).map(|_| {
+                self.cell = geometry::neighbour(self.cell, d);
+                self.heading = d;
+                Outcome::MoveDone
+            }),
+            Command::Scan => self.link.scan().map(|r| Outcome::Scan(r.map(|b| b.reading()))),
+            Command::Reset { .. } => unreachable!("handled above"),
+        };
+        r.map_err(|e: LinkError| {
+            let msg = e.to_string();
+            tracing::error!(error = %msg, "robot link: command failed; pose no longer trusted");
+            self.faulted = Some(msg.clone());
+            msg
+        })
+    }
+    fn pose(&self) -> (Cell, Direction) {
+        (self.cell, self.heading)
+    }
+    fn health(&self) -> Option<&Health> {
+        Some(self.link.health())
+    }
+}
+
+/// The simulated grid robot.
+pub struct SimBackend(pub SimRobot);
+
+impl Backend for SimBackend {
+    fn execute(&mut self, cmd: Command) -> Result<Outcome, String> {
+        match cmd {
+            Command::Move(d) => self.0.step(d).map(|_| Outcome::MoveDone),
+            Command::Scan => Ok(Outcome::Scan(self.0.scan())),
+            Command::Reset { cell, heading } => self.0.reset(cell, heading).map(|_| Outcome::Reset),
+        }
+    }
+    fn pose(&self) -> (Cell, Direction) {
+        self.0.pose()
+    }
+}
+
+/// The result of handling one command.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Handled {
+    pub reply: RobotReply,
+    /// False for a duplicate seq answered from the cache (or a refused command).
+    pub executed: bool,
+    /// The new pose if it changed.
+    pub pose: Option<Pose>,
+}
+
+/// Seq-idempotent command handling over a backend.
+pub struct Core<B: Backend> {
+    backend: B,
+    done: BTreeMap<u64, (RobotCmd, RobotReply)>,
+    order: VecDeque<u64>,
+    /// Replies kept for duplicates.
+    pub cache_size: usize,
+    /// Highest seq dropped from the cache: older seqs can no longer be answered.
+    evicted: Option<u64>,
+    pose_seq: u64,
+    pub executed: u64,
+    pub duplicates: u64,
+}
+
+fn reply(seq: u64, kind: ReplyKind, readings: [Reading; 3], detail: &str) -> RobotReply {
+    RobotReply {
+        seq,
+        kind: kind.code(),
+        readings: readings.map(|r| r.code()),
+        _pad: [0; 4],
+        detail: FixedStr::truncated(detail),
+    }
+}
+
+fn error_reply(seq: u64, detail: &str) -> RobotReply {
+    reply(seq, ReplyKind::Error, [Reading::Missing; 3], detail)
+}
+
+fn same_command(a: &RobotCmd, b: &RobotCmd) -> bool {
+    (a.kind, a.direction, a.x, a.y) == (b.kind, b.direction, b.x, b.y)
+}
+
+impl<B: Backend> Core<B> {
+    pub fn new(backend: B) -> Core<B> {
+        Core {
+            backend,
+            done: BTreeMap::new(),
+            order: VecDeque::new(),
+            cache_size: 4096,
+            evicted: None,
+            pose_seq: 0,
+            executed: 0,
+            duplicates: 0,
+        }
+    }
+    pub fn backend(&self) -> &B {
+        &self.backend
+    }
+    pub fn backend_mut(&mut self) -> &mut B {
+        &mut self.backend
+    }
+    /// The current pose as a message (new pose seq).
+    pub fn pose_msg(&mut self) -> Pose {
+        self.pose_seq += 1;
+        let (c, h) = self.backend.pose();
+        geometry::pose_msg(self.pose_seq, c, h)
+    }
+
+    pub fn handle(&mut self, cmd: &RobotCmd) -> Handled {
+        let seq = cmd.seq;
+        if let Some((old, r)) = self.done.get(&seq) {
+            if same_command(old, cmd) {
+                self.duplicates += 1;
+                tracing::info!(seq, "duplicate command: answering with the kept reply, not executing again");
+                return Handled { reply: *r, executed: false, pose: None };
+            }
+            let msg = format!(
+                "seq {seq} was already used for another command (kind {} direction {}); refused",
+                old.kind, old.direction
+            );
+            tracing::warn!("{msg}");
+            return Handled { reply: error_reply(seq, &msg), executed: false, pose: None };
+        }
+        if self.evicted.is_some_and(|e| seq <= e) {
+            let msg = format!("seq {seq} is older than the {} kept replies; refused", self.cache_size);
+            tracing::warn!("{msg}");
+            return Handled { reply: error_reply(seq, &msg), executed: false, pose: None };
+        }
+        let before = self.backend.pose();
+        let r = match Command::decode(cmd) {
+            Err(e) => {
+                tracing::warn!(seq, error = %e, "bad command");
+                error_reply(seq, &e.to_string())
+            }
+            Ok(c) => {
+                let t0 = Instant::now();
+                let out = self.backend.execute(c);
+                tracing::info!(seq, cmd = ?c, outcome = ?out, ms = t0.elapsed().as_millis() as u64, "command");
+                match out {
+                    Ok(Outcome::MoveDone) => reply(seq, ReplyKind::MoveDone, [Reading::Missing; 3], ""),
+                    Ok(Outcome::Reset) => reply(seq, ReplyKind::MoveDone, [Reading::Missing; 3], "reset"),
+                    Ok(Outcome::Scan(rs)) => reply(seq, ReplyKind::Scan, rs, ""),
+                    Err(e) => error_reply(seq, &e),
+                }
+            }
+        };
+        self.executed += 1;
+        self.done.insert(seq, (*cmd, r));
+        self.order.push_back(seq);
+        while self.order.len() > self.cache_size.max(1) {
+            if let Some(old) = self.order.pop_front() {
+                self.done.remove(&old);
+                self.evicted = Some(self.evicted.map_or(old, |e| e.max(old)));
+            }
+        }
+        let pose = (self.backend.pose() != before).then(|| self.pose_msg());
+        Handled { reply: r, executed: true, pose }
+    }
+
+    /// A `robot/health` message, if the backend has a link.
+    pub fn health_msg(&self, seq: u64) -> Option<LinkHealth> {
+        self.backend.health().map(|h| h.message(seq))
+    }
+}
+
+/// Options of [`serve`].
+#[derive(Clone, Debug)]
+pub struct ServeOptions {
+    /// Name on the status topic (`robot-link`, `robot-sim`).
+    pub service: String,
+    /// Detail of the Ready status (what is driven, from where).
+    pub detail: String,
+    /// How often to publish health and pose when idle.
+    pub heartbeat: Duration,
+}
+
+fn warn_send(what: &str, r: Result<(), BusError>) {
+    if let Err(e) = r {
+        tracing::warn!(error = %e, "publishing {what} failed");
+    }
+}
+
+/// Run a core on the bus until `stop` is set: `robot/cmd` in; `robot/reply`,
+/// `robot/pose`, `robot/health` (link only) and `status` out.
+pub fn serve<B: Backend>(bus: &Bus, core: &mut Core<B>, opts: &ServeOptions, stop: &AtomicBool) -> Result<(), BusError> {
+    let cmds = bus.subscriber(topics::ROBOT_CMD)?;
+    let replies = bus.publisher(topics::ROBOT_REPLY)?;
+    let poses = bus.publisher(topics::ROBOT_POSE)?;
+    let health = bus.publisher(topics::ROBOT_HEALTH)?;
+    let status = bus.publisher(topics::STATUS)?;
+    let mut health_seq = 0u64;
+    let mut publish_health = |core: &Core<B>| {
+        if let Some(h) = core.health_msg(health_seq + 1) {
+            health_seq += 1;
+            warn_send("health", health.send(&h));
+        }
+    };
+    warn_send("status", status.send(&Status::new(&opts.service, ServiceState::Ready, &opts.detail)));
+    warn_send("pose", poses.send(&core.pose_msg()));
+    tracing::info!(robot = bus.robot(), detail = %opts.detail, "{} ready", opts.service);
+    let mut last_beat = Instant::now();
+    let mut recv_errors = 0u32;
+    while !stop.load(Ordering::SeqCst) {
+        let cmd = match cmds.recv_timeout(Duration::from_millis(100)) {
+            Ok(c) => {
+                recv_errors = 0;
+                c
+            }
+            // A shutdown signal can interrupt the wait; anything persistent is fatal.
+            Err(_) if stop.load(Ordering::SeqCst) => break,
+            Err(e) => {
+                recv_errors += 1;
+                if recv_errors >= 20 {
+                    return Err(e);
+                }
+                tracing::warn!(error = %e, "receiving robot/cmd failed; retrying");
+                std::thread::sleep(Duration::from_millis(50));
+                continue;
+            }
+        };
+        if let Some(cmd) = cmd {
+            let h = core.handle(&cmd);
+            warn_send("reply", replies.send(&h.reply));
+            if let Some(p) = h.pose {
+                warn_send("pose", poses.send(&p));
+            }
+            publish_health(core);
+        }
+        if last_beat.elapsed() >= opts.heartbeat {
+            last_beat = Instant::now();
+            publish_health(core);
+        }
+    }
+    let detail = format!("stopped: {} commands executed, {} duplicates answered", core.executed, core.duplicates);
+    warn_send("status", status.send(&Status::new(&opts.service, ServiceState::Done, &detail)));
+    tracing::info!("{} {detail}", opts.service);
+    Ok(())
+}
+
+pub fn describe(cmd: Command) -> String {
+    match cmd {
+        Command::Move(d) => format!("move {}", direction_name(d)),
+        Command::Scan => "scan".into(),
+        Command::Reset { cell, heading } => format!("reset to {cell:?} facing {}", direction_name(heading)),
+    }
+}

@@ -1,0 +1,114 @@
+//! A simulated grid robot (robot-sim): exact sensing, instant or delayed moves.
+//!
+//! Unlike the physical robot it knows the grid: a reading outside the grid is
+//! `Reading::Wall`, and a move into an obstacle or the wall is refused (the
+//! robot stays; the command gets an error) instead of crashing into it.
+use crate::geometry::{self, Cell};
+use crate::world::{direction_name, GridWorld, Sight};
+use protocol::{Direction, Reading};
+use std::time::Duration;
+
+#[derive(Clone, Debug, Default)]
+pub struct SimConfig {
+    /// Real-time mode: how long a move takes (0 = instant, lockstep).
+    pub move_delay: Duration,
+    /// Real-time mode: how long a scan takes.
+    pub scan_delay: Duration,
+}
+
+pub struct SimRobot {
+    world: GridWorld,
+    cell: Cell,
+    heading: Direction,
+    cfg: SimConfig,
+    pub moves: u64,
+    pub scans: u64,
+}
+
+impl SimRobot {
+    /// On the world's start cell, facing the world's heading.
+    pub fn new(world: GridWorld, cfg: SimConfig) -> SimRobot {
+        SimRobot { cell: world.start, heading: world.heading, world, cfg, moves: 0, scans: 0 }
+    }
+    pub fn world(&self) -> &GridWorld {
+        &self.world
+    }
+    pub fn pose(&self) -> (Cell, Direction) {
+        (self.cell, self.heading)
+    }
+
+    /// Right, front, left of the current heading.
+    pub fn scan(&mut self) -> [Reading; 3] {
+        self.scans += 1;
+        if !self.cfg.scan_delay.is_zero() {
+            std::thread::sleep(self.cfg.scan_delay);
+        }
+        geometry::sensor_cells(self.cell, self.heading).map(|c| match self.world.sight(c) {
+            Sight::Free => Reading::Free,
+            Sight::Obstacle => Reading::Obstacle,
+            Sight::Wall => Reading::Wall,
+        })
+    }
+
+    /// Turn to `d` and drive one cell. Refused (robot unchanged) into an obstacle or the wall.
+    pub fn step(&mut self, d: Direction) -> Result<(), String> {
+        let to = geometry::neighbour(self.cell, d);
+        let what = match self.world.sight(to) {
+            Sight::Free => None,
+            Sight::Obstacle => Some("an obstacle"),
+            Sight::Wall => Some("the wall"),
+        };
+        if let Some(what) = what {
+            return Err(format!(
+                "move {} from cell {:?} (position {}) blocked by {what} at {:?}",
+                direction_name(d),
+                self.cell,
+                self.world.pos(self.cell),
+                to
+            ));
+        }
+        if !self.cfg.move_delay.is_zero() {
+            std::thread::sleep(self.cfg.move_delay);
+        }
+        self.cell = to;
+        self.heading = d;
+        self.moves += 1;
+        Ok(())
+    }
+
+    /// Put the robot on a free cell with a heading.
+    pub fn reset(&mut self, cell: Cell, heading: Direction) -> Result<(), String> {
+        match self.world.sight(cell) {
+            Sight::Free => {
+                self.cell = cell;
+                self.heading = heading;
+                Ok(())
+            }
+            s => Err(format!("reset to cell {cell:?}: it is {s:?}, not a free cell of the {}×{} grid", self.world.width, self.world.height)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sim_reads_walls_and_refuses_bad_moves() {
+        let w = GridWorld::parse("grid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"", "d", "d").unwrap();
+        let mut s = SimRobot::new(w, SimConfig::default());
+        // (2,0) facing down: right (1,0), front (2,1), left (3,0).
+        assert_eq!(s.scan(), [Reading::Free; 3]);
+        s.step(Direction::Down).unwrap();
+        assert_eq!(s.scan(), [Reading::Free, Reading::Obstacle, Reading::Free]);
+        let e = s.step(Direction::Down).unwrap_err();
+        assert!(e.contains("blocked by an obstacle at (2, 2)"), "{e}");
+        s.step(Direction::Right).unwrap();
+        assert_eq!(s.scan(), [Reading::Free, Reading::Wall, Reading::Free]);
+        assert!(s.step(Direction::Right).unwrap_err().contains("the wall"));
+        assert_eq!(s.pose(), ((3, 1), Direction::Right));
+        assert!(s.reset((2, 2), Direction::Up).is_err());
+        s.reset((0, 0), Direction::Up).unwrap();
+        assert_eq!(s.scan(), [Reading::Free, Reading::Wall, Reading::Wall]);
+    }
+}

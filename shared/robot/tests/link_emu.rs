@@ -1,0 +1,218 @@
+//! The link client against the firmware emulator on 127.0.0.1 ephemeral ports,
+//! with injected faults. Every wait is bounded by the link's own timeouts.
+use protocol::{Direction, Reading, ReplyKind};
+use robot::emu::{EmuConfig, EmuHandle, Emulator, ReplyTo, UdpEmulator};
+use robot::link::{LinkConfig, LinkError, RobotLink};
+use robot::service::{Command, Core, LinkBackend};
+use robot::wire::SensorByte::{self, Free, Obstacle};
+use robot::world::GridWorld;
+use std::net::UdpSocket;
+use std::time::Duration;
+
+const DEMO: &str = "name = \"robotDemo\"\nheading = \"down\"\ngrid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"\n";
+
+fn world() -> GridWorld {
+    GridWorld::parse(DEMO, "demo", "demo").unwrap()
+}
+
+fn emu(faults: &[&str]) -> EmuHandle {
+    let cfg = EmuConfig {
+        move_delay: Duration::from_millis(5),
+        quirks: false,
+        faults: faults.iter().map(|f| f.parse().unwrap()).collect(),
+    };
+    UdpEmulator::bind("127.0.0.1:0".parse().unwrap(), ReplyTo::Sender, Emulator::new(world(), cfg))
+        .unwrap()
+        .spawn()
+        .unwrap()
+}
+
+fn link(e: &EmuHandle) -> RobotLink {
+    RobotLink::open(LinkConfig {
+        robot: e.addr,
+        bind: "127.0.0.1:0".parse().unwrap(),
+        move_time: Duration::from_millis(20),
+        scan_timeout: Duration::from_millis(150),
+        scan_attempts: 3,
+        settle: Duration::from_millis(60),
+        check_source: true,
+    })
+    .unwrap()
+}
+
+#[test]
+fn scans_and_moves_match_the_world() {
+    let e = emu(&[]);
+    let mut l = link(&e);
+    // (2,0) facing down: right (1,0), front (2,1), left (3,0) all free.
+    assert_eq!(l.scan().unwrap(), [Free, Free, Free]);
+    l.send_move(Direction::Down).unwrap();
+    assert_eq!(l.scan().unwrap(), [Free, Obstacle, Free]);
+    l.send_move(Direction::Left).unwrap();
+    // (1,1) facing left: right = up (1,0) free, front (0,1) free, left = down (1,2) free.
+    assert_eq!(l.scan().unwrap(), [Free, Free, Free]);
+    l.send_move(Direction::Left).unwrap();
+    // (0,1) facing left: right (0,0) free, front = wall → obstacle, left (0,2) free.
+    assert_eq!(l.scan().unwrap(), [Free, Obstacle, Free]);
+    assert_eq!(e.pose(), ((0, 1), Direction::Left));
+    let h = l.health().clone();
+    assert_eq!((h.requests, h.scans, h.moves, h.timeouts, h.retries, h.bad_datagrams), (7, 4, 3, 0, 0, 0));
+    assert!(h.max_rtt >= h.last_rtt && h.last_rtt > Duration::ZERO);
+    assert_eq!(e.stats().commands, 7);
+}
+
+#[test]
+fn fixed_reply_address_like_the_firmware() {
+    // The firmware sends readings to a fixed host address, not to the sender.
+    let l0 = RobotLink::open(LinkConfig {
+        robot: "127.0.0.1:9".parse().unwrap(),
+        bind: "127.0.0.1:0".parse().unwrap(),
+        ..LinkConfig::default()
+    })
+    .unwrap();
+    let host = l0.local_addr().unwrap();
+    let e = UdpEmulator::bind("127.0.0.1:0".parse().unwrap(), ReplyTo::Fixed(host), Emulator::new(world(), EmuConfig::default()))
+        .unwrap()
+        .spawn()
+        .unwrap();
+    drop(l0);
+    let mut l = RobotLink::open(LinkConfig {
+        robot: e.addr,
+        bind: host,
+        scan_timeout: Duration::from_millis(300),
+        ..LinkConfig::default()
+    })
+    .unwrap();
+    assert_eq!(l.scan().unwrap(), [Free, Free, Free]);
+}
+
+#[test]
+fn dropped_reply_is_retried() {
+    for reply in 0..3 {
+        let e = emu(&[&format!("drop:1:{reply}")]);
+        let mut l = link(&e);
+        assert_eq!(l.scan().unwrap(), [Free, Free, Free]);
+        let h = l.health();
+        assert_eq!((h.timeouts, h.retries, h.failed_scans), (1, 1, 0), "reply {reply}");
+        assert_eq!(e.stats().scans, 2);
+    }
+}
+
+#[test]
+fn garbage_byte_invalidates_the_attempt() {
+    for f in ["garbage:1:0", "garbage:1:1:0x00", "garbage:1:2:5,6"] {
+        let e = emu(&[f]);
+        let mut l = link(&e);
+        // Scan 1 is bad; the retry (scan 2) succeeds with the true readings.
+        match l.scan() {
+            Ok(r) => assert_eq!(r, [Free, Free, Free], "{f}"),
+            Err(err) => panic!("{f}: {err}"),
+        }
+        assert_eq!(l.health().bad_datagrams, 1, "{f}");
+        assert_eq!(l.health().retries, 1, "{f}");
+    }
+}
+
+#[test]
+fn silent_robot_is_a_clear_error() {
+    let e = emu(&["silent:1:1000"]);
+    let mut l = link(&e);
+    let err = l.scan().unwrap_err();
+    assert!(matches!(err, LinkError::ScanFailed { attempts: 3, .. }), "{err}");
+    let msg = err.to_string();
+    assert!(msg.contains("scan failed after 3 attempt(s)") && msg.contains("0 of 3 readings within 150 ms"), "{msg}");
+    assert_eq!((l.health().timeouts, l.health().retries, l.health().failed_scans), (3, 2, 1));
+}
+
+#[test]
+fn late_replies_are_discarded_not_mixed() {
+    // Scan 1's replies come 180 ms late (after the 150 ms timeout, inside the quiet time).
+    let e = emu(&["late:1:180"]);
+    let mut l = link(&e);
+    l.send_move(Direction::Down).unwrap(); // so the true readings differ from "all free"
+    assert_eq!(l.scan().unwrap(), [Free, Obstacle, Free]);
+    assert!(l.health().stale >= 1, "{:?}", l.health());
+    // Much later than the quiet time: the retry sees old and new replies interleaved
+    // and discards the attempt; it must never return a wrong order.
+    let e = emu(&["late:1:400"]);
+    let mut l = link(&e);
+    l.send_move(Direction::Down).unwrap();
+    if let Ok(r) = l.scan() {
+        assert_eq!(r, [Free, Obstacle, Free]);
+    }
+    assert_eq!(l.scan().unwrap(), [Free, Obstacle, Free]);
+}
+
+#[test]
+fn foreign_datagrams_are_ignored() {
+    let e = emu(&[]);
+    let mut l = link(&e);
+    let me = l.local_addr().unwrap();
+    // A datagram from another address (port differs, IP same): accepted by IP check,
+    // so use the link's IP check with a different robot IP to see the rejection.
+    let stranger = UdpSocket::bind("127.0.0.2:0").or_else(|_| UdpSocket::bind("127.0.0.1:0")).unwrap();
+    if stranger.local_addr().unwrap().ip() != e.addr.ip() {
+        stranger.send_to(&[SensorByte::Obstacle.byte()], me).unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+        assert_eq!(l.scan().unwrap(), [Free, Free, Free]);
+        assert_eq!(l.health().bad_datagrams, 1);
+    }
+}
+
+#[test]
+fn restart_mid_run_faults_the_link_until_reset() {
+    // Commands: 1 scan, 2 move down, 3 move right (lost: restart), 4..6 booting.
+    let e = emu(&["restart:3:3"]);
+    let mut core = Core::new(LinkBackend::new(link(&e), (2, 0), Direction::Down));
+    let mut seq = 0;
+    let mut send = |core: &mut Core<LinkBackend>, c: Command| {
+        seq += 1;
+        core.handle(&c.encode(seq))
+    };
+    let r = send(&mut core, Command::Scan);
+    assert_eq!(r.reply.readings().unwrap(), [Reading::Free; 3]);
+    assert_eq!(send(&mut core, Command::Move(Direction::Down)).reply.kind().unwrap(), ReplyKind::MoveDone);
+    // The robot reboots on this move: it is lost, but the link cannot know yet.
+    assert_eq!(send(&mut core, Command::Move(Direction::Right)).reply.kind().unwrap(), ReplyKind::MoveDone);
+    // The scan meets the booting robot: all attempts fail → an error, no readings.
+    let r = send(&mut core, Command::Scan);
+    assert_eq!(r.reply.kind().unwrap(), ReplyKind::Error);
+    assert_eq!(r.reply.readings().unwrap(), [Reading::Missing; 3]);
+    assert!(r.reply.detail.as_str().contains("scan failed"), "{:?}", r.reply.detail);
+    // Now the pose is untrusted: even a scan that would succeed is refused.
+    let r = send(&mut core, Command::Scan);
+    assert_eq!(r.reply.kind().unwrap(), ReplyKind::Error);
+    assert!(r.reply.detail.as_str().contains("send Reset"), "{:?}", r.reply.detail);
+    assert_eq!(e.stats().restarts, 1);
+    // The operator says where the robot is; the link resumes with true readings.
+    let r = send(&mut core, Command::Reset { cell: (2, 1), heading: Direction::Down });
+    assert_eq!(r.reply.kind().unwrap(), ReplyKind::MoveDone);
+    let r = send(&mut core, Command::Scan);
+    assert_eq!(r.reply.readings().unwrap(), [Reading::Free, Reading::Obstacle, Reading::Free]);
+    assert_eq!(e.pose(), ((2, 1), Direction::Down));
+}
+
+#[test]
+fn duplicate_seq_never_moves_twice() {
+    let e = emu(&[]);
+    let mut core = Core::new(LinkBackend::new(link(&e), (2, 0), Direction::Down));
+    let mv = Command::Move(Direction::Down).encode(7);
+    let first = core.handle(&mv);
+    assert!(first.executed);
+    assert_eq!(first.pose.map(|p| (p.cell_x, p.cell_y)), Some((2, 1)));
+    // The planner restarted and re-sent seq 7.
+    let again = core.handle(&mv);
+    assert!(!again.executed);
+    assert_eq!(again.reply, first.reply);
+    assert_eq!(again.pose, None);
+    assert_eq!(e.stats().moves, 1);
+    assert_eq!(e.pose(), ((2, 1), Direction::Down));
+    // The same seq for a different command is refused, not executed.
+    let other = core.handle(&Command::Move(Direction::Left).encode(7));
+    assert_eq!(other.reply.kind().unwrap(), ReplyKind::Error);
+    assert_eq!(e.stats().moves, 1);
+    let scan = core.handle(&Command::Scan.encode(8));
+    assert_eq!(scan.reply.readings().unwrap(), [Reading::Free, Reading::Obstacle, Reading::Free]);
+    assert_eq!(core.handle(&Command::Scan.encode(8)).reply, scan.reply);
+    assert_eq!(e.stats().scans, 1);
+}

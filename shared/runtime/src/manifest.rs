@@ -1,0 +1,1298 @@
+//! Launch manifests (`launch/*.toml`): which processes make up a run, how they are
+//! started, in what order, and how they are supervised. The format is documented
+//! in `launch/README.md`.
+//!
+//! Loading is two steps: [`Manifest::load`] parses the file (and [`Manifest::set`]
+//! applies `--set KEY=VALUE` overrides), then [`Manifest::resolve`] checks it as a
+//! whole and produces a [`Plan`]: the active processes in start order, every `{var}`
+//! substituted, every binary resolved to a path. Every error names the file, the
+//! key and what was expected.
+use serde::Deserialize;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// A manifest error: which file, which key, what is wrong / expected.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{file}: {key}: {message}")]
+pub struct ManifestError {
+    pub file: String,
+    pub key: String,
+    pub message: String,
+}
+
+/// Clock mode handed to the services (`{clock}`, SPEC §2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Clock {
+    Lockstep,
+    Realtime,
+}
+
+impl Clock {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Clock::Lockstep => "lockstep",
+            Clock::Realtime => "realtime",
+        }
+    }
+}
+
+/// The file as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// Robot id: namespaces every topic (`hipponav/<robot>/...`).
+    #[serde(default = "default_robot_id")]
+    pub robot_id: String,
+    #[serde(default = "default_clock")]
+    pub clock: Clock,
+    /// Default output directory (relative to the current directory); `--out` overrides.
+    #[serde(default = "default_out")]
+    pub out: String,
+    /// The process (or role) whose exit ends the run; its exit code decides success.
+    #[serde(default)]
+    pub main: Option<String>,
+    /// SIGTERM → SIGKILL grace period at shutdown, ms.
+    #[serde(default = "default_grace_ms")]
+    pub grace_ms: u64,
+    /// User variables, substituted as `{name}` in args, env and other vars.
+    #[serde(default)]
+    pub vars: BTreeMap<String, String>,
+    #[serde(default)]
+    pub zenoh: Zenoh,
+    /// role → the process that fills it.
+    #[serde(default)]
+    pub roles: BTreeMap<String, String>,
+    #[serde(default, rename = "process")]
+    pub processes: BTreeMap<String, ProcessDef>,
+    /// Where the manifest came from (for errors and `{manifest_dir}`); not in the file.
+    #[serde(skip)]
+    pub path: PathBuf,
+}
+
+fn default_robot_id() -> String {
+    "r1".into()
+}
+fn default_clock() -> Clock {
+    Clock::Lockstep
+}
+fn default_out() -> String {
+    "out/launch".into()
+}
+fn default_grace_ms() -> u64 {
+    3000
+}
+
+/// Zenoh options handed to the bridge (as `{zenoh_listen}` etc. and environment).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Zenoh {
+    /// Endpoints the bridge listens on. Loopback only unless changed on purpose.
+    #[serde(default = "default_listen")]
+    pub listen: Vec<String>,
+    /// Endpoints the bridge connects to (e.g. a router).
+    #[serde(default)]
+    pub connect: Vec<String>,
+    /// Whether commands (robot/cmd, core/inject, ...) arriving from Zenoh are
+    /// forwarded into the local bus. Off: remote peers can only watch.
+    #[serde(default)]
+    pub allow_remote_commands: bool,
+}
+
+impl Default for Zenoh {
+    fn default() -> Self {
+        Zenoh {
+            listen: default_listen(),
+            connect: Vec::new(),
+            allow_remote_commands: false,
+        }
+    }
+}
+
+fn default_listen() -> Vec<String> {
+    vec!["tcp/127.0.0.1:7447".into()]
+}
+
+/// One `[process.NAME]` table.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessDef {
+    /// Executable name (looked up next to `hipponav`, then on PATH) or a path. Default: NAME.
+    pub binary: Option<String>,
+    #[serde(default)]
+    pub args: Vec<String>,
+    #[serde(default)]
+    pub env: BTreeMap<String, String>,
+    /// Processes or roles that must be ready before this one starts.
+    #[serde(default)]
+    pub after: Vec<String>,
+    /// This process is a candidate for the role: it runs only if `roles.ROLE` names it.
+    pub role: Option<String>,
+    /// Run only together with that process (e.g. an emulator that only the link needs).
+    pub with: Option<String>,
+    /// Do not start this process at all (handy for `--set process.X.disabled=true`).
+    #[serde(default)]
+    pub disabled: bool,
+    #[serde(default)]
+    pub ready: ReadyDef,
+    #[serde(default)]
+    pub restart: RestartDef,
+}
+
+/// `ready = { ... }`: when the process counts as ready (its dependents may start).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReadyDef {
+    /// `none` (ready once started), `line` (a line containing `pattern`),
+    /// `status` (a Status message ready/running from its pid), `delay` (after `delay_ms`).
+    #[serde(default = "default_ready_kind")]
+    pub kind: String,
+    pub pattern: Option<String>,
+    /// `stdout`, `stderr` or `any` (for `line`).
+    #[serde(default = "default_stream")]
+    pub stream: String,
+    #[serde(default)]
+    pub delay_ms: u64,
+    #[serde(default = "default_ready_timeout")]
+    pub timeout_ms: u64,
+}
+
+impl Default for ReadyDef {
+    fn default() -> Self {
+        ReadyDef {
+            kind: default_ready_kind(),
+            pattern: None,
+            stream: default_stream(),
+            delay_ms: 0,
+            timeout_ms: default_ready_timeout(),
+        }
+    }
+}
+
+fn default_ready_kind() -> String {
+    "none".into()
+}
+fn default_stream() -> String {
+    "any".into()
+}
+fn default_ready_timeout() -> u64 {
+    30_000
+}
+
+/// `restart = { ... }`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RestartDef {
+    /// `never`, `on-failure` (non-zero exit or killed by a signal) or `always`.
+    #[serde(default = "default_policy")]
+    pub policy: String,
+    /// Most restarts over the run; then the run fails.
+    #[serde(default = "default_max")]
+    pub max: u32,
+    /// Delay before the first restart; doubles each time up to `backoff_max_ms`.
+    #[serde(default = "default_backoff")]
+    pub backoff_ms: u64,
+    #[serde(default = "default_backoff_max")]
+    pub backoff_max_ms: u64,
+}
+
+impl Default for RestartDef {
+    fn default() -> Self {
+        RestartDef {
+            policy: default_policy(),
+            max: default_max(),
+            backoff_ms: default_backoff(),
+            backoff_max_ms: default_backoff_max(),
+        }
+    }
+}
+
+fn default_policy() -> String {
+    "never".into()
+}
+fn default_max() -> u32 {
+    3
+}
+fn default_backoff() -> u64 {
+    200
+}
+fn default_backoff_max() -> u64 {
+    5000
+}
+
+// ---------------------------------------------------------------- resolved plan
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Stream {
+    Stdout,
+    Stderr,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Readiness {
+    /// Ready as soon as it is started.
+    Started,
+    /// Ready when a line containing `pattern` appears on `stream` (None: either).
+    Line {
+        pattern: String,
+        stream: Option<Stream>,
+        timeout: Duration,
+    },
+    /// Ready after a fixed delay (for programs that say nothing).
+    Delay(Duration),
+    /// Ready when it publishes a `Status` with state ready or running and its own
+    /// pid (the launcher watches the status topic; see `supervisor::StatusNote`).
+    Status { timeout: Duration },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    Never,
+    OnFailure,
+    Always,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Restart {
+    pub policy: RestartPolicy,
+    pub max: u32,
+    pub backoff: Duration,
+    pub backoff_max: Duration,
+}
+
+impl Restart {
+    /// Delay before restart number `n` (1-based).
+    pub fn delay(&self, n: u32) -> Duration {
+        let factor = 1u32.checked_shl(n.saturating_sub(1)).unwrap_or(u32::MAX);
+        self.backoff.saturating_mul(factor).min(self.backoff_max)
+    }
+}
+
+/// A process ready to start.
+#[derive(Debug, Clone)]
+pub struct ProcSpec {
+    pub name: String,
+    /// The role it fills, if any.
+    pub role: Option<String>,
+    /// The binary as written.
+    pub binary: String,
+    /// Where it was found.
+    pub program: PathBuf,
+    pub args: Vec<String>,
+    pub env: Vec<(String, String)>,
+    /// Names of processes (resolved from roles) that must be ready first.
+    pub after: Vec<String>,
+    pub ready: Readiness,
+    pub restart: Restart,
+}
+
+/// A checked manifest: what the supervisor runs.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    pub manifest: PathBuf,
+    pub robot_id: String,
+    pub clock: Clock,
+    pub out: PathBuf,
+    /// In start order (every process after its dependencies).
+    pub processes: Vec<ProcSpec>,
+    /// Name of the main process.
+    pub main: Option<String>,
+    pub grace: Duration,
+    pub roles: BTreeMap<String, String>,
+    pub zenoh: Zenoh,
+    /// All variables after substitution (builtins included), for `--dry-run`.
+    pub vars: BTreeMap<String, String>,
+}
+
+impl Plan {
+    pub fn process(&self, name: &str) -> Option<&ProcSpec> {
+        self.processes.iter().find(|p| p.name == name)
+    }
+}
+
+/// Where binaries are looked up: `dirs` first (e.g. the directory of the running
+/// `hipponav`, i.e. the same cargo target dir), then `PATH`.
+#[derive(Debug, Clone, Default)]
+pub struct BinSearch {
+    pub dirs: Vec<PathBuf>,
+    /// Skip the existence check (for `--dry-run` listings and tests).
+    pub allow_missing: bool,
+}
+
+impl BinSearch {
+    /// The directory of the current executable, then `HIPPONAV_BIN_DIR` if set.
+    pub fn next_to_current_exe() -> Self {
+        let mut dirs = Vec::new();
+        if let Ok(d) = std::env::var("HIPPONAV_BIN_DIR") {
+            dirs.push(PathBuf::from(d));
+        }
+        if let Some(d) = std::env::current_exe()
+            .ok()
+            .and_then(|p| p.parent().map(Path::to_path_buf))
+        {
+            dirs.push(d);
+        }
+        BinSearch {
+            dirs,
+            allow_missing: false,
+        }
+    }
+
+    /// Resolve `binary`: a name with a `/` is a path (relative to the current
+    /// directory); a bare name is searched in `dirs`, then in `PATH`.
+    pub fn find(&self, binary: &str) -> Result<PathBuf, String> {
+        if binary.contains('/') {
+            let p = PathBuf::from(binary);
+            return if is_executable(&p) || self.allow_missing {
+                Ok(p)
+            } else {
+                Err(format!(
+                    "binary {binary:?} does not exist or is not executable"
+                ))
+            };
+        }
+        let path_dirs: Vec<PathBuf> = std::env::var_os("PATH")
+            .map(|p| std::env::split_paths(&p).collect())
+            .unwrap_or_default();
+        for d in self.dirs.iter().chain(path_dirs.iter()) {
+            let p = d.join(binary);
+            if is_executable(&p) {
+                return Ok(p);
+            }
+        }
+        if self.allow_missing {
+            return Ok(PathBuf::from(binary));
+        }
+        let searched: Vec<String> = self.dirs.iter().map(|d| d.display().to_string()).collect();
+        Err(format!(
+            "binary {binary:?} not found in {} or PATH (build it: `cargo build --bin {binary}`)",
+            if searched.is_empty() {
+                "(no directories)".to_string()
+            } else {
+                searched.join(", ")
+            }
+        ))
+    }
+}
+
+fn is_executable(p: &Path) -> bool {
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::metadata(p)
+        .map(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+        .unwrap_or(false)
+}
+
+impl Manifest {
+    /// Read and parse a manifest file.
+    pub fn load(path: &Path) -> Result<Manifest, ManifestError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ManifestError {
+            file: path.display().to_string(),
+            key: "(file)".into(),
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parse manifest text; `path` is used for errors and `{manifest_dir}`.
+    pub fn parse(text: &str, path: &Path) -> Result<Manifest, ManifestError> {
+        let mut m: Manifest = toml::from_str(text).map_err(|e| ManifestError {
+            file: path.display().to_string(),
+            key: "(syntax)".into(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        m.path = path.to_path_buf();
+        Ok(m)
+    }
+
+    fn err(&self, key: impl Into<String>, message: impl Into<String>) -> ManifestError {
+        ManifestError {
+            file: self.path.display().to_string(),
+            key: key.into(),
+            message: message.into(),
+        }
+    }
+
+    /// Apply one `KEY=VALUE` override (`--set`). Keys:
+    /// a role name or `roles.ROLE` (which process fills it), a variable name or
+    /// `vars.NAME` (the qualified form may add a new one), `robot_id`, `clock`, `out`,
+    /// `main`, `grace_ms`, `zenoh.listen` / `zenoh.connect` (comma-separated),
+    /// `zenoh.allow_remote_commands`, `process.NAME.disabled`, `process.NAME.binary`.
+    /// A bare name is looked up as a role first, then as a variable.
+    pub fn set(&mut self, assignment: &str) -> Result<(), ManifestError> {
+        let bad = |m: &Manifest, msg: String| m.err(format!("--set {assignment}"), msg);
+        let Some((key, value)) = assignment.split_once('=') else {
+            return Err(bad(self, "expected KEY=VALUE".into()));
+        };
+        let (key, value) = (key.trim(), value.trim().to_string());
+        let list = |v: &str| -> Vec<String> {
+            v.split(',')
+                .map(str::trim)
+                .filter(|s| !s.is_empty())
+                .map(String::from)
+                .collect()
+        };
+        let bool_of = |m: &Manifest, v: &str| -> Result<bool, ManifestError> {
+            match v {
+                "true" | "1" | "yes" => Ok(true),
+                "false" | "0" | "no" => Ok(false),
+                _ => Err(bad(m, format!("expected true or false, got {v:?}"))),
+            }
+        };
+        match key {
+            "robot_id" => self.robot_id = value,
+            "clock" => {
+                self.clock = match value.as_str() {
+                    "lockstep" => Clock::Lockstep,
+                    "realtime" => Clock::Realtime,
+                    _ => {
+                        return Err(bad(
+                            self,
+                            format!("expected lockstep or realtime, got {value:?}"),
+                        ))
+                    }
+                }
+            }
+            "out" => self.out = value,
+            "main" => self.main = Some(value),
+            "grace_ms" => {
+                self.grace_ms = value
+                    .parse()
+                    .map_err(|_| bad(self, format!("expected milliseconds, got {value:?}")))?
+            }
+            "zenoh.listen" => self.zenoh.listen = list(&value),
+            "zenoh.connect" => self.zenoh.connect = list(&value),
+            "zenoh.allow_remote_commands" => {
+                self.zenoh.allow_remote_commands = bool_of(self, &value)?
+            }
+            _ => {
+                if let Some(role) = key.strip_prefix("roles.") {
+                    self.roles.insert(role.to_string(), value);
+                } else if let Some(var) = key.strip_prefix("vars.") {
+                    self.vars.insert(var.to_string(), value);
+                } else if let Some(rest) = key.strip_prefix("process.") {
+                    let Some((name, field)) = rest.rsplit_once('.') else {
+                        return Err(bad(
+                            self,
+                            "expected process.NAME.disabled or process.NAME.binary".into(),
+                        ));
+                    };
+                    let disabled = if field == "disabled" {
+                        Some(bool_of(self, &value)?)
+                    } else {
+                        None
+                    };
+                    let Some(p) = self.processes.get_mut(name) else {
+                        let known = self
+                            .processes
+                            .keys()
+                            .cloned()
+                            .collect::<Vec<_>>()
+                            .join(", ");
+                        return Err(bad(
+                            self,
+                            format!("no process {name:?} (processes: {known})"),
+                        ));
+                    };
+                    match (field, disabled) {
+                        (_, Some(d)) => p.disabled = d,
+                        ("binary", _) => p.binary = Some(value),
+                        _ => {
+                            return Err(bad(
+                                self,
+                                format!("process field {field:?} cannot be set here (use disabled or binary)"),
+                            ))
+                        }
+                    }
+                } else if self.roles.contains_key(key) {
+                    self.roles.insert(key.to_string(), value);
+                } else if self.vars.contains_key(key) {
+                    self.vars.insert(key.to_string(), value);
+                } else {
+                    let roles = self.roles.keys().cloned().collect::<Vec<_>>().join(", ");
+                    let vars = self.vars.keys().cloned().collect::<Vec<_>>().join(", ");
+                    return Err(bad(
+                        self,
+                        format!(
+                            "unknown key {key:?}: not a role (roles: {roles}) nor a variable (vars: {vars}); \
+                             use vars.{key}=... to add a variable"
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Check everything and build the plan. `out` overrides the manifest's `out`.
+    pub fn resolve(&self, out: Option<&Path>, bins: &BinSearch) -> Result<Plan, ManifestError> {
+        protocol_robot_id(&self.robot_id).map_err(|m| self.err("robot_id", m))?;
+        let out_dir = match out {
+            Some(o) => o.to_path_buf(),
+            None => PathBuf::from(&self.out),
+        };
+        let out_dir = absolute(&out_dir);
+        let manifest_dir = absolute(
+            self.path
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or(Path::new(".")),
+        );
+
+        // Roles: each names a process declared for that role (or at least declared).
+        for (role, proc_name) in &self.roles {
+            let Some(p) = self.processes.get(proc_name) else {
+                let candidates = self.candidates(role);
+                return Err(self.err(
+                    format!("roles.{role}"),
+                    format!(
+                        "no process {proc_name:?} (expected one of: {})",
+                        candidates.join(", ")
+                    ),
+                ));
+            };
+            if let Some(r) = &p.role {
+                if r != role {
+                    return Err(self.err(
+                        format!("roles.{role}"),
+                        format!("process {proc_name:?} fills role {r:?}, not {role:?}"),
+                    ));
+                }
+            }
+        }
+        for (name, p) in &self.processes {
+            if let Some(r) = &p.role {
+                if !self.roles.contains_key(r) {
+                    return Err(self.err(
+                        format!("process.{name}.role"),
+                        format!(
+                            "unknown role {r:?} (declare it in [roles], e.g. {r} = \"{name}\")"
+                        ),
+                    ));
+                }
+            }
+            if let Some(w) = &p.with {
+                if !self.processes.contains_key(w) {
+                    return Err(
+                        self.err(format!("process.{name}.with"), format!("no process {w:?}"))
+                    );
+                }
+            }
+        }
+
+        // Which processes run.
+        let mut active: BTreeSet<&str> = BTreeSet::new();
+        // A process with a role runs only if the role names it; others always run.
+        let role_filled_by = |name: &str, p: &ProcessDef| -> bool {
+            match &p.role {
+                Some(r) => self.roles.get(r).map(String::as_str) == Some(name),
+                None => true,
+            }
+        };
+        for (name, p) in &self.processes {
+            if !p.disabled && role_filled_by(name, p) {
+                active.insert(name);
+            }
+        }
+        // `with` chains: drop companions of inactive processes until stable.
+        loop {
+            let drop: Vec<&str> = active
+                .iter()
+                .copied()
+                .filter(|n| {
+                    self.processes[*n]
+                        .with
+                        .as_deref()
+                        .is_some_and(|w| !active.contains(w))
+                })
+                .collect();
+            if drop.is_empty() {
+                break;
+            }
+            for d in drop {
+                active.remove(d);
+            }
+        }
+        if active.is_empty() {
+            return Err(self.err(
+                "process",
+                "no active process (declare [process.NAME] tables)",
+            ));
+        }
+
+        // Variables: builtins + user vars (which may use builtins and each other).
+        let mut vars: BTreeMap<String, String> = BTreeMap::new();
+        vars.insert("robot".into(), self.robot_id.clone());
+        vars.insert("clock".into(), self.clock.as_str().into());
+        vars.insert("out".into(), out_dir.display().to_string());
+        vars.insert("manifest_dir".into(), manifest_dir.display().to_string());
+        vars.insert("zenoh_listen".into(), self.zenoh.listen.join(","));
+        vars.insert("zenoh_connect".into(), self.zenoh.connect.join(","));
+        vars.insert(
+            "allow_remote_commands".into(),
+            self.zenoh.allow_remote_commands.to_string(),
+        );
+        for k in self.vars.keys() {
+            if vars.contains_key(k) {
+                return Err(self.err(
+                    format!("vars.{k}"),
+                    format!("{k:?} is a builtin variable; pick another name"),
+                ));
+            }
+        }
+        let builtins = vars.clone();
+        for k in self.vars.keys() {
+            let v = self.var_value(k, &builtins, &mut Vec::new())?;
+            vars.insert(k.clone(), v);
+        }
+
+        // Main.
+        let main = match &self.main {
+            None => None,
+            Some(m) => {
+                let name = self.roles.get(m).cloned().unwrap_or_else(|| m.clone());
+                if !self.processes.contains_key(&name) {
+                    return Err(self.err("main", format!("no process or role {m:?}")));
+                }
+                if !active.contains(name.as_str()) {
+                    return Err(self.err(
+                        "main",
+                        format!("process {name:?} is not active in this configuration"),
+                    ));
+                }
+                Some(name)
+            }
+        };
+
+        // Processes.
+        let mut specs: BTreeMap<String, ProcSpec> = BTreeMap::new();
+        for name in &active {
+            let p = &self.processes[*name];
+            let key = |k: &str| format!("process.{name}.{k}");
+            let mut after = Vec::new();
+            for (i, a) in p.after.iter().enumerate() {
+                let target = if let Some(filled) = self.roles.get(a) {
+                    filled.clone()
+                } else if self.processes.contains_key(a) {
+                    a.clone()
+                } else {
+                    return Err(self.err(
+                        format!("{}[{i}]", key("after")),
+                        format!(
+                            "unknown process or role {a:?} (processes: {}; roles: {})",
+                            self.processes
+                                .keys()
+                                .cloned()
+                                .collect::<Vec<_>>()
+                                .join(", "),
+                            self.roles.keys().cloned().collect::<Vec<_>>().join(", ")
+                        ),
+                    ));
+                };
+                if !active.contains(target.as_str()) {
+                    return Err(self.err(
+                        format!("{}[{i}]", key("after")),
+                        format!("{a:?} is not active in this configuration (disabled or not selected by a role)"),
+                    ));
+                }
+                if target == *name {
+                    return Err(self.err(
+                        format!("{}[{i}]", key("after")),
+                        "a process cannot come after itself",
+                    ));
+                }
+                if !after.contains(&target) {
+                    after.push(target);
+                }
+            }
+            let args = p
+                .args
+                .iter()
+                .enumerate()
+                .map(|(i, a)| {
+                    substitute(a, &vars).map_err(|m| self.err(format!("{}[{i}]", key("args")), m))
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let env = p
+                .env
+                .iter()
+                .map(|(k, v)| {
+                    substitute(v, &vars)
+                        .map(|v| (k.clone(), v))
+                        .map_err(|m| self.err(format!("{}.{k}", key("env")), m))
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let binary = match &p.binary {
+                Some(b) => substitute(b, &vars).map_err(|m| self.err(key("binary"), m))?,
+                None => name.to_string(),
+            };
+            let program = bins.find(&binary).map_err(|m| self.err(key("binary"), m))?;
+            let ready = self.readiness(name, &p.ready)?;
+            let restart = self.restart(name, &p.restart)?;
+            specs.insert(
+                name.to_string(),
+                ProcSpec {
+                    name: name.to_string(),
+                    role: p.role.clone(),
+                    binary,
+                    program,
+                    args,
+                    env,
+                    after,
+                    ready,
+                    restart,
+                },
+            );
+        }
+
+        let order = self.start_order(&specs)?;
+        let processes = order
+            .into_iter()
+            .map(|n| specs.remove(&n).expect("ordered names come from specs"))
+            .collect();
+        Ok(Plan {
+            manifest: self.path.clone(),
+            robot_id: self.robot_id.clone(),
+            clock: self.clock,
+            out: out_dir,
+            processes,
+            main,
+            grace: Duration::from_millis(self.grace_ms),
+            roles: self.roles.clone(),
+            zenoh: self.zenoh.clone(),
+            vars,
+        })
+    }
+
+    fn candidates(&self, role: &str) -> Vec<String> {
+        let c: Vec<String> = self
+            .processes
+            .iter()
+            .filter(|(_, p)| p.role.as_deref() == Some(role))
+            .map(|(n, _)| n.clone())
+            .collect();
+        if c.is_empty() {
+            self.processes.keys().cloned().collect()
+        } else {
+            c
+        }
+    }
+
+    fn var_value(
+        &self,
+        k: &str,
+        builtins: &BTreeMap<String, String>,
+        stack: &mut Vec<String>,
+    ) -> Result<String, ManifestError> {
+        if let Some(v) = builtins.get(k) {
+            return Ok(v.clone());
+        }
+        if stack.iter().any(|s| s == k) {
+            stack.push(k.to_string());
+            return Err(self.err(
+                format!("vars.{}", stack[0]),
+                format!(
+                    "variables refer to each other in a cycle: {}",
+                    stack.join(" -> ")
+                ),
+            ));
+        }
+        let Some(raw) = self.vars.get(k) else {
+            return Err(self.err(format!("vars.{k}"), "not declared"));
+        };
+        stack.push(k.to_string());
+        // Resolve every referenced name first, then substitute.
+        let mut env = builtins.clone();
+        for name in referenced(raw) {
+            if builtins.contains_key(&name) {
+                continue;
+            }
+            if self.vars.contains_key(&name) {
+                let v = self.var_value(&name, builtins, stack)?;
+                env.insert(name, v);
+            }
+        }
+        stack.pop();
+        substitute(raw, &env).map_err(|m| self.err(format!("vars.{k}"), m))
+    }
+
+    fn readiness(&self, name: &str, r: &ReadyDef) -> Result<Readiness, ManifestError> {
+        let key = |k: &str| format!("process.{name}.ready.{k}");
+        let timeout = Duration::from_millis(r.timeout_ms);
+        match r.kind.as_str() {
+            "none" => Ok(Readiness::Started),
+            "delay" => Ok(Readiness::Delay(Duration::from_millis(r.delay_ms))),
+            "status" => Ok(Readiness::Status { timeout }),
+            "line" => {
+                let pattern =
+                    match &r.pattern {
+                        Some(p) if !p.is_empty() => p.clone(),
+                        _ => return Err(self.err(
+                            key("pattern"),
+                            "kind = \"line\" needs a non-empty pattern, e.g. pattern = \"READY\"",
+                        )),
+                    };
+                let stream = match r.stream.as_str() {
+                    "any" => None,
+                    "stdout" => Some(Stream::Stdout),
+                    "stderr" => Some(Stream::Stderr),
+                    s => {
+                        return Err(self.err(
+                            key("stream"),
+                            format!("expected stdout, stderr or any, got {s:?}"),
+                        ))
+                    }
+                };
+                Ok(Readiness::Line {
+                    pattern,
+                    stream,
+                    timeout,
+                })
+            }
+            k => Err(self.err(
+                key("kind"),
+                format!("expected none, line or delay, got {k:?}"),
+            )),
+        }
+    }
+
+    fn restart(&self, name: &str, r: &RestartDef) -> Result<Restart, ManifestError> {
+        let policy = match r.policy.as_str() {
+            "never" => RestartPolicy::Never,
+            "on-failure" => RestartPolicy::OnFailure,
+            "always" => RestartPolicy::Always,
+            p => {
+                return Err(self.err(
+                    format!("process.{name}.restart.policy"),
+                    format!("expected never, on-failure or always, got {p:?}"),
+                ))
+            }
+        };
+        Ok(Restart {
+            policy,
+            max: r.max,
+            backoff: Duration::from_millis(r.backoff_ms),
+            backoff_max: Duration::from_millis(r.backoff_max_ms.max(r.backoff_ms)),
+        })
+    }
+
+    /// Topological order (dependencies first; ties in name order, so it is stable).
+    fn start_order(
+        &self,
+        specs: &BTreeMap<String, ProcSpec>,
+    ) -> Result<Vec<String>, ManifestError> {
+        let mut order: Vec<String> = Vec::new();
+        let mut done: BTreeSet<&str> = BTreeSet::new();
+        while order.len() < specs.len() {
+            let next = specs.values().find(|s| {
+                !done.contains(s.name.as_str()) && s.after.iter().all(|a| done.contains(a.as_str()))
+            });
+            match next {
+                Some(s) => {
+                    done.insert(&s.name);
+                    order.push(s.name.clone());
+                }
+                None => {
+                    let left: Vec<&ProcSpec> = specs
+                        .values()
+                        .filter(|s| !done.contains(s.name.as_str()))
+                        .collect();
+                    let cycle = find_cycle(&left);
+                    return Err(self.err(
+                        format!("process.{}.after", cycle[0]),
+                        format!("cycle in `after`: {}", cycle.join(" -> ")),
+                    ));
+                }
+            }
+        }
+        Ok(order)
+    }
+}
+
+/// Walk `after` edges among the remaining (all on or leading to a cycle) until a
+/// name repeats; return the cycle closed on itself.
+fn find_cycle(left: &[&ProcSpec]) -> Vec<String> {
+    let by_name: BTreeMap<&str, &ProcSpec> = left.iter().map(|s| (s.name.as_str(), *s)).collect();
+    let mut path: Vec<String> = vec![left[0].name.clone()];
+    loop {
+        let cur = by_name[path.last().expect("non-empty").as_str()];
+        let next = cur
+            .after
+            .iter()
+            .find(|a| by_name.contains_key(a.as_str()))
+            .expect("stuck processes have a stuck dependency");
+        if let Some(i) = path.iter().position(|p| p == next) {
+            let mut c = path[i..].to_vec();
+            c.push(next.clone());
+            return c;
+        }
+        path.push(next.clone());
+    }
+}
+
+fn protocol_robot_id(id: &str) -> Result<(), String> {
+    // Same rule as protocol::validate_robot_id (kept here so `runtime` does not
+    // pull in iceoryx2 through `protocol`).
+    if id.is_empty() || id.len() > 32 {
+        return Err(format!("robot id {id:?}: must be 1..=32 characters"));
+    }
+    if let Some(c) = id
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || *c == '_' || *c == '-'))
+    {
+        return Err(format!(
+            "robot id {id:?}: character {c:?} not allowed (use a-z, A-Z, 0-9, '_', '-')"
+        ));
+    }
+    Ok(())
+}
+
+fn absolute(p: &Path) -> PathBuf {
+    if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        std::env::current_dir()
+            .map(|d| d.join(p))
+            .unwrap_or_else(|_| p.to_path_buf())
+    }
+}
+
+/// Names referenced as `{name}` in `s`.
+fn referenced(s: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut rest = s;
+    while let Some(i) = rest.find('{') {
+        if rest[i..].starts_with("{{") {
+            rest = &rest[i + 2..];
+            continue;
+        }
+        match rest[i + 1..].find('}') {
+            Some(j) => {
+                out.push(rest[i + 1..i + 1 + j].to_string());
+                rest = &rest[i + 2 + j..];
+            }
+            None => break,
+        }
+    }
+    out
+}
+
+/// Replace `{name}` by its value; `{{` and `}}` are literal braces.
+pub fn substitute(s: &str, vars: &BTreeMap<String, String>) -> Result<String, String> {
+    let mut out = String::with_capacity(s.len());
+    let mut chars = s.char_indices().peekable();
+    while let Some((i, c)) = chars.next() {
+        match c {
+            '{' if chars.peek().map(|p| p.1) == Some('{') => {
+                chars.next();
+                out.push('{');
+            }
+            '}' if chars.peek().map(|p| p.1) == Some('}') => {
+                chars.next();
+                out.push('}');
+            }
+            '{' => {
+                let Some(j) = s[i + 1..].find('}') else {
+                    return Err(format!(
+                        "unclosed '{{' in {s:?} (write {{{{ for a literal brace)"
+                    ));
+                };
+                let name = &s[i + 1..i + 1 + j];
+                match vars.get(name) {
+                    Some(v) => out.push_str(v),
+                    None => {
+                        return Err(format!(
+                            "unknown variable {{{name}}} in {s:?} (known: {})",
+                            vars.keys().cloned().collect::<Vec<_>>().join(", ")
+                        ))
+                    }
+                }
+                while let Some((k, _)) = chars.peek() {
+                    if *k <= i + 1 + j {
+                        chars.next();
+                    } else {
+                        break;
+                    }
+                }
+            }
+            '}' => {
+                return Err(format!(
+                    "stray '}}' in {s:?} (write }}}} for a literal brace)"
+                ))
+            }
+            c => out.push(c),
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn bins() -> BinSearch {
+        BinSearch {
+            dirs: vec![],
+            allow_missing: true,
+        }
+    }
+
+    fn parse(text: &str) -> Manifest {
+        Manifest::parse(text, Path::new("launch/test.toml")).unwrap()
+    }
+
+    const SIM: &str = r#"
+robot_id = "r7"
+clock = "lockstep"
+out = "out/x"
+main = "planner"
+
+[vars]
+world = "{manifest_dir}/worlds/w.toml"
+store = "{out}/map.db"
+
+[roles]
+core = "spiking-core"
+robot = "robot-sim"
+
+[process.spiking-core]
+role = "core"
+args = ["--robot", "{robot}", "--clock", "{clock}"]
+ready = { kind = "line", pattern = "READY" }
+
+[process.spinnaker-link]
+role = "core"
+after = ["board-emu"]
+
+[process.board-emu]
+with = "spinnaker-link"
+
+[process.robot-sim]
+role = "robot"
+args = ["--world", "{world}"]
+
+[process.robot-link]
+role = "robot"
+
+[process.map-store]
+args = ["--store", "{store}"]
+restart = { policy = "on-failure", max = 2, backoff_ms = 100 }
+
+[process.planner]
+binary = "global-planner"
+after = ["core", "robot", "map-store"]
+"#;
+
+    #[test]
+    fn resolves_roles_order_and_variables() {
+        let plan = parse(SIM)
+            .resolve(Some(Path::new("/tmp/o")), &bins())
+            .unwrap();
+        let names: Vec<&str> = plan.processes.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(names, ["map-store", "robot-sim", "spiking-core", "planner"]);
+        let core = plan.process("spiking-core").unwrap();
+        assert_eq!(core.args, ["--robot", "r7", "--clock", "lockstep"]);
+        assert_eq!(
+            core.ready,
+            Readiness::Line {
+                pattern: "READY".into(),
+                stream: None,
+                timeout: Duration::from_secs(30)
+            }
+        );
+        assert_eq!(
+            plan.process("map-store").unwrap().args,
+            ["--store", "/tmp/o/map.db"]
+        );
+        let world = &plan.process("robot-sim").unwrap().args[1];
+        assert!(
+            world.ends_with("launch/worlds/w.toml") && world.starts_with('/'),
+            "{world}"
+        );
+        let planner = plan.process("planner").unwrap();
+        assert_eq!(planner.binary, "global-planner");
+        assert_eq!(planner.after, ["spiking-core", "robot-sim", "map-store"]);
+        assert_eq!(plan.main.as_deref(), Some("planner"));
+        let r = &plan.process("map-store").unwrap().restart;
+        assert_eq!((r.policy, r.max), (RestartPolicy::OnFailure, 2));
+        assert_eq!(r.delay(1), Duration::from_millis(100));
+        assert_eq!(r.delay(3), Duration::from_millis(400));
+    }
+
+    #[test]
+    fn set_swaps_a_role_and_brings_companions() {
+        let mut m = parse(SIM);
+        m.set("core=spinnaker-link").unwrap();
+        m.set("robot=robot-link").unwrap();
+        m.set("robot_id=r9").unwrap();
+        m.set("world=/w.toml").unwrap();
+        let plan = m.resolve(None, &bins()).unwrap();
+        let names: Vec<&str> = plan.processes.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "board-emu",
+                "map-store",
+                "robot-link",
+                "spinnaker-link",
+                "planner"
+            ]
+        );
+        assert_eq!(plan.robot_id, "r9");
+        assert_eq!(plan.vars["world"], "/w.toml");
+    }
+
+    fn err_of(text: &str, sets: &[&str]) -> String {
+        let mut m = match Manifest::parse(text, Path::new("launch/test.toml")) {
+            Ok(m) => m,
+            Err(e) => return e.to_string(),
+        };
+        for s in sets {
+            if let Err(e) = m.set(s) {
+                return e.to_string();
+            }
+        }
+        m.resolve(None, &bins()).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn errors_name_file_key_and_expectation() {
+        let e = err_of(SIM, &["core=nonesuch"]);
+        assert!(
+            e.starts_with("launch/test.toml: roles.core: no process \"nonesuch\""),
+            "{e}"
+        );
+        assert!(e.contains("spiking-core, spinnaker-link"), "{e}");
+
+        let e = err_of(SIM, &["core=robot-sim"]);
+        assert!(
+            e.contains("roles.core: process \"robot-sim\" fills role \"robot\""),
+            "{e}"
+        );
+
+        let e = err_of(SIM, &["colour=red"]);
+        assert!(
+            e.contains("--set colour=red: unknown key \"colour\""),
+            "{e}"
+        );
+
+        let e = err_of(&SIM.replace("\"{world}\"", "\"{wrld}\""), &[]);
+        assert!(
+            e.contains("process.robot-sim.args[1]: unknown variable {wrld}"),
+            "{e}"
+        );
+        assert!(e.contains("known: "), "{e}");
+
+        let e = err_of(
+            &SIM.replace(
+                "after = [\"core\", \"robot\", \"map-store\"]",
+                "after = [\"core\", \"mapstore\"]",
+            ),
+            &[],
+        );
+        assert!(
+            e.contains("process.planner.after[1]: unknown process or role \"mapstore\""),
+            "{e}"
+        );
+
+        let e = err_of(&SIM.replace("aft", "aftr"), &[]);
+        assert!(e.starts_with("launch/test.toml: (syntax): "), "{e}");
+        assert!(e.contains("unknown field `aftrer`"), "{e}");
+
+        let e = err_of(
+            &SIM.replace("policy = \"on-failure\"", "policy = \"sometimes\""),
+            &[],
+        );
+        assert!(e.contains("process.map-store.restart.policy: expected never, on-failure or always, got \"sometimes\""), "{e}");
+
+        let e = err_of(
+            &SIM.replace("kind = \"line\", pattern = \"READY\"", "kind = \"line\""),
+            &[],
+        );
+        assert!(
+            e.contains(
+                "process.spiking-core.ready.pattern: kind = \"line\" needs a non-empty pattern"
+            ),
+            "{e}"
+        );
+
+        let e = err_of(SIM, &["robot_id=a/b"]);
+        assert!(e.contains("robot_id: robot id \"a/b\""), "{e}");
+
+        let e = err_of(
+            &SIM.replace("clock = \"lockstep\"", "clock = \"fast\""),
+            &[],
+        );
+        assert!(
+            e.contains("(syntax)") && e.contains("lockstep") && e.contains("realtime"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn cycles_are_reported_with_their_path() {
+        let text = r#"
+[process.a]
+after = ["b"]
+[process.b]
+after = ["c"]
+[process.c]
+after = ["a"]
+[process.d]
+"#;
+        let e = err_of(text, &[]);
+        assert!(e.contains("cycle in `after`: a -> b -> c -> a"), "{e}");
+        let e = err_of("[vars]\nx = \"{y}\"\ny = \"{x}\"\n[process.a]\n", &[]);
+        assert!(e.contains("cycle: x -> y -> x"), "{e}");
+    }
+
+    #[test]
+    fn missing_binary_is_named() {
+        let m = parse("[process.a]\nbinary = \"no-such-binary-hipponav\"\n");
+        let e = m
+            .resolve(
+                None,
+                &BinSearch {
+                    dirs: vec!["/nonexistent".into()],
+                    allow_missing: false,
+                },
+            )
+            .unwrap_err();
+        let e = e.to_string();
+        assert!(e.contains("process.a.binary: binary \"no-such-binary-hipponav\" not found in /nonexistent or PATH"), "{e}");
+        // Bare names are found on PATH.
+        let m = parse("[process.a]\nbinary = \"sh\"\n");
+        let plan = m.resolve(None, &BinSearch::default()).unwrap();
+        assert!(plan.processes[0].program.is_absolute());
+    }
+
+    #[test]
+    fn substitution_handles_braces() {
+        let mut v = BTreeMap::new();
+        v.insert("a".to_string(), "X".to_string());
+        assert_eq!(substitute("{a}-{{a}}-{a}", &v).unwrap(), "X-{a}-X");
+        assert!(substitute("{a", &v).unwrap_err().contains("unclosed"));
+        assert!(substitute("a}", &v).unwrap_err().contains("stray"));
+        assert_eq!(substitute("é{a}ü", &v).unwrap(), "éXü");
+    }
+
+    #[test]
+    fn inactive_dependency_and_main_are_errors() {
+        let e = err_of(
+            &SIM.replace("[process.planner]", "[process.planner]\n# x")
+                .replace("\"map-store\"]", "\"robot-link\"]"),
+            &[],
+        );
+        assert!(
+            e.contains("process.planner.after[2]: \"robot-link\" is not active"),
+            "{e}"
+        );
+        let e = err_of(SIM, &["main=robot-link"]);
+        assert!(
+            e.contains("main: process \"robot-link\" is not active"),
+            "{e}"
+        );
+    }
+}
