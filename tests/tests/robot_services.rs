@@ -13,15 +13,24 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-const DEMO: &str = "name = \"robotDemo\"\nheading = \"down\"\ngrid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"\n";
+const DEMO: &str =
+    "name = \"robotDemo\"\nheading = \"down\"\ngrid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"\n";
 const T: Duration = Duration::from_secs(10);
 
 fn bin(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("current_exe");
     let deps = exe.parent().expect("test exe dir");
-    let dir = if deps.file_name().is_some_and(|n| n == "deps") { deps.parent().unwrap() } else { deps };
+    let dir = if deps.file_name().is_some_and(|n| n == "deps") {
+        deps.parent().unwrap()
+    } else {
+        deps
+    };
     let p = dir.join(name);
-    assert!(p.is_file(), "{} missing: build it first (`cargo build -p {name}`)", p.display());
+    assert!(
+        p.is_file(),
+        "{} missing: build it first (`cargo build -p {name}`)",
+        p.display()
+    );
     p
 }
 
@@ -57,15 +66,27 @@ fn world_file(dir: &Path) -> PathBuf {
 /// Start robot-emu on an ephemeral port; returns the process and its address.
 fn start_emu(world: &Path, reply_to: &str, extra: &[&str]) -> (Proc, SocketAddr) {
     let mut child = Command::new(bin("robot-emu"))
-        .args(["--world", world.to_str().unwrap(), "--listen", "127.0.0.1:0", "--reply-to", reply_to])
+        .args([
+            "--world",
+            world.to_str().unwrap(),
+            "--listen",
+            "127.0.0.1:0",
+            "--reply-to",
+            reply_to,
+        ])
         .args(extra)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
         .expect("spawning robot-emu");
     let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
-    let addr = line.trim().strip_prefix("listening ").unwrap_or_else(|| panic!("robot-emu said {line:?}"));
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .trim()
+        .strip_prefix("listening ")
+        .unwrap_or_else(|| panic!("robot-emu said {line:?}"));
     (Proc(child), addr.parse().unwrap())
 }
 
@@ -77,7 +98,12 @@ fn python_host_conformance_against_robot_emu() {
     }
     let dir = tempfile::tempdir().unwrap();
     let script = system_tests::repo_root().join("tests/python/robot_protocol_conformance.py");
-    let out = Command::new("python3").arg(&script).arg(bin("robot-emu")).arg(dir.path()).output().unwrap();
+    let out = Command::new("python3")
+        .arg(&script)
+        .arg(bin("robot-emu"))
+        .arg(dir.path())
+        .output()
+        .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     println!("{stdout}{}", String::from_utf8_lossy(&out.stderr));
     assert!(out.status.success(), "{stdout}");
@@ -89,7 +115,18 @@ fn link_client_against_the_emulator_process_with_faults() {
     let dir = tempfile::tempdir().unwrap();
     let w = world_file(dir.path());
     // Scan 1 loses its front reading, scan 3 has a garbage left reading.
-    let (mut emu, addr) = start_emu(&w, "sender", &["--fault", "drop:1:1", "--fault", "garbage:3:2:0x2a", "--move-delay-ms", "30"]);
+    let (mut emu, addr) = start_emu(
+        &w,
+        "sender",
+        &[
+            "--fault",
+            "drop:1:1",
+            "--fault",
+            "garbage:3:2:0x2a",
+            "--move-delay-ms",
+            "30",
+        ],
+    );
     let mut link = RobotLink::open(LinkConfig {
         robot: addr,
         bind: "127.0.0.1:0".parse().unwrap(),
@@ -103,16 +140,46 @@ fn link_client_against_the_emulator_process_with_faults() {
     link.send_move(Direction::Down).unwrap();
     assert_eq!(link.scan().unwrap(), [Free, Obstacle, Free]); // scans 3 (garbage) + 4
     let h = link.health();
-    assert_eq!((h.timeouts, h.retries, h.bad_datagrams, h.failed_scans), (1, 2, 1, 0), "{h:?}");
+    assert_eq!(
+        (h.timeouts, h.retries, h.bad_datagrams, h.failed_scans),
+        (1, 2, 1, 0),
+        "{h:?}"
+    );
     assert_eq!(emu.terminate(), Some(0));
 }
 
 #[test]
 fn clis_explain_their_flags() {
     for (name, flags) in [
-        ("robot-emu", &["--world", "--listen", "--reply-to", "--move-delay-ms", "--quirks", "--fault"][..]),
-        ("robot-link", &["--robot", "--robot-addr", "--bind", "--world", "--start", "--heading", "--move-time-ms", "--scan-timeout-ms", "--scan-attempts"][..]),
-        ("robot-sim", &["--robot", "--world", "--move-delay-ms", "--scan-delay-ms"][..]),
+        (
+            "robot-emu",
+            &[
+                "--world",
+                "--listen",
+                "--reply-to",
+                "--move-delay-ms",
+                "--quirks",
+                "--fault",
+            ][..],
+        ),
+        (
+            "robot-link",
+            &[
+                "--robot",
+                "--robot-addr",
+                "--bind",
+                "--world",
+                "--start",
+                "--heading",
+                "--move-time-ms",
+                "--scan-timeout-ms",
+                "--scan-attempts",
+            ][..],
+        ),
+        (
+            "robot-sim",
+            &["--robot", "--world", "--move-delay-ms", "--scan-delay-ms"][..],
+        ),
     ] {
         let out = Command::new(bin(name)).arg("--help").output().unwrap();
         assert!(out.status.success(), "{name} --help failed");
@@ -122,16 +189,28 @@ fn clis_explain_their_flags() {
         }
     }
     // Bad input is a clear error, not a panic.
-    let out = Command::new(bin("robot-emu")).args(["--world", "/nonexistent/w.toml"]).output().unwrap();
+    let out = Command::new(bin("robot-emu"))
+        .args(["--world", "/nonexistent/w.toml"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("/nonexistent/w.toml") && !err.contains("panicked"), "{err}");
-    let out = Command::new(bin("robot-emu")).args(["--world", "x", "--fault", "boom:1"]).output().unwrap();
+    assert!(
+        err.contains("/nonexistent/w.toml") && !err.contains("panicked"),
+        "{err}"
+    );
+    let out = Command::new(bin("robot-emu"))
+        .args(["--world", "x", "--fault", "boom:1"])
+        .output()
+        .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown kind `boom`"));
 }
 
 fn unique(tag: &str) -> String {
-    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().subsec_nanos();
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .subsec_nanos();
     format!("rt{tag}{}x{nanos}", std::process::id())
 }
 
@@ -144,7 +223,10 @@ struct Planner {
 
 impl Planner {
     fn new(robot: &str, prefix: &str) -> Planner {
-        let cfg = bus::BusConfig { prefix: Some(prefix.into()), ..Default::default() };
+        let cfg = bus::BusConfig {
+            prefix: Some(prefix.into()),
+            ..Default::default()
+        };
         let b = bus::Bus::iceoryx2_with(robot, "robot-test", cfg).unwrap();
         Planner {
             replies: b.subscriber(topics::ROBOT_REPLY).unwrap(),
@@ -156,7 +238,11 @@ impl Planner {
     fn wait_state(&self, want: ServiceState) -> Status {
         let end = Instant::now() + T;
         while Instant::now() < end {
-            if let Some(s) = self.status.recv_timeout(Duration::from_millis(100)).unwrap() {
+            if let Some(s) = self
+                .status
+                .recv_timeout(Duration::from_millis(100))
+                .unwrap()
+            {
                 if s.state().unwrap() == want {
                     return s;
                 }
@@ -166,7 +252,11 @@ impl Planner {
     }
     fn call(&self, seq: u64, c: Cmd) -> RobotReply {
         self.cmds.send(&c.encode(seq)).unwrap();
-        let r = self.replies.recv_timeout(T).unwrap().expect("a reply within 10 s");
+        let r = self
+            .replies
+            .recv_timeout(T)
+            .unwrap()
+            .expect("a reply within 10 s");
         assert_eq!(r.seq, seq);
         r
     }
@@ -175,10 +265,19 @@ impl Planner {
 fn script(p: &Planner, moves_refused: bool) {
     let free = Reading::Free;
     assert_eq!(p.call(1, Cmd::Scan).readings().unwrap(), [free; 3]);
-    assert_eq!(p.call(2, Cmd::Move(Direction::Down)).kind().unwrap(), ReplyKind::MoveDone);
+    assert_eq!(
+        p.call(2, Cmd::Move(Direction::Down)).kind().unwrap(),
+        ReplyKind::MoveDone
+    );
     // A restarted planner re-sends seq 2: same reply, no second move.
-    assert_eq!(p.call(2, Cmd::Move(Direction::Down)).kind().unwrap(), ReplyKind::MoveDone);
-    assert_eq!(p.call(3, Cmd::Scan).readings().unwrap(), [free, Reading::Obstacle, free]);
+    assert_eq!(
+        p.call(2, Cmd::Move(Direction::Down)).kind().unwrap(),
+        ReplyKind::MoveDone
+    );
+    assert_eq!(
+        p.call(3, Cmd::Scan).readings().unwrap(),
+        [free, Reading::Obstacle, free]
+    );
     let r = p.call(4, Cmd::Move(Direction::Left));
     assert_eq!(r.kind().unwrap(), ReplyKind::MoveDone);
     // (1,1) facing left: right = up (1,0) free, front (0,1) free, left = down (1,2) free.
@@ -191,8 +290,14 @@ fn script(p: &Planner, moves_refused: bool) {
         assert!(r.detail.as_str().contains("the wall"), "{:?}", r.detail);
     }
     let mut cells = Vec::new();
+    let mut last_seq = 0;
     while let Some(pose) = p.poses.recv_timeout(Duration::from_millis(200)).unwrap() {
-        cells.push((pose.cell_x, pose.cell_y));
+        // Heartbeats repeat the pose with the same seq.
+        assert!(pose.seq >= last_seq);
+        if pose.seq > last_seq {
+            cells.push((pose.cell_x, pose.cell_y));
+            last_seq = pose.seq;
+        }
     }
     let mut want = vec![(2, 0), (2, 1), (1, 1)];
     if moves_refused {
@@ -221,7 +326,13 @@ fn robot_sim_on_iceoryx2() {
     script(&p, true);
     assert_eq!(sim.terminate(), Some(0));
     let done = p.wait_state(ServiceState::Done);
-    assert!(done.detail.as_str().contains("7 commands executed, 1 duplicates"), "{:?}", done.detail);
+    assert!(
+        done.detail
+            .as_str()
+            .contains("7 commands executed, 1 duplicates"),
+        "{:?}",
+        done.detail
+    );
 }
 
 #[test]
@@ -232,14 +343,37 @@ fn robot_link_on_iceoryx2_drives_robot_emu() {
     // robot-link binds first (ephemeral), the emulator replies to the sender.
     let (mut emu, addr) = start_emu(&w, "sender", &["--move-delay-ms", "20"]);
     let p = Planner::new(&robot, &prefix);
-    let health = bus::Bus::iceoryx2_with(&robot, "robot-test-h", bus::BusConfig { prefix: Some(prefix.clone()), ..Default::default() })
-        .unwrap()
-        .subscriber(topics::ROBOT_HEALTH)
-        .unwrap();
+    let health = bus::Bus::iceoryx2_with(
+        &robot,
+        "robot-test-h",
+        bus::BusConfig {
+            prefix: Some(prefix.clone()),
+            ..Default::default()
+        },
+    )
+    .unwrap()
+    .subscriber(topics::ROBOT_HEALTH)
+    .unwrap();
     let mut link = Proc(
         Command::new(bin("robot-link"))
-            .args(["--robot", &robot, "--world", w.to_str().unwrap(), "--robot-addr", &addr.to_string()])
-            .args(["--bind", "127.0.0.1:0", "--move-time-ms", "40", "--scan-timeout-ms", "500", "--heartbeat-ms", "100"])
+            .args([
+                "--robot",
+                &robot,
+                "--world",
+                w.to_str().unwrap(),
+                "--robot-addr",
+                &addr.to_string(),
+            ])
+            .args([
+                "--bind",
+                "127.0.0.1:0",
+                "--move-time-ms",
+                "40",
+                "--scan-timeout-ms",
+                "500",
+                "--heartbeat-ms",
+                "100",
+            ])
             .env("HIPPONAV_BUS_PREFIX", &prefix)
             .stderr(Stdio::null())
             .spawn()
@@ -254,7 +388,11 @@ fn robot_link_on_iceoryx2_drives_robot_emu() {
         last = Some(h);
     }
     let h = last.expect("health messages");
-    assert_eq!((h.requests, h.timeouts, h.retries, h.bad_datagrams), (5, 0, 0, 0), "{h:?}");
+    assert_eq!(
+        (h.requests, h.timeouts, h.retries, h.bad_datagrams),
+        (5, 0, 0, 0),
+        "{h:?}"
+    );
     assert!(h.max_rtt_us > 0);
     assert_eq!(link.terminate(), Some(0));
     p.wait_state(ServiceState::Done);

@@ -76,23 +76,19 @@ fn unacked_updates_are_resent_after_a_map_store_restart() {
 fn overdue_updates_are_resent_periodically() {
     let dir = tempfile::tempdir().unwrap();
     let hub = MemHub::new();
+    // Resend period zero: every pump resends whatever is still unacknowledged, as a
+    // planner does when acks are lost or late.
     let mut sink = MapSink::open(&Bus::in_memory("r1", &hub), 7, 1, Duration::ZERO).unwrap();
     let mut ms = store(&hub, &dir.path().join("m.db"), dir.path().join("out"));
-    sink.pump(); // drains the Ready status (nothing pending)
-    // Lost ack: the map-store committed, but the planner never heard.
-    sink.publish_update(5, 5, 10);
-    ms.poll().unwrap();
-    let acks = Bus::in_memory("r1", &hub).subscriber(protocol::topics::MAP_ACK).unwrap();
-    // (the sink's own ack subscriber already holds the ack; simulate loss by resending
-    // first: the resend period is zero, so every pump resends what is pending)
+    sink.pump(); // the Ready status (nothing pending yet)
+    sink.publish_update(5, 5, 10); // sent, and resent at once (no ack yet)
     sink.publish_update(6, 5, 73);
-    // seq 8 not yet committed: resent by the periodic rule, then committed once.
-    sink.pump();
+    assert!(sink.resent >= 2);
     ms.poll().unwrap();
     sink.pump();
     assert_eq!(sink.unacked(), 0);
+    // Each seq committed once; the extra copies were duplicates.
     assert_eq!(ms.store.update_count().unwrap(), 2);
     assert_eq!(ms.store.max_update_seq().unwrap(), 8, "seqs continue from the first given");
-    assert!(ms.stats.duplicate_updates >= 1, "the resend of an already committed seq is a duplicate");
-    let _ = acks;
+    assert!(ms.stats.duplicate_updates >= 2);
 }

@@ -4,7 +4,7 @@
 //! this module is the command line around it: overrides, dry run, the output
 //! directory, `launch.json`, and the final summary (map, outputs).
 use anyhow::Context;
-use runtime::manifest::{BinSearch, Manifest, Plan, Readiness};
+use runtime::manifest::{BinSearch, Manifest, Plan, Readiness, RestartPolicy};
 use runtime::supervisor::{self, describe_exit, Options, Report, StatusNote, StdSink};
 use std::path::{Path, PathBuf};
 
@@ -210,12 +210,27 @@ fn print_plan(plan: &Plan, bins: &BinSearch) {
         };
         println!("    ready   : {ready}");
         let r = &p.restart;
+        let restart = match r.policy {
+            RestartPolicy::Never => "never".to_string(),
+            RestartPolicy::OnFailure | RestartPolicy::Always => format!(
+                "{}, at most {}, backoff {}..{} ms",
+                if r.policy == RestartPolicy::Always {
+                    "always"
+                } else {
+                    "on-failure"
+                },
+                r.max,
+                r.backoff.as_millis(),
+                r.backoff_max.as_millis()
+            ),
+        };
         println!(
-            "    restart : {:?}, at most {}, backoff {}..{} ms",
-            r.policy,
-            r.max,
-            r.backoff.as_millis(),
-            r.backoff_max.as_millis()
+            "    restart : {restart}{}",
+            if p.optional {
+                " (optional: its failure does not end the run)"
+            } else {
+                ""
+            }
         );
     }
 }

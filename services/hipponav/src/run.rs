@@ -241,11 +241,14 @@ pub fn write_pngs(
     let mut files = Vec::new();
     let s = &r.summary;
     let title = format!("{} - final map (iter. {})", w.name, s.iterations);
+    // the robot's trajectory (path plus backtracking moves)
+    let mut traj = vec![w.pos(w.start)];
+    traj.extend(r.recorder.moves.iter().map(|m| m.1));
     let png = viz::map_png(
         &r.final_map,
         w.width,
         w.height,
-        &s.path,
+        &traj,
         w.pos(w.start),
         w.pos(w.goal),
         &title,
@@ -291,18 +294,8 @@ pub fn write_pngs(
     std::fs::write(out.join("spike_raster.png"), png)?;
     files.push("spike_raster.png".to_string());
     if let Some(it) = r.recorder.reports.first() {
-        // the neighbour window: after the sensing learns, 120 ticks long, ends at
-        // the decision; take the last 130 ticks before the first decision learn/move
-        let win_end = r
-            .recorder
-            .learns
-            .iter()
-            .map(|l| l.2)
-            .find(|&t| {
-                t > it.tick_start + 15 && pts.iter().any(|p| p.0 >= it.tick_start && p.0 < t)
-            })
-            .unwrap_or(it.tick_end);
-        let t0 = win_end.saturating_sub(125);
+        let t0 = it.window_start;
+        let win_end = t0 + 120;
         let png = viz::raster_png(&rows, &pts, t0, win_end, "Iter. 1 - check map")?;
         std::fs::write(out.join("spike_raster_iter1.png"), png)?;
         files.push("spike_raster_iter1.png".to_string());

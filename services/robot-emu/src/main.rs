@@ -44,7 +44,11 @@ fn main() -> anyhow::Result<()> {
     runtime::logging::init("robot-emu");
     let args = Args::parse();
     let world = GridWorld::load(&args.world)?;
-    let cfg = EmuConfig { move_delay: Duration::from_millis(args.move_delay_ms), quirks: args.quirks, faults: args.faults };
+    let cfg = EmuConfig {
+        move_delay: Duration::from_millis(args.move_delay_ms),
+        quirks: args.quirks,
+        faults: args.faults,
+    };
     let emu = Emulator::new(world, cfg);
     let server = UdpEmulator::bind(args.listen, args.reply_to, emu)
         .with_context(|| format!("robot-emu: cannot listen on {}", args.listen))?;

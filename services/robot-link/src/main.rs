@@ -61,8 +61,14 @@ struct Args {
 }
 
 fn parse_cell(s: &str) -> Result<(i32, i32), String> {
-    let (x, y) = s.split_once(',').ok_or_else(|| format!("`{s}`: expected X,Y"))?;
-    let n = |t: &str| t.trim().parse::<i32>().map_err(|_| format!("`{s}`: `{t}` is not an integer"));
+    let (x, y) = s
+        .split_once(',')
+        .ok_or_else(|| format!("`{s}`: expected X,Y"))?;
+    let n = |t: &str| {
+        t.trim()
+            .parse::<i32>()
+            .map_err(|_| format!("`{s}`: `{t}` is not an integer"))
+    };
     Ok((n(x)?, n(y)?))
 }
 
@@ -75,8 +81,14 @@ fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     protocol::validate_robot_id(&a.robot).map_err(anyhow::Error::msg)?;
     let world = a.world.as_deref().map(GridWorld::load).transpose()?;
-    let start = a.start.or(world.as_ref().map(|w| w.start)).context("robot-link: give --world FILE or --start X,Y")?;
-    let heading = a.heading.or(world.as_ref().map(|w| w.heading)).unwrap_or(protocol::Direction::Down);
+    let start = a
+        .start
+        .or(world.as_ref().map(|w| w.start))
+        .context("robot-link: give --world FILE or --start X,Y")?;
+    let heading = a
+        .heading
+        .or(world.as_ref().map(|w| w.heading))
+        .unwrap_or(protocol::Direction::Down);
     let cfg = LinkConfig {
         robot: a.robot_addr,
         bind: a.bind,
@@ -86,7 +98,8 @@ fn main() -> anyhow::Result<()> {
         settle: Duration::from_millis(a.settle_ms),
         check_source: !a.any_source,
     };
-    let link = RobotLink::open(cfg).with_context(|| format!("robot-link: cannot bind {}", a.bind))?;
+    let link =
+        RobotLink::open(cfg).with_context(|| format!("robot-link: cannot bind {}", a.bind))?;
     let local = link.local_addr()?;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -96,7 +109,10 @@ fn main() -> anyhow::Result<()> {
     let mut core = Core::new(LinkBackend::new(link, start, heading));
     let opts = ServeOptions {
         service: "robot-link".into(),
-        detail: format!("robot {} via {local}, start {start:?} facing {heading:?}", a.robot_addr),
+        detail: format!(
+            "robot {} via {local}, start {start:?} facing {heading:?}",
+            a.robot_addr
+        ),
         heartbeat: Duration::from_millis(a.heartbeat_ms),
     };
     serve(&bus, &mut core, &opts, &stop)?;

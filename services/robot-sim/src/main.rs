@@ -44,11 +44,24 @@ fn main() -> anyhow::Result<()> {
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;
     }
-    let detail = format!("world {} ({}×{}) from {}", world.name, world.width, world.height, a.world.display());
-    let cfg = SimConfig { move_delay: Duration::from_millis(a.move_delay_ms), scan_delay: Duration::from_millis(a.scan_delay_ms) };
+    let detail = format!(
+        "world {} ({}×{}) from {}",
+        world.name,
+        world.width,
+        world.height,
+        a.world.display()
+    );
+    let cfg = SimConfig {
+        move_delay: Duration::from_millis(a.move_delay_ms),
+        scan_delay: Duration::from_millis(a.scan_delay_ms),
+    };
     let bus = bus::Bus::iceoryx2(&a.robot, "robot-sim")?;
     let mut core = Core::new(SimBackend(SimRobot::new(world, cfg)));
-    let opts = ServeOptions { service: "robot-sim".into(), detail, heartbeat: Duration::from_millis(a.heartbeat_ms) };
+    let opts = ServeOptions {
+        service: "robot-sim".into(),
+        detail,
+        heartbeat: Duration::from_millis(a.heartbeat_ms),
+    };
     serve(&bus, &mut core, &opts, &stop)?;
     Ok(())
 }

@@ -16,6 +16,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::SendError;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::event::EventOpenOrCreateError;
@@ -23,7 +24,6 @@ use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
 use iceoryx2::service::port_factory::{event as ev, publish_subscribe as ps};
-use iceoryx2::port::SendError;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -45,12 +45,15 @@ impl IpcNode {
             name: node_name.to_string(),
             detail: format!("not a valid iceoryx2 node name: {e:?}"),
         })?;
-        let mut config = Config::global_config().clone();
+        // Not Config::global_config(): it looks for a config file and warns on stderr when
+        // there is none; hipponav configures iceoryx2 through BusConfig only.
+        let mut config = Config::default();
         if let Some(prefix) = &cfg.prefix {
-            config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| BusError::InvalidName {
-                name: prefix.clone(),
-                detail: format!("not a valid iceoryx2 prefix (a file name): {e:?}"),
-            })?;
+            config.global.prefix =
+                FileName::new(prefix.as_bytes()).map_err(|e| BusError::InvalidName {
+                    name: prefix.clone(),
+                    detail: format!("not a valid iceoryx2 prefix (a file name): {e:?}"),
+                })?;
         }
         let node = NodeBuilder::new()
             .name(&name)
@@ -67,7 +70,10 @@ impl IpcNode {
                 "iceoryx2: removed resources of dead nodes"
             );
         }
-        Ok(Self { node: Arc::new(Mutex::new(node)), name: node_name.to_string() })
+        Ok(Self {
+            node: Arc::new(Mutex::new(node)),
+            name: node_name.to_string(),
+        })
     }
 
     fn lock(&self) -> MutexGuard<'_, Node<Svc>> {
@@ -86,7 +92,11 @@ impl IpcNode {
         })
     }
 
-    fn pubsub<T: Message>(&self, topic: &str, cfg: &BusConfig) -> Result<ps::PortFactory<Svc, T, ()>, BusError> {
+    fn pubsub<T: Message>(
+        &self,
+        topic: &str,
+        cfg: &BusConfig,
+    ) -> Result<ps::PortFactory<Svc, T, ()>, BusError> {
         let name = Self::service_name(topic)?;
         let node = self.lock();
         let r = node
@@ -160,6 +170,24 @@ pub(crate) struct IpcPub<T: Message> {
     node: IpcNode,
     topic: String,
     timeout: Duration,
+    linger: Duration,
+    last_send: Mutex<Option<Instant>>,
+}
+
+impl<T: Message> Drop for IpcPub<T> {
+    fn drop(&mut self) {
+        // iceoryx2 reclaims a dropped publisher's samples from subscribers that have
+        // not connected to it yet (they connect on their next receive, i.e. µs after
+        // the wake-up): give them that moment instead of losing the last messages.
+        let last = *self.last_send.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(t) = last {
+            let until = t + self.linger;
+            let now = Instant::now();
+            if until > now {
+                std::thread::sleep(until - now);
+            }
+        }
+    }
 }
 
 impl<T: Message> IpcPub<T> {
@@ -179,12 +207,28 @@ impl<T: Message> IpcPub<T> {
                 }
             })
             .create()
-            .map_err(|e| BusError::Port { topic: topic.to_string(), detail: format!("publisher: {e:?}") })?;
+            .map_err(|e| BusError::Port {
+                topic: topic.to_string(),
+                detail: format!("publisher: {e:?}"),
+            })?;
         let notifier = event
             .notifier_builder()
             .create()
-            .map_err(|e| BusError::Port { topic: topic.to_string(), detail: format!("notifier: {e:?}") })?;
-        Ok(Self { publisher, notifier, service, _event: event, node: node.clone(), topic: topic.to_string(), timeout })
+            .map_err(|e| BusError::Port {
+                topic: topic.to_string(),
+                detail: format!("notifier: {e:?}"),
+            })?;
+        Ok(Self {
+            publisher,
+            notifier,
+            service,
+            _event: event,
+            node: node.clone(),
+            topic: topic.to_string(),
+            timeout,
+            linger: cfg.linger,
+            last_send: Mutex::new(None),
+        })
     }
 
     pub(crate) fn subscribers(&self) -> usize {
@@ -193,7 +237,7 @@ impl<T: Message> IpcPub<T> {
 
     fn send_once(&self, msg: &T) -> Result<(), SendError> {
         let s = self.publisher.loan_uninit()?;
-        let n = s.write_payload(*msg).send()?; eprintln!("DEBUG sent to {n}");
+        s.write_payload(*msg).send()?;
         Ok(())
     }
 
@@ -207,7 +251,11 @@ impl<T: Message> IpcPub<T> {
         Ok(())
     }
 
-    fn finish(&self, r: Result<(), SendError>, retry: impl FnOnce() -> Result<(), SendError>) -> Result<(), BusError> {
+    fn finish(
+        &self,
+        r: Result<(), SendError>,
+        retry: impl FnOnce() -> Result<(), SendError>,
+    ) -> Result<(), BusError> {
         let r = match r {
             Err(SendError::UnableToDeliver) => {
                 // Maybe the full buffer belongs to a dead process: clean up and try once more.
@@ -221,6 +269,7 @@ impl<T: Message> IpcPub<T> {
             }
             r => r,
         };
+        *self.last_send.lock().unwrap_or_else(|e| e.into_inner()) = Some(Instant::now());
         // Notify even after a partial delivery: the others did get the message.
         let notified = self.notifier.notify();
         match r {
@@ -232,9 +281,17 @@ impl<T: Message> IpcPub<T> {
                     detail: "a subscriber's buffer stayed full (delivered to the others)".into(),
                 })
             }
-            Err(e) => return Err(BusError::Send { topic: self.topic.clone(), detail: format!("{e:?}") }),
+            Err(e) => {
+                return Err(BusError::Send {
+                    topic: self.topic.clone(),
+                    detail: format!("{e:?}"),
+                })
+            }
         }
-        notified.map(|_| ()).map_err(|e| BusError::Send { topic: self.topic.clone(), detail: format!("notify: {e:?}") })
+        notified.map(|_| ()).map_err(|e| BusError::Send {
+            topic: self.topic.clone(),
+            detail: format!("notify: {e:?}"),
+        })
     }
 
     pub(crate) fn send(&self, msg: &T) -> Result<(), BusError> {
@@ -270,23 +327,42 @@ impl<T: Message> IpcSub<T> {
             .subscriber_builder()
             .buffer_size(cfg.buffer_for::<T>())
             .create()
-            .map_err(|e| BusError::Port { topic: topic.to_string(), detail: format!("subscriber: {e:?}") })?;
+            .map_err(|e| BusError::Port {
+                topic: topic.to_string(),
+                detail: format!("subscriber: {e:?}"),
+            })?;
         let listener = event
             .listener_builder()
             .create()
-            .map_err(|e| BusError::Port { topic: topic.to_string(), detail: format!("listener: {e:?}") })?;
-        Ok(Self { subscriber, listener, _service: service, _event: event, topic: topic.to_string() })
+            .map_err(|e| BusError::Port {
+                topic: topic.to_string(),
+                detail: format!("listener: {e:?}"),
+            })?;
+        Ok(Self {
+            subscriber,
+            listener,
+            _service: service,
+            _event: event,
+            topic: topic.to_string(),
+        })
     }
 
     pub(crate) fn try_recv_with<R>(&self, f: impl FnOnce(&T) -> R) -> Result<Option<R>, BusError> {
         match self.subscriber.receive() {
             Ok(Some(s)) => Ok(Some(f(s.payload()))),
             Ok(None) => Ok(None),
-            Err(e) => Err(BusError::Receive { topic: self.topic.clone(), detail: format!("{e:?}") }),
+            Err(e) => Err(BusError::Receive {
+                topic: self.topic.clone(),
+                detail: format!("{e:?}"),
+            }),
         }
     }
 
-    pub(crate) fn recv_timeout_with<R>(&self, d: Duration, f: impl FnOnce(&T) -> R) -> Result<Option<R>, BusError> {
+    pub(crate) fn recv_timeout_with<R>(
+        &self,
+        d: Duration,
+        f: impl FnOnce(&T) -> R,
+    ) -> Result<Option<R>, BusError> {
         let deadline = Instant::now() + d;
         let mut f = Some(f);
         loop {
@@ -305,14 +381,20 @@ impl<T: Message> IpcSub<T> {
             }
             self.listener
                 .timed_wait(|_| {}, deadline - now)
-                .map_err(|e| BusError::Receive { topic: self.topic.clone(), detail: format!("listener: {e:?}") })?;
+                .map_err(|e| BusError::Receive {
+                    topic: self.topic.clone(),
+                    detail: format!("listener: {e:?}"),
+                })?;
         }
     }
 
     pub(crate) fn has_data(&self) -> Result<bool, BusError> {
         self.subscriber
             .has_samples()
-            .map_err(|e| BusError::Receive { topic: self.topic.clone(), detail: format!("{e:?}") })
+            .map_err(|e| BusError::Receive {
+                topic: self.topic.clone(),
+                detail: format!("{e:?}"),
+            })
     }
 
     pub(crate) fn listener(&self) -> &Listener<Svc> {
@@ -350,25 +432,37 @@ pub(crate) fn wait_any(subs: &[&dyn IpcPending], timeout: Duration) -> Result<bo
         if let [one] = subs {
             one.listener()
                 .timed_wait(|_| {}, deadline - now)
-                .map_err(|e| BusError::Receive { topic: String::new(), detail: format!("listener: {e:?}") })?;
+                .map_err(|e| BusError::Receive {
+                    topic: String::new(),
+                    detail: format!("listener: {e:?}"),
+                })?;
             continue;
         }
         let ws = WaitSetBuilder::new()
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
-            .map_err(|e| BusError::Receive { topic: String::new(), detail: format!("waitset: {e:?}") })?;
+            .map_err(|e| BusError::Receive {
+                topic: String::new(),
+                detail: format!("waitset: {e:?}"),
+            })?;
         let mut guards = Vec::with_capacity(subs.len());
         for s in subs {
             guards.push(
                 ws.attach_notification(s.listener())
-                    .map_err(|e| BusError::Receive { topic: String::new(), detail: format!("waitset attach: {e:?}") })?,
+                    .map_err(|e| BusError::Receive {
+                        topic: String::new(),
+                        detail: format!("waitset attach: {e:?}"),
+                    })?,
             );
         }
         ws.wait_and_process_once_with_timeout(
             |_| CallbackProgression::Stop,
             deadline.saturating_duration_since(Instant::now()),
         )
-        .map_err(|e| BusError::Receive { topic: String::new(), detail: format!("waitset wait: {e:?}") })?;
+        .map_err(|e| BusError::Receive {
+            topic: String::new(),
+            detail: format!("waitset wait: {e:?}"),
+        })?;
         drop(guards);
         // Drain the wake-ups so the next wait blocks until new data.
         for s in subs {

@@ -49,6 +49,12 @@
 //!   drain both, e.g. with [`wait_any`].
 //! * No history: a subscriber receives what is sent after it was created; use
 //!   [`Publisher::wait_for_subscribers`] or a Status handshake at start-up.
+//! * A publisher should outlive the reception of its messages: iceoryx2 takes
+//!   back the samples of a dropped publisher from subscribers that have not yet
+//!   connected to it (they connect on their next receive). Dropping a publisher
+//!   therefore waits [`BusConfig::linger`] (50 ms) after its last send; a
+//!   subscriber that polls less often than that can miss the last messages of a
+//!   publisher that goes away.
 //! * `recv_timeout` / [`wait_any`] block in an iceoryx2 event listener paired
 //!   with each topic: wake-up is a syscall away (tens of µs), no polling.
 //! * Every process of one system must use the same [`BusConfig`] limits:
@@ -83,11 +89,25 @@ pub use protocol::Topic;
 /// A payload that can travel on the bus. Blanket-implemented; see the crate docs
 /// for the "any bit pattern is valid" requirement.
 pub trait Message:
-    Copy + Debug + Send + Sync + Serialize + DeserializeOwned + iceoryx2::prelude::ZeroCopySend + 'static
+    Copy
+    + Debug
+    + Send
+    + Sync
+    + Serialize
+    + DeserializeOwned
+    + iceoryx2::prelude::ZeroCopySend
+    + 'static
 {
 }
 impl<T> Message for T where
-    T: Copy + Debug + Send + Sync + Serialize + DeserializeOwned + iceoryx2::prelude::ZeroCopySend + 'static
+    T: Copy
+        + Debug
+        + Send
+        + Sync
+        + Serialize
+        + DeserializeOwned
+        + iceoryx2::prelude::ZeroCopySend
+        + 'static
 {
 }
 
@@ -108,7 +128,11 @@ pub enum BusError {
     #[error("iceoryx2 node: {0}")]
     Node(String),
     #[error("topic {topic}: message type {type_name} does not match: {detail}")]
-    IncompatibleType { topic: String, type_name: String, detail: String },
+    IncompatibleType {
+        topic: String,
+        type_name: String,
+        detail: String,
+    },
     #[error("topic {topic}: cannot open: {detail}")]
     Open { topic: String, detail: String },
     #[error("topic {topic}: cannot create port: {detail}")]
@@ -116,7 +140,11 @@ pub enum BusError {
     #[error("topic {topic}: send failed: {detail}")]
     Send { topic: String, detail: String },
     #[error("topic {topic}: a subscriber did not drain its buffer within {waited:?}: {detail}")]
-    BufferFull { topic: String, waited: Duration, detail: String },
+    BufferFull {
+        topic: String,
+        waited: Duration,
+        detail: String,
+    },
     #[error("topic {topic}: receive failed: {detail}")]
     Receive { topic: String, detail: String },
     #[error("unsupported: {0}")]
@@ -140,6 +168,10 @@ pub struct BusConfig {
     /// How long `send` blocks on a full subscriber queue before reporting
     /// [`BusError::BufferFull`].
     pub send_timeout: Duration,
+    /// How long dropping an iceoryx2 publisher waits after its last send, so that
+    /// subscribers woken by it can still connect and fetch the last messages
+    /// (iceoryx2 reclaims a dropped publisher's samples otherwise).
+    pub linger: Duration,
     /// iceoryx2 resource prefix (isolates test runs on one host). Default: the
     /// `HIPPONAV_BUS_PREFIX` environment variable, else iceoryx2's default.
     pub prefix: Option<String>,
@@ -155,7 +187,10 @@ impl Default for BusConfig {
             max_publishers: 8,
             max_nodes: 16,
             send_timeout: Duration::from_secs(2),
-            prefix: std::env::var("HIPPONAV_BUS_PREFIX").ok().filter(|s| !s.is_empty()),
+            linger: Duration::from_millis(50),
+            prefix: std::env::var("HIPPONAV_BUS_PREFIX")
+                .ok()
+                .filter(|s| !s.is_empty()),
         }
     }
 }
@@ -164,7 +199,10 @@ impl BusConfig {
     /// Queue capacity (messages) of a subscriber of `T`.
     pub fn buffer_for<T>(&self) -> usize {
         let size = std::mem::size_of::<T>().max(1);
-        (self.buffer_bytes / size).clamp(self.min_buffer.max(1), self.max_buffer.max(self.min_buffer.max(1)))
+        (self.buffer_bytes / size).clamp(
+            self.min_buffer.max(1),
+            self.max_buffer.max(self.min_buffer.max(1)),
+        )
     }
 }
 
@@ -195,7 +233,10 @@ impl Debug for Bus {
             Inner::Ipc(n) => format!("iceoryx2 node {:?}", n.name),
             Inner::Mem(_) => "in-memory".to_string(),
         };
-        f.debug_struct("Bus").field("robot", &self.robot).field("backend", &backend).finish()
+        f.debug_struct("Bus")
+            .field("robot", &self.robot)
+            .field("backend", &backend)
+            .finish()
     }
 }
 
@@ -209,7 +250,11 @@ impl Bus {
     pub fn iceoryx2_with(robot: &str, node_name: &str, config: BusConfig) -> Result<Bus, BusError> {
         protocol::validate_robot_id(robot).map_err(BusError::InvalidRobotId)?;
         let node = ipc::IpcNode::new(node_name, &config)?;
-        Ok(Bus { robot: robot.to_string(), config, inner: Inner::Ipc(node) })
+        Ok(Bus {
+            robot: robot.to_string(),
+            config,
+            inner: Inner::Ipc(node),
+        })
     }
 
     /// In-process broker (unit tests). An invalid robot id is reported by the
@@ -219,11 +264,20 @@ impl Bus {
     }
 
     pub fn in_memory_with(robot: &str, hub: &MemHub, config: BusConfig) -> Bus {
-        Bus { robot: robot.to_string(), config, inner: Inner::Mem(hub.clone()) }
+        Bus {
+            robot: robot.to_string(),
+            config,
+            inner: Inner::Mem(hub.clone()),
+        }
     }
 
     /// Either backend, e.g. from a CLI flag.
-    pub fn new(backend: Backend, robot: &str, node_name: &str, config: BusConfig) -> Result<Bus, BusError> {
+    pub fn new(
+        backend: Backend,
+        robot: &str,
+        node_name: &str,
+        config: BusConfig,
+    ) -> Result<Bus, BusError> {
         match backend {
             Backend::Iceoryx2 => Self::iceoryx2_with(robot, node_name, config),
             Backend::InMemory(h) => Ok(Self::in_memory_with(robot, &h, config)),
@@ -266,7 +320,10 @@ impl Bus {
             Inner::Ipc(n) => PubInner::Ipc(ipc::IpcPub::new(n, name, &self.config)?),
             Inner::Mem(h) => PubInner::Mem(mem::MemPub::new(h, name, self.config.send_timeout)?),
         };
-        Ok(Publisher { topic: name.to_string(), inner })
+        Ok(Publisher {
+            topic: name.to_string(),
+            inner,
+        })
     }
 
     /// Subscriber on an arbitrary full topic name (benchmarks, tools).
@@ -274,9 +331,14 @@ impl Bus {
         self.check()?;
         let inner = match &self.inner {
             Inner::Ipc(n) => SubInner::Ipc(ipc::IpcSub::new(n, name, &self.config)?),
-            Inner::Mem(h) => SubInner::Mem(mem::MemSub::new(h, name, self.config.buffer_for::<T>())?),
+            Inner::Mem(h) => {
+                SubInner::Mem(mem::MemSub::new(h, name, self.config.buffer_for::<T>())?)
+            }
         };
-        Ok(Subscriber { topic: name.to_string(), inner })
+        Ok(Subscriber {
+            topic: name.to_string(),
+            inner,
+        })
     }
 
     /// Removes iceoryx2 resources of dead processes now; returns (cleaned, failed).
@@ -389,7 +451,11 @@ impl<T: Message> Subscriber<T> {
         }
     }
 
-    pub fn recv_timeout_with<R>(&self, d: Duration, f: impl FnOnce(&T) -> R) -> Result<Option<R>, BusError> {
+    pub fn recv_timeout_with<R>(
+        &self,
+        d: Duration,
+        f: impl FnOnce(&T) -> R,
+    ) -> Result<Option<R>, BusError> {
         match &self.inner {
             SubInner::Ipc(s) => s.recv_timeout_with(d, f),
             SubInner::Mem(s) => Ok(s.recv_timeout(d)?.map(|m| f(&m))),
@@ -459,7 +525,9 @@ pub fn wait_any(subs: &[&dyn Waitable], timeout: Duration) -> Result<bool, BusEr
         (true, true) => Ok(false),
         (false, true) => ipc::wait_any(&ipcs, timeout),
         (true, false) => mem::wait_any(&mems, timeout),
-        (false, false) => Err(BusError::Unsupported("wait_any over iceoryx2 and in-memory subscribers at once".into())),
+        (false, false) => Err(BusError::Unsupported(
+            "wait_any over iceoryx2 and in-memory subscribers at once".into(),
+        )),
     }
 }
 

@@ -70,7 +70,9 @@ fn queues<'a, T: Message>(
     let slot = st.topics.entry(topic.to_string()).or_insert_with(|| Slot {
         type_id: TypeId::of::<T>(),
         type_name: std::any::type_name::<T>(),
-        queues: Box::new(Queues::<T> { by_sub: HashMap::new() }),
+        queues: Box::new(Queues::<T> {
+            by_sub: HashMap::new(),
+        }),
     });
     if slot.type_id != TypeId::of::<T>() {
         return Err(BusError::IncompatibleType {
@@ -79,7 +81,10 @@ fn queues<'a, T: Message>(
             detail: format!("the topic carries {}", slot.type_name),
         });
     }
-    Ok(slot.queues.downcast_mut::<Queues<T>>().expect("type id checked above"))
+    Ok(slot
+        .queues
+        .downcast_mut::<Queues<T>>()
+        .expect("type id checked above"))
 }
 
 pub(crate) struct MemPub<T> {
@@ -92,11 +97,18 @@ pub(crate) struct MemPub<T> {
 impl<T: Message> MemPub<T> {
     pub(crate) fn new(hub: &MemHub, topic: &str, timeout: Duration) -> Result<Self, BusError> {
         queues::<T>(&mut hub.lock(), topic)?;
-        Ok(Self { hub: hub.clone(), topic: topic.to_string(), timeout, _t: Default::default() })
+        Ok(Self {
+            hub: hub.clone(),
+            topic: topic.to_string(),
+            timeout,
+            _t: Default::default(),
+        })
     }
 
     pub(crate) fn subscribers(&self) -> usize {
-        queues::<T>(&mut self.hub.lock(), &self.topic).map(|q| q.by_sub.len()).unwrap_or(0)
+        queues::<T>(&mut self.hub.lock(), &self.topic)
+            .map(|q| q.by_sub.len())
+            .unwrap_or(0)
     }
 
     pub(crate) fn send(&self, msg: &T) -> Result<(), BusError> {
@@ -129,7 +141,13 @@ impl<T: Message> MemPub<T> {
                     detail: format!("{full} in-memory subscriber(s) did not drain"),
                 });
             }
-            st = self.hub.inner.cv.wait_timeout(st, deadline - now).unwrap_or_else(|e| e.into_inner()).0;
+            st = self
+                .hub
+                .inner
+                .cv
+                .wait_timeout(st, deadline - now)
+                .unwrap_or_else(|e| e.into_inner())
+                .0;
         }
     }
 }
@@ -146,8 +164,15 @@ impl<T: Message> MemSub<T> {
         let mut st = hub.lock();
         let id = st.next_id;
         st.next_id += 1;
-        queues::<T>(&mut st, topic)?.by_sub.insert(id, (VecDeque::with_capacity(capacity), capacity));
-        Ok(Self { hub: hub.clone(), topic: topic.to_string(), id, _t: Default::default() })
+        queues::<T>(&mut st, topic)?
+            .by_sub
+            .insert(id, (VecDeque::with_capacity(capacity), capacity));
+        Ok(Self {
+            hub: hub.clone(),
+            topic: topic.to_string(),
+            id,
+            _t: Default::default(),
+        })
     }
 
     fn pop(&self, st: &mut HubState) -> Result<Option<T>, BusError> {
@@ -175,7 +200,13 @@ impl<T: Message> MemSub<T> {
             if now >= deadline {
                 return Ok(None);
             }
-            st = self.hub.inner.cv.wait_timeout(st, deadline - now).unwrap_or_else(|e| e.into_inner()).0;
+            st = self
+                .hub
+                .inner
+                .cv
+                .wait_timeout(st, deadline - now)
+                .unwrap_or_else(|e| e.into_inner())
+                .0;
         }
     }
 
@@ -185,7 +216,6 @@ impl<T: Message> MemSub<T> {
             .and_then(|q| q.by_sub.get(&self.id).map(|(b, _)| b.len()))
             .unwrap_or(0)
     }
-
 }
 
 impl<T: Message> Drop for MemSub<T> {
@@ -221,10 +251,14 @@ impl<T: Message> MemPending for MemSub<T> {
 
 /// Waits until one of `subs` (all on the same hub) holds a message.
 pub(crate) fn wait_any(subs: &[&dyn MemPending], timeout: Duration) -> Result<bool, BusError> {
-    let Some(first) = subs.first() else { return Ok(false) };
+    let Some(first) = subs.first() else {
+        return Ok(false);
+    };
     let hub = first.hub();
     if subs.iter().any(|s| !hub.same(s.hub())) {
-        return Err(BusError::Unsupported("wait_any over subscribers of different MemHubs".into()));
+        return Err(BusError::Unsupported(
+            "wait_any over subscribers of different MemHubs".into(),
+        ));
     }
     let deadline = Instant::now() + timeout;
     let mut st = hub.lock();
@@ -236,6 +270,11 @@ pub(crate) fn wait_any(subs: &[&dyn MemPending], timeout: Duration) -> Result<bo
         if now >= deadline {
             return Ok(false);
         }
-        st = hub.inner.cv.wait_timeout(st, deadline - now).unwrap_or_else(|e| e.into_inner()).0;
+        st = hub
+            .inner
+            .cv
+            .wait_timeout(st, deadline - now)
+            .unwrap_or_else(|e| e.into_inner())
+            .0;
     }
 }

@@ -1,5 +1,6 @@
 use super::*;
 use protocol::{topics, Population, SpikeBatch};
+use std::time::Duration;
 
 #[test]
 fn in_memory_pub_sub() {
@@ -12,4 +13,138 @@ fn in_memory_pub_sub() {
     p.send(&b).unwrap();
     assert_eq!(s.try_recv().unwrap(), Some(b));
     assert_eq!(s.try_recv().unwrap(), None);
+}
+
+#[test]
+fn in_memory_fan_out_and_late_subscriber() {
+    let hub = MemHub::new();
+    let bus = Bus::in_memory("r1", &hub);
+    let p = bus.publisher(topics::CORE_REACHED).unwrap();
+    let early = bus.subscriber(topics::CORE_REACHED).unwrap();
+    let early2 = Bus::in_memory("r1", &hub)
+        .subscriber(topics::CORE_REACHED)
+        .unwrap();
+    p.send(&protocol::Reached {
+        seq: 1,
+        ..Default::default()
+    })
+    .unwrap();
+    let late = bus.subscriber(topics::CORE_REACHED).unwrap();
+    assert_eq!(p.subscriber_count(), 3);
+    assert_eq!(early.try_recv().unwrap().map(|r| r.seq), Some(1));
+    assert_eq!(early2.try_recv().unwrap().map(|r| r.seq), Some(1));
+    assert_eq!(late.try_recv().unwrap(), None, "no history");
+    // Another robot id is another topic.
+    let other = Bus::in_memory("r2", &hub)
+        .subscriber(topics::CORE_REACHED)
+        .unwrap();
+    p.send(&protocol::Reached {
+        seq: 2,
+        ..Default::default()
+    })
+    .unwrap();
+    assert_eq!(other.try_recv().unwrap(), None);
+    assert_eq!(late.try_recv().unwrap().map(|r| r.seq), Some(2));
+}
+
+#[test]
+fn in_memory_full_buffer_blocks_then_reports() {
+    let hub = MemHub::new();
+    let cfg = BusConfig {
+        min_buffer: 4,
+        max_buffer: 4,
+        send_timeout: Duration::from_millis(20),
+        ..Default::default()
+    };
+    let bus = Bus::in_memory_with("r1", &hub, cfg);
+    let s = bus.subscriber(topics::MAP_UPDATE).unwrap();
+    let p = bus.publisher(topics::MAP_UPDATE).unwrap();
+    for seq in 0..4 {
+        p.send(&protocol::MapUpdate {
+            seq,
+            ..Default::default()
+        })
+        .unwrap();
+    }
+    let e = p
+        .send(&protocol::MapUpdate {
+            seq: 4,
+            ..Default::default()
+        })
+        .unwrap_err();
+    assert!(
+        matches!(&e, BusError::BufferFull { topic, .. } if topic == "hipponav/r1/map/update"),
+        "{e:?}"
+    );
+    // A draining reader unblocks a waiting writer: nothing is lost.
+    let t = std::thread::spawn(move || {
+        for seq in 5..50 {
+            p.send(&protocol::MapUpdate {
+                seq,
+                ..Default::default()
+            })
+            .unwrap();
+        }
+    });
+    let mut got = Vec::new();
+    while got.len() < 49 - 4 + 4 {
+        match s.recv_timeout(Duration::from_secs(10)).unwrap() {
+            Some(m) => got.push(m.seq),
+            None => panic!("stalled at {got:?}"),
+        }
+    }
+    t.join().unwrap();
+    let want: Vec<u64> = (0..4).chain(5..50).collect();
+    assert_eq!(got, want);
+}
+
+#[test]
+fn in_memory_type_mismatch_and_bad_robot() {
+    let hub = MemHub::new();
+    let bus = Bus::in_memory("r1", &hub);
+    let _p = bus.publisher(topics::CORE_GRANT).unwrap();
+    let e = bus
+        .subscriber_named::<protocol::Reached>("hipponav/r1/core/grant")
+        .err()
+        .unwrap();
+    assert!(matches!(e, BusError::IncompatibleType { .. }), "{e:?}");
+    assert!(e.to_string().contains("Grant"), "{e}");
+    let e = Bus::in_memory("a/b", &hub)
+        .publisher(topics::CORE_GRANT)
+        .err()
+        .unwrap();
+    assert!(matches!(e, BusError::InvalidRobotId(_)), "{e:?}");
+}
+
+#[test]
+fn in_memory_wait_any_wakes_on_either_topic() {
+    let hub = MemHub::new();
+    let bus = Bus::in_memory("r1", &hub);
+    let spikes = bus.subscriber(topics::CORE_SPIKES).unwrap();
+    let reached = bus.subscriber(topics::CORE_REACHED).unwrap();
+    assert!(!wait_any(&[&spikes, &reached], Duration::from_millis(1)).unwrap());
+    let b2 = bus.clone();
+    let t = std::thread::spawn(move || {
+        let p = b2.publisher(topics::CORE_REACHED).unwrap();
+        p.send(&protocol::Reached {
+            seq: 9,
+            ..Default::default()
+        })
+        .unwrap();
+    });
+    assert!(wait_any(&[&spikes, &reached], Duration::from_secs(10)).unwrap());
+    t.join().unwrap();
+    assert_eq!(spikes.try_recv().unwrap(), None);
+    assert_eq!(reached.try_recv().unwrap().map(|r| r.seq), Some(9));
+}
+
+#[test]
+fn buffer_sizes_follow_message_size() {
+    let c = BusConfig::default();
+    assert_eq!(
+        c.buffer_for::<SpikeBatch>(),
+        (1 << 20) / std::mem::size_of::<SpikeBatch>()
+    );
+    assert_eq!(c.buffer_for::<protocol::Grant>(), 4096);
+    assert_eq!(c.buffer_for::<protocol::Checkpoint>(), 17);
 }

@@ -3,7 +3,7 @@
 //! Child processes are this test binary re-invoked on one `#[ignore]`d test
 //! (`child`) with `BUS_TEST_ROLE` set; they print `READY` once their ports exist.
 use bus::{Bus, BusConfig, BusError};
-use protocol::{topics, Grant, Population, Reached, SpikeBatch, Status, ServiceState};
+use protocol::{topics, Grant, Population, Reached, ServiceState, SpikeBatch, Status};
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -13,16 +13,34 @@ const LONG: Duration = Duration::from_secs(10);
 
 fn unique_robot(tag: &str) -> String {
     static N: AtomicU32 = AtomicU32::new(0);
-    format!("t{}{}{}", std::process::id(), tag, N.fetch_add(1, Ordering::Relaxed))
+    format!(
+        "t{}{}{}",
+        std::process::id(),
+        tag,
+        N.fetch_add(1, Ordering::Relaxed)
+    )
 }
 
 fn config() -> BusConfig {
-    BusConfig { prefix: Some(format!("hnbt{}_", std::process::id())), ..BusConfig::default() }
+    BusConfig {
+        prefix: Some(format!("hnbt{}_", std::process::id())),
+        ..BusConfig::default()
+    }
 }
 
-fn spawn_child(role: &str, robot: &str, prefix: &str) -> (Child, BufReader<std::process::ChildStdout>) {
+fn spawn_child(
+    role: &str,
+    robot: &str,
+    prefix: &str,
+) -> (Child, BufReader<std::process::ChildStdout>) {
     let mut child = Command::new(std::env::current_exe().unwrap())
-        .args(["child", "--exact", "--ignored", "--nocapture", "--test-threads=1"])
+        .args([
+            "child",
+            "--exact",
+            "--ignored",
+            "--nocapture",
+            "--test-threads=1",
+        ])
         .env("BUS_TEST_ROLE", role)
         .env("BUS_TEST_ROBOT", robot)
         .env("HIPPONAV_BUS_PREFIX", prefix)
@@ -35,7 +53,8 @@ fn spawn_child(role: &str, robot: &str, prefix: &str) -> (Child, BufReader<std::
         line.clear();
         let n = out.read_line(&mut line).unwrap();
         assert!(n > 0, "child {role} exited before READY");
-        if line.trim() == "READY" {
+        // The harness prints "test child ... " on the same line.
+        if line.trim_end().ends_with("READY") {
             break;
         }
     }
@@ -46,7 +65,9 @@ fn spawn_child(role: &str, robot: &str, prefix: &str) -> (Child, BufReader<std::
 #[test]
 #[ignore]
 fn child() {
-    let Ok(role) = std::env::var("BUS_TEST_ROLE") else { return };
+    let Ok(role) = std::env::var("BUS_TEST_ROLE") else {
+        return;
+    };
     let robot = std::env::var("BUS_TEST_ROBOT").unwrap();
     let mut cfg = BusConfig::default(); // prefix from HIPPONAV_BUS_PREFIX
     if role == "holder" {
@@ -62,7 +83,9 @@ fn child() {
             println!("READY");
             let mut batches = 0;
             loop {
-                let Some(g) = grants.recv_timeout(LONG).unwrap() else { panic!("no grant") };
+                let Some(g) = grants.recv_timeout(LONG).unwrap() else {
+                    panic!("no grant")
+                };
                 if g.until == u64::MAX {
                     return;
                 }
@@ -72,7 +95,14 @@ fn child() {
                     spikes.send(&b).unwrap();
                     batches += 1;
                 }
-                reached.send(&Reached { seq: g.seq, tick: g.until, batches, max_late_us: 0 }).unwrap();
+                reached
+                    .send(&Reached {
+                        seq: g.seq,
+                        tick: g.until,
+                        batches,
+                        max_late_us: 0,
+                    })
+                    .unwrap();
             }
         }
         // Holds the only publisher slot of `status` and a never-drained subscriber, until killed.
@@ -107,6 +137,7 @@ fn pub_sub_between_threads() {
             b.neurons.push(tick as u32 * 2).unwrap();
             p.send(&b).unwrap();
         }
+        // Dropping `p` lingers (BusConfig::linger) so the woken subscriber can connect.
     });
     let mut got = Vec::new();
     while got.len() < 100 {
@@ -135,10 +166,19 @@ fn lockstep_round_trips_between_processes() {
     assert!(grant.wait_for_subscribers(1, LONG));
     let mut total = 0;
     for seq in 1..=200u64 {
-        grant.send(&Grant { seq, until: seq * 63, ..Default::default() }).unwrap();
+        grant
+            .send(&Grant {
+                seq,
+                until: seq * 63,
+                ..Default::default()
+            })
+            .unwrap();
         // Wait on both topics the way the planner does.
         let r = loop {
-            assert!(bus::wait_any(&[&spikes, &reached], LONG).unwrap(), "no answer to grant {seq}");
+            assert!(
+                bus::wait_any(&[&spikes, &reached], LONG).unwrap(),
+                "no answer to grant {seq}"
+            );
             if let Some(r) = reached.try_recv().unwrap() {
                 break r;
             }
@@ -155,14 +195,23 @@ fn lockstep_round_trips_between_processes() {
         total += 3;
         assert_eq!(r.batches, total);
     }
-    grant.send(&Grant { seq: 0, until: u64::MAX, ..Default::default() }).unwrap();
+    grant
+        .send(&Grant {
+            seq: 0,
+            until: u64::MAX,
+            ..Default::default()
+        })
+        .unwrap();
     assert!(child.wait().unwrap().success());
 }
 
 #[test]
 fn restart_after_sigkill_reopens_topics() {
     let robot = unique_robot("rs");
-    let cfg = BusConfig { send_timeout: Duration::from_millis(200), ..config() };
+    let cfg = BusConfig {
+        send_timeout: Duration::from_millis(200),
+        ..config()
+    };
     let prefix = cfg.prefix.clone().unwrap();
     let bus = Bus::iceoryx2_with(&robot, "test-survivor", cfg.clone()).unwrap();
     let spikes = bus.publisher(topics::CORE_SPIKES).unwrap();
@@ -182,11 +231,15 @@ fn restart_after_sigkill_reopens_topics() {
     child.kill().unwrap();
     child.wait().unwrap();
     // And so does this process once the second holder is dead too.
-    let one_pub = BusConfig { max_publishers: 1, ..cfg };
+    let one_pub = BusConfig {
+        max_publishers: 1,
+        ..cfg
+    };
     let bus1 = Bus::iceoryx2_with(&robot, "test-restarted", one_pub).unwrap();
     let st = bus1.publisher(topics::STATUS).unwrap();
     let sub = bus1.subscriber(topics::STATUS).unwrap();
-    st.send(&Status::new("x", ServiceState::Ready, "ok")).unwrap();
+    st.send(&Status::new("x", ServiceState::Ready, "ok"))
+        .unwrap();
     let got = sub.recv_timeout(LONG).unwrap().unwrap();
     assert_eq!(got.service.as_str(), "x");
     assert_eq!(got.state(), Ok(ServiceState::Ready));
@@ -197,9 +250,14 @@ fn wrong_message_type_is_a_clear_error() {
     let robot = unique_robot("ty");
     let bus = Bus::iceoryx2_with(&robot, "test-types", config()).unwrap();
     let _p = bus.publisher(topics::CORE_GRANT).unwrap();
-    let e = bus.subscriber_named::<Reached>(&bus.topic_name(topics::CORE_GRANT)).err().unwrap();
+    let e = bus
+        .subscriber_named::<Reached>(&bus.topic_name(topics::CORE_GRANT))
+        .err()
+        .unwrap();
     match &e {
-        BusError::IncompatibleType { topic, type_name, .. } => {
+        BusError::IncompatibleType {
+            topic, type_name, ..
+        } => {
             assert_eq!(topic, &format!("hipponav/{robot}/core/grant"));
             assert_eq!(type_name, "hipponav.v1.Reached");
         }
@@ -213,7 +271,11 @@ fn different_limits_are_a_clear_error() {
     let robot = unique_robot("lim");
     let bus = Bus::iceoryx2_with(&robot, "test-limits", config()).unwrap();
     let _p = bus.publisher(topics::CORE_GRANT).unwrap();
-    let big = BusConfig { max_buffer: 100_000, buffer_bytes: 1 << 30, ..config() };
+    let big = BusConfig {
+        max_buffer: 100_000,
+        buffer_bytes: 1 << 30,
+        ..config()
+    };
     let bus2 = Bus::iceoryx2_with(&robot, "test-limits2", big).unwrap();
     let e = bus2.subscriber(topics::CORE_GRANT).err().unwrap();
     assert!(matches!(e, BusError::Open { .. }), "{e:?}");

@@ -166,25 +166,30 @@ fn layout(pops: &[NetPop], inject_base: u32) -> Result<Vec<Pop>, BoardError> {
 }
 
 impl<N: Network> Board<'_, N> {
-    /// Handle everything that arrives within `wait`.
+    /// Handle everything that arrives within `wait`. The socket is non-blocking and
+    /// the wait is short sleeps: socket timeouts round up to the kernel tick
+    /// (4 ms), far too coarse for 1 ms board ticks.
     fn service(&mut self, wait: Duration) -> io::Result<()> {
         let deadline = Instant::now() + wait;
+        self.buf.resize(65536, 0);
         loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            self.sock.set_read_timeout(Some(left.max(Duration::from_micros(50))))?;
-            self.buf.resize(65536, 0);
-            match self.sock.recv_from(&mut self.buf) {
-                Ok((n, from)) => {
-                    let d = std::mem::take(&mut self.buf);
-                    self.datagram(&d[..n], from);
-                    self.buf = d;
+            loop {
+                match self.sock.recv_from(&mut self.buf) {
+                    Ok((n, from)) => {
+                        let d = std::mem::take(&mut self.buf);
+                        self.datagram(&d[..n], from);
+                        self.buf = d;
+                    }
+                    Err(e) if e.kind() == io::ErrorKind::WouldBlock => break,
+                    Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => {}
+                    Err(e) => return Err(e),
                 }
-                Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut | io::ErrorKind::ConnectionRefused) => {}
-                Err(e) => return Err(e),
             }
-            if Instant::now() >= deadline {
+            let now = Instant::now();
+            if now >= deadline {
                 return Ok(());
             }
+            std::thread::sleep((deadline - now).min(Duration::from_micros(200)));
         }
     }
 
@@ -351,6 +356,7 @@ pub fn run<N: Network>(net: &mut N, cfg: &BoardConfig, stop: &AtomicBool) -> Res
     db::write(&cfg.db_path, &spec)?;
     let sock = UdpSocket::bind(SocketAddrV4::new(cfg.board_ip, cfg.scamp_port))
         .map_err(|e| io::Error::new(e.kind(), format!("binding the SCAMP socket {}:{}: {e}", cfg.board_ip, cfg.scamp_port)))?;
+    sock.set_nonblocking(true)?;
     let notifier = Notifier::new(SocketAddr::V4(SocketAddrV4::new(cfg.board_ip, 0)), cfg.host_notify)?;
     let mut b = Board { net, pops, sock, tag_dest: None, stats: BoardStats::default(), run_until: None, buf: Vec::new() };
 

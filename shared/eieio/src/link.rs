@@ -442,7 +442,9 @@ pub fn run_with<I: LinkIo + ?Sized>(
         stats.runs += 1;
         io.state("running");
         tracing::info!(inject = %plan.inject_dest, core = ?plan.inject_core, "run started");
-        recv.set_read_timeout(Some(Duration::from_micros(500)))?;
+        // Non-blocking socket + short sleeps when idle: socket timeouts round up to
+        // the kernel tick (4 ms), too coarse for 1 ms ticks.
+        recv.set_nonblocking(true)?;
         let mut r = Running {
             cfg,
             plan,
@@ -462,43 +464,47 @@ pub fn run_with<I: LinkIo + ?Sized>(
             if stopped() {
                 break false;
             }
+            let mut busy = false;
             // Injections before grants: the planner publishes its spikes before the grant.
             while let Some((t, ns)) = io.poll_inject() {
                 r.injection(t, ns);
+                busy = true;
             }
             while let Some((seq, until)) = io.poll_grant() {
                 while let Some((t, ns)) = io.poll_inject() {
                     r.injection(t, ns);
                 }
                 r.grant(seq, until);
+                busy = true;
             }
-            // Drain live output.
             loop {
                 match r.recv.recv_from(&mut buf) {
                     Ok((n, _)) => {
                         let d = std::mem::take(&mut buf);
                         r.datagram(&d[..n], io);
                         buf = d;
-                        r.recv.set_read_timeout(Some(Duration::from_micros(10)))?;
+                        busy = true;
                     }
-                    Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut | io::ErrorKind::ConnectionRefused) => {
-                        break
-                    }
+                    Err(e) if e.kind() == io::ErrorKind::WouldBlock => break,
+                    Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => {}
                     Err(e) => return Err(e.into()),
                 }
             }
-            r.recv.set_read_timeout(Some(Duration::from_micros(500)))?;
             r.check_grants(io);
-            if last_notify_poll.elapsed() >= Duration::from_millis(5) {
+            if last_notify_poll.elapsed() >= Duration::from_millis(2) {
                 last_notify_poll = Instant::now();
-                match listener.poll(Duration::from_micros(10))? {
+                match listener.try_next()? {
                     Some(Notification::PauseStop) => break true,
                     Some(other) => tracing::warn!(?other, "unexpected notification while running; ignored"),
                     None => {}
                 }
             }
+            if !busy {
+                std::thread::sleep(Duration::from_micros(100));
+            }
         };
         // Drain what is still in flight.
+        r.recv.set_nonblocking(false)?;
         r.recv.set_read_timeout(Some(Duration::from_millis(20)))?;
         while let Ok((n, _)) = r.recv.recv_from(&mut buf) {
             let d = std::mem::take(&mut buf);

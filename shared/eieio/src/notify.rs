@@ -83,16 +83,32 @@ impl Listener {
         }
     }
 
-    /// Non-blocking-ish poll: wait at most `wait` for one notification.
-    pub fn poll(&mut self, wait: Duration) -> Result<Option<Notification>, NotifyError> {
-        self.sock.set_read_timeout(Some(wait.max(Duration::from_micros(10))))?;
-        let r = self.next(Some(wait), &|| false);
-        self.sock.set_read_timeout(Some(Duration::from_millis(100)))?;
-        match r {
-            Ok(n) => Ok(Some(n)),
-            Err(NotifyError::Timeout(..)) => Ok(None),
-            Err(e) => Err(e),
-        }
+    /// Non-blocking: one pending notification, if any (malformed ones are counted and skipped).
+    pub fn try_next(&mut self) -> Result<Option<Notification>, NotifyError> {
+        self.sock.set_nonblocking(true)?;
+        let mut buf = [0u8; 65536];
+        let r = loop {
+            match self.sock.recv_from(&mut buf) {
+                Ok((n, from)) => match Command::parse(&buf[..n]) {
+                    Ok(Command::Database { path }) => break Ok(Some(Notification::Database { path: path.map(PathBuf::from), from })),
+                    Ok(Command::StartResume) => break Ok(Some(Notification::StartResume)),
+                    Ok(Command::PauseStop) => break Ok(Some(Notification::PauseStop)),
+                    Ok(other) => {
+                        self.bad_datagrams += 1;
+                        tracing::warn!(%from, command = other.name(), "notification port: ignoring unexpected EIEIO command");
+                    }
+                    Err(e) => {
+                        self.bad_datagrams += 1;
+                        tracing::warn!(%from, len = n, "notification port: ignoring malformed datagram: {e}");
+                    }
+                },
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => break Ok(None),
+                Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => {}
+                Err(e) => break Err(e.into()),
+            }
+        };
+        self.sock.set_nonblocking(false)?;
+        r
     }
 
     /// Tell the tool chain the database has been read.

@@ -295,12 +295,15 @@ pub struct IterationReport {
     /// Decoded from the window.
     pub free: Vec<u32>,
     pub obstacles: Vec<u32>,
+    /// Next cell found in this window (goal / step / crossroad recalled).
     pub next: Option<u32>,
     pub ppc_command: Option<Heading>,
     pub decision: Decision,
     /// Position after the iteration.
     pub to: u32,
     pub tick_start: u64,
+    /// First tick of the neighbour-recall window (PPC searching spike).
+    pub window_start: u64,
     pub tick_end: u64,
 }
 
@@ -752,8 +755,16 @@ impl Controller {
         let backtracking0 = self.st.backtracking;
 
         self.sense(core, robot, obs)?;
+        let window_start = self.st.tick;
         let win = self.recall_window(core, obs)?;
+        let n_before = self.st.n;
+        self.st.n = None;
         let (free, obstacles, cmd) = self.decode(&win);
+        let found = self.st.n;
+        if found.is_none() {
+            // keep the stale n like the original (SPEC §5 step 4)
+            self.st.n = n_before;
+        }
 
         let decision;
         if !backtracking0 {
@@ -860,11 +871,12 @@ impl Controller {
             backtracking: backtracking0,
             free: free.iter().map(|&q| task.pos(q)).collect(),
             obstacles: obstacles.iter().map(|&q| task.pos(q)).collect(),
-            next: self.st.n.map(|n| task.pos(n)),
+            next: found.map(|n| task.pos(n)),
             ppc_command: cmd,
             decision,
             to: task.pos(self.st.c),
             tick_start,
+            window_start,
             tick_end: self.st.tick,
         };
         obs.iteration(&report, &self.st);

@@ -75,7 +75,108 @@ fn compare(ours: &[Vec<f64>], refs: &[Vec<f64>], label: &str) -> usize {
     mismatched
 }
 
-fn check_experiment(name: &str) {
+/// Spike clusters (ticks ≤ `gap` apart) described by (cue position of the first tick,
+/// content ids) for OL, or by the set of neurons for PPC.
+fn clusters(trains: &[Vec<f64>], gap: f64, cue_bits: Option<u32>) -> Vec<(f64, Vec<u32>)> {
+    let mut ev: Vec<(f64, u32)> = trains
+        .iter()
+        .enumerate()
+        .flat_map(|(n, tr)| tr.iter().map(move |&t| (t, n as u32)))
+        .collect();
+    ev.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let mut out: Vec<Vec<(f64, u32)>> = Vec::new();
+    for e in ev {
+        match out.last_mut() {
+            Some(c) if e.0 - c.last().unwrap().0 <= gap => c.push(e),
+            _ => out.push(vec![e]),
+        }
+    }
+    out.into_iter()
+        .map(|c| {
+            let t0 = c[0].0;
+            let desc = match cue_bits {
+                Some(b) => {
+                    let cue = c
+                        .iter()
+                        .filter(|e| e.1 < b && e.0 == t0)
+                        .fold(0, |a, e| a | 1 << e.1);
+                    let mut d: Vec<u32> = c
+                        .iter()
+                        .filter(|e| e.1 >= b)
+                        .map(|e| 100 + e.1 - b)
+                        .collect();
+                    d.sort();
+                    d.dedup();
+                    d.insert(0, cue);
+                    d
+                }
+                None => {
+                    let mut d: Vec<u32> = c.iter().map(|e| e.1).collect();
+                    d.sort();
+                    d.dedup();
+                    d
+                }
+            };
+            (t0, desc)
+        })
+        .collect()
+}
+
+/// Longest common subsequence of two cluster sequences: matched (ours, ref) start ticks.
+fn lcs(a: &[(f64, Vec<u32>)], b: &[(f64, Vec<u32>)]) -> Vec<(f64, f64)> {
+    let (n, m) = (a.len(), b.len());
+    let mut dp = vec![vec![0u32; m + 1]; n + 1];
+    for i in (0..n).rev() {
+        for j in (0..m).rev() {
+            dp[i][j] = if a[i].1 == b[j].1 {
+                dp[i + 1][j + 1] + 1
+            } else {
+                dp[i + 1][j].max(dp[i][j + 1])
+            };
+        }
+    }
+    let (mut i, mut j, mut out) = (0, 0, Vec::new());
+    while i < n && j < m {
+        if a[i].1 == b[j].1 {
+            out.push((a[i].0, b[j].0));
+            i += 1;
+            j += 1;
+        } else if dp[i + 1][j] >= dp[i][j + 1] {
+            i += 1;
+        } else {
+            j += 1;
+        }
+    }
+    out
+}
+
+/// Structural comparison: returns (matched clusters, ours, reference).
+fn structure(
+    ours: &[Vec<f64>],
+    refs: &[Vec<f64>],
+    gap: f64,
+    cue_bits: Option<u32>,
+    label: &str,
+) -> (usize, usize, usize) {
+    let a = clusters(ours, gap, cue_bits);
+    let b = clusters(refs, gap, cue_bits);
+    let m = lcs(&a, &b);
+    let k = m.iter().map(|p| p.1).sum::<f64>() / m.iter().map(|p| p.0).sum::<f64>();
+    let raw = m.iter().map(|p| (p.1 - p.0).abs()).sum::<f64>() / m.len() as f64;
+    let dev: Vec<f64> = m.iter().map(|p| (p.1 - p.0 * k).abs()).collect();
+    eprintln!(
+        "{label}: operations (spike clusters) here {}, reference {}, in the same order {}; \
+         start ticks |Δ| mean {raw:.1}; reference runs ×{k:.4} slower; after that scaling |Δ| mean {:.1} max {:.0}",
+        a.len(),
+        b.len(),
+        m.len(),
+        dev.iter().sum::<f64>() / dev.len() as f64,
+        dev.iter().cloned().fold(0.0, f64::max)
+    );
+    (m.len(), a.len(), b.len())
+}
+
+fn check_experiment(name: &str) -> [(usize, usize, usize); 2] {
     let r = run(name);
     assert!(
         r.summary.goal_reached,
@@ -104,6 +205,13 @@ fn check_experiment(name: &str) {
         if a.2 == b.2 {
             exact += 1;
         } else {
+            // SPEC §10: where the board saw a 3-tick learning gap (or 3 CA3cue spikes)
+            // the old content kept ≈1.70 (or 6.0); the deterministic run leaves 0
+            assert_eq!(
+                a.2, 0.0,
+                "{name}: unexpected weight difference {a:?} vs {b:?}"
+            );
+            assert!(b.2 == 6.0 || (b.2 - 1.7).abs() < 0.01, "{name}: {b:?}");
             eprintln!(
                 "{name}: w[{}, {}] = {} here, {} in the reference",
                 a.0, a.1, a.2, b.2
@@ -111,24 +219,77 @@ fn check_experiment(name: &str) {
         }
     }
     eprintln!("{name}: final_w exact matches {exact}/{}", refw.len());
+    let want_exact = if name == "test4x4simple" { 124 } else { 277 };
+    assert_eq!(exact, want_exact, "{name}: exact weight matches");
 
     let b = (32 - (w * h).leading_zeros()) as usize;
     let ol_ref = parse_nested(&reference(name, "out_mem_spikes.txt"), "mem").unwrap();
     let ppc_ref = parse_nested(&reference(name, "out_ppc_spikes.txt"), "ppc").unwrap();
     let ol = trains(&r, Pop::Ol, b + 8);
     let ppc = trains(&r, Pop::PpcOut, 4);
-    let m1 = compare(&ol, &ol_ref, &format!("{name} OL"));
-    let m2 = compare(&ppc, &ppc_ref, &format!("{name} PPC"));
+    compare(&ol, &ol_ref, &format!("{name} OL"));
+    compare(&ppc, &ppc_ref, &format!("{name} PPC"));
+    // same neurons fire at all
+    for (i, (a, b)) in ol.iter().zip(&ol_ref).enumerate() {
+        assert_eq!(
+            a.is_empty(),
+            b.is_empty(),
+            "{name}: OL neuron {i} fires in only one run"
+        );
+    }
+    let s_ol = structure(&ol, &ol_ref, 4.0, Some(b as u32), &format!("{name} OL"));
+    let s_ppc = structure(&ppc, &ppc_ref, 2.0, None, &format!("{name} PPC"));
+    assert_eq!(r.summary.counts.ppc_fallbacks, 0);
+    assert_eq!(r.summary.counts.ppc_geometry_mismatches, 0);
     eprintln!("{name}: summary {:?}", r.summary);
-    let _ = (m1, m2);
+    [s_ol, s_ppc]
 }
 
 #[test]
 fn test4x4simple_matches_reference() {
-    check_experiment("test4x4simple");
+    let [ol, ppc] = check_experiment("test4x4simple");
+    // 88 OL operations on both sides; the one that differs is a learn where the board
+    // saw a 3-tick gap (extra residual content spike)
+    assert_eq!((ol.1, ol.2), (88, 88));
+    assert!(ol.0 >= 87, "{ol:?}");
+    assert_eq!(ppc, (14, 14, 14));
 }
 
 #[test]
 fn test6x6simple_matches_reference() {
-    check_experiment("test6x6simple");
+    let [ol, ppc] = check_experiment("test6x6simple");
+    // differences are wall-clock artefacts of the recorded run (see the report / docs):
+    // residual ≈1.70 contents firing on recall, cue bits split over two ticks
+    assert_eq!((ol.1, ol.2), (213, 211));
+    assert!(ol.0 >= 196, "{ol:?}");
+    assert!(ppc.0 >= 31 && ppc.1 == 32 && ppc.2 == 34, "{ppc:?}");
+}
+
+#[test]
+fn path_of_the_paper_6x6() {
+    let r = run("test6x6simple");
+    assert_eq!(&r.summary.path[..7], &[3, 4, 10, 11, 17, 18, 24]);
+    assert_eq!(r.summary.counts.dead_ends, 1);
+    assert_eq!(*r.summary.path.last().unwrap(), 36);
+}
+
+#[test]
+fn shipped_worlds_match_reference_initial_maps() {
+    for (name, exp) in [
+        ("test4x4simple", "test4x4simple"),
+        ("test6x6simple", "test6x6simple"),
+        ("robotDemo", "robotDemo"),
+    ] {
+        let w = world(name);
+        assert_eq!(
+            format_map(&w.initial_map(), w.width, w.height),
+            reference(exp, "initial_map.txt")
+        );
+    }
+    assert_eq!(world("test4x4simple").obstacle_positions(), vec![11]);
+    assert_eq!(world("robotDemo").obstacle_positions(), vec![11]);
+    assert_eq!(
+        world("test6x6simple").obstacle_positions(),
+        vec![5, 12, 15, 23, 30, 34]
+    );
 }

@@ -36,7 +36,11 @@ pub enum Fault {
     /// Do not send reply `reply` (0 right, 1 front, 2 left) of scan number `scan`.
     DropReply { scan: u32, reply: usize },
     /// Send `bytes` instead of reply `reply` of scan `scan`.
-    Garbage { scan: u32, reply: usize, bytes: Vec<u8> },
+    Garbage {
+        scan: u32,
+        reply: usize,
+        bytes: Vec<u8>,
+    },
     /// Send the replies of scan `scan` only after `delay`.
     Late { scan: u32, delay: Duration },
     /// Ignore `count` commands starting with command number `command`.
@@ -54,8 +58,11 @@ impl FromStr for Fault {
     fn from_str(s: &str) -> Result<Fault, String> {
         let parts: Vec<&str> = s.split(':').collect();
         let num = |i: usize, what: &str| -> Result<u32, String> {
-            let t = parts.get(i).ok_or_else(|| format!("fault `{s}`: missing {what}"))?;
-            t.parse::<u32>().map_err(|_| format!("fault `{s}`: {what} `{t}` is not a number"))
+            let t = parts
+                .get(i)
+                .ok_or_else(|| format!("fault `{s}`: missing {what}"))?;
+            t.parse::<u32>()
+                .map_err(|_| format!("fault `{s}`: {what} `{t}` is not a number"))
         };
         let opt = |i: usize, what: &str, default: u32| -> Result<u32, String> {
             if parts.len() > i {
@@ -67,7 +74,9 @@ impl FromStr for Fault {
         let reply = |i: usize| -> Result<usize, String> {
             let r = opt(i, "reply index", 1)?;
             if r > 2 {
-                return Err(format!("fault `{s}`: reply index {r} must be 0 (right), 1 (front) or 2 (left)"));
+                return Err(format!(
+                    "fault `{s}`: reply index {r} must be 0 (right), 1 (front) or 2 (left)"
+                ));
             }
             Ok(r as usize)
         };
@@ -81,7 +90,10 @@ impl FromStr for Fault {
         let f = match parts[0] {
             "drop" => {
                 max_parts(3)?;
-                Fault::DropReply { scan: num(1, "scan number")?, reply: reply(2)? }
+                Fault::DropReply {
+                    scan: num(1, "scan number")?,
+                    reply: reply(2)?,
+                }
             }
             "garbage" => {
                 max_parts(4)?;
@@ -98,19 +110,32 @@ impl FromStr for Fault {
                         })
                         .collect::<Result<Vec<u8>, String>>()?,
                 };
-                Fault::Garbage { scan: num(1, "scan number")?, reply: reply(2)?, bytes }
+                Fault::Garbage {
+                    scan: num(1, "scan number")?,
+                    reply: reply(2)?,
+                    bytes,
+                }
             }
             "late" => {
                 max_parts(3)?;
-                Fault::Late { scan: num(1, "scan number")?, delay: Duration::from_millis(num(2, "delay ms")? as u64) }
+                Fault::Late {
+                    scan: num(1, "scan number")?,
+                    delay: Duration::from_millis(num(2, "delay ms")? as u64),
+                }
             }
             "silent" => {
                 max_parts(3)?;
-                Fault::Silent { command: num(1, "command number")?, count: num(2, "count")? }
+                Fault::Silent {
+                    command: num(1, "command number")?,
+                    count: num(2, "count")?,
+                }
             }
             "restart" => {
                 max_parts(3)?;
-                Fault::Restart { command: num(1, "command number")?, boot: opt(2, "boot count", 0)? }
+                Fault::Restart {
+                    command: num(1, "command number")?,
+                    boot: opt(2, "boot count", 0)?,
+                }
             }
             other => {
                 return Err(format!(
@@ -216,7 +241,9 @@ impl Emulator {
         }
         for f in &self.cfg.faults {
             match *f {
-                Fault::Silent { command, count } if n >= command && n < command.saturating_add(count) => {
+                Fault::Silent { command, count }
+                    if n >= command && n < command.saturating_add(count) =>
+                {
                     self.stats.ignored += 1;
                     tracing::info!(command = n, "emulator fault: silent, command ignored");
                     return Response::default();
@@ -267,24 +294,37 @@ impl Emulator {
             tracing::warn!(cell = ?self.cell, ahead = ?ahead, "emulator: move blocked, robot stays");
         }
         tracing::debug!(?target, cell = ?self.cell, heading = ?self.heading, "emulator: moved");
-        Response { busy: self.cfg.move_delay, ..Default::default() }
+        Response {
+            busy: self.cfg.move_delay,
+            ..Default::default()
+        }
     }
 
     fn do_scan(&mut self) -> Response {
         self.stats.scans += 1;
         let s = self.stats.scans;
-        let mut replies: Vec<Option<Vec<u8>>> = self.readings().iter().map(|r| Some(r.encode().to_vec())).collect();
+        let mut replies: Vec<Option<Vec<u8>>> = self
+            .readings()
+            .iter()
+            .map(|r| Some(r.encode().to_vec()))
+            .collect();
         let mut reply_delay = Duration::ZERO;
         for f in &self.cfg.faults {
             match f {
                 Fault::DropReply { scan, reply } if *scan == s => replies[*reply] = None,
-                Fault::Garbage { scan, reply, bytes } if *scan == s => replies[*reply] = Some(bytes.clone()),
+                Fault::Garbage { scan, reply, bytes } if *scan == s => {
+                    replies[*reply] = Some(bytes.clone())
+                }
                 Fault::Late { scan, delay } if *scan == s => reply_delay = *delay,
                 _ => {}
             }
         }
         tracing::debug!(scan = s, cell = ?self.cell, heading = ?self.heading, ?replies, "emulator: scan");
-        Response { replies: replies.into_iter().flatten().collect(), reply_delay, busy: Duration::ZERO }
+        Response {
+            replies: replies.into_iter().flatten().collect(),
+            reply_delay,
+            busy: Duration::ZERO,
+        }
     }
 }
 
@@ -326,10 +366,16 @@ pub struct EmuHandle {
 
 impl EmuHandle {
     pub fn pose(&self) -> (Cell, Direction) {
-        self.emu.lock().map(|e| e.pose()).unwrap_or_else(|p| p.into_inner().pose())
+        self.emu
+            .lock()
+            .map(|e| e.pose())
+            .unwrap_or_else(|p| p.into_inner().pose())
     }
     pub fn stats(&self) -> EmuStats {
-        self.emu.lock().map(|e| e.stats().clone()).unwrap_or_else(|p| p.into_inner().stats().clone())
+        self.emu
+            .lock()
+            .map(|e| e.stats().clone())
+            .unwrap_or_else(|p| p.into_inner().stats().clone())
     }
     pub fn stop(mut self) -> std::io::Result<()> {
         self.stop.store(true, Ordering::SeqCst);
@@ -366,16 +412,27 @@ fn sleep_unless(stop: &AtomicBool, d: Duration) -> bool {
 }
 
 impl UdpEmulator {
-    pub fn bind(listen: SocketAddr, reply_to: ReplyTo, emu: Emulator) -> std::io::Result<UdpEmulator> {
+    pub fn bind(
+        listen: SocketAddr,
+        reply_to: ReplyTo,
+        emu: Emulator,
+    ) -> std::io::Result<UdpEmulator> {
         let socket = UdpSocket::bind(listen)?;
         socket.set_read_timeout(Some(Duration::from_millis(50)))?;
-        Ok(UdpEmulator { socket, reply_to, emu: Arc::new(Mutex::new(emu)) })
+        Ok(UdpEmulator {
+            socket,
+            reply_to,
+            emu: Arc::new(Mutex::new(emu)),
+        })
     }
     pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
         self.socket.local_addr()
     }
     pub fn stats(&self) -> EmuStats {
-        self.emu.lock().map(|e| e.stats().clone()).unwrap_or_else(|p| p.into_inner().stats().clone())
+        self.emu
+            .lock()
+            .map(|e| e.stats().clone())
+            .unwrap_or_else(|p| p.into_inner().stats().clone())
     }
 
     /// Serve until `stop` is set. Commands are handled one at a time, like the
@@ -385,7 +442,14 @@ impl UdpEmulator {
         while !stop.load(Ordering::SeqCst) {
             let (n, from) = match self.socket.recv_from(&mut buf) {
                 Ok(x) => x,
-                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => continue,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) =>
+                {
+                    continue
+                }
                 // ICMP port unreachable from an earlier send shows up here on some OSes.
                 Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => continue,
                 // A signal (SIGTERM for shutdown) interrupts the wait: look at `stop`.
@@ -424,8 +488,15 @@ impl UdpEmulator {
         let stop = Arc::new(AtomicBool::new(false));
         let emu = self.emu.clone();
         let s2 = stop.clone();
-        let join = std::thread::Builder::new().name("robot-emu".into()).spawn(move || self.run(&s2))?;
-        Ok(EmuHandle { addr, stop, emu, join: Some(join) })
+        let join = std::thread::Builder::new()
+            .name("robot-emu".into())
+            .spawn(move || self.run(&s2))?;
+        Ok(EmuHandle {
+            addr,
+            stop,
+            emu,
+            join: Some(join),
+        })
     }
 }
 
@@ -435,7 +506,12 @@ mod tests {
 
     fn demo() -> GridWorld {
         // robotDemo (SPEC §9): 4×4, start (2,0), goal (0,3), obstacle at position 11 = (2,2).
-        GridWorld::parse("grid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"", "demo", "demo").unwrap()
+        GridWorld::parse(
+            "grid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"",
+            "demo",
+            "demo",
+        )
+        .unwrap()
     }
 
     #[test]
@@ -466,7 +542,10 @@ mod tests {
     fn quirky_turns_do_not_wrap() {
         let mut w = demo();
         w.start = (1, 1);
-        let cfg = EmuConfig { quirks: true, ..Default::default() };
+        let cfg = EmuConfig {
+            quirks: true,
+            ..Default::default()
+        };
         let mut e = Emulator::new(w.clone(), cfg.clone());
         // Belief down(2) → up(0): diff −2 → one clockwise quarter turn: physically facing left.
         e.handle(&[1]);
@@ -492,7 +571,13 @@ mod tests {
             "silent:5:2".parse().unwrap(),
             "restart:8:1".parse().unwrap(),
         ];
-        let mut e = Emulator::new(demo(), EmuConfig { faults, ..Default::default() });
+        let mut e = Emulator::new(
+            demo(),
+            EmuConfig {
+                faults,
+                ..Default::default()
+            },
+        );
         assert_eq!(e.handle(&[5]).replies, vec![vec![5], vec![5]]); // cmd 1, right dropped
         assert_eq!(e.handle(&[5]).replies, vec![vec![5], vec![5], vec![7, 1]]); // cmd 2
         let r = e.handle(&[5]); // cmd 3
@@ -512,14 +597,41 @@ mod tests {
 
     #[test]
     fn fault_syntax_errors_are_clear() {
-        assert_eq!("restart:4".parse::<Fault>(), Ok(Fault::Restart { command: 4, boot: 0 }));
-        assert_eq!("drop:2".parse::<Fault>(), Ok(Fault::DropReply { scan: 2, reply: 1 }));
-        assert!("drop:x".parse::<Fault>().unwrap_err().contains("scan number `x` is not a number"));
-        assert!("drop:1:3".parse::<Fault>().unwrap_err().contains("reply index 3"));
-        assert!("boom:1".parse::<Fault>().unwrap_err().contains("unknown kind `boom`"));
-        assert!("garbage:1:1:300".parse::<Fault>().unwrap_err().contains("byte `300`"));
-        assert!("silent:1".parse::<Fault>().unwrap_err().contains("missing count"));
+        assert_eq!(
+            "restart:4".parse::<Fault>(),
+            Ok(Fault::Restart {
+                command: 4,
+                boot: 0
+            })
+        );
+        assert_eq!(
+            "drop:2".parse::<Fault>(),
+            Ok(Fault::DropReply { scan: 2, reply: 1 })
+        );
+        assert!("drop:x"
+            .parse::<Fault>()
+            .unwrap_err()
+            .contains("scan number `x` is not a number"));
+        assert!("drop:1:3"
+            .parse::<Fault>()
+            .unwrap_err()
+            .contains("reply index 3"));
+        assert!("boom:1"
+            .parse::<Fault>()
+            .unwrap_err()
+            .contains("unknown kind `boom`"));
+        assert!("garbage:1:1:300"
+            .parse::<Fault>()
+            .unwrap_err()
+            .contains("byte `300`"));
+        assert!("silent:1"
+            .parse::<Fault>()
+            .unwrap_err()
+            .contains("missing count"));
         assert_eq!("sender".parse::<ReplyTo>(), Ok(ReplyTo::Sender));
-        assert!("nowhere".parse::<ReplyTo>().unwrap_err().contains("`nowhere`"));
+        assert!("nowhere"
+            .parse::<ReplyTo>()
+            .unwrap_err()
+            .contains("`nowhere`"));
     }
 }

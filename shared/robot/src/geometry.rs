@@ -72,7 +72,10 @@ pub fn cell_pose(c: Cell, heading: Direction) -> Isometry2<f64> {
 /// The cell and heading nearest to a metric pose.
 pub fn pose_cell(p: &Isometry2<f64>) -> (Cell, Direction) {
     let t = p.translation.vector;
-    let cell = ((t.x / CELL_M).round() as i32, (-t.y / CELL_M).round() as i32);
+    let cell = (
+        (t.x / CELL_M).round() as i32,
+        (-t.y / CELL_M).round() as i32,
+    );
     (cell, direction_of_angle(p.rotation.angle()))
 }
 
@@ -124,7 +127,8 @@ mod tests {
         // And they are the SPEC's d−1, d, d+1 (mod 4).
         for d in Direction::ALL {
             let c = d.code() as i32;
-            let want = [c - 1, c, c + 1].map(|k| Direction::try_from(k.rem_euclid(4) as u8).unwrap());
+            let want =
+                [c - 1, c, c + 1].map(|k| Direction::try_from(k.rem_euclid(4) as u8).unwrap());
             assert_eq!(sensor_directions(*d), want);
         }
         assert_eq!(sensor_cells((2, 0), Down), [(1, 0), (2, 1), (3, 0)]);
@@ -138,7 +142,11 @@ mod tests {
             assert_eq!(rotate(*d, 4), *d);
             assert_eq!(rotate(rotate(*d, 1), -1), *d);
             assert_eq!(rotate(*d, 2).code(), (d.code() + 2) % 4);
-            assert_eq!(rotate(*d, 1).code(), (d.code() + 1) % 4, "ccw quarter turn = next code");
+            assert_eq!(
+                rotate(*d, 1).code(),
+                (d.code() + 1) % 4,
+                "ccw quarter turn = next code"
+            );
         }
     }
 
@@ -166,7 +174,10 @@ mod tests {
             let moved = Isometry2::new(ahead.coords, iso.rotation.angle());
             assert_eq!(pose_cell(&moved).0, neighbour((2, 2), *d));
         }
-        let bad = Pose { heading: 9, ..Default::default() };
+        let bad = Pose {
+            heading: 9,
+            ..Default::default()
+        };
         assert!(pose_of_msg(&bad).is_err());
     }
 }

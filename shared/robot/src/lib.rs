@@ -9,6 +9,8 @@
 //! * [`sim`]: a simulated grid robot (robot-sim).
 //! * [`world`]: the grid world the emulator and simulator move in.
 //! * [`service`]: seq-idempotent command handling shared by robot-link and robot-sim.
+//! * [`client`]: the planner side of the robot topics (send a command, await its reply).
+pub mod client;
 pub mod emu;
 pub mod geometry;
 pub mod link;

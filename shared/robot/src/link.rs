@@ -60,7 +60,11 @@ pub enum LinkError {
     #[error("robot link socket: {0}")]
     Io(#[from] std::io::Error),
     #[error("scan failed after {attempts} attempt(s) to {robot}: {last}")]
-    ScanFailed { attempts: u32, robot: SocketAddr, last: String },
+    ScanFailed {
+        attempts: u32,
+        robot: SocketAddr,
+        last: String,
+    },
 }
 
 /// Counters of the link's health (published as `protocol::LinkHealth`).
@@ -116,7 +120,11 @@ impl RobotLink {
     pub fn open(cfg: LinkConfig) -> Result<RobotLink, LinkError> {
         let socket = UdpSocket::bind(cfg.bind)?;
         tracing::info!(local = %socket.local_addr()?, robot = %cfg.robot, "robot link open");
-        Ok(RobotLink { socket, cfg, health: Health::default() })
+        Ok(RobotLink {
+            socket,
+            cfg,
+            health: Health::default(),
+        })
     }
     pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
         self.socket.local_addr()
@@ -143,7 +151,15 @@ impl RobotLink {
         }
         let (n, from) = match r {
             Ok(x) => x,
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::ConnectionRefused | ErrorKind::Interrupted) => {
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::WouldBlock
+                        | ErrorKind::TimedOut
+                        | ErrorKind::ConnectionRefused
+                        | ErrorKind::Interrupted
+                ) =>
+            {
                 return Ok(Got::Nothing)
             }
             Err(e) => return Err(e.into()),
@@ -290,7 +306,9 @@ impl RobotLink {
                 }
                 if extra {
                     self.health.stale += 1;
-                    last = format!("attempt {attempt}: more than 3 datagrams (late replies interleaved)");
+                    last = format!(
+                        "attempt {attempt}: more than 3 datagrams (late replies interleaved)"
+                    );
                     self.quiet()?;
                     continue;
                 }
@@ -300,6 +318,10 @@ impl RobotLink {
             return Ok([got[0], got[1], got[2]]);
         }
         self.health.failed_scans += 1;
-        Err(LinkError::ScanFailed { attempts: self.cfg.scan_attempts.max(1), robot: self.cfg.robot, last })
+        Err(LinkError::ScanFailed {
+            attempts: self.cfg.scan_attempts.max(1),
+            robot: self.cfg.robot,
+            last,
+        })
     }
 }

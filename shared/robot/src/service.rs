@@ -14,8 +14,8 @@ use crate::sim::SimRobot;
 use crate::world::direction_name;
 use bus::{Bus, BusError};
 use protocol::{
-    topics, CmdKind, Direction, FixedStr, LinkHealth, Pose, Reading, ReplyKind, RobotCmd, RobotReply,
-    ServiceState, Status,
+    topics, CmdKind, Direction, FixedStr, LinkHealth, Pose, Reading, ReplyKind, RobotCmd,
+    RobotReply, ServiceState, Status,
 };
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -27,7 +27,10 @@ pub enum Command {
     Move(Direction),
     Scan,
     /// Put the robot (simulator) / tell the link where the robot was put (physical).
-    Reset { cell: Cell, heading: Direction },
+    Reset {
+        cell: Cell,
+        heading: Direction,
+    },
 }
 
 impl Command {
@@ -35,7 +38,10 @@ impl Command {
         Ok(match c.kind()? {
             CmdKind::Move => Command::Move(c.direction()?),
             CmdKind::Scan => Command::Scan,
-            CmdKind::Reset => Command::Reset { cell: (c.x, c.y), heading: c.direction()? },
+            CmdKind::Reset => Command::Reset {
+                cell: (c.x, c.y),
+                heading: c.direction()?,
+            },
         })
     }
     pub fn encode(self, seq: u64) -> RobotCmd {
@@ -44,7 +50,14 @@ impl Command {
             Command::Scan => (CmdKind::Scan, Direction::Up, 0, 0),
             Command::Reset { cell, heading } => (CmdKind::Reset, heading, cell.0, cell.1),
         };
-        RobotCmd { seq, kind: kind.code(), direction: direction.code(), _pad: [0; 2], x, y }
+        RobotCmd {
+            seq,
+            kind: kind.code(),
+            direction: direction.code(),
+            _pad: [0; 2],
+            x,
+            y,
+        }
     }
 }
 
@@ -84,7 +97,12 @@ pub struct LinkBackend {
 
 impl LinkBackend {
     pub fn new(link: RobotLink, cell: Cell, heading: Direction) -> LinkBackend {
-        LinkBackend { link, cell, heading, faulted: None }
+        LinkBackend {
+            link,
+            cell,
+            heading,
+            faulted: None,
+        }
     }
     pub fn link(&self) -> &RobotLink {
         &self.link
@@ -105,7 +123,9 @@ impl Backend for LinkBackend {
             return Ok(Outcome::Reset);
         }
         if let Some(f) = &self.faulted {
-            return Err(format!("link faulted ({f}); send Reset with the robot's pose to resume"));
+            return Err(format!(
+                "link faulted ({f}); send Reset with the robot's pose to resume"
+            ));
         }
         let r = match cmd {
             Command::Move(d) => self.link.send_move(d).map(|_| {
@@ -113,7 +133,10 @@ impl Backend for LinkBackend {
                 self.heading = d;
                 Outcome::MoveDone
             }),
-            Command::Scan => self.link.scan().map(|r| Outcome::Scan(r.map(|b| b.reading()))),
+            Command::Scan => self
+                .link
+                .scan()
+                .map(|r| Outcome::Scan(r.map(|b| b.reading()))),
             Command::Reset { .. } => unreachable!("handled above"),
         };
         r.map_err(|e: LinkError| {
@@ -167,6 +190,7 @@ pub struct Core<B: Backend> {
     /// Highest seq dropped from the cache: older seqs can no longer be answered.
     evicted: Option<u64>,
     pose_seq: u64,
+    last_pose: Option<(Cell, Direction)>,
     pub executed: u64,
     pub duplicates: u64,
 }
@@ -198,6 +222,7 @@ impl<B: Backend> Core<B> {
             cache_size: 4096,
             evicted: None,
             pose_seq: 0,
+            last_pose: None,
             executed: 0,
             duplicates: 0,
         }
@@ -208,10 +233,14 @@ impl<B: Backend> Core<B> {
     pub fn backend_mut(&mut self) -> &mut B {
         &mut self.backend
     }
-    /// The current pose as a message (new pose seq).
+    /// The current pose as a message. Its seq grows by one each time the pose
+    /// changes (heartbeat repeats carry the same seq, so receivers can dedupe).
     pub fn pose_msg(&mut self) -> Pose {
-        self.pose_seq += 1;
         let (c, h) = self.backend.pose();
+        if self.last_pose != Some((c, h)) {
+            self.pose_seq += 1;
+            self.last_pose = Some((c, h));
+        }
         geometry::pose_msg(self.pose_seq, c, h)
     }
 
@@ -220,20 +249,38 @@ impl<B: Backend> Core<B> {
         if let Some((old, r)) = self.done.get(&seq) {
             if same_command(old, cmd) {
                 self.duplicates += 1;
-                tracing::info!(seq, "duplicate command: answering with the kept reply, not executing again");
-                return Handled { reply: *r, executed: false, pose: None };
+                tracing::info!(
+                    seq,
+                    "duplicate command: answering with the kept reply, not executing again"
+                );
+                return Handled {
+                    reply: *r,
+                    executed: false,
+                    pose: None,
+                };
             }
             let msg = format!(
                 "seq {seq} was already used for another command (kind {} direction {}); refused",
                 old.kind, old.direction
             );
             tracing::warn!("{msg}");
-            return Handled { reply: error_reply(seq, &msg), executed: false, pose: None };
+            return Handled {
+                reply: error_reply(seq, &msg),
+                executed: false,
+                pose: None,
+            };
         }
         if self.evicted.is_some_and(|e| seq <= e) {
-            let msg = format!("seq {seq} is older than the {} kept replies; refused", self.cache_size);
+            let msg = format!(
+                "seq {seq} is older than the {} kept replies; refused",
+                self.cache_size
+            );
             tracing::warn!("{msg}");
-            return Handled { reply: error_reply(seq, &msg), executed: false, pose: None };
+            return Handled {
+                reply: error_reply(seq, &msg),
+                executed: false,
+                pose: None,
+            };
         }
         let before = self.backend.pose();
         let r = match Command::decode(cmd) {
@@ -246,8 +293,12 @@ impl<B: Backend> Core<B> {
                 let out = self.backend.execute(c);
                 tracing::info!(seq, cmd = ?c, outcome = ?out, ms = t0.elapsed().as_millis() as u64, "command");
                 match out {
-                    Ok(Outcome::MoveDone) => reply(seq, ReplyKind::MoveDone, [Reading::Missing; 3], ""),
-                    Ok(Outcome::Reset) => reply(seq, ReplyKind::MoveDone, [Reading::Missing; 3], "reset"),
+                    Ok(Outcome::MoveDone) => {
+                        reply(seq, ReplyKind::MoveDone, [Reading::Missing; 3], "")
+                    }
+                    Ok(Outcome::Reset) => {
+                        reply(seq, ReplyKind::MoveDone, [Reading::Missing; 3], "reset")
+                    }
                     Ok(Outcome::Scan(rs)) => reply(seq, ReplyKind::Scan, rs, ""),
                     Err(e) => error_reply(seq, &e),
                 }
@@ -263,7 +314,11 @@ impl<B: Backend> Core<B> {
             }
         }
         let pose = (self.backend.pose() != before).then(|| self.pose_msg());
-        Handled { reply: r, executed: true, pose }
+        Handled {
+            reply: r,
+            executed: true,
+            pose,
+        }
     }
 
     /// A `robot/health` message, if the backend has a link.
@@ -291,7 +346,12 @@ fn warn_send(what: &str, r: Result<(), BusError>) {
 
 /// Run a core on the bus until `stop` is set: `robot/cmd` in; `robot/reply`,
 /// `robot/pose`, `robot/health` (link only) and `status` out.
-pub fn serve<B: Backend>(bus: &Bus, core: &mut Core<B>, opts: &ServeOptions, stop: &AtomicBool) -> Result<(), BusError> {
+pub fn serve<B: Backend>(
+    bus: &Bus,
+    core: &mut Core<B>,
+    opts: &ServeOptions,
+    stop: &AtomicBool,
+) -> Result<(), BusError> {
     let cmds = bus.subscriber(topics::ROBOT_CMD)?;
     let replies = bus.publisher(topics::ROBOT_REPLY)?;
     let poses = bus.publisher(topics::ROBOT_POSE)?;
@@ -304,7 +364,14 @@ pub fn serve<B: Backend>(bus: &Bus, core: &mut Core<B>, opts: &ServeOptions, sto
             warn_send("health", health.send(&h));
         }
     };
-    warn_send("status", status.send(&Status::new(&opts.service, ServiceState::Ready, &opts.detail)));
+    warn_send(
+        "status",
+        status.send(&Status::new(
+            &opts.service,
+            ServiceState::Ready,
+            &opts.detail,
+        )),
+    );
     warn_send("pose", poses.send(&core.pose_msg()));
     tracing::info!(robot = bus.robot(), detail = %opts.detail, "{} ready", opts.service);
     let mut last_beat = Instant::now();
@@ -338,10 +405,18 @@ pub fn serve<B: Backend>(bus: &Bus, core: &mut Core<B>, opts: &ServeOptions, sto
         if last_beat.elapsed() >= opts.heartbeat {
             last_beat = Instant::now();
             publish_health(core);
+            // Late joiners (viewers) get the pose without waiting for a move.
+            warn_send("pose", poses.send(&core.pose_msg()));
         }
     }
-    let detail = format!("stopped: {} commands executed, {} duplicates answered", core.executed, core.duplicates);
-    warn_send("status", status.send(&Status::new(&opts.service, ServiceState::Done, &detail)));
+    let detail = format!(
+        "stopped: {} commands executed, {} duplicates answered",
+        core.executed, core.duplicates
+    );
+    warn_send(
+        "status",
+        status.send(&Status::new(&opts.service, ServiceState::Done, &detail)),
+    );
     tracing::info!("{} {detail}", opts.service);
     Ok(())
 }
@@ -350,6 +425,8 @@ pub fn describe(cmd: Command) -> String {
     match cmd {
         Command::Move(d) => format!("move {}", direction_name(d)),
         Command::Scan => "scan".into(),
-        Command::Reset { cell, heading } => format!("reset to {cell:?} facing {}", direction_name(heading)),
+        Command::Reset { cell, heading } => {
+            format!("reset to {cell:?} facing {}", direction_name(heading))
+        }
     }
 }

@@ -28,7 +28,14 @@ pub struct SimRobot {
 impl SimRobot {
     /// On the world's start cell, facing the world's heading.
     pub fn new(world: GridWorld, cfg: SimConfig) -> SimRobot {
-        SimRobot { cell: world.start, heading: world.heading, world, cfg, moves: 0, scans: 0 }
+        SimRobot {
+            cell: world.start,
+            heading: world.heading,
+            world,
+            cfg,
+            moves: 0,
+            scans: 0,
+        }
     }
     pub fn world(&self) -> &GridWorld {
         &self.world
@@ -84,7 +91,10 @@ impl SimRobot {
                 self.heading = heading;
                 Ok(())
             }
-            s => Err(format!("reset to cell {cell:?}: it is {s:?}, not a free cell of the {}×{} grid", self.world.width, self.world.height)),
+            s => Err(format!(
+                "reset to cell {cell:?}: it is {s:?}, not a free cell of the {}×{} grid",
+                self.world.width, self.world.height
+            )),
         }
     }
 }
@@ -95,7 +105,8 @@ mod tests {
 
     #[test]
     fn sim_reads_walls_and_refuses_bad_moves() {
-        let w = GridWorld::parse("grid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"", "d", "d").unwrap();
+        let w =
+            GridWorld::parse("grid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"", "d", "d").unwrap();
         let mut s = SimRobot::new(w, SimConfig::default());
         // (2,0) facing down: right (1,0), front (2,1), left (3,0).
         assert_eq!(s.scan(), [Reading::Free; 3]);

@@ -41,8 +41,13 @@ pub enum HostByte {
 }
 
 impl HostByte {
-    pub const ALL: [HostByte; 5] =
-        [HostByte::Up, HostByte::Left, HostByte::Down, HostByte::Right, HostByte::Scan];
+    pub const ALL: [HostByte; 5] = [
+        HostByte::Up,
+        HostByte::Left,
+        HostByte::Down,
+        HostByte::Right,
+        HostByte::Scan,
+    ];
 
     /// The move byte for an allocentric direction: the wire numbers directions in
     /// the same order as SPEC §5 (up, left, down, right), one higher.
@@ -87,7 +92,9 @@ impl HostByte {
     pub fn decode(datagram: &[u8]) -> Result<HostByte, WireError> {
         match datagram {
             [b] => HostByte::from_byte(*b),
-            _ => Err(WireError::WrongLength { len: datagram.len() }),
+            _ => Err(WireError::WrongLength {
+                len: datagram.len(),
+            }),
         }
     }
 }
@@ -111,14 +118,19 @@ impl SensorByte {
         match b {
             5 => Ok(SensorByte::Free),
             6 => Ok(SensorByte::Obstacle),
-            _ => Err(WireError::UnknownByte { byte: b, expected: "a scan reading: 5 free, 6 obstacle" }),
+            _ => Err(WireError::UnknownByte {
+                byte: b,
+                expected: "a scan reading: 5 free, 6 obstacle",
+            }),
         }
     }
     /// Decode one received reading datagram.
     pub fn decode(datagram: &[u8]) -> Result<SensorByte, WireError> {
         match datagram {
             [b] => SensorByte::from_byte(*b),
-            _ => Err(WireError::WrongLength { len: datagram.len() }),
+            _ => Err(WireError::WrongLength {
+                len: datagram.len(),
+            }),
         }
     }
     /// Decode a reading datagram and check that it came from the robot's IP. The
@@ -185,19 +197,43 @@ mod tests {
 
     #[test]
     fn bad_datagrams_are_typed_errors() {
-        assert_eq!(HostByte::decode(&[]), Err(WireError::WrongLength { len: 0 }));
-        assert_eq!(HostByte::decode(&[1, 5]), Err(WireError::WrongLength { len: 2 }));
+        assert_eq!(
+            HostByte::decode(&[]),
+            Err(WireError::WrongLength { len: 0 })
+        );
+        assert_eq!(
+            HostByte::decode(&[1, 5]),
+            Err(WireError::WrongLength { len: 2 })
+        );
         let e = HostByte::decode(&[0]).unwrap_err();
         assert!(matches!(e, WireError::UnknownByte { byte: 0, .. }));
         assert!(e.to_string().contains("0x00"), "{e}");
         let e = SensorByte::decode(&[7]).unwrap_err();
-        assert_eq!(e.to_string(), "unknown byte 0x07 (7): expected a scan reading: 5 free, 6 obstacle");
+        assert_eq!(
+            e.to_string(),
+            "unknown byte 0x07 (7): expected a scan reading: 5 free, 6 obstacle"
+        );
         let from: SocketAddr = "10.0.0.9:4000".parse().unwrap();
         let e = SensorByte::decode_from(&[5], from, Some(ROBOT_IP)).unwrap_err();
-        assert_eq!(e, WireError::UnexpectedSource { from, expected: ROBOT_IP });
-        assert_eq!(e.to_string(), "datagram from 10.0.0.9:4000: expected the robot at 192.168.4.1");
-        assert_eq!(SensorByte::decode_from(&[6], from, None), Ok(SensorByte::Obstacle));
+        assert_eq!(
+            e,
+            WireError::UnexpectedSource {
+                from,
+                expected: ROBOT_IP
+            }
+        );
+        assert_eq!(
+            e.to_string(),
+            "datagram from 10.0.0.9:4000: expected the robot at 192.168.4.1"
+        );
+        assert_eq!(
+            SensorByte::decode_from(&[6], from, None),
+            Ok(SensorByte::Obstacle)
+        );
         let robot: SocketAddr = "192.168.4.1:1234".parse().unwrap();
-        assert_eq!(SensorByte::decode_from(&[5], robot, Some(ROBOT_IP)), Ok(SensorByte::Free));
+        assert_eq!(
+            SensorByte::decode_from(&[5], robot, Some(ROBOT_IP)),
+            Ok(SensorByte::Free)
+        );
     }
 }

@@ -76,9 +76,21 @@ impl GridWorld {
         heading: Direction,
     ) -> Result<GridWorld, String> {
         if width == 0 || height == 0 || obstacles.len() != (width * height) as usize {
-            return Err(format!("{width}×{height} grid needs {} obstacle flags, got {}", width * height, obstacles.len()));
+            return Err(format!(
+                "{width}×{height} grid needs {} obstacle flags, got {}",
+                width * height,
+                obstacles.len()
+            ));
         }
-        let w = GridWorld { name: name.into(), width, height, start, goal, heading, obstacles };
+        let w = GridWorld {
+            name: name.into(),
+            width,
+            height,
+            start,
+            goal,
+            heading,
+            obstacles,
+        };
         for (what, c) in [("start", start), ("goal", goal)] {
             if !w.in_grid(c) {
                 return Err(format!("{what} {c:?} is outside the {width}×{height} grid"));
@@ -89,19 +101,31 @@ impl GridWorld {
 
     pub fn load(path: &Path) -> Result<GridWorld, WorldError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| WorldError { file: file.clone(), msg: e.to_string() })?;
-        let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let text = std::fs::read_to_string(path).map_err(|e| WorldError {
+            file: file.clone(),
+            msg: e.to_string(),
+        })?;
+        let stem = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
         GridWorld::parse(&text, &file, &stem)
     }
 
     pub fn parse(text: &str, file: &str, default_name: &str) -> Result<GridWorld, WorldError> {
-        let err = |msg: String| WorldError { file: file.into(), msg };
-        let wf: WorldFile = toml::from_str(text).map_err(|e| err(e.to_string().trim_end().into()))?;
+        let err = |msg: String| WorldError {
+            file: file.into(),
+            msg,
+        };
+        let wf: WorldFile =
+            toml::from_str(text).map_err(|e| err(e.to_string().trim_end().into()))?;
         let heading = match &wf.heading {
             None => Direction::Down,
-            Some(h) => parse_direction(h)
-                .ok_or_else(|| err(format!("field `heading`: `{h}` is not one of up, left, down, right")))?,
+            Some(h) => parse_direction(h).ok_or_else(|| {
+                err(format!(
+                    "field `heading`: `{h}` is not one of up, left, down, right"
+                ))
+            })?,
         };
         let rows: Vec<(usize, Vec<char>)> = wf
             .grid
@@ -138,7 +162,10 @@ impl GridWorld {
                     }
                 };
                 if slot.is_some() {
-                    return Err(err(format!("grid line {line}, column {}: second `{ch}`", x + 1)));
+                    return Err(err(format!(
+                        "grid line {line}, column {}: second `{ch}`",
+                        x + 1
+                    )));
                 }
                 *slot = Some(cell);
             }
@@ -146,7 +173,16 @@ impl GridWorld {
         let start = start.ok_or_else(|| err("field `grid`: no start (`S`) cell".into()))?;
         let goal = goal.ok_or_else(|| err("field `grid`: no goal (`G`) cell".into()))?;
         let name = wf.name.unwrap_or_else(|| default_name.to_string());
-        GridWorld::new(&name, width as u32, rows.len() as u32, obstacles, start, goal, heading).map_err(err)
+        GridWorld::new(
+            &name,
+            width as u32,
+            rows.len() as u32,
+            obstacles,
+            start,
+            goal,
+            heading,
+        )
+        .map_err(err)
     }
 
     pub fn in_grid(&self, c: Cell) -> bool {
@@ -174,7 +210,8 @@ impl GridWorld {
 mod tests {
     use super::*;
 
-    pub const DEMO: &str = "name = \"robotDemo\"\nheading = \"down\"\ngrid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"\n";
+    pub const DEMO: &str =
+        "name = \"robotDemo\"\nheading = \"down\"\ngrid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"\n";
 
     #[test]
     fn parses_the_demo_world() {
@@ -189,12 +226,21 @@ mod tests {
 
     #[test]
     fn errors_name_the_file_and_place() {
-        let e = GridWorld::parse("grid = \"S.\\n.x\\n\"", "w.toml", "w").unwrap_err().to_string();
-        assert!(e.starts_with("w.toml: grid line 2, column 2: unknown cell `x`"), "{e}");
-        let e = GridWorld::parse("heading = \"north\"\ngrid = \"S.\\n.G\"", "w.toml", "w").unwrap_err();
+        let e = GridWorld::parse("grid = \"S.\\n.x\\n\"", "w.toml", "w")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("w.toml: grid line 2, column 2: unknown cell `x`"),
+            "{e}"
+        );
+        let e =
+            GridWorld::parse("heading = \"north\"\ngrid = \"S.\\n.G\"", "w.toml", "w").unwrap_err();
         assert!(e.to_string().contains("`north`"), "{e}");
         let e = GridWorld::parse("grid = \"S..\\n.G\"", "w.toml", "w").unwrap_err();
         assert!(e.to_string().contains("row has 2 cells, expected 3"), "{e}");
-        assert!(GridWorld::parse("grid = \"...\\n..G\"", "w", "w").unwrap_err().to_string().contains("no start"));
+        assert!(GridWorld::parse("grid = \"...\\n..G\"", "w", "w")
+            .unwrap_err()
+            .to_string()
+            .contains("no start"));
     }
 }

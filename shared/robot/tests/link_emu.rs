@@ -9,7 +9,8 @@ use robot::world::GridWorld;
 use std::net::UdpSocket;
 use std::time::Duration;
 
-const DEMO: &str = "name = \"robotDemo\"\nheading = \"down\"\ngrid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"\n";
+const DEMO: &str =
+    "name = \"robotDemo\"\nheading = \"down\"\ngrid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"\n";
 
 fn world() -> GridWorld {
     GridWorld::parse(DEMO, "demo", "demo").unwrap()
@@ -21,10 +22,14 @@ fn emu(faults: &[&str]) -> EmuHandle {
         quirks: false,
         faults: faults.iter().map(|f| f.parse().unwrap()).collect(),
     };
-    UdpEmulator::bind("127.0.0.1:0".parse().unwrap(), ReplyTo::Sender, Emulator::new(world(), cfg))
-        .unwrap()
-        .spawn()
-        .unwrap()
+    UdpEmulator::bind(
+        "127.0.0.1:0".parse().unwrap(),
+        ReplyTo::Sender,
+        Emulator::new(world(), cfg),
+    )
+    .unwrap()
+    .spawn()
+    .unwrap()
 }
 
 fn link(e: &EmuHandle) -> RobotLink {
@@ -56,7 +61,17 @@ fn scans_and_moves_match_the_world() {
     assert_eq!(l.scan().unwrap(), [Free, Obstacle, Free]);
     assert_eq!(e.pose(), ((0, 1), Direction::Left));
     let h = l.health().clone();
-    assert_eq!((h.requests, h.scans, h.moves, h.timeouts, h.retries, h.bad_datagrams), (7, 4, 3, 0, 0, 0));
+    assert_eq!(
+        (
+            h.requests,
+            h.scans,
+            h.moves,
+            h.timeouts,
+            h.retries,
+            h.bad_datagrams
+        ),
+        (7, 4, 3, 0, 0, 0)
+    );
     assert!(h.max_rtt >= h.last_rtt && h.last_rtt > Duration::ZERO);
     assert_eq!(e.stats().commands, 7);
 }
@@ -71,10 +86,14 @@ fn fixed_reply_address_like_the_firmware() {
     })
     .unwrap();
     let host = l0.local_addr().unwrap();
-    let e = UdpEmulator::bind("127.0.0.1:0".parse().unwrap(), ReplyTo::Fixed(host), Emulator::new(world(), EmuConfig::default()))
-        .unwrap()
-        .spawn()
-        .unwrap();
+    let e = UdpEmulator::bind(
+        "127.0.0.1:0".parse().unwrap(),
+        ReplyTo::Fixed(host),
+        Emulator::new(world(), EmuConfig::default()),
+    )
+    .unwrap()
+    .spawn()
+    .unwrap();
     drop(l0);
     let mut l = RobotLink::open(LinkConfig {
         robot: e.addr,
@@ -93,7 +112,11 @@ fn dropped_reply_is_retried() {
         let mut l = link(&e);
         assert_eq!(l.scan().unwrap(), [Free, Free, Free]);
         let h = l.health();
-        assert_eq!((h.timeouts, h.retries, h.failed_scans), (1, 1, 0), "reply {reply}");
+        assert_eq!(
+            (h.timeouts, h.retries, h.failed_scans),
+            (1, 1, 0),
+            "reply {reply}"
+        );
         assert_eq!(e.stats().scans, 2);
     }
 }
@@ -118,10 +141,24 @@ fn silent_robot_is_a_clear_error() {
     let e = emu(&["silent:1:1000"]);
     let mut l = link(&e);
     let err = l.scan().unwrap_err();
-    assert!(matches!(err, LinkError::ScanFailed { attempts: 3, .. }), "{err}");
+    assert!(
+        matches!(err, LinkError::ScanFailed { attempts: 3, .. }),
+        "{err}"
+    );
     let msg = err.to_string();
-    assert!(msg.contains("scan failed after 3 attempt(s)") && msg.contains("0 of 3 readings within 150 ms"), "{msg}");
-    assert_eq!((l.health().timeouts, l.health().retries, l.health().failed_scans), (3, 2, 1));
+    assert!(
+        msg.contains("scan failed after 3 attempt(s)")
+            && msg.contains("0 of 3 readings within 150 ms"),
+        "{msg}"
+    );
+    assert_eq!(
+        (
+            l.health().timeouts,
+            l.health().retries,
+            l.health().failed_scans
+        ),
+        (3, 2, 1)
+    );
 }
 
 #[test]
@@ -150,9 +187,13 @@ fn foreign_datagrams_are_ignored() {
     let me = l.local_addr().unwrap();
     // A datagram from another address (port differs, IP same): accepted by IP check,
     // so use the link's IP check with a different robot IP to see the rejection.
-    let stranger = UdpSocket::bind("127.0.0.2:0").or_else(|_| UdpSocket::bind("127.0.0.1:0")).unwrap();
+    let stranger = UdpSocket::bind("127.0.0.2:0")
+        .or_else(|_| UdpSocket::bind("127.0.0.1:0"))
+        .unwrap();
     if stranger.local_addr().unwrap().ip() != e.addr.ip() {
-        stranger.send_to(&[SensorByte::Obstacle.byte()], me).unwrap();
+        stranger
+            .send_to(&[SensorByte::Obstacle.byte()], me)
+            .unwrap();
         std::thread::sleep(Duration::from_millis(20));
         assert_eq!(l.scan().unwrap(), [Free, Free, Free]);
         assert_eq!(l.health().bad_datagrams, 1);
@@ -171,24 +212,53 @@ fn restart_mid_run_faults_the_link_until_reset() {
     };
     let r = send(&mut core, Command::Scan);
     assert_eq!(r.reply.readings().unwrap(), [Reading::Free; 3]);
-    assert_eq!(send(&mut core, Command::Move(Direction::Down)).reply.kind().unwrap(), ReplyKind::MoveDone);
+    assert_eq!(
+        send(&mut core, Command::Move(Direction::Down))
+            .reply
+            .kind()
+            .unwrap(),
+        ReplyKind::MoveDone
+    );
     // The robot reboots on this move: it is lost, but the link cannot know yet.
-    assert_eq!(send(&mut core, Command::Move(Direction::Right)).reply.kind().unwrap(), ReplyKind::MoveDone);
+    assert_eq!(
+        send(&mut core, Command::Move(Direction::Right))
+            .reply
+            .kind()
+            .unwrap(),
+        ReplyKind::MoveDone
+    );
     // The scan meets the booting robot: all attempts fail → an error, no readings.
     let r = send(&mut core, Command::Scan);
     assert_eq!(r.reply.kind().unwrap(), ReplyKind::Error);
     assert_eq!(r.reply.readings().unwrap(), [Reading::Missing; 3]);
-    assert!(r.reply.detail.as_str().contains("scan failed"), "{:?}", r.reply.detail);
+    assert!(
+        r.reply.detail.as_str().contains("scan failed"),
+        "{:?}",
+        r.reply.detail
+    );
     // Now the pose is untrusted: even a scan that would succeed is refused.
     let r = send(&mut core, Command::Scan);
     assert_eq!(r.reply.kind().unwrap(), ReplyKind::Error);
-    assert!(r.reply.detail.as_str().contains("send Reset"), "{:?}", r.reply.detail);
+    assert!(
+        r.reply.detail.as_str().contains("send Reset"),
+        "{:?}",
+        r.reply.detail
+    );
     assert_eq!(e.stats().restarts, 1);
     // The operator says where the robot is; the link resumes with true readings.
-    let r = send(&mut core, Command::Reset { cell: (2, 1), heading: Direction::Down });
+    let r = send(
+        &mut core,
+        Command::Reset {
+            cell: (2, 1),
+            heading: Direction::Down,
+        },
+    );
     assert_eq!(r.reply.kind().unwrap(), ReplyKind::MoveDone);
     let r = send(&mut core, Command::Scan);
-    assert_eq!(r.reply.readings().unwrap(), [Reading::Free, Reading::Obstacle, Reading::Free]);
+    assert_eq!(
+        r.reply.readings().unwrap(),
+        [Reading::Free, Reading::Obstacle, Reading::Free]
+    );
     assert_eq!(e.pose(), ((2, 1), Direction::Down));
 }
 
@@ -212,7 +282,10 @@ fn duplicate_seq_never_moves_twice() {
     assert_eq!(other.reply.kind().unwrap(), ReplyKind::Error);
     assert_eq!(e.stats().moves, 1);
     let scan = core.handle(&Command::Scan.encode(8));
-    assert_eq!(scan.reply.readings().unwrap(), [Reading::Free, Reading::Obstacle, Reading::Free]);
+    assert_eq!(
+        scan.reply.readings().unwrap(),
+        [Reading::Free, Reading::Obstacle, Reading::Free]
+    );
     assert_eq!(core.handle(&Command::Scan.encode(8)).reply, scan.reply);
     assert_eq!(e.stats().scans, 1);
 }

@@ -13,7 +13,10 @@ use std::time::Duration;
 const DEMO: &str = "grid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"\n";
 const T: Duration = Duration::from_secs(5);
 
-fn run_script<B: Backend + Send + 'static>(backend: B, service: &str) -> Vec<(u64, u8, [u8; 3], String)> {
+fn run_script<B: Backend + Send + 'static>(
+    backend: B,
+    service: &str,
+) -> Vec<(u64, u8, [u8; 3], String)> {
     let hub = MemHub::new();
     let planner = Bus::in_memory("r1", &hub);
     let replies = planner.subscriber(topics::ROBOT_REPLY).unwrap();
@@ -25,7 +28,11 @@ fn run_script<B: Backend + Send + 'static>(backend: B, service: &str) -> Vec<(u6
     let (s2, name) = (stop.clone(), service.to_string());
     let th = std::thread::spawn(move || {
         let mut core = Core::new(backend);
-        let opts = ServeOptions { service: name, detail: "test".into(), heartbeat: Duration::from_millis(50) };
+        let opts = ServeOptions {
+            service: name,
+            detail: "test".into(),
+            heartbeat: Duration::from_millis(50),
+        };
         serve(&svc_bus, &mut core, &opts, &s2).unwrap();
         core.executed
     });
@@ -34,7 +41,10 @@ fn run_script<B: Backend + Send + 'static>(backend: B, service: &str) -> Vec<(u6
     assert_eq!(st.state().unwrap(), ServiceState::Ready);
     assert_eq!(st.service.as_str(), service);
     let p0 = poses.recv_timeout(T).unwrap().expect("initial pose");
-    assert_eq!((p0.cell_x, p0.cell_y, p0.heading), (2, 0, Direction::Down.code()));
+    assert_eq!(
+        (p0.cell_x, p0.cell_y, p0.heading),
+        (2, 0, Direction::Down.code())
+    );
     let script = [
         Command::Scan.encode(1),
         Command::Move(Direction::Down).encode(2),
@@ -51,7 +61,18 @@ fn run_script<B: Backend + Send + 'static>(backend: B, service: &str) -> Vec<(u6
         out.push((r.seq, r.kind, r.readings, r.detail.as_str().into_owned()));
     }
     // One pose per executed move that changed it: (2,1).
-    let p = poses.recv_timeout(T).unwrap().expect("pose after move");
+    let p = loop {
+        let p = poses.recv_timeout(T).unwrap().expect("pose after move");
+        if p.seq != p0.seq {
+            break p;
+        }
+        assert_eq!(
+            (p.cell_x, p.cell_y),
+            (p0.cell_x, p0.cell_y),
+            "heartbeat repeats the pose"
+        );
+    };
+    assert_eq!(p.seq, p0.seq + 1);
     assert_eq!((p.cell_x, p.cell_y), (2, 1));
     assert!((p.y + 0.3).abs() < 1e-9 && (p.x - 0.6).abs() < 1e-9);
     stop.store(true, Ordering::SeqCst);
@@ -70,7 +91,10 @@ fn run_script<B: Backend + Send + 'static>(backend: B, service: &str) -> Vec<(u6
 #[test]
 fn robot_sim_service_is_idempotent_by_seq() {
     let w = GridWorld::parse(DEMO, "demo", "demo").unwrap();
-    let out = run_script(SimBackend(SimRobot::new(w, SimConfig::default())), "robot-sim");
+    let out = run_script(
+        SimBackend(SimRobot::new(w, SimConfig::default())),
+        "robot-sim",
+    );
     let free = Reading::Free.code();
     assert_eq!(out[0].1, ReplyKind::Scan.code());
     assert_eq!(out[0].2, [free; 3]);
@@ -85,10 +109,14 @@ fn robot_sim_service_is_idempotent_by_seq() {
 #[test]
 fn robot_link_service_against_the_emulator() {
     let w = GridWorld::parse(DEMO, "demo", "demo").unwrap();
-    let emu = UdpEmulator::bind("127.0.0.1:0".parse().unwrap(), ReplyTo::Sender, Emulator::new(w, EmuConfig::default()))
-        .unwrap()
-        .spawn()
-        .unwrap();
+    let emu = UdpEmulator::bind(
+        "127.0.0.1:0".parse().unwrap(),
+        ReplyTo::Sender,
+        Emulator::new(w, EmuConfig::default()),
+    )
+    .unwrap()
+    .spawn()
+    .unwrap();
     let link = RobotLink::open(LinkConfig {
         robot: emu.addr,
         bind: "127.0.0.1:0".parse().unwrap(),
@@ -97,7 +125,10 @@ fn robot_link_service_against_the_emulator() {
         ..LinkConfig::default()
     })
     .unwrap();
-    let out = run_script(LinkBackend::new(link, (2, 0), Direction::Down), "robot-link");
+    let out = run_script(
+        LinkBackend::new(link, (2, 0), Direction::Down),
+        "robot-link",
+    );
     let (free, obst) = (Reading::Free.code(), Reading::Obstacle.code());
     assert_eq!(out[0].2, [free; 3]);
     assert_eq!(out[2], out[1]);

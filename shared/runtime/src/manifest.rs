@@ -134,6 +134,10 @@ pub struct ProcessDef {
     /// Do not start this process at all (handy for `--set process.X.disabled=true`).
     #[serde(default)]
     pub disabled: bool,
+    /// Its failure (after restarts) is reported but does not end the run (e.g. a
+    /// monitoring bridge).
+    #[serde(default)]
+    pub optional: bool,
     #[serde(default)]
     pub ready: ReadyDef,
     #[serde(default)]
@@ -287,6 +291,7 @@ pub struct ProcSpec {
     pub after: Vec<String>,
     pub ready: Readiness,
     pub restart: Restart,
+    pub optional: bool,
 }
 
 /// A checked manifest: what the supervisor runs.
@@ -419,7 +424,8 @@ impl Manifest {
     /// a role name or `roles.ROLE` (which process fills it), a variable name or
     /// `vars.NAME` (the qualified form may add a new one), `robot_id`, `clock`, `out`,
     /// `main`, `grace_ms`, `zenoh.listen` / `zenoh.connect` (comma-separated),
-    /// `zenoh.allow_remote_commands`, `process.NAME.disabled`, `process.NAME.binary`.
+    /// `zenoh.allow_remote_commands`, `process.NAME.disabled`, `process.NAME.optional`,
+    /// `process.NAME.binary`.
     /// A bare name is looked up as a role first, then as a variable.
     pub fn set(&mut self, assignment: &str) -> Result<(), ManifestError> {
         let bad = |m: &Manifest, msg: String| m.err(format!("--set {assignment}"), msg);
@@ -476,13 +482,12 @@ impl Manifest {
                     let Some((name, field)) = rest.rsplit_once('.') else {
                         return Err(bad(
                             self,
-                            "expected process.NAME.disabled or process.NAME.binary".into(),
+                            "expected process.NAME.disabled, process.NAME.optional or process.NAME.binary".into(),
                         ));
                     };
-                    let disabled = if field == "disabled" {
-                        Some(bool_of(self, &value)?)
-                    } else {
-                        None
+                    let flag = match field {
+                        "disabled" | "optional" => Some(bool_of(self, &value)?),
+                        _ => None,
                     };
                     let Some(p) = self.processes.get_mut(name) else {
                         let known = self
@@ -496,13 +501,16 @@ impl Manifest {
                             format!("no process {name:?} (processes: {known})"),
                         ));
                     };
-                    match (field, disabled) {
-                        (_, Some(d)) => p.disabled = d,
+                    match (field, flag) {
+                        ("disabled", Some(d)) => p.disabled = d,
+                        ("optional", Some(o)) => p.optional = o,
                         ("binary", _) => p.binary = Some(value),
                         _ => {
                             return Err(bad(
                                 self,
-                                format!("process field {field:?} cannot be set here (use disabled or binary)"),
+                                format!(
+                                    "process field {field:?} cannot be set here (use disabled, optional or binary)"
+                                ),
                             ))
                         }
                     }
@@ -743,6 +751,7 @@ impl Manifest {
                     after,
                     ready,
                     restart,
+                    optional: p.optional,
                 },
             );
         }

@@ -9,7 +9,7 @@
 //! an event channel fed by one reader thread per pipe), so no state is shared.
 use crate::manifest::{Plan, ProcSpec, Readiness, RestartPolicy, Stream};
 use serde::Serialize;
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufRead, BufReader, IsTerminal, Read, Write};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -562,6 +562,11 @@ impl Sup<'_> {
                 Ok(())
             });
         }
+        // Output goes through pipes, so children's loggers would keep their
+        // colours only if we are on a terminal ourselves.
+        if std::env::var_os("NO_COLOR").is_none() && !std::io::stderr().is_terminal() {
+            cmd.env("NO_COLOR", "1");
+        }
         let name = spec.name.clone();
         match cmd.spawn() {
             Ok(mut child) => {
@@ -710,6 +715,11 @@ impl Sup<'_> {
         if is_main {
             p.state = if failed { State::Failed } else { State::Exited };
             self.begin_shutdown(Outcome::MainExited { code, signal });
+        } else if failed && p.spec.optional {
+            p.state = State::Failed;
+            self.status(format!(
+                "{name} failed for good; it is optional, the run goes on"
+            ));
         } else if failed {
             p.state = State::Failed;
             let why = if wants_restart {
@@ -764,9 +774,10 @@ impl Sup<'_> {
                 // Stop dependents before what they depend on (the planner before
                 // the map-store it writes to).
                 let name = &p.spec.name;
-                let has_live_dependent = self.procs.iter().any(|q| {
-                    q.child.is_some() && q.exit.is_none() && q.spec.after.iter().any(|a| a == name)
-                });
+                let has_live_dependent = self
+                    .procs
+                    .iter()
+                    .any(|q| q.child.is_some() && q.spec.after.iter().any(|a| a == name));
                 if !has_live_dependent {
                     let p = &mut self.procs[i];
                     p.stop_requested = true;
@@ -1024,6 +1035,28 @@ args = ["-c", "exec sleep 30"]
         assert_eq!(r.exit_code(), 1);
         assert_eq!(lines.iter().filter(|l| *l == "[bad] oops").count(), 2);
         assert_eq!(r.process("m").unwrap().exits[0].signal, Some(libc::SIGTERM));
+    }
+
+    #[test]
+    fn optional_failure_does_not_end_the_run() {
+        let (r, lines) = run_plan(&plan(
+            r#"
+main = "m"
+[process.bridge]
+binary = "sh"
+args = ["-c", "exit 2"]
+optional = true
+[process.m]
+binary = "sh"
+args = ["-c", "sleep 0.3; echo done"]
+"#,
+        ));
+        assert!(r.success, "{lines:#?}");
+        assert_eq!(r.process("bridge").unwrap().state, "failed");
+        assert!(lines
+            .iter()
+            .any(|l| l.contains("bridge failed for good; it is optional")));
+        assert!(lines.iter().any(|l| l == "[m] done"));
     }
 
     #[test]

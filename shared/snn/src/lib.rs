@@ -118,7 +118,6 @@ enum Delays {
 }
 
 struct Proj {
-    pre: usize,
     post: usize,
     receptor: Receptor,
     row_start: Vec<u32>,
@@ -359,7 +358,6 @@ impl Network {
         let id = self.projs.len();
         self.projs.push(Proj {
             one_to_one,
-            pre: a,
             post: b,
             receptor,
             row_start,

@@ -188,10 +188,10 @@ pub fn map_png(
             if cell >= 40 {
                 let p = y * width + x + 1;
                 c.text(px + 3, py + 3, 1, &p.to_string(), BLACK);
-                let s = (cell / 20).max(1);
+                let s = (cell / 30).max(1);
                 c.text(
-                    px + cell / 2 - 3 * s,
-                    py + cell / 2 - 3 * s,
+                    px + cell - 7 * s,
+                    py + cell - 9 * s,
                     s,
                     &k.to_string(),
                     BLACK,

@@ -1,0 +1,209 @@
+//! Closed-loop runs with the real spiking core on other worlds, determinism,
+//! checkpoint/resume, sensing modes.
+use nav::brain_io::{new_brain, Realtime};
+use nav::coding::state;
+use nav::controller::Checkpoint;
+use nav::mock::MockCore;
+use nav::output::{format_map, format_spike_lists, format_spikes_csv, format_weights};
+use nav::record::Recorder;
+use nav::runner::{run_world, Decoder, RunOptions, RunResult};
+use nav::sim::SimRobot;
+use nav::*;
+use std::path::PathBuf;
+
+fn world(name: &str) -> World {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../launch/worlds")
+        .join(format!("{name}.toml"));
+    World::load(&p).unwrap()
+}
+
+fn run_opts(w: &World, opts: &RunOptions) -> RunResult {
+    run_world(w, opts, Recorder::default()).unwrap()
+}
+
+/// Every learned state agrees with the world, and so does the swept map.
+fn assert_consistent(w: &World, r: &RunResult) {
+    for &(p, k, t) in &r.recorder.learns {
+        let obst = w.is_obstacle(w.cell(p));
+        assert_eq!(
+            k == state::OBSTACLE,
+            obst,
+            "{}: learned state {k} at position {p} (tick {t}) contradicts the world",
+            w.name
+        );
+    }
+    for (i, &k) in r.final_map.iter().enumerate() {
+        let obst = w.obstacles[i];
+        if k != state::UNEXPLORED {
+            assert_eq!(
+                k == state::OBSTACLE,
+                obst,
+                "{}: swept state {k} at {}",
+                w.name,
+                i + 1
+            );
+        }
+    }
+    assert_eq!(r.summary.counts.ppc_geometry_mismatches, 0, "{}", w.name);
+}
+
+#[test]
+fn other_worlds_closed_loop() {
+    for (name, reachable) in [
+        ("blocked6x6", true),
+        ("deadends8x8", true),
+        ("unreachable6x6", false),
+    ] {
+        let w = world(name);
+        assert_eq!(w.goal_reachable(), reachable);
+        for sensing in [Sensing::World, Sensing::Scan] {
+            let opts = RunOptions {
+                config: Config {
+                    sensing,
+                    ..Config::default()
+                },
+                ..RunOptions::default()
+            };
+            let r = run_opts(&w, &opts);
+            let s = &r.summary;
+            eprintln!(
+                "{name} {sensing:?}: reached {} reason {:?} iterations {} ticks {}",
+                s.goal_reached, s.reason, s.iterations, s.ticks
+            );
+            assert_eq!(s.goal_reached, reachable, "{name} {sensing:?}: {s:?}");
+            assert_eq!(s.unachievable, !reachable);
+            assert_consistent(&w, &r);
+        }
+    }
+}
+
+#[test]
+fn robot_demo_with_scan_sensing_and_physical_timing() {
+    let w = world("robotDemo");
+    let opts = RunOptions {
+        config: Config {
+            sensing: Sensing::Scan,
+            timing: Timing::physical(),
+            ..Config::default()
+        },
+        ..RunOptions::default()
+    };
+    let r = run_opts(&w, &opts);
+    assert!(r.summary.goal_reached);
+    // SPEC §10: accurate sensing + host rules give the 4×4 simulated map
+    assert_eq!(
+        format_map(&r.final_map, 4, 4),
+        "[[0, 5, 4, 5], [5, 4, 4, 5], [5, 4, 6, 0], [2, 3, 5, 0]]"
+    );
+    assert!(
+        r.summary.ticks > 50_000,
+        "physical waits make it a ~60 s run"
+    );
+    assert_consistent(&w, &r);
+}
+
+#[test]
+fn large_world_compact_decoder() {
+    let w = world("gen64x64");
+    let opts = RunOptions {
+        decoder: Decoder::Compact,
+        ..RunOptions::default()
+    };
+    let r = run_world(
+        &w,
+        &opts,
+        Recorder {
+            skip_il: true,
+            ..Recorder::default()
+        },
+    )
+    .unwrap();
+    assert!(r.summary.goal_reached, "{:?}", r.summary.reason);
+    assert_consistent(&w, &r);
+}
+
+fn outputs(r: &RunResult, b: u32) -> Vec<String> {
+    vec![
+        format_map(&r.final_map, 6, 6),
+        format_weights(&r.weights),
+        format_spike_lists(&r.recorder.spikes, Pop::Ol, b + 8),
+        format_spike_lists(&r.recorder.spikes, Pop::PpcOut, 4),
+        format_spikes_csv(&r.recorder.spikes),
+        serde_json::to_string(&r.summary.path).unwrap(),
+    ]
+}
+
+#[test]
+fn deterministic() {
+    let w = world("test6x6simple");
+    let a = run_opts(&w, &RunOptions::default());
+    let b = run_opts(&w, &RunOptions::default());
+    assert_eq!(outputs(&a, 6), outputs(&b, 6));
+    assert_eq!(a.summary.ticks, b.summary.ticks);
+}
+
+/// Stop after `k` iterations, serialise the checkpoint, drop the controller, resume a
+/// new one on the same core and robot: identical to the uninterrupted run.
+#[test]
+fn resume_from_checkpoint_is_bit_identical() {
+    let w = world("test6x6simple");
+    let full = run_opts(&w, &RunOptions::default());
+    for k in [1u64, 7, 14] {
+        let mut core = new_brain(w.width, w.height, Decoder::GateLevel).unwrap();
+        let mut robot = SimRobot::new(&w);
+        let mut rec = Recorder::default();
+        let mut c = Controller::new(Task::from_world(&w), Config::default());
+        while c.checkpoint().iteration < k || !c.checkpoint().initialised {
+            c.step(&mut core, &mut robot, &mut rec).unwrap();
+        }
+        let json = serde_json::to_string(c.checkpoint()).unwrap();
+        drop(c);
+        let cp: Checkpoint = serde_json::from_str(&json).unwrap();
+        let mut c2 = Controller::resume(Config::default(), cp);
+        let s = c2.run(&mut core, &mut robot, &mut rec).unwrap();
+        assert_eq!(s.path, full.summary.path);
+        assert_eq!(s.ticks, full.summary.ticks);
+        assert_eq!(core.ca3_weights(), full.weights, "resume after {k}");
+        assert_eq!(rec.spikes, full.recorder.spikes);
+    }
+}
+
+#[test]
+fn realtime_pacing_gives_the_same_spikes() {
+    // a short mock run paced in real time (≈0.2 s) equals the lockstep one
+    let w = World::parse("grid = \"S.\\n.G\"", "tiny", "tiny").unwrap();
+    let mut a = Recorder::default();
+    let mut b = Recorder::default();
+    let sa = Controller::new(Task::from_world(&w), Config::default())
+        .run(&mut MockCore::new(2, 2), &mut SimRobot::new(&w), &mut a)
+        .unwrap();
+    let mut rt = Realtime::new(MockCore::new(2, 2));
+    let sb = Controller::new(Task::from_world(&w), Config::default())
+        .run(&mut rt, &mut SimRobot::new(&w), &mut b)
+        .unwrap();
+    assert!(sa.goal_reached);
+    assert_eq!(sa.path, sb.path);
+    assert_eq!(a.spikes, b.spikes);
+    assert!(sb.wall_s >= sb.ticks as f64 / 1000.0 * 0.99);
+}
+
+#[test]
+fn corrected_quirks_still_reach_the_goal() {
+    for name in ["test4x4simple", "test6x6simple", "blocked6x6"] {
+        let w = world(name);
+        for sensing in [Sensing::World, Sensing::Scan] {
+            let opts = RunOptions {
+                config: Config {
+                    sensing,
+                    quirks: Quirks::Corrected,
+                    ..Config::default()
+                },
+                ..RunOptions::default()
+            };
+            let r = run_opts(&w, &opts);
+            assert!(r.summary.goal_reached, "{name} {sensing:?}");
+            assert_consistent(&w, &r);
+        }
+    }
+}
