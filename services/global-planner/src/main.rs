@@ -71,6 +71,10 @@ struct Args {
     /// How long to wait at the end for the map-store's outputs.
     #[arg(long, default_value_t = 30_000)]
     final_timeout_ms: u64,
+    /// Stop after this many iterations (exit code 3) with the checkpoint committed:
+    /// rerun with the same --store to resume.
+    #[arg(long)]
+    stop_after_iterations: Option<u64>,
     /// Also write the summary JSON to this file.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -80,6 +84,11 @@ fn main() {
     runtime::logging::init(planner::SERVICE);
     match real_main() {
         Ok(()) => {}
+        Err(e) if e.downcast_ref::<planner::Interrupted>().is_some() => {
+            tracing::warn!("{e}");
+            eprintln!("global-planner: {e}");
+            std::process::exit(3);
+        }
         Err(e) => {
             tracing::error!("{e:#}");
             eprintln!("global-planner: error: {e:#}");
@@ -109,12 +118,6 @@ fn real_main() -> anyhow::Result<()> {
         max_iterations: a.max_iterations,
         ..nav::Config::default()
     };
-    // Robot services answer a repeated seq from a cache: a restarted planner must use
-    // fresh seqs, so they start from the wall clock (ms · 1024).
-    let now_ms = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_millis() as u64)
-        .unwrap_or(1);
     let opts = Options {
         config,
         store: a.store.clone(),
@@ -123,9 +126,10 @@ fn real_main() -> anyhow::Result<()> {
         core_timeout: Duration::from_millis(a.core_timeout_ms),
         robot_timeout: Duration::from_millis(a.robot_timeout_ms),
         robot_retries: a.robot_retries,
-        robot_first_seq: now_ms.saturating_mul(1024),
+        robot_first_seq: planner::fresh_robot_seq(),
         resend_every: Duration::from_millis(a.resend_ms),
         final_timeout: Duration::from_millis(a.final_timeout_ms),
+        stop_after: a.stop_after_iterations,
     };
     let bus = bus::Bus::iceoryx2(&a.robot, planner::SERVICE)?;
     println!("READY");

@@ -14,6 +14,20 @@ use std::time::{Duration, Instant};
 
 pub const SERVICE: &str = "global-planner";
 
+/// The run stopped early (signal or `stop_after`) after committing its checkpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Interrupted {
+    pub iteration: u64,
+}
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "interrupted after iteration {}; rerun with the same --store to resume", self.iteration)
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
 #[derive(Clone, Debug)]
 pub struct Options {
     pub config: nav::Config,
@@ -28,6 +42,9 @@ pub struct Options {
     pub robot_first_seq: u64,
     pub resend_every: Duration,
     pub final_timeout: Duration,
+    /// Stop (as if interrupted) once this many iterations are done: restart tests and
+    /// demos of resume.
+    pub stop_after: Option<u64>,
 }
 
 impl Default for Options {
@@ -40,9 +57,10 @@ impl Default for Options {
             core_timeout: Duration::from_secs(10),
             robot_timeout: Duration::from_secs(2),
             robot_retries: 3,
-            robot_first_seq: 1,
+            robot_first_seq: fresh_robot_seq(),
             resend_every: Duration::from_millis(500),
             final_timeout: Duration::from_secs(30),
+            stop_after: None,
         }
     }
 }
@@ -63,6 +81,17 @@ pub struct Outcome {
     pub robot_realigns: u64,
     /// What the map-store reported when it finished.
     pub map_store: Option<String>,
+}
+
+/// Robot services answer a repeated seq from a cache, so a restarted planner must not
+/// reuse the seqs of its previous life: start from the wall clock in µs (a run sends
+/// far fewer commands than µs pass before a restart).
+pub fn fresh_robot_seq() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(1)
+        .max(1)
 }
 
 fn status(p: &bus::Publisher<Status>, s: ServiceState, detail: &str) {
@@ -140,9 +169,16 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
     };
     status(&st, ServiceState::Running, &format!("from tick {core_next}"));
     while !ctl.done() {
-        if stop.load(Ordering::Relaxed) {
+        let it = ctl.checkpoint().iteration;
+        if stop.load(Ordering::Relaxed) || opts.stop_after.is_some_and(|n| it >= n) {
             status(&st, ServiceState::Stopping, "interrupted; resume from the last checkpoint");
-            anyhow::bail!("interrupted at iteration {}", ctl.checkpoint().iteration);
+            // Let the map-store commit the last checkpoint, so a restart resumes from it.
+            if opts.use_store {
+                if let Err(e) = sink.wait_settled(false, opts.final_timeout.min(Duration::from_secs(5))) {
+                    tracing::warn!("{e:#}");
+                }
+            }
+            return Err(Interrupted { iteration: it }.into());
         }
         ctl.step(&mut core, &mut robot, &mut sink).map_err(|e| {
             status(&st, ServiceState::Failed, &e.to_string());

@@ -98,3 +98,36 @@ fn six_by_six_matches_in_process_run_and_reference() {
     // The robot's body was turned after the dead-end reversal (see BusRobot::realign).
     assert!(outcome.robot_realigns >= 1);
 }
+
+#[test]
+fn interrupted_planner_resumes_from_the_map_store_checkpoint() {
+    let wf = world_file("test6x6simple");
+    let w = World::load(&wf).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (db, out) = (dir.path().join("map.db"), dir.path().join("out"));
+    let hub = MemHub::new();
+    let sys = start(&hub, &w, &wf, &db, &out);
+    let task = nav::Task::from_world(&w);
+    let first = Options { store: Some(db.clone()), stop_after: Some(10), ..Options::default() };
+    let e = planner::run(&Bus::in_memory("r1", &hub), task, &first, &AtomicBool::new(false)).unwrap_err();
+    assert_eq!(e.downcast_ref::<planner::Interrupted>(), Some(&planner::Interrupted { iteration: 10 }));
+    // A new planner (fresh process state) on the same store picks up at iteration 10.
+    let again = Options { store: Some(db.clone()), ..Options::default() };
+    let outcome = planner::run(&Bus::in_memory("r1", &hub), task, &again, &AtomicBool::new(false)).unwrap();
+    assert_eq!(outcome.resumed_from, Some(10));
+    assert!(outcome.summary.goal_reached);
+    let ms = sys.store.join().unwrap();
+    sys.stop.store(true, Ordering::Relaxed);
+    for t in sys.threads {
+        t.join().unwrap();
+    }
+    // The core was exactly at the checkpoint's tick, so the run is bit-identical.
+    let r = nav::runner::run_world(&w, &nav::runner::RunOptions::default(), nav::record::Recorder::default()).unwrap();
+    assert_eq!(outcome.summary.path, r.summary.path);
+    assert_eq!(std::fs::read_to_string(out.join("final_map.txt")).unwrap(), nav::output::format_map(&r.final_map, w.width, w.height));
+    assert_eq!(std::fs::read_to_string(out.join("final_w.txt")).unwrap(), nav::output::format_weights(&r.weights));
+    // Update seqs continued: every learn stored once, no gaps or reuse.
+    let ups = ms.store.updates().unwrap();
+    assert_eq!(ups.len() as u64, r.summary.counts.learns);
+    assert!(ups.iter().enumerate().all(|(i, u)| u.0 == i as u64 + 1));
+}

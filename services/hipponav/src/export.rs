@@ -43,7 +43,14 @@ pub fn pynn_script(world: &nav::World, runtime_ms: u64) -> anyhow::Result<String
     spikes.extend(brain::ops::recall(&l, t, gp));
     spikes.extend(brain::ops::recall(&l, t + 30, sp));
     let end = t + 200;
-    let demo = format!("[{}]", spikes.iter().map(|(t, i)| format!("({t}, {i})")).collect::<Vec<_>>().join(", "));
+    let demo = format!(
+        "[{}]",
+        spikes
+            .iter()
+            .map(|(t, i)| format!("({t}, {i})"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     let obstacles = world.obstacle_positions();
     Ok(TEMPLATE
         .replace("@NAME@", &world.name)
@@ -66,7 +73,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             let w = nav::World::load(&a.world)?;
             let s = pynn_script(&w, a.runtime_ms)?;
             match &a.out {
-                Some(p) => std::fs::write(p, s).with_context(|| format!("writing {}", p.display()))?,
+                Some(p) => {
+                    std::fs::write(p, s).with_context(|| format!("writing {}", p.display()))?
+                }
                 None => print!("{s}"),
             }
             Ok(())

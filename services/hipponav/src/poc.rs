@@ -33,12 +33,17 @@ enum Which {
 pub fn main(args: Args) -> anyhow::Result<()> {
     match args.which {
         Which::Ppc { json } => ppc(json),
-        Which::Memory { width, height, compact } => memory(width, height, compact),
+        Which::Memory {
+            width,
+            height,
+            compact,
+        } => memory(width, height, compact),
     }
 }
 
 fn ppc(json: bool) -> anyhow::Result<()> {
-    let (mut net, p) = brain::ppc::proof_of_concept().context("building the PPC proof of concept")?;
+    let (mut net, p) =
+        brain::ppc::proof_of_concept().context("building the PPC proof of concept")?;
     net.run(250);
     let pops = [
         ("InitDelay", &p.init_delay),
@@ -64,11 +69,28 @@ fn ppc(json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-const STATES: [&str; 8] = ["unexplored", "start", "goal", "step", "crossroad", "free", "obstacle", "dead end"];
+const STATES: [&str; 8] = [
+    "unexplored",
+    "start",
+    "goal",
+    "step",
+    "crossroad",
+    "free",
+    "obstacle",
+    "dead end",
+];
 
 fn memory(width: u32, height: u32, compact: bool) -> anyhow::Result<()> {
-    let decoder = if compact { Decoder::Compact } else { Decoder::GateLevel };
-    let mut b = Brain::new(&BrainConfig { width, height, decoder })?;
+    let decoder = if compact {
+        Decoder::Compact
+    } else {
+        Decoder::GateLevel
+    };
+    let mut b = Brain::new(&BrainConfig {
+        width,
+        height,
+        decoder,
+    })?;
     let l = b.layout().clone();
     let p = (l.positions() / 2).max(1);
     println!(
@@ -85,7 +107,11 @@ fn memory(width: u32, height: u32, compact: bool) -> anyhow::Result<()> {
             b.inject(tt, n)?;
         }
         b.run_until(next - 1, &mut |_| {});
-        println!("t={t:>4}: reinforced {what}(p={p}, {})  -> weights of p: {:?}", STATES[k as usize], weights_of(&b, p));
+        println!(
+            "t={t:>4}: reinforced {what}(p={p}, {})  -> weights of p: {:?}",
+            STATES[k as usize],
+            weights_of(&b, p)
+        );
         t = next;
         for (tt, n) in ops::recall(&l, t, p) {
             b.inject(tt, n)?;
@@ -102,14 +128,20 @@ fn memory(width: u32, height: u32, compact: bool) -> anyhow::Result<()> {
             }
         });
         let cue_ids: Vec<u32> = cue.iter().map(|c| c.1).collect();
-        let recalled: Vec<String> =
-            cont.iter().map(|&(dt, k)| format!("{} (+{dt})", STATES[k as usize])).collect();
+        let recalled: Vec<String> = cont
+            .iter()
+            .map(|&(dt, k)| format!("{} (+{dt})", STATES[k as usize]))
+            .collect();
         println!(
             "t={t:>4}: recall(p={p}) -> cue bits {:?} at +{} = position {}, content: {}",
             cue_ids,
             cue.first().map(|c| c.0).unwrap_or(0),
             l.decode_cue(&cue_ids),
-            if recalled.is_empty() { "nothing".to_string() } else { recalled.join(", ") }
+            if recalled.is_empty() {
+                "nothing".to_string()
+            } else {
+                recalled.join(", ")
+            }
         );
         t += ops::OP_TICKS;
     }
@@ -117,5 +149,9 @@ fn memory(width: u32, height: u32, compact: bool) -> anyhow::Result<()> {
 }
 
 fn weights_of(b: &Brain, p: u32) -> Vec<f64> {
-    b.ca3_weights().iter().filter(|w| w.0 == p - 1).map(|w| w.2).collect()
+    b.ca3_weights()
+        .iter()
+        .filter(|w| w.0 == p - 1)
+        .map(|w| w.2)
+        .collect()
 }

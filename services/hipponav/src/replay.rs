@@ -33,7 +33,13 @@ enum Which {
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
-    let Which::Stdp { width, height, ol_spikes, out, compare } = args.which;
+    let Which::Stdp {
+        width,
+        height,
+        ol_spikes,
+        out,
+        compare,
+    } = args.which;
     let l = Layout::new(width, height)?;
     let what = ol_spikes.display().to_string();
     let text = std::fs::read_to_string(&ol_spikes).with_context(|| format!("reading {what}"))?;
@@ -49,11 +55,18 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     }
     if let Some(c) = compare {
         let cw = c.display().to_string();
-        let want = replay::parse_weights(&std::fs::read_to_string(&c).with_context(|| format!("reading {cw}"))?, &cw)?;
+        let want = replay::parse_weights(
+            &std::fs::read_to_string(&c).with_context(|| format!("reading {cw}"))?,
+            &cw,
+        )?;
         if want.len() != w.len() {
             anyhow::bail!("{cw}: {} entries, replay produced {}", want.len(), w.len());
         }
-        let diff: Vec<_> = w.iter().zip(&want).filter(|(a, b)| a.0 != b.0 || a.1 != b.1 || a.2.to_bits() != b.2.to_bits()).collect();
+        let diff: Vec<_> = w
+            .iter()
+            .zip(&want)
+            .filter(|(a, b)| a.0 != b.0 || a.1 != b.1 || a.2.to_bits() != b.2.to_bits())
+            .collect();
         for (a, b) in &diff {
             eprintln!("differs: replay {a:?}, {cw} {b:?}");
         }

@@ -38,6 +38,14 @@ struct Args {
     /// Do not subscribe to core/spikes (no spike lists in the outputs).
     #[arg(long)]
     no_spikes: bool,
+    /// Serve the current map as the Zenoh queryable hipponav/<robot>/map/current
+    /// (JSON), connecting as a client to this endpoint (e.g. tcp/127.0.0.1:7447, the
+    /// zenoh-bridge).
+    #[arg(long)]
+    zenoh: Option<String>,
+    /// With --zenoh: be a peer listening on the endpoint instead of connecting to it.
+    #[arg(long, requires = "zenoh")]
+    zenoh_listen: bool,
     /// Keep serving after the outputs are written (default: exit 0).
     #[arg(long)]
     stay: bool,
@@ -67,7 +75,22 @@ fn real_main() -> anyhow::Result<()> {
         record_spikes: !a.no_spikes,
         exit_when_done: !a.stay,
     };
+    let world_name = world.clone();
     let mut ms = MapStore::open(&bus, store, world, opts)?;
+    // Held for the life of the process.
+    let _zenoh = match &a.zenoh {
+        Some(ep) => {
+            let cfg = if a.zenoh_listen {
+                bus::zenoh::ZenohConfig { listen: vec![ep.clone()], ..Default::default() }
+            } else {
+                bus::zenoh::ZenohConfig::client_of(ep)
+            };
+            let session = cfg.open()?;
+            let q = map_store::service::serve_current_map(&session, &a.robot, a.db.clone(), world_name)?;
+            Some((session, q))
+        }
+        None => None,
+    };
     println!("READY");
     std::io::stdout().flush()?;
     ms.run(&stop)?;

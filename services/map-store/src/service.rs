@@ -269,15 +269,7 @@ impl MapStore {
 
     /// The current decoded map as JSON (what the `map/current` query serves).
     pub fn current_map_json(&self) -> anyhow::Result<serde_json::Value> {
-        let w = &self.world;
-        Ok(serde_json::json!({
-            "world": w.name,
-            "width": w.width,
-            "height": w.height,
-            "cells": self.store.current_map(w.width, w.height)?,
-            "path": self.store.path_cells()?,
-            "updates": self.store.update_count()?,
-        }))
+        current_map_json(&self.store, &self.world, "")
     }
 
     fn wait(&self, d: Duration) -> anyhow::Result<()> {
@@ -301,4 +293,60 @@ impl MapStore {
         tracing::info!(?self.stats, "map-store exiting");
         Ok(())
     }
+}
+
+/// `map/current` answer: the decoded map (row-major states, index = position − 1), the
+/// robot path and counts; with parameters `position=P` only that cell.
+pub fn current_map_json(store: &Store, w: &World, params: &str) -> anyhow::Result<serde_json::Value> {
+    let cells = store.current_map(w.width, w.height)?;
+    for kv in params.split(['&', ';']).filter(|s| !s.is_empty()) {
+        match kv.split_once('=') {
+            Some(("position", v)) => {
+                let p: u32 = v
+                    .parse()
+                    .map_err(|_| anyhow::anyhow!("position={v:?}: expected a number 1..={}", cells.len()))?;
+                let Some(&st) = (p as usize).checked_sub(1).and_then(|i| cells.get(i)) else {
+                    anyhow::bail!("position={p}: outside 1..={}", cells.len());
+                };
+                return Ok(serde_json::json!({
+                    "position": p,
+                    "state": st,
+                    "name": protocol::state::NAMES.get(st as usize).copied().unwrap_or("?"),
+                }));
+            }
+            _ => anyhow::bail!("unknown query parameter {kv:?} (supported: position=P)"),
+        }
+    }
+    Ok(serde_json::json!({
+        "world": w.name,
+        "width": w.width,
+        "height": w.height,
+        "cells": cells,
+        "path": store.path_cells()?,
+        "updates": store.update_count()?,
+        "last_checkpoint": store.latest_checkpoint()?.map(|c| serde_json::json!({
+            "seq": c.seq, "iteration": c.iteration, "tick": c.tick,
+        })),
+    }))
+}
+
+/// Serve `hipponav/<robot>/map/current` on Zenoh. Each query reads the database
+/// through its own read-only connection (the writer is never blocked by a reader in
+/// WAL mode). Keep the returned handle alive.
+pub fn serve_current_map(
+    session: &bus::zenoh::Session,
+    robot: &str,
+    db: PathBuf,
+    world: World,
+) -> anyhow::Result<bus::zenoh::Queryable<()>> {
+    let key = format!("hipponav/{robot}/map/current");
+    let q = bus::zenoh::declare_json_queryable(session, &key, move |params| {
+        let store = Store::open_read_only(&db)
+            .map_err(|e| e.to_string())?
+            .ok_or_else(|| format!("{}: no map yet", db.display()))?;
+        current_map_json(&store, &world, params).map_err(|e| format!("{e:#}"))
+    })
+    .map_err(be)?;
+    tracing::info!(%key, "serving the current map on Zenoh");
+    Ok(q)
 }

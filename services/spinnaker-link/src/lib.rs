@@ -35,7 +35,11 @@ impl LinkIo for BusIo {
                     Ok(Population::Il) => return Some((b.tick, b.neurons.as_slice().to_vec())),
                     other => {
                         self.wrong_population += 1;
-                        tracing::warn!(?other, tick = b.tick, "core/inject: only IL can be injected; batch dropped");
+                        tracing::warn!(
+                            ?other,
+                            tick = b.tick,
+                            "core/inject: only IL can be injected; batch dropped"
+                        );
                     }
                 },
                 Ok(None) => return None,
@@ -58,9 +62,16 @@ impl LinkIo for BusIo {
     }
 
     fn spikes(&mut self, tick: u64, population: u32, neurons: &[u32]) {
-        let mut b = SpikeBatch { tick, population, ..Default::default() };
+        let mut b = SpikeBatch {
+            tick,
+            population,
+            ..Default::default()
+        };
         if b.neurons.extend_from_slice(neurons).is_err() {
-            tracing::error!(n = neurons.len(), "spike batch over capacity (link splits at 64)");
+            tracing::error!(
+                n = neurons.len(),
+                "spike batch over capacity (link splits at 64)"
+            );
             return;
         }
         if let Err(e) = self.spikes.send(&b) {
@@ -69,7 +80,12 @@ impl LinkIo for BusIo {
     }
 
     fn reached(&mut self, seq: u64, tick: u64, batches: u64, max_late_us: u64) {
-        if let Err(e) = self.reached.send(&Reached { seq, tick, batches, max_late_us }) {
+        if let Err(e) = self.reached.send(&Reached {
+            seq,
+            tick,
+            batches,
+            max_late_us,
+        }) {
             tracing::warn!("core/reached: {e}");
         }
     }
@@ -80,7 +96,9 @@ impl LinkIo for BusIo {
             "stopped" => ServiceState::Done,
             _ => ServiceState::Ready,
         };
-        let _ = self.status.send(&Status::new("spinnaker-link", state, what));
+        let _ = self
+            .status
+            .send(&Status::new("spinnaker-link", state, what));
     }
 }
 
@@ -125,12 +143,26 @@ mod tests {
         let mut batch = SpikeBatch::new(4, Population::Il);
         batch.neurons.extend_from_slice(&[0, 9]).unwrap();
         inject.send(&batch).unwrap();
-        grant.send(&Grant { seq: 1, until: 49, ..Default::default() }).unwrap();
+        grant
+            .send(&Grant {
+                seq: 1,
+                until: 49,
+                ..Default::default()
+            })
+            .unwrap();
         let l = std::thread::spawn(move || {
-            let c = LinkConfig { clock: Clock::Granted, once: true, notify_timeout: Some(Duration::from_secs(30)), ..Default::default() };
+            let c = LinkConfig {
+                clock: Clock::Granted,
+                once: true,
+                notify_timeout: Some(Duration::from_secs(30)),
+                ..Default::default()
+            };
             eieio::link::run_with(&c, &mut listener, &mut io, &l2)
         });
-        let r = reached.recv_timeout(Duration::from_secs(30)).unwrap().expect("reached");
+        let r = reached
+            .recv_timeout(Duration::from_secs(30))
+            .unwrap()
+            .expect("reached");
         assert_eq!((r.seq, r.tick), (1, 49));
         let mut got = Vec::new();
         while let Ok(Some(s)) = spikes.try_recv() {

@@ -60,7 +60,11 @@ enum Cmd {
 
 /// Bridge hipponav's core/* topics to a SpiNNaker board (sPyNNaker live I/O).
 #[derive(Parser, Debug)]
-#[command(name = "spinnaker-link", version, args_conflicts_with_subcommands = true)]
+#[command(
+    name = "spinnaker-link",
+    version,
+    args_conflicts_with_subcommands = true
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Option<Cmd>,
@@ -76,9 +80,19 @@ fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
     Ok(stop)
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     runtime::logging::init("spinnaker-link");
+    match run(cli) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("spinnaker-link: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
     let stop = stop_flag()?;
     if let Some(Cmd::BoardEmu(a)) = cli.cmd {
         let stats = eieio::board_cli::run(&a, &stop)?;
@@ -101,7 +115,9 @@ fn main() -> anyhow::Result<()> {
         ],
         scamp_port: a.scamp_port,
         clock: match a.clock {
-            ClockArg::Realtime => Clock::RealTime { slack_ticks: a.slack_ticks },
+            ClockArg::Realtime => Clock::RealTime {
+                slack_ticks: a.slack_ticks,
+            },
             ClockArg::Granted => Clock::Granted,
         },
         once: a.once,

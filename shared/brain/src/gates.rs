@@ -5,16 +5,41 @@
 
 use snn::{BuildError, Connector, LifParams, Network, Receptor, Synapse};
 
-fn exc(net: &mut Network, pre: &str, post: &str, list: Vec<(u32, u32, f64, u32)>) -> Result<(), BuildError> {
+/// (pre, post, weight, delay)
+type Conns = Vec<(u32, u32, f64, u32)>;
+
+fn exc(
+    net: &mut Network,
+    pre: &str,
+    post: &str,
+    list: Vec<(u32, u32, f64, u32)>,
+) -> Result<(), BuildError> {
     if !list.is_empty() {
-        net.projection(pre, post, Connector::FromListWd(list), Synapse::fixed(1.0, 1), Receptor::Excitatory)?;
+        net.projection(
+            pre,
+            post,
+            Connector::FromListWd(list),
+            Synapse::fixed(1.0, 1),
+            Receptor::Excitatory,
+        )?;
     }
     Ok(())
 }
 
-fn inh(net: &mut Network, pre: &str, post: &str, list: Vec<(u32, u32, f64, u32)>) -> Result<(), BuildError> {
+fn inh(
+    net: &mut Network,
+    pre: &str,
+    post: &str,
+    list: Vec<(u32, u32, f64, u32)>,
+) -> Result<(), BuildError> {
     if !list.is_empty() {
-        net.projection(pre, post, Connector::FromListWd(list), Synapse::fixed(1.0, 1), Receptor::Inhibitory)?;
+        net.projection(
+            pre,
+            post,
+            Connector::FromListWd(list),
+            Synapse::fixed(1.0, 1),
+            Receptor::Inhibitory,
+        )?;
     }
     Ok(())
 }
@@ -34,13 +59,22 @@ impl ConstantSource {
         net.population(label, 1, LifParams::GATE)?;
         exc(net, &start, label, vec![(0, 0, 1.0, 1)])?;
         exc(net, label, label, vec![(0, 0, 1.0, 1)])?;
-        Ok(ConstantSource { start, latch: label.to_string() })
+        Ok(ConstantSource {
+            start,
+            latch: label.to_string(),
+        })
     }
 
     /// Drive every neuron of `target` with the constant source (weight 1, delay `delay`).
     pub fn drive(&self, net: &mut Network, target: &str, delay: u32) -> Result<(), BuildError> {
         for src in [&self.start, &self.latch] {
-            net.projection(src, target, Connector::AllToAll, Synapse::fixed(1.0, delay), Receptor::Excitatory)?;
+            net.projection(
+                src,
+                target,
+                Connector::AllToAll,
+                Synapse::fixed(1.0, delay),
+                Receptor::Excitatory,
+            )?;
         }
         Ok(())
     }
@@ -48,7 +82,13 @@ impl ConstantSource {
 
 /// `n` NOT gates driven by a constant source (delay 1); input neuron `i` of
 /// `input` inhibits gate `i` (delay 1). Gate i fires at t+1 unless input i fired at t.
-pub fn not_gates(net: &mut Network, label: &str, cs: &ConstantSource, input: &str, n: u32) -> Result<(), BuildError> {
+pub fn not_gates(
+    net: &mut Network,
+    label: &str,
+    cs: &ConstantSource,
+    input: &str,
+    n: u32,
+) -> Result<(), BuildError> {
     net.population(label, n, LifParams::GATE)?;
     cs.drive(net, label, 1)?;
     inh(net, input, label, (0..n).map(|i| (i, i, 1.0, 1)).collect())
@@ -73,11 +113,15 @@ pub fn and_gates(net: &mut Network, label: &str, gates: &[Vec<Lit>]) -> Result<(
     net.population(&or, n, LifParams::GATE)?;
     net.population(label, n, LifParams::GATE)?;
     // group literal connections by source population
-    let mut by_src: Vec<(String, Vec<(u32, u32, f64, u32)>, Vec<(u32, u32, f64, u32)>)> = Vec::new();
+    let mut by_src: Vec<(String, Conns, Conns)> = Vec::new();
     for (g, lits) in gates.iter().enumerate() {
         for l in lits {
             if l.delay < 2 {
-                return Err(BuildError::BadDelay { proj: format!("{}->{label}", l.pop), delay: l.delay, max: snn::MAX_DELAY });
+                return Err(BuildError::BadDelay {
+                    proj: format!("{}->{label}", l.pop),
+                    delay: l.delay,
+                    max: snn::MAX_DELAY,
+                });
             }
             let e = match by_src.iter_mut().find(|e| e.0 == l.pop) {
                 Some(e) => e,
@@ -94,8 +138,11 @@ pub fn and_gates(net: &mut Network, label: &str, gates: &[Vec<Lit>]) -> Result<(
         exc(net, &src, &or, to_or)?;
         exc(net, &src, label, to_and)?;
     }
-    let w: Vec<(u32, u32, f64, u32)> =
-        gates.iter().enumerate().map(|(g, l)| (g as u32, g as u32, l.len().saturating_sub(1) as f64, 1)).collect();
+    let w: Vec<(u32, u32, f64, u32)> = gates
+        .iter()
+        .enumerate()
+        .map(|(g, l)| (g as u32, g as u32, l.len().saturating_sub(1) as f64, 1))
+        .collect();
     inh(net, &or, label, w)
 }
 
@@ -108,7 +155,13 @@ pub fn or_gates(net: &mut Network, label: &str, n: u32) -> Result<(), BuildError
 /// Gate-level binary → one-hot decoder (paper default). Input bits are neurons
 /// 0..bits of `input`; output neuron c−1 of `label` fires 3 ticks after code c
 /// (c = 1..=codes) is presented. NOT gates fire every tick.
-pub fn decoder_gate_level(net: &mut Network, label: &str, input: &str, bits: u32, codes: u32) -> Result<(), BuildError> {
+pub fn decoder_gate_level(
+    net: &mut Network,
+    label: &str,
+    input: &str,
+    bits: u32,
+    codes: u32,
+) -> Result<(), BuildError> {
     let cs = ConstantSource::build(net, &format!("{label}.const"))?;
     let not = format!("{label}.not");
     not_gates(net, &not, &cs, input, bits)?;
@@ -117,9 +170,17 @@ pub fn decoder_gate_level(net: &mut Network, label: &str, input: &str, bits: u32
             (0..bits)
                 .map(|b| {
                     if (c >> b) & 1 == 1 {
-                        Lit { pop: input.to_string(), idx: b, delay: 3 }
+                        Lit {
+                            pop: input.to_string(),
+                            idx: b,
+                            delay: 3,
+                        }
                     } else {
-                        Lit { pop: not.clone(), idx: b, delay: 2 }
+                        Lit {
+                            pop: not.clone(),
+                            idx: b,
+                            delay: 2,
+                        }
                     }
                 })
                 .collect()
@@ -130,9 +191,15 @@ pub fn decoder_gate_level(net: &mut Network, label: &str, input: &str, bits: u32
 
 /// Threshold of a stage-1 neuron of the compact decoder: a full match brings
 /// 1.0 of weight (≈ −64.9000 mV), a partial one at most 1 − 1/n ≤ 0.94 (≤ −64.906 mV).
-const DEC_STAGE1: LifParams = LifParams { v_thresh: -64.903, ..LifParams::GATE };
+const DEC_STAGE1: LifParams = LifParams {
+    v_thresh: -64.903,
+    ..LifParams::GATE
+};
 /// Stage-2 neuron: fires on weight 2 (−64.80 mV), not on 1 (−64.90 mV).
-const DEC_STAGE2: LifParams = LifParams { v_thresh: -64.85, ..LifParams::GATE };
+const DEC_STAGE2: LifParams = LifParams {
+    v_thresh: -64.85,
+    ..LifParams::GATE
+};
 
 /// Compact binary → one-hot decoder (for large grids), same latency as the
 /// gate-level one (output 3 ticks after the input) but nothing fires without input.
@@ -143,12 +210,21 @@ const DEC_STAGE2: LifParams = LifParams { v_thresh: -64.85, ..LifParams::GATE };
 /// has one neuron per code, a 2-input AND of its two stage-1 neurons; a code whose
 /// half is 0 takes its other half with weight 2 and is vetoed (weight 2, delay 3)
 /// by any input bit of the zero half.
-pub fn decoder_compact(net: &mut Network, label: &str, input: &str, bits: u32, codes: u32) -> Result<(), BuildError> {
+pub fn decoder_compact(
+    net: &mut Network,
+    label: &str,
+    input: &str,
+    bits: u32,
+    codes: u32,
+) -> Result<(), BuildError> {
     let lo_bits = bits.div_ceil(2);
     let lo_mask = (1u32 << lo_bits) - 1;
     let max_hi = codes >> lo_bits;
     let lo_n = lo_mask.min(codes); // lo values 1..=lo_n
-    let halves = [("lo", 0u32, lo_bits, lo_n), ("hi", lo_bits, bits - lo_bits, max_hi)];
+    let halves = [
+        ("lo", 0u32, lo_bits, lo_n),
+        ("hi", lo_bits, bits - lo_bits, max_hi),
+    ];
     for &(h, first, nb, nv) in &halves {
         if nv == 0 {
             continue;
@@ -196,7 +272,13 @@ pub fn decoder_compact(net: &mut Network, label: &str, input: &str, bits: u32, c
 
 /// One-hot → binary encoder: OR gate b of `label` fires one tick after any
 /// one-hot neuron c−1 of `input` whose code c has bit b set.
-pub fn encoder(net: &mut Network, label: &str, input: &str, bits: u32, codes: u32) -> Result<(), BuildError> {
+pub fn encoder(
+    net: &mut Network,
+    label: &str,
+    input: &str,
+    bits: u32,
+    codes: u32,
+) -> Result<(), BuildError> {
     or_gates(net, label, bits)?;
     let mut l = Vec::new();
     for c in 1..=codes {

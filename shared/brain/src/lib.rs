@@ -14,7 +14,11 @@ use snn::{Network, PopId, ProjId};
 #[derive(Debug, thiserror::Error)]
 pub enum BuildError {
     #[error("grid {width}x{height}: {why}")]
-    Grid { width: u32, height: u32, why: String },
+    Grid {
+        width: u32,
+        height: u32,
+        why: String,
+    },
     #[error("network: {0}")]
     Net(#[from] snn::BuildError),
 }
@@ -46,7 +50,7 @@ pub struct Layout {
 impl Layout {
     pub fn new(width: u32, height: u32) -> Result<Layout, BuildError> {
         let n = width as u64 * height as u64;
-        if width == 0 || height == 0 || n < 2 || n > (1 << 20) {
+        if width == 0 || height == 0 || !(2..=(1 << 20)).contains(&n) {
             return Err(BuildError::Grid {
                 width,
                 height,
@@ -57,7 +61,11 @@ impl Layout {
         while (1u64 << b) < n + 1 {
             b += 1;
         }
-        Ok(Layout { width, height, cue_bits: b })
+        Ok(Layout {
+            width,
+            height,
+            cue_bits: b,
+        })
     }
     pub fn positions(&self) -> u32 {
         self.width * self.height
@@ -162,11 +170,17 @@ impl Brain {
             return Err(BrainError::PastTick { tick, now });
         }
         if il_neuron >= self.layout.il_size() {
-            return Err(BrainError::BadNeuron { neuron: il_neuron, size: self.layout.il_size() });
+            return Err(BrainError::BadNeuron {
+                neuron: il_neuron,
+                size: self.layout.il_size(),
+            });
         }
         self.net
             .inject(self.il, tick, il_neuron)
-            .map_err(|_| BrainError::BadNeuron { neuron: il_neuron, size: self.layout.il_size() })
+            .map_err(|_| BrainError::BadNeuron {
+                neuron: il_neuron,
+                size: self.layout.il_size(),
+            })
     }
     /// Simulate every tick up to and including `tick`, calling `sink` for each IL
     /// echo, OL and PPC-output spike in tick order (IL, OL, PPC within a tick).
@@ -174,9 +188,17 @@ impl Brain {
         while self.net.now() <= tick {
             let t = self.net.now();
             self.net.step();
-            for (id, pop) in [(self.il, OutPop::Il), (self.ol, OutPop::Ol), (self.ppc_out, OutPop::PpcOut)] {
+            for (id, pop) in [
+                (self.il, OutPop::Il),
+                (self.ol, OutPop::Ol),
+                (self.ppc_out, OutPop::PpcOut),
+            ] {
                 for &n in self.net.last_spikes(id) {
-                    sink(OutSpike { tick: t, pop, neuron: n });
+                    sink(OutSpike {
+                        tick: t,
+                        pop,
+                        neuron: n,
+                    });
                 }
             }
         }
@@ -190,7 +212,9 @@ impl Brain {
         let n = self.layout.positions();
         for (index, &(c, k, x)) in w.iter().enumerate() {
             let why = if c >= n {
-                Some(format!("cue index {c} out of range (grid has {n} positions)"))
+                Some(format!(
+                    "cue index {c} out of range (grid has {n} positions)"
+                ))
             } else if k >= 8 {
                 Some(format!("content index {k} out of range (0..8)"))
             } else if !(0.0..=6.0).contains(&x) {
@@ -204,7 +228,10 @@ impl Brain {
         }
         self.net
             .set_weights(self.stdp, w)
-            .map_err(|e| BrainError::BadWeight { index: 0, why: e.to_string() })
+            .map_err(|e| BrainError::BadWeight {
+                index: 0,
+                why: e.to_string(),
+            })
     }
 
     // ---- extras (not part of the contract) ----
@@ -241,7 +268,10 @@ pub mod ops {
         v
     }
     pub fn recall(l: &Layout, t: u64, p: u32) -> Vec<(u64, u32)> {
-        l.cue_neurons(p).into_iter().map(|b| (t, l.il_cue(b))).collect()
+        l.cue_neurons(p)
+            .into_iter()
+            .map(|b| (t, l.il_cue(b)))
+            .collect()
     }
     pub fn reinforced_learn(l: &Layout, t: u64, p: u32, k: u32) -> (Vec<(u64, u32)>, u64) {
         let mut v = learn(l, t, p, k);

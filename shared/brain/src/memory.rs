@@ -19,7 +19,10 @@ pub struct Memory {
 }
 
 /// STDP of the CA3cue → CA3cont projection for a grid of `positions` cells: the
-/// largest input a CA3cont neuron can get is 6 (IL) + 6 per cue.
+/// largest input a CA3cont neuron can get is 6 (IL) + 6 per cue, so the weight
+/// resolution is 2^-(15-s), s = ceil(log2(6 + 6·W·H)) (1/256 on 4×4, 1/128 on 6×6).
+/// From 64×64 on s would exceed 15 and 6.0 would stop being representable on the
+/// board; we cap s at 15 (unit resolution), which keeps 0 / 6 maps working.
 pub fn stdp_params(positions: u32) -> StdpParams {
     StdpParams {
         tau_plus: 3.0,
@@ -36,7 +39,12 @@ pub fn stdp_params(positions: u32) -> StdpParams {
 
 /// Build the memory on top of the input population `il` (cue bits 0..B, content
 /// B..B+8). Populations are prefixed by nothing: DG, CA3cue, CA3cont, CA1, OL.
-pub fn build(net: &mut Network, l: &Layout, decoder: Decoder, il: &str) -> Result<Memory, BuildError> {
+pub fn build(
+    net: &mut Network,
+    l: &Layout,
+    decoder: Decoder,
+    il: &str,
+) -> Result<Memory, BuildError> {
     let (b, nc) = (l.cue_bits, l.positions());
     let m = Memory {
         il: il.to_string(),
@@ -54,13 +62,43 @@ pub fn build(net: &mut Network, l: &Layout, decoder: Decoder, il: &str) -> Resul
     }
     let e = Receptor::Excitatory;
     net.population(&m.ca3cue, nc, LifParams::STD)?;
-    net.projection(&m.dg, &m.ca3cue, Connector::OneToOne, Synapse::fixed(6.0, 1), e)?;
+    net.projection(
+        &m.dg,
+        &m.ca3cue,
+        Connector::OneToOne,
+        Synapse::fixed(6.0, 1),
+        e,
+    )?;
     net.population(&m.ca3cont, 8, LifParams::OUT)?;
-    net.projection(il, &m.ca3cont, Connector::FromList((0..8).map(|k| (b + k, k)).collect()), Synapse::fixed(6.0, 4), e)?;
-    let stdp = net.projection(&m.ca3cue, &m.ca3cont, Connector::AllToAll, Synapse::Stdp(m.stdp_params), e)?;
+    net.projection(
+        il,
+        &m.ca3cont,
+        Connector::FromList((0..8).map(|k| (b + k, k)).collect()),
+        Synapse::fixed(6.0, 4),
+        e,
+    )?;
+    let stdp = net.projection(
+        &m.ca3cue,
+        &m.ca3cont,
+        Connector::AllToAll,
+        Synapse::Stdp(m.stdp_params),
+        e,
+    )?;
     gates::encoder(net, &m.ca1, &m.ca3cue, b, nc)?;
     net.population(&m.ol, b + 8, LifParams::OUT)?;
-    net.projection(&m.ca1, &m.ol, Connector::FromList((0..b).map(|i| (i, i)).collect()), Synapse::fixed(6.0, 1), e)?;
-    net.projection(&m.ca3cont, &m.ol, Connector::FromList((0..8).map(|k| (k, b + k)).collect()), Synapse::fixed(6.0, 2), e)?;
+    net.projection(
+        &m.ca1,
+        &m.ol,
+        Connector::FromList((0..b).map(|i| (i, i)).collect()),
+        Synapse::fixed(6.0, 1),
+        e,
+    )?;
+    net.projection(
+        &m.ca3cont,
+        &m.ol,
+        Connector::FromList((0..8).map(|k| (k, b + k)).collect()),
+        Synapse::fixed(6.0, 2),
+        e,
+    )?;
     Ok(Memory { stdp, ..m })
 }

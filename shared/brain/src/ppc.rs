@@ -13,7 +13,11 @@ pub struct PpcParams {
 
 impl PpcParams {
     /// The navigation app's PPC: 4 commands, opDelay 30, initDelay 7.
-    pub const NAV: PpcParams = PpcParams { num_commands: 4, op_delay: 30, init_delay: 7 };
+    pub const NAV: PpcParams = PpcParams {
+        num_commands: 4,
+        op_delay: 30,
+        init_delay: 7,
+    };
 }
 
 /// Population labels of a built PPC.
@@ -38,10 +42,19 @@ pub fn build(
 ) -> Result<Ppc, BuildError> {
     let n = p.num_commands;
     if n == 0 {
-        return Err(BuildError::BadPopulation { label: format!("{prefix}Delay"), why: "numCommands must be >= 1".into() });
+        return Err(BuildError::BadPopulation {
+            label: format!("{prefix}Delay"),
+            why: "numCommands must be >= 1".into(),
+        });
     }
     let l = |s: &str| format!("{prefix}{s}");
-    let ppc = Ppc { init_delay: l("InitDelay"), delay: l("Delay"), matches: l("Match"), inh: l("Inh"), out: l("Out") };
+    let ppc = Ppc {
+        init_delay: l("InitDelay"),
+        delay: l("Delay"),
+        matches: l("Match"),
+        inh: l("Inh"),
+        out: l("Out"),
+    };
     net.population(&ppc.init_delay, 1, LifParams::STD)?;
     net.population(&ppc.delay, n, LifParams::STD)?;
     net.population(&ppc.matches, n, LifParams::STD)?;
@@ -49,12 +62,36 @@ pub fn build(
     net.population(&ppc.out, n, LifParams::OUT)?;
     let e = Receptor::Excitatory;
     let list = |v: Vec<(u32, u32)>| Connector::FromList(v);
-    net.projection(search.0, &ppc.init_delay, list(vec![(search.1, 0)]), Synapse::fixed(6.0, 1), e)?;
-    net.projection(&ppc.init_delay, &ppc.delay, list(vec![(0, 0)]), Synapse::fixed(6.0, p.init_delay), e)?;
+    net.projection(
+        search.0,
+        &ppc.init_delay,
+        list(vec![(search.1, 0)]),
+        Synapse::fixed(6.0, 1),
+        e,
+    )?;
+    net.projection(
+        &ppc.init_delay,
+        &ppc.delay,
+        list(vec![(0, 0)]),
+        Synapse::fixed(6.0, p.init_delay),
+        e,
+    )?;
     if n > 1 {
-        net.projection(&ppc.delay, &ppc.delay, list((0..n - 1).map(|i| (i, i + 1)).collect()), Synapse::fixed(6.0, p.op_delay), e)?;
+        net.projection(
+            &ppc.delay,
+            &ppc.delay,
+            list((0..n - 1).map(|i| (i, i + 1)).collect()),
+            Synapse::fixed(6.0, p.op_delay),
+            e,
+        )?;
     }
-    net.projection(&ppc.delay, &ppc.matches, Connector::OneToOne, Synapse::fixed(2.5, 1), e)?;
+    net.projection(
+        &ppc.delay,
+        &ppc.matches,
+        Connector::OneToOne,
+        Synapse::fixed(2.5, 1),
+        e,
+    )?;
     // match inputs, grouped by source population
     let mut groups: Vec<(&str, Vec<(u32, u32)>)> = Vec::new();
     for &(pop, i) in match_inputs {
@@ -70,9 +107,27 @@ pub fn build(
     for (pop, v) in groups {
         net.projection(pop, &ppc.matches, list(v), Synapse::fixed(2.5, 1), e)?;
     }
-    net.projection(&ppc.matches, &ppc.out, Connector::OneToOne, Synapse::fixed(6.0, 1), e)?;
-    net.projection(&ppc.delay, &ppc.inh, list(vec![(n - 1, 0)]), Synapse::fixed(6.0, 1), e)?;
-    net.projection(&ppc.inh, &ppc.matches, Connector::AllToAll, Synapse::fixed(6.0, 1), Receptor::Inhibitory)?;
+    net.projection(
+        &ppc.matches,
+        &ppc.out,
+        Connector::OneToOne,
+        Synapse::fixed(6.0, 1),
+        e,
+    )?;
+    net.projection(
+        &ppc.delay,
+        &ppc.inh,
+        list(vec![(n - 1, 0)]),
+        Synapse::fixed(6.0, 1),
+        e,
+    )?;
+    net.projection(
+        &ppc.inh,
+        &ppc.matches,
+        Connector::AllToAll,
+        Synapse::fixed(6.0, 1),
+        Receptor::Inhibitory,
+    )?;
     Ok(ppc)
 }
 
@@ -84,9 +139,25 @@ pub fn proof_of_concept() -> Result<(Network, Ppc), BuildError> {
     let mut net = Network::new();
     net.spike_array("Search", vec![vec![1, 51, 101, 151]])?;
     net.spike_array("MatchIn", vec![vec![11, 68], vec![125, 182]])?;
-    let p = PpcParams { num_commands: 4, op_delay: 7, init_delay: 9 };
-    let ppc = build(&mut net, "", p, ("Search", 0), &[("MatchIn", 0), ("MatchIn", 1)])?;
-    for l in [&ppc.init_delay, &ppc.delay, &ppc.matches, &ppc.inh, &ppc.out] {
+    let p = PpcParams {
+        num_commands: 4,
+        op_delay: 7,
+        init_delay: 9,
+    };
+    let ppc = build(
+        &mut net,
+        "",
+        p,
+        ("Search", 0),
+        &[("MatchIn", 0), ("MatchIn", 1)],
+    )?;
+    for l in [
+        &ppc.init_delay,
+        &ppc.delay,
+        &ppc.matches,
+        &ppc.inh,
+        &ppc.out,
+    ] {
         net.record(l, true, false)?;
     }
     Ok((net, ppc))

@@ -2,7 +2,12 @@
 use brain::{ops, Brain, BrainConfig, Decoder, OutPop, OutSpike};
 
 fn brain(w: u32, h: u32, d: Decoder) -> Brain {
-    Brain::new(&BrainConfig { width: w, height: h, decoder: d }).expect("build")
+    Brain::new(&BrainConfig {
+        width: w,
+        height: h,
+        decoder: d,
+    })
+    .expect("build")
 }
 
 fn inject(b: &mut Brain, v: &[(u64, u32)]) {
@@ -63,13 +68,21 @@ fn learn_then_recall_every_position_6x6() {
         cue.sort();
         assert_eq!(at(&ol, next + 6), cue, "recall p={p}");
         assert_eq!(at(&ol, next + 7), vec![bits + k], "recall p={p}");
-        assert_eq!(ol.len(), cue.len() + 1, "recall p={p}: extra OL spikes {ol:?}");
+        assert_eq!(
+            ol.len(),
+            cue.len() + 1,
+            "recall p={p}: extra OL spikes {ol:?}"
+        );
         t = next + 30;
     }
     // every stored state still there
     for p in 1..=l.positions() {
         for k in 0..8 {
-            assert_eq!(w(&b, p, k), if k == p % 8 { 6.0 } else { 0.0 }, "p={p} k={k}");
+            assert_eq!(
+                w(&b, p, k),
+                if k == p % 8 { 6.0 } else { 0.0 },
+                "p={p} k={k}"
+            );
         }
     }
 }
@@ -82,7 +95,11 @@ fn relearn_overwrites_and_unrelated_weights_stay_6() {
     let (t, _) = reinforced(&mut b, t, 8, 6);
     let (t, _) = reinforced(&mut b, t, 7, 3); // overwrite 7: free -> step
     assert_eq!(w(&b, 7, 3), 6.0);
-    assert_eq!(w(&b, 7, 5), 0.0, "2-tick gap between effective learning spikes leaves 0");
+    assert_eq!(
+        w(&b, 7, 5),
+        0.0,
+        "2-tick gap between effective learning spikes leaves 0"
+    );
     // many unrelated operations
     let mut t = t;
     for p in [1, 2, 3, 20, 36, 9] {
@@ -94,8 +111,16 @@ fn relearn_overwrites_and_unrelated_weights_stay_6() {
     assert_eq!(w(&b, 7, 3), 6.0);
     inject(&mut b, &ops::recall(&l, t, 7));
     let ol = run_ol(&mut b, t + 30);
-    assert_eq!(at(&ol, t + 7), vec![l.cue_bits + 3], "recall returns only the new state");
-    assert_eq!(ol.iter().filter(|x| x.0 >= t && x.1 >= l.cue_bits).count(), 1, "{ol:?} t={t}");
+    assert_eq!(
+        at(&ol, t + 7),
+        vec![l.cue_bits + 3],
+        "recall returns only the new state"
+    );
+    assert_eq!(
+        ol.iter().filter(|x| x.0 >= t && x.1 >= l.cue_bits).count(),
+        1,
+        "{ol:?} t={t}"
+    );
 }
 
 /// Learn (p, k_new) over an old 6.0 with the third learning injection one tick
@@ -203,7 +228,12 @@ fn inject_errors_name_the_value() {
     assert!(e.contains("tick 3") && e.contains("now = 11"), "{e}");
     let e = b.inject(20, 99).unwrap_err().to_string();
     assert!(e.contains("99"), "{e}");
-    assert!(Brain::new(&BrainConfig { width: 1, height: 1, decoder: Decoder::GateLevel }).is_err());
+    assert!(Brain::new(&BrainConfig {
+        width: 1,
+        height: 1,
+        decoder: Decoder::GateLevel
+    })
+    .is_err());
     let e = b.set_ca3_weights(&[(0, 9, 1.0)]).unwrap_err().to_string();
     assert!(e.contains("content index 9"), "{e}");
 }

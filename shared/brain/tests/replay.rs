@@ -3,7 +3,14 @@ use brain::{replay, Layout};
 use std::path::PathBuf;
 
 fn reference(exp: &str, file: &str) -> String {
-    let p: PathBuf = [env!("CARGO_MANIFEST_DIR"), "../../../shared/reference", exp, file].iter().collect();
+    let p: PathBuf = [
+        env!("CARGO_MANIFEST_DIR"),
+        "../../../shared/reference",
+        exp,
+        file,
+    ]
+    .iter()
+    .collect();
     std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
@@ -20,8 +27,16 @@ fn check(exp: &str, w: u32, h: u32) {
             bad.push((g.0, g.1, g.2, x.2));
         }
     }
-    assert!(bad.is_empty(), "{exp}: {} mismatches (cue, content, got, want): {bad:?}", bad.len());
-    assert_eq!(replay::format_weights(&got), want_text.trim_end(), "{exp}: text format");
+    assert!(
+        bad.is_empty(),
+        "{exp}: {} mismatches (cue, content, got, want): {bad:?}",
+        bad.len()
+    );
+    assert_eq!(
+        replay::format_weights(&got),
+        want_text.trim_end(),
+        "{exp}: text format"
+    );
 }
 
 #[test]

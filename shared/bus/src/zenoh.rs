@@ -64,7 +64,12 @@ pub struct ZenohConfig {
 impl Default for ZenohConfig {
     /// Peer listening on loopback port 7447 only, no multicast scouting.
     fn default() -> Self {
-        Self { mode: "peer".into(), listen: vec![DEFAULT_ENDPOINT.into()], connect: vec![], multicast_scouting: false }
+        Self {
+            mode: "peer".into(),
+            listen: vec![DEFAULT_ENDPOINT.into()],
+            connect: vec![],
+            multicast_scouting: false,
+        }
     }
 }
 
@@ -72,28 +77,43 @@ impl ZenohConfig {
     /// A client of an existing Zenoh node (e.g. a service reaching the bridge):
     /// listens nowhere.
     pub fn client_of(endpoint: &str) -> Self {
-        Self { mode: "client".into(), listen: vec![], connect: vec![endpoint.into()], multicast_scouting: false }
+        Self {
+            mode: "client".into(),
+            listen: vec![],
+            connect: vec![endpoint.into()],
+            multicast_scouting: false,
+        }
     }
 
     fn to_zenoh(&self) -> Result<zenoh::Config, BusError> {
         if self.mode != "peer" && self.mode != "client" {
-            return Err(BusError::Zenoh(format!("mode {:?}: expected \"peer\" or \"client\"", self.mode)));
+            return Err(BusError::Zenoh(format!(
+                "mode {:?}: expected \"peer\" or \"client\"",
+                self.mode
+            )));
         }
         let mut c = zenoh::Config::default();
         let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
         let set = |c: &mut zenoh::Config, k: &str, v: String| {
-            c.insert_json5(k, &v).map_err(|e| BusError::Zenoh(format!("config {k} = {v}: {e}")))
+            c.insert_json5(k, &v)
+                .map_err(|e| BusError::Zenoh(format!("config {k} = {v}: {e}")))
         };
         set(&mut c, "mode", format!("\"{}\"", self.mode))?;
         set(&mut c, "listen/endpoints", list(&self.listen))?;
         set(&mut c, "connect/endpoints", list(&self.connect))?;
-        set(&mut c, "scouting/multicast/enabled", self.multicast_scouting.to_string())?;
+        set(
+            &mut c,
+            "scouting/multicast/enabled",
+            self.multicast_scouting.to_string(),
+        )?;
         Ok(c)
     }
 
     /// Opens a session (synchronously).
     pub fn open(&self) -> Result<Session, BusError> {
-        zenoh::open(self.to_zenoh()?).wait().map_err(|e| zerr(&format!("opening session {self:?}"), e))
+        zenoh::open(self.to_zenoh()?)
+            .wait()
+            .map_err(|e| zerr(&format!("opening session {self:?}"), e))
     }
 }
 
@@ -109,8 +129,12 @@ pub struct Envelope<T> {
 
 /// `{"v":1,"topic":...,"msg":...}` as bytes.
 pub fn encode<T: Serialize>(suffix: &str, msg: &T) -> Result<Vec<u8>, BusError> {
-    serde_json::to_vec(&Envelope { v: PROTOCOL_VERSION, topic: suffix.to_string(), msg })
-        .map_err(|e| BusError::Zenoh(format!("encoding {suffix}: {e}")))
+    serde_json::to_vec(&Envelope {
+        v: PROTOCOL_VERSION,
+        topic: suffix.to_string(),
+        msg,
+    })
+    .map_err(|e| BusError::Zenoh(format!("encoding {suffix}: {e}")))
 }
 
 /// Parses an envelope, checking version and topic. Errors say what was wrong.
@@ -120,8 +144,9 @@ pub fn decode<T: for<'de> Deserialize<'de>>(suffix: &str, payload: &[u8]) -> Res
         v: u16,
         topic: String,
     }
-    let head: Head = serde_json::from_slice(payload)
-        .map_err(|e| BusError::Zenoh(format!("{suffix}: payload is not a hipponav envelope: {e}")))?;
+    let head: Head = serde_json::from_slice(payload).map_err(|e| {
+        BusError::Zenoh(format!("{suffix}: payload is not a hipponav envelope: {e}"))
+    })?;
     if head.v != PROTOCOL_VERSION {
         return Err(BusError::Zenoh(format!(
             "{suffix}: protocol version {} in envelope, this side speaks {PROTOCOL_VERSION}",
@@ -129,7 +154,10 @@ pub fn decode<T: for<'de> Deserialize<'de>>(suffix: &str, payload: &[u8]) -> Res
         )));
     }
     if head.topic != suffix {
-        return Err(BusError::Zenoh(format!("{suffix}: envelope says topic {:?}", head.topic)));
+        return Err(BusError::Zenoh(format!(
+            "{suffix}: envelope says topic {:?}",
+            head.topic
+        )));
     }
     let env: Envelope<T> = serde_json::from_slice(payload)
         .map_err(|e| BusError::Zenoh(format!("{suffix}: bad message: {e}")))?;
@@ -141,7 +169,11 @@ pub fn decode<T: for<'de> Deserialize<'de>>(suffix: &str, payload: &[u8]) -> Res
 /// error reply carrying the `Err` text. Keep the returned handle alive.
 ///
 /// The map-store serves `hipponav/<robot>/map/current` this way.
-pub fn declare_json_queryable<F>(session: &Session, key: &str, answer: F) -> Result<Queryable<()>, BusError>
+pub fn declare_json_queryable<F>(
+    session: &Session,
+    key: &str,
+    answer: F,
+) -> Result<Queryable<()>, BusError>
 where
     F: Fn(&str) -> Result<serde_json::Value, String> + Send + Sync + 'static,
 {
@@ -152,7 +184,10 @@ where
             let params = q.parameters().as_str().to_string();
             let r = match answer(&params) {
                 Ok(v) => match serde_json::to_vec(&v) {
-                    Ok(bytes) => q.reply(reply_key.clone(), bytes).encoding(Encoding::APPLICATION_JSON).wait(),
+                    Ok(bytes) => q
+                        .reply(reply_key.clone(), bytes)
+                        .encoding(Encoding::APPLICATION_JSON)
+                        .wait(),
                     Err(e) => q.reply_err(format!("serializing answer: {e}")).wait(),
                 },
                 Err(e) => q.reply_err(e).wait(),
@@ -211,7 +246,24 @@ impl BridgeConfig {
             .filter(|s| !matches!(*s, "core/weights" | "map/checkpoint"))
             .map(String::from)
             .collect();
-        Self { zenoh, out_topics, in_topics: vec![], allow_robot_cmd: false }
+        Self {
+            zenoh,
+            out_topics,
+            in_topics: vec![],
+            allow_robot_cmd: false,
+        }
+    }
+
+    /// Adds `topics` to the inbound allow-list and removes them from `out_topics`.
+    pub fn with_in<S: AsRef<str>>(mut self, topics: &[S]) -> Self {
+        for t in topics {
+            let t = t.as_ref().to_string();
+            self.out_topics.retain(|o| *o != t);
+            if !self.in_topics.contains(&t) {
+                self.in_topics.push(t);
+            }
+        }
+        self
     }
 }
 
@@ -227,7 +279,8 @@ pub struct BridgeStats {
     pub out_msgs: AtomicU64,
     /// Zenoh messages published locally.
     pub in_msgs: AtomicU64,
-    /// Zenoh messages under our robot's prefix on a topic not allowed in.
+    /// Zenoh messages under our robot's prefix on a topic not allowed in
+    /// (dropped; includes telemetry of the same robot from other bridges).
     pub refused: AtomicU64,
     /// Allowed topic but the payload did not decode (version, topic, JSON).
     pub bad_payloads: AtomicU64,
@@ -247,14 +300,23 @@ pub struct Bridge {
 impl Bridge {
     pub fn start(bus: &Bus, cfg: BridgeConfig) -> Result<Bridge, BusError> {
         let find = |s: &str| {
-            TOPICS.iter().copied().find(|r| r.suffix() == s).ok_or_else(|| {
-                BusError::Zenoh(format!("unknown topic {s:?}; known: {}", known_topics().join(", ")))
-            })
+            TOPICS
+                .iter()
+                .copied()
+                .find(|r| r.suffix() == s)
+                .ok_or_else(|| {
+                    BusError::Zenoh(format!(
+                        "unknown topic {s:?}; known: {}",
+                        known_topics().join(", ")
+                    ))
+                })
         };
         for s in &cfg.in_topics {
             find(s)?;
             if cfg.out_topics.contains(s) {
-                return Err(BusError::Zenoh(format!("topic {s:?} is both bridged out and in: that would loop")));
+                return Err(BusError::Zenoh(format!(
+                    "topic {s:?} is both bridged out and in: that would loop"
+                )));
             }
             if s == topics::ROBOT_CMD.suffix && !cfg.allow_robot_cmd {
                 return Err(BusError::Zenoh(
@@ -300,13 +362,16 @@ impl Bridge {
                             tracing::warn!(key, "publishing locally failed: {e}");
                         }
                     },
-                    // Telemetry of the same robot from another bridge: not ours to take in,
-                    // but not an intrusion either.
-                    None if out_set.contains(suffix) => {}
                     None => {
                         let n = st.refused.fetch_add(1, Ordering::Relaxed);
-                        if n < 10 || n.is_power_of_two() {
-                            tracing::warn!(key, refused = n + 1, "refused message from zenoh: topic not in the allow-list");
+                        // Telemetry of this robot from another bridge (a topic we bridge
+                        // out) is expected; anything else is worth a (rate-limited) warning.
+                        if !out_set.contains(suffix) && (n < 10 || n.is_power_of_two()) {
+                            tracing::warn!(
+                                key,
+                                refused = n + 1,
+                                "refused message from zenoh: topic not in the allow-list"
+                            );
                         }
                     }
                 }
@@ -327,7 +392,13 @@ impl Bridge {
             )
         };
         tracing::info!(robot = %robot, out = ?cfg.out_topics, r#in = ?cfg.in_topics, "zenoh bridge running");
-        Ok(Bridge { stats, stop, thread, _inbound: Some(inbound), session })
+        Ok(Bridge {
+            stats,
+            stop,
+            thread,
+            _inbound: Some(inbound),
+            session,
+        })
     }
 
     pub fn stats(&self) -> &BridgeStats {
@@ -369,9 +440,7 @@ fn pump(outs: Vec<Box<dyn OutRoute>>, stop: Arc<AtomicBool>, stats: Arc<BridgeSt
             std::thread::sleep(Duration::from_millis(100));
         }
         for o in &outs {
-            let (sent, errors) = o.pump();
-            stats.out_msgs.fetch_add(sent, Ordering::Relaxed);
-            stats.errors.fetch_add(errors, Ordering::Relaxed);
+            o.pump(&stats);
         }
     }
 }
@@ -383,8 +452,8 @@ trait Route: Sync {
 }
 
 trait OutRoute: Send {
-    /// Forwards everything waiting; returns (sent, errors).
-    fn pump(&self) -> (u64, u64);
+    /// Forwards everything waiting, counting into `stats`.
+    fn pump(&self, stats: &BridgeStats);
     fn waitable(&self) -> &dyn Waitable;
 }
 
@@ -417,35 +486,42 @@ impl<T: Message> Route for R<T> {
             .congestion_control(CongestionControl::Drop)
             .wait()
             .map_err(|e| zerr(&format!("declaring publisher {key}"), e))?;
-        Ok(Box::new(Out { suffix: self.0.suffix, sub: bus.subscriber(self.0)?, publisher }))
+        Ok(Box::new(Out {
+            suffix: self.0.suffix,
+            sub: bus.subscriber(self.0)?,
+            publisher,
+        }))
     }
     fn inbound(&self, bus: &Bus) -> Result<Box<dyn InRoute>, BusError> {
-        Ok(Box::new(In { suffix: self.0.suffix, publisher: bus.publisher(self.0)? }))
+        Ok(Box::new(In {
+            suffix: self.0.suffix,
+            publisher: bus.publisher(self.0)?,
+        }))
     }
 }
 
 impl<T: Message> OutRoute for Out<T> {
-    fn pump(&self) -> (u64, u64) {
-        let (mut sent, mut errors) = (0, 0);
+    fn pump(&self, stats: &BridgeStats) {
         loop {
             let m = match self.sub.try_recv() {
                 Ok(Some(m)) => m,
                 Ok(None) => break,
                 Err(e) => {
                     tracing::warn!(topic = self.suffix, "local receive failed: {e}");
-                    errors += 1;
+                    stats.errors.fetch_add(1, Ordering::Relaxed);
                     break;
                 }
             };
-            match encode(self.suffix, &m).and_then(|b| self.publisher.put(b).wait().map_err(|e| zerr("put", e))) {
-                Ok(()) => sent += 1,
-                Err(e) => {
-                    errors += 1;
-                    tracing::warn!(topic = self.suffix, "forwarding to zenoh failed: {e}");
-                }
+            // Count before the put: a remote that sees the message sees the count.
+            stats.out_msgs.fetch_add(1, Ordering::Relaxed);
+            let r = encode(self.suffix, &m)
+                .and_then(|b| self.publisher.put(b).wait().map_err(|e| zerr("put", e)));
+            if let Err(e) = r {
+                stats.out_msgs.fetch_sub(1, Ordering::Relaxed);
+                stats.errors.fetch_add(1, Ordering::Relaxed);
+                tracing::warn!(topic = self.suffix, "forwarding to zenoh failed: {e}");
             }
         }
-        (sent, errors)
     }
     fn waitable(&self) -> &dyn Waitable {
         &self.sub

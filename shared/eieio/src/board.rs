@@ -85,7 +85,9 @@ impl BoardConfig {
             host_notify,
             db_path,
             runtime_ticks: None,
-            pacing: Pacing::RealTime { tick: Duration::from_millis(1) },
+            pacing: Pacing::RealTime {
+                tick: Duration::from_millis(1),
+            },
             inject_base_key: 0x70000,
             lpg_label: "LiveSpikeReceiver".into(),
             lpg_tag: 1,
@@ -148,7 +150,10 @@ fn layout(pops: &[NetPop], inject_base: u32) -> Result<Vec<Pop>, BoardError> {
     let mut out = Vec::new();
     for (i, p) in pops.iter().enumerate() {
         if p.atoms > 0x10000 {
-            return Err(BoardError::Config(format!("population {} has {} atoms; at most 65536", p.label, p.atoms)));
+            return Err(BoardError::Config(format!(
+                "population {} has {} atoms; at most 65536",
+                p.label, p.atoms
+            )));
         }
         let base_key = if p.injectable {
             inject_base
@@ -156,11 +161,23 @@ fn layout(pops: &[NetPop], inject_base: u32) -> Result<Vec<Pop>, BoardError> {
             next += 1;
             (next - 1) << 16
         };
-        let core = u8::try_from(i + 1).ok().filter(|c| *c < 17).ok_or_else(|| BoardError::Config("too many populations".into()))?;
-        out.push(Pop { label: p.label.clone(), atoms: p.atoms, base_key, core, injectable: p.injectable, live: p.live_output });
+        let core = u8::try_from(i + 1)
+            .ok()
+            .filter(|c| *c < 17)
+            .ok_or_else(|| BoardError::Config("too many populations".into()))?;
+        out.push(Pop {
+            label: p.label.clone(),
+            atoms: p.atoms,
+            base_key,
+            core,
+            injectable: p.injectable,
+            live: p.live_output,
+        });
     }
     if out.iter().filter(|p| p.injectable).count() > 1 {
-        return Err(BoardError::Config("only one injectable population is supported".into()));
+        return Err(BoardError::Config(
+            "only one injectable population is supported".into(),
+        ));
     }
     Ok(out)
 }
@@ -210,11 +227,18 @@ impl<N: Network> Board<'_, N> {
                 Err(e) => return self.bad(from, &e.to_string()),
             };
             if req.command != CMD_IPTAG {
-                return self.bad(from, &format!("SCP command {} not emulated (only 26, IP tag)", req.command));
+                return self.bad(
+                    from,
+                    &format!("SCP command {} not emulated (only 26, IP tag)", req.command),
+                );
             }
             match IpTagSet::from_request(&req) {
                 Ok(t) => {
-                    let dest = if t.use_sender { from } else { SocketAddr::V4(SocketAddrV4::new(t.host, t.port)) };
+                    let dest = if t.use_sender {
+                        from
+                    } else {
+                        SocketAddr::V4(SocketAddrV4::new(t.host, t.port))
+                    };
                     tracing::info!(tag = t.tag, %dest, "board side: IP tag set");
                     self.tag_dest = Some(dest);
                     self.stats.tag_sets += 1;
@@ -227,11 +251,20 @@ impl<N: Network> Board<'_, N> {
             return;
         }
         if sdp.header.dest_port != INJECT_SDP_PORT {
-            return self.bad(from, &format!("SDP port {} (expected 0 SCP or 1 EIEIO)", sdp.header.dest_port));
+            return self.bad(
+                from,
+                &format!(
+                    "SDP port {} (expected 0 SCP or 1 EIEIO)",
+                    sdp.header.dest_port
+                ),
+            );
         }
         match crate::Message::parse(sdp.payload) {
             Ok(crate::Message::Data(m)) => self.inject(&m, sdp.header.dest_cpu, from),
-            Ok(crate::Message::Command(Command::Other { id: CMD_RUN_UNTIL, payload })) if payload.len() == 8 => {
+            Ok(crate::Message::Command(Command::Other {
+                id: CMD_RUN_UNTIL,
+                payload,
+            })) if payload.len() == 8 => {
                 let mut a = [0u8; 8];
                 a.copy_from_slice(payload);
                 let t = u64::from_le_bytes(a);
@@ -239,7 +272,10 @@ impl<N: Network> Board<'_, N> {
                 // Injections that follow must land after t: run now.
                 self.advance(t);
             }
-            Ok(crate::Message::Command(c)) => self.bad(from, &format!("EIEIO command {} not handled by the injector", c.name())),
+            Ok(crate::Message::Command(c)) => self.bad(
+                from,
+                &format!("EIEIO command {} not handled by the injector", c.name()),
+            ),
             Err(e) => self.bad(from, &format!("EIEIO in SDP: {}", e.shifted(10))),
         }
     }
@@ -251,14 +287,26 @@ impl<N: Network> Board<'_, N> {
                 // 16-bit keys are atom ids; the injector core adds its own key prefix.
                 match self.pops.iter().find(|p| p.core == core && p.injectable) {
                     Some(p) => p.base_key | e.key,
-                    None => return self.bad(from, &format!("16-bit keys sent to core {core}, which is no injector")),
+                    None => {
+                        return self.bad(
+                            from,
+                            &format!("16-bit keys sent to core {core}, which is no injector"),
+                        )
+                    }
                 }
             } else {
                 e.key
             };
-            let Some((i, p)) = self.pops.iter().enumerate().find(|(_, p)| p.injectable && key >= p.base_key && key - p.base_key < p.atoms)
+            let Some((i, p)) = self
+                .pops
+                .iter()
+                .enumerate()
+                .find(|(_, p)| p.injectable && key >= p.base_key && key - p.base_key < p.atoms)
             else {
-                self.bad(from, &format!("key {key:#x} belongs to no injectable population"));
+                self.bad(
+                    from,
+                    &format!("key {key:#x} belongs to no injectable population"),
+                );
                 continue;
             };
             let atom = key - p.base_key;
@@ -294,7 +342,10 @@ impl<N: Network> Board<'_, N> {
     fn reached(&mut self, tick: u64) {
         if self.run_until.is_some() {
             if let Some(d) = self.tag_dest {
-                let c = Command::Other { id: CMD_REACHED, payload: &tick.to_le_bytes() };
+                let c = Command::Other {
+                    id: CMD_REACHED,
+                    payload: &tick.to_le_bytes(),
+                };
                 let _ = self.sock.send_to(&c.encode(), d);
             }
         }
@@ -332,7 +383,11 @@ impl<N: Network> Board<'_, N> {
 }
 
 /// Run the board side until the run time is over or `stop` is set.
-pub fn run<N: Network>(net: &mut N, cfg: &BoardConfig, stop: &AtomicBool) -> Result<BoardStats, BoardError> {
+pub fn run<N: Network>(
+    net: &mut N,
+    cfg: &BoardConfig,
+    stop: &AtomicBool,
+) -> Result<BoardStats, BoardError> {
     let pops = layout(&net.populations(), cfg.inject_base_key)?;
     let lpg_core = pops.len() as u8 + 1;
     let spec = DbSpec {
@@ -351,14 +406,40 @@ pub fn run<N: Network>(net: &mut N, cfg: &BoardConfig, stop: &AtomicBool) -> Res
                 live_output: p.live,
             })
             .collect(),
-        lpg: DbLpg { label: cfg.lpg_label.clone(), x: 0, y: 0, p: lpg_core, tag: cfg.lpg_tag, host: "0.0.0.0".into(), port: 0 },
+        lpg: DbLpg {
+            label: cfg.lpg_label.clone(),
+            x: 0,
+            y: 0,
+            p: lpg_core,
+            tag: cfg.lpg_tag,
+            host: "0.0.0.0".into(),
+            port: 0,
+        },
     };
     db::write(&cfg.db_path, &spec)?;
-    let sock = UdpSocket::bind(SocketAddrV4::new(cfg.board_ip, cfg.scamp_port))
-        .map_err(|e| io::Error::new(e.kind(), format!("binding the SCAMP socket {}:{}: {e}", cfg.board_ip, cfg.scamp_port)))?;
+    let sock = UdpSocket::bind(SocketAddrV4::new(cfg.board_ip, cfg.scamp_port)).map_err(|e| {
+        io::Error::new(
+            e.kind(),
+            format!(
+                "binding the SCAMP socket {}:{}: {e}",
+                cfg.board_ip, cfg.scamp_port
+            ),
+        )
+    })?;
     sock.set_nonblocking(true)?;
-    let notifier = Notifier::new(SocketAddr::V4(SocketAddrV4::new(cfg.board_ip, 0)), cfg.host_notify)?;
-    let mut b = Board { net, pops, sock, tag_dest: None, stats: BoardStats::default(), run_until: None, buf: Vec::new() };
+    let notifier = Notifier::new(
+        SocketAddr::V4(SocketAddrV4::new(cfg.board_ip, 0)),
+        cfg.host_notify,
+    )?;
+    let mut b = Board {
+        net,
+        pops,
+        sock,
+        tag_dest: None,
+        stats: BoardStats::default(),
+        run_until: None,
+        buf: Vec::new(),
+    };
 
     // Handshake: keep answering SCP (the host sets its tag before confirming).
     tracing::info!(db = %cfg.db_path.display(), host = %cfg.host_notify, "board side: notifying the host");
@@ -369,7 +450,10 @@ pub fn run<N: Network>(net: &mut N, cfg: &BoardConfig, stop: &AtomicBool) -> Res
             return Ok(b.stats);
         }
         if t0.elapsed() > cfg.confirm_timeout {
-            return Err(BoardError::NoConfirmation(cfg.host_notify, cfg.confirm_timeout));
+            return Err(BoardError::NoConfirmation(
+                cfg.host_notify,
+                cfg.confirm_timeout,
+            ));
         }
         if sent.is_none_or(|s| s.elapsed() >= Duration::from_secs(2)) {
             notifier.send_database(&cfg.db_path)?;
@@ -439,15 +523,31 @@ pub struct EchoNetwork {
 
 impl EchoNetwork {
     pub fn new(atoms: u32, delay: u64) -> EchoNetwork {
-        EchoNetwork { atoms, delay, now: 0, injected: BTreeMap::new(), echoes: BTreeMap::new() }
+        EchoNetwork {
+            atoms,
+            delay,
+            now: 0,
+            injected: BTreeMap::new(),
+            echoes: BTreeMap::new(),
+        }
     }
 }
 
 impl Network for EchoNetwork {
     fn populations(&self) -> Vec<NetPop> {
         vec![
-            NetPop { label: LABEL_IL.into(), atoms: self.atoms, injectable: true, live_output: true },
-            NetPop { label: LABEL_OL.into(), atoms: self.atoms, injectable: false, live_output: true },
+            NetPop {
+                label: LABEL_IL.into(),
+                atoms: self.atoms,
+                injectable: true,
+                live_output: true,
+            },
+            NetPop {
+                label: LABEL_OL.into(),
+                atoms: self.atoms,
+                injectable: false,
+                live_output: true,
+            },
         ]
     }
     fn now(&self) -> u64 {
@@ -455,7 +555,10 @@ impl Network for EchoNetwork {
     }
     fn inject(&mut self, tick: u64, pop: usize, neuron: u32) -> Result<(), String> {
         if pop != 0 || neuron >= self.atoms || tick < self.now {
-            return Err(format!("echo network: cannot inject pop {pop} neuron {neuron} at tick {tick} (now {})", self.now));
+            return Err(format!(
+                "echo network: cannot inject pop {pop} neuron {neuron} at tick {tick} (now {})",
+                self.now
+            ));
         }
         self.injected.entry(tick).or_default().push(neuron);
         Ok(())
@@ -492,9 +595,24 @@ impl Network for BrainNetwork {
     fn populations(&self) -> Vec<NetPop> {
         let l = self.brain.layout();
         vec![
-            NetPop { label: LABEL_IL.into(), atoms: l.il_size(), injectable: true, live_output: true },
-            NetPop { label: LABEL_OL.into(), atoms: l.ol_size(), injectable: false, live_output: true },
-            NetPop { label: LABEL_PPC.into(), atoms: 4, injectable: false, live_output: true },
+            NetPop {
+                label: LABEL_IL.into(),
+                atoms: l.il_size(),
+                injectable: true,
+                live_output: true,
+            },
+            NetPop {
+                label: LABEL_OL.into(),
+                atoms: l.ol_size(),
+                injectable: false,
+                live_output: true,
+            },
+            NetPop {
+                label: LABEL_PPC.into(),
+                atoms: 4,
+                injectable: false,
+                live_output: true,
+            },
         ]
     }
     fn now(&self) -> u64 {

@@ -103,21 +103,31 @@ pub fn run(args: &BoardArgs, stop: &AtomicBool) -> Result<BoardStats, BoardCliEr
     cfg.scamp_port = args.scamp_port;
     cfg.runtime_ticks = (args.runtime_ms > 0).then_some(args.runtime_ms);
     cfg.pacing = match args.pacing {
-        PacingArg::Realtime => Pacing::RealTime { tick: Duration::from_micros(args.tick_us.max(1)) },
+        PacingArg::Realtime => Pacing::RealTime {
+            tick: Duration::from_micros(args.tick_us.max(1)),
+        },
         PacingArg::Granted => Pacing::Granted,
     };
     cfg.inject_base_key = args.inject_key;
     cfg.confirm_timeout = Duration::from_secs(args.confirm_timeout_s);
     tracing::info!(board = %args.board_ip, notify = %args.notify, db = %cfg.db_path.display(), "board side starting");
     let stats = match args.network {
-        NetArg::Echo => board::run(&mut EchoNetwork::new(args.width * args.height + 9, 3), &cfg, stop)?,
+        NetArg::Echo => board::run(
+            &mut EchoNetwork::new(args.width * args.height + 9, 3),
+            &cfg,
+            stop,
+        )?,
         NetArg::Brain => {
             let decoder = match args.decoder {
                 DecoderArg::Gate => brain::Decoder::GateLevel,
                 DecoderArg::Compact => brain::Decoder::Compact,
             };
-            let b = brain::Brain::new(&brain::BrainConfig { width: args.width, height: args.height, decoder })
-                .map_err(|e| BoardCliError::Build(e.to_string()))?;
+            let b = brain::Brain::new(&brain::BrainConfig {
+                width: args.width,
+                height: args.height,
+                decoder,
+            })
+            .map_err(|e| BoardCliError::Build(e.to_string()))?;
             board::run(&mut BrainNetwork { brain: b }, &cfg, stop)?
         }
     };

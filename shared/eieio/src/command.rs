@@ -25,7 +25,9 @@ pub mod ids {
 pub enum Command<'a> {
     /// Tool chain → host: "the database is at `path`"; host → tool chain
     /// (`path = None`): "read it, ready".
-    Database { path: Option<&'a str> },
+    Database {
+        path: Option<&'a str>,
+    },
     StartResume,
     PauseStop,
     EventPadding,
@@ -33,7 +35,10 @@ pub enum Command<'a> {
     StopSendingRequests,
     StartSendingRequests,
     /// Any other command id, payload kept raw.
-    Other { id: u16, payload: &'a [u8] },
+    Other {
+        id: u16,
+        payload: &'a [u8],
+    },
 }
 
 impl<'a> Command<'a> {
@@ -79,7 +84,11 @@ impl<'a> Command<'a> {
             if payload.is_empty() {
                 Ok(c)
             } else {
-                Err(ParseError::Trailing { what: "a command without payload", offset: 2, extra: payload.len() })
+                Err(ParseError::Trailing {
+                    what: "a command without payload",
+                    offset: 2,
+                    extra: payload.len(),
+                })
             }
         };
         match id {
@@ -126,12 +135,17 @@ mod tests {
     #[test]
     fn round_trips() {
         for c in [
-            Command::Database { path: Some("/tmp/x/input_output_database.sqlite3") },
+            Command::Database {
+                path: Some("/tmp/x/input_output_database.sqlite3"),
+            },
             Command::Database { path: None },
             Command::StartResume,
             Command::PauseStop,
             Command::EventStop,
-            Command::Other { id: 6, payload: &[1, 2, 3] },
+            Command::Other {
+                id: 6,
+                payload: &[1, 2, 3],
+            },
         ] {
             let b = c.encode();
             assert_eq!(Command::parse(&b).unwrap(), c);

@@ -96,7 +96,11 @@ impl DataHeader {
     /// Header size in bytes (2, + 2 for a prefix, + key width for a payload base).
     pub fn size(&self) -> usize {
         2 + if self.prefix.is_some() { 2 } else { 0 }
-            + if self.payload_base.is_some() { self.eieio_type.key_bytes() } else { 0 }
+            + if self.payload_base.is_some() {
+                self.eieio_type.key_bytes()
+            } else {
+                0
+            }
     }
 
     /// Parse the header at the start of `buf`; returns it and its size.
@@ -118,7 +122,11 @@ impl DataHeader {
             eieio_type,
             tag: flags & 3,
             prefix: None,
-            prefix_type: if f { PrefixType::UpperHalfWord } else { PrefixType::LowerHalfWord },
+            prefix_type: if f {
+                PrefixType::UpperHalfWord
+            } else {
+                PrefixType::LowerHalfWord
+            },
             payload_base: None,
             is_time: flags & 0x10 != 0,
             count,
@@ -142,7 +150,11 @@ impl DataHeader {
     /// Append the header bytes to `out`. A payload base wider than a 16-bit type allows is an error.
     pub fn write(&self, out: &mut Vec<u8>) -> Result<(), EncodeError> {
         if self.tag > 3 {
-            return Err(EncodeError { field: "tag", value: self.tag as u64, limit: "2 bits (0..=3)" });
+            return Err(EncodeError {
+                field: "tag",
+                value: self.tag as u64,
+                limit: "2 bits (0..=3)",
+            });
         }
         let mut flags = (self.eieio_type as u8) << 2 | self.tag;
         if self.prefix.is_some() {
@@ -228,11 +240,23 @@ impl<'a> DataMessage<'a> {
     /// Raw (key, payload) of element `i` as on the wire, before prefix / base.
     pub fn raw(&self, i: usize) -> Option<(u32, Option<u32>)> {
         let t = self.header.eieio_type;
-        let s = self.elements.get(i * t.element_bytes()..(i + 1) * t.element_bytes())?;
+        let s = self
+            .elements
+            .get(i * t.element_bytes()..(i + 1) * t.element_bytes())?;
         let kb = t.key_bytes();
-        let rd = |b: &[u8]| if kb == 2 { u16::from_le_bytes([b[0], b[1]]) as u32 } else { u32::from_le_bytes([b[0], b[1], b[2], b[3]]) };
+        let rd = |b: &[u8]| {
+            if kb == 2 {
+                u16::from_le_bytes([b[0], b[1]]) as u32
+            } else {
+                u32::from_le_bytes([b[0], b[1], b[2], b[3]])
+            }
+        };
         let key = rd(&s[..kb]);
-        let payload = if t.has_payload() { Some(rd(&s[kb..2 * kb])) } else { None };
+        let payload = if t.has_payload() {
+            Some(rd(&s[kb..2 * kb]))
+        } else {
+            None
+        };
         Some((key, payload))
     }
 
@@ -265,7 +289,10 @@ pub struct DataBuilder {
 
 impl DataBuilder {
     pub fn new(header: DataHeader) -> DataBuilder {
-        DataBuilder { header: DataHeader { count: 0, ..header }, elements: Vec::new() }
+        DataBuilder {
+            header: DataHeader { count: 0, ..header },
+            elements: Vec::new(),
+        }
     }
     /// Plain keys, no prefix, no payload (what the host injects).
     pub fn keys(eieio_type: EieioType) -> DataBuilder {
@@ -273,7 +300,11 @@ impl DataBuilder {
     }
     /// The live-packet-gatherer default: 32-bit keys, timestamp as payload prefix.
     pub fn timed_keys(time: u32) -> DataBuilder {
-        DataBuilder::new(DataHeader { payload_base: Some(time), is_time: true, ..DataHeader::new(EieioType::Key32) })
+        DataBuilder::new(DataHeader {
+            payload_base: Some(time),
+            is_time: true,
+            ..DataHeader::new(EieioType::Key32)
+        })
     }
     pub fn header(&self) -> &DataHeader {
         &self.header
@@ -296,7 +327,11 @@ impl DataBuilder {
     fn put(&mut self, v: u32, field: &'static str) -> Result<(), EncodeError> {
         let t = self.header.eieio_type;
         if v > t.max_value() {
-            return Err(EncodeError { field, value: v as u64, limit: "16 bits for a 16-bit message type" });
+            return Err(EncodeError {
+                field,
+                value: v as u64,
+                limit: "16 bits for a 16-bit message type",
+            });
         }
         if t.key_bytes() == 2 {
             self.elements.extend_from_slice(&(v as u16).to_le_bytes());
@@ -308,7 +343,11 @@ impl DataBuilder {
 
     fn bump(&mut self) -> Result<(), EncodeError> {
         if self.header.count == u8::MAX {
-            return Err(EncodeError { field: "count", value: 256, limit: "at most 255 elements per message" });
+            return Err(EncodeError {
+                field: "count",
+                value: 256,
+                limit: "at most 255 elements per message",
+            });
         }
         self.header.count += 1;
         Ok(())
@@ -316,7 +355,11 @@ impl DataBuilder {
 
     pub fn add_key(&mut self, key: u32) -> Result<(), EncodeError> {
         if self.header.eieio_type.has_payload() {
-            return Err(EncodeError { field: "payload", value: 0, limit: "this message type needs a payload per key" });
+            return Err(EncodeError {
+                field: "payload",
+                value: 0,
+                limit: "this message type needs a payload per key",
+            });
         }
         if self.header.count == u8::MAX {
             return self.bump();
@@ -327,14 +370,22 @@ impl DataBuilder {
 
     pub fn add_key_payload(&mut self, key: u32, payload: u32) -> Result<(), EncodeError> {
         if !self.header.eieio_type.has_payload() {
-            return Err(EncodeError { field: "payload", value: payload as u64, limit: "this message type has no payloads" });
+            return Err(EncodeError {
+                field: "payload",
+                value: payload as u64,
+                limit: "this message type has no payloads",
+            });
         }
         if self.header.count == u8::MAX {
             return self.bump();
         }
         let t = self.header.eieio_type;
         if key > t.max_value() {
-            return Err(EncodeError { field: "key", value: key as u64, limit: "16 bits for a 16-bit message type" });
+            return Err(EncodeError {
+                field: "key",
+                value: key as u64,
+                limit: "16 bits for a 16-bit message type",
+            });
         }
         self.put(key, "key")?;
         if let Err(e) = self.put(payload, "payload") {
@@ -383,7 +434,13 @@ mod tests {
         assert_eq!(&v[..2], &[1, 0x38]);
         assert_eq!(&v[2..6], &1234u32.to_le_bytes());
         let m = DataMessage::parse(&v).unwrap();
-        assert_eq!(m.element(0), Some(Element { key: 0x800, payload: Some(1234) }));
+        assert_eq!(
+            m.element(0),
+            Some(Element {
+                key: 0x800,
+                payload: Some(1234)
+            })
+        );
         assert!(m.header.is_time);
     }
 
@@ -396,22 +453,62 @@ mod tests {
         b.add_key(3).unwrap();
         let v = b.finish().unwrap();
         assert_eq!(v, [1, 0xC0, 7, 0, 3, 0]);
-        assert_eq!(DataMessage::parse(&v).unwrap().element(0).unwrap().key, 0x70003);
+        assert_eq!(
+            DataMessage::parse(&v).unwrap().element(0).unwrap().key,
+            0x70003
+        );
         let v2 = [1u8, 0x80, 0x10, 0, 3, 0];
-        assert_eq!(DataMessage::parse(&v2).unwrap().element(0).unwrap().key, 0x13);
+        assert_eq!(
+            DataMessage::parse(&v2).unwrap().element(0).unwrap().key,
+            0x13
+        );
     }
 
     #[test]
     fn errors_name_fields_and_offsets() {
-        assert!(matches!(DataMessage::parse(&[]), Err(ParseError::Truncated { offset: 0, .. })));
-        assert!(matches!(DataMessage::parse(&[0, 0x40]), Err(ParseError::BadValue { offset: 1, .. })));
+        assert!(matches!(
+            DataMessage::parse(&[]),
+            Err(ParseError::Truncated { offset: 0, .. })
+        ));
+        assert!(matches!(
+            DataMessage::parse(&[0, 0x40]),
+            Err(ParseError::BadValue { offset: 1, .. })
+        ));
         let e = DataMessage::parse(&[2, 0x08, 1, 0, 0, 0]).unwrap_err();
-        assert_eq!(e, ParseError::Truncated { field: "eieio.data.elements", offset: 2, need: 8, len: 6 });
+        assert_eq!(
+            e,
+            ParseError::Truncated {
+                field: "eieio.data.elements",
+                offset: 2,
+                need: 8,
+                len: 6
+            }
+        );
         let e = DataMessage::parse(&[0, 0x08, 1]).unwrap_err();
-        assert!(matches!(e, ParseError::Trailing { offset: 2, extra: 1, .. }), "{e}");
+        assert!(
+            matches!(
+                e,
+                ParseError::Trailing {
+                    offset: 2,
+                    extra: 1,
+                    ..
+                }
+            ),
+            "{e}"
+        );
         assert!(e.to_string().contains("offset 2"));
         let e = DataMessage::parse(&[0, 0xA4, 1, 0, 9]).unwrap_err(); // prefix + 16-bit payload base, cut short
-        assert!(matches!(e, ParseError::Truncated { field: "eieio.data.payload_prefix", offset: 4, .. }), "{e}");
+        assert!(
+            matches!(
+                e,
+                ParseError::Truncated {
+                    field: "eieio.data.payload_prefix",
+                    offset: 4,
+                    ..
+                }
+            ),
+            "{e}"
+        );
     }
 
     #[test]

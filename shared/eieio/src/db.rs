@@ -8,7 +8,10 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum DbError {
     #[error("database {path}: {source}")]
-    Sql { path: PathBuf, source: rusqlite::Error },
+    Sql {
+        path: PathBuf,
+        source: rusqlite::Error,
+    },
     #[error("database {path}: {what}")]
     Content { path: PathBuf, what: String },
 }
@@ -110,30 +113,53 @@ pub struct DbSpec {
 }
 
 fn sql(path: &Path) -> impl Fn(rusqlite::Error) -> DbError + '_ {
-    move |source| DbError::Sql { path: path.to_path_buf(), source }
+    move |source| DbError::Sql {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 /// Write the database (replacing any file at `path`).
 pub fn write(path: &Path, spec: &DbSpec) -> Result<(), DbError> {
     let e = sql(path);
     if path.exists() {
-        std::fs::remove_file(path).map_err(|io| DbError::Content { path: path.into(), what: format!("cannot replace: {io}") })?;
+        std::fs::remove_file(path).map_err(|io| DbError::Content {
+            path: path.into(),
+            what: format!("cannot replace: {io}"),
+        })?;
     }
     let mut c = Connection::open(path).map_err(&e)?;
     c.execute_batch(SCHEMA).map_err(&e)?;
     let t = c.transaction().map_err(&e)?;
-    for (k, v) in [("runtime", spec.runtime_ms), ("machine_time_step", spec.machine_time_step_us)] {
-        t.execute("INSERT INTO configuration_parameters(parameter_id, value) VALUES (?1, ?2)", params![k, v]).map_err(&e)?;
+    for (k, v) in [
+        ("runtime", spec.runtime_ms),
+        ("machine_time_step", spec.machine_time_step_us),
+    ] {
+        t.execute(
+            "INSERT INTO configuration_parameters(parameter_id, value) VALUES (?1, ?2)",
+            params![k, v],
+        )
+        .map_err(&e)?;
     }
     let mut chips: Vec<(u8, u8)> = spec.populations.iter().map(|p| (p.x, p.y)).collect();
     chips.push((spec.lpg.x, spec.lpg.y));
     chips.push((0, 0));
     chips.sort();
     chips.dedup();
-    let (mx, my) = chips.iter().fold((1u32, 1u32), |(a, b), &(x, y)| (a.max(x as u32 + 1), b.max(y as u32 + 1)));
-    t.execute("INSERT INTO Machine_layout(machine_id, x_dimension, y_dimension) VALUES (0, ?1, ?2)", params![mx, my]).map_err(&e)?;
+    let (mx, my) = chips.iter().fold((1u32, 1u32), |(a, b), &(x, y)| {
+        (a.max(x as u32 + 1), b.max(y as u32 + 1))
+    });
+    t.execute(
+        "INSERT INTO Machine_layout(machine_id, x_dimension, y_dimension) VALUES (0, ?1, ?2)",
+        params![mx, my],
+    )
+    .map_err(&e)?;
     for (x, y) in chips {
-        let ip: Option<&str> = if (x, y) == (0, 0) { Some(&spec.board_ip) } else { None };
+        let ip: Option<&str> = if (x, y) == (0, 0) {
+            Some(&spec.board_ip)
+        } else {
+            None
+        };
         t.execute(
             "INSERT INTO Machine_chip(no_processors, chip_x, chip_y, machine_id, ip_address, nearest_ethernet_x, nearest_ethernet_y)
              VALUES (18, ?1, ?2, 0, ?3, 0, 0)",
@@ -142,9 +168,17 @@ pub fn write(path: &Path, spec: &DbSpec) -> Result<(), DbError> {
         .map_err(&e)?;
     }
     let vertex = |app: &str, mach: &str, x: u8, y: u8, p: u8| -> Result<i64, DbError> {
-        t.execute("INSERT INTO Application_vertices(vertex_label) VALUES (?1)", params![app]).map_err(&e)?;
+        t.execute(
+            "INSERT INTO Application_vertices(vertex_label) VALUES (?1)",
+            params![app],
+        )
+        .map_err(&e)?;
         let a = t.last_insert_rowid();
-        t.execute("INSERT INTO Machine_vertices(label) VALUES (?1)", params![mach]).map_err(&e)?;
+        t.execute(
+            "INSERT INTO Machine_vertices(label) VALUES (?1)",
+            params![mach],
+        )
+        .map_err(&e)?;
         let m = t.last_insert_rowid();
         t.execute("INSERT INTO graph_mapper_vertex(application_vertex_id, machine_vertex_id) VALUES (?1, ?2)", params![a, m]).map_err(&e)?;
         t.execute("INSERT INTO Placements(vertex_id, machine_id, chip_x, chip_y, chip_p) VALUES (?1, 0, ?2, ?3, ?4)", params![m, x, y, p])
@@ -203,18 +237,31 @@ pub struct Database {
 
 impl Database {
     pub fn open(path: &Path) -> Result<Database, DbError> {
-        let conn = Connection::open_with_flags(path, OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX)
-            .map_err(sql(path))?;
-        Ok(Database { path: path.to_path_buf(), conn })
+        let conn = Connection::open_with_flags(
+            path,
+            OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        )
+        .map_err(sql(path))?;
+        Ok(Database {
+            path: path.to_path_buf(),
+            conn,
+        })
     }
 
     fn content(&self, what: String) -> DbError {
-        DbError::Content { path: self.path.clone(), what }
+        DbError::Content {
+            path: self.path.clone(),
+            what,
+        }
     }
 
     pub fn config(&self, name: &str) -> Result<Option<f64>, DbError> {
         self.conn
-            .query_row("SELECT value FROM configuration_parameters WHERE parameter_id = ?1 LIMIT 1", params![name], |r| r.get(0))
+            .query_row(
+                "SELECT value FROM configuration_parameters WHERE parameter_id = ?1 LIMIT 1",
+                params![name],
+                |r| r.get(0),
+            )
             .optional()
             .map_err(sql(&self.path))
     }
@@ -222,13 +269,22 @@ impl Database {
     /// atom id → routing key of population `label`.
     pub fn atom_to_key(&self, label: &str) -> Result<BTreeMap<u32, u32>, DbError> {
         let e = sql(&self.path);
-        let mut st = self.conn.prepare("SELECT atom, event FROM label_event_atom_view WHERE label = ?1").map_err(&e)?;
-        let rows = st.query_map(params![label], |r| Ok((r.get::<_, i64>(0)?, r.get::<_, i64>(1)?))).map_err(&e)?;
+        let mut st = self
+            .conn
+            .prepare("SELECT atom, event FROM label_event_atom_view WHERE label = ?1")
+            .map_err(&e)?;
+        let rows = st
+            .query_map(params![label], |r| {
+                Ok((r.get::<_, i64>(0)?, r.get::<_, i64>(1)?))
+            })
+            .map_err(&e)?;
         let mut m = BTreeMap::new();
         for row in rows {
             let (a, k) = row.map_err(&e)?;
             let (Ok(a), Ok(k)) = (u32::try_from(a), u32::try_from(k)) else {
-                return Err(self.content(format!("population {label:?}: atom {a} / key {k} out of 32-bit range")));
+                return Err(self.content(format!(
+                    "population {label:?}: atom {a} / key {k} out of 32-bit range"
+                )));
             };
             m.insert(a, k);
         }
@@ -237,14 +293,29 @@ impl Database {
 
     pub fn placements(&self, label: &str) -> Result<Vec<(u8, u8, u8)>, DbError> {
         let e = sql(&self.path);
-        let mut st = self.conn.prepare("SELECT x, y, p FROM application_vertex_placements WHERE vertex_label = ?1").map_err(&e)?;
-        let rows = st.query_map(params![label], |r| Ok((r.get::<_, i64>(0)?, r.get::<_, i64>(1)?, r.get::<_, i64>(2)?))).map_err(&e)?;
+        let mut st = self
+            .conn
+            .prepare("SELECT x, y, p FROM application_vertex_placements WHERE vertex_label = ?1")
+            .map_err(&e)?;
+        let rows = st
+            .query_map(params![label], |r| {
+                Ok((
+                    r.get::<_, i64>(0)?,
+                    r.get::<_, i64>(1)?,
+                    r.get::<_, i64>(2)?,
+                ))
+            })
+            .map_err(&e)?;
         let mut v = Vec::new();
         for row in rows {
             let (x, y, p) = row.map_err(&e)?;
             match (u8::try_from(x), u8::try_from(y), u8::try_from(p)) {
                 (Ok(x), Ok(y), Ok(p)) if p < 32 => v.push((x, y, p)),
-                _ => return Err(self.content(format!("placement of {label:?}: ({x}, {y}, {p}) is not a SpiNNaker core"))),
+                _ => {
+                    return Err(self.content(format!(
+                        "placement of {label:?}: ({x}, {y}, {p}) is not a SpiNNaker core"
+                    )))
+                }
             }
         }
         Ok(v)
@@ -285,12 +356,27 @@ impl Database {
             )
             .optional()
             .map_err(&e)?;
-        let Some((ip, port, strip, board, tag, x, y)) = row else { return Ok(None) };
-        match (u16::try_from(port), u8::try_from(tag), u8::try_from(x), u8::try_from(y)) {
-            (Ok(port), Ok(tag), Ok(chip_x), Ok(chip_y)) => {
-                Ok(Some(LiveOutput { ip_address: ip, port, strip_sdp: strip, board_address: board, tag, chip_x, chip_y }))
-            }
-            _ => Err(self.content(format!("live output of {label:?}: port {port} / tag {tag} / chip ({x}, {y}) out of range"))),
+        let Some((ip, port, strip, board, tag, x, y)) = row else {
+            return Ok(None);
+        };
+        match (
+            u16::try_from(port),
+            u8::try_from(tag),
+            u8::try_from(x),
+            u8::try_from(y),
+        ) {
+            (Ok(port), Ok(tag), Ok(chip_x), Ok(chip_y)) => Ok(Some(LiveOutput {
+                ip_address: ip,
+                port,
+                strip_sdp: strip,
+                board_address: board,
+                tag,
+                chip_x,
+                chip_y,
+            })),
+            _ => Err(self.content(format!(
+                "live output of {label:?}: port {port} / tag {tag} / chip ({x}, {y}) out of range"
+            ))),
         }
     }
 }
@@ -305,10 +391,34 @@ mod tests {
             machine_time_step_us: 1000.0,
             board_ip: "127.0.0.1".into(),
             populations: vec![
-                DbPopulation { label: "IL".into(), atoms: 13, base_key: 0x70000, x: 0, y: 0, p: 1, live_output: true },
-                DbPopulation { label: "OL".into(), atoms: 12, base_key: 0x80000, x: 0, y: 1, p: 2, live_output: true },
+                DbPopulation {
+                    label: "IL".into(),
+                    atoms: 13,
+                    base_key: 0x70000,
+                    x: 0,
+                    y: 0,
+                    p: 1,
+                    live_output: true,
+                },
+                DbPopulation {
+                    label: "OL".into(),
+                    atoms: 12,
+                    base_key: 0x80000,
+                    x: 0,
+                    y: 1,
+                    p: 2,
+                    live_output: true,
+                },
             ],
-            lpg: DbLpg { label: "LiveSpikeReceiver".into(), x: 0, y: 0, p: 3, tag: 1, host: "127.0.0.1".into(), port: 0 },
+            lpg: DbLpg {
+                label: "LiveSpikeReceiver".into(),
+                x: 0,
+                y: 0,
+                p: 3,
+                tag: 1,
+                host: "127.0.0.1".into(),
+                port: 0,
+            },
         }
     }
 
@@ -326,7 +436,10 @@ mod tests {
         assert_eq!(db.placements("OL").unwrap(), vec![(0, 1, 2)]);
         assert_eq!(db.ip_address(0, 1).unwrap().as_deref(), Some("127.0.0.1"));
         let lo = db.live_output("OL", "LiveSpikeReceiver").unwrap().unwrap();
-        assert_eq!((lo.tag, lo.chip_x, lo.chip_y, lo.strip_sdp), (1, 0, 0, true));
+        assert_eq!(
+            (lo.tag, lo.chip_x, lo.chip_y, lo.strip_sdp),
+            (1, 0, 0, true)
+        );
         assert_eq!(db.live_output("XX", "LiveSpikeReceiver").unwrap(), None);
         // Rewriting replaces.
         write(&p, &spec()).unwrap();
@@ -334,7 +447,9 @@ mod tests {
 
     #[test]
     fn missing_file_is_an_error_naming_it() {
-        let e = Database::open(Path::new("/nonexistent/x.sqlite3")).err().unwrap();
+        let e = Database::open(Path::new("/nonexistent/x.sqlite3"))
+            .err()
+            .unwrap();
         assert!(e.to_string().contains("/nonexistent/x.sqlite3"));
     }
 }

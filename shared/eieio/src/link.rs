@@ -139,39 +139,73 @@ fn resolve(addr: &str, port: u16) -> io::Result<SocketAddr> {
     (addr, port)
         .to_socket_addrs()?
         .find(|a| a.is_ipv4())
-        .ok_or_else(|| io::Error::new(io::ErrorKind::NotFound, format!("no IPv4 address for {addr}")))
+        .ok_or_else(|| {
+            io::Error::new(
+                io::ErrorKind::NotFound,
+                format!("no IPv4 address for {addr}"),
+            )
+        })
 }
 
 fn plan(cfg: &LinkConfig, path: &Path) -> Result<Plan, LinkError> {
     let db = Database::open(path)?;
-    let bad = |what: String| LinkError::Config { db: path.display().to_string(), what };
+    let bad = |what: String| LinkError::Config {
+        db: path.display().to_string(),
+        what,
+    };
     let places = db.placements(&cfg.inject_label)?;
-    let &(x, y, p) = places.first().ok_or_else(|| bad(format!("no placement for injector population {:?}", cfg.inject_label)))?;
-    let ip = db.ip_address(x, y)?.ok_or_else(|| bad(format!("no Ethernet IP address for chip ({x}, {y})")))?;
-    let inject_dest = resolve(&ip, cfg.scamp_port).map_err(|e| bad(format!("board address {ip:?}: {e}")))?;
+    let &(x, y, p) = places.first().ok_or_else(|| {
+        bad(format!(
+            "no placement for injector population {:?}",
+            cfg.inject_label
+        ))
+    })?;
+    let ip = db
+        .ip_address(x, y)?
+        .ok_or_else(|| bad(format!("no Ethernet IP address for chip ({x}, {y})")))?;
+    let inject_dest =
+        resolve(&ip, cfg.scamp_port).map_err(|e| bad(format!("board address {ip:?}: {e}")))?;
     let inject_keys = db.atom_to_key(&cfg.inject_label)?;
     if inject_keys.is_empty() {
-        return Err(bad(format!("no atom → key mapping for {:?}", cfg.inject_label)));
+        return Err(bad(format!(
+            "no atom → key mapping for {:?}",
+            cfg.inject_label
+        )));
     }
     let mut keys = HashMap::new();
     let mut tags = Vec::new();
     for (label, code) in &cfg.outputs {
         let Some(lo) = db.live_output(label, &cfg.lpg_label)? else {
-            tracing::warn!(label, "no live output for this population in the database; it will not be published");
+            tracing::warn!(
+                label,
+                "no live output for this population in the database; it will not be published"
+            );
             continue;
         };
         if !lo.strip_sdp {
-            return Err(bad(format!("live output of {label:?} does not strip SDP headers")));
+            return Err(bad(format!(
+                "live output of {label:?} does not strip SDP headers"
+            )));
         }
-        let board = resolve(&lo.board_address, cfg.scamp_port).map_err(|e| bad(format!("board address {:?}: {e}", lo.board_address)))?;
-        if !tags.iter().any(|t: &(SocketAddr, u8, u8, u8)| t.0 == board && t.1 == lo.tag) {
+        let board = resolve(&lo.board_address, cfg.scamp_port)
+            .map_err(|e| bad(format!("board address {:?}: {e}", lo.board_address)))?;
+        if !tags
+            .iter()
+            .any(|t: &(SocketAddr, u8, u8, u8)| t.0 == board && t.1 == lo.tag)
+        {
             tags.push((board, lo.tag, lo.chip_x, lo.chip_y));
         }
         for (atom, key) in db.atom_to_key(label)? {
             keys.insert(key, (*code, atom));
         }
     }
-    Ok(Plan { inject_dest, inject_core: (x, y, p), inject_keys, keys, tags })
+    Ok(Plan {
+        inject_dest,
+        inject_core: (x, y, p),
+        inject_keys,
+        keys,
+        tags,
+    })
 }
 
 struct Running<'a> {
@@ -203,7 +237,11 @@ impl Running<'_> {
         let mut packets = Vec::new();
         for &n in neurons {
             let Some(&k) = self.plan.inject_keys.get(&n) else {
-                tracing::warn!(tick, neuron = n, "injection: neuron not in the injector population; dropped");
+                tracing::warn!(
+                    tick,
+                    neuron = n,
+                    "injection: neuron not in the injector population; dropped"
+                );
                 continue;
             };
             // LiveEventConnection sends at most 63 full keys per packet.
@@ -231,7 +269,11 @@ impl Running<'_> {
         if self.sent_until.is_some_and(|s| s >= t) {
             return;
         }
-        let c = Command::Other { id: CMD_RUN_UNTIL, payload: &t.to_le_bytes() }.encode();
+        let c = Command::Other {
+            id: CMD_RUN_UNTIL,
+            payload: &t.to_le_bytes(),
+        }
+        .encode();
         let d = self.sdp(&c);
         if let Err(e) = self.send.send_to(&d, self.plan.inject_dest) {
             tracing::warn!("run-until to {}: {e}", self.plan.inject_dest);
@@ -249,7 +291,11 @@ impl Running<'_> {
             Clock::RealTime { .. } => {
                 let now = self.now_tick();
                 if tick < now {
-                    tracing::debug!(tick, now, "injection stamped for a tick the board has passed");
+                    tracing::debug!(
+                        tick,
+                        now,
+                        "injection stamped for a tick the board has passed"
+                    );
                 }
                 self.send_spikes(tick, &neurons);
             }
@@ -314,7 +360,10 @@ impl Running<'_> {
         }
         match crate::Message::parse(b) {
             Ok(crate::Message::Data(m)) => self.live(&m, io),
-            Ok(crate::Message::Command(Command::Other { id: CMD_REACHED, payload })) if payload.len() == 8 => {
+            Ok(crate::Message::Command(Command::Other {
+                id: CMD_REACHED,
+                payload,
+            })) if payload.len() == 8 => {
                 let mut a = [0u8; 8];
                 a.copy_from_slice(payload);
                 let t = u64::from_le_bytes(a);
@@ -333,7 +382,11 @@ impl Running<'_> {
         // (tick, population) → atoms, in packet order.
         let mut groups: BTreeMap<(u64, u32), Vec<u32>> = BTreeMap::new();
         for e in m.iter() {
-            let tick = if m.header.is_time { e.payload.map_or(fallback, |p| p as u64) } else { fallback };
+            let tick = if m.header.is_time {
+                e.payload.map_or(fallback, |p| p as u64)
+            } else {
+                fallback
+            };
             match self.plan.keys.get(&e.key) {
                 Some(&(pop, atom)) => {
                     groups.entry((tick, pop)).or_default().push(atom);
@@ -372,7 +425,13 @@ fn set_tags(plan: &Plan, recv: &UdpSocket) -> Result<(), LinkError> {
                         break;
                     }
                     Ok(_) => {} // early live output: dropped during setup
-                    Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut | io::ErrorKind::ConnectionRefused) => {}
+                    Err(e)
+                        if matches!(
+                            e.kind(),
+                            io::ErrorKind::WouldBlock
+                                | io::ErrorKind::TimedOut
+                                | io::ErrorKind::ConnectionRefused
+                        ) => {}
                     Err(e) => return Err(e.into()),
                 }
             }
@@ -389,9 +448,17 @@ fn set_tags(plan: &Plan, recv: &UdpSocket) -> Result<(), LinkError> {
 }
 
 /// Run the link until `stop` (or, with `once`, the end of one run).
-pub fn run<I: LinkIo + ?Sized>(cfg: &LinkConfig, io: &mut I, stop: &AtomicBool) -> Result<LinkStats, LinkError> {
-    let mut listener = Listener::bind(cfg.notify_bind)
-        .map_err(|e| io::Error::new(e.kind(), format!("binding the notification port {}: {e}", cfg.notify_bind)))?;
+pub fn run<I: LinkIo + ?Sized>(
+    cfg: &LinkConfig,
+    io: &mut I,
+    stop: &AtomicBool,
+) -> Result<LinkStats, LinkError> {
+    let mut listener = Listener::bind(cfg.notify_bind).map_err(|e| {
+        io::Error::new(
+            e.kind(),
+            format!("binding the notification port {}: {e}", cfg.notify_bind),
+        )
+    })?;
     tracing::info!(addr = %listener.local_addr()?, "waiting for the database notification");
     run_with(cfg, &mut listener, io, stop)
 }
@@ -417,14 +484,23 @@ pub fn run_with<I: LinkIo + ?Sized>(
             Err(e) => return Err(e.into()),
         };
         let Some(path) = path else {
-            tracing::warn!("database notification without a path: nothing to read; confirming anyway");
+            tracing::warn!(
+                "database notification without a path: nothing to read; confirming anyway"
+            );
             listener.confirm(from)?;
             continue;
         };
         tracing::info!(db = %path.display(), "reading the database");
         let plan = plan(cfg, &path)?;
         let ip: IpAddr = plan.inject_dest.ip();
-        let send = UdpSocket::bind(SocketAddr::new(if ip.is_loopback() { ip_any_loopback() } else { [0, 0, 0, 0].into() }, 0))?;
+        let send = UdpSocket::bind(SocketAddr::new(
+            if ip.is_loopback() {
+                ip_any_loopback()
+            } else {
+                [0, 0, 0, 0].into()
+            },
+            0,
+        ))?;
         let recv = UdpSocket::bind(cfg.receive_bind)?;
         set_tags(&plan, &recv)?;
         listener.confirm(from)?;
@@ -495,7 +571,9 @@ pub fn run_with<I: LinkIo + ?Sized>(
                 last_notify_poll = Instant::now();
                 match listener.try_next()? {
                     Some(Notification::PauseStop) => break true,
-                    Some(other) => tracing::warn!(?other, "unexpected notification while running; ignored"),
+                    Some(other) => {
+                        tracing::warn!(?other, "unexpected notification while running; ignored")
+                    }
                     None => {}
                 }
             }

@@ -25,7 +25,10 @@ pub enum NotifyError {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Notification {
     /// Database ready (None: the tool chain sent no path).
-    Database { path: Option<PathBuf>, from: SocketAddr },
+    Database {
+        path: Option<PathBuf>,
+        from: SocketAddr,
+    },
     StartResume,
     PauseStop,
 }
@@ -41,14 +44,21 @@ impl Listener {
     pub fn bind(addr: SocketAddr) -> io::Result<Listener> {
         let sock = UdpSocket::bind(addr)?;
         sock.set_read_timeout(Some(Duration::from_millis(100)))?;
-        Ok(Listener { sock, bad_datagrams: 0 })
+        Ok(Listener {
+            sock,
+            bad_datagrams: 0,
+        })
     }
     pub fn local_addr(&self) -> io::Result<SocketAddr> {
         self.sock.local_addr()
     }
 
     /// Wait for the next notification; `stop()` is polled every 100 ms.
-    pub fn next(&mut self, timeout: Option<Duration>, stop: &dyn Fn() -> bool) -> Result<Notification, NotifyError> {
+    pub fn next(
+        &mut self,
+        timeout: Option<Duration>,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<Notification, NotifyError> {
         let t0 = Instant::now();
         let mut buf = [0u8; 65536];
         loop {
@@ -62,12 +72,22 @@ impl Listener {
             }
             let (n, from) = match self.sock.recv_from(&mut buf) {
                 Ok(x) => x,
-                Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => continue,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                    ) =>
+                {
+                    continue
+                }
                 Err(e) => return Err(e.into()),
             };
             match Command::parse(&buf[..n]) {
                 Ok(Command::Database { path }) => {
-                    return Ok(Notification::Database { path: path.map(PathBuf::from), from });
+                    return Ok(Notification::Database {
+                        path: path.map(PathBuf::from),
+                        from,
+                    });
                 }
                 Ok(Command::StartResume) => return Ok(Notification::StartResume),
                 Ok(Command::PauseStop) => return Ok(Notification::PauseStop),
@@ -90,7 +110,12 @@ impl Listener {
         let r = loop {
             match self.sock.recv_from(&mut buf) {
                 Ok((n, from)) => match Command::parse(&buf[..n]) {
-                    Ok(Command::Database { path }) => break Ok(Some(Notification::Database { path: path.map(PathBuf::from), from })),
+                    Ok(Command::Database { path }) => {
+                        break Ok(Some(Notification::Database {
+                            path: path.map(PathBuf::from),
+                            from,
+                        }))
+                    }
                     Ok(Command::StartResume) => break Ok(Some(Notification::StartResume)),
                     Ok(Command::PauseStop) => break Ok(Some(Notification::PauseStop)),
                     Ok(other) => {
@@ -113,7 +138,9 @@ impl Listener {
 
     /// Tell the tool chain the database has been read.
     pub fn confirm(&self, to: SocketAddr) -> io::Result<()> {
-        self.sock.send_to(&Command::Database { path: None }.encode(), to).map(|_| ())
+        self.sock
+            .send_to(&Command::Database { path: None }.encode(), to)
+            .map(|_| ())
     }
 }
 
@@ -138,7 +165,13 @@ impl Notifier {
     /// Send the database location and wait for the host's confirmation.
     /// The notification is re-sent every `resend` while no answer comes (a host
     /// may start listening after the board side), up to `timeout`.
-    pub fn database(&self, path: &Path, resend: Duration, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<(), NotifyError> {
+    pub fn database(
+        &self,
+        path: &Path,
+        resend: Duration,
+        timeout: Duration,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<(), NotifyError> {
         let p = path.to_string_lossy();
         let msg = Command::Database { path: Some(&p) }.encode();
         let t0 = Instant::now();
@@ -149,7 +182,10 @@ impl Notifier {
                 return Err(NotifyError::Stopped("the database confirmation"));
             }
             if t0.elapsed() >= timeout {
-                return Err(NotifyError::Timeout(timeout, "the host's database confirmation"));
+                return Err(NotifyError::Timeout(
+                    timeout,
+                    "the host's database confirmation",
+                ));
             }
             if last_send.is_none_or(|t| t.elapsed() >= resend) {
                 // A host not yet listening answers ICMP unreachable: that is not fatal here.
@@ -161,10 +197,18 @@ impl Notifier {
             match self.sock.recv_from(&mut buf) {
                 Ok((n, from)) => match Command::parse(&buf[..n]) {
                     Ok(Command::Database { .. }) => return Ok(()),
-                    Ok(c) => tracing::warn!(%from, "expected the database confirmation, got {}", c.name()),
+                    Ok(c) => {
+                        tracing::warn!(%from, "expected the database confirmation, got {}", c.name())
+                    }
                     Err(e) => tracing::warn!(%from, "expected the database confirmation: {e}"),
                 },
-                Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut | io::ErrorKind::ConnectionRefused) => {}
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        io::ErrorKind::WouldBlock
+                            | io::ErrorKind::TimedOut
+                            | io::ErrorKind::ConnectionRefused
+                    ) => {}
                 Err(e) => return Err(e.into()),
             }
         }
@@ -173,7 +217,10 @@ impl Notifier {
     /// Send the database location once (see [`Notifier::poll_confirmation`]).
     pub fn send_database(&self, path: &Path) -> io::Result<()> {
         let p = path.to_string_lossy();
-        match self.sock.send_to(&Command::Database { path: Some(&p) }.encode(), self.host) {
+        match self
+            .sock
+            .send_to(&Command::Database { path: Some(&p) }.encode(), self.host)
+        {
             Ok(_) => Ok(()),
             Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => Ok(()),
             Err(e) => Err(e),
@@ -182,7 +229,8 @@ impl Notifier {
 
     /// Wait up to `wait` for the host's confirmation.
     pub fn poll_confirmation(&self, wait: Duration) -> io::Result<bool> {
-        self.sock.set_read_timeout(Some(wait.max(Duration::from_micros(10))))?;
+        self.sock
+            .set_read_timeout(Some(wait.max(Duration::from_micros(10))))?;
         let mut buf = [0u8; 1024];
         let r = match self.sock.recv_from(&mut buf) {
             Ok((n, from)) => match Command::parse(&buf[..n]) {
@@ -196,20 +244,32 @@ impl Notifier {
                     Ok(false)
                 }
             },
-            Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut | io::ErrorKind::ConnectionRefused) => {
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock
+                        | io::ErrorKind::TimedOut
+                        | io::ErrorKind::ConnectionRefused
+                ) =>
+            {
                 Ok(false)
             }
             Err(e) => Err(e),
         };
-        self.sock.set_read_timeout(Some(Duration::from_millis(100)))?;
+        self.sock
+            .set_read_timeout(Some(Duration::from_millis(100)))?;
         r
     }
 
     pub fn start_resume(&self) -> io::Result<()> {
-        self.sock.send_to(&Command::StartResume.encode(), self.host).map(|_| ())
+        self.sock
+            .send_to(&Command::StartResume.encode(), self.host)
+            .map(|_| ())
     }
     pub fn pause_stop(&self) -> io::Result<()> {
-        self.sock.send_to(&Command::PauseStop.encode(), self.host).map(|_| ())
+        self.sock
+            .send_to(&Command::PauseStop.encode(), self.host)
+            .map(|_| ())
     }
 }
 
@@ -223,16 +283,32 @@ mod tests {
         let host = l.local_addr().unwrap();
         let t = std::thread::spawn(move || {
             let n = Notifier::new("127.0.0.1:0".parse().unwrap(), host).unwrap();
-            n.database(Path::new("/tmp/db.sqlite3"), Duration::from_millis(200), Duration::from_secs(10), &|| false).unwrap();
+            n.database(
+                Path::new("/tmp/db.sqlite3"),
+                Duration::from_millis(200),
+                Duration::from_secs(10),
+                &|| false,
+            )
+            .unwrap();
             n.start_resume().unwrap();
             n.pause_stop().unwrap();
         });
         let never = || false;
-        let Notification::Database { path, from } = l.next(Some(Duration::from_secs(10)), &never).unwrap() else { panic!() };
+        let Notification::Database { path, from } =
+            l.next(Some(Duration::from_secs(10)), &never).unwrap()
+        else {
+            panic!()
+        };
         assert_eq!(path.as_deref(), Some(Path::new("/tmp/db.sqlite3")));
         l.confirm(from).unwrap();
-        assert_eq!(l.next(Some(Duration::from_secs(10)), &never).unwrap(), Notification::StartResume);
-        assert_eq!(l.next(Some(Duration::from_secs(10)), &never).unwrap(), Notification::PauseStop);
+        assert_eq!(
+            l.next(Some(Duration::from_secs(10)), &never).unwrap(),
+            Notification::StartResume
+        );
+        assert_eq!(
+            l.next(Some(Duration::from_secs(10)), &never).unwrap(),
+            Notification::PauseStop
+        );
         t.join().unwrap();
     }
 }

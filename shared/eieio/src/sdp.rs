@@ -40,7 +40,14 @@ impl SdpHeader {
     /// The header the host uses to inject EIEIO into core (x, y, p): reply not
     /// expected, tag 0, port 1, source all zeros.
     pub fn injection(x: u8, y: u8, p: u8) -> SdpHeader {
-        SdpHeader { flags: FLAG_REPLY_NOT_EXPECTED, dest_port: INJECT_SDP_PORT, dest_cpu: p, dest_x: x, dest_y: y, ..Default::default() }
+        SdpHeader {
+            flags: FLAG_REPLY_NOT_EXPECTED,
+            dest_port: INJECT_SDP_PORT,
+            dest_cpu: p,
+            dest_x: x,
+            dest_y: y,
+            ..Default::default()
+        }
     }
 
     pub fn parse(b: &[u8], off: usize) -> Result<SdpHeader, ParseError> {
@@ -87,10 +94,18 @@ impl<'a> SdpDatagram<'a> {
     pub fn parse(b: &'a [u8]) -> Result<SdpDatagram<'a>, ParseError> {
         let pad = rd_u16(b, 0, "sdp.padding")?;
         if pad != 0 {
-            return Err(ParseError::BadValue { field: "sdp.padding", offset: 0, value: pad as u64, expected: "two zero bytes" });
+            return Err(ParseError::BadValue {
+                field: "sdp.padding",
+                offset: 0,
+                value: pad as u64,
+                expected: "two zero bytes",
+            });
         }
         let header = SdpHeader::parse(b, 2)?;
-        Ok(SdpDatagram { header, payload: &b[10..] })
+        Ok(SdpDatagram {
+            header,
+            payload: &b[10..],
+        })
     }
 
     pub fn encode(header: &SdpHeader, payload: &[u8]) -> Vec<u8> {
@@ -118,8 +133,18 @@ impl<'a> ScpRequest<'a> {
         let d = SdpDatagram::parse(b)?;
         let command = rd_u16(b, 10, "scp.command")?;
         let sequence = rd_u16(b, 12, "scp.sequence")?;
-        let args = [rd_u32(b, 14, "scp.arg1")?, rd_u32(b, 18, "scp.arg2")?, rd_u32(b, 22, "scp.arg3")?];
-        Ok(ScpRequest { sdp: d.header, command, sequence, args, data: &b[26..] })
+        let args = [
+            rd_u32(b, 14, "scp.arg1")?,
+            rd_u32(b, 18, "scp.arg2")?,
+            rd_u32(b, 22, "scp.arg3")?,
+        ];
+        Ok(ScpRequest {
+            sdp: d.header,
+            command,
+            sequence,
+            args,
+            data: &b[26..],
+        })
     }
 
     pub fn encode(&self) -> Vec<u8> {
@@ -204,7 +229,16 @@ pub struct IpTagSet {
 impl IpTagSet {
     /// The request LiveEventConnection sends to re-point a live-output tag at itself.
     pub fn to_sender(x: u8, y: u8, tag: u8) -> IpTagSet {
-        IpTagSet { x, y, host: Ipv4Addr::UNSPECIFIED, port: 0, tag, strip: true, use_sender: true, sequence: 0 }
+        IpTagSet {
+            x,
+            y,
+            host: Ipv4Addr::UNSPECIFIED,
+            port: 0,
+            tag,
+            strip: true,
+            use_sender: true,
+            sequence: 0,
+        }
     }
 
     pub fn request(&self) -> ScpRequest<'static> {
@@ -226,7 +260,10 @@ impl IpTagSet {
             command: CMD_IPTAG,
             sequence: self.sequence,
             args: [
-                (self.strip as u32) << 28 | (self.use_sender as u32) << 30 | IPTAG_SET << 16 | self.tag as u32,
+                (self.strip as u32) << 28
+                    | (self.use_sender as u32) << 30
+                    | IPTAG_SET << 16
+                    | self.tag as u32,
                 self.port as u32,
                 u32::from_le_bytes(o),
             ],
@@ -241,11 +278,21 @@ impl IpTagSet {
     /// Interpret an SCP request as an IP tag set; other commands are a `BadValue`.
     pub fn from_request(r: &ScpRequest<'_>) -> Result<IpTagSet, ParseError> {
         if r.command != CMD_IPTAG {
-            return Err(ParseError::BadValue { field: "scp.command", offset: 10, value: r.command as u64, expected: "26 (CMD_IPTAG)" });
+            return Err(ParseError::BadValue {
+                field: "scp.command",
+                offset: 10,
+                value: r.command as u64,
+                expected: "26 (CMD_IPTAG)",
+            });
         }
         let a1 = r.args[0];
         if (a1 >> 16) & 0xF != IPTAG_SET {
-            return Err(ParseError::BadValue { field: "scp.arg1.subcommand", offset: 16, value: ((a1 >> 16) & 0xF) as u64, expected: "1 (set)" });
+            return Err(ParseError::BadValue {
+                field: "scp.arg1.subcommand",
+                offset: 16,
+                value: ((a1 >> 16) & 0xF) as u64,
+                expected: "1 (set)",
+            });
         }
         let port = u16::try_from(r.args[1]).map_err(|_| ParseError::BadValue {
             field: "scp.arg2.port",
@@ -296,7 +343,10 @@ mod tests {
     #[test]
     fn bad_sdp() {
         assert_eq!(SdpDatagram::parse(&[0, 1, 0]).unwrap_err().offset(), 0);
-        assert!(matches!(SdpDatagram::parse(&[0, 0, 7, 0]), Err(ParseError::Truncated { .. })));
+        assert!(matches!(
+            SdpDatagram::parse(&[0, 0, 7, 0]),
+            Err(ParseError::Truncated { .. })
+        ));
         let short = &IpTagSet::to_sender(0, 0, 1).encode()[..20];
         assert_eq!(ScpRequest::parse(short).unwrap_err().offset(), 18);
     }

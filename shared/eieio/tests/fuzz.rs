@@ -20,7 +20,12 @@ fn parse_all(b: &[u8]) {
 }
 
 fn ty() -> impl Strategy<Value = EieioType> {
-    prop_oneof![Just(EieioType::Key16), Just(EieioType::KeyPayload16), Just(EieioType::Key32), Just(EieioType::KeyPayload32)]
+    prop_oneof![
+        Just(EieioType::Key16),
+        Just(EieioType::KeyPayload16),
+        Just(EieioType::Key32),
+        Just(EieioType::KeyPayload32)
+    ]
 }
 
 prop_compose! {

@@ -28,7 +28,9 @@ impl LinkIo for Io {
         self.grant.try_recv().ok()
     }
     fn spikes(&mut self, tick: u64, population: u32, neurons: &[u32]) {
-        let _ = self.out.send(Ev::Spikes(tick, population, neurons.to_vec()));
+        let _ = self
+            .out
+            .send(Ev::Spikes(tick, population, neurons.to_vec()));
     }
     fn reached(&mut self, seq: u64, tick: u64, _batches: u64, _late: u64) {
         let _ = self.out.send(Ev::Reached(seq, tick));
@@ -46,7 +48,11 @@ fn granted_lockstep_injection_and_output() {
     let dir = tempfile::tempdir().unwrap();
     let mut listener = Listener::bind("127.0.0.1:0".parse().unwrap()).unwrap();
     let host: SocketAddr = listener.local_addr().unwrap();
-    let mut cfg = BoardConfig::new(board_ip(1), host, dir.path().join("input_output_database.sqlite3"));
+    let mut cfg = BoardConfig::new(
+        board_ip(1),
+        host,
+        dir.path().join("input_output_database.sqlite3"),
+    );
     cfg.pacing = Pacing::Granted;
     cfg.runtime_ticks = Some(101);
     let stop = std::sync::Arc::new(AtomicBool::new(false));
@@ -61,8 +67,17 @@ fn granted_lockstep_injection_and_output() {
     let lstop = std::sync::Arc::new(AtomicBool::new(false));
     let l2 = lstop.clone();
     let l = std::thread::spawn(move || {
-        let cfg = LinkConfig { clock: Clock::Granted, once: true, notify_timeout: Some(Duration::from_secs(30)), ..Default::default() };
-        let mut io = Io { inject: ir, grant: gr, out: ot };
+        let cfg = LinkConfig {
+            clock: Clock::Granted,
+            once: true,
+            notify_timeout: Some(Duration::from_secs(30)),
+            ..Default::default()
+        };
+        let mut io = Io {
+            inject: ir,
+            grant: gr,
+            out: ot,
+        };
         link::run_with(&cfg, &mut listener, &mut io, &l2)
     });
     it.send((5, vec![1, 2])).unwrap();
@@ -70,7 +85,9 @@ fn granted_lockstep_injection_and_output() {
     gt.send((1, 20)).unwrap();
     let mut evs = Vec::new();
     loop {
-        let e = or.recv_timeout(Duration::from_secs(30)).expect("link output");
+        let e = or
+            .recv_timeout(Duration::from_secs(30))
+            .expect("link output");
         let done = e == Ev::Reached(1, 20);
         evs.push(e);
         if done {
@@ -99,4 +116,70 @@ fn granted_lockstep_injection_and_output() {
     assert_eq!(ls.received_spikes, 6);
     assert_eq!(or.try_iter().collect::<Vec<_>>(), vec![Ev::Reached(2, 100)]);
     let _ = lstop;
+}
+
+#[test]
+fn realtime_board_and_realtime_link() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut listener = Listener::bind("127.0.0.1:0".parse().unwrap()).unwrap();
+    let host: SocketAddr = listener.local_addr().unwrap();
+    let mut cfg = BoardConfig::new(board_ip(2), host, dir.path().join("db.sqlite3"));
+    cfg.runtime_ticks = Some(400);
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let s2 = stop.clone();
+    let b = std::thread::spawn(move || board::run(&mut EchoNetwork::new(13, 3), &cfg, &s2));
+    let (it, ir) = mpsc::channel();
+    let (gt, gr) = mpsc::channel();
+    let (ot, or) = mpsc::channel();
+    let l2 = std::sync::Arc::new(AtomicBool::new(false));
+    let l = std::thread::spawn(move || {
+        let cfg = LinkConfig {
+            clock: Clock::RealTime { slack_ticks: 2 },
+            once: true,
+            notify_timeout: Some(Duration::from_secs(30)),
+            ..Default::default()
+        };
+        let mut io = Io {
+            inject: ir,
+            grant: gr,
+            out: ot,
+        };
+        link::run_with(&cfg, &mut listener, &mut io, &l2)
+    });
+    // A real-time board injects on arrival: the stamp is only a wish.
+    it.send((0, vec![4, 7])).unwrap();
+    gt.send((1, 150)).unwrap();
+    let mut evs = Vec::new();
+    loop {
+        let e = or
+            .recv_timeout(Duration::from_secs(30))
+            .expect("link output");
+        let done = matches!(e, Ev::Reached(1, 150));
+        evs.push(e);
+        if done {
+            break;
+        }
+    }
+    let il: Vec<&Ev> = evs
+        .iter()
+        .filter(|e| matches!(e, Ev::Spikes(_, link::POP_IL, _)))
+        .collect();
+    let ol: Vec<&Ev> = evs
+        .iter()
+        .filter(|e| matches!(e, Ev::Spikes(_, link::POP_OL, _)))
+        .collect();
+    assert_eq!(il.len(), 1, "{evs:?}");
+    assert_eq!(ol.len(), 1, "{evs:?}");
+    let (Ev::Spikes(ti, _, ni), Ev::Spikes(to, _, no)) = (il[0], ol[0]) else {
+        unreachable!()
+    };
+    assert_eq!((ni, no), (&vec![4, 7], &vec![4, 7]));
+    assert_eq!(
+        *to,
+        ti + 3,
+        "OL echo 3 ticks after IL, by the packets' timestamps"
+    );
+    b.join().unwrap().unwrap();
+    let st = l.join().unwrap().unwrap();
+    assert_eq!(st.received_spikes, 4);
 }

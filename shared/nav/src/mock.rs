@@ -61,7 +61,7 @@ impl MockCore {
                     .push((Pop::Ol, b + k as u32));
                 if let Some(s) = self.last_search {
                     let dt = t - s;
-                    if (2..=4).contains(&k) && dt % 30 == 0 && dt / 30 < 4 {
+                    if (2..=4).contains(&k) && dt.is_multiple_of(30) && dt / 30 < 4 {
                         self.out
                             .entry(t + 10)
                             .or_default()

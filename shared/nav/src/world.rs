@@ -78,7 +78,7 @@ pub type Cell = (u32, u32);
 pub enum WorldError {
     #[error("{file}: {msg}")]
     Toml { file: String, msg: String },
-    #[error("{file}: grid line {line}, column {col}: {msg}")]
+    #[error("{file}: line {line}, column {col}: {msg}")]
     Grid {
         file: String,
         line: usize,
@@ -148,7 +148,17 @@ impl World {
                 msg: format!("`{h}` is not one of up, left, down, right"),
             })?,
         };
-        let mut w = World::parse_grid(&wf.grid, file)?;
+        // `grid = """` on line L: the block's first row is on line L+1 (TOML trims the
+        // newline right after the opening quotes)
+        let offset = text
+            .lines()
+            .position(|l| {
+                let t = l.trim_start();
+                t.starts_with("grid") && t.contains("\"\"\"")
+            })
+            .map(|i| i + 1)
+            .unwrap_or(0);
+        let mut w = World::parse_grid_at(&wf.grid, file, offset)?;
         w.heading = heading;
         w.name = wf.name.unwrap_or_else(|| default_name.to_string());
         Ok(w)
@@ -157,6 +167,12 @@ impl World {
     /// Parse only the grid text (lines numbered from 1 among non-blank lines of the
     /// string, columns from 1). Leading/trailing whitespace on a line is ignored.
     pub fn parse_grid(grid: &str, file: &str) -> Result<World, WorldError> {
+        World::parse_grid_at(grid, file, 0)
+    }
+
+    /// As [`World::parse_grid`], with the grid's first line being line `offset + 1` of
+    /// the file.
+    pub fn parse_grid_at(grid: &str, file: &str, offset: usize) -> Result<World, WorldError> {
         let gerr = |line: usize, col: usize, msg: String| WorldError::Grid {
             file: file.into(),
             line,
@@ -169,7 +185,7 @@ impl World {
             if t.is_empty() {
                 continue;
             }
-            rows.push((i + 1, t.chars().collect()));
+            rows.push((offset + i + 1, t.chars().collect()));
         }
         if rows.is_empty() {
             return Err(WorldError::Field {
@@ -408,15 +424,15 @@ mod tests {
     fn errors_name_line_and_column() {
         assert_eq!(
             grid_err("S..\n..\n..G\n"),
-            "w.toml: grid line 2, column 3: row has 2 cells, expected 3 like the first row"
+            "w.toml: line 3, column 3: row has 2 cells, expected 3 like the first row"
         );
         assert_eq!(
             grid_err("S.x\n..G\n"),
-            "w.toml: grid line 1, column 3: unknown cell `x` (expected `.`, `#`, `S` or `G`)"
+            "w.toml: line 2, column 3: unknown cell `x` (expected `.`, `#`, `S` or `G`)"
         );
         assert_eq!(
             grid_err("S.S\n..G\n"),
-            "w.toml: grid line 1, column 3: second `S` (the first is at line 1, column 1)"
+            "w.toml: line 2, column 3: second `S` (the first is at line 2, column 1)"
         );
         assert_eq!(
             grid_err("...\n..G\n"),

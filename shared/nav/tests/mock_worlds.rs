@@ -145,3 +145,51 @@ fn shipped_generated_worlds_match_generator_and_are_solved() {
         assert!(s.goal_reached, "{name}: {:?}", s.reason);
     }
 }
+
+/// A core whose PPC stays silent: every move must come from the geometry fallback.
+struct NoPpc(MockCore);
+impl CoreIo for NoPpc {
+    fn inject(&mut self, s: &[(u64, u32)]) -> Result<(), NavError> {
+        self.0.inject(s)
+    }
+    fn run_until(&mut self, t: u64, sink: &mut dyn FnMut(Spike)) -> Result<(), NavError> {
+        self.0.run_until(t, &mut |s: Spike| {
+            if s.pop != Pop::PpcOut {
+                sink(s)
+            }
+        })
+    }
+}
+
+#[test]
+fn silent_ppc_falls_back_to_geometry() {
+    let w = world("test6x6simple");
+    let mut core = NoPpc(MockCore::new(6, 6));
+    let mut c = Controller::new(Task::from_world(&w), Config::default());
+    let s = c
+        .run(
+            &mut core,
+            &mut SimRobot::new(&w),
+            &mut nav::controller::NoObserver,
+        )
+        .unwrap();
+    assert!(s.goal_reached);
+    assert_eq!(s.counts.ppc_fallbacks, s.counts.moves);
+    assert!(s.counts.moves > 0);
+}
+
+#[test]
+fn iteration_cap_ends_unachievable() {
+    let w = world("test6x6simple");
+    let cfg = Config {
+        max_iterations: Some(5),
+        ..Config::default()
+    };
+    let (s, rec, _) = run(&w, cfg);
+    assert!(s.unachievable && !s.goal_reached);
+    assert_eq!(
+        s.reason,
+        Some(nav::controller::Unachievable::IterationCap(5))
+    );
+    assert_eq!(rec.reports.len(), 5);
+}

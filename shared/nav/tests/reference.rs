@@ -293,3 +293,27 @@ fn shipped_worlds_match_reference_initial_maps() {
         vec![5, 12, 15, 23, 30, 34]
     );
 }
+
+/// SPEC §6/§10: sweeping the reference weights gives the reference maps (robotDemo:
+/// position 11 reads free — the demo's sensor once missed the obstacle).
+#[test]
+fn sweep_of_reference_weights() {
+    for name in ["test4x4simple", "test6x6simple", "robotDemo"] {
+        let w = parse_weights(&reference(name, "final_w.txt"), "final_w").unwrap();
+        let (want, width, height) =
+            parse_map(&reference(name, "final_map.txt"), "final_map").unwrap();
+        for decoder in [
+            nav::runner::Decoder::GateLevel,
+            nav::runner::Decoder::Compact,
+        ] {
+            let (m, _) = nav::brain_io::sweep(width, height, decoder, &w).unwrap();
+            if name == "robotDemo" {
+                let mut want = want.clone();
+                want[10] = 5;
+                assert_eq!(m, want, "{name} {decoder:?}");
+            } else {
+                assert_eq!(m, want, "{name} {decoder:?}");
+            }
+        }
+    }
+}

@@ -69,6 +69,9 @@ pub struct Manifest {
     /// Where the manifest came from (for errors and `{manifest_dir}`); not in the file.
     #[serde(skip)]
     pub path: PathBuf,
+    /// Variables given with `--set` (they win over `process.X.vars`).
+    #[serde(skip)]
+    pub set_vars: BTreeSet<String>,
 }
 
 fn default_robot_id() -> String {
@@ -129,6 +132,11 @@ pub struct ProcessDef {
     pub after: Vec<String>,
     /// This process is a candidate for the role: it runs only if `roles.ROLE` names it.
     pub role: Option<String>,
+    /// Variables this process sets while it is active, over `[vars]` (not over
+    /// `--set`): e.g. robot-link sets `sensing = "scan"` for the planner, so swapping
+    /// the robot role stays a one-line change.
+    #[serde(default)]
+    pub vars: BTreeMap<String, String>,
     /// Run only together with that process (e.g. an emulator that only the link needs).
     pub with: Option<String>,
     /// Do not start this process at all (handy for `--set process.X.disabled=true`).
@@ -478,6 +486,7 @@ impl Manifest {
                     self.roles.insert(role.to_string(), value);
                 } else if let Some(var) = key.strip_prefix("vars.") {
                     self.vars.insert(var.to_string(), value);
+                    self.set_vars.insert(var.to_string());
                 } else if let Some(rest) = key.strip_prefix("process.") {
                     let Some((name, field)) = rest.rsplit_once('.') else {
                         return Err(bad(
@@ -518,6 +527,7 @@ impl Manifest {
                     self.roles.insert(key.to_string(), value);
                 } else if self.vars.contains_key(key) {
                     self.vars.insert(key.to_string(), value);
+                    self.set_vars.insert(key.to_string());
                 } else {
                     let roles = self.roles.keys().cloned().collect::<Vec<_>>().join(", ");
                     let vars = self.vars.keys().cloned().collect::<Vec<_>>().join(", ");
@@ -642,7 +652,24 @@ impl Manifest {
             "allow_remote_commands".into(),
             self.zenoh.allow_remote_commands.to_string(),
         );
-        for k in self.vars.keys() {
+        // Variables provided by active processes (`process.X.vars`).
+        let mut eff = self.clone();
+        let mut provided: BTreeMap<&str, &str> = BTreeMap::new();
+        for name in &active {
+            for (k, v) in &self.processes[*name].vars {
+                if let Some(other) = provided.insert(k, name) {
+                    return Err(self.err(
+                        format!("process.{name}.vars.{k}"),
+                        format!("also set by active process {other:?}; only one active process may set a variable"),
+                    ));
+                }
+                if !self.set_vars.contains(k) {
+                    eff.vars.insert(k.clone(), v.clone());
+                }
+            }
+        }
+        let eff = eff;
+        for k in eff.vars.keys() {
             if vars.contains_key(k) {
                 return Err(self.err(
                     format!("vars.{k}"),
@@ -651,8 +678,8 @@ impl Manifest {
             }
         }
         let builtins = vars.clone();
-        for k in self.vars.keys() {
-            let v = self.var_value(k, &builtins, &mut Vec::new())?;
+        for k in eff.vars.keys() {
+            let v = eff.var_value(k, &builtins, &mut Vec::new())?;
             vars.insert(k.clone(), v);
         }
 
@@ -1061,6 +1088,7 @@ main = "planner"
 [vars]
 world = "{manifest_dir}/worlds/w.toml"
 store = "{out}/map.db"
+sensing = "world"
 
 [roles]
 core = "spiking-core"
@@ -1084,6 +1112,7 @@ args = ["--world", "{world}"]
 
 [process.robot-link]
 role = "robot"
+vars = { sensing = "scan" }
 
 [process.map-store]
 args = ["--store", "{store}"]
@@ -1151,6 +1180,15 @@ after = ["core", "robot", "map-store"]
         );
         assert_eq!(plan.robot_id, "r9");
         assert_eq!(plan.vars["world"], "/w.toml");
+        // robot-link brings its planner rules...
+        assert_eq!(plan.vars["sensing"], "scan");
+        // ...unless --set says otherwise; robot-sim leaves the default.
+        m.set("sensing=other").unwrap();
+        assert_eq!(m.resolve(None, &bins()).unwrap().vars["sensing"], "other");
+        assert_eq!(
+            parse(SIM).resolve(None, &bins()).unwrap().vars["sensing"],
+            "world"
+        );
     }
 
     fn err_of(text: &str, sets: &[&str]) -> String {

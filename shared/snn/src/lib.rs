@@ -20,6 +20,13 @@
 //! its population is busy, in which case the population is swept densely.
 //! Synapses are stored in CSR rows per pre neuron. Nothing is allocated per tick
 //! once the buffers have warmed up. Outputs are bit-identical for identical inputs.
+//!
+//! Tick order: (1) sources emit the spikes scheduled for tick t and LIF neurons
+//! integrate the input that arrives at t; (2) the spikes of t are delivered into
+//! the ring slots t+d (plastic rows are updated first, then deliver the new
+//! weight); (3) post spikes of t enter the STDP histories (the rule sees them at
+//! t+1, the dendritic delay). A projection may target a spike source: the input
+//! is dropped but its spikes still act as post spikes for STDP (used by replays).
 
 mod error;
 mod neuron;
@@ -77,7 +84,10 @@ pub struct ProjId(pub usize);
 enum Kind {
     Lif(Box<LifState>),
     /// scheduled spikes (array sources and live injectors share this)
-    Source { live: bool, schedule: BTreeMap<u64, Vec<u32>> },
+    Source {
+        live: bool,
+        schedule: BTreeMap<u64, Vec<u32>>,
+    },
 }
 
 struct LifState {
@@ -146,7 +156,12 @@ impl Default for Network {
 
 impl Network {
     pub fn new() -> Network {
-        Network { pops: Vec::new(), projs: Vec::new(), now: 0, started: false }
+        Network {
+            pops: Vec::new(),
+            projs: Vec::new(),
+            now: 0,
+            started: false,
+        }
     }
 
     fn add_pop(&mut self, label: &str, size: u32, kind: Kind) -> Result<PopId, BuildError> {
@@ -177,8 +192,16 @@ impl Network {
     }
 
     /// A population of `size` LIF neurons with parameters `params`.
-    pub fn population(&mut self, label: &str, size: u32, params: LifParams) -> Result<PopId, BuildError> {
-        params.validate().map_err(|why| BuildError::BadPopulation { label: label.into(), why })?;
+    pub fn population(
+        &mut self,
+        label: &str,
+        size: u32,
+        params: LifParams,
+    ) -> Result<PopId, BuildError> {
+        params.validate().map_err(|why| BuildError::BadPopulation {
+            label: label.into(),
+            why,
+        })?;
         let n = size as usize;
         let st = LifState {
             params,
@@ -218,12 +241,26 @@ impl Network {
             v.sort_unstable();
             v.dedup();
         }
-        self.add_pop(label, spikes.len() as u32, Kind::Source { live: false, schedule })
+        self.add_pop(
+            label,
+            spikes.len() as u32,
+            Kind::Source {
+                live: false,
+                schedule,
+            },
+        )
     }
 
     /// A live spike injector: spikes are pushed at run time with [`Network::inject`].
     pub fn injector(&mut self, label: &str, size: u32) -> Result<PopId, BuildError> {
-        self.add_pop(label, size, Kind::Source { live: true, schedule: BTreeMap::new() })
+        self.add_pop(
+            label,
+            size,
+            Kind::Source {
+                live: true,
+                schedule: BTreeMap::new(),
+            },
+        )
     }
 
     /// Look a population up by label.
@@ -267,7 +304,11 @@ impl Network {
         let mut conns: Vec<(u32, u32, f64, u32)> = match connector {
             Connector::OneToOne => {
                 if n_pre != n_post {
-                    return Err(BuildError::SizeMismatch { proj: name, pre: n_pre, post: n_post });
+                    return Err(BuildError::SizeMismatch {
+                        proj: name,
+                        pre: n_pre,
+                        post: n_post,
+                    });
                 }
                 (0..n_pre).map(|i| (i, i, dw, dd)).collect()
             }
@@ -295,25 +336,48 @@ impl Network {
         };
         for (e, &(i, j, w, d)) in conns.iter().enumerate() {
             if i >= n_pre {
-                return Err(BuildError::IndexOutOfRange { proj: name, entry: e, side: "pre", index: i, size: n_pre });
+                return Err(BuildError::IndexOutOfRange {
+                    proj: name,
+                    entry: e,
+                    side: "pre",
+                    index: i,
+                    size: n_pre,
+                });
             }
             if j >= n_post {
-                return Err(BuildError::IndexOutOfRange { proj: name, entry: e, side: "post", index: j, size: n_post });
+                return Err(BuildError::IndexOutOfRange {
+                    proj: name,
+                    entry: e,
+                    side: "post",
+                    index: j,
+                    size: n_post,
+                });
             }
-            if d < 1 || d > MAX_DELAY {
-                return Err(BuildError::BadDelay { proj: name, delay: d, max: MAX_DELAY });
+            if !(1..=MAX_DELAY).contains(&d) {
+                return Err(BuildError::BadDelay {
+                    proj: name,
+                    delay: d,
+                    max: MAX_DELAY,
+                });
             }
             check_w(w)?;
         }
         if let Synapse::Stdp(p) = &synapse {
-            let bad = |why: &str| BuildError::BadSynapse { proj: name.clone(), why: why.into() };
+            let bad = |why: &str| BuildError::BadSynapse {
+                proj: name.clone(),
+                why: why.into(),
+            };
             if !(p.tau_plus > 0.0 && p.tau_minus > 0.0) {
                 return Err(bad("STDP time constants must be > 0"));
             }
             if !(p.w_min >= 0.0 && p.w_min <= p.w_max && p.w_max.is_finite()) {
                 return Err(bad("STDP needs 0 <= w_min <= w_max < inf"));
             }
-            if !(p.a_plus.is_finite() && p.a_minus.is_finite() && p.a_plus >= 0.0 && p.a_minus >= 0.0) {
+            if !(p.a_plus.is_finite()
+                && p.a_minus.is_finite()
+                && p.a_plus >= 0.0
+                && p.a_minus >= 0.0)
+            {
                 return Err(bad("STDP amplitudes must be finite and >= 0"));
             }
             if p.weight_shift > 15 {
@@ -333,7 +397,7 @@ impl Network {
             }
         }
         // CSR by pre, then post, then delay
-        conns.sort_by(|x, y| (x.0, x.1, x.3).cmp(&(y.0, y.1, y.3)));
+        conns.sort_by_key(|x| (x.0, x.1, x.3));
         let mut row_start = vec![0u32; n_pre as usize + 1];
         for c in &conns {
             row_start[c.0 as usize + 1] += 1;
@@ -354,7 +418,10 @@ impl Network {
             Synapse::Static { .. } => None,
         };
         let one_to_one = n_pre as usize == posts.len()
-            && posts.iter().enumerate().all(|(i, &j)| j as usize == i && row_start[i + 1] as usize == i + 1);
+            && posts
+                .iter()
+                .enumerate()
+                .all(|(i, &j)| j as usize == i && row_start[i + 1] as usize == i + 1);
         let id = self.projs.len();
         self.projs.push(Proj {
             one_to_one,
@@ -401,14 +468,23 @@ impl Network {
     }
 
     /// Push a spike into a live injector (or array source) population at `tick >= now()`.
+    /// A neuron spikes at most once per tick: a repeated (tick, neuron) is merged.
     pub fn inject(&mut self, pop: PopId, tick: u64, neuron: u32) -> Result<(), RunError> {
         let now = self.now;
         let p = &mut self.pops[pop.0];
         if neuron >= p.size {
-            return Err(RunError::NeuronOutOfRange { pop: p.label.clone(), neuron, size: p.size });
+            return Err(RunError::NeuronOutOfRange {
+                pop: p.label.clone(),
+                neuron,
+                size: p.size,
+            });
         }
         if tick < now {
-            return Err(RunError::PastTick { pop: p.label.clone(), tick, now });
+            return Err(RunError::PastTick {
+                pop: p.label.clone(),
+                tick,
+                now,
+            });
         }
         match &mut p.kind {
             Kind::Source { schedule, .. } => {
@@ -550,7 +626,10 @@ impl Network {
         let id = self.pop(label)?.0;
         let p = &self.pops[id];
         let n = p.size as usize;
-        Ok(p.rec_v.as_ref().map(|r| r.chunks(n).map(|c| c.to_vec()).collect()).unwrap_or_default())
+        Ok(p.rec_v
+            .as_ref()
+            .map(|r| r.chunks(n).map(|c| c.to_vec()).collect())
+            .unwrap_or_default())
     }
 
     /// Current weights of a projection as [pre, post, w], ordered by pre then post.
@@ -572,19 +651,38 @@ impl Network {
     /// Overwrite weights of existing synapses ([pre, post, w]); plastic weights are
     /// stored rounded down to the projection's resolution.
     pub fn set_weights(&mut self, proj: ProjId, w: &[(u32, u32, f64)]) -> Result<(), RunError> {
-        let pr = self.projs.get_mut(proj.0).ok_or(RunError::NoSuchProjection(proj.0))?;
+        let pr = self
+            .projs
+            .get_mut(proj.0)
+            .ok_or(RunError::NoSuchProjection(proj.0))?;
         for &(i, j, x) in w {
-            let bad = |why: String| RunError::BadWeight { proj: proj.0, pre: i, post: j, weight: x, why };
+            let bad = |why: String| RunError::BadWeight {
+                proj: proj.0,
+                pre: i,
+                post: j,
+                weight: x,
+                why,
+            };
             if !x.is_finite() || x < 0.0 {
                 return Err(bad("weights must be finite and >= 0".into()));
             }
             if i as usize + 1 >= pr.row_start.len() {
-                return Err(RunError::NoSuchSynapse { proj: proj.0, pre: i, post: j });
+                return Err(RunError::NoSuchSynapse {
+                    proj: proj.0,
+                    pre: i,
+                    post: j,
+                });
             }
             let r = pr.row_start[i as usize] as usize..pr.row_start[i as usize + 1] as usize;
             let s = match pr.posts[r.clone()].binary_search(&j) {
                 Ok(k) => r.start + k,
-                Err(_) => return Err(RunError::NoSuchSynapse { proj: proj.0, pre: i, post: j }),
+                Err(_) => {
+                    return Err(RunError::NoSuchSynapse {
+                        proj: proj.0,
+                        pre: i,
+                        post: j,
+                    })
+                }
             };
             match &mut pr.plastic {
                 Some(pl) => {
@@ -607,14 +705,23 @@ impl Network {
     /// Total neurons (LIF + sources), total synapses, LIF neurons.
     pub fn counts(&self) -> (u64, u64, u64) {
         let n = self.pops.iter().map(|p| p.size as u64).sum();
-        let l = self.pops.iter().filter(|p| matches!(p.kind, Kind::Lif(_))).map(|p| p.size as u64).sum();
+        let l = self
+            .pops
+            .iter()
+            .filter(|p| matches!(p.kind, Kind::Lif(_)))
+            .map(|p| p.size as u64)
+            .sum();
         let s = self.projs.iter().map(|p| p.posts.len() as u64).sum();
         (n, s, l)
     }
 
     /// Spikes emitted so far by LIF populations (sources excluded).
     pub fn lif_spikes(&self) -> u64 {
-        self.pops.iter().filter(|p| matches!(p.kind, Kind::Lif(_))).map(|p| p.n_spikes).sum()
+        self.pops
+            .iter()
+            .filter(|p| matches!(p.kind, Kind::Lif(_)))
+            .map(|p| p.n_spikes)
+            .sum()
     }
 
     /// Spikes emitted so far by one population.
@@ -636,14 +743,33 @@ impl Network {
 fn update_lif(s: &mut LifState, size: u32, t: u64, spikes: &mut Vec<u32>) {
     let slot = (t as usize) & (s.slots - 1);
     let size = size as usize;
-    let LifState { c, v, ie, ii, refr, active, active_list, list_stale, ring, touched, dense, .. } = s;
+    let LifState {
+        c,
+        v,
+        ie,
+        ii,
+        refr,
+        active,
+        active_list,
+        list_stale,
+        ring,
+        touched,
+        dense,
+        ..
+    } = s;
     let touched_now = &mut touched[slot];
     if !*list_stale && active_list.is_empty() && touched_now.is_empty() && !dense[slot] {
         return; // nothing pending, everyone at rest
     }
     let c = *c;
     let ring = &mut ring[slot * size..(slot + 1) * size];
-    let (v, ie, ii, refr, active) = (&mut v[..size], &mut ie[..size], &mut ii[..size], &mut refr[..size], &mut active[..size]);
+    let (v, ie, ii, refr, active) = (
+        &mut v[..size],
+        &mut ie[..size],
+        &mut ii[..size],
+        &mut refr[..size],
+        &mut active[..size],
+    );
     let busy = if *list_stale { size } else { active_list.len() };
     let dense_sweep = dense[slot] || (busy + touched_now.len()) * 8 > size;
     if dense_sweep {
@@ -718,7 +844,12 @@ fn deliver(proj: &mut Proj, post: &mut Pop, spikes: &[u32], t: u64) {
     let size = post.size as usize;
     let mask = s.slots - 1;
     let dense_limit = size / 8;
-    let LifState { ring, touched, dense, .. } = &mut **s;
+    let LifState {
+        ring,
+        touched,
+        dense,
+        ..
+    } = &mut **s;
     match &proj.delays {
         Delays::Uniform(d) => {
             let slot = (t as usize + *d as usize) & mask;
@@ -756,7 +887,8 @@ fn deliver(proj: &mut Proj, post: &mut Pop, spikes: &[u32], t: u64) {
         }
         Delays::PerSyn(ds) => {
             for &i in spikes {
-                let rg = proj.row_start[i as usize] as usize..proj.row_start[i as usize + 1] as usize;
+                let rg =
+                    proj.row_start[i as usize] as usize..proj.row_start[i as usize + 1] as usize;
                 for s in rg {
                     let slot = (t as usize + ds[s] as usize) & mask;
                     let j = proj.posts[s];

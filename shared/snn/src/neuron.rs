@@ -29,7 +29,10 @@ impl LifParams {
         i_offset: 0.0,
     };
     /// SPEC §3 "OUT".
-    pub const OUT: LifParams = LifParams { v_thresh: -57.5, ..LifParams::STD };
+    pub const OUT: LifParams = LifParams {
+        v_thresh: -57.5,
+        ..LifParams::STD
+    };
     /// SPEC §3 "GATE" (sPyBlocks gates: fire on one weight-1 input, no refractory period).
     pub const GATE: LifParams = LifParams {
         cm: 0.1,
@@ -163,6 +166,8 @@ impl Consts {
             *ie = e;
             *ii = i;
         } else {
+            // close enough to rest: snap to it exactly so the neuron can go idle
+            // (and never decays into denormals)
             *ie = 0.0;
             *ii = 0.0;
             *v = self.v_rest;

@@ -27,7 +27,7 @@ impl StdpParams {
     /// summed input is `max_input`: `ceil(log2(max_input))`, clamped to 0..=15
     /// (15 = unit resolution; beyond it w_max = 6 would no longer be representable).
     pub fn shift_for_max_input(max_input: f64) -> u32 {
-        if !(max_input > 1.0) {
+        if max_input.is_nan() || max_input <= 1.0 {
             return 0;
         }
         (max_input.log2().ceil() as u32).min(15)

@@ -3,17 +3,27 @@
 use snn::*;
 
 /// One STD neuron driven by `inputs` = (tick, weight, delay, receptor); returns spikes and v trace.
-fn drive(params: LifParams, inputs: &[(u64, f64, u32, Receptor)], ticks: u64) -> (Vec<u64>, Vec<f64>) {
+fn drive(
+    params: LifParams,
+    inputs: &[(u64, f64, u32, Receptor)],
+    ticks: u64,
+) -> (Vec<u64>, Vec<f64>) {
     let mut net = Network::new();
     net.population("n", 1, params).unwrap();
     for (i, &(t, w, d, r)) in inputs.iter().enumerate() {
         let l = format!("s{i}");
         net.spike_array(&l, vec![vec![t]]).unwrap();
-        net.projection(&l, "n", Connector::OneToOne, Synapse::fixed(w, d), r).unwrap();
+        net.projection(&l, "n", Connector::OneToOne, Synapse::fixed(w, d), r)
+            .unwrap();
     }
     net.record("n", true, true).unwrap();
     net.run(ticks);
-    let v = net.v_trace("n").unwrap().into_iter().map(|r| r[0]).collect();
+    let v = net
+        .v_trace("n")
+        .unwrap()
+        .into_iter()
+        .map(|r| r[0])
+        .collect();
     (net.spikes("n").unwrap()[0].clone(), v)
 }
 
@@ -37,9 +47,14 @@ fn weight_2_5_alone_does_not_fire_two_coincident_do() {
     let want = -60.0 + i * (3.0 / 0.27) * (1.0 - (-1.0f64 / 3.0).exp());
     assert!((v[2] - want).abs() < 1e-12, "{} vs {want}", v[2]);
     assert!((v[2] - -57.7220).abs() < 1e-3, "{}", v[2]);
-    assert_eq!(drive(LifParams::STD, &[(1, 2.5, 1, E), (1, 2.5, 1, E)], 10).0, vec![2]);
+    assert_eq!(
+        drive(LifParams::STD, &[(1, 2.5, 1, E), (1, 2.5, 1, E)], 10).0,
+        vec![2]
+    );
     // excitation and inhibition of equal weight cancel
-    assert!(drive(LifParams::STD, &[(1, 6.0, 1, E), (1, 6.0, 1, I)], 10).0.is_empty());
+    assert!(drive(LifParams::STD, &[(1, 6.0, 1, E), (1, 6.0, 1, I)], 10)
+        .0
+        .is_empty());
 }
 
 #[test]
@@ -56,7 +71,10 @@ fn match_lead_margins_from_spec() {
         }
     }
     // the firing case: recompute the membrane without threshold by raising it
-    let p = LifParams { v_thresh: 0.0, ..LifParams::STD };
+    let p = LifParams {
+        v_thresh: 0.0,
+        ..LifParams::STD
+    };
     let (_, v) = drive(p, &[(1, 2.5, 1, E), (4, 2.5, 1, E)], 8);
     assert!((v[5] - -56.84).abs() < 0.005, "{}", v[5]);
 }
@@ -64,19 +82,40 @@ fn match_lead_margins_from_spec() {
 #[test]
 fn refractory_swallows_next_tick_input() {
     let w = 6.0;
-    assert_eq!(drive(LifParams::STD, &[(1, w, 1, E), (2, w, 1, E)], 10).0, vec![2]);
-    assert_eq!(drive(LifParams::STD, &[(1, w, 1, E), (2, w, 1, E), (3, w, 1, E)], 10).0, vec![2, 4]);
+    assert_eq!(
+        drive(LifParams::STD, &[(1, w, 1, E), (2, w, 1, E)], 10).0,
+        vec![2]
+    );
+    assert_eq!(
+        drive(
+            LifParams::STD,
+            &[(1, w, 1, E), (2, w, 1, E), (3, w, 1, E)],
+            10
+        )
+        .0,
+        vec![2, 4]
+    );
     // GATE has no refractory period: fires every tick it gets weight 1
-    assert_eq!(drive(LifParams::GATE, &[(1, 1.0, 1, E), (2, 1.0, 1, E)], 10).0, vec![2, 3]);
+    assert_eq!(
+        drive(LifParams::GATE, &[(1, 1.0, 1, E), (2, 1.0, 1, E)], 10).0,
+        vec![2, 3]
+    );
     assert!(drive(LifParams::GATE, &[(1, 0.8, 1, E)], 10).0.is_empty());
 }
 
 #[test]
 fn gate_cancellation() {
     assert_eq!(drive(LifParams::GATE, &[(1, 1.0, 1, E)], 5).0, vec![2]);
-    assert!(drive(LifParams::GATE, &[(1, 1.0, 1, E), (1, 1.0, 1, I)], 5).0.is_empty());
+    assert!(drive(LifParams::GATE, &[(1, 1.0, 1, E), (1, 1.0, 1, I)], 5)
+        .0
+        .is_empty());
     // 3 literals against an inhibition of 2: fires; 2 against 2: not
-    let three = [(1, 1.0, 1, E), (1, 1.0, 1, E), (1, 1.0, 1, E), (1, 2.0, 1, I)];
+    let three = [
+        (1, 1.0, 1, E),
+        (1, 1.0, 1, E),
+        (1, 1.0, 1, E),
+        (1, 2.0, 1, I),
+    ];
     assert_eq!(drive(LifParams::GATE, &three, 5).0, vec![2]);
     assert!(drive(LifParams::GATE, &three[1..], 5).0.is_empty());
 }
@@ -86,8 +125,16 @@ fn live_injection_and_latch() {
     let mut net = Network::new();
     let inj = net.injector("il", 2).unwrap();
     net.population("g", 1, LifParams::GATE).unwrap();
-    net.projection("il", "g", Connector::FromList(vec![(1, 0)]), Synapse::fixed(1.0, 1), E).unwrap();
-    net.projection("g", "g", Connector::OneToOne, Synapse::fixed(1.0, 1), E).unwrap();
+    net.projection(
+        "il",
+        "g",
+        Connector::FromList(vec![(1, 0)]),
+        Synapse::fixed(1.0, 1),
+        E,
+    )
+    .unwrap();
+    net.projection("g", "g", Connector::OneToOne, Synapse::fixed(1.0, 1), E)
+        .unwrap();
     net.record("g", true, false).unwrap();
     net.run(3);
     net.inject(inj, 5, 1).unwrap();
@@ -99,7 +146,17 @@ fn live_injection_and_latch() {
 }
 
 fn stdp(shift: u32) -> StdpParams {
-    StdpParams { tau_plus: 3.0, tau_minus: 3.0, a_plus: 6.0, a_minus: 6.0, w_min: 0.0, w_max: 6.0, weight: 0.0, delay: 1, weight_shift: shift }
+    StdpParams {
+        tau_plus: 3.0,
+        tau_minus: 3.0,
+        a_plus: 6.0,
+        a_minus: 6.0,
+        w_min: 0.0,
+        w_max: 6.0,
+        weight: 0.0,
+        delay: 1,
+        weight_shift: shift,
+    }
 }
 
 /// Pre spikes and post spikes from arrays through one plastic synapse.
@@ -107,7 +164,18 @@ fn stdp_weight(pre: Vec<u64>, post: Vec<u64>, w0: f64, shift: u32) -> f64 {
     let mut net = Network::new();
     net.spike_array("pre", vec![pre]).unwrap();
     net.spike_array("post", vec![post]).unwrap();
-    let p = net.projection("pre", "post", Connector::OneToOne, Synapse::Stdp(StdpParams { weight: w0, ..stdp(shift) }), E).unwrap();
+    let p = net
+        .projection(
+            "pre",
+            "post",
+            Connector::OneToOne,
+            Synapse::Stdp(StdpParams {
+                weight: w0,
+                ..stdp(shift)
+            }),
+            E,
+        )
+        .unwrap();
     net.run(200);
     net.weights(p)[0].2
 }
@@ -135,49 +203,148 @@ fn build_errors_name_the_offender() {
     let mut net = Network::new();
     net.population("a", 3, LifParams::STD).unwrap();
     net.population("b", 4, LifParams::STD).unwrap();
-    let e = net.projection("a", "b", Connector::OneToOne, Synapse::fixed(1.0, 1), E).unwrap_err();
-    assert!(matches!(e, BuildError::SizeMismatch { pre: 3, post: 4, .. }), "{e}");
-    let e = net.projection("a", "b", Connector::AllToAll, Synapse::fixed(1.0, 0), E).unwrap_err();
+    let e = net
+        .projection("a", "b", Connector::OneToOne, Synapse::fixed(1.0, 1), E)
+        .unwrap_err();
+    assert!(
+        matches!(
+            e,
+            BuildError::SizeMismatch {
+                pre: 3,
+                post: 4,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let e = net
+        .projection("a", "b", Connector::AllToAll, Synapse::fixed(1.0, 0), E)
+        .unwrap_err();
     assert!(matches!(e, BuildError::BadDelay { delay: 0, .. }), "{e}");
     assert!(e.to_string().contains("a->b"), "{e}");
-    let e = net.projection("a", "zz", Connector::AllToAll, Synapse::fixed(1.0, 1), E).unwrap_err();
-    assert_eq!(e, BuildError::UnknownPopulation("zz".into()));
-    let e = net.projection("a", "b", Connector::AllToAll, Synapse::fixed(-1.0, 1), E).unwrap_err();
-    assert!(matches!(e, BuildError::BadWeight { .. }), "{e}");
-    let e = net.projection("a", "b", Connector::AllToAll, Synapse::fixed(f64::NAN, 1), E).unwrap_err();
-    assert!(matches!(e, BuildError::BadWeight { .. }), "{e}");
-    let e = net.projection("a", "b", Connector::FromList(vec![(0, 0), (2, 4)]), Synapse::fixed(1.0, 1), E).unwrap_err();
-    assert!(matches!(e, BuildError::IndexOutOfRange { entry: 1, side: "post", index: 4, size: 4, .. }), "{e}");
     let e = net
-        .projection("a", "b", Connector::AllToAll, Synapse::Stdp(StdpParams { weight: 7.0, ..stdp(8) }), E)
+        .projection("a", "zz", Connector::AllToAll, Synapse::fixed(1.0, 1), E)
+        .unwrap_err();
+    assert_eq!(e, BuildError::UnknownPopulation("zz".into()));
+    let e = net
+        .projection("a", "b", Connector::AllToAll, Synapse::fixed(-1.0, 1), E)
         .unwrap_err();
     assert!(matches!(e, BuildError::BadWeight { .. }), "{e}");
-    assert_eq!(net.population("a", 1, LifParams::STD).unwrap_err(), BuildError::DuplicateLabel("a".into()));
-    let bad = LifParams { tau_m: 0.0, ..LifParams::STD };
-    assert!(matches!(net.population("c", 1, bad).unwrap_err(), BuildError::BadPopulation { .. }));
-    assert!(matches!(net.population("d", 0, LifParams::STD).unwrap_err(), BuildError::BadPopulation { .. }));
+    let e = net
+        .projection(
+            "a",
+            "b",
+            Connector::AllToAll,
+            Synapse::fixed(f64::NAN, 1),
+            E,
+        )
+        .unwrap_err();
+    assert!(matches!(e, BuildError::BadWeight { .. }), "{e}");
+    let e = net
+        .projection(
+            "a",
+            "b",
+            Connector::FromList(vec![(0, 0), (2, 4)]),
+            Synapse::fixed(1.0, 1),
+            E,
+        )
+        .unwrap_err();
+    assert!(
+        matches!(
+            e,
+            BuildError::IndexOutOfRange {
+                entry: 1,
+                side: "post",
+                index: 4,
+                size: 4,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    let e = net
+        .projection(
+            "a",
+            "b",
+            Connector::AllToAll,
+            Synapse::Stdp(StdpParams {
+                weight: 7.0,
+                ..stdp(8)
+            }),
+            E,
+        )
+        .unwrap_err();
+    assert!(matches!(e, BuildError::BadWeight { .. }), "{e}");
+    assert_eq!(
+        net.population("a", 1, LifParams::STD).unwrap_err(),
+        BuildError::DuplicateLabel("a".into())
+    );
+    let bad = LifParams {
+        tau_m: 0.0,
+        ..LifParams::STD
+    };
+    assert!(matches!(
+        net.population("c", 1, bad).unwrap_err(),
+        BuildError::BadPopulation { .. }
+    ));
+    assert!(matches!(
+        net.population("d", 0, LifParams::STD).unwrap_err(),
+        BuildError::BadPopulation { .. }
+    ));
     net.run(1);
-    assert_eq!(net.population("e", 1, LifParams::STD).unwrap_err(), BuildError::AlreadyRunning);
+    assert_eq!(
+        net.population("e", 1, LifParams::STD).unwrap_err(),
+        BuildError::AlreadyRunning
+    );
 }
 
 #[test]
 fn deterministic_bit_identical() {
     let run = || {
         let mut net = Network::new();
-        let spikes: Vec<Vec<u64>> = (0..20u64).map(|i| (0..50).map(|k| (k * 7 + i * 3) % 300).collect()).collect();
+        let spikes: Vec<Vec<u64>> = (0..20u64)
+            .map(|i| (0..50).map(|k| (k * 7 + i * 3) % 300).collect())
+            .collect();
         net.spike_array("src", spikes).unwrap();
         net.population("x", 30, LifParams::STD).unwrap();
         net.population("y", 10, LifParams::OUT).unwrap();
-        let l: Vec<(u32, u32, f64, u32)> = (0..20).flat_map(|i| (0..30).map(move |j| (i, j, ((i * j) % 7) as f64 * 0.4, 1 + (i + j) % 5))).collect();
-        net.projection("src", "x", Connector::FromListWd(l), Synapse::fixed(0.0, 1), E).unwrap();
-        net.projection("x", "x", Connector::AllToAll, Synapse::fixed(0.3, 2), I).unwrap();
-        let p = net.projection("x", "y", Connector::AllToAll, Synapse::Stdp(stdp(8)), E).unwrap();
-        net.projection("src", "y", Connector::AllToAll, Synapse::fixed(0.5, 3), E).unwrap();
+        let l: Vec<(u32, u32, f64, u32)> = (0..20)
+            .flat_map(|i| (0..30).map(move |j| (i, j, ((i * j) % 7) as f64 * 0.4, 1 + (i + j) % 5)))
+            .collect();
+        net.projection(
+            "src",
+            "x",
+            Connector::FromListWd(l),
+            Synapse::fixed(0.0, 1),
+            E,
+        )
+        .unwrap();
+        net.projection("x", "x", Connector::AllToAll, Synapse::fixed(0.3, 2), I)
+            .unwrap();
+        let p = net
+            .projection("x", "y", Connector::AllToAll, Synapse::Stdp(stdp(8)), E)
+            .unwrap();
+        net.projection("src", "y", Connector::AllToAll, Synapse::fixed(0.5, 3), E)
+            .unwrap();
         net.record("x", true, true).unwrap();
         net.record("y", true, false).unwrap();
         net.run(400);
-        let v: Vec<u64> = net.v_trace("x").unwrap().iter().flatten().map(|x| x.to_bits()).collect();
-        (net.spikes("x").unwrap(), net.spikes("y").unwrap(), v, net.weights(p).iter().map(|w| w.2.to_bits()).collect::<Vec<_>>())
+        let v: Vec<u64> = net
+            .v_trace("x")
+            .unwrap()
+            .iter()
+            .flatten()
+            .map(|x| x.to_bits())
+            .collect();
+        (
+            net.spikes("x").unwrap(),
+            net.spikes("y").unwrap(),
+            v,
+            net.weights(p)
+                .iter()
+                .map(|w| w.2.to_bits())
+                .collect::<Vec<_>>(),
+        )
     };
     let a = run();
     assert!(a.0.iter().map(|s| s.len()).sum::<usize>() > 10);

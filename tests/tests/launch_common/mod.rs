@@ -55,16 +55,21 @@ pub fn spawn_launch(args: &[&str]) -> Child {
 
 /// Collect a child's output, killing it (and failing) past `limit`.
 pub fn wait_output(mut child: Child, limit: Duration) -> Output {
-    let mut out = child.stdout.take().unwrap();
-    let mut err = child.stderr.take().unwrap();
+    // A pipe the caller took (to watch it live) is simply not collected.
+    let out = child.stdout.take();
+    let err = child.stderr.take();
     let t_out = std::thread::spawn(move || {
         let mut v = Vec::new();
-        let _ = out.read_to_end(&mut v);
+        if let Some(mut o) = out {
+            let _ = o.read_to_end(&mut v);
+        }
         v
     });
     let t_err = std::thread::spawn(move || {
         let mut v = Vec::new();
-        let _ = err.read_to_end(&mut v);
+        if let Some(mut e) = err {
+            let _ = e.read_to_end(&mut v);
+        }
         v
     });
     let t0 = Instant::now();

@@ -20,7 +20,8 @@ pub struct Args {
     /// Simulated ticks (ms) per run.
     #[arg(long, default_value_t = 20_000)]
     ticks: u64,
-    /// Runs per grid (the best and the median are reported).
+    /// Minimum runs per grid; short runs are repeated until 1 s of wall time has
+    /// been measured (at most 50 runs). The best and the median are reported.
     #[arg(long, default_value_t = 3)]
     repeats: u32,
     /// Also run the Brian2 baseline (cpp_standalone, 1 thread) on the gate-level grids.
@@ -115,7 +116,11 @@ impl Host {
     /// Content decoded from OL spikes at recall tick + 7 (None if nothing / ambiguous).
     fn decode(&self, ol: &[(u64, u32)], recall_t: u64) -> Option<u32> {
         let bits = self.b.layout().cue_bits;
-        let c: Vec<u32> = ol.iter().filter(|s| s.0 == recall_t + 7 && s.1 >= bits).map(|s| s.1 - bits).collect();
+        let c: Vec<u32> = ol
+            .iter()
+            .filter(|s| s.0 == recall_t + 7 && s.1 >= bits)
+            .map(|s| s.1 - bits)
+            .collect();
         (c.len() == 1).then(|| c[0])
     }
     /// Reinforced learn, two host round trips (learn + wait, recall + wait).
@@ -186,8 +191,11 @@ fn schedule(h: &mut Host, end: u64) -> anyhow::Result<()> {
         }
         t += 3 + 120;
         // 3. pick from what the memory said, and move
-        let free: Vec<(usize, (i64, i64))> =
-            nbr.iter().copied().filter(|(s, _)| matches!(seen[*s], Some(FREE) | Some(STEP) | Some(GOAL))).collect();
+        let free: Vec<(usize, (i64, i64))> = nbr
+            .iter()
+            .copied()
+            .filter(|(s, _)| matches!(seen[*s], Some(FREE) | Some(STEP) | Some(GOAL)))
+            .collect();
         if !free.is_empty() {
             let (i, q) = free[(h.rng.next() % free.len() as u64) as usize];
             t = h.learn(t, pos(q.0, q.1), STEP)?;
@@ -213,7 +221,10 @@ fn parse_grid(s: &str) -> anyhow::Result<(u32, Decoder)> {
         Some((n, d)) => (n, Some(d)),
         None => (s, None),
     };
-    let n: u32 = n.trim().parse().with_context(|| format!("--grid {s:?}: expected N or N:compact / N:gate"))?;
+    let n: u32 = n
+        .trim()
+        .parse()
+        .with_context(|| format!("--grid {s:?}: expected N or N:compact / N:gate"))?;
     let d = match d {
         None => {
             if n > 64 {
@@ -232,15 +243,28 @@ fn parse_grid(s: &str) -> anyhow::Result<(u32, Decoder)> {
 fn run_one(n: u32, dec: Decoder, a: &Args) -> anyhow::Result<Row> {
     let mut walls = Vec::new();
     let mut row = None;
-    for _ in 0..a.repeats.max(1) {
+    let mut total = 0.0;
+    while walls.len() < a.repeats.max(1) as usize || (total < 1.0 && walls.len() < 50) {
         let t0 = Instant::now();
-        let b = Brain::new(&BrainConfig { width: n, height: n, decoder: dec })?;
+        let b = Brain::new(&BrainConfig {
+            width: n,
+            height: n,
+            decoder: dec,
+        })?;
         let build = t0.elapsed().as_secs_f64();
-        let mut h = Host { b, rng: Rng(a.seed), ops: 0, recall_ok: 0, recall_total: 0, truth: Default::default() };
+        let mut h = Host {
+            b,
+            rng: Rng(a.seed),
+            ops: 0,
+            recall_ok: 0,
+            recall_total: 0,
+            truth: Default::default(),
+        };
         let t1 = Instant::now();
         schedule(&mut h, a.ticks)?;
         let wall = t1.elapsed().as_secs_f64();
         walls.push(wall);
+        total += wall;
         let (tot, syn, lif) = h.b.network().counts();
         row = Some(Row {
             grid: n,
@@ -279,8 +303,8 @@ fn baselines_dir(a: &Args) -> PathBuf {
     // repo root = two levels above this crate's manifest; fall back to the cwd
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let cand = root.join("../shared/baselines");
-    if cand.exists() {
-        cand
+    if let Ok(c) = cand.canonicalize() {
+        c
     } else {
         PathBuf::from("../shared/baselines")
     }
@@ -303,7 +327,14 @@ fn brian2(a: &Args, n: u32) -> Result<serde_json::Value, String> {
     tracing::info!("running Brian2 baseline for {n}x{n} ({})", script.display());
     let out = std::process::Command::new(&a.python)
         .arg(&script)
-        .args(["--grid", &n.to_string(), "--ms", &a.ticks.to_string(), "--repeats", &a.repeats.max(1).to_string()])
+        .args([
+            "--grid",
+            &n.to_string(),
+            "--ms",
+            &a.ticks.to_string(),
+            "--repeats",
+            &a.repeats.max(1).to_string(),
+        ])
         .arg("--json")
         .arg(&tmp)
         .output()
@@ -328,7 +359,10 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let mut b2notes: Vec<String> = Vec::new();
     for g in &grids {
         let (n, dec) = parse_grid(g)?;
-        eprintln!("bench core: {n}x{n} {dec:?}, {} ticks x {} runs ...", args.ticks, args.repeats);
+        eprintln!(
+            "bench core: {n}x{n} {dec:?}, {} ticks x {} runs ...",
+            args.ticks, args.repeats
+        );
         let mut r = run_one(n, dec, &args)?;
         if args.brian2 {
             if dec == Decoder::GateLevel {
@@ -350,30 +384,53 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         }
         if let Some(p) = &args.json {
             use std::io::Write;
-            let mut f = std::fs::OpenOptions::new().create(true).append(true).open(p).with_context(|| format!("opening {}", p.display()))?;
+            let mut f = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(p)
+                .with_context(|| format!("opening {}", p.display()))?;
             writeln!(f, "{}", serde_json::to_string(&r)?)?;
         }
         rows.push(r);
     }
     println!(
-        "{:>7} {:>10} {:>8} {:>9} {:>6} {:>8} {:>10} {:>8} {:>11} {:>8} {:>14} {:>8}",
-        "grid", "decoder", "neurons", "synapses", "ticks", "wall s", "ticks/s", "x real", "LIF spikes", "recalls", "Brian2 tick/s", "ratio"
+        "{:>7} {:>8} {:>8} {:>9} {:>7} {:>6} {:>8} {:>10} {:>8} {:>11} {:>8} {:>14} {:>8}",
+        "grid",
+        "decoder",
+        "neurons",
+        "synapses",
+        "build s",
+        "ticks",
+        "wall s",
+        "ticks/s",
+        "x real",
+        "LIF spikes",
+        "recalls",
+        "Brian2 tick/s",
+        "ratio"
     );
     for r in &rows {
         let (b2, ratio) = match (&r.brian2, r.brian2_ticks_per_s) {
             (_, Some(b)) => (format!("{b:.0}"), format!("{:.1}x", r.ticks_per_s / b)),
             (Some(v), None) => (
-                v.get("error").and_then(|e| e.as_str()).map(|e| if e.contains("gate-level") { "n/a" } else { e }).unwrap_or("?").chars().take(14).collect(),
+                v.get("error")
+                    .and_then(|e| e.as_str())
+                    .map(|e| if e.contains("gate-level") { "n/a" } else { e })
+                    .unwrap_or("?")
+                    .chars()
+                    .take(14)
+                    .collect(),
                 "-".into(),
             ),
             (None, None) => ("-".into(), "-".into()),
         };
         println!(
-            "{:>7} {:>10} {:>8} {:>9} {:>6} {:>8.3} {:>10.0} {:>8.1} {:>11} {:>8} {:>14} {:>8}",
+            "{:>7} {:>8} {:>8} {:>9} {:>7.2} {:>6} {:>8.4} {:>10.0} {:>8.1} {:>11} {:>8} {:>14} {:>8}",
             format!("{}x{}", r.grid, r.grid),
             if r.decoder == "Compact" { "compact" } else { "gate" },
             r.neurons_lif,
             r.synapses,
+            r.build_s,
             r.ticks,
             r.wall_best_s,
             r.ticks_per_s,
@@ -383,6 +440,10 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             b2,
             ratio
         );
+    }
+    println!("(wall = best of {}+ runs, host in the loop; neurons = LIF neurons; recalls = decoded correctly / made)", args.repeats);
+    if args.brian2 {
+        println!("(Brian2 = baselines/brian2_memory_bench.py, cpp_standalone 1 thread, open loop, best run)");
     }
     for n in b2notes {
         println!("note: {n}");

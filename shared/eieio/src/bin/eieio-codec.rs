@@ -5,7 +5,9 @@
 //! * `decode <kind> <hex>` → JSON of the decoded message (`{"error": …, "offset": n}`
 //!   on a parse error), kind ∈ `eieio`, `sdp` (2-byte padded SDP with EIEIO
 //!   payload), `scp` (IP tag set request), `scp_reply`;
-//! * `encode <json>` → hex of the encoded message (JSON as `decode` prints it).
+//! * `encode <json>` → hex of the encoded message (JSON as `decode` prints it);
+//! * `db <json>` → what the host side reads from a tool-chain database
+//!   (`{"path": …, "inject": label, "lpg": label, "outputs": [labels]}`).
 use eieio::data::{DataBuilder, DataHeader, EieioType, PrefixType};
 use eieio::sdp::{IpTagSet, ScpRequest, ScpResponse, SdpDatagram, SdpHeader};
 use eieio::{Command, Message};
@@ -21,7 +23,10 @@ fn unhex(s: &str) -> Result<Vec<u8>, String> {
     if s.len() % 2 != 0 {
         return Err("odd number of hex digits".into());
     }
-    (0..s.len()).step_by(2).map(|i| u8::from_str_radix(&s[i..i + 2], 16).map_err(|e| format!("hex at {i}: {e}"))).collect()
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).map_err(|e| format!("hex at {i}: {e}")))
+        .collect()
 }
 
 fn err(e: eieio::ParseError) -> Value {
@@ -64,17 +69,23 @@ fn decode(kind: &str, b: &[u8]) -> Value {
     match kind {
         "eieio" => eieio_json(b),
         "sdp" => match SdpDatagram::parse(b) {
-            Ok(d) => json!({"kind": "sdp", "sdp": sdp_json(&d.header), "payload": eieio_json(d.payload)}),
+            Ok(d) => {
+                json!({"kind": "sdp", "sdp": sdp_json(&d.header), "payload": eieio_json(d.payload)})
+            }
             Err(e) => err(e),
         },
         "scp" => match ScpRequest::parse(b).and_then(|r| Ok((r, IpTagSet::from_request(&r)?))) {
-            Ok((r, t)) => json!({"kind": "iptag_set", "sdp": sdp_json(&r.sdp), "x": t.x, "y": t.y, "host": t.host.to_string(),
-                                 "port": t.port, "tag": t.tag, "strip": t.strip, "use_sender": t.use_sender, "sequence": t.sequence}),
+            Ok((r, t)) => {
+                json!({"kind": "iptag_set", "sdp": sdp_json(&r.sdp), "x": t.x, "y": t.y, "host": t.host.to_string(),
+                                 "port": t.port, "tag": t.tag, "strip": t.strip, "use_sender": t.use_sender, "sequence": t.sequence})
+            }
             Err(e) => err(e),
         },
         "scp_reply" => match ScpResponse::parse(b) {
-            Ok(r) => json!({"kind": "scp_reply", "sdp": sdp_json(&r.sdp), "result": r.result, "sequence": r.sequence,
-                            "ok_like_live_event_connection": eieio::sdp::looks_like_scp_ok(b)}),
+            Ok(r) => {
+                json!({"kind": "scp_reply", "sdp": sdp_json(&r.sdp), "result": r.result, "sequence": r.sequence,
+                            "ok_like_live_event_connection": eieio::sdp::looks_like_scp_ok(b)})
+            }
             Err(e) => err(e),
         },
         _ => json!({"error": format!("unknown decode kind {kind:?}")}),
@@ -82,23 +93,35 @@ fn decode(kind: &str, b: &[u8]) -> Value {
 }
 
 fn u(v: &Value, k: &str) -> Result<u64, String> {
-    v.get(k).and_then(Value::as_u64).ok_or_else(|| format!("field {k:?}: expected an unsigned integer"))
+    v.get(k)
+        .and_then(Value::as_u64)
+        .ok_or_else(|| format!("field {k:?}: expected an unsigned integer"))
 }
 
 fn encode_eieio(v: &Value) -> Result<Vec<u8>, String> {
     match v.get("kind").and_then(Value::as_str) {
         Some("data") => {
-            let t: EieioType = serde_json::from_value(v["eieio_type"].clone()).map_err(|e| format!("eieio_type: {e}"))?;
+            let t: EieioType = serde_json::from_value(v["eieio_type"].clone())
+                .map_err(|e| format!("eieio_type: {e}"))?;
             let mut h = DataHeader::new(t);
             h.tag = v.get("tag").and_then(Value::as_u64).unwrap_or(0) as u8;
             h.prefix = v.get("prefix").and_then(Value::as_u64).map(|p| p as u16);
             if let Some(pt) = v.get("prefix_type").filter(|x| !x.is_null()) {
-                h.prefix_type = serde_json::from_value::<PrefixType>(pt.clone()).map_err(|e| format!("prefix_type: {e}"))?;
+                h.prefix_type = serde_json::from_value::<PrefixType>(pt.clone())
+                    .map_err(|e| format!("prefix_type: {e}"))?;
             }
-            h.payload_base = v.get("payload_base").and_then(Value::as_u64).map(|p| p as u32);
+            h.payload_base = v
+                .get("payload_base")
+                .and_then(Value::as_u64)
+                .map(|p| p as u32);
             h.is_time = v.get("is_time").and_then(Value::as_bool).unwrap_or(false);
             let mut b = DataBuilder::new(h);
-            for e in v.get("elements").and_then(Value::as_array).into_iter().flatten() {
+            for e in v
+                .get("elements")
+                .and_then(Value::as_array)
+                .into_iter()
+                .flatten()
+            {
                 let k = e.get(0).and_then(Value::as_u64).ok_or("element key")? as u32;
                 match e.get(1).and_then(Value::as_u64) {
                     Some(p) => b.add_key_payload(k, p as u32),
@@ -130,16 +153,72 @@ fn encode(v: &Value) -> Result<Vec<u8>, String> {
     match v.get("kind").and_then(Value::as_str) {
         Some("sdp_inject") => {
             let inner = encode_eieio(&v["payload"])?;
-            Ok(SdpDatagram::encode(&SdpHeader::injection(u(v, "x")? as u8, u(v, "y")? as u8, u(v, "p")? as u8), &inner))
+            Ok(SdpDatagram::encode(
+                &SdpHeader::injection(u(v, "x")? as u8, u(v, "y")? as u8, u(v, "p")? as u8),
+                &inner,
+            ))
         }
-        Some("iptag_set") => Ok(IpTagSet::to_sender(u(v, "x")? as u8, u(v, "y")? as u8, u(v, "tag")? as u8).encode()),
+        Some("iptag_set") => {
+            Ok(
+                IpTagSet::to_sender(u(v, "x")? as u8, u(v, "y")? as u8, u(v, "tag")? as u8)
+                    .encode(),
+            )
+        }
         Some("scp_ok_for") => {
-            let req = unhex(v.get("request").and_then(Value::as_str).ok_or("request hex")?)?;
+            let req = unhex(
+                v.get("request")
+                    .and_then(Value::as_str)
+                    .ok_or("request hex")?,
+            )?;
             let r = ScpRequest::parse(&req).map_err(|e| e.to_string())?;
             Ok(r.reply(eieio::sdp::RC_OK, 0))
         }
         _ => encode_eieio(v),
     }
+}
+
+fn db_json(v: &Value) -> Result<Value, String> {
+    let path = v.get("path").and_then(Value::as_str).ok_or("path")?;
+    let s = |k: &str| {
+        v.get(k)
+            .and_then(Value::as_str)
+            .map(str::to_string)
+            .ok_or(format!("field {k:?}"))
+    };
+    let db = eieio::db::Database::open(std::path::Path::new(path)).map_err(|e| e.to_string())?;
+    let e = |e: eieio::db::DbError| e.to_string();
+    let inject = s("inject")?;
+    let place = db.placements(&inject).map_err(e)?;
+    let ip = match place.first() {
+        Some(&(x, y, _)) => db.ip_address(x, y).map_err(e)?,
+        None => None,
+    };
+    let keys = db.atom_to_key(&inject).map_err(e)?;
+    let mut outs = serde_json::Map::new();
+    for l in v
+        .get("outputs")
+        .and_then(Value::as_array)
+        .into_iter()
+        .flatten()
+        .filter_map(Value::as_str)
+    {
+        let lo = db.live_output(l, &s("lpg")?).map_err(e)?;
+        let k = db.atom_to_key(l).map_err(e)?;
+        outs.insert(
+            l.to_string(),
+            json!({
+                "live_output": lo.map(|o| json!({"ip_address": o.ip_address, "port": o.port, "strip_sdp": o.strip_sdp,
+                    "board_address": o.board_address, "tag": o.tag, "chip_x": o.chip_x, "chip_y": o.chip_y})),
+                "atom_to_key": k.iter().map(|(a, k)| json!([a, k])).collect::<Vec<_>>(),
+            }),
+        );
+    }
+    Ok(json!({
+        "runtime": db.config("runtime").map_err(e)?,
+        "machine_time_step": db.config("machine_time_step").map_err(e)?,
+        "inject": {"placements": place, "ip_address": ip, "atom_to_key": keys.iter().map(|(a, k)| json!([a, k])).collect::<Vec<_>>()},
+        "outputs": outs,
+    }))
 }
 
 fn main() {
@@ -160,9 +239,19 @@ fn main() {
                     Err(e) => json!({"error": e}).to_string(),
                 }
             }
-            "encode" => match serde_json::from_str::<Value>(rest).map_err(|e| e.to_string()).and_then(|v| encode(&v)) {
+            "encode" => match serde_json::from_str::<Value>(rest)
+                .map_err(|e| e.to_string())
+                .and_then(|v| encode(&v))
+            {
                 Ok(b) => hex(&b),
                 Err(e) => format!("error: {e}"),
+            },
+            "db" => match serde_json::from_str::<Value>(rest)
+                .map_err(|e| e.to_string())
+                .and_then(|v| db_json(&v))
+            {
+                Ok(v) => v.to_string(),
+                Err(e) => json!({"error": e}).to_string(),
             },
             _ => format!("error: unknown request {cmd:?}"),
         };

@@ -1,0 +1,123 @@
+//! End to end with real processes over iceoryx2: spiking-core, map-store, robot-sim
+//! and global-planner binaries from the workspace target dir. The final map must equal
+//! the reference, and both result files must be byte-identical to the in-process run.
+//!
+//! Needs the four binaries built (`cargo build -p spiking-core -p map-store -p robot-sim
+//! -p global-planner`); the test is skipped with a message if one is missing.
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn bin_dir() -> PathBuf {
+    // target/<profile>/deps/<test-exe> → target/<profile>
+    let exe = std::env::current_exe().unwrap();
+    exe.parent().unwrap().parent().unwrap().to_path_buf()
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+struct Proc {
+    name: &'static str,
+    child: Child,
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        // Only our own children, by handle.
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+fn spawn(name: &'static str, args: &[&str], prefix: &str, dir: &Path) -> Proc {
+    let child = Command::new(bin_dir().join(name))
+        .args(args)
+        .current_dir(dir)
+        .env("HIPPONAV_BUS_PREFIX", prefix)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::from(std::fs::File::create(dir.join(format!("{name}.err"))).unwrap()))
+        .spawn()
+        .unwrap_or_else(|e| panic!("spawning {name}: {e}"));
+    Proc { name, child }
+}
+
+/// Wait for the READY line (services print it once their topics are open).
+fn ready(p: &mut Proc) -> BufReader<std::process::ChildStdout> {
+    let mut r = BufReader::new(p.child.stdout.take().unwrap());
+    let mut line = String::new();
+    loop {
+        line.clear();
+        let n = r.read_line(&mut line).unwrap();
+        assert!(n > 0, "{} exited before READY", p.name);
+        if line.trim() == "READY" {
+            return r;
+        }
+    }
+}
+
+fn wait_exit(p: &mut Proc, timeout: Duration) -> std::process::ExitStatus {
+    let t0 = Instant::now();
+    loop {
+        if let Some(s) = p.child.try_wait().unwrap() {
+            return s;
+        }
+        assert!(t0.elapsed() < timeout, "{} did not exit within {timeout:?}", p.name);
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[test]
+fn four_processes_over_iceoryx2_match_the_reference() {
+    for b in ["spiking-core", "map-store", "robot-sim", "global-planner"] {
+        if !bin_dir().join(b).exists() {
+            eprintln!(
+                "SKIPPED: {} not built (cargo build -p spiking-core -p map-store -p robot-sim -p global-planner)",
+                bin_dir().join(b).display()
+            );
+            return;
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let prefix = format!("gpe2e{}x", std::process::id());
+    let wf = repo().join("launch/worlds/test6x6simple.toml");
+    let w = wf.to_str().unwrap();
+    let robot = "e2e";
+    let t0 = Instant::now();
+    let mut core = spawn("spiking-core", &["--robot", robot, "--world", w], &prefix, d);
+    let _c = ready(&mut core);
+    let mut store = spawn("map-store", &["--robot", robot, "--world", w, "--db", "map.db", "--out", "out"], &prefix, d);
+    let _s = ready(&mut store);
+    let _sim = spawn("robot-sim", &["--robot", robot, "--world", w], &prefix, d);
+    let mut planner = spawn("global-planner", &["--robot", robot, "--world", w, "--store", "map.db"], &prefix, d);
+    let mut out = ready(&mut planner);
+    let status = wait_exit(&mut planner, Duration::from_secs(60));
+    let mut js = String::new();
+    out.read_to_string(&mut js).unwrap();
+    let err = std::fs::read_to_string(d.join("global-planner.err")).unwrap_or_default();
+    assert!(status.success(), "planner failed: {status}\n{err}");
+    // Core and map-store finish by themselves after the FINISH grant / outputs.
+    assert!(wait_exit(&mut store, Duration::from_secs(30)).success());
+    assert!(wait_exit(&mut core, Duration::from_secs(30)).success());
+    let wall = t0.elapsed();
+    let summary: serde_json::Value = serde_json::from_str(&js).unwrap();
+    assert_eq!(summary["goal_reached"], true, "{js}");
+
+    let got_map = std::fs::read_to_string(d.join("out/final_map.txt")).unwrap();
+    let reference = std::fs::read_to_string(repo().join("../shared/reference/test6x6simple/final_map.txt")).unwrap();
+    assert_eq!(got_map, reference);
+    let world = nav::World::load(&wf).unwrap();
+    let r = nav::runner::run_world(&world, &nav::runner::RunOptions::default(), nav::record::Recorder::default()).unwrap();
+    assert_eq!(got_map, nav::output::format_map(&r.final_map, world.width, world.height));
+    assert_eq!(
+        std::fs::read_to_string(d.join("out/final_w.txt")).unwrap(),
+        nav::output::format_weights(&r.weights)
+    );
+    eprintln!("4-process 6x6 run: {:.3} s wall from first spawn; planner {} s", wall.as_secs_f64(), summary["wall_s"]);
+}

@@ -1,0 +1,297 @@
+//! `hipponav launch` of the real services (launch/sim-6x6.toml): the multi-process
+//! run gives the same files as the in-process `hipponav run`, swapping the robot
+//! role gives the same map, and a SIGKILLed planner or map-store is restarted
+//! without losing a map update.
+mod launch_common;
+use launch_common::*;
+use std::collections::BTreeSet;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::OnceLock;
+use std::time::Duration;
+
+const LIMIT: Duration = Duration::from_secs(180);
+const WORLD: &str = "launch/worlds/test6x6simple.toml";
+const MANIFEST: &str = "launch/sim-6x6.toml";
+
+/// A directory that outlives the test (shared baselines), removed at exit is not
+/// needed: it is under the system temp dir.
+fn keep_dir(tag: &str) -> PathBuf {
+    tempfile::Builder::new()
+        .prefix(&format!("hipponav-{tag}-"))
+        .tempdir()
+        .unwrap()
+        .keep()
+}
+
+/// Unique iceoryx2 prefix per launch: concurrent tests must not share topics.
+fn bus_prefix(tag: &str) -> String {
+    format!("hnt{}{tag}", std::process::id())
+}
+
+/// The in-process reference run, once per test binary.
+fn inproc() -> &'static PathBuf {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let out = keep_dir("run");
+        let o = Command::new(bin("hipponav"))
+            .args(["run", "--world", WORLD, "--out"])
+            .arg(&out)
+            .current_dir(repo())
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "hipponav run failed: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        out
+    })
+}
+
+struct Launch {
+    out: PathBuf,
+    stdout: String,
+    stderr: String,
+    report: serde_json::Value,
+    killed: Option<u32>,
+}
+
+/// `hipponav launch MANIFEST --out DIR --set ...`; with `kill = Some((process,
+/// trigger))` the process is SIGKILLed once a stderr line contains `trigger`.
+fn launch_run(tag: &str, sets: &[&str], kill: Option<(&str, &str)>) -> Launch {
+    let out = keep_dir(tag);
+    let mut cmd = Command::new(bin("hipponav"));
+    cmd.args(["launch", MANIFEST, "--out"]).arg(&out);
+    // The Zenoh bridge has its own test (launch_zenoh.rs).
+    for s in ["process.zenoh-bridge.disabled=true"].iter().chain(sets) {
+        cmd.args(["--set", s]);
+    }
+    let mut child = cmd
+        .current_dir(repo())
+        .env("HIPPONAV_BUS_PREFIX", bus_prefix(tag))
+        .env("NO_COLOR", "1")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let report_path = out.join("launch.json");
+    let kill = kill.map(|(p, t)| (p.to_string(), t.to_string()));
+    let err_thread = std::thread::spawn(move || {
+        let mut all = String::new();
+        let mut killed = None;
+        for line in BufReader::new(stderr).lines() {
+            let Ok(line) = line else { break };
+            if let Some((proc_name, trigger)) = &kill {
+                if killed.is_none() && line.contains(trigger.as_str()) {
+                    let r = read_json(&report_path);
+                    let pid = proc(&r, proc_name)["pids"]
+                        .as_array()
+                        .unwrap()
+                        .last()
+                        .unwrap()
+                        .as_u64()
+                        .unwrap() as u32;
+                    unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+                    killed = Some(pid);
+                }
+            }
+            all.push_str(&line);
+            all.push('\n');
+        }
+        (all, killed)
+    });
+    let o = wait_output(child, LIMIT);
+    let (stderr, killed) = err_thread.join().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        o.status.success(),
+        "launch {tag} failed ({:?})\nstdout:\n{stdout}\nstderr:\n{stderr}",
+        o.status
+    );
+    let report = read_json(&out.join("launch.json"));
+    Launch {
+        out,
+        stdout,
+        stderr,
+        report,
+        killed,
+    }
+}
+
+/// The plain multi-process run, once per test binary.
+fn baseline() -> &'static Launch {
+    static L: OnceLock<Launch> = OnceLock::new();
+    L.get_or_init(|| launch_run("base", &[], None))
+}
+
+fn same_file(a: &Path, b: &Path, name: &str) {
+    let x = std::fs::read(a.join(name)).unwrap_or_else(|e| panic!("{}/{name}: {e}", a.display()));
+    let y = std::fs::read(b.join(name)).unwrap_or_else(|e| panic!("{}/{name}: {e}", b.display()));
+    assert!(
+        x == y,
+        "{name} differs:\n{}: {}\n{}: {}",
+        a.display(),
+        String::from_utf8_lossy(&x),
+        b.display(),
+        String::from_utf8_lossy(&y)
+    );
+}
+
+fn updates(out: &Path) -> Vec<(u64, u64, u32, u8)> {
+    let store = map_store::store::Store::open_read_only(&out.join("map.db"))
+        .unwrap()
+        .expect("map.db exists");
+    store.updates().unwrap()
+}
+
+fn current_map(out: &Path) -> Vec<u8> {
+    let store = map_store::store::Store::open_read_only(&out.join("map.db"))
+        .unwrap()
+        .expect("map.db exists");
+    store.current_map(6, 6).unwrap()
+}
+
+/// Every update committed, seqs 1..=n without a gap, and the same learned
+/// (position, state) pairs and current map as the undisturbed run.
+fn nothing_lost(l: &Launch) {
+    let base = updates(&baseline().out);
+    let got = updates(&l.out);
+    let seqs: Vec<u64> = got.iter().map(|u| u.0).collect();
+    assert_eq!(
+        seqs,
+        (1..=got.len() as u64).collect::<Vec<_>>(),
+        "update seqs must be 1..=n without gaps"
+    );
+    let pairs = |v: &[(u64, u64, u32, u8)]| v.iter().map(|u| (u.2, u.3)).collect::<BTreeSet<_>>();
+    assert_eq!(
+        pairs(&got),
+        pairs(&base),
+        "learned (position, state) pairs differ from the undisturbed run"
+    );
+    assert!(got.len() >= base.len());
+    assert_eq!(current_map(&l.out), current_map(&baseline().out));
+}
+
+fn pids(r: &serde_json::Value) -> Vec<u32> {
+    r["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|p| {
+            p["pids"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_u64().unwrap() as u32)
+        })
+        .collect()
+}
+
+#[test]
+fn multi_process_run_equals_in_process_run() {
+    let l = baseline();
+    for f in ["final_map.txt", "final_w.txt"] {
+        same_file(inproc(), &l.out, f);
+    }
+    // One OS process per service, each with its own pid.
+    let r = &l.report;
+    assert_eq!(r["success"], true);
+    let names: BTreeSet<&str> = r["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        BTreeSet::from(["global-planner", "map-store", "robot-sim", "spiking-core"])
+    );
+    let p = pids(r);
+    assert_eq!(
+        p.iter().collect::<BTreeSet<_>>().len(),
+        4,
+        "distinct pids: {p:?}"
+    );
+    assert!(!p.contains(&std::process::id()));
+    // The map-store holds one update per learn of the in-process run.
+    let summary = read_json(&inproc().join("summary.json"));
+    assert_eq!(
+        updates(&l.out).len() as u64,
+        summary["learns"].as_u64().unwrap()
+    );
+    // The launcher shows the final map and where the outputs are.
+    assert!(l.stdout.contains("  0 | 0 5 4 3 6 0\n"), "{}", l.stdout);
+    assert!(l
+        .stdout
+        .contains(&format!("outputs in {}", l.out.display())));
+    assert!(
+        l.stderr.contains("[global-planner] "),
+        "prefixed child logs"
+    );
+}
+
+#[test]
+fn robot_role_swap_gives_the_same_result() {
+    let port = || {
+        std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    };
+    let (emu, link) = (
+        format!("emu_addr=127.0.0.1:{}", port()),
+        format!("link_bind=127.0.0.1:{}", port()),
+    );
+    let l = launch_run("swap", &["robot=robot-link", &emu, &link], None);
+    for f in ["final_map.txt", "final_w.txt"] {
+        same_file(inproc(), &l.out, f);
+    }
+    let names: BTreeSet<&str> = l.report["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert!(
+        names.contains("robot-link") && names.contains("robot-emu") && !names.contains("robot-sim"),
+        "{names:?}"
+    );
+    assert_eq!(l.report["roles"]["robot"], "robot-link");
+}
+
+/// Moves take 100 ms of wall clock so that "after iteration 8" is mid-run.
+const SLOW: &str = "sim_move_delay_ms=100";
+
+#[test]
+fn sigkilled_planner_is_restarted_and_the_run_completes() {
+    let l = launch_run("kplan", &[SLOW], Some(("global-planner", "iteration=8 ")));
+    let killed = l.killed.expect("trigger line seen");
+    let p = proc(&l.report, "global-planner");
+    assert_eq!(p["restarts"], 1, "{}", l.stdout);
+    assert_eq!(p["exits"][0]["signal"], 9);
+    assert_eq!(p["pids"][0], killed);
+    assert_ne!(p["pids"][1], killed);
+    assert!(
+        l.stderr.contains("resuming from checkpoint"),
+        "the restarted planner resumes"
+    );
+    same_file(inproc(), &l.out, "final_map.txt");
+    nothing_lost(&l);
+}
+
+#[test]
+fn sigkilled_map_store_is_restarted_and_loses_nothing() {
+    let l = launch_run("kstore", &[SLOW], Some(("map-store", "iteration=8 ")));
+    let killed = l.killed.expect("trigger line seen");
+    let p = proc(&l.report, "map-store");
+    assert_eq!(p["restarts"], 1, "{}", l.stdout);
+    assert_eq!(p["exits"][0]["signal"], 9);
+    assert_eq!(p["pids"][0], killed);
+    same_file(inproc(), &l.out, "final_map.txt");
+    nothing_lost(&l);
+}
