@@ -15,8 +15,8 @@ const LIMIT: Duration = Duration::from_secs(180);
 const WORLD: &str = "launch/worlds/test6x6simple.toml";
 const MANIFEST: &str = "launch/sim-6x6.toml";
 
-/// A directory that outlives the test (shared baselines), removed at exit is not
-/// needed: it is under the system temp dir.
+/// An output directory that outlives its TempDir guard: shared baselines live
+/// for the whole test binary (tests delete their own dirs when they pass).
 fn keep_dir(tag: &str) -> PathBuf {
     tempfile::Builder::new()
         .prefix(&format!("hipponav-{tag}-"))
@@ -262,6 +262,7 @@ fn robot_role_swap_gives_the_same_result() {
         "{names:?}"
     );
     assert_eq!(l.report["roles"]["robot"], "robot-link");
+    let _ = std::fs::remove_dir_all(&l.out);
 }
 
 /// Moves take 100 ms of wall clock so that "after iteration 8" is mid-run.
@@ -282,6 +283,7 @@ fn sigkilled_planner_is_restarted_and_the_run_completes() {
     );
     same_file(inproc(), &l.out, "final_map.txt");
     nothing_lost(&l);
+    let _ = std::fs::remove_dir_all(&l.out);
 }
 
 #[test]
@@ -294,4 +296,69 @@ fn sigkilled_map_store_is_restarted_and_loses_nothing() {
     assert_eq!(p["pids"][0], killed);
     same_file(inproc(), &l.out, "final_map.txt");
     nothing_lost(&l);
+    let _ = std::fs::remove_dir_all(&l.out);
+}
+
+/// `hipponav launch M --out DIR --set ...` with a private bus; the launch must succeed.
+fn launch_manifest(manifest: &str, tag: &str, sets: &[String]) -> PathBuf {
+    let out = keep_dir(tag);
+    let mut cmd = Command::new(bin("hipponav"));
+    cmd.args(["launch", manifest, "--out"])
+        .arg(&out)
+        .args(["--set", "process.zenoh-bridge.disabled=true"]);
+    for s in sets {
+        cmd.args(["--set", s]);
+    }
+    let child = cmd
+        .current_dir(repo())
+        .env("HIPPONAV_BUS_PREFIX", bus_prefix(tag))
+        .env("NO_COLOR", "1")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let o = wait_output(child, LIMIT);
+    let (stdout, stderr) = text(&o);
+    assert!(
+        o.status.success(),
+        "{manifest} failed\nstdout:\n{stdout}\nstderr:\n{stderr}"
+    );
+    out
+}
+
+#[test]
+fn four_by_four_manifests_reproduce_the_reference_maps() {
+    let reference = |exp: &str| {
+        std::fs::read_to_string(
+            system_tests::kit()
+                .join("reference")
+                .join(exp)
+                .join("final_map.txt"),
+        )
+        .unwrap()
+    };
+    let map = |out: &Path| std::fs::read_to_string(out.join("final_map.txt")).unwrap();
+    let out = launch_manifest("launch/sim-4x4.toml", "s4", &[]);
+    assert_eq!(map(&out).trim(), reference("test4x4simple").trim());
+    let _ = std::fs::remove_dir_all(&out);
+    // robot-link against the robot's firmware emulator on loopback (SPEC §10:
+    // robotDemo's final map is what accurate sensing gives).
+    let port = || {
+        std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    };
+    let sets = [
+        format!("robot_addr=127.0.0.1:{}", port()),
+        format!("link_bind=127.0.0.1:{}", port()),
+    ];
+    let out = launch_manifest("launch/robot-emu-4x4.toml", "e4", &sets);
+    assert_eq!(map(&out).trim(), reference("robotDemo").trim());
+    let r = read_json(&out.join("launch.json"));
+    assert_eq!(r["roles"]["robot"], "robot-link");
+    assert!(proc(&r, "robot-emu")["pids"][0].is_u64());
+    let _ = std::fs::remove_dir_all(&out);
 }

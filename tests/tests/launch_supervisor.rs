@@ -41,17 +41,21 @@ ready = { kind = "line", pattern = "READY" }
 [process.sim]
 role = "robot"
 binary = "sh"
-args = ["-c", "echo sim $HIPPONAV_ROBOT $HIPPONAV_CLOCK; exec sleep 60"]
+args = ["-c", "echo sim $HIPPONAV_ROBOT $HIPPONAV_CLOCK; echo READY; exec sleep 60"]
+ready = { kind = "line", pattern = "READY" }
 
 [process.link]
 role = "robot"
 binary = "sh"
-args = ["-c", "echo link up; exec sleep 60"]
+args = ["-c", "echo link up; echo READY; exec sleep 60"]
+ready = { kind = "line", pattern = "READY" }
+after = ["emu"]
 
 [process.emu]
 with = "link"
 binary = "sh"
-args = ["-c", "echo emu up; exec sleep 60"]
+args = ["-c", "echo emu up; echo READY; exec sleep 60"]
+ready = { kind = "line", pattern = "READY" }
 
 [process.link.env]
 X = "1"
@@ -81,10 +85,7 @@ fn runs_in_order_and_reports() {
     assert!(stderr.contains("[planner] hello-t1"), "{stderr}");
     assert!(!stdout.contains("core-b") && !stdout.contains("[link]") && !stdout.contains("[emu]"));
     // The final map, aligned.
-    assert!(
-        stdout.contains("  0 | 0 5 4\n  1 | 6 3 2\n"),
-        "{stdout}"
-    );
+    assert!(stdout.contains("  0 | 0 5 4\n  1 | 6 3 2\n"), "{stdout}");
     assert!(stdout.contains("launch.json"), "{stdout}");
 
     let r = read_json(&out.join("launch.json"));
@@ -367,4 +368,57 @@ after = ["b"]
             && at("[launch] b (pid") < at("[launch] a (pid"),
         "{stdout}"
     );
+}
+
+#[test]
+fn children_die_with_a_killed_launcher() {
+    let dir = tempfile::tempdir().unwrap();
+    let m = write(
+        dir.path(),
+        "d.toml",
+        r#"
+main = "m"
+[process.a]
+binary = "sh"
+args = ["-c", "echo READY; exec sleep 60"]
+ready = { kind = "line", pattern = "READY" }
+[process.m]
+binary = "sh"
+args = ["-c", "echo READY; exec sleep 60"]
+ready = { kind = "line", pattern = "READY" }
+after = ["a"]
+"#,
+    );
+    let out = dir.path().join("out");
+    let mut child = spawn_launch(&[&m, "--out", out.to_str().unwrap()]);
+    let report = out.join("launch.json");
+    let mut pids = Vec::new();
+    wait_for("all ready", LIMIT, || {
+        let Some(r) = std::fs::read_to_string(&report)
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        else {
+            return false;
+        };
+        let ps = r["processes"].as_array().unwrap();
+        if ps.iter().all(|p| p["state"] == "ready") {
+            pids = ps
+                .iter()
+                .map(|p| p["pids"][0].as_u64().unwrap() as u32)
+                .collect();
+            true
+        } else {
+            false
+        }
+    });
+    // SIGKILL: no chance for an orderly shutdown; PR_SET_PDEATHSIG stops the children.
+    child.kill().unwrap();
+    child.wait().unwrap();
+    for pid in pids {
+        wait_for(
+            &format!("child {pid} to die with the launcher"),
+            LIMIT,
+            || !alive(pid),
+        );
+    }
 }

@@ -291,7 +291,13 @@ fn script(p: &Planner, moves_refused: bool) {
     }
     let mut cells = Vec::new();
     let mut last_seq = 0;
-    while let Some(pose) = p.poses.recv_timeout(Duration::from_millis(200)).unwrap() {
+    // Bounded: heartbeats keep poses coming while the service runs.
+    let end = Instant::now() + Duration::from_millis(500);
+    while let Some(pose) = p
+        .poses
+        .recv_timeout(end.saturating_duration_since(Instant::now()))
+        .unwrap()
+    {
         // Heartbeats repeat the pose with the same seq.
         assert!(pose.seq >= last_seq);
         if pose.seq > last_seq {

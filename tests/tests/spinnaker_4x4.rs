@@ -27,8 +27,8 @@ impl LinkIo for ChanIo {
     fn poll_inject(&mut self) -> Option<(u64, Vec<u32>)> {
         self.inject.try_recv().ok()
     }
-    fn poll_grant(&mut self) -> Option<(u64, u64)> {
-        self.grant.try_recv().ok()
+    fn poll_grant(&mut self) -> Option<(u64, u64, u32)> {
+        self.grant.try_recv().ok().map(|(s, u)| (s, u, 0))
     }
     fn spikes(&mut self, tick: u64, population: u32, neurons: &[u32]) {
         let _ = self

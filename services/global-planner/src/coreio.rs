@@ -55,7 +55,12 @@ impl BusCore {
         let seq = self.seq;
         let _span = tracing::debug_span!("grant", seq, until, flags).entered();
         self.grant
-            .send(&Grant { seq, until, flags, _pad: 0 })
+            .send(&Grant {
+                seq,
+                until,
+                flags,
+                _pad: 0,
+            })
             .map_err(core_err)?;
         self.grants += 1;
         let deadline = Instant::now() + self.timeout;
@@ -96,7 +101,11 @@ impl BusCore {
                 }
             };
             for &neuron in b.neurons.as_slice() {
-                sink(Spike { tick: b.tick, pop, neuron });
+                sink(Spike {
+                    tick: b.tick,
+                    pop,
+                    neuron,
+                });
             }
         }
         Ok(())
@@ -111,7 +120,11 @@ impl BusCore {
 
     /// Last grant: weight snapshot, then the core may stop.
     pub fn finish(&mut self, last_tick: u64) -> Result<Reached, NavError> {
-        self.grant(last_tick, grant_flags::SNAPSHOT | grant_flags::FINISH, &mut |_| {})
+        self.grant(
+            last_tick,
+            grant_flags::SNAPSHOT | grant_flags::FINISH,
+            &mut |_| {},
+        )
     }
 }
 

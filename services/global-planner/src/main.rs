@@ -14,6 +14,12 @@ enum SensingArg {
     Scan,
 }
 
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+enum ClockArg {
+    Lockstep,
+    Realtime,
+}
+
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum QuirksArg {
     Paper,
@@ -44,10 +50,16 @@ struct Args {
     /// Run without a map-store (no handshake, no waiting for acks / outputs).
     #[arg(long)]
     no_map_store: bool,
+    /// The core's clock mode (realtime: start after the core's current tick).
+    #[arg(long, value_enum, default_value = "lockstep")]
+    clock: ClockArg,
+    /// Sensing rules of the controller.
     #[arg(long, value_enum, default_value = "world")]
     sensing: SensingArg,
+    /// Paper-compatible quirks of the original host, or the corrected behaviour.
     #[arg(long, value_enum, default_value = "paper")]
     quirks: QuirksArg,
+    /// Host waits for scans and moves, in ticks.
     #[arg(long, value_enum, default_value = "simulator")]
     timing: TimingArg,
     /// Iteration cap (default 16·W·H + 64).
@@ -75,6 +87,9 @@ struct Args {
     /// rerun with the same --store to resume.
     #[arg(long)]
     stop_after_iterations: Option<u64>,
+    /// Weight snapshot to the map-store every N iterations (0: only the final one).
+    #[arg(long, default_value_t = 10)]
+    snapshot_every: u64,
     /// Also write the summary JSON to this file.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -130,6 +145,8 @@ fn real_main() -> anyhow::Result<()> {
         resend_every: Duration::from_millis(a.resend_ms),
         final_timeout: Duration::from_millis(a.final_timeout_ms),
         stop_after: a.stop_after_iterations,
+        snapshot_every: a.snapshot_every,
+        realtime: a.clock == ClockArg::Realtime,
     };
     let bus = bus::Bus::iceoryx2(&a.robot, planner::SERVICE)?;
     println!("READY");

@@ -33,7 +33,12 @@ pub struct MapSink {
 }
 
 impl MapSink {
-    pub fn open(bus: &Bus, first_update: u64, first_checkpoint: u64, resend_every: Duration) -> anyhow::Result<MapSink> {
+    pub fn open(
+        bus: &Bus,
+        first_update: u64,
+        first_checkpoint: u64,
+        resend_every: Duration,
+    ) -> anyhow::Result<MapSink> {
         Ok(MapSink {
             acks: bus.subscriber(topics::MAP_ACK)?,
             status: bus.subscriber(topics::STATUS)?,
@@ -62,7 +67,13 @@ impl MapSink {
     }
 
     pub fn publish_update(&mut self, position: u32, state: u8, tick: u64) {
-        let u = MapUpdate { seq: self.next_update, tick, position, state, _pad: [0; 3] };
+        let u = MapUpdate {
+            seq: self.next_update,
+            tick,
+            position,
+            state,
+            _pad: [0; 3],
+        };
         self.next_update += 1;
         if let Err(e) = self.upd.send(&u) {
             // Kept for resend: a lost send is what the ack protocol is for.
@@ -143,7 +154,9 @@ impl MapSink {
             match s.state() {
                 Ok(ServiceState::Starting | ServiceState::Ready) => restart = true,
                 Ok(ServiceState::Done) => self.store_done = Some(s.detail.as_str().into_owned()),
-                Ok(ServiceState::Failed) => self.store_failed = Some(s.detail.as_str().into_owned()),
+                Ok(ServiceState::Failed) => {
+                    self.store_failed = Some(s.detail.as_str().into_owned())
+                }
                 _ => {}
             }
         }
@@ -152,10 +165,16 @@ impl MapSink {
             return;
         }
         if restart {
-            tracing::info!(pending = self.unacked(), "map-store (re)started; resending unacknowledged updates");
+            tracing::info!(
+                pending = self.unacked(),
+                "map-store (re)started; resending unacknowledged updates"
+            );
             self.resend_all();
         } else if self.last_send.elapsed() >= self.resend_every {
-            tracing::debug!(pending = self.unacked(), "resending unacknowledged map updates");
+            tracing::debug!(
+                pending = self.unacked(),
+                "resending unacknowledged map updates"
+            );
             self.resend_all();
         }
     }
@@ -177,7 +196,11 @@ impl MapSink {
                 anyhow::bail!(
                     "map-store: {} updates/checkpoints unacknowledged{} after {:?}",
                     self.unacked(),
-                    if need_done && self.store_done.is_none() { ", outputs not reported written" } else { "" },
+                    if need_done && self.store_done.is_none() {
+                        ", outputs not reported written"
+                    } else {
+                        ""
+                    },
                     timeout
                 );
             }

@@ -22,7 +22,11 @@ pub struct Interrupted {
 
 impl std::fmt::Display for Interrupted {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "interrupted after iteration {}; rerun with the same --store to resume", self.iteration)
+        write!(
+            f,
+            "interrupted after iteration {}; rerun with the same --store to resume",
+            self.iteration
+        )
     }
 }
 
@@ -45,6 +49,12 @@ pub struct Options {
     /// Stop (as if interrupted) once this many iterations are done: restart tests and
     /// demos of resume.
     pub stop_after: Option<u64>,
+    /// Ask the core for a weight snapshot (stored by the map-store, reloaded by a
+    /// restarted core with `--restore-db`) every this many iterations; 0 = only at the end.
+    pub snapshot_every: u64,
+    /// The core runs a real-time clock: it is already ahead when the planner starts,
+    /// so a fresh run starts a few ticks after the core's current tick.
+    pub realtime: bool,
 }
 
 impl Default for Options {
@@ -61,6 +71,8 @@ impl Default for Options {
             resend_every: Duration::from_millis(500),
             final_timeout: Duration::from_secs(30),
             stop_after: None,
+            snapshot_every: 10,
+            realtime: false,
         }
     }
 }
@@ -99,16 +111,27 @@ fn status(p: &bus::Publisher<Status>, s: ServiceState, detail: &str) {
 }
 
 /// The checkpoint to resume from, if the store holds one for this task.
-fn find_checkpoint(opts: &Options, task: &Task) -> anyhow::Result<(Option<nav::Checkpoint>, u64, u64)> {
-    let Some(path) = &opts.store else { return Ok((None, 1, 1)) };
+fn find_checkpoint(
+    opts: &Options,
+    task: &Task,
+) -> anyhow::Result<(Option<nav::Checkpoint>, u64, u64)> {
+    let Some(path) = &opts.store else {
+        return Ok((None, 1, 1));
+    };
     let Some(store) = map_store::store::Store::open_read_only(path)? else {
         return Ok((None, 1, 1));
     };
     let next_update = store.max_update_seq()? + 1;
     let next_cp = store.max_checkpoint_seq()? + 1;
-    let Some(row) = store.latest_checkpoint()? else { return Ok((None, next_update, next_cp)) };
+    let Some(row) = store.latest_checkpoint()? else {
+        return Ok((None, next_update, next_cp));
+    };
     let cp: nav::Checkpoint = serde_json::from_str(&row.json).with_context(|| {
-        format!("{}: checkpoint seq {} is not a controller checkpoint", path.display(), row.seq)
+        format!(
+            "{}: checkpoint seq {} is not a controller checkpoint",
+            path.display(),
+            row.seq
+        )
     })?;
     if cp.task != *task {
         anyhow::bail!(
@@ -126,33 +149,65 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
     status(&st, ServiceState::Starting, "opening topics");
     let (resume, first_update, first_cp) = find_checkpoint(opts, &task)?;
     let mut core = BusCore::open(bus, opts.core_timeout)?;
-    let mut robot = BusRobot::open(bus, opts.robot_timeout, opts.robot_retries, opts.robot_first_seq)?;
+    let mut robot = BusRobot::open(
+        bus,
+        opts.robot_timeout,
+        opts.robot_retries,
+        opts.robot_first_seq,
+    )?;
     let mut sink = MapSink::open(bus, first_update, first_cp, opts.resend_every)?;
     if !core.wait_for_core(opts.startup_timeout) {
-        anyhow::bail!("no spiking-core subscribed to core/grant within {:?}", opts.startup_timeout);
+        anyhow::bail!(
+            "no spiking-core subscribed to core/grant within {:?}",
+            opts.startup_timeout
+        );
     }
     if !robot.wait_for_robot(opts.startup_timeout) {
-        anyhow::bail!("no robot service subscribed to robot/cmd within {:?}", opts.startup_timeout);
+        anyhow::bail!(
+            "no robot service subscribed to robot/cmd within {:?}",
+            opts.startup_timeout
+        );
     }
     if opts.use_store && !sink.wait_for_store(opts.startup_timeout) {
-        anyhow::bail!("no map-store subscribed to map/update within {:?}", opts.startup_timeout);
+        anyhow::bail!(
+            "no map-store subscribed to map/update within {:?}",
+            opts.startup_timeout
+        );
     }
-    status(&st, ServiceState::Ready, "core, robot and map-store connected");
+    status(
+        &st,
+        ServiceState::Ready,
+        "core, robot and map-store connected",
+    );
 
     let core_next = core.next_tick()?;
     let resumed_from = resume.as_ref().map(|c| c.iteration);
     robot.realign = opts.config.sensing == nav::Sensing::World;
     let mut ctl = match resume {
         Some(mut cp) => {
-            robot.body = crate::robotio::Body { cell: (cp.c.0 as i32, cp.c.1 as i32), heading: cp.d, synced: false };
-            tracing::info!(iteration = cp.iteration, tick = cp.tick, core_next, "resuming from checkpoint");
+            robot.body = crate::robotio::Body {
+                cell: (cp.c.0 as i32, cp.c.1 as i32),
+                heading: cp.d,
+                synced: false,
+            };
+            tracing::info!(
+                iteration = cp.iteration,
+                tick = cp.tick,
+                core_next,
+                "resuming from checkpoint"
+            );
             // The core may be ahead (it ran part of the interrupted iteration): continue
             // from its clock. Same final map, not a bit-identical run.
             cp.tick = cp.tick.max(core_next);
             Controller::resume(opts.config.clone(), cp)
         }
         None => {
-            let start = opts.config.timing.start_tick;
+            let mut config = opts.config.clone();
+            if opts.realtime {
+                // Leave the core a few ms to receive the first injections in time.
+                config.timing.start_tick = config.timing.start_tick.max(core_next + 5);
+            }
+            let start = config.timing.start_tick;
             if core_next > start.max(1) {
                 anyhow::bail!(
                     "spiking-core is at tick {core_next} but there is no checkpoint to resume from \
@@ -164,17 +219,27 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                 heading: task.heading,
                 synced: true,
             };
-            Controller::new(task, opts.config.clone())
+            Controller::new(task, config)
         }
     };
-    status(&st, ServiceState::Running, &format!("from tick {core_next}"));
+    status(
+        &st,
+        ServiceState::Running,
+        &format!("from tick {core_next}"),
+    );
     while !ctl.done() {
         let it = ctl.checkpoint().iteration;
         if stop.load(Ordering::Relaxed) || opts.stop_after.is_some_and(|n| it >= n) {
-            status(&st, ServiceState::Stopping, "interrupted; resume from the last checkpoint");
+            status(
+                &st,
+                ServiceState::Stopping,
+                "interrupted; resume from the last checkpoint",
+            );
             // Let the map-store commit the last checkpoint, so a restart resumes from it.
             if opts.use_store {
-                if let Err(e) = sink.wait_settled(false, opts.final_timeout.min(Duration::from_secs(5))) {
+                if let Err(e) =
+                    sink.wait_settled(false, opts.final_timeout.min(Duration::from_secs(5)))
+                {
                     tracing::warn!("{e:#}");
                 }
             }
@@ -185,10 +250,27 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             anyhow::anyhow!(e)
         })?;
         sink.publish_checkpoint(ctl.checkpoint());
+        let cp = ctl.checkpoint();
+        if opts.snapshot_every > 0
+            && cp.iteration > 0
+            && cp.iteration % opts.snapshot_every == 0
+            && !ctl.done()
+        {
+            // A grant for a past tick: answered at once, nothing simulated.
+            core.grant(
+                cp.tick.saturating_sub(1),
+                protocol::grant_flags::SNAPSHOT,
+                &mut |_| {},
+            )
+            .map_err(|e| anyhow::anyhow!(e))
+            .context("periodic weight snapshot")?;
+        }
     }
     let mut summary = ctl.summary();
     let last = ctl.checkpoint().tick.saturating_sub(1);
-    core.finish(last).map_err(|e| anyhow::anyhow!(e)).context("final snapshot")?;
+    core.finish(last)
+        .map_err(|e| anyhow::anyhow!(e))
+        .context("final snapshot")?;
     if opts.use_store {
         sink.wait_settled(true, opts.final_timeout)?;
     }
@@ -207,7 +289,11 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
     };
     let detail = format!(
         "{} after {} iterations, {} ticks, path {:?}",
-        if out.summary.goal_reached { "goal reached" } else { "goal unachievable" },
+        if out.summary.goal_reached {
+            "goal reached"
+        } else {
+            "goal unachievable"
+        },
         out.summary.iterations,
         out.summary.ticks,
         out.summary.path

@@ -49,7 +49,12 @@ pub fn direction(h: Heading) -> Direction {
 impl BusRobot {
     /// `first_seq`: robot services cache replies by seq, so a restarted planner must
     /// not reuse the seqs of its previous life (see `main`: derived from the clock).
-    pub fn open(bus: &Bus, timeout: Duration, retries: u32, first_seq: u64) -> anyhow::Result<BusRobot> {
+    pub fn open(
+        bus: &Bus,
+        timeout: Duration,
+        retries: u32,
+        first_seq: u64,
+    ) -> anyhow::Result<BusRobot> {
         Ok(BusRobot {
             reply: bus.subscriber(topics::ROBOT_REPLY)?,
             cmd: bus.publisher(topics::ROBOT_CMD)?,
@@ -58,7 +63,11 @@ impl BusRobot {
             retries,
             resends: 0,
             requests: 0,
-            body: Body { cell: (0, 0), heading: Heading::Down, synced: false },
+            body: Body {
+                cell: (0, 0),
+                heading: Heading::Down,
+                synced: false,
+            },
             realign: false,
             realigns: 0,
         })
@@ -95,7 +104,9 @@ impl BusRobot {
                 }
                 match self.reply.recv_timeout(deadline - now).map_err(robot_err)? {
                     Some(r) if r.seq == cmd.seq => return Ok(r),
-                    Some(r) => tracing::debug!(got = r.seq, want = cmd.seq, "stale robot/reply ignored"),
+                    Some(r) => {
+                        tracing::debug!(got = r.seq, want = cmd.seq, "stale robot/reply ignored")
+                    }
                     None => break,
                 }
             }
@@ -130,8 +141,17 @@ impl RobotIo for BusRobot {
             let r = self.request(CmdKind::Reset, heading)?;
             match r.kind().map_err(robot_err)? {
                 ReplyKind::MoveDone => {}
-                ReplyKind::Error => return Err(NavError::Robot(format!("turn to {heading} failed: {}", r.detail.as_str()))),
-                k => return Err(NavError::Robot(format!("turn to {heading} answered with {k:?}"))),
+                ReplyKind::Error => {
+                    return Err(NavError::Robot(format!(
+                        "turn to {heading} failed: {}",
+                        r.detail.as_str()
+                    )))
+                }
+                k => {
+                    return Err(NavError::Robot(format!(
+                        "turn to {heading} answered with {k:?}"
+                    )))
+                }
             }
             self.body.heading = heading;
             self.body.synced = true;
@@ -139,8 +159,15 @@ impl RobotIo for BusRobot {
         }
         let r = self.request(CmdKind::Scan, heading)?;
         match r.kind().map_err(robot_err)? {
-            ReplyKind::Scan => Ok([reading(r.readings[0])?, reading(r.readings[1])?, reading(r.readings[2])?]),
-            ReplyKind::Error => Err(NavError::Robot(format!("scan failed: {}", r.detail.as_str()))),
+            ReplyKind::Scan => Ok([
+                reading(r.readings[0])?,
+                reading(r.readings[1])?,
+                reading(r.readings[2])?,
+            ]),
+            ReplyKind::Error => Err(NavError::Robot(format!(
+                "scan failed: {}",
+                r.detail.as_str()
+            ))),
             k => Err(NavError::Robot(format!("scan answered with {k:?}"))),
         }
     }
@@ -155,7 +182,10 @@ impl RobotIo for BusRobot {
                 self.body.heading = dir;
                 Ok(())
             }
-            ReplyKind::Error => Err(NavError::Robot(format!("move {dir} failed: {}", r.detail.as_str()))),
+            ReplyKind::Error => Err(NavError::Robot(format!(
+                "move {dir} failed: {}",
+                r.detail.as_str()
+            ))),
             k => Err(NavError::Robot(format!("move {dir} answered with {k:?}"))),
         }
     }

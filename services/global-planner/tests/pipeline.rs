@@ -25,8 +25,13 @@ fn world_file(name: &str) -> PathBuf {
 fn robot(bus: Bus, w: &Path, stop: Arc<AtomicBool>) -> JoinHandle<()> {
     let world = robot::world::GridWorld::load(w).unwrap();
     std::thread::spawn(move || {
-        let cfg = robot::sim::SimConfig { move_delay: Duration::ZERO, scan_delay: Duration::ZERO };
-        let mut core = robot::service::Core::new(robot::service::SimBackend(robot::sim::SimRobot::new(world, cfg)));
+        let cfg = robot::sim::SimConfig {
+            move_delay: Duration::ZERO,
+            scan_delay: Duration::ZERO,
+        };
+        let mut core = robot::service::Core::new(robot::service::SimBackend(
+            robot::sim::SimRobot::new(world, cfg),
+        ));
         let opts = robot::service::ServeOptions {
             service: "robot-sim".into(),
             detail: "test".into(),
@@ -44,15 +49,26 @@ struct System {
 
 fn start(hub: &MemHub, w: &World, world_file: &Path, db: &Path, out: &Path) -> System {
     let stop = Arc::new(AtomicBool::new(false));
-    let brain = Brain::new(&BrainConfig { width: w.width, height: w.height, decoder: Decoder::GateLevel }).unwrap();
-    let mut core = spiking_core::Core::open(&Bus::in_memory("r1", hub), brain, Default::default()).unwrap();
+    let brain = Brain::new(&BrainConfig {
+        width: w.width,
+        height: w.height,
+        decoder: Decoder::GateLevel,
+    })
+    .unwrap();
+    let mut core =
+        spiking_core::Core::open(&Bus::in_memory("r1", hub), brain, Default::default()).unwrap();
     let s = stop.clone();
     let core_t = std::thread::spawn(move || core.run(&s).unwrap());
     let mut ms = MapStore::open(
         &Bus::in_memory("r1", hub),
         Store::open(db, Sync::Normal).unwrap(),
         w.clone(),
-        StoreOptions { out: out.to_path_buf(), decoder: Decoder::GateLevel, record_spikes: true, exit_when_done: true },
+        StoreOptions {
+            out: out.to_path_buf(),
+            decoder: Decoder::GateLevel,
+            record_spikes: true,
+            exit_when_done: true,
+        },
     )
     .unwrap();
     let s = stop.clone();
@@ -61,7 +77,11 @@ fn start(hub: &MemHub, w: &World, world_file: &Path, db: &Path, out: &Path) -> S
         ms
     });
     let robot_t = robot(Bus::in_memory("r1", hub), world_file, stop.clone());
-    System { stop, threads: vec![core_t, robot_t], store }
+    System {
+        stop,
+        threads: vec![core_t, robot_t],
+        store,
+    }
 }
 
 #[test]
@@ -72,8 +92,17 @@ fn six_by_six_matches_in_process_run_and_reference() {
     let (db, out) = (dir.path().join("map.db"), dir.path().join("out"));
     let hub = MemHub::new();
     let sys = start(&hub, &w, &wf, &db, &out);
-    let opts = Options { store: Some(db.clone()), ..Options::default() };
-    let outcome = planner::run(&Bus::in_memory("r1", &hub), nav::Task::from_world(&w), &opts, &AtomicBool::new(false)).unwrap();
+    let opts = Options {
+        store: Some(db.clone()),
+        ..Options::default()
+    };
+    let outcome = planner::run(
+        &Bus::in_memory("r1", &hub),
+        nav::Task::from_world(&w),
+        &opts,
+        &AtomicBool::new(false),
+    )
+    .unwrap();
     assert!(outcome.summary.goal_reached);
     let ms = sys.store.join().unwrap();
     sys.stop.store(true, Ordering::Relaxed);
@@ -81,13 +110,26 @@ fn six_by_six_matches_in_process_run_and_reference() {
         t.join().unwrap();
     }
     let fin = ms.finished.clone().expect("map-store wrote outputs");
-    let reference = std::fs::read_to_string("/work/shared/reference/test6x6simple/final_map.txt").unwrap();
+    let reference =
+        std::fs::read_to_string(repo().join("../shared/reference/test6x6simple/final_map.txt"))
+            .unwrap();
     let got_map = std::fs::read_to_string(out.join("final_map.txt")).unwrap();
     assert_eq!(got_map, reference);
     // Byte-identical to the in-process run.
-    let r = nav::runner::run_world(&w, &nav::runner::RunOptions::default(), nav::record::Recorder::default()).unwrap();
-    assert_eq!(got_map, nav::output::format_map(&r.final_map, w.width, w.height));
-    assert_eq!(std::fs::read_to_string(out.join("final_w.txt")).unwrap(), nav::output::format_weights(&r.weights));
+    let r = nav::runner::run_world(
+        &w,
+        &nav::runner::RunOptions::default(),
+        nav::record::Recorder::default(),
+    )
+    .unwrap();
+    assert_eq!(
+        got_map,
+        nav::output::format_map(&r.final_map, w.width, w.height)
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("final_w.txt")).unwrap(),
+        nav::output::format_weights(&r.weights)
+    );
     assert_eq!(fin.final_map, r.final_map);
     assert_eq!(outcome.summary.path, r.summary.path);
     assert_eq!(outcome.summary.ticks, r.summary.ticks);
@@ -108,12 +150,34 @@ fn interrupted_planner_resumes_from_the_map_store_checkpoint() {
     let hub = MemHub::new();
     let sys = start(&hub, &w, &wf, &db, &out);
     let task = nav::Task::from_world(&w);
-    let first = Options { store: Some(db.clone()), stop_after: Some(10), ..Options::default() };
-    let e = planner::run(&Bus::in_memory("r1", &hub), task, &first, &AtomicBool::new(false)).unwrap_err();
-    assert_eq!(e.downcast_ref::<planner::Interrupted>(), Some(&planner::Interrupted { iteration: 10 }));
+    let first = Options {
+        store: Some(db.clone()),
+        stop_after: Some(10),
+        ..Options::default()
+    };
+    let e = planner::run(
+        &Bus::in_memory("r1", &hub),
+        task,
+        &first,
+        &AtomicBool::new(false),
+    )
+    .unwrap_err();
+    assert_eq!(
+        e.downcast_ref::<planner::Interrupted>(),
+        Some(&planner::Interrupted { iteration: 10 })
+    );
     // A new planner (fresh process state) on the same store picks up at iteration 10.
-    let again = Options { store: Some(db.clone()), ..Options::default() };
-    let outcome = planner::run(&Bus::in_memory("r1", &hub), task, &again, &AtomicBool::new(false)).unwrap();
+    let again = Options {
+        store: Some(db.clone()),
+        ..Options::default()
+    };
+    let outcome = planner::run(
+        &Bus::in_memory("r1", &hub),
+        task,
+        &again,
+        &AtomicBool::new(false),
+    )
+    .unwrap();
     assert_eq!(outcome.resumed_from, Some(10));
     assert!(outcome.summary.goal_reached);
     let ms = sys.store.join().unwrap();
@@ -122,12 +186,87 @@ fn interrupted_planner_resumes_from_the_map_store_checkpoint() {
         t.join().unwrap();
     }
     // The core was exactly at the checkpoint's tick, so the run is bit-identical.
-    let r = nav::runner::run_world(&w, &nav::runner::RunOptions::default(), nav::record::Recorder::default()).unwrap();
+    let r = nav::runner::run_world(
+        &w,
+        &nav::runner::RunOptions::default(),
+        nav::record::Recorder::default(),
+    )
+    .unwrap();
     assert_eq!(outcome.summary.path, r.summary.path);
-    assert_eq!(std::fs::read_to_string(out.join("final_map.txt")).unwrap(), nav::output::format_map(&r.final_map, w.width, w.height));
-    assert_eq!(std::fs::read_to_string(out.join("final_w.txt")).unwrap(), nav::output::format_weights(&r.weights));
+    assert_eq!(
+        std::fs::read_to_string(out.join("final_map.txt")).unwrap(),
+        nav::output::format_map(&r.final_map, w.width, w.height)
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("final_w.txt")).unwrap(),
+        nav::output::format_weights(&r.weights)
+    );
     // Update seqs continued: every learn stored once, no gaps or reuse.
     let ups = ms.store.updates().unwrap();
     assert_eq!(ups.len() as u64, r.summary.counts.learns);
     assert!(ups.iter().enumerate().all(|(i, u)| u.0 == i as u64 + 1));
+}
+
+/// The other simulator worlds, including an unreachable goal (reported, not an error).
+#[test]
+fn other_worlds_match_the_in_process_run() {
+    for name in [
+        "test4x4simple",
+        "unreachable6x6",
+        "blocked6x6",
+        "deadends8x8",
+    ] {
+        let wf = world_file(name);
+        let w = World::load(&wf).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let (db, out) = (dir.path().join("map.db"), dir.path().join("out"));
+        let hub = MemHub::new();
+        let sys = start(&hub, &w, &wf, &db, &out);
+        let opts = Options {
+            store: Some(db.clone()),
+            ..Options::default()
+        };
+        let outcome = planner::run(
+            &Bus::in_memory("r1", &hub),
+            nav::Task::from_world(&w),
+            &opts,
+            &AtomicBool::new(false),
+        )
+        .unwrap_or_else(|e| panic!("{name}: {e:#}"));
+        let _ms = sys.store.join().unwrap();
+        sys.stop.store(true, Ordering::Relaxed);
+        for t in sys.threads {
+            t.join().unwrap();
+        }
+        let r = nav::runner::run_world(
+            &w,
+            &nav::runner::RunOptions::default(),
+            nav::record::Recorder::default(),
+        )
+        .unwrap();
+        assert_eq!(
+            outcome.summary.goal_reached, r.summary.goal_reached,
+            "{name}"
+        );
+        assert_eq!(
+            outcome.summary.unachievable, r.summary.unachievable,
+            "{name}"
+        );
+        assert_eq!(outcome.summary.path, r.summary.path, "{name}");
+        let got = std::fs::read_to_string(out.join("final_map.txt")).unwrap();
+        assert_eq!(
+            got,
+            nav::output::format_map(&r.final_map, w.width, w.height),
+            "{name}"
+        );
+        let got_w = std::fs::read_to_string(out.join("final_w.txt")).unwrap();
+        assert_eq!(got_w, nav::output::format_weights(&r.weights), "{name}");
+        if name == "test4x4simple" {
+            let reference = std::fs::read_to_string(
+                repo().join("../shared/reference/test4x4simple/final_map.txt"),
+            )
+            .unwrap();
+            assert_eq!(got, reference);
+        }
+    }
 }

@@ -41,7 +41,9 @@ fn spawn(name: &'static str, args: &[&str], prefix: &str, dir: &Path) -> Proc {
         .env("HIPPONAV_BUS_PREFIX", prefix)
         .env("RUST_LOG", "warn")
         .stdout(Stdio::piped())
-        .stderr(Stdio::from(std::fs::File::create(dir.join(format!("{name}.err"))).unwrap()))
+        .stderr(Stdio::from(
+            std::fs::File::create(dir.join(format!("{name}.err"))).unwrap(),
+        ))
         .spawn()
         .unwrap_or_else(|e| panic!("spawning {name}: {e}"));
     Proc { name, child }
@@ -67,7 +69,11 @@ fn wait_exit(p: &mut Proc, timeout: Duration) -> std::process::ExitStatus {
         if let Some(s) = p.child.try_wait().unwrap() {
             return s;
         }
-        assert!(t0.elapsed() < timeout, "{} did not exit within {timeout:?}", p.name);
+        assert!(
+            t0.elapsed() < timeout,
+            "{} did not exit within {timeout:?}",
+            p.name
+        );
         std::thread::sleep(Duration::from_millis(5));
     }
 }
@@ -90,12 +96,29 @@ fn four_processes_over_iceoryx2_match_the_reference() {
     let w = wf.to_str().unwrap();
     let robot = "e2e";
     let t0 = Instant::now();
-    let mut core = spawn("spiking-core", &["--robot", robot, "--world", w], &prefix, d);
+    let mut core = spawn(
+        "spiking-core",
+        &["--robot", robot, "--world", w],
+        &prefix,
+        d,
+    );
     let _c = ready(&mut core);
-    let mut store = spawn("map-store", &["--robot", robot, "--world", w, "--db", "map.db", "--out", "out"], &prefix, d);
+    let mut store = spawn(
+        "map-store",
+        &[
+            "--robot", robot, "--world", w, "--db", "map.db", "--out", "out",
+        ],
+        &prefix,
+        d,
+    );
     let _s = ready(&mut store);
     let _sim = spawn("robot-sim", &["--robot", robot, "--world", w], &prefix, d);
-    let mut planner = spawn("global-planner", &["--robot", robot, "--world", w, "--store", "map.db"], &prefix, d);
+    let mut planner = spawn(
+        "global-planner",
+        &["--robot", robot, "--world", w, "--store", "map.db"],
+        &prefix,
+        d,
+    );
     let mut out = ready(&mut planner);
     let status = wait_exit(&mut planner, Duration::from_secs(60));
     let mut js = String::new();
@@ -110,14 +133,96 @@ fn four_processes_over_iceoryx2_match_the_reference() {
     assert_eq!(summary["goal_reached"], true, "{js}");
 
     let got_map = std::fs::read_to_string(d.join("out/final_map.txt")).unwrap();
-    let reference = std::fs::read_to_string(repo().join("../shared/reference/test6x6simple/final_map.txt")).unwrap();
+    let reference =
+        std::fs::read_to_string(repo().join("../shared/reference/test6x6simple/final_map.txt"))
+            .unwrap();
     assert_eq!(got_map, reference);
     let world = nav::World::load(&wf).unwrap();
-    let r = nav::runner::run_world(&world, &nav::runner::RunOptions::default(), nav::record::Recorder::default()).unwrap();
-    assert_eq!(got_map, nav::output::format_map(&r.final_map, world.width, world.height));
+    let r = nav::runner::run_world(
+        &world,
+        &nav::runner::RunOptions::default(),
+        nav::record::Recorder::default(),
+    )
+    .unwrap();
+    assert_eq!(
+        got_map,
+        nav::output::format_map(&r.final_map, world.width, world.height)
+    );
     assert_eq!(
         std::fs::read_to_string(d.join("out/final_w.txt")).unwrap(),
         nav::output::format_weights(&r.weights)
     );
-    eprintln!("4-process 6x6 run: {:.3} s wall from first spawn; planner {} s", wall.as_secs_f64(), summary["wall_s"]);
+    eprintln!(
+        "4-process 6x6 run: {:.3} s wall from first spawn; planner {} s",
+        wall.as_secs_f64(),
+        summary["wall_s"]
+    );
+}
+
+#[test]
+fn planner_process_restart_resumes_from_the_store() {
+    for b in ["spiking-core", "map-store", "robot-sim", "global-planner"] {
+        if !bin_dir().join(b).exists() {
+            eprintln!("SKIPPED: {} not built", bin_dir().join(b).display());
+            return;
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let prefix = format!("gpres{}x", std::process::id());
+    let wf = repo().join("launch/worlds/test6x6simple.toml");
+    let w = wf.to_str().unwrap();
+    let robot = "res";
+    let mut core = spawn(
+        "spiking-core",
+        &["--robot", robot, "--world", w],
+        &prefix,
+        d,
+    );
+    let _c = ready(&mut core);
+    let mut store = spawn(
+        "map-store",
+        &[
+            "--robot",
+            robot,
+            "--world",
+            w,
+            "--db",
+            "map.db",
+            "--out",
+            "out",
+            "--no-spikes",
+        ],
+        &prefix,
+        d,
+    );
+    let _s = ready(&mut store);
+    let _sim = spawn("robot-sim", &["--robot", robot, "--world", w], &prefix, d);
+    // First life: stops after 12 iterations with its checkpoint committed (exit 3).
+    let args = ["--robot", robot, "--world", w, "--store", "map.db"];
+    let mut first: Vec<&str> = args.to_vec();
+    first.extend(["--stop-after-iterations", "12"]);
+    let mut p1 = spawn("global-planner", &first, &prefix, d);
+    assert_eq!(wait_exit(&mut p1, Duration::from_secs(60)).code(), Some(3));
+    // Second life: resumes from iteration 12 and finishes.
+    let mut p2 = spawn("global-planner", &args, &prefix, d);
+    let mut out = ready(&mut p2);
+    let status = wait_exit(&mut p2, Duration::from_secs(60));
+    let mut js = String::new();
+    out.read_to_string(&mut js).unwrap();
+    assert!(
+        status.success(),
+        "{}",
+        std::fs::read_to_string(d.join("global-planner.err")).unwrap_or_default()
+    );
+    let summary: serde_json::Value = serde_json::from_str(&js).unwrap();
+    assert_eq!(summary["resumed_from"], 12);
+    assert_eq!(summary["goal_reached"], true);
+    assert!(wait_exit(&mut store, Duration::from_secs(30)).success());
+    assert!(wait_exit(&mut core, Duration::from_secs(30)).success());
+    let got_map = std::fs::read_to_string(d.join("out/final_map.txt")).unwrap();
+    let reference =
+        std::fs::read_to_string(repo().join("../shared/reference/test6x6simple/final_map.txt"))
+            .unwrap();
+    assert_eq!(got_map, reference);
 }

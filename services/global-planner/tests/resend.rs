@@ -13,8 +13,19 @@ fn world() -> nav::World {
 }
 
 fn store(hub: &MemHub, db: &Path, out: PathBuf) -> MapStore {
-    let opts = Options { out, decoder: brain::Decoder::GateLevel, record_spikes: false, exit_when_done: true };
-    MapStore::open(&Bus::in_memory("r1", hub), Store::open(db, Sync::Normal).unwrap(), world(), opts).unwrap()
+    let opts = Options {
+        out,
+        decoder: brain::Decoder::GateLevel,
+        record_spikes: false,
+        exit_when_done: true,
+    };
+    MapStore::open(
+        &Bus::in_memory("r1", hub),
+        Store::open(db, Sync::Normal).unwrap(),
+        world(),
+        opts,
+    )
+    .unwrap()
 }
 
 #[test]
@@ -23,7 +34,8 @@ fn unacked_updates_are_resent_after_a_map_store_restart() {
     let db = dir.path().join("map.db");
     let hub = MemHub::new();
     // A long resend period: only the map-store's (re)start triggers resends here.
-    let mut sink = MapSink::open(&Bus::in_memory("r1", &hub), 1, 1, Duration::from_secs(3600)).unwrap();
+    let mut sink =
+        MapSink::open(&Bus::in_memory("r1", &hub), 1, 1, Duration::from_secs(3600)).unwrap();
 
     // No map-store yet: the updates go nowhere, but are kept.
     sink.publish_update(3, 1, 1);
@@ -63,9 +75,17 @@ fn unacked_updates_are_resent_after_a_map_store_restart() {
     assert_eq!((map[2], map[35], map[3], map[9]), (1, 2, 3, 5));
 
     // A stray duplicate of seq 1 (e.g. a late resend) is acknowledged, not re-applied.
-    let hub_pub = Bus::in_memory("r1", &hub).publisher(protocol::topics::MAP_UPDATE).unwrap();
+    let hub_pub = Bus::in_memory("r1", &hub)
+        .publisher(protocol::topics::MAP_UPDATE)
+        .unwrap();
     hub_pub
-        .send(&protocol::MapUpdate { seq: 1, tick: 1, position: 3, state: 6, _pad: [0; 3] })
+        .send(&protocol::MapUpdate {
+            seq: 1,
+            tick: 1,
+            position: 3,
+            state: 6,
+            _pad: [0; 3],
+        })
         .unwrap();
     ms.poll().unwrap();
     assert_eq!(ms.stats.duplicate_updates, 1);
@@ -89,6 +109,10 @@ fn overdue_updates_are_resent_periodically() {
     assert_eq!(sink.unacked(), 0);
     // Each seq committed once; the extra copies were duplicates.
     assert_eq!(ms.store.update_count().unwrap(), 2);
-    assert_eq!(ms.store.max_update_seq().unwrap(), 8, "seqs continue from the first given");
+    assert_eq!(
+        ms.store.max_update_seq().unwrap(),
+        8,
+        "seqs continue from the first given"
+    );
     assert!(ms.stats.duplicate_updates >= 2);
 }

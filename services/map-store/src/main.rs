@@ -81,12 +81,20 @@ fn real_main() -> anyhow::Result<()> {
     let _zenoh = match &a.zenoh {
         Some(ep) => {
             let cfg = if a.zenoh_listen {
-                bus::zenoh::ZenohConfig { listen: vec![ep.clone()], ..Default::default() }
+                bus::zenoh::ZenohConfig {
+                    listen: vec![ep.clone()],
+                    ..Default::default()
+                }
             } else {
                 bus::zenoh::ZenohConfig::client_of(ep)
             };
             let session = cfg.open()?;
-            let q = map_store::service::serve_current_map(&session, &a.robot, a.db.clone(), world_name)?;
+            let q = map_store::service::serve_current_map(
+                &session,
+                &a.robot,
+                a.db.clone(),
+                world_name,
+            )?;
             Some((session, q))
         }
         None => None,

@@ -66,16 +66,29 @@ fn be(e: BusError) -> anyhow::Error {
 }
 
 impl MapStore {
-    pub fn open(bus: &Bus, mut store: Store, world: World, opts: Options) -> anyhow::Result<MapStore> {
+    pub fn open(
+        bus: &Bus,
+        mut store: Store,
+        world: World,
+        opts: Options,
+    ) -> anyhow::Result<MapStore> {
         store.bind_world(&world.name, world.width, world.height)?;
         let status = bus.publisher(topics::STATUS).map_err(be)?;
-        let _ = status.send(&Status::new(SERVICE, ServiceState::Starting, "opening topics"));
+        let _ = status.send(&Status::new(
+            SERVICE,
+            ServiceState::Starting,
+            "opening topics",
+        ));
         let ms = MapStore {
             updates: bus.subscriber(topics::MAP_UPDATE).map_err(be)?,
             checkpoints: bus.subscriber(topics::MAP_CHECKPOINT).map_err(be)?,
             weights: bus.subscriber(topics::CORE_WEIGHTS).map_err(be)?,
             poses: bus.subscriber(topics::ROBOT_POSE).map_err(be)?,
-            spikes: if opts.record_spikes { Some(bus.subscriber(topics::CORE_SPIKES).map_err(be)?) } else { None },
+            spikes: if opts.record_spikes {
+                Some(bus.subscriber(topics::CORE_SPIKES).map_err(be)?)
+            } else {
+                None
+            },
             ack: bus.publisher(topics::MAP_ACK).map_err(be)?,
             status,
             store,
@@ -91,12 +104,20 @@ impl MapStore {
             ms.store.path().display(),
             ms.store.update_count()?
         );
-        let _ = ms.status.send(&Status::new(SERVICE, ServiceState::Ready, &detail));
+        let _ = ms
+            .status
+            .send(&Status::new(SERVICE, ServiceState::Ready, &detail));
         Ok(ms)
     }
 
     fn send_ack(&self, seq: u64, kind: u8) -> anyhow::Result<()> {
-        self.ack.send(&MapAck { seq, kind, _pad: [0; 7] }).map_err(be)
+        self.ack
+            .send(&MapAck {
+                seq,
+                kind,
+                _pad: [0; 7],
+            })
+            .map_err(be)
     }
 
     /// Handle everything queued now. Returns the number of messages handled.
@@ -112,7 +133,11 @@ impl MapStore {
                     _ => continue,
                 };
                 for &neuron in b.neurons.as_slice() {
-                    self.recorded.push(Spike { tick: b.tick, pop, neuron });
+                    self.recorded.push(Spike {
+                        tick: b.tick,
+                        pop,
+                        neuron,
+                    });
                 }
             }
         }
@@ -121,7 +146,13 @@ impl MapStore {
             let np = self.world.positions();
             if u.position == 0 || u.position > np || u.state > 7 {
                 self.stats.bad += 1;
-                tracing::warn!(seq = u.seq, position = u.position, state = u.state, positions = np, "map/update out of range; dropped (not acknowledged)");
+                tracing::warn!(
+                    seq = u.seq,
+                    position = u.position,
+                    state = u.state,
+                    positions = np,
+                    "map/update out of range; dropped (not acknowledged)"
+                );
                 continue;
             }
             if self.store.apply_update(&u)? {
@@ -153,7 +184,11 @@ impl MapStore {
             match self.store.add_weight_chunk(&c) {
                 Ok(Some(s)) => {
                     self.stats.snapshots += 1;
-                    tracing::info!(snapshot = s.snapshot, tick = s.tick, "weight snapshot committed");
+                    tracing::info!(
+                        snapshot = s.snapshot,
+                        tick = s.tick,
+                        "weight snapshot committed"
+                    );
                     check_finish = true;
                 }
                 Ok(None) => {}
@@ -172,7 +207,9 @@ impl MapStore {
     /// The run is over when the newest checkpoint is terminal and a complete snapshot
     /// was taken at or after its tick.
     fn try_finish(&mut self) -> anyhow::Result<()> {
-        let Some(row) = self.store.latest_checkpoint()? else { return Ok(()) };
+        let Some(row) = self.store.latest_checkpoint()? else {
+            return Ok(());
+        };
         let cp: nav::Checkpoint = match serde_json::from_str(&row.json) {
             Ok(c) => c,
             Err(e) => {
@@ -183,7 +220,9 @@ impl MapStore {
         if !(cp.finish || cp.unachievable.is_some()) {
             return Ok(());
         }
-        let Some(snap) = self.store.latest_snapshot()? else { return Ok(()) };
+        let Some(snap) = self.store.latest_snapshot()? else {
+            return Ok(());
+        };
         if snap.tick + 1 < cp.tick {
             return Ok(());
         }
@@ -195,11 +234,17 @@ impl MapStore {
                     f.files.join(", ")
                 );
                 tracing::info!("{detail}");
-                let _ = self.status.send(&Status::new(SERVICE, ServiceState::Done, &detail));
+                let _ = self
+                    .status
+                    .send(&Status::new(SERVICE, ServiceState::Done, &detail));
                 self.finished = Some(f);
             }
             Err(e) => {
-                let _ = self.status.send(&Status::new(SERVICE, ServiceState::Failed, &format!("{e:#}")));
+                let _ = self.status.send(&Status::new(
+                    SERVICE,
+                    ServiceState::Failed,
+                    &format!("{e:#}"),
+                ));
                 return Err(e);
             }
         }
@@ -261,10 +306,31 @@ impl MapStore {
             },
         )?;
         files.retain(|f| self.opts.record_spikes || !(f.contains("spikes")));
+        // The figure is a convenience: a rendering problem must not fail the run.
+        let title = format!("{}: final map (memory sweep)", w.name);
+        match viz::map_png(
+            &final_map,
+            w.width,
+            w.height,
+            &cp.path,
+            task.pos(task.start),
+            task.pos(task.goal),
+            &title,
+        ) {
+            Ok(png) => match std::fs::write(self.opts.out.join("final_map.png"), png) {
+                Ok(()) => files.push("final_map.png".into()),
+                Err(e) => tracing::warn!(error = %e, "final_map.png not written"),
+            },
+            Err(e) => tracing::warn!(error = %e, "final_map.png not rendered"),
+        }
         for f in &files {
             self.store.record_output(f, &self.opts.out.join(f))?;
         }
-        Ok(Finished { final_map, files, snapshot_tick: snap.tick })
+        Ok(Finished {
+            final_map,
+            files,
+            snapshot_tick: snap.tick,
+        })
     }
 
     /// The current decoded map as JSON (what the `map/current` query serves).
@@ -274,15 +340,29 @@ impl MapStore {
 
     fn wait(&self, d: Duration) -> anyhow::Result<()> {
         match &self.spikes {
-            Some(s) => bus::wait_any(&[&self.updates, &self.checkpoints, &self.weights, &self.poses, s], d),
-            None => bus::wait_any(&[&self.updates, &self.checkpoints, &self.weights, &self.poses], d),
+            Some(s) => bus::wait_any(
+                &[
+                    &self.updates,
+                    &self.checkpoints,
+                    &self.weights,
+                    &self.poses,
+                    s,
+                ],
+                d,
+            ),
+            None => bus::wait_any(
+                &[&self.updates, &self.checkpoints, &self.weights, &self.poses],
+                d,
+            ),
         }
         .map_err(be)?;
         Ok(())
     }
 
     pub fn run(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
-        let _ = self.status.send(&Status::new(SERVICE, ServiceState::Running, "serving"));
+        let _ = self
+            .status
+            .send(&Status::new(SERVICE, ServiceState::Running, "serving"));
         while !stop.load(Ordering::Relaxed) {
             self.wait(Duration::from_millis(200))?;
             self.poll()?;
@@ -297,14 +377,18 @@ impl MapStore {
 
 /// `map/current` answer: the decoded map (row-major states, index = position − 1), the
 /// robot path and counts; with parameters `position=P` only that cell.
-pub fn current_map_json(store: &Store, w: &World, params: &str) -> anyhow::Result<serde_json::Value> {
+pub fn current_map_json(
+    store: &Store,
+    w: &World,
+    params: &str,
+) -> anyhow::Result<serde_json::Value> {
     let cells = store.current_map(w.width, w.height)?;
     for kv in params.split(['&', ';']).filter(|s| !s.is_empty()) {
         match kv.split_once('=') {
             Some(("position", v)) => {
-                let p: u32 = v
-                    .parse()
-                    .map_err(|_| anyhow::anyhow!("position={v:?}: expected a number 1..={}", cells.len()))?;
+                let p: u32 = v.parse().map_err(|_| {
+                    anyhow::anyhow!("position={v:?}: expected a number 1..={}", cells.len())
+                })?;
                 let Some(&st) = (p as usize).checked_sub(1).and_then(|i| cells.get(i)) else {
                     anyhow::bail!("position={p}: outside 1..={}", cells.len());
                 };

@@ -99,17 +99,25 @@ impl Store {
     /// Open (creating if needed) for writing.
     pub fn open(path: &Path, sync: Sync) -> Result<Store> {
         let p = path.display().to_string();
-        let sql = |source| StoreError::Sql { path: p.clone(), source };
+        let sql = |source| StoreError::Sql {
+            path: p.clone(),
+            source,
+        };
         let conn = Connection::open(path).map_err(sql)?;
-        conn.pragma_update(None, "journal_mode", "WAL").map_err(sql)?;
+        conn.pragma_update(None, "journal_mode", "WAL")
+            .map_err(sql)?;
         let s = match sync {
             Sync::Normal => "NORMAL",
             Sync::Full => "FULL",
         };
         conn.pragma_update(None, "synchronous", s).map_err(sql)?;
-        conn.busy_timeout(std::time::Duration::from_secs(5)).map_err(sql)?;
+        conn.busy_timeout(std::time::Duration::from_secs(5))
+            .map_err(sql)?;
         conn.execute_batch(SCHEMA).map_err(sql)?;
-        Ok(Store { conn, path: path.to_path_buf() })
+        Ok(Store {
+            conn,
+            path: path.to_path_buf(),
+        })
     }
 
     /// Open an existing database read-only (the planner looking for a checkpoint).
@@ -119,13 +127,17 @@ impl Store {
             return Ok(None);
         }
         let p = path.display().to_string();
-        let sql = |source| StoreError::Sql { path: p.clone(), source };
+        let sql = |source| StoreError::Sql {
+            path: p.clone(),
+            source,
+        };
         let conn = Connection::open_with_flags(
             path,
             OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
         )
         .map_err(sql)?;
-        conn.busy_timeout(std::time::Duration::from_secs(5)).map_err(sql)?;
+        conn.busy_timeout(std::time::Duration::from_secs(5))
+            .map_err(sql)?;
         // A database created by another version would lack tables: say so clearly.
         let has: i64 = conn
             .query_row(
@@ -137,7 +149,10 @@ impl Store {
         if has == 0 {
             return Ok(None);
         }
-        Ok(Some(Store { conn, path: path.to_path_buf() }))
+        Ok(Some(Store {
+            conn,
+            path: path.to_path_buf(),
+        }))
     }
 
     pub fn path(&self) -> &Path {
@@ -145,7 +160,10 @@ impl Store {
     }
 
     fn err(&self, source: rusqlite::Error) -> StoreError {
-        StoreError::Sql { path: self.path.display().to_string(), source }
+        StoreError::Sql {
+            path: self.path.display().to_string(),
+            source,
+        }
     }
 
     /// Record which world this database belongs to; a database of another world is an
@@ -190,7 +208,10 @@ impl Store {
                 "INSERT OR IGNORE INTO updates(seq, tick, position, state) VALUES(?1, ?2, ?3, ?4)",
                 params![i(u.seq), i(u.tick), u.position, u.state],
             )
-            .map_err(|e| StoreError::Sql { path: self.path.display().to_string(), source: e })?;
+            .map_err(|e| StoreError::Sql {
+                path: self.path.display().to_string(),
+                source: e,
+            })?;
         if n == 1 {
             // Last learn wins, by seq (updates can only arrive out of order on resend).
             tx.execute(
@@ -199,10 +220,15 @@ impl Store {
                  tick=excluded.tick WHERE excluded.seq > cells.seq",
                 params![u.position, u.state, i(u.seq), i(u.tick)],
             )
-            .map_err(|e| StoreError::Sql { path: self.path.display().to_string(), source: e })?;
+            .map_err(|e| StoreError::Sql {
+                path: self.path.display().to_string(),
+                source: e,
+            })?;
         }
-        tx.commit()
-            .map_err(|e| StoreError::Sql { path: self.path.display().to_string(), source: e })?;
+        tx.commit().map_err(|e| StoreError::Sql {
+            path: self.path.display().to_string(),
+            source: e,
+        })?;
         Ok(n == 1)
     }
 
@@ -252,7 +278,10 @@ impl Store {
             });
         }
         let path = self.path.display().to_string();
-        let sql = |source| StoreError::Sql { path: path.clone(), source };
+        let sql = |source| StoreError::Sql {
+            path: path.clone(),
+            source,
+        };
         let tx = self.conn.transaction().map_err(sql)?;
         tx.execute(
             "INSERT OR IGNORE INTO snapshots(snapshot, tick, cues, contents, chunks) VALUES(?1, ?2, ?3, ?4, ?5)",
@@ -288,7 +317,9 @@ impl Store {
                     .prepare("SELECT offset, weights FROM snapshot_chunks WHERE snapshot=?1")
                     .map_err(sql)?;
                 let rows = st
-                    .query_map([i(c.snapshot)], |r| Ok((r.get::<_, u32>(0)?, r.get::<_, Vec<u8>>(1)?)))
+                    .query_map([i(c.snapshot)], |r| {
+                        Ok((r.get::<_, u32>(0)?, r.get::<_, Vec<u8>>(1)?))
+                    })
                     .map_err(sql)?;
                 for row in rows {
                     let (off, b) = row.map_err(sql)?;
@@ -315,8 +346,11 @@ impl Store {
                 params![i(c.snapshot), blob],
             )
             .map_err(sql)?;
-            tx.execute("DELETE FROM snapshot_chunks WHERE snapshot=?1", [i(c.snapshot)])
-                .map_err(sql)?;
+            tx.execute(
+                "DELETE FROM snapshot_chunks WHERE snapshot=?1",
+                [i(c.snapshot)],
+            )
+            .map_err(sql)?;
             out = Some(Snapshot {
                 snapshot: c.snapshot,
                 tick: c.tick,
@@ -407,10 +441,16 @@ impl Store {
             .map_err(|e| self.err(e))?;
         let rows = st
             .query_map([], |r| {
-                Ok((r.get::<_, i64>(0)? as u64, r.get::<_, i64>(1)? as u64, r.get(2)?, r.get(3)?))
+                Ok((
+                    r.get::<_, i64>(0)? as u64,
+                    r.get::<_, i64>(1)? as u64,
+                    r.get(2)?,
+                    r.get(3)?,
+                ))
             })
             .map_err(|e| self.err(e))?;
-        rows.collect::<std::result::Result<Vec<_>, _>>().map_err(|e| self.err(e))
+        rows.collect::<std::result::Result<Vec<_>, _>>()
+            .map_err(|e| self.err(e))
     }
 
     /// The decoded current map, row-major (index = position − 1); unexplored = 0.
@@ -470,6 +510,7 @@ impl Store {
         let rows = st
             .query_map([], |r| Ok((r.get(0)?, r.get(1)?)))
             .map_err(|e| self.err(e))?;
-        rows.collect::<std::result::Result<Vec<_>, _>>().map_err(|e| self.err(e))
+        rows.collect::<std::result::Result<Vec<_>, _>>()
+            .map_err(|e| self.err(e))
     }
 }

@@ -2,7 +2,13 @@ use map_store::store::{Store, Sync};
 use protocol::{Checkpoint, FixedStr, FixedVec, MapUpdate, WeightChunk};
 
 fn upd(seq: u64, position: u32, state: u8) -> MapUpdate {
-    MapUpdate { seq, tick: seq * 63, position, state, _pad: [0; 3] }
+    MapUpdate {
+        seq,
+        tick: seq * 63,
+        position,
+        state,
+        _pad: [0; 3],
+    }
 }
 
 #[test]
@@ -77,7 +83,10 @@ fn weight_snapshot_assembles_from_chunks_in_any_order() {
         })
         .collect();
     assert!(s.add_weight_chunk(&chunks[1]).unwrap().is_none());
-    assert!(s.add_weight_chunk(&chunks[1]).unwrap().is_none(), "duplicate chunk");
+    assert!(
+        s.add_weight_chunk(&chunks[1]).unwrap().is_none(),
+        "duplicate chunk"
+    );
     let snap = s.add_weight_chunk(&chunks[0]).unwrap().expect("complete");
     assert_eq!(snap.weights, all);
     let t = snap.triples();

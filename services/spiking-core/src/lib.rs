@@ -43,7 +43,12 @@ pub struct Options {
 
 impl Default for Options {
     fn default() -> Self {
-        Options { clock: Clock::Lockstep, report_every: 100, exit_on_finish: true, echo_il: true }
+        Options {
+            clock: Clock::Lockstep,
+            report_every: 100,
+            exit_on_finish: true,
+            echo_il: true,
+        }
     }
 }
 
@@ -85,7 +90,11 @@ impl Core {
     /// Open every topic (subscribers first, so nothing sent after this returns is lost).
     pub fn open(bus: &Bus, brain: Brain, opts: Options) -> anyhow::Result<Core> {
         let status = bus.publisher(topics::STATUS).map_err(bus_err)?;
-        let _ = status.send(&Status::new(SERVICE, ServiceState::Starting, "opening topics"));
+        let _ = status.send(&Status::new(
+            SERVICE,
+            ServiceState::Starting,
+            "opening topics",
+        ));
         let core = Core {
             injects: bus.subscriber(topics::CORE_INJECT).map_err(bus_err)?,
             grants: bus.subscriber(topics::CORE_GRANT).map_err(bus_err)?,
@@ -108,7 +117,9 @@ impl Core {
             core.opts.clock,
             core.brain.now()
         );
-        let _ = core.status.send(&Status::new(SERVICE, ServiceState::Ready, &detail));
+        let _ = core
+            .status
+            .send(&Status::new(SERVICE, ServiceState::Ready, &detail));
         Ok(core)
     }
 
@@ -243,7 +254,12 @@ impl Core {
     }
 
     fn send_reached(&mut self, seq: u64, max_late_us: u64) -> anyhow::Result<()> {
-        let r = Reached { seq, tick: self.last_tick(), batches: self.stats.batches, max_late_us };
+        let r = Reached {
+            seq,
+            tick: self.last_tick(),
+            batches: self.stats.batches,
+            max_late_us,
+        };
         self.reached.send(&r).map_err(bus_err)
     }
 
@@ -269,20 +285,25 @@ impl Core {
                 s.max_late_us
             );
             tracing::info!("{detail}");
-            let _ = self.status.send(&Status::new(SERVICE, ServiceState::Done, &detail));
+            let _ = self
+                .status
+                .send(&Status::new(SERVICE, ServiceState::Done, &detail));
         }
     }
 
     fn mark_running(&mut self) {
         if !self.running {
             self.running = true;
-            let _ = self.status.send(&Status::new(SERVICE, ServiceState::Running, "first grant"));
+            let _ = self
+                .status
+                .send(&Status::new(SERVICE, ServiceState::Running, "first grant"));
         }
     }
 
     /// Lockstep handling of one grant: injections queued before it are applied first.
     pub fn handle_grant(&mut self, g: Grant) -> anyhow::Result<()> {
-        let _span = tracing::debug_span!("grant", seq = g.seq, until = g.until, flags = g.flags).entered();
+        let _span =
+            tracing::debug_span!("grant", seq = g.seq, until = g.until, flags = g.flags).entered();
         self.mark_running();
         self.stats.grants += 1;
         // The planner publishes its injections before the grant; they are queued now.
@@ -290,7 +311,11 @@ impl Core {
         self.simulate(g.until)?;
         self.finish_flags(&g)?;
         self.send_reached(g.seq, 0)?;
-        tracing::debug!(now = self.brain.now(), batches = self.stats.batches, "reached");
+        tracing::debug!(
+            now = self.brain.now(),
+            batches = self.stats.batches,
+            "reached"
+        );
         self.after_reached(&g);
         Ok(())
     }
@@ -382,7 +407,51 @@ impl Core {
 /// Parse a final_w.txt-style weight list `[[cue, content, w], ...]`.
 pub fn parse_weights(text: &str, file: &str) -> anyhow::Result<Vec<(u32, u32, f64)>> {
     let v: Vec<(u32, u32, f64)> = serde_json::from_str(text).map_err(|e| {
-        anyhow::anyhow!("{file}: expected a list of [cue_index, content_index, weight] triples: {e}")
+        anyhow::anyhow!(
+            "{file}: expected a list of [cue_index, content_index, weight] triples: {e}"
+        )
     })?;
     Ok(v)
+}
+
+/// `--restore-from FILE`: CA3 weights from a final_w.txt-style file.
+pub fn restore_from_file(brain: &mut Brain, f: &std::path::Path) -> anyhow::Result<usize> {
+    let text =
+        std::fs::read_to_string(f).map_err(|e| anyhow::anyhow!("reading {}: {e}", f.display()))?;
+    let w = parse_weights(&text, &f.display().to_string())?;
+    brain
+        .set_ca3_weights(&w)
+        .map_err(|e| anyhow::anyhow!("{}: restoring CA3 weights: {e}", f.display()))?;
+    tracing::info!(file = %f.display(), weights = w.len(), "CA3 weights restored");
+    Ok(w.len())
+}
+
+/// `--restore-db FILE`: CA3 weights from the newest complete snapshot in a map-store
+/// database; the clock continues after the snapshot's tick (idle ticks, no output).
+/// Returns the snapshot tick, or None if the database holds no snapshot.
+pub fn restore_from_db(brain: &mut Brain, db: &std::path::Path) -> anyhow::Result<Option<u64>> {
+    let store = map_store::store::Store::open_read_only(db)?
+        .ok_or_else(|| anyhow::anyhow!("{}: no map-store database there", db.display()))?;
+    let Some(s) = store.latest_snapshot()? else {
+        tracing::warn!(db = %db.display(), "no complete weight snapshot; starting from fresh weights");
+        return Ok(None);
+    };
+    if s.cues != brain.layout().positions() || s.contents != 8 {
+        anyhow::bail!(
+            "{}: snapshot {} is {}x{} weights, the network needs {}x8",
+            db.display(),
+            s.snapshot,
+            s.cues,
+            s.contents,
+            brain.layout().positions()
+        );
+    }
+    brain
+        .set_ca3_weights(&s.triples())
+        .map_err(|e| anyhow::anyhow!("{}: restoring snapshot {}: {e}", db.display(), s.snapshot))?;
+    if s.tick >= brain.now() {
+        brain.run_until(s.tick, &mut |_| {});
+    }
+    tracing::info!(db = %db.display(), tick = s.tick, "CA3 weights restored from snapshot");
+    Ok(Some(s.tick))
 }

@@ -2,7 +2,7 @@
 use anyhow::Context;
 use brain::{Brain, BrainConfig, Decoder};
 use clap::{Parser, ValueEnum};
-use spiking_core::{parse_weights, Clock, Core, Options};
+use spiking_core::{restore_from_db, restore_from_file, Clock, Core, Options};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -87,39 +87,24 @@ fn real_main() -> anyhow::Result<()> {
         DecoderArg::Compact => Decoder::Compact,
     };
     let t0 = std::time::Instant::now();
-    let mut brain = Brain::new(&BrainConfig { width, height, decoder })
-        .with_context(|| format!("building the {width}x{height} network"))?;
-    tracing::info!(width, height, ?decoder, build_ms = t0.elapsed().as_millis() as u64, "network built");
+    let mut brain = Brain::new(&BrainConfig {
+        width,
+        height,
+        decoder,
+    })
+    .with_context(|| format!("building the {width}x{height} network"))?;
+    tracing::info!(
+        width,
+        height,
+        ?decoder,
+        build_ms = t0.elapsed().as_millis() as u64,
+        "network built"
+    );
     if let Some(f) = &args.restore_from {
-        let text = std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
-        let w = parse_weights(&text, &f.display().to_string())?;
-        brain.set_ca3_weights(&w).with_context(|| format!("{}: restoring CA3 weights", f.display()))?;
-        tracing::info!(file = %f.display(), weights = w.len(), "CA3 weights restored");
+        restore_from_file(&mut brain, f)?;
     }
     if let Some(db) = &args.restore_db {
-        let store = map_store::store::Store::open_read_only(db)?
-            .with_context(|| format!("{}: no map-store database there", db.display()))?;
-        match store.latest_snapshot()? {
-            Some(s) => {
-                if s.cues != brain.layout().positions() || s.contents != 8 {
-                    anyhow::bail!(
-                        "{}: snapshot {} is {}x{} weights, the network needs {}x8",
-                        db.display(),
-                        s.snapshot,
-                        s.cues,
-                        s.contents,
-                        brain.layout().positions()
-                    );
-                }
-                brain
-                    .set_ca3_weights(&s.triples())
-                    .with_context(|| format!("{}: restoring snapshot {}", db.display(), s.snapshot))?;
-                // Continue the clock where the snapshot was taken (idle ticks, no spikes).
-                brain.run_until(s.tick, &mut |_| {});
-                tracing::info!(db = %db.display(), tick = s.tick, "CA3 weights restored from snapshot");
-            }
-            None => tracing::warn!(db = %db.display(), "no complete weight snapshot; starting from fresh weights"),
-        }
+        restore_from_db(&mut brain, db)?;
     }
     let bus = bus::Bus::iceoryx2(&args.robot, spiking_core::SERVICE)?;
     let opts = Options {

@@ -41,7 +41,14 @@ impl Planner {
     }
     /// Grant and collect every spike batch until the matching reached.
     fn grant(&self, seq: u64, until: u64, flags: u32) -> (Reached, Vec<SpikeBatch>) {
-        self.grant.send(&Grant { seq, until, flags, _pad: 0 }).unwrap();
+        self.grant
+            .send(&Grant {
+                seq,
+                until,
+                flags,
+                _pad: 0,
+            })
+            .unwrap();
         let mut got = Vec::new();
         loop {
             bus::wait_any(&[&self.spikes, &self.reached], T).unwrap();
@@ -57,11 +64,26 @@ impl Planner {
 }
 
 fn start(w: u32, h: u32) -> (Planner, Arc<AtomicBool>, std::thread::JoinHandle<Core>) {
+    let brain = Brain::new(&BrainConfig {
+        width: w,
+        height: h,
+        decoder: Decoder::GateLevel,
+    })
+    .unwrap();
+    start_with(brain, Options::default(), |_| {})
+}
+
+/// `before` runs after the topics exist and before the core's loop starts.
+fn start_with(
+    brain: Brain,
+    opts: Options,
+    before: impl FnOnce(&Planner),
+) -> (Planner, Arc<AtomicBool>, std::thread::JoinHandle<Core>) {
     let hub = MemHub::new();
     let core_bus = Bus::in_memory("t1", &hub);
     let planner = Planner::new(&Bus::in_memory("t1", &hub));
-    let brain = Brain::new(&BrainConfig { width: w, height: h, decoder: Decoder::GateLevel }).unwrap();
-    let mut core = Core::open(&core_bus, brain, Options::default()).unwrap();
+    let mut core = Core::open(&core_bus, brain, opts).unwrap();
+    before(&planner);
     let stop = Arc::new(AtomicBool::new(false));
     let s2 = stop.clone();
     let th = std::thread::spawn(move || {
@@ -124,7 +146,10 @@ fn past_grant_answers_at_once_and_snapshot_precedes_reached() {
     let mut chunks = Vec::new();
     p.weights.drain_into(&mut chunks).unwrap();
     assert_eq!(chunks.len(), 1, "36x8 = 288 weights fit one chunk");
-    assert_eq!((chunks[0].cues, chunks[0].contents, chunks[0].chunks), (36, 8, 1));
+    assert_eq!(
+        (chunks[0].cues, chunks[0].contents, chunks[0].chunks),
+        (36, 8, 1)
+    );
     assert_eq!(chunks[0].weights.len(), 288);
     assert_eq!(chunks[0].tick, 40);
     // FINISH ends the loop by itself.
@@ -146,8 +171,178 @@ fn big_grid_snapshot_is_chunked_and_bad_injections_are_counted() {
     let mut chunks = Vec::new();
     p.weights.drain_into(&mut chunks).unwrap();
     assert_eq!(chunks.len(), 4, "256x8 = 2048 weights = 4 chunks of 512");
-    assert_eq!(chunks.iter().map(|c| c.offset).collect::<Vec<_>>(), vec![0, 512, 1024, 1536]);
+    assert_eq!(
+        chunks.iter().map(|c| c.offset).collect::<Vec<_>>(),
+        vec![0, 512, 1024, 1536]
+    );
     let core = th.join().unwrap();
     assert_eq!(core.stats.rejected, 2);
     stop.store(true, Ordering::Relaxed);
+}
+
+#[test]
+fn restored_weights_are_recalled() {
+    let dir = std::env::temp_dir().join(format!("core-restore-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let f = dir.join("w.txt");
+    // Position 11 (cue index 10) holds crossroad (4), position 3 holds goal (2).
+    let mut w = Vec::new();
+    for c in 0..36u32 {
+        for k in 0..8u32 {
+            let v = if (c, k) == (10, 4) || (c, k) == (2, 2) {
+                6.0
+            } else {
+                0.0
+            };
+            w.push(format!("[{c}, {k}, {v:?}]"));
+        }
+    }
+    std::fs::write(&f, format!("[{}]", w.join(", "))).unwrap();
+    let mut brain = Brain::new(&BrainConfig {
+        width: 6,
+        height: 6,
+        decoder: Decoder::GateLevel,
+    })
+    .unwrap();
+    assert_eq!(
+        spiking_core::restore_from_file(&mut brain, &f).unwrap(),
+        288
+    );
+    let bad = dir.join("bad.txt");
+    std::fs::write(&bad, "[[0, 0]]").unwrap();
+    let e = spiking_core::restore_from_file(&mut brain, &bad)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("bad.txt") && e.contains("triples"), "{e}");
+    let (p, stop, th) = start_with(brain, Options::default(), |_| {});
+    let l = Layout::new(6, 6).unwrap();
+    let mut inj = ops::recall(&l, 10, 11);
+    inj.extend(ops::recall(&l, 50, 3));
+    p.inject(&inj);
+    let (_, b) = p.grant(1, 80, 0);
+    assert_eq!(ol_at(&b, 16), l.cue_neurons(11));
+    assert_eq!(ol_at(&b, 17), vec![l.il_content(4)]);
+    assert_eq!(ol_at(&b, 57), vec![l.il_content(2)]);
+    stop.store(true, Ordering::Relaxed);
+    th.join().unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn realtime_clock_applies_injections_at_their_tick_and_reports() {
+    let l = Layout::new(6, 6).unwrap();
+    let brain = Brain::new(&BrainConfig {
+        width: 6,
+        height: 6,
+        decoder: Decoder::GateLevel,
+    })
+    .unwrap();
+    let opts = Options {
+        clock: spiking_core::Clock::Realtime,
+        report_every: 20,
+        ..Options::default()
+    };
+    // Queued before the clock starts, so every spike is on time.
+    let (p, stop, th) = start_with(brain, opts, |p| {
+        p.inject(&ops::reinforced_learn(&l, 1, 11, 5).0)
+    });
+    // The grant is answered once tick 70 has passed (about 70 ms of wall clock).
+    p.grant
+        .send(&Grant {
+            seq: 9,
+            until: 70,
+            flags: 0,
+            _pad: 0,
+        })
+        .unwrap();
+    let mut got = Vec::new();
+    let mut periodic = 0;
+    let r = loop {
+        bus::wait_any(&[&p.spikes, &p.reached], T).unwrap();
+        p.spikes.drain_into(&mut got).unwrap();
+        match p.reached.try_recv().unwrap() {
+            Some(r) if r.seq == 9 => break r,
+            Some(r) => {
+                assert_eq!(r.seq, 0);
+                periodic += 1;
+            }
+            None => {}
+        }
+    };
+    p.spikes.drain_into(&mut got).unwrap();
+    assert!(r.tick >= 70);
+    assert!(periodic >= 3, "a periodic reached every 20 ticks");
+    // Same network answer as lockstep: recall at 34 → cue bits 40, content 41.
+    assert_eq!(ol_at(&got, 40), l.cue_neurons(11));
+    assert_eq!(ol_at(&got, 41), vec![l.il_content(5)]);
+    // An injection for a tick already past is applied at the next tick and counted.
+    p.inject(&[(5, l.il_cue(0))]);
+    p.grant
+        .send(&Grant {
+            seq: 10,
+            until: 0,
+            flags: grant_flags::FINISH,
+            _pad: 0,
+        })
+        .unwrap();
+    let core = th.join().unwrap();
+    assert_eq!(core.stats.late, 1);
+    assert!(core.finished());
+    stop.store(true, Ordering::Relaxed);
+}
+
+#[test]
+fn restore_from_map_store_snapshot_continues_the_clock() {
+    let dir = std::env::temp_dir().join(format!("core-restore-db-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let db = dir.join("map.db");
+    let _ = std::fs::remove_file(&db);
+    let mut w = vec![0f32; 36 * 8];
+    w[10 * 8 + 3] = 6.0; // position 11 holds step (3)
+    {
+        let mut s = map_store::store::Store::open(&db, map_store::store::Sync::Normal).unwrap();
+        let chunk = WeightChunk {
+            snapshot: 500,
+            tick: 500,
+            cues: 36,
+            contents: 8,
+            offset: 0,
+            chunks: 1,
+            weights: protocol::FixedVec::from_slice(&w).unwrap(),
+        };
+        assert!(s.add_weight_chunk(&chunk).unwrap().is_some());
+    }
+    let mut brain = Brain::new(&BrainConfig {
+        width: 6,
+        height: 6,
+        decoder: Decoder::GateLevel,
+    })
+    .unwrap();
+    assert_eq!(
+        spiking_core::restore_from_db(&mut brain, &db).unwrap(),
+        Some(500)
+    );
+    assert_eq!(brain.now(), 501);
+    // A 4x4 network cannot take a 6x6 snapshot: clear error.
+    let mut small = Brain::new(&BrainConfig {
+        width: 4,
+        height: 4,
+        decoder: Decoder::GateLevel,
+    })
+    .unwrap();
+    let e = spiking_core::restore_from_db(&mut small, &db)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("36x8") && e.contains("16x8"), "{e}");
+    let (p, stop, th) = start_with(brain, Options::default(), |_| {});
+    let l = Layout::new(6, 6).unwrap();
+    // A restarted planner asks the time, then recalls.
+    let (r, _) = p.grant(1, 0, 0);
+    assert_eq!(r.tick, 500);
+    p.inject(&ops::recall(&l, 510, 11));
+    let (_, b) = p.grant(2, 530, 0);
+    assert_eq!(ol_at(&b, 517), vec![l.il_content(3)]);
+    stop.store(true, Ordering::Relaxed);
+    th.join().unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
 }

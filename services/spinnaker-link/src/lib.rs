@@ -2,13 +2,14 @@
 //! core/spikes + core/reached out, the same topics as spiking-core.
 use bus::{Bus, BusError, Publisher, Subscriber};
 use eieio::link::LinkIo;
-use protocol::{topics, Grant, Population, Reached, ServiceState, SpikeBatch, Status};
+use protocol::{topics, Grant, Population, Reached, ServiceState, SpikeBatch, Status, WeightChunk};
 
 pub struct BusIo {
     inject: Subscriber<SpikeBatch>,
     grant: Subscriber<Grant>,
     spikes: Publisher<SpikeBatch>,
     reached: Publisher<Reached>,
+    weights: Publisher<WeightChunk>,
     status: Publisher<Status>,
     /// Injection batches of another population than IL (dropped).
     pub wrong_population: u64,
@@ -21,6 +22,7 @@ impl BusIo {
             grant: bus.subscriber(topics::CORE_GRANT)?,
             spikes: bus.publisher(topics::CORE_SPIKES)?,
             reached: bus.publisher(topics::CORE_REACHED)?,
+            weights: bus.publisher(topics::CORE_WEIGHTS)?,
             status: bus.publisher(topics::STATUS)?,
             wrong_population: 0,
         })
@@ -51,9 +53,9 @@ impl LinkIo for BusIo {
         }
     }
 
-    fn poll_grant(&mut self) -> Option<(u64, u64)> {
+    fn poll_grant(&mut self) -> Option<(u64, u64, u32)> {
         match self.grant.try_recv() {
-            Ok(g) => g.map(|g| (g.seq, g.until)),
+            Ok(g) => g.map(|g| (g.seq, g.until, g.flags)),
             Err(e) => {
                 tracing::warn!("core/grant: {e}");
                 None
@@ -87,6 +89,33 @@ impl LinkIo for BusIo {
             max_late_us,
         }) {
             tracing::warn!("core/reached: {e}");
+        }
+    }
+
+    fn weights(
+        &mut self,
+        snapshot: u64,
+        cues: u32,
+        contents: u32,
+        offset: u32,
+        chunks: u32,
+        w: &[f32],
+    ) {
+        let mut c = WeightChunk {
+            snapshot,
+            tick: snapshot,
+            cues,
+            contents,
+            offset,
+            chunks,
+            ..Default::default()
+        };
+        if c.weights.extend_from_slice(w).is_err() {
+            tracing::error!(n = w.len(), "weight chunk over capacity");
+            return;
+        }
+        if let Err(e) = self.weights.send(&c) {
+            tracing::warn!("core/weights: {e}");
         }
     }
 

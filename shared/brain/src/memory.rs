@@ -21,7 +21,7 @@ pub struct Memory {
 /// STDP of the CA3cue → CA3cont projection for a grid of `positions` cells: the
 /// largest input a CA3cont neuron can get is 6 (IL) + 6 per cue, so the weight
 /// resolution is 2^-(15-s), s = ceil(log2(6 + 6·W·H)) (1/256 on 4×4, 1/128 on 6×6).
-/// From 64×64 on s would exceed 15 and 6.0 would stop being representable on the
+/// Beyond 64×64 (s = 15) s would exceed 15 and 6.0 would stop being representable on the
 /// board; we cap s at 15 (unit resolution), which keeps 0 / 6 maps working.
 pub fn stdp_params(positions: u32) -> StdpParams {
     StdpParams {

@@ -255,3 +255,32 @@ fn ppc_in_brain_outputs_command_for_goal_neighbour() {
     // search at t: Delay k at t+9+30k; content reaches Match 3 ticks earlier
     assert_eq!(outs, vec![(70, 2)]);
 }
+
+#[test]
+fn brain_is_deterministic() {
+    let run = |d: Decoder| {
+        let mut b = brain(6, 6, d);
+        let l = b.layout().clone();
+        let mut t = 3;
+        let mut out = Vec::new();
+        for p in [4, 9, 4, 30, 9] {
+            let (v, next) = ops::reinforced_learn(&l, t, p, (p % 3) + 2);
+            inject(&mut b, &v);
+            b.inject(next, l.il_search()).unwrap();
+            for s in 0..4 {
+                inject(
+                    &mut b,
+                    &ops::recall(&l, next + 30 * s, [4, 9, 30, 7][s as usize]),
+                );
+            }
+            t = next + 130;
+            b.run_until(t - 1, &mut |s| out.push(s));
+        }
+        let w: Vec<u64> = b.ca3_weights().iter().map(|x| x.2.to_bits()).collect();
+        (out, w)
+    };
+    let a = run(Decoder::GateLevel);
+    assert!(a.0.iter().any(|s| s.pop == OutPop::PpcOut));
+    assert_eq!(a, run(Decoder::GateLevel));
+    assert_eq!(a, run(Decoder::Compact));
+}

@@ -28,9 +28,25 @@
 //! reached_pub.send(&Reached { seq: g.seq, tick: g.until, ..Default::default() })?;
 //! assert_eq!(reached.recv_timeout(Duration::from_secs(1))?.map(|r| r.tick), Some(63));
 //!
-//! // Wait on several topics at once (e.g. spikes and reached):
-//! let ready = bus::wait_any(&[&grants, &reached], Duration::from_millis(1))?;
-//! assert!(!ready);
+//! // Planner side of a lockstep grant: wait on spikes *and* reached, drain the
+//! // spikes at every wake-up (so the core never blocks on a full queue), and once
+//! // more after Reached (every spike ≤ T was queued before it).
+//! let spikes = planner.subscriber(topics::CORE_SPIKES)?;
+//! let mut got = Vec::new();
+//! grant_pub.send(&Grant { seq: 2, until: 126, ..Default::default() })?;
+//! # let g = grants.recv_timeout(Duration::from_secs(1))?.expect("grant");
+//! # reached_pub.send(&Reached { seq: g.seq, tick: g.until, ..Default::default() })?;
+//! let r = loop {
+//!     if !bus::wait_any(&[&spikes, &reached], Duration::from_secs(5))? {
+//!         panic!("core did not answer"); // a real planner reports an error
+//!     }
+//!     if let Some(r) = reached.try_recv()? {
+//!         spikes.drain_into(&mut got)?;
+//!         break r;
+//!     }
+//!     spikes.drain_into(&mut got)?;
+//! };
+//! assert_eq!(r.tick, 126);
 //! # Ok(())
 //! # }
 //! ```

@@ -36,10 +36,12 @@ use std::time::Duration;
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::Locality;
-use zenoh::Wait;
 
+/// The zenoh crate itself (same version as the bridge), for users that need
+/// more of its API without adding their own dependency.
+pub use ::zenoh as api;
 pub use zenoh::query::Queryable;
-pub use zenoh::Session;
+pub use zenoh::{Session, Wait};
 
 /// Default endpoint of the bridge.
 pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";

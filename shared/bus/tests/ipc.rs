@@ -22,8 +22,10 @@ fn unique_robot(tag: &str) -> String {
 }
 
 fn config() -> BusConfig {
+    // A fixed prefix: each run also cleans up dead nodes left by crashed earlier runs
+    // (robot ids carry the pid, so concurrent runs do not meet).
     BusConfig {
-        prefix: Some(format!("hnbt{}_", std::process::id())),
+        prefix: Some("hnbustest_".into()),
         ..BusConfig::default()
     }
 }
@@ -173,19 +175,21 @@ fn lockstep_round_trips_between_processes() {
                 ..Default::default()
             })
             .unwrap();
-        // Wait on both topics the way the planner does.
+        // Wait on both topics the way the planner does: drain spikes at every
+        // wake-up, and once more after Reached.
+        let mut batch = Vec::new();
         let r = loop {
             assert!(
                 bus::wait_any(&[&spikes, &reached], LONG).unwrap(),
                 "no answer to grant {seq}"
             );
             if let Some(r) = reached.try_recv().unwrap() {
+                spikes.drain_into(&mut batch).unwrap();
                 break r;
             }
+            spikes.drain_into(&mut batch).unwrap();
         };
         assert_eq!((r.seq, r.tick), (seq, seq * 63));
-        let mut batch = Vec::new();
-        spikes.drain_into(&mut batch).unwrap();
         // Every spike ≤ T was published before Reached, so all are here now.
         assert_eq!(batch.len(), 3, "grant {seq}");
         for (k, b) in batch.iter().enumerate() {
@@ -304,4 +308,55 @@ fn corrupt_fixed_vec_length_does_not_crash_receiver() {
     assert!(got.population().is_err());
     // JSON of it stays bounded too.
     assert!(serde_json::to_string(&got).unwrap().len() < 1000);
+}
+
+#[test]
+fn full_buffer_of_a_live_reader_loses_nothing() {
+    let robot = unique_robot("fl");
+    let cfg = BusConfig {
+        min_buffer: 64,
+        max_buffer: 64,
+        ..config()
+    };
+    let bus = Bus::iceoryx2_with(&robot, "test-flood", cfg).unwrap();
+    let sub = bus.subscriber(topics::CORE_SPIKES).unwrap();
+    let p = bus.publisher(topics::CORE_SPIKES).unwrap();
+    // Fill the queue while the reader is away, then keep writing from a thread
+    // (blocks until the reader drains): every batch arrives, in order.
+    for tick in 0..64u64 {
+        p.send(&SpikeBatch::new(tick, Population::Ol)).unwrap();
+    }
+    let t = std::thread::spawn(move || {
+        for tick in 64..1000u64 {
+            p.send(&SpikeBatch::new(tick, Population::Ol)).unwrap();
+        }
+    });
+    for tick in 0..1000u64 {
+        let b = sub
+            .recv_timeout(LONG)
+            .unwrap()
+            .unwrap_or_else(|| panic!("lost batch {tick}"));
+        assert_eq!(b.tick, tick);
+    }
+    t.join().unwrap();
+    assert_eq!(sub.try_recv().unwrap(), None);
+}
+
+#[test]
+fn big_message_built_in_place_and_read_in_place() {
+    let robot = unique_robot("cp");
+    let bus = Bus::iceoryx2_with(&robot, "test-checkpoint", config()).unwrap();
+    let sub = bus.subscriber(topics::MAP_CHECKPOINT).unwrap();
+    let p = bus.publisher(topics::MAP_CHECKPOINT).unwrap();
+    let text = "x".repeat(protocol::CHECKPOINT_BYTES);
+    p.send_with(|c| {
+        c.seq = 3;
+        c.json = protocol::FixedStr::try_from_str(&text).unwrap();
+    })
+    .unwrap();
+    let (seq, len) = sub
+        .recv_timeout_with(LONG, |c| (c.seq, c.json.as_str().len()))
+        .unwrap()
+        .unwrap();
+    assert_eq!((seq, len), (3, protocol::CHECKPOINT_BYTES));
 }

@@ -26,6 +26,16 @@ pub const CMD_RUN_UNTIL: u16 = 0x3F01;
 /// hipponav extension: "board reached tick T, every spike ≤ T was sent"
 /// (payload u64 LE), board → host through the live-output tag.
 pub const CMD_REACHED: u16 = 0x3F02;
+/// hipponav extension: "send a snapshot of the plastic weights" (payload u64 LE
+/// snapshot id), host → board.
+pub const CMD_SNAPSHOT: u16 = 0x3F03;
+/// hipponav extension, board → host: one chunk of a weight snapshot. Payload:
+/// snapshot u64, cues u32, contents u32, offset u32, chunks u32, then f32 LE
+/// weights (row-major `[cue][content]`, at most [`SNAPSHOT_CHUNK`]); `chunks = 0`:
+/// the network has no plastic weights.
+pub const CMD_WEIGHTS: u16 = 0x3F04;
+/// Weights per CMD_WEIGHTS datagram (protocol::WEIGHT_CHUNK).
+pub const SNAPSHOT_CHUNK: usize = 512;
 
 /// A population the network exposes on the board.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -47,6 +57,10 @@ pub trait Network {
     fn inject(&mut self, tick: u64, pop: usize, neuron: u32) -> Result<(), String>;
     /// Simulate up to and including `tick`; `sink(tick, pop index, neuron)` per output spike.
     fn run_until(&mut self, tick: u64, sink: &mut dyn FnMut(u64, usize, u32));
+    /// Plastic weights as (cues, contents, row-major weights), if the network has any.
+    fn weights(&self) -> Option<(u32, u32, Vec<f32>)> {
+        None
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -272,6 +286,14 @@ impl<N: Network> Board<'_, N> {
                 // Injections that follow must land after t: run now.
                 self.advance(t);
             }
+            Ok(crate::Message::Command(Command::Other {
+                id: CMD_SNAPSHOT,
+                payload,
+            })) if payload.len() == 8 => {
+                let mut a = [0u8; 8];
+                a.copy_from_slice(payload);
+                self.snapshot(u64::from_le_bytes(a));
+            }
             Ok(crate::Message::Command(c)) => self.bad(
                 from,
                 &format!("EIEIO command {} not handled by the injector", c.name()),
@@ -337,6 +359,39 @@ impl<N: Network> Board<'_, N> {
             self.send_keys(t, &keys);
         }
         self.reached(tick);
+    }
+
+    fn snapshot(&mut self, id: u64) {
+        let Some(dest) = self.tag_dest else { return };
+        let (cues, contents, w) = self.net.weights().unwrap_or((0, 0, Vec::new()));
+        let chunks = w.len().div_ceil(SNAPSHOT_CHUNK) as u32;
+        let header = |offset: u32| {
+            let mut p = Vec::with_capacity(24 + 4 * SNAPSHOT_CHUNK);
+            p.extend_from_slice(&id.to_le_bytes());
+            for x in [cues, contents, offset, chunks] {
+                p.extend_from_slice(&x.to_le_bytes());
+            }
+            p
+        };
+        let mut send = |p: Vec<u8>| {
+            let c = Command::Other {
+                id: CMD_WEIGHTS,
+                payload: &p,
+            };
+            if let Err(e) = self.sock.send_to(&c.encode(), dest) {
+                tracing::warn!("board side: weights to {dest}: {e}");
+            }
+        };
+        if chunks == 0 {
+            send(header(0));
+        }
+        for (j, part) in w.chunks(SNAPSHOT_CHUNK).enumerate() {
+            let mut p = header((j * SNAPSHOT_CHUNK) as u32);
+            for x in part {
+                p.extend_from_slice(&x.to_le_bytes());
+            }
+            send(p);
+        }
     }
 
     fn reached(&mut self, tick: u64) {
@@ -472,7 +527,8 @@ pub fn run<N: Network>(
             let start = Instant::now();
             let mut t = 0u64;
             while end.is_none_or(|e| t < e) && !stop.load(Ordering::Relaxed) {
-                let due = start + tick * (t + 1) as u32;
+                let due =
+                    start + Duration::from_nanos((tick.as_nanos() as u64).saturating_mul(t + 1));
                 let now = Instant::now();
                 if now < due {
                     b.service(due - now)?;
@@ -623,6 +679,17 @@ impl Network for BrainNetwork {
             return Err(format!("population {pop} is not injectable"));
         }
         self.brain.inject(tick, neuron).map_err(|e| e.to_string())
+    }
+    fn weights(&self) -> Option<(u32, u32, Vec<f32>)> {
+        let cues = self.brain.layout().positions();
+        let mut flat = vec![0f32; cues as usize * 8];
+        for (c, k, w) in self.brain.ca3_weights() {
+            if c < cues && k < 8 {
+                // Multiples of 2^-n (n ≤ 15) below 2^4: exact in f32.
+                flat[(c * 8 + k) as usize] = w as f32;
+            }
+        }
+        Some((cues, 8, flat))
     }
     fn run_until(&mut self, tick: u64, sink: &mut dyn FnMut(u64, usize, u32)) {
         self.brain.run_until(tick, &mut |s: brain::OutSpike| {

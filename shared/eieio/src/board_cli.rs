@@ -90,7 +90,7 @@ pub enum BoardCliError {
 
 /// Run the board side until its run time ends or `stop` is set.
 pub fn run(args: &BoardArgs, stop: &AtomicBool) -> Result<BoardStats, BoardCliError> {
-    let (_tmp, db) = match &args.db {
+    let (tmp, db) = match &args.db {
         Some(p) => (None, p.clone()),
         None => {
             let d = std::env::temp_dir().join(format!("hipponav-board-{}", std::process::id()));
@@ -131,5 +131,8 @@ pub fn run(args: &BoardArgs, stop: &AtomicBool) -> Result<BoardStats, BoardCliEr
             board::run(&mut BrainNetwork { brain: b }, &cfg, stop)?
         }
     };
+    if let Some(d) = tmp {
+        let _ = std::fs::remove_dir_all(d);
+    }
     Ok(stats)
 }

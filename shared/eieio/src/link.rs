@@ -13,16 +13,19 @@
 //! 4. pause/stop ends the run (the link then waits for the next database: reruns).
 //!
 //! Time. A board runs in real time, so a `Grant{until: T}` cannot hold it back.
-//! In [`Clock::RealTime`] the link answers `Reached(T)` once board time ≥ T +
+//! In [`Clock::RealTime`] the link answers a grant for T once board time ≥ T +
 //! `slack` ticks, where board time is the larger of the newest packet timestamp
-//! and the wall-clock ticks since start/resume; `max_late_us` reports how far the
-//! board was already past T when the grant arrived (injections stamped for ticks
-//! the board has passed land late). In [`Clock::Granted`] (hipponav's board side
+//! and the wall-clock ticks since start/resume, with `Reached.tick` = board time −
+//! slack (≥ T: everything up to there has been delivered); `max_late_us` reports
+//! how far the board was already past T when the grant arrived (injections are
+//! sent at once and land on the board's current tick, whatever their stamp).
+//! Grant flags (weight snapshot, finish) cannot be served live by a board: the
+//! weights of a sPyNNaker run are read by its script after the run. In [`Clock::Granted`] (hipponav's board side
 //! only) the link forwards grants as `CMD_RUN_UNTIL` — before each injected
 //! tick t it first lets the board run to t − 1, so spikes land on their stamped
 //! tick — and answers Reached when the board reports `CMD_REACHED`: deterministic
 //! lockstep.
-use crate::board::{CMD_REACHED, CMD_RUN_UNTIL};
+use crate::board::{CMD_REACHED, CMD_RUN_UNTIL, CMD_SNAPSHOT, CMD_WEIGHTS};
 use crate::command::Command;
 use crate::data::{DataBuilder, DataMessage, EieioType};
 use crate::db::{Database, DbError};
@@ -39,6 +42,8 @@ use std::time::{Duration, Instant};
 pub const POP_IL: u32 = 0;
 pub const POP_OL: u32 = 1;
 pub const POP_PPC_OUT: u32 = 2;
+/// Grant flag: publish a weight snapshot before Reached (`protocol::grant_flags::SNAPSHOT`).
+pub const GRANT_SNAPSHOT: u32 = 1;
 /// Most neurons per published batch (`protocol::MAX_SPIKES`).
 pub const MAX_BATCH: usize = 64;
 
@@ -46,8 +51,19 @@ pub const MAX_BATCH: usize = 64;
 pub trait LinkIo {
     /// Next injection request (tick, IL neuron ids), without blocking.
     fn poll_inject(&mut self) -> Option<(u64, Vec<u32>)>;
-    /// Next grant (seq, until), without blocking.
-    fn poll_grant(&mut self) -> Option<(u64, u64)>;
+    /// Next grant (seq, until, flags — [`GRANT_SNAPSHOT`]), without blocking.
+    fn poll_grant(&mut self) -> Option<(u64, u64, u32)>;
+    /// One chunk of a weight snapshot (granted clock, hipponav's board side only).
+    fn weights(
+        &mut self,
+        _snapshot: u64,
+        _cues: u32,
+        _contents: u32,
+        _offset: u32,
+        _chunks: u32,
+        _w: &[f32],
+    ) {
+    }
     /// Spikes of one population in one tick (≤ MAX_BATCH neurons).
     fn spikes(&mut self, tick: u64, population: u32, neurons: &[u32]);
     fn reached(&mut self, seq: u64, tick: u64, batches: u64, max_late_us: u64);
@@ -221,7 +237,9 @@ struct Running<'a> {
     board_reached: Option<u64>,
     /// Granted: highest RUN_UNTIL sent.
     sent_until: Option<u64>,
-    grants: Vec<(u64, u64, u64)>, // (seq, until, max_late_us)
+    grants: Vec<(u64, u64, u64, bool)>, // (seq, until, max_late_us, wants snapshot)
+    /// Granted: (snapshot id, chunks received, chunks expected) of the newest snapshot.
+    snapshot: Option<(u64, u32, u32)>,
     /// Granted: injections waiting for their tick.
     pending: BTreeMap<u64, Vec<u32>>,
 }
@@ -303,7 +321,9 @@ impl Running<'_> {
         }
     }
 
-    fn grant(&mut self, seq: u64, until: u64) {
+    fn grant(&mut self, seq: u64, until: u64, flags: u32) {
+        // Snapshots need hipponav's board side (granted clock); a real board runs on.
+        let snap = flags & GRANT_SNAPSHOT != 0 && self.cfg.clock == Clock::Granted;
         let late = match self.cfg.clock {
             Clock::RealTime { .. } => {
                 let now = self.now_tick();
@@ -325,10 +345,21 @@ impl Running<'_> {
                     }
                 }
                 self.run_until(until);
+                if snap {
+                    let c = Command::Other {
+                        id: CMD_SNAPSHOT,
+                        payload: &until.to_le_bytes(),
+                    }
+                    .encode();
+                    let d = self.sdp(&c);
+                    if let Err(e) = self.send.send_to(&d, self.plan.inject_dest) {
+                        tracing::warn!("snapshot request to {}: {e}", self.plan.inject_dest);
+                    }
+                }
                 0
             }
         };
-        self.grants.push((seq, until, late));
+        self.grants.push((seq, until, late, snap));
     }
 
     fn check_grants<I: LinkIo + ?Sized>(&mut self, io: &mut I) {
@@ -343,9 +374,20 @@ impl Running<'_> {
         let batches = self.stats.batches;
         let mut i = 0;
         while i < self.grants.len() {
-            let (seq, until, late) = self.grants[i];
-            if until <= done {
-                io.reached(seq, until, batches, late);
+            let (seq, until, late, snap) = self.grants[i];
+            let snap_ok = !snap
+                || self
+                    .snapshot
+                    .is_some_and(|(id, got, want)| id >= until && got >= want);
+            if until <= done && snap_ok {
+                // Real time: everything up to `done` is delivered, and that is the
+                // board's time (a planner asking "where are you?" with a grant for
+                // tick 0 learns the board's tick). Granted: exactly the grant.
+                let tick = match self.cfg.clock {
+                    Clock::RealTime { .. } => done,
+                    Clock::Granted => until,
+                };
+                io.reached(seq, tick, batches, late);
                 self.stats.reached += 1;
                 self.grants.remove(i);
             } else {
@@ -368,6 +410,31 @@ impl Running<'_> {
                 a.copy_from_slice(payload);
                 let t = u64::from_le_bytes(a);
                 self.board_reached = Some(self.board_reached.map_or(t, |r| r.max(t)));
+            }
+            Ok(crate::Message::Command(Command::Other {
+                id: CMD_WEIGHTS,
+                payload,
+            })) if payload.len() >= 24 => {
+                let u32_at = |o: usize| {
+                    u32::from_le_bytes([payload[o], payload[o + 1], payload[o + 2], payload[o + 3]])
+                };
+                let mut a = [0u8; 8];
+                a.copy_from_slice(&payload[..8]);
+                let id = u64::from_le_bytes(a);
+                let (cues, contents, offset, chunks) =
+                    (u32_at(8), u32_at(12), u32_at(16), u32_at(20));
+                let w: Vec<f32> = payload[24..]
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect();
+                let got = match self.snapshot {
+                    Some((sid, got, _)) if sid == id => got,
+                    _ => 0,
+                };
+                self.snapshot = Some((id, if chunks == 0 { 0 } else { got + 1 }, chunks));
+                if chunks > 0 {
+                    io.weights(id, cues, contents, offset, chunks, &w);
+                }
             }
             Ok(crate::Message::Command(_)) => {}
             Err(e) => {
@@ -532,6 +599,7 @@ pub fn run_with<I: LinkIo + ?Sized>(
             board_reached: None,
             sent_until: None,
             grants: Vec::new(),
+            snapshot: None,
             pending: BTreeMap::new(),
         };
         let mut buf = vec![0u8; 65536];
@@ -546,11 +614,11 @@ pub fn run_with<I: LinkIo + ?Sized>(
                 r.injection(t, ns);
                 busy = true;
             }
-            while let Some((seq, until)) = io.poll_grant() {
+            while let Some((seq, until, flags)) = io.poll_grant() {
                 while let Some((t, ns)) = io.poll_inject() {
                     r.injection(t, ns);
                 }
-                r.grant(seq, until);
+                r.grant(seq, until, flags);
                 busy = true;
             }
             loop {

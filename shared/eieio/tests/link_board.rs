@@ -24,8 +24,8 @@ impl LinkIo for Io {
     fn poll_inject(&mut self) -> Option<(u64, Vec<u32>)> {
         self.inject.try_recv().ok()
     }
-    fn poll_grant(&mut self) -> Option<(u64, u64)> {
-        self.grant.try_recv().ok()
+    fn poll_grant(&mut self) -> Option<(u64, u64, u32)> {
+        self.grant.try_recv().ok().map(|(s, u)| (s, u, 0))
     }
     fn spikes(&mut self, tick: u64, population: u32, neurons: &[u32]) {
         let _ = self
@@ -154,7 +154,7 @@ fn realtime_board_and_realtime_link() {
         let e = or
             .recv_timeout(Duration::from_secs(30))
             .expect("link output");
-        let done = matches!(e, Ev::Reached(1, 150));
+        let done = matches!(e, Ev::Reached(1, t) if t >= 150);
         evs.push(e);
         if done {
             break;

@@ -86,6 +86,8 @@ fn other_worlds() {
                 s.goal_reached, s.reason, s.iterations, s.path
             );
             let _ = rec;
+            assert_eq!(s.goal_reached, w.goal_reachable(), "{name} {sensing:?}");
+            assert_eq!(s.unachievable, !w.goal_reachable());
         }
     }
 }
