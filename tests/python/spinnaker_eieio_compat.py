@@ -32,7 +32,7 @@ def ensure_reference():
         return False
     subprocess.check_call([sys.executable, "-m", "pip", "install", "-q",
                            "--disable-pip-version-check",
-                           "spinnman", "spinnfrontendcommon"])
+                           "spinnman==1!7.4.1", "spinnfrontendcommon==1!7.4.1"])
     return True
 
 

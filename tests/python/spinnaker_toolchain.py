@@ -30,7 +30,7 @@ def ensure_spynnaker():
         pass
     try:
         subprocess.check_call([sys.executable, "-m", "pip", "install", "-q",
-                               "--disable-pip-version-check", "spynnaker"])
+                               "--disable-pip-version-check", "spynnaker==1!7.4.1"])
         return True
     except Exception as e:  # noqa: BLE001
         print(f"SKIP: spynnaker not installed and pip install failed: {e}")

@@ -59,9 +59,10 @@ def main():
     bad = 0
     lock = threading.Lock()
     done = threading.Event()
+    closing = False
 
     def on_sample(sample):
-        nonlocal bad
+        nonlocal bad, closing
         key = str(sample.key_expr)
         topic = key[len(prefix):] if key.startswith(prefix) else key
         try:
@@ -75,6 +76,10 @@ def main():
             print(f"warning: {key}: not JSON ({e})", file=sys.stderr)
             return
         with lock:
+            # Callbacks run on Zenoh's threads and may still arrive while we close:
+            # nothing may be printed after the summary line.
+            if closing:
+                return
             n = counts.get(topic, 0) + 1
             counts[topic] = n
             if not args.quiet or n <= 5:
@@ -103,6 +108,8 @@ def main():
                 time.sleep(1)
     except KeyboardInterrupt:
         ok = True
+    with lock:
+        closing = True
     sub.undeclare()
     session.close()
     with lock:

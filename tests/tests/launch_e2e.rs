@@ -265,6 +265,37 @@ fn robot_role_swap_gives_the_same_result() {
     let _ = std::fs::remove_dir_all(&l.out);
 }
 
+#[test]
+fn core_role_swap_gives_the_same_result() {
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let notify = format!("notify=127.0.0.1:{port}");
+    let board = format!(
+        "board_ip=127.0.{}.{}",
+        201 + std::process::id() % 50,
+        2 + std::process::id() % 250
+    );
+    let l = launch_run("core", &["core=spinnaker-link", &notify, &board], None);
+    for f in ["final_map.txt", "final_w.txt"] {
+        same_file(inproc(), &l.out, f);
+    }
+    let names: BTreeSet<&str> = l.report["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert!(
+        names.contains("spinnaker-link")
+            && names.contains("board-emu")
+            && !names.contains("spiking-core")
+    );
+    let _ = std::fs::remove_dir_all(&l.out);
+}
+
 /// Moves take 100 ms of wall clock so that "after iteration 8" is mid-run.
 const SLOW: &str = "sim_move_delay_ms=100";
 
@@ -360,5 +391,22 @@ fn four_by_four_manifests_reproduce_the_reference_maps() {
     let r = read_json(&out.join("launch.json"));
     assert_eq!(r["roles"]["robot"], "robot-link");
     assert!(proc(&r, "robot-emu")["pids"][0].is_u64());
+    let _ = std::fs::remove_dir_all(&out);
+    // The core role on a (emulated) SpiNNaker board: a private loopback address
+    // for the board and a free notification port, so parallel tests do not meet.
+    let board_ip = format!(
+        "127.0.{}.{}",
+        1 + std::process::id() % 200,
+        2 + std::process::id() % 250
+    );
+    let sets = [
+        format!("notify=127.0.0.1:{}", port()),
+        format!("board_ip={board_ip}"),
+    ];
+    let out = launch_manifest("launch/spinnaker-4x4.toml", "n4", &sets);
+    assert_eq!(map(&out).trim(), reference("test4x4simple").trim());
+    let r = read_json(&out.join("launch.json"));
+    assert_eq!(r["roles"]["core"], "spinnaker-link");
+    assert!(proc(&r, "board-emu")["pids"][0].is_u64());
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -83,7 +83,16 @@ fn python_subscriber_sees_spikes_pose_and_map_updates() {
     assert!(vout.contains("spikes tick="), "{vout}");
     assert!(vout.contains("pose cell=("), "{vout}");
     assert!(vout.contains("map seq="), "{vout}");
-    let summary: serde_json::Value = serde_json::from_str(vout.lines().last().unwrap()).unwrap();
+    let line = vout
+        .lines()
+        .rev()
+        .find(|l| l.starts_with("{\"counts\""))
+        .unwrap_or_else(|| panic!("no summary line: {vout}"));
+    let summary: serde_json::Value = serde_json::from_str(line).unwrap();
+    assert!(
+        summary["counts"]["core/spikes"].as_u64().unwrap() > 0,
+        "{vout}"
+    );
     assert_eq!(summary["bad"], 0, "{vout}");
     let report = read_json(&out.path().join("launch.json"));
     assert_eq!(

@@ -9,20 +9,20 @@ use runtime::supervisor::{self, describe_exit, Options, Report, StatusNote, StdS
 use std::path::{Path, PathBuf};
 
 /// Start the processes of a launch manifest and supervise them.
-///
-/// Examples:
-///   hipponav launch launch/sim-6x6.toml --out out/six
-///   hipponav launch launch/sim-4x4.toml --set robot=robot-link --set core=spinnaker-link
-///   hipponav launch launch/sim-6x6.toml --set world=launch/worlds/test4x4simple.toml --dry-run
 #[derive(clap::Args)]
-#[command(verbatim_doc_comment)]
+#[command(after_help = "Examples:
+  hipponav launch launch/sim-6x6.toml --out out/six
+  hipponav launch launch/sim-6x6.toml --set robot=robot-link          # swap the robot role
+  hipponav launch launch/sim-4x4.toml --set world=launch/worlds/robotDemo.toml --dry-run
+Manifest format: launch/README.md. Writes <out>/launch.json; exit code 0 on success,
+the main process's code if it failed, 130 after Ctrl-C.")]
 pub struct Args {
     /// The launch manifest (TOML).
     pub file: PathBuf,
     /// Override a manifest value. KEY is a role (`robot=robot-link`, `core=spinnaker-link`),
     /// a variable (`world=FILE`), `robot_id`, `clock`, `main`, `grace_ms`, `zenoh.listen`
     /// (comma-separated endpoints), `zenoh.allow_remote_commands`, `process.NAME.disabled`,
-    /// `process.NAME.binary`, or `vars.NAME` / `roles.NAME`. Repeatable.
+    /// `process.NAME.optional`, `process.NAME.binary`, or `vars.NAME` / `roles.NAME`. Repeatable.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
     /// Output directory (default: the manifest's `out`). Created if missing.

@@ -383,23 +383,22 @@ pub fn current_map_json(
     params: &str,
 ) -> anyhow::Result<serde_json::Value> {
     let cells = store.current_map(w.width, w.height)?;
-    for kv in params.split(['&', ';']).filter(|s| !s.is_empty()) {
-        match kv.split_once('=') {
-            Some(("position", v)) => {
-                let p: u32 = v.parse().map_err(|_| {
-                    anyhow::anyhow!("position={v:?}: expected a number 1..={}", cells.len())
-                })?;
-                let Some(&st) = (p as usize).checked_sub(1).and_then(|i| cells.get(i)) else {
-                    anyhow::bail!("position={p}: outside 1..={}", cells.len());
-                };
-                return Ok(serde_json::json!({
-                    "position": p,
-                    "state": st,
-                    "name": protocol::state::NAMES.get(st as usize).copied().unwrap_or("?"),
-                }));
-            }
-            _ => anyhow::bail!("unknown query parameter {kv:?} (supported: position=P)"),
-        }
+    // One parameter is supported: position=P (that cell only).
+    if let Some(kv) = params.split(['&', ';']).find(|s| !s.is_empty()) {
+        let Some(("position", v)) = kv.split_once('=') else {
+            anyhow::bail!("unknown query parameter {kv:?} (supported: position=P)");
+        };
+        let p: u32 = v.parse().map_err(|_| {
+            anyhow::anyhow!("position={v:?}: expected a number 1..={}", cells.len())
+        })?;
+        let Some(&st) = (p as usize).checked_sub(1).and_then(|i| cells.get(i)) else {
+            anyhow::bail!("position={p}: outside 1..={}", cells.len());
+        };
+        return Ok(serde_json::json!({
+            "position": p,
+            "state": st,
+            "name": protocol::state::NAMES.get(st as usize).copied().unwrap_or("?"),
+        }));
     }
     Ok(serde_json::json!({
         "world": w.name,

@@ -6,6 +6,16 @@ use spiking_core::{restore_from_db, restore_from_file, Clock, Core, Options};
 use std::io::Write;
 use std::path::PathBuf;
 
+mod board;
+
+#[derive(clap::Subcommand, Debug)]
+enum Mode {
+    /// Play a SpiNNaker board + tool chain on UDP (EIEIO live I/O, database
+    /// notification, SCP IP tags) around this core, for spinnaker-link and for
+    /// sPyNNaker-style host scripts (SPEC §8).
+    Board(board::BoardArgs),
+}
+
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum DecoderArg {
     /// Paper-compatible gate-level decoder.
@@ -24,8 +34,10 @@ enum ClockArg {
 
 /// The spiking core: the hippocampal memory + PPC network behind the core/* topics.
 #[derive(Parser, Debug)]
-#[command(name = "spiking-core", version)]
+#[command(name = "spiking-core", version, args_conflicts_with_subcommands = true)]
 struct Args {
+    #[command(subcommand)]
+    mode: Option<Mode>,
     /// Robot id (topic namespace hipponav/<robot>/...).
     #[arg(long, default_value = "r1", env = "HIPPONAV_ROBOT")]
     robot: String,
@@ -73,6 +85,9 @@ fn main() {
 
 fn real_main() -> anyhow::Result<()> {
     let args = Args::parse();
+    if let Some(Mode::Board(b)) = args.mode {
+        return board::run(b);
+    }
     let stop = runtime::shutdown::flag();
     let (width, height) = match (&args.world, args.width, args.height) {
         (Some(w), _, _) => {

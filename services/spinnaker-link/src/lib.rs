@@ -204,4 +204,103 @@ mod tests {
         assert_eq!(st.runs, 1);
         let _ = std::fs::remove_dir_all(&dir);
     }
+
+    /// A grant with the SNAPSHOT flag: the board side's weights arrive on core/weights
+    /// before core/reached (granted clock), here after a reinforced learn on a 2×2 brain.
+    #[test]
+    fn snapshot_grant_publishes_weights_before_reached() {
+        let hub = MemHub::new();
+        let planner = Bus::in_memory("t2", &hub);
+        let linkbus = Bus::in_memory("t2", &hub);
+        let weights = planner.subscriber(topics::CORE_WEIGHTS).unwrap();
+        let reached = planner.subscriber(topics::CORE_REACHED).unwrap();
+        let inject = planner.publisher(topics::CORE_INJECT).unwrap();
+        let grant = planner.publisher(topics::CORE_GRANT).unwrap();
+        let mut io = BusIo::new(&linkbus).unwrap();
+        let dir = std::env::temp_dir().join(format!("spinnaker-link-snap-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut listener = Listener::bind("127.0.0.1:0".parse().unwrap()).unwrap();
+        let pid = std::process::id();
+        let ip = Ipv4Addr::new(127, 10 + (pid % 200) as u8, (pid / 200 % 250) as u8, 78);
+        let mut cfg = BoardConfig::new(ip, listener.local_addr().unwrap(), dir.join("db.sqlite3"));
+        cfg.pacing = Pacing::Granted;
+        cfg.runtime_ticks = Some(200);
+        let stop = Arc::new(AtomicBool::new(false));
+        let s2 = stop.clone();
+        let b = std::thread::spawn(move || {
+            let cfg_b = brain::BrainConfig {
+                width: 2,
+                height: 2,
+                decoder: brain::Decoder::GateLevel,
+            };
+            let mut net = eieio::board::BrainNetwork {
+                brain: brain::Brain::new(&cfg_b).unwrap(),
+            };
+            board::run(&mut net, &cfg, &s2)
+        });
+        let layout = brain::Layout::new(2, 2).unwrap();
+        let (spikes, _) = brain::ops::reinforced_learn(&layout, 1, 1, 2);
+        let mut by_tick = std::collections::BTreeMap::<u64, Vec<u32>>::new();
+        for (t, n) in spikes {
+            by_tick.entry(t).or_default().push(n);
+        }
+        for (t, ns) in by_tick {
+            let mut batch = SpikeBatch::new(t, Population::Il);
+            batch.neurons.extend_from_slice(&ns).unwrap();
+            inject.send(&batch).unwrap();
+        }
+        grant
+            .send(&Grant {
+                seq: 1,
+                until: 100,
+                flags: protocol::grant_flags::SNAPSHOT,
+                ..Default::default()
+            })
+            .unwrap();
+        let l2 = Arc::new(AtomicBool::new(false));
+        let l3 = l2.clone();
+        let l = std::thread::spawn(move || {
+            let c = LinkConfig {
+                clock: Clock::Granted,
+                once: true,
+                notify_timeout: Some(Duration::from_secs(30)),
+                ..Default::default()
+            };
+            eieio::link::run_with(&c, &mut listener, &mut io, &l3)
+        });
+        let r = reached
+            .recv_timeout(Duration::from_secs(30))
+            .unwrap()
+            .expect("reached");
+        assert_eq!((r.seq, r.tick), (1, 100));
+        // Published before reached: already queued.
+        let w = weights
+            .try_recv()
+            .unwrap()
+            .expect("weight chunk before reached");
+        assert_eq!(
+            (w.snapshot, w.cues, w.contents, w.offset, w.chunks),
+            (100, 4, 8, 0, 1)
+        );
+        let ws = w.weights.as_slice();
+        assert_eq!(ws.len(), 32);
+        assert_eq!(
+            ws[2], 6.0,
+            "cue 0 (position 1) → content 2 stored by the reinforced learn: {ws:?}"
+        );
+        assert!(
+            ws.iter().enumerate().all(|(i, &x)| i == 2 || x < 1.0),
+            "{ws:?}"
+        );
+        grant
+            .send(&Grant {
+                seq: 2,
+                until: 199,
+                ..Default::default()
+            })
+            .unwrap();
+        b.join().unwrap().unwrap();
+        l.join().unwrap().unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -1,9 +1,18 @@
-//! Measures how long `recv_timeout` / `wait_any` take on empty topics for short timeouts.
+//! `cargo run --release -p bus --example timeout_precision [-- --precise]`:
+//! measures how long `recv_timeout` / `wait_any` take on empty topics for short timeouts.
 use bus::{Bus, BusConfig};
 use protocol::topics;
 use std::time::{Duration, Instant};
 fn main() {
-    let bus = Bus::iceoryx2_with(&format!("tp{}", std::process::id()), "timeout-precision", BusConfig::default()).unwrap();
+    if std::env::args().any(|a| a == "--precise") {
+        bus::precise_timeouts();
+    }
+    let bus = Bus::iceoryx2_with(
+        &format!("tp{}", std::process::id()),
+        "timeout-precision",
+        BusConfig::default(),
+    )
+    .unwrap();
     let a = bus.subscriber(topics::CORE_GRANT).unwrap();
     let b = bus.subscriber(topics::CORE_SPIKES).unwrap();
     for us in [100u64, 300, 700, 1500] {
@@ -20,6 +29,9 @@ fn main() {
         }
         one.sort();
         two.sort();
-        println!("timeout {us} µs: recv_timeout p50 {} max {} | wait_any(2) p50 {} max {}", one[25], one[49], two[25], two[49]);
+        println!(
+            "timeout {us} µs: recv_timeout p50 {} max {} | wait_any(2) p50 {} max {}",
+            one[25], one[49], two[25], two[49]
+        );
     }
 }

@@ -3,8 +3,8 @@
 //!
 //! * `send` loans a sample in shared memory, writes the message into it, sends
 //!   the offset, then notifies the topic's event service; receivers block in
-//!   the event listener (a unix datagram socket underneath), so a wake-up costs
-//!   a syscall, not a polling period.
+//!   ppoll on the event listeners' unix datagram sockets, so a wake-up costs a
+//!   syscall, not a polling period, and timeouts have µs resolution.
 //! * Safe overflow is off: a subscriber's full buffer makes the publisher retry
 //!   (spin, then yield/sleep adaptively) up to `send_timeout`, after which the
 //!   message is delivered to the others and `send` reports `BufferFull`. Nothing
@@ -379,12 +379,7 @@ impl<T: Message> IpcSub<T> {
             if now >= deadline {
                 return Ok(None);
             }
-            self.listener
-                .timed_wait(|_| {}, deadline - now)
-                .map_err(|e| BusError::Receive {
-                    topic: self.topic.clone(),
-                    detail: format!("listener: {e:?}"),
-                })?;
+            wait_readable(&[self.listener()], deadline - now)?;
         }
     }
 
@@ -419,6 +414,7 @@ impl<T: Message> IpcPending for IpcSub<T> {
 
 pub(crate) fn wait_any(subs: &[&dyn IpcPending], timeout: Duration) -> Result<bool, BusError> {
     let deadline = Instant::now() + timeout;
+    let listeners: Vec<&Listener<Svc>> = subs.iter().map(|s| s.listener()).collect();
     loop {
         for s in subs {
             if s.has_data()? {
@@ -429,44 +425,57 @@ pub(crate) fn wait_any(subs: &[&dyn IpcPending], timeout: Duration) -> Result<bo
         if now >= deadline {
             return Ok(false);
         }
-        if let [one] = subs {
-            one.listener()
-                .timed_wait(|_| {}, deadline - now)
-                .map_err(|e| BusError::Receive {
-                    topic: String::new(),
-                    detail: format!("listener: {e:?}"),
-                })?;
-            continue;
-        }
-        let ws = WaitSetBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Svc>()
-            .map_err(|e| BusError::Receive {
-                topic: String::new(),
-                detail: format!("waitset: {e:?}"),
-            })?;
-        let mut guards = Vec::with_capacity(subs.len());
-        for s in subs {
-            guards.push(
-                ws.attach_notification(s.listener())
-                    .map_err(|e| BusError::Receive {
-                        topic: String::new(),
-                        detail: format!("waitset attach: {e:?}"),
-                    })?,
-            );
-        }
-        ws.wait_and_process_once_with_timeout(
-            |_| CallbackProgression::Stop,
-            deadline.saturating_duration_since(Instant::now()),
+        wait_readable(&listeners, deadline - now)?;
+    }
+}
+
+/// Blocks until one of the listeners has a notification or `timeout` passes,
+/// then consumes the notifications (so the next wait blocks again).
+///
+/// ppoll on the listeners' sockets instead of `Listener::timed_wait` (socket
+/// receive timeout: jiffy resolution, several ms for a 100 µs timeout) or a
+/// WaitSet (epoll, rounds up to whole ms): the real-time core waits sub-ms
+/// slices every tick. Callers check for data before waiting; a sample is
+/// queued before its notification is sent, so nothing can be missed.
+fn wait_readable(listeners: &[&Listener<Svc>], timeout: Duration) -> Result<(), BusError> {
+    let mut fds: Vec<libc::pollfd> = listeners
+        .iter()
+        .map(|l| libc::pollfd {
+            // SAFETY: only polled, never closed here; the listener outlives the call.
+            fd: unsafe { l.file_descriptor().native_handle() },
+            events: libc::POLLIN,
+            revents: 0,
+        })
+        .collect();
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: `fds` is a valid array of `fds.len()` pollfd; `ts` lives across the call.
+    let r = unsafe {
+        libc::ppoll(
+            fds.as_mut_ptr(),
+            fds.len() as libc::nfds_t,
+            &ts,
+            std::ptr::null(),
         )
-        .map_err(|e| BusError::Receive {
-            topic: String::new(),
-            detail: format!("waitset wait: {e:?}"),
-        })?;
-        drop(guards);
-        // Drain the wake-ups so the next wait blocks until new data.
-        for s in subs {
-            let _ = s.listener().try_wait(|_| {});
+    };
+    if r < 0 {
+        let e = std::io::Error::last_os_error();
+        if e.kind() != std::io::ErrorKind::Interrupted {
+            return Err(BusError::Receive {
+                topic: String::new(),
+                detail: format!("ppoll on event listeners: {e}"),
+            });
         }
     }
+    for (l, p) in listeners.iter().zip(&fds) {
+        if p.revents != 0 {
+            l.try_wait(|_| {}).map_err(|e| BusError::Receive {
+                topic: String::new(),
+                detail: format!("draining event listener: {e:?}"),
+            })?;
+        }
+    }
+    Ok(())
 }

@@ -71,8 +71,11 @@
 //!   therefore waits [`BusConfig::linger`] (50 ms) after its last send; a
 //!   subscriber that polls less often than that can miss the last messages of a
 //!   publisher that goes away.
-//! * `recv_timeout` / [`wait_any`] block in an iceoryx2 event listener paired
-//!   with each topic: wake-up is a syscall away (tens of µs), no polling.
+//! * `recv_timeout` / [`wait_any`] block (ppoll) on the iceoryx2 event listener
+//!   paired with each topic: a message wakes the receiver within µs (round trip
+//!   between processes ≈ 9 µs p50), no polling. Timeouts have µs resolution,
+//!   ending ~70 µs late by default (timer slack), ~25 µs after
+//!   [`precise_timeouts`].
 //! * Every process of one system must use the same [`BusConfig`] limits:
 //!   iceoryx2 fixes buffer sizes and port counts when the first process creates a
 //!   topic, and a later process asking for more gets a clear [`BusError::Open`].
@@ -522,6 +525,21 @@ impl<T: Message> Waitable for Subscriber<T> {
             SubInner::Ipc(s) => Waiter::Ipc(s),
             SubInner::Mem(s) => Waiter::Mem(s),
         }
+    }
+}
+
+/// Lowers the calling thread's timer slack to 1 µs (Linux), so short timeouts
+/// of `recv_timeout` / [`wait_any`] end within a few tens of µs instead of
+/// ~50-100 µs late. For real-time loops (the core's 1 ms ticks); costs some
+/// power, so not applied implicitly.
+pub fn precise_timeouts() {
+    // SAFETY: PR_SET_TIMERSLACK only changes a per-thread scheduling parameter.
+    let r = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1000 as libc::c_ulong, 0, 0, 0) };
+    if r != 0 {
+        tracing::debug!(
+            "PR_SET_TIMERSLACK failed: {}",
+            std::io::Error::last_os_error()
+        );
     }
 }
 

@@ -373,7 +373,7 @@ impl<N: Network> Board<'_, N> {
             }
             p
         };
-        let mut send = |p: Vec<u8>| {
+        let send = |p: Vec<u8>| {
             let c = Command::Other {
                 id: CMD_WEIGHTS,
                 payload: &p,
