@@ -336,7 +336,7 @@ impl Bus {
     pub fn publisher_named<T: Message>(&self, name: &str) -> Result<Publisher<T>, BusError> {
         self.check()?;
         let inner = match &self.inner {
-            Inner::Ipc(n) => PubInner::Ipc(ipc::IpcPub::new(n, name, &self.config)?),
+            Inner::Ipc(n) => PubInner::Ipc(Box::new(ipc::IpcPub::new(n, name, &self.config)?)),
             Inner::Mem(h) => PubInner::Mem(mem::MemPub::new(h, name, self.config.send_timeout)?),
         };
         Ok(Publisher {
@@ -349,7 +349,7 @@ impl Bus {
     pub fn subscriber_named<T: Message>(&self, name: &str) -> Result<Subscriber<T>, BusError> {
         self.check()?;
         let inner = match &self.inner {
-            Inner::Ipc(n) => SubInner::Ipc(ipc::IpcSub::new(n, name, &self.config)?),
+            Inner::Ipc(n) => SubInner::Ipc(Box::new(ipc::IpcSub::new(n, name, &self.config)?)),
             Inner::Mem(h) => {
                 SubInner::Mem(mem::MemSub::new(h, name, self.config.buffer_for::<T>())?)
             }
@@ -371,7 +371,8 @@ impl Bus {
 }
 
 enum PubInner<T: Message> {
-    Ipc(ipc::IpcPub<T>),
+    // Boxed: iceoryx2 ports are ~1.5 KB; keeps Publisher cheap to move.
+    Ipc(Box<ipc::IpcPub<T>>),
     Mem(mem::MemPub<T>),
 }
 
@@ -436,7 +437,7 @@ impl<T: Message> Publisher<T> {
 }
 
 enum SubInner<T: Message> {
-    Ipc(ipc::IpcSub<T>),
+    Ipc(Box<ipc::IpcSub<T>>),
     Mem(mem::MemSub<T>),
 }
 
@@ -522,7 +523,7 @@ pub enum Waiter<'a> {
 impl<T: Message> Waitable for Subscriber<T> {
     fn waiter(&self) -> Waiter<'_> {
         match &self.inner {
-            SubInner::Ipc(s) => Waiter::Ipc(s),
+            SubInner::Ipc(s) => Waiter::Ipc(s.as_ref()),
             SubInner::Mem(s) => Waiter::Mem(s),
         }
     }

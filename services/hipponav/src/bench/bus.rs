@@ -100,7 +100,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         all.push(f);
     }
     println!(
-        "{:<28} {:>8} {:>12} {:>12} {:>12} {:>14} {:>14}",
+        "{:<34} {:>8} {:>12} {:>12} {:>12} {:>14} {:>14}",
         "transport (2 processes)",
         "samples",
         "rtt p50 µs",
@@ -111,7 +111,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     );
     for f in &all {
         println!(
-            "{:<28} {:>8} {:>12.1} {:>12.1} {:>12.1} {:>14.1} {:>14.1}",
+            "{:<34} {:>8} {:>12.1} {:>12.1} {:>12.1} {:>14.1} {:>14.1}",
             f.transport,
             f.samples,
             f.rtt_p50_us,
