@@ -160,6 +160,7 @@ pub struct Grant {
     pub until: u64,
     /// [`grant_flags`] bits.
     pub flags: u32,
+    #[serde(skip)]
     pub _pad: u32,
 }
 
@@ -215,6 +216,7 @@ pub struct RobotCmd {
     pub kind: u8,
     /// [`Direction`] code (moves; for Reset the heading).
     pub direction: u8,
+    #[serde(skip)]
     pub _pad: [u8; 2],
     /// Reset only: the cell to put the robot on.
     pub x: i32,
@@ -240,6 +242,7 @@ pub struct RobotReply {
     pub kind: u8,
     /// Scan: [`Reading`] codes for right, front, left of the heading at scan time.
     pub readings: [u8; 3],
+    #[serde(skip)]
     pub _pad: [u8; 4],
     /// Error: what went wrong, for logs and the run summary.
     pub detail: FixedStr<120>,
@@ -269,6 +272,7 @@ pub struct Pose {
     pub cell_y: i32,
     /// [`Direction`] code.
     pub heading: u8,
+    #[serde(skip)]
     pub _pad: [u8; 7],
     pub x: f64,
     pub y: f64,
@@ -299,6 +303,7 @@ pub struct MapUpdate {
     pub tick: u64,
     pub position: u32,
     pub state: u8,
+    #[serde(skip)]
     pub _pad: [u8; 3],
 }
 
@@ -311,6 +316,7 @@ pub struct MapAck {
     pub seq: u64,
     /// 1 = MapUpdate, 2 = Checkpoint.
     pub kind: u8,
+    #[serde(skip)]
     pub _pad: [u8; 7],
 }
 
@@ -340,6 +346,7 @@ pub struct Status {
     pub pid: u32,
     /// [`ServiceState`] code.
     pub state: u8,
+    #[serde(skip)]
     pub _pad: [u8; 3],
     pub detail: FixedStr<200>,
 }

@@ -1,6 +1,7 @@
 //! `hipponav bench run`: wall time of whole experiments vs their biological duration.
-//! This file holds the in-process part (brain + controller + simulated robot in one
-//! process, lockstep); the multi-process part is added next to it.
+//! Two modes side by side: in-process (brain + controller + simulated robot in one
+//! process, lockstep) and multi-process (`hipponav launch` of a manifest: separate
+//! OS processes over iceoryx2, lockstep), so the cost of the runtime is visible.
 use nav::record::Recorder;
 use nav::runner::{run_world, Decoder, RunOptions};
 use nav::World;
@@ -17,6 +18,13 @@ pub struct Args {
     /// Use the compact DG decoder.
     #[arg(long)]
     pub compact: bool,
+    /// Manifests to time as multi-process runs (default: launch/sim-6x6.toml when no
+    /// --world is given). Each run is a full `hipponav launch` with the Zenoh bridge off.
+    #[arg(long = "manifest")]
+    pub manifests: Vec<PathBuf>,
+    /// Skip the multi-process runs.
+    #[arg(long)]
+    pub no_launch: bool,
     /// Also write the table as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -121,8 +129,77 @@ pub fn print_table(rows: &[Row]) {
     }
 }
 
+/// Times `hipponav launch MANIFEST` as a child process. The wall time is the
+/// launcher's own (first spawn to last exit, from launch.json), i.e. it includes
+/// process start-up, network build in the core and the final sweep in the map-store.
+pub fn multi_process(a: &Args) -> anyhow::Result<Vec<Row>> {
+    use anyhow::Context;
+    let manifests = if !a.manifests.is_empty() {
+        a.manifests.clone()
+    } else if a.worlds.is_empty() {
+        vec![PathBuf::from("launch/sim-6x6.toml")]
+    } else {
+        Vec::new()
+    };
+    let exe = std::env::current_exe().context("locating the hipponav executable")?;
+    let mut rows = Vec::new();
+    for m in &manifests {
+        let mut walls = Vec::new();
+        let mut last: Option<serde_json::Value> = None;
+        let name = m
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| m.display().to_string());
+        for i in 0..a.repeat.max(1) {
+            let out = std::env::temp_dir().join(format!("hipponav-bench-run-{}-{i}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&out);
+            let st = std::process::Command::new(&exe)
+                .arg("launch")
+                .arg(m)
+                .arg("--out")
+                .arg(&out)
+                .args(["--set", "process.zenoh-bridge.disabled=true"])
+                .env("HIPPONAV_BUS_PREFIX", format!("bench{}_{i}_", std::process::id()))
+                .env("RUST_LOG", "warn")
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null())
+                .status()
+                .with_context(|| format!("running {} launch {}", exe.display(), m.display()))?;
+            anyhow::ensure!(st.success(), "launch {} failed ({st}); run it by hand to see why", m.display());
+            let read = |f: &str| -> anyhow::Result<serde_json::Value> {
+                let p = out.join(f);
+                let t = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+                serde_json::from_str(&t).with_context(|| format!("parsing {}", p.display()))
+            };
+            let launch = read("launch.json")?;
+            walls.push(launch["wall_s"].as_f64().unwrap_or(f64::NAN));
+            last = Some(read("summary.json")?);
+            let _ = std::fs::remove_dir_all(&out);
+        }
+        let s = last.context("repeat >= 1")?;
+        let ticks = s["ticks"].as_u64().unwrap_or(0);
+        let wall_min = walls.iter().cloned().fold(f64::INFINITY, f64::min);
+        let wall = median(&mut walls);
+        rows.push(Row {
+            world: name,
+            mode: "multi-process launch",
+            iterations: s["iterations"].as_u64().unwrap_or(0),
+            ticks,
+            goal_reached: s["goal_reached"].as_bool().unwrap_or(false),
+            wall_s_median: wall,
+            wall_s_min: wall_min,
+            sweep_s_median: f64::NAN,
+            ratio: wall / (ticks.max(1) as f64 / 1000.0),
+        });
+    }
+    Ok(rows)
+}
+
 pub fn main(a: Args) -> anyhow::Result<()> {
-    let rows = in_process(&a)?;
+    let mut rows = in_process(&a)?;
+    if !a.no_launch {
+        rows.extend(multi_process(&a)?);
+    }
     print_table(&rows);
     if let Some(p) = &a.json {
         std::fs::write(p, serde_json::to_string_pretty(&rows)? + "\n")?;
