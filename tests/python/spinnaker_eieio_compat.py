@@ -18,22 +18,11 @@ import json
 import subprocess
 import sys
 
+import _common
+
 
 def ensure_reference():
-    try:
-        import spinnman  # noqa: F401
-        return True
-    except ImportError:
-        pass
-    try:
-        import pip  # noqa: F401
-    except ImportError:
-        print("SKIP: spinnman is not installed and pip is unavailable")
-        return False
-    subprocess.check_call([sys.executable, "-m", "pip", "install", "-q",
-                           "--disable-pip-version-check",
-                           "spinnman==1!7.4.1", "spinnfrontendcommon==1!7.4.1"])
-    return True
+    return _common.ensure_reference("spinnman", "spinnman")
 
 
 if not ensure_reference():

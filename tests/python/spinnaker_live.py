@@ -16,23 +16,11 @@ import sys
 import threading
 import time
 
+import _common
+
 
 def ensure_reference():
-    try:
-        import spinn_front_end_common  # noqa: F401
-        return True
-    except ImportError:
-        pass
-    try:
-        import pip  # noqa: F401
-    except ImportError:
-        print("SKIP: spinnfrontendcommon is not installed and pip is "
-              "unavailable")
-        return False
-    subprocess.check_call([sys.executable, "-m", "pip", "install", "-q",
-                           "--disable-pip-version-check",
-                           "spinnman==1!7.4.1", "spinnfrontendcommon==1!7.4.1"])
-    return True
+    return _common.ensure_reference("spinn_front_end_common", "spinnfrontendcommon")
 
 
 if not ensure_reference():

@@ -2,14 +2,13 @@
 //! run gives the same files as the in-process `hipponav run`, swapping the robot
 //! role gives the same map, and a SIGKILLed planner or map-store is restarted
 //! without losing a map update.
-mod launch_common;
-use launch_common::*;
 use std::collections::BTreeSet;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::sync::OnceLock;
 use std::time::Duration;
+use system_tests::*;
 
 const LIMIT: Duration = Duration::from_secs(180);
 const WORLD: &str = "launch/worlds/test6x6simple.toml";
@@ -58,25 +57,30 @@ struct Launch {
     killed: Option<u32>,
 }
 
-/// `hipponav launch MANIFEST --out DIR --set ...`; with `kill = Some((process,
-/// trigger))` the process is SIGKILLed once a stderr line contains `trigger`.
-fn launch_run(tag: &str, sets: &[&str], kill: Option<(&str, &str)>) -> Launch {
-    let out = keep_dir(tag);
+/// `hipponav launch MANIFEST --out OUT --set ...` under this launch's own bus
+/// prefix, stdout and stderr piped.
+fn spawn_manifest(manifest: &str, out: &Path, tag: &str, sets: &[&str]) -> Child {
     let mut cmd = Command::new(bin("hipponav"));
-    cmd.args(["launch", MANIFEST, "--out"]).arg(&out);
+    cmd.args(["launch", manifest, "--out"]).arg(out);
     // The Zenoh bridge has its own test (launch_zenoh.rs).
     for s in ["process.zenoh-bridge.disabled=true"].iter().chain(sets) {
         cmd.args(["--set", s]);
     }
-    let mut child = cmd
-        .current_dir(repo())
+    cmd.current_dir(repo())
         .env("HIPPONAV_BUS_PREFIX", bus_prefix(tag))
         .env("NO_COLOR", "1")
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .unwrap();
+        .unwrap()
+}
+
+/// `hipponav launch MANIFEST --out DIR --set ...`; with `kill = Some((process,
+/// trigger))` the process is SIGKILLed once a stderr line contains `trigger`.
+fn launch_run(tag: &str, sets: &[&str], kill: Option<(&str, &str)>) -> Launch {
+    let out = keep_dir(tag);
+    let mut child = spawn_manifest(MANIFEST, &out, tag, sets);
     let stderr = child.stderr.take().unwrap();
     let report_path = out.join("launch.json");
     let kill = kill.map(|(p, t)| (p.to_string(), t.to_string()));
@@ -176,6 +180,16 @@ fn nothing_lost(l: &Launch) {
     assert_eq!(current_map(&l.out), current_map(&baseline().out));
 }
 
+/// The process names in a `launch.json` report.
+fn process_names(report: &serde_json::Value) -> BTreeSet<&str> {
+    report["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect()
+}
+
 fn pids(r: &serde_json::Value) -> Vec<u32> {
     r["processes"]
         .as_array()
@@ -236,13 +250,7 @@ fn multi_process_run_equals_in_process_run() {
 
 #[test]
 fn robot_role_swap_gives_the_same_result() {
-    let port = || {
-        std::net::UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port()
-    };
+    let port = || free_udp_addr().port();
     let (emu, link) = (
         format!("emu_addr=127.0.0.1:{}", port()),
         format!("link_bind=127.0.0.1:{}", port()),
@@ -251,12 +259,7 @@ fn robot_role_swap_gives_the_same_result() {
     for f in ["final_map.txt", "final_w.txt"] {
         same_file(inproc(), &l.out, f);
     }
-    let names: BTreeSet<&str> = l.report["processes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|p| p["name"].as_str().unwrap())
-        .collect();
+    let names = process_names(&l.report);
     assert!(
         names.contains("robot-link") && names.contains("robot-emu") && !names.contains("robot-sim"),
         "{names:?}"
@@ -267,11 +270,7 @@ fn robot_role_swap_gives_the_same_result() {
 
 #[test]
 fn core_role_swap_gives_the_same_result() {
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = free_udp_addr().port();
     let notify = format!("notify=127.0.0.1:{port}");
     let board = format!(
         "board_ip=127.0.{}.{}",
@@ -282,12 +281,7 @@ fn core_role_swap_gives_the_same_result() {
     for f in ["final_map.txt", "final_w.txt"] {
         same_file(inproc(), &l.out, f);
     }
-    let names: BTreeSet<&str> = l.report["processes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|p| p["name"].as_str().unwrap())
-        .collect();
+    let names = process_names(&l.report);
     assert!(
         names.contains("spinnaker-link")
             && names.contains("board-emu")
@@ -333,22 +327,8 @@ fn sigkilled_map_store_is_restarted_and_loses_nothing() {
 /// `hipponav launch M --out DIR --set ...` with a private bus; the launch must succeed.
 fn launch_manifest(manifest: &str, tag: &str, sets: &[String]) -> PathBuf {
     let out = keep_dir(tag);
-    let mut cmd = Command::new(bin("hipponav"));
-    cmd.args(["launch", manifest, "--out"])
-        .arg(&out)
-        .args(["--set", "process.zenoh-bridge.disabled=true"]);
-    for s in sets {
-        cmd.args(["--set", s]);
-    }
-    let child = cmd
-        .current_dir(repo())
-        .env("HIPPONAV_BUS_PREFIX", bus_prefix(tag))
-        .env("NO_COLOR", "1")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let sets: Vec<&str> = sets.iter().map(String::as_str).collect();
+    let child = spawn_manifest(manifest, &out, tag, &sets);
     let o = wait_output(child, LIMIT);
     let (stdout, stderr) = text(&o);
     assert!(
@@ -375,13 +355,7 @@ fn four_by_four_manifests_reproduce_the_reference_maps() {
     let _ = std::fs::remove_dir_all(&out);
     // robot-link against the robot's firmware emulator on loopback (SPEC §10:
     // robotDemo's final map is what accurate sensing gives).
-    let port = || {
-        std::net::UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port()
-    };
+    let port = || free_udp_addr().port();
     let sets = [
         format!("robot_addr=127.0.0.1:{}", port()),
         format!("link_bind=127.0.0.1:{}", port()),

@@ -1,8 +1,7 @@
 //! `hipponav launch` with small `sh` children: start order, readiness, prefixes,
 //! restart after SIGKILL, shutdown on Ctrl-C, errors, launch.json, final map.
-mod launch_common;
-use launch_common::*;
 use std::time::Duration;
+use system_tests::*;
 
 const LIMIT: Duration = Duration::from_secs(60);
 
@@ -249,9 +248,7 @@ args = ["-c", "while [ ! -e {f} ]; do sleep 0.02; done; exit 4"]
     // Kill the worker once it is up, from outside, like a crash.
     let mut first = 0u32;
     wait_for("worker to be ready", LIMIT, || {
-        std::fs::read_to_string(&report)
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        try_read_json(&report)
             .map(|r| {
                 let w = proc(&r, "worker").clone();
                 if w["ready_s"].is_number() {
@@ -263,13 +260,10 @@ args = ["-c", "while [ ! -e {f} ]; do sleep 0.02; done; exit 4"]
     });
     unsafe { libc::kill(first as i32, libc::SIGKILL) };
     wait_for("worker restart", LIMIT, || {
-        std::fs::read_to_string(&report)
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-            .is_some_and(|r| {
-                proc(&r, "worker")["pids"].as_array().unwrap().len() == 2
-                    && proc(&r, "worker")["state"] == "ready"
-            })
+        try_read_json(&report).is_some_and(|r| {
+            proc(&r, "worker")["pids"].as_array().unwrap().len() == 2
+                && proc(&r, "worker")["state"] == "ready"
+        })
     });
     std::fs::write(&flag, "").unwrap();
     let o = wait_output(child, LIMIT);
@@ -331,16 +325,13 @@ after = ["b"]
     let launcher = child.id();
     let report = out.join("launch.json");
     wait_for("all ready", LIMIT, || {
-        std::fs::read_to_string(&report)
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-            .is_some_and(|r| {
-                r["processes"]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .all(|p| p["state"] == "ready")
-            })
+        try_read_json(&report).is_some_and(|r| {
+            r["processes"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .all(|p| p["state"] == "ready")
+        })
     });
     unsafe { libc::kill(launcher as i32, libc::SIGINT) };
     let o = wait_output(child, LIMIT);
@@ -394,10 +385,7 @@ after = ["a"]
     let report = out.join("launch.json");
     let mut pids = Vec::new();
     wait_for("all ready", LIMIT, || {
-        let Some(r) = std::fs::read_to_string(&report)
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        else {
+        let Some(r) = try_read_json(&report) else {
             return false;
         };
         let ps = r["processes"].as_array().unwrap();

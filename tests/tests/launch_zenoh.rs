@@ -3,10 +3,9 @@
 //! `hipponav launch` on 127.0.0.1 and receives live spikes, poses and map updates.
 //!
 //! Needs `pip install eclipse-zenoh==1.10.2` (the version matching the Rust zenoh 1.10).
-mod launch_common;
-use launch_common::*;
 use std::process::{Command, Stdio};
 use std::time::Duration;
+use system_tests::*;
 
 const LIMIT: Duration = Duration::from_secs(180);
 const PIP_LINE: &str = "pip install eclipse-zenoh==1.10.2";

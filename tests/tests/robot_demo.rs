@@ -5,49 +5,14 @@
 //! map must equal reference/robotDemo/final_map.txt, and the simulated robot
 //! (robot-sim's grid robot) must give the same map.
 use nav::{Config, Controller, CoreIo, Heading, NavError, Reading, RobotIo, Sensing, Task, World};
-use protocol::Direction;
 use robot::link::{LinkConfig, RobotLink};
 use robot::sim::{SimConfig, SimRobot};
-use robot::world::GridWorld;
-use std::io::{BufRead, BufReader};
+use robot::world::{direction, GridWorld};
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::Duration;
-
-fn bin(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().expect("current_exe");
-    let deps = exe.parent().expect("test exe dir");
-    let dir = if deps.file_name().is_some_and(|n| n == "deps") {
-        deps.parent().unwrap()
-    } else {
-        deps
-    };
-    let p = dir.join(name);
-    assert!(
-        p.is_file(),
-        "{} missing: build it first (`cargo build -p {name}`)",
-        p.display()
-    );
-    p
-}
-
-struct Proc(Child);
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn dir(h: Heading) -> Direction {
-    match h {
-        Heading::Up => Direction::Up,
-        Heading::Left => Direction::Left,
-        Heading::Down => Direction::Down,
-        Heading::Right => Direction::Right,
-    }
-}
+use system_tests::{bin, free_udp_addr, spawn_listening, Proc};
 
 /// The physical robot as the controller sees it: scans relative to the robot's own
 /// body (the `heading` argument is the controller's belief and is not sent), moves
@@ -73,7 +38,7 @@ impl RobotIo for UdpRobot {
     fn step(&mut self, d: Heading) -> Result<(), NavError> {
         self.moves += 1;
         self.link
-            .send_move(dir(d))
+            .send_move(direction(d))
             .map_err(|e| NavError::Robot(e.to_string()))
     }
 }
@@ -90,7 +55,7 @@ impl RobotIo for GridRobot {
         }))
     }
     fn step(&mut self, d: Heading) -> Result<(), NavError> {
-        self.0.step(dir(d)).map_err(NavError::Robot)
+        self.0.step(direction(d)).map_err(NavError::Robot)
     }
 }
 
@@ -162,38 +127,18 @@ fn assert_map_truthful(world: &World, map: &[u8]) {
 
 /// robot-emu on 127.0.0.1 sending readings to `host`; returns the process and its address.
 fn start_emu(host: SocketAddr, extra: &[&str]) -> (Proc, SocketAddr) {
-    let mut child = Command::new(bin("robot-emu"))
-        .args([
-            "--world",
-            demo_path().to_str().unwrap(),
-            "--listen",
-            "127.0.0.1:0",
-        ])
-        .args(["--reply-to", &host.to_string(), "--move-delay-ms", "10"])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("listening ")
-        .expect("robot-emu address")
-        .parse()
-        .unwrap();
-    (Proc(child), addr)
-}
-
-/// A free UDP port on 127.0.0.1 for the host side (bound and released).
-fn free_host_port() -> SocketAddr {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
+    spawn_listening(
+        Command::new(bin("robot-emu"))
+            .args([
+                "--world",
+                demo_path().to_str().unwrap(),
+                "--listen",
+                "127.0.0.1:0",
+            ])
+            .args(["--reply-to", &host.to_string(), "--move-delay-ms", "10"])
+            .args(extra)
+            .stderr(Stdio::null()),
+    )
 }
 
 /// The demo through robot-emu (with `emu_args`) and the link client in-process.
@@ -206,7 +151,7 @@ fn demo_over_udp(
     UdpRobot,
 ) {
     let world = World::load(&demo_path()).unwrap();
-    let host = free_host_port();
+    let host = free_udp_addr();
     let (emu, addr) = start_emu(host, emu_args);
     let link = RobotLink::open(LinkConfig {
         robot: addr,
@@ -327,7 +272,7 @@ impl RobotIo for BusRobot {
     }
     fn step(&mut self, d: Heading) -> Result<(), NavError> {
         self.0
-            .step(dir(d))
+            .step(direction(d))
             .map_err(|e| NavError::Robot(e.to_string()))
     }
 }
@@ -342,7 +287,7 @@ fn bus_demo(emu_args: &[&str]) -> (Result<nav::Summary, NavError>, Vec<u8>) {
         format!("demo{nanos}"),
         format!("rtd{}x{nanos}", std::process::id()),
     );
-    let host = free_host_port();
+    let host = free_udp_addr();
     let (_emu, addr) = start_emu(host, emu_args);
     let cfg = bus::BusConfig {
         prefix: Some(prefix.clone()),

@@ -7,55 +7,15 @@ use protocol::{topics, Direction, Reading, ReplyKind, RobotReply, ServiceState, 
 use robot::link::{LinkConfig, RobotLink};
 use robot::service::Command as Cmd;
 use robot::wire::SensorByte::{Free, Obstacle};
-use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+use system_tests::{bin, run_python, spawn_listening, unique, Proc};
 
 const DEMO: &str =
     "name = \"robotDemo\"\nheading = \"down\"\ngrid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"\n";
 const T: Duration = Duration::from_secs(10);
-
-fn bin(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().expect("current_exe");
-    let deps = exe.parent().expect("test exe dir");
-    let dir = if deps.file_name().is_some_and(|n| n == "deps") {
-        deps.parent().unwrap()
-    } else {
-        deps
-    };
-    let p = dir.join(name);
-    assert!(
-        p.is_file(),
-        "{} missing: build it first (`cargo build -p {name}`)",
-        p.display()
-    );
-    p
-}
-
-/// Kills the child if the test fails before stopping it.
-struct Proc(Child);
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-impl Proc {
-    /// SIGTERM and wait (bounded); the exit status code.
-    fn terminate(&mut self) -> Option<i32> {
-        unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
-        let end = Instant::now() + T;
-        while Instant::now() < end {
-            if let Ok(Some(s)) = self.0.try_wait() {
-                return s.code();
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        None
-    }
-}
 
 fn world_file(dir: &Path) -> PathBuf {
     let p = dir.join("robotDemo.toml");
@@ -65,47 +25,31 @@ fn world_file(dir: &Path) -> PathBuf {
 
 /// Start robot-emu on an ephemeral port; returns the process and its address.
 fn start_emu(world: &Path, reply_to: &str, extra: &[&str]) -> (Proc, SocketAddr) {
-    let mut child = Command::new(bin("robot-emu"))
-        .args([
-            "--world",
-            world.to_str().unwrap(),
-            "--listen",
-            "127.0.0.1:0",
-            "--reply-to",
-            reply_to,
-        ])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("spawning robot-emu");
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("listening ")
-        .unwrap_or_else(|| panic!("robot-emu said {line:?}"));
-    (Proc(child), addr.parse().unwrap())
+    spawn_listening(
+        Command::new(bin("robot-emu"))
+            .args([
+                "--world",
+                world.to_str().unwrap(),
+                "--listen",
+                "127.0.0.1:0",
+                "--reply-to",
+                reply_to,
+            ])
+            .args(extra)
+            .stderr(Stdio::null()),
+    )
 }
 
 #[test]
 fn python_host_conformance_against_robot_emu() {
-    if Command::new("python3").arg("--version").output().is_err() {
-        eprintln!("SKIP: python3 not available");
-        return;
-    }
     let dir = tempfile::tempdir().unwrap();
-    let script = system_tests::repo_root().join("tests/python/robot_protocol_conformance.py");
-    let out = Command::new("python3")
-        .arg(&script)
-        .arg(bin("robot-emu"))
-        .arg(dir.path())
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    println!("{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    let Some((out, stdout, stderr)) = run_python(
+        "robot_protocol_conformance.py",
+        [bin("robot-emu").as_os_str(), dir.path().as_os_str()],
+    ) else {
+        return;
+    };
+    println!("{stderr}");
     assert!(out.status.success(), "{stdout}");
     assert!(stdout.contains(" passed, 0 failed"), "{stdout}");
 }
@@ -145,7 +89,7 @@ fn link_client_against_the_emulator_process_with_faults() {
         (1, 2, 1, 0),
         "{h:?}"
     );
-    assert_eq!(emu.terminate(), Some(0));
+    assert_eq!(emu.terminate(T), Some(0));
 }
 
 #[test]
@@ -204,14 +148,6 @@ fn clis_explain_their_flags() {
         .output()
         .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown kind `boom`"));
-}
-
-fn unique(tag: &str) -> String {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .subsec_nanos();
-    format!("rt{tag}{}x{nanos}", std::process::id())
 }
 
 struct Planner {
@@ -316,7 +252,7 @@ fn script(p: &Planner, moves_refused: bool) {
 fn robot_sim_on_iceoryx2() {
     let dir = tempfile::tempdir().unwrap();
     let w = world_file(dir.path());
-    let (robot, prefix) = (unique("s"), unique("p"));
+    let (robot, prefix) = (unique("rts"), unique("rtp"));
     let p = Planner::new(&robot, &prefix);
     let mut sim = Proc(
         Command::new(bin("robot-sim"))
@@ -330,7 +266,7 @@ fn robot_sim_on_iceoryx2() {
     assert_eq!(ready.service.as_str(), "robot-sim");
     assert!(p.cmds.wait_for_subscribers(1, T));
     script(&p, true);
-    assert_eq!(sim.terminate(), Some(0));
+    assert_eq!(sim.terminate(T), Some(0));
     let done = p.wait_state(ServiceState::Done);
     assert!(
         done.detail
@@ -345,7 +281,7 @@ fn robot_sim_on_iceoryx2() {
 fn robot_link_on_iceoryx2_drives_robot_emu() {
     let dir = tempfile::tempdir().unwrap();
     let w = world_file(dir.path());
-    let (robot, prefix) = (unique("l"), unique("q"));
+    let (robot, prefix) = (unique("rtl"), unique("rtq"));
     // robot-link binds first (ephemeral), the emulator replies to the sender.
     let (mut emu, addr) = start_emu(&w, "sender", &["--move-delay-ms", "20"]);
     let p = Planner::new(&robot, &prefix);
@@ -400,7 +336,7 @@ fn robot_link_on_iceoryx2_drives_robot_emu() {
         "{h:?}"
     );
     assert!(h.max_rtt_us > 0);
-    assert_eq!(link.terminate(), Some(0));
+    assert_eq!(link.terminate(T), Some(0));
     p.wait_state(ServiceState::Done);
-    assert_eq!(emu.terminate(), Some(0));
+    assert_eq!(emu.terminate(T), Some(0));
 }

@@ -3,10 +3,7 @@ use std::process::Command;
 
 #[test]
 fn export_pynn_compiles_and_describes_the_network() {
-    let target = std::env::var_os("CARGO_TARGET_DIR")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| system_tests::repo_root().join("target"));
-    let hipponav = target.join("debug/hipponav");
+    let hipponav = system_tests::bin("hipponav");
     assert!(
         hipponav.exists(),
         "{} missing: run `cargo build -p hipponav` first",

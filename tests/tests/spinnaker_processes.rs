@@ -2,36 +2,9 @@
 //! clock) and `spinnaker-link board-emu` (echo network, granted pacing) on
 //! loopback UDP; this test plays the planner on the bus.
 use protocol::{topics, Grant, Population, SpikeBatch};
-use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
-
-fn bin(name: &str) -> PathBuf {
-    let target = std::env::var_os("CARGO_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| system_tests::repo_root().join("target"));
-    target.join("debug").join(name)
-}
-
-struct Proc(Child);
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-impl Proc {
-    fn wait(&mut self, t: Duration) -> Option<i32> {
-        let t0 = Instant::now();
-        while t0.elapsed() < t {
-            if let Ok(Some(s)) = self.0.try_wait() {
-                return s.code();
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        None
-    }
-}
+use std::process::{Command, Stdio};
+use std::time::Duration;
+use system_tests::{bin, free_udp_addr, loopback_ip, unique, Proc};
 
 #[test]
 fn link_and_board_emu_processes_over_iceoryx2() {
@@ -41,17 +14,9 @@ fn link_and_board_emu_processes_over_iceoryx2() {
         "{} missing: run `cargo build -p spinnaker-link` first",
         exe.display()
     );
-    let pid = std::process::id();
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .subsec_nanos();
-    let (robot, prefix) = (format!("sl{pid}"), format!("slp{pid}x{nanos}"));
-    let ip = format!("127.{}.{}.21", 10 + pid % 200, pid / 200 % 250);
-    let notify = {
-        let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-        s.local_addr().unwrap()
-    };
+    let (robot, prefix) = (format!("sl{}", std::process::id()), unique("slp"));
+    let ip = loopback_ip(21);
+    let notify = free_udp_addr();
     let cfg = bus::BusConfig {
         prefix: Some(prefix.clone()),
         ..Default::default()

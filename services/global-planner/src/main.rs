@@ -104,11 +104,7 @@ fn main() {
             eprintln!("global-planner: {e}");
             std::process::exit(3);
         }
-        Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("global-planner: error: {e:#}");
-            std::process::exit(1);
-        }
+        Err(e) => runtime::fail(planner::SERVICE, &e),
     }
 }
 

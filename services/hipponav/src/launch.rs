@@ -324,18 +324,6 @@ fn print_summary(plan: &Plan, report: &Report, report_path: &Path) {
     println!("launch log: {}", report_path.display());
 }
 
-/// State ids (SPEC §4.1) for the legend.
-const STATE_NAMES: [&str; 8] = [
-    "unexplored",
-    "start",
-    "goal",
-    "step",
-    "crossroad",
-    "free",
-    "obstacle",
-    "dead_end",
-];
-
 /// `[[0, 5, 4], [..]]` (row-major H×W, row = y) as an aligned grid with a legend;
 /// anything else is shown as it is.
 fn format_map(text: &str) -> String {
@@ -368,7 +356,8 @@ fn format_map(text: &str) -> String {
         }
         out.push('\n');
     }
-    let legend: Vec<String> = STATE_NAMES
+    // protocol's names (`dead_end`): the legend spells states as map-store does.
+    let legend: Vec<String> = protocol::state::NAMES
         .iter()
         .enumerate()
         .map(|(i, n)| format!("{i} {n}"))

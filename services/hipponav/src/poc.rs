@@ -69,17 +69,6 @@ fn ppc(json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-const STATES: [&str; 8] = [
-    "unexplored",
-    "start",
-    "goal",
-    "step",
-    "crossroad",
-    "free",
-    "obstacle",
-    "dead end",
-];
-
 fn memory(width: u32, height: u32, compact: bool) -> anyhow::Result<()> {
     let decoder = if compact {
         Decoder::Compact
@@ -109,7 +98,7 @@ fn memory(width: u32, height: u32, compact: bool) -> anyhow::Result<()> {
         b.run_until(next - 1, &mut |_| {});
         println!(
             "t={t:>4}: reinforced {what}(p={p}, {})  -> weights of p: {:?}",
-            STATES[k as usize],
+            nav::coding::state::NAMES[k as usize],
             weights_of(&b, p)
         );
         t = next;
@@ -130,7 +119,7 @@ fn memory(width: u32, height: u32, compact: bool) -> anyhow::Result<()> {
         let cue_ids: Vec<u32> = cue.iter().map(|c| c.1).collect();
         let recalled: Vec<String> = cont
             .iter()
-            .map(|&(dt, k)| format!("{} (+{dt})", STATES[k as usize]))
+            .map(|&(dt, k)| format!("{} (+{dt})", nav::coding::state::NAMES[k as usize]))
             .collect();
         println!(
             "t={t:>4}: recall(p={p}) -> cue bits {:?} at +{} = position {}, content: {}",

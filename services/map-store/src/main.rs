@@ -54,9 +54,7 @@ struct Args {
 fn main() {
     runtime::logging::init(SERVICE);
     if let Err(e) = real_main() {
-        tracing::error!("{e:#}");
-        eprintln!("map-store: error: {e:#}");
-        std::process::exit(1);
+        runtime::fail(SERVICE, &e);
     }
 }
 

@@ -77,9 +77,7 @@ struct Args {
 fn main() {
     runtime::logging::init(spiking_core::SERVICE);
     if let Err(e) = real_main() {
-        tracing::error!("{e:#}");
-        eprintln!("spiking-core: error: {e:#}");
-        std::process::exit(1);
+        runtime::fail(spiking_core::SERVICE, &e);
     }
 }
 

@@ -31,7 +31,10 @@ impl<T: Copy + Default, const N: usize> FixedVec<T, N> {
     pub const CAPACITY: usize = N;
 
     pub fn new() -> Self {
-        Self { len: 0, items: [T::default(); N] }
+        Self {
+            len: 0,
+            items: [T::default(); N],
+        }
     }
 
     pub fn from_slice(s: &[T]) -> Result<Self, CapacityError> {
@@ -53,7 +56,10 @@ impl<T: Copy + Default, const N: usize> FixedVec<T, N> {
     pub fn extend_from_slice(&mut self, s: &[T]) -> Result<(), CapacityError> {
         let n = self.len();
         if n + s.len() > N {
-            return Err(CapacityError { len: n + s.len(), cap: N });
+            return Err(CapacityError {
+                len: n + s.len(),
+                cap: N,
+            });
         }
         self.items[n..n + s.len()].copy_from_slice(s);
         self.len += s.len() as u32;
@@ -112,7 +118,9 @@ impl<T: Copy + Default + Serialize, const N: usize> Serialize for FixedVec<T, N>
     }
 }
 
-impl<'de, T: Copy + Default + Deserialize<'de>, const N: usize> Deserialize<'de> for FixedVec<T, N> {
+impl<'de, T: Copy + Default + Deserialize<'de>, const N: usize> Deserialize<'de>
+    for FixedVec<T, N>
+{
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         struct V<T, const N: usize>(std::marker::PhantomData<T>);
         impl<'de, T: Copy + Default + Deserialize<'de>, const N: usize> Visitor<'de> for V<T, N> {
@@ -144,7 +152,9 @@ unsafe impl<const N: usize> ZeroCopySend for FixedStr<N> {}
 
 impl<const N: usize> FixedStr<N> {
     pub fn new() -> Self {
-        Self { bytes: FixedVec::new() }
+        Self {
+            bytes: FixedVec::new(),
+        }
     }
 
     /// Copies `s`, cutting it at a char boundary if it is longer than `N` bytes
@@ -161,7 +171,9 @@ impl<const N: usize> FixedStr<N> {
 
     /// Copies `s`, or fails if it does not fit.
     pub fn try_from_str(s: &str) -> Result<Self, CapacityError> {
-        Ok(Self { bytes: FixedVec::from_slice(s.as_bytes())? })
+        Ok(Self {
+            bytes: FixedVec::from_slice(s.as_bytes())?,
+        })
     }
 
     /// The text; invalid UTF-8 written by a foreign peer shows as U+FFFD instead of failing.

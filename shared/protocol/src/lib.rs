@@ -144,7 +144,11 @@ pub struct SpikeBatch {
 
 impl SpikeBatch {
     pub fn new(tick: u64, population: Population) -> Self {
-        Self { tick, population: population.code(), neurons: FixedVec::new() }
+        Self {
+            tick,
+            population: population.code(),
+            neurons: FixedVec::new(),
+        }
     }
     pub fn population(&self) -> Result<Population, DecodeError> {
         Population::try_from(self.population)
@@ -289,8 +293,16 @@ pub mod state {
     pub const FREE: u8 = 5;
     pub const OBSTACLE: u8 = 6;
     pub const DEAD_END: u8 = 7;
-    pub const NAMES: [&str; 8] =
-        ["unexplored", "start", "goal", "step", "crossroad", "free", "obstacle", "dead_end"];
+    pub const NAMES: [&str; 8] = [
+        "unexplored",
+        "start",
+        "goal",
+        "step",
+        "crossroad",
+        "free",
+        "obstacle",
+        "dead_end",
+    ];
 }
 
 /// The planner stored `state` for `position` (1-based) at `tick` (a reinforced learn).
@@ -395,7 +407,10 @@ impl<T> Copy for Topic<T> {}
 
 impl<T> Topic<T> {
     pub const fn new(suffix: &'static str) -> Self {
-        Self { suffix, _t: PhantomData }
+        Self {
+            suffix,
+            _t: PhantomData,
+        }
     }
     /// Full name for robot `robot`, used both as iceoryx2 service name and Zenoh key.
     pub fn name(&self, robot: &str) -> String {
@@ -427,8 +442,13 @@ pub fn validate_robot_id(id: &str) -> Result<(), String> {
     if id.is_empty() || id.len() > 32 {
         return Err(format!("robot id {id:?}: must be 1..=32 characters"));
     }
-    if let Some(c) = id.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '_' || *c == '-')) {
-        return Err(format!("robot id {id:?}: character {c:?} not allowed (use a-z, A-Z, 0-9, '_', '-')"));
+    if let Some(c) = id
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || *c == '_' || *c == '-'))
+    {
+        return Err(format!(
+            "robot id {id:?}: character {c:?} not allowed (use a-z, A-Z, 0-9, '_', '-')"
+        ));
     }
     Ok(())
 }
@@ -451,7 +471,9 @@ mod tests {
     fn too_many_neurons_is_an_error_not_a_truncation() {
         let many: Vec<u32> = (0..(MAX_SPIKES as u32 + 1)).collect();
         let j = format!(r#"{{"tick":1,"population":0,"neurons":{:?}}}"#, many);
-        let e = serde_json::from_str::<SpikeBatch>(&j).unwrap_err().to_string();
+        let e = serde_json::from_str::<SpikeBatch>(&j)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("at most 64"), "{e}");
     }
 
@@ -459,8 +481,15 @@ mod tests {
     fn unknown_codes_name_the_field() {
         let e = Population::try_from(9).unwrap_err();
         assert_eq!(e.field, "population");
-        assert!(e.to_string().contains("SpikeBatch.population: unknown value 9"), "{e}");
-        let mut r = RobotReply { kind: ReplyKind::Scan.code(), ..Default::default() };
+        assert!(
+            e.to_string()
+                .contains("SpikeBatch.population: unknown value 9"),
+            "{e}"
+        );
+        let mut r = RobotReply {
+            kind: ReplyKind::Scan.code(),
+            ..Default::default()
+        };
         r.readings = [5, 6, 7];
         assert!(r.readings().unwrap_err().to_string().contains("value 7"));
     }
@@ -491,7 +520,10 @@ mod tests {
 
     #[test]
     fn type_names_carry_the_version() {
-        assert_eq!(unsafe { <SpikeBatch as ZeroCopySend>::type_name() }, "hipponav.v1.SpikeBatch");
+        assert_eq!(
+            unsafe { <SpikeBatch as ZeroCopySend>::type_name() },
+            "hipponav.v1.SpikeBatch"
+        );
         assert_eq!(PROTOCOL_VERSION, 1);
     }
 }

@@ -1,13 +1,13 @@
 //! The grid world the emulator and the simulator move in.
 //!
 //! Loaded from the project's world files (TOML: `name`, `heading`, `grid` with `.`
-//! free, `#` obstacle, `S` start, `G` goal; row 0 on top). The authoritative parser
-//! is `nav::world`; this is a small compatible reader so the robot crate does not
-//! depend on the navigation stack. `GridWorld::new` builds one from parts (e.g. from
-//! a `nav::world::World`).
+//! free, `#` obstacle, `S` start, `G` goal; row 0 on top). The parser is
+//! `nav::world`'s; `GridWorld` is the robot's view of a `nav::World` (signed cells,
+//! protocol directions, sight of the arena wall). `GridWorld::new` builds one from
+//! parts, `GridWorld::from_nav` from a `nav::World`.
 use crate::geometry::Cell;
+use nav::Heading;
 use protocol::Direction;
-use serde::Deserialize;
 use std::path::Path;
 
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -38,22 +38,37 @@ pub struct WorldError {
     pub msg: String,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct WorldFile {
-    name: Option<String>,
-    heading: Option<String>,
-    grid: String,
+impl WorldError {
+    /// The robot's form of a `nav::world` error: the same message, with grid
+    /// errors naming their line (of the file when the grid is a `"""` block, as
+    /// nav numbers them) and column.
+    fn from_nav(file: &str, e: nav::world::WorldError) -> WorldError {
+        use nav::world::WorldError as E;
+        let msg = match e {
+            E::Toml { msg, .. } => msg,
+            E::Grid { line, col, msg, .. } => format!("grid line {line}, column {col}: {msg}"),
+            E::Field { field, msg, .. } => format!("field `{field}`: {msg}"),
+            E::Io { e, .. } => e,
+        };
+        WorldError {
+            file: file.into(),
+            msg,
+        }
+    }
+}
+
+/// The protocol direction of a nav heading.
+pub fn direction(h: Heading) -> Direction {
+    match h {
+        Heading::Up => Direction::Up,
+        Heading::Left => Direction::Left,
+        Heading::Down => Direction::Down,
+        Heading::Right => Direction::Right,
+    }
 }
 
 pub fn parse_direction(s: &str) -> Option<Direction> {
-    match s.trim().to_ascii_lowercase().as_str() {
-        "up" => Some(Direction::Up),
-        "left" => Some(Direction::Left),
-        "down" => Some(Direction::Down),
-        "right" => Some(Direction::Right),
-        _ => None,
-    }
+    Heading::parse(s).map(direction)
 }
 
 pub fn direction_name(d: Direction) -> &'static str {
@@ -113,76 +128,23 @@ impl GridWorld {
     }
 
     pub fn parse(text: &str, file: &str, default_name: &str) -> Result<GridWorld, WorldError> {
-        let err = |msg: String| WorldError {
-            file: file.into(),
-            msg,
-        };
-        let wf: WorldFile =
-            toml::from_str(text).map_err(|e| err(e.to_string().trim_end().into()))?;
-        let heading = match &wf.heading {
-            None => Direction::Down,
-            Some(h) => parse_direction(h).ok_or_else(|| {
-                err(format!(
-                    "field `heading`: `{h}` is not one of up, left, down, right"
-                ))
-            })?,
-        };
-        let rows: Vec<(usize, Vec<char>)> = wf
-            .grid
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty())
-            .map(|(i, l)| (i + 1, l.trim().chars().collect()))
-            .collect();
-        let width = rows.first().map(|r| r.1.len()).unwrap_or(0);
-        if rows.is_empty() || width == 0 {
-            return Err(err("field `grid`: the grid is empty".into()));
+        let w = nav::World::parse(text, file, default_name)
+            .map_err(|e| WorldError::from_nav(file, e))?;
+        Ok(GridWorld::from_nav(&w))
+    }
+
+    /// The robot's view of a (valid) `nav::World`.
+    pub fn from_nav(w: &nav::World) -> GridWorld {
+        let cell = |c: (u32, u32)| (c.0 as i32, c.1 as i32);
+        GridWorld {
+            name: w.name.clone(),
+            width: w.width,
+            height: w.height,
+            start: cell(w.start),
+            goal: cell(w.goal),
+            heading: direction(w.heading),
+            obstacles: w.obstacles.clone(),
         }
-        let mut obstacles = Vec::with_capacity(width * rows.len());
-        let (mut start, mut goal) = (None, None);
-        for (y, (line, chars)) in rows.iter().enumerate() {
-            if chars.len() != width {
-                return Err(err(format!(
-                    "grid line {line}: row has {} cells, expected {width} like the first row",
-                    chars.len()
-                )));
-            }
-            for (x, ch) in chars.iter().enumerate() {
-                let cell = (x as i32, y as i32);
-                obstacles.push(*ch == '#');
-                let slot = match ch {
-                    '.' | '#' => continue,
-                    'S' => &mut start,
-                    'G' => &mut goal,
-                    other => {
-                        return Err(err(format!(
-                            "grid line {line}, column {}: unknown cell `{other}` (expected `.`, `#`, `S` or `G`)",
-                            x + 1
-                        )))
-                    }
-                };
-                if slot.is_some() {
-                    return Err(err(format!(
-                        "grid line {line}, column {}: second `{ch}`",
-                        x + 1
-                    )));
-                }
-                *slot = Some(cell);
-            }
-        }
-        let start = start.ok_or_else(|| err("field `grid`: no start (`S`) cell".into()))?;
-        let goal = goal.ok_or_else(|| err("field `grid`: no goal (`G`) cell".into()))?;
-        let name = wf.name.unwrap_or_else(|| default_name.to_string());
-        GridWorld::new(
-            &name,
-            width as u32,
-            rows.len() as u32,
-            obstacles,
-            start,
-            goal,
-            heading,
-        )
-        .map_err(err)
     }
 
     pub fn in_grid(&self, c: Cell) -> bool {

@@ -4,3 +4,11 @@ pub mod logging;
 pub mod manifest;
 pub mod shutdown;
 pub mod supervisor;
+
+/// How a service's `main` ends on an error, the same for every service: the error
+/// with its causes to the log and to stderr as `SERVICE: error: ...`, exit code 1.
+pub fn fail(service: &str, e: &anyhow::Error) -> ! {
+    tracing::error!("{e:#}");
+    eprintln!("{service}: error: {e:#}");
+    std::process::exit(1)
+}

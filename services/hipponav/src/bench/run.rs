@@ -151,7 +151,8 @@ pub fn multi_process(a: &Args) -> anyhow::Result<Vec<Row>> {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| m.display().to_string());
         for i in 0..a.repeat.max(1) {
-            let out = std::env::temp_dir().join(format!("hipponav-bench-run-{}-{i}", std::process::id()));
+            let out =
+                std::env::temp_dir().join(format!("hipponav-bench-run-{}-{i}", std::process::id()));
             let _ = std::fs::remove_dir_all(&out);
             let st = std::process::Command::new(&exe)
                 .arg("launch")
@@ -159,16 +160,24 @@ pub fn multi_process(a: &Args) -> anyhow::Result<Vec<Row>> {
                 .arg("--out")
                 .arg(&out)
                 .args(["--set", "process.zenoh-bridge.disabled=true"])
-                .env("HIPPONAV_BUS_PREFIX", format!("bench{}_{i}_", std::process::id()))
+                .env(
+                    "HIPPONAV_BUS_PREFIX",
+                    format!("bench{}_{i}_", std::process::id()),
+                )
                 .env("RUST_LOG", "warn")
                 .stdout(std::process::Stdio::null())
                 .stderr(std::process::Stdio::null())
                 .status()
                 .with_context(|| format!("running {} launch {}", exe.display(), m.display()))?;
-            anyhow::ensure!(st.success(), "launch {} failed ({st}); run it by hand to see why", m.display());
+            anyhow::ensure!(
+                st.success(),
+                "launch {} failed ({st}); run it by hand to see why",
+                m.display()
+            );
             let read = |f: &str| -> anyhow::Result<serde_json::Value> {
                 let p = out.join(f);
-                let t = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+                let t = std::fs::read_to_string(&p)
+                    .with_context(|| format!("reading {}", p.display()))?;
                 serde_json::from_str(&t).with_context(|| format!("parsing {}", p.display()))
             };
             let launch = read("launch.json")?;
