@@ -384,3 +384,48 @@ fn four_by_four_manifests_reproduce_the_reference_maps() {
     assert!(proc(&r, "board-emu")["pids"][0].is_u64());
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// A second launch into the same output directory is a new run: the map-store
+/// moves the earlier database aside instead of resuming (or deduplicating
+/// against) the finished run, and the planner starts from the beginning.
+#[test]
+fn relaunch_into_the_same_out_dir_is_a_fresh_run() {
+    let out = keep_dir("again");
+    for round in 0..2 {
+        let tag = format!("again{round}");
+        let child = spawn_manifest(MANIFEST, &out, &tag, &[]);
+        let o = wait_output(child, LIMIT);
+        let (stdout, stderr) = text(&o);
+        assert!(
+            o.status.success(),
+            "round {round} failed\nstdout:\n{stdout}\nstderr:\n{stderr}"
+        );
+        let report = read_json(&out.join("launch.json"));
+        assert_eq!(
+            proc(&report, "global-planner")["restarts"].as_u64(),
+            Some(0),
+            "round {round}: the planner needed restarts\n{stderr}"
+        );
+        let planner = read_json(&out.join("planner_summary.json"));
+        assert!(
+            planner["resumed_from"].is_null(),
+            "round {round} resumed: {planner}"
+        );
+        // Exactly this run's updates, numbered from 1 again.
+        let seqs: Vec<u64> = updates(&out).iter().map(|u| u.0).collect();
+        assert_eq!(seqs, (1..=seqs.len() as u64).collect::<Vec<_>>());
+        assert_eq!(seqs.len(), updates(&baseline().out).len());
+        same_file(&out, &baseline().out, "final_map.txt");
+        same_file(&out, &baseline().out, "final_w.txt");
+    }
+    let prev = std::fs::read_dir(&out)
+        .unwrap()
+        .filter(|e| {
+            let n = e.as_ref().unwrap().file_name();
+            let n = n.to_string_lossy();
+            n.starts_with("map.db.") && n.ends_with(".prev")
+        })
+        .count();
+    assert_eq!(prev, 1, "the first run's database was not kept aside");
+    let _ = std::fs::remove_dir_all(&out);
+}

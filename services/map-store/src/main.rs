@@ -49,6 +49,41 @@ struct Args {
     /// Keep serving after the outputs are written (default: exit 0).
     #[arg(long)]
     stay: bool,
+    /// What to do with an existing database: `auto` keeps it after a restart but
+    /// moves it aside on the first start under the launcher (HIPPONAV_RESTART=0),
+    /// so a new run never resumes or dedups against an earlier run's data; `keep`
+    /// always reopens it; `new` always moves it aside.
+    #[arg(long, value_enum, default_value = "auto")]
+    existing: Existing,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Existing {
+    Auto,
+    Keep,
+    New,
+}
+
+/// Renames `db` (and SQLite's -wal/-shm companions) to `<db>.<unix ms>.prev`.
+fn move_aside(db: &std::path::Path) -> anyhow::Result<()> {
+    use anyhow::Context;
+    if !db.exists() {
+        return Ok(());
+    }
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis())
+        .unwrap_or(0);
+    for suffix in ["", "-wal", "-shm"] {
+        let from = PathBuf::from(format!("{}{suffix}", db.display()));
+        if from.exists() {
+            let to = PathBuf::from(format!("{}.{secs}.prev{suffix}", db.display()));
+            std::fs::rename(&from, &to)
+                .with_context(|| format!("moving {} aside to {}", from.display(), to.display()))?;
+        }
+    }
+    tracing::info!(db = %db.display(), "new run: earlier database moved aside (*.prev)");
+    Ok(())
 }
 
 fn main() {
@@ -62,6 +97,10 @@ fn real_main() -> anyhow::Result<()> {
     let a = Args::parse();
     let stop = runtime::shutdown::flag();
     let world = nav::World::load(&a.world)?;
+    let first_start = std::env::var("HIPPONAV_RESTART").is_ok_and(|r| r.trim() == "0");
+    if a.existing == Existing::New || (a.existing == Existing::Auto && first_start) {
+        move_aside(&a.db)?;
+    }
     let store = Store::open(&a.db, a.sync)?;
     let bus = bus::Bus::iceoryx2(&a.robot, SERVICE)?;
     let opts = Options {
