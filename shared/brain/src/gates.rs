@@ -8,11 +8,14 @@ use snn::{BuildError, Connector, LifParams, Network, Receptor, Synapse};
 /// (pre, post, weight, delay)
 type Conns = Vec<(u32, u32, f64, u32)>;
 
-fn exc(
+/// A from-list projection (per-connection weight and delay); an empty list adds
+/// nothing, so callers need not special-case codes without literals.
+fn project(
     net: &mut Network,
     pre: &str,
     post: &str,
-    list: Vec<(u32, u32, f64, u32)>,
+    list: Conns,
+    receptor: Receptor,
 ) -> Result<(), BuildError> {
     if !list.is_empty() {
         net.projection(
@@ -20,28 +23,18 @@ fn exc(
             post,
             Connector::FromListWd(list),
             Synapse::fixed(1.0, 1),
-            Receptor::Excitatory,
+            receptor,
         )?;
     }
     Ok(())
 }
 
-fn inh(
-    net: &mut Network,
-    pre: &str,
-    post: &str,
-    list: Vec<(u32, u32, f64, u32)>,
-) -> Result<(), BuildError> {
-    if !list.is_empty() {
-        net.projection(
-            pre,
-            post,
-            Connector::FromListWd(list),
-            Synapse::fixed(1.0, 1),
-            Receptor::Inhibitory,
-        )?;
-    }
-    Ok(())
+fn exc(net: &mut Network, pre: &str, post: &str, list: Conns) -> Result<(), BuildError> {
+    project(net, pre, post, list, Receptor::Excitatory)
+}
+
+fn inh(net: &mut Network, pre: &str, post: &str, list: Conns) -> Result<(), BuildError> {
+    project(net, pre, post, list, Receptor::Inhibitory)
 }
 
 /// A constant spike source: a one-spike starter (tick 0) plus a latch neuron that
