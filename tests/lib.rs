@@ -21,9 +21,13 @@ pub fn repo() -> PathBuf {
     repo_root()
 }
 
-/// The read-only reference kit beside the repo (`../shared`).
-pub fn kit() -> PathBuf {
-    repo_root().parent().unwrap().join("shared")
+/// Result files of the original runs, vendored in `tests/data/reference/<experiment>/`
+/// (provenance in tests/data/README.md).
+pub fn reference_file(experiment: &str, file: &str) -> PathBuf {
+    repo_root()
+        .join("tests/data/reference")
+        .join(experiment)
+        .join(file)
 }
 
 /// The cargo target profile dir holding the binaries (`target/debug`): the test

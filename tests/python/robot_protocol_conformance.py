@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Robot UDP protocol conformance (SPEC §7), host side, standard library only.
+"""Robot UDP protocol conformance (docs/protocols.md#robot-udp-protocol), host side, standard library only.
 
 Plays the original host against `robot-emu`: sends the exact one-byte commands
 (1 up, 2 left, 3 down, 4 right, 5 scan) to the robot port and checks that a scan
@@ -16,7 +16,7 @@ import subprocess
 import sys
 import time
 
-# robotDemo (SPEC §9): 4x4, start (2,0) facing down, goal (0,3), obstacle at position 11.
+# robotDemo (docs/experiments.md#the-three-experiments): 4x4, start (2,0) facing down, goal (0,3), obstacle at position 11.
 WORLD = 'name = "robotDemo"\nheading = "down"\ngrid = """\n..S.\n....\n..#.\nG...\n"""\n'
 FREE, OBST = 5, 6
 UP, LEFT, DOWN, RIGHT, SCAN = 1, 2, 3, 4, 5

@@ -342,10 +342,7 @@ fn launch_manifest(manifest: &str, tag: &str, sets: &[String]) -> PathBuf {
 fn four_by_four_manifests_reproduce_the_reference_maps() {
     let reference = |exp: &str| {
         std::fs::read_to_string(
-            system_tests::kit()
-                .join("reference")
-                .join(exp)
-                .join("final_map.txt"),
+            system_tests::reference_file(exp, "final_map.txt"),
         )
         .unwrap()
     };
@@ -353,7 +350,7 @@ fn four_by_four_manifests_reproduce_the_reference_maps() {
     let out = launch_manifest("launch/sim-4x4.toml", "s4", &[]);
     assert_eq!(map(&out).trim(), reference("test4x4simple").trim());
     let _ = std::fs::remove_dir_all(&out);
-    // robot-link against the robot's firmware emulator on loopback (SPEC §10:
+    // robot-link against the robot's firmware emulator on loopback (docs/experiments.md#reference-data-formats:
     // robotDemo's final map is what accurate sensing gives).
     let port = || free_udp_addr().port();
     let sets = [

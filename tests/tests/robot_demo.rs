@@ -1,4 +1,4 @@
-//! SPEC §9 robotDemo closed loop through the robot protocol: the navigation
+//! docs/experiments.md#the-three-experiments robotDemo closed loop through the robot protocol: the navigation
 //! controller (`nav`, physical-robot `Sensing::Scan` host rules, paper quirks) and
 //! the spiking core (`brain`) in this process, the robot played by the robot-emu
 //! binary on 127.0.0.1, reached over UDP by `robot::link::RobotLink`. The swept
@@ -64,7 +64,7 @@ fn demo_path() -> PathBuf {
 }
 
 fn reference_map() -> Vec<u8> {
-    let p = system_tests::kit().join("reference/robotDemo/final_map.txt");
+    let p = system_tests::reference_file("robotDemo", "final_map.txt");
     let rows: Vec<Vec<u8>> = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
     rows.concat()
 }
@@ -206,7 +206,7 @@ fn robot_demo_over_udp_reproduces_the_reference_map() {
 
 #[test]
 fn robot_demo_with_firmware_quirks_is_unchanged() {
-    // SPEC §7: the demo run exercises none of the firmware's turn quirks.
+    // docs/protocols.md#robot-udp-protocol: the demo run exercises none of the firmware's turn quirks.
     let (s, map, _, _) = demo_over_udp(&["--quirks"]);
     assert!(s.unwrap().goal_reached);
     assert_eq!(map, reference_map());

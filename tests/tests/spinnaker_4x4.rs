@@ -1,4 +1,4 @@
-//! The 4×4 experiment (SPEC §9 test4x4simple) closed-loop through the SpiNNaker
+//! The 4×4 experiment (docs/experiments.md#the-three-experiments test4x4simple) closed-loop through the SpiNNaker
 //! path: nav's controller → eieio::link (EIEIO injection in SDP, SCP IP tag, live
 //! output, database handshake on loopback UDP) → the emulated board running
 //! brain::Brain in granted (lockstep) pacing. The memory sweep of the board's final
@@ -166,7 +166,7 @@ fn test4x4simple_through_spinnaker_link_and_board_side() {
     let (map, _) = nav::brain_io::sweep(w, h, brain::Decoder::GateLevel, &weights).unwrap();
     let rows: Vec<Vec<u8>> = map.chunks(w as usize).map(|r| r.to_vec()).collect();
     let reference =
-        std::fs::read_to_string(system_tests::kit().join("reference/test4x4simple/final_map.txt"))
+        std::fs::read_to_string(system_tests::reference_file("test4x4simple", "final_map.txt"))
             .unwrap();
     let want: Vec<Vec<u8>> = serde_json::from_str(reference.trim()).unwrap();
     assert_eq!(rows, want, "final map through the SpiNNaker path");

@@ -1,4 +1,4 @@
-//! global-planner: runs the navigation controller ([`nav::Controller`], SPEC §5)
+//! global-planner: runs the navigation controller ([`nav::Controller`], docs/controller.md#navigation-controller)
 //! against the spiking core, the robot and the map-store over the bus.
 pub mod coreio;
 pub mod mapsink;

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum SensingArg {
-    /// Simulator rules (SPEC §5 step 1).
+    /// Simulator rules (docs/controller.md#navigation-controller step 1).
     World,
     /// Physical-robot host rules (right/front/left replies, known obstacles).
     Scan,
@@ -34,7 +34,7 @@ enum TimingArg {
     Physical,
 }
 
-/// The global planner: the SPEC §5 navigation controller over the bus.
+/// The global planner: the docs/controller.md#navigation-controller navigation controller over the bus.
 #[derive(Parser, Debug)]
 #[command(name = "global-planner", version)]
 struct Args {

@@ -19,7 +19,7 @@ pub struct BusRobot {
     /// Simulator sensing: before a scan, turn the robot (a Reset to its own cell) when
     /// its body heading differs from the controller's. The controller reverses its
     /// heading at a dead end without a move, and robot-sim scans relative to its body,
-    /// while SPEC §5 simulator sensing (and the in-process run) uses the controller's
+    /// while docs/controller.md#navigation-controller simulator sensing (and the in-process run) uses the controller's
     /// heading. Off for physical-robot sensing, which keeps the original's behaviour.
     pub realign: bool,
     pub realigns: u64,

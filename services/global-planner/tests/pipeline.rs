@@ -111,7 +111,7 @@ fn six_by_six_matches_in_process_run_and_reference() {
     }
     let fin = ms.finished.clone().expect("map-store wrote outputs");
     let reference =
-        std::fs::read_to_string(repo().join("../shared/reference/test6x6simple/final_map.txt"))
+        std::fs::read_to_string(repo().join("tests/data/reference/test6x6simple/final_map.txt"))
             .unwrap();
     let got_map = std::fs::read_to_string(out.join("final_map.txt")).unwrap();
     assert_eq!(got_map, reference);
@@ -263,7 +263,7 @@ fn other_worlds_match_the_in_process_run() {
         assert_eq!(got_w, nav::output::format_weights(&r.weights), "{name}");
         if name == "test4x4simple" {
             let reference = std::fs::read_to_string(
-                repo().join("../shared/reference/test4x4simple/final_map.txt"),
+                repo().join("tests/data/reference/test4x4simple/final_map.txt"),
             )
             .unwrap();
             assert_eq!(got, reference);

@@ -134,7 +134,7 @@ fn four_processes_over_iceoryx2_match_the_reference() {
 
     let got_map = std::fs::read_to_string(d.join("out/final_map.txt")).unwrap();
     let reference =
-        std::fs::read_to_string(repo().join("../shared/reference/test6x6simple/final_map.txt"))
+        std::fs::read_to_string(repo().join("tests/data/reference/test6x6simple/final_map.txt"))
             .unwrap();
     assert_eq!(got_map, reference);
     let world = nav::World::load(&wf).unwrap();
@@ -222,7 +222,7 @@ fn planner_process_restart_resumes_from_the_store() {
     assert!(wait_exit(&mut core, Duration::from_secs(30)).success());
     let got_map = std::fs::read_to_string(d.join("out/final_map.txt")).unwrap();
     let reference =
-        std::fs::read_to_string(repo().join("../shared/reference/test6x6simple/final_map.txt"))
+        std::fs::read_to_string(repo().join("tests/data/reference/test6x6simple/final_map.txt"))
             .unwrap();
     assert_eq!(got_map, reference);
 }

@@ -1,5 +1,5 @@
-//! `hipponav poc`: the paper's proofs of concept — the PPC (SPEC §4.3 / paper §3.1)
-//! and a small learn / recall / overwrite demonstration of the memory (SPEC §4.2).
+//! `hipponav poc`: the paper's proofs of concept — the PPC (docs/model.md#ppc / paper §3.1)
+//! and a small learn / recall / overwrite demonstration of the memory (docs/model.md#hippocampal-memory).
 use anyhow::Context;
 use brain::{ops, Brain, BrainConfig, Decoder, OutPop};
 use clap::Subcommand;

@@ -1,4 +1,4 @@
-//! `hipponav replay stdp`: the STDP fidelity check of SPEC §10 — rebuild the
+//! `hipponav replay stdp`: the STDP fidelity check of docs/experiments.md#reference-data-formats — rebuild the
 //! CA3cue / CA3cont trains behind a recorded out_mem_spikes.txt, drive the CA3
 //! plastic projection with them and print the final weights (final_w.txt format).
 use anyhow::Context;

@@ -20,7 +20,7 @@ pub enum Mode {
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum SensingArg {
-    /// Simulator sensing (SPEC §5): up, left, down, right skipping behind.
+    /// Simulator sensing (docs/controller.md#navigation-controller): up, left, down, right skipping behind.
     World,
     /// Physical-robot host rules: right/front/left replies, known obstacles.
     Scan,

@@ -1,4 +1,4 @@
-//! robot-emu: plays the original robot's firmware on UDP (SPEC §7) in a grid world,
+//! robot-emu: plays the original robot's firmware on UDP (docs/protocols.md#robot-udp-protocol) in a grid world,
 //! so robot-link (or the original host script) can be tested without the robot.
 use anyhow::Context;
 use clap::Parser;
@@ -30,7 +30,7 @@ struct Args {
     /// How long a move keeps the robot busy (the real one needs up to 3200 ms).
     #[arg(long, default_value_t = 0)]
     move_delay_ms: u64,
-    /// Model the firmware's non-wrapping turn logic (SPEC §7).
+    /// Model the firmware's non-wrapping turn logic (docs/protocols.md#robot-udp-protocol).
     #[arg(long)]
     quirks: bool,
     /// Inject a fault (repeatable): drop:SCAN[:REPLY], garbage:SCAN[:REPLY[:BYTES]],

@@ -1,4 +1,4 @@
-//! robot-link: drives the physical robot over its UDP protocol (SPEC §7) for the
+//! robot-link: drives the physical robot over its UDP protocol (docs/protocols.md#robot-udp-protocol) for the
 //! bus topics `robot/cmd` → `robot/reply`, `robot/pose`, `robot/health`, `status`.
 //! The logic lives in `robot::service` (tested in-process); this is wiring.
 use anyhow::Context;

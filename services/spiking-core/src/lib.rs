@@ -1,4 +1,4 @@
-//! spiking-core: owns the SNN ([`brain::Brain`]) and its tick clock (SPEC §1, §2).
+//! spiking-core: owns the SNN ([`brain::Brain`]) and its tick clock (docs/architecture.md#processes, docs/architecture.md#clock-protocol).
 //!
 //! In: `core/inject` (IL spike batches stamped with the tick the injector emits
 //! them) and `core/grant`. Out: `core/spikes` (every IL echo / OL / PPC-out spike,

@@ -12,7 +12,7 @@ mod board;
 enum Mode {
     /// Play a SpiNNaker board + tool chain on UDP (EIEIO live I/O, database
     /// notification, SCP IP tags) around this core, for spinnaker-link and for
-    /// sPyNNaker-style host scripts (SPEC §8).
+    /// sPyNNaker-style host scripts (docs/protocols.md#spinnaker-link).
     Board(board::BoardArgs),
 }
 

@@ -1,4 +1,4 @@
-//! sPyBlocks-style logic gates built from GATE neurons (SPEC §3/§4.2): a gate
+//! sPyBlocks-style logic gates built from GATE neurons (docs/model.md#neurons-synapses-and-plasticity, docs/model.md#hippocampal-memory): a gate
 //! fires one tick after a weight-1 input, and excitation and inhibition of equal
 //! weight cancel. Also the binary → one-hot decoders and the one-hot → binary
 //! encoder used by the memory.

@@ -1,8 +1,9 @@
 //! Network models built on `snn`: sPyBlocks-style gates, the hippocampal memory
-//! (DG–CA3–CA1) and the PPC of SPEC §4, and the combined [`Brain`].
+//! (DG–CA3–CA1) and the PPC of docs/model.md#the-network, and the combined [`Brain`].
 //!
-//! The public API of this crate (see `/work/notes/brain_api.md`) is a contract
-//! other crates code against: keep names and signatures stable.
+//! The public API of this crate is what the navigation controller, the spiking
+//! core and the SpiNNaker board emulation code against: keep names and signatures
+//! stable.
 
 pub mod gates;
 pub mod memory;
@@ -117,7 +118,7 @@ pub struct OutSpike {
     pub neuron: u32,
 }
 
-/// Memory (DG–CA3–CA1) + PPC wired as SPEC §4: PPC match inputs CA3cont 2, 3, 4
+/// Memory (DG–CA3–CA1) + PPC wired as docs/model.md#the-network: PPC match inputs CA3cont 2, 3, 4
 /// (goal, step, crossroad), opDelay 30, initDelay 7, 4 commands, searching input IL B+8.
 pub struct Brain {
     layout: Layout,
@@ -253,7 +254,7 @@ impl Brain {
     }
 }
 
-/// Host-side memory operations (SPEC §4.2): lists of (tick, il_neuron) to inject.
+/// Host-side memory operations (docs/model.md#hippocampal-memory): lists of (tick, il_neuron) to inject.
 pub mod ops {
     use super::Layout;
     pub const OP_TICKS: u64 = 30;

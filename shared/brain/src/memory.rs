@@ -1,4 +1,4 @@
-//! Hippocampal memory with forgetting (SPEC §4.2): DG decoder → CA3cue, IL content
+//! Hippocampal memory with forgetting (docs/model.md#hippocampal-memory): DG decoder → CA3cue, IL content
 //! → CA3cont, plastic CA3cue → CA3cont (the map), CA1 encoder and CA3cont → OL.
 
 use crate::gates;

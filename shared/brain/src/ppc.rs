@@ -1,4 +1,4 @@
-//! Posterior parietal cortex (SPEC §4.3): a delay chain that opens one time window
+//! Posterior parietal cortex (docs/model.md#ppc): a delay chain that opens one time window
 //! per command and Match neurons that fire when a match input and the window's
 //! Delay spike arrive close enough together.
 
@@ -131,7 +131,7 @@ pub fn build(
     Ok(ppc)
 }
 
-/// The proof of concept of SPEC §4.3 / paper §3.1: 2 match inputs, 4 commands,
+/// The proof of concept of docs/model.md#ppc / paper §3.1: 2 match inputs, 4 commands,
 /// opDelay 7, initDelay 9, searching spikes at 1, 51, 101, 151, match input 0 at
 /// 11 and 68, match input 1 at 125 and 182. Returns the network (recording the
 /// five PPC populations) and the population labels.

@@ -1,4 +1,4 @@
-//! STDP replay (SPEC §10): rebuild the CA3cue / CA3cont spike trains behind a
+//! STDP replay (docs/experiments.md#reference-data-formats): rebuild the CA3cue / CA3cont spike trains behind a
 //! recorded `out_mem_spikes.txt` and drive the CA3 plastic projection with them.
 //! CA3cue p−1 fired 2 ticks before each OL cue tick (p decoded from the cue bits
 //! firing in that tick) and CA3cont k 2 ticks before each OL content k tick.

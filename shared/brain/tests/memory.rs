@@ -1,4 +1,4 @@
-//! Hippocampal memory behaviour (SPEC §4.2) through the public `Brain` API.
+//! Hippocampal memory behaviour (docs/model.md#hippocampal-memory) through the public `Brain` API.
 use brain::{ops, Brain, BrainConfig, Decoder, OutPop, OutSpike};
 
 fn brain(w: u32, h: u32, d: Decoder) -> Brain {

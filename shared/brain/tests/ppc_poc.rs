@@ -1,4 +1,4 @@
-//! PPC proof of concept (SPEC §4.3): exact spike ticks of all five populations.
+//! PPC proof of concept (docs/model.md#ppc): exact spike ticks of all five populations.
 
 #[test]
 fn ppc_poc_exact_spikes() {

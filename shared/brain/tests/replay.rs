@@ -1,11 +1,11 @@
-//! STDP replay of the reference runs reproduces final_w.txt exactly (SPEC §10).
+//! STDP replay of the reference runs reproduces final_w.txt exactly (docs/experiments.md#reference-data-formats).
 use brain::{replay, Layout};
 use std::path::PathBuf;
 
 fn reference(exp: &str, file: &str) -> String {
     let p: PathBuf = [
         env!("CARGO_MANIFEST_DIR"),
-        "../../../shared/reference",
+        "../../tests/data/reference",
         exp,
         file,
     ]

@@ -1,5 +1,5 @@
 //! The board + tool-chain half of the live link, for tests and for running
-//! sPyNNaker-style host scripts without a SpiNNaker board (SPEC §8).
+//! sPyNNaker-style host scripts without a SpiNNaker board (docs/protocols.md#spinnaker-link).
 //!
 //! [`run`] writes the database, notifies the host, answers SCP IP-tag requests
 //! with OK, injects SDP-wrapped EIEIO spikes into a [`Network`], emits its output

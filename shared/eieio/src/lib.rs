@@ -1,4 +1,4 @@
-//! SpiNNaker host protocols, byte-compatible with the sPyNNaker tool chain (SPEC §8).
+//! SpiNNaker host protocols, byte-compatible with the sPyNNaker tool chain (docs/protocols.md#spinnaker-link).
 //!
 //! * [`data`]: EIEIO data messages (live spikes), borrowed zero-copy views + builder.
 //! * [`command`]: EIEIO command messages (database notification, start/resume, pause/stop, …).

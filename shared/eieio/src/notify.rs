@@ -1,4 +1,4 @@
-//! The database notification handshake (SPEC §8), both halves.
+//! The database notification handshake (docs/protocols.md#spinnaker-link), both halves.
 //!
 //! Tool chain → host (UDP, host port 19999 by default): `DATABASE` + UTF-8 path;
 //! host → tool chain (to the sender's address): `DATABASE` without payload once

@@ -1,5 +1,5 @@
 //! The real spiking core in-process: [`CoreIo`] for `brain::Brain`, wall-clock pacing
-//! for real-time mode, and the SPEC §6 sweep on a fresh brain.
+//! for real-time mode, and the docs/model.md#memory-sweep sweep on a fresh brain.
 use crate::coding::Coding;
 use crate::controller::{CoreIo, NavError, Pop, Spike};
 use brain::{Brain, BrainConfig, Decoder, OutPop};
@@ -41,7 +41,7 @@ impl CoreIo for Brain {
     }
 }
 
-/// Real-time pacing (SPEC §2): tick k is simulated no earlier than `start + k ms`
+/// Real-time pacing (docs/architecture.md#clock-protocol): tick k is simulated no earlier than `start + k ms`
 /// (absolute deadlines, so lateness never accumulates into drift).
 pub struct Realtime<C> {
     pub inner: C,
@@ -88,7 +88,7 @@ impl<C: CoreIo> CoreIo for Realtime<C> {
     }
 }
 
-/// SPEC §6: a fresh brain with the learned CA3 weights, swept position by position.
+/// docs/model.md#memory-sweep: a fresh brain with the learned CA3 weights, swept position by position.
 pub fn sweep(
     width: u32,
     height: u32,

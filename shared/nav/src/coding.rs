@@ -1,9 +1,9 @@
-//! Position / state coding on the IL and OL populations (SPEC §4.1) and the host-side
-//! memory operations (SPEC §4.2), as lists of `(tick, il_neuron)` injections.
+//! Position / state coding on the IL and OL populations (docs/model.md#sizes-and-coding) and the host-side
+//! memory operations (docs/model.md#hippocampal-memory), as lists of `(tick, il_neuron)` injections.
 //! Mirrors `brain::Layout` / `brain::ops` so the controller only needs spikes.
 use serde::{Deserialize, Serialize};
 
-/// Cell states, the content neuron ids (SPEC §4.1).
+/// Cell states, the content neuron ids (docs/model.md#sizes-and-coding).
 pub mod state {
     pub const UNEXPLORED: u8 = 0;
     pub const START: u8 = 1;

@@ -1,5 +1,5 @@
-//! The navigation controller (global planner), SPEC §5, in lockstep with the core
-//! (SPEC §2). It talks to the spiking core only through injected spikes and observed
+//! The navigation controller (global planner), docs/controller.md#navigation-controller, in lockstep with the core
+//! (docs/architecture.md#clock-protocol). It talks to the spiking core only through injected spikes and observed
 //! output spikes ([`CoreIo`]) and to the robot through [`RobotIo`].
 //!
 //! Paper-compatible behaviour is the default ([`Quirks::Paper`]);
@@ -80,11 +80,11 @@ pub trait RobotIo {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub enum Sensing {
-    /// SPEC §5 simulator sensing: up, left, down, right skipping behind; obstacle
+    /// docs/controller.md#navigation-controller simulator sensing: up, left, down, right skipping behind; obstacle
     /// knowledge comes from the robot's scan readings.
     #[default]
     World,
-    /// SPEC §5 physical-robot host rules: replies right, front, left; known obstacles.
+    /// docs/controller.md#navigation-controller physical-robot host rules: replies right, front, left; known obstacles.
     Scan,
 }
 
@@ -142,7 +142,7 @@ pub struct Config {
     pub sensing: Sensing,
     pub quirks: Quirks,
     pub timing: Timing,
-    /// SPEC §5 repeats limit.
+    /// docs/controller.md#navigation-controller repeats limit.
     pub repeats_limit: u32,
     /// Hard cap on iterations (None: 16·W·H + 64); reaching it is "unachievable".
     pub max_iterations: Option<u64>,
@@ -221,7 +221,7 @@ pub struct Counts {
 /// Why the run ended unachievable.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Unachievable {
-    /// SPEC §5: `repeats` reached the limit.
+    /// docs/controller.md#navigation-controller: `repeats` reached the limit.
     Repeats,
     /// The hipponav iteration cap was reached.
     IterationCap(u64),
@@ -443,7 +443,7 @@ impl Controller {
         }
     }
 
-    /// One unit of work: the start/goal learns first, then one SPEC §5 iteration.
+    /// One unit of work: the start/goal learns first, then one docs/controller.md#navigation-controller iteration.
     pub fn step(
         &mut self,
         core: &mut dyn CoreIo,
@@ -500,7 +500,7 @@ impl Controller {
         self.advance(core, obs, until, None)
     }
 
-    /// Reinforced learn (SPEC §4.2) of state k at position p.
+    /// Reinforced learn (docs/model.md#hippocampal-memory) of state k at position p.
     fn learn(
         &mut self,
         core: &mut dyn CoreIo,
@@ -531,7 +531,7 @@ impl Controller {
         self.on_path.contains(&self.st.task.pos(c))
     }
 
-    // ---- SPEC §5 iteration ----------------------------------------------------------
+    // ---- docs/controller.md#navigation-controller iteration ----------------------------------------------------------
 
     fn sense(
         &mut self,
@@ -634,7 +634,7 @@ impl Controller {
         Ok(win)
     }
 
-    /// Decode a window (SPEC §5 "Output decoding"): returns (free, obstacles, PPC command).
+    /// Decode a window (docs/controller.md#navigation-controller "Output decoding"): returns (free, obstacles, PPC command).
     fn decode(&mut self, win: &Window) -> (Vec<Cell>, Vec<Cell>, Option<Heading>) {
         let task = self.st.task;
         let (mut free, mut obst) = (Vec::new(), Vec::new());
@@ -762,7 +762,7 @@ impl Controller {
         let (free, obstacles, cmd) = self.decode(&win);
         let found = self.st.n;
         if found.is_none() {
-            // keep the stale n like the original (SPEC §5 step 4)
+            // keep the stale n like the original (docs/controller.md#navigation-controller step 4)
             self.st.n = n_before;
         }
 

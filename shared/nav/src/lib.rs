@@ -1,5 +1,5 @@
-//! Navigation: world files, the global-planner controller (SPEC §5), the memory sweep
-//! (SPEC §6), result writers and an in-process runner.
+//! Navigation: world files, the global-planner controller (docs/controller.md#navigation-controller), the memory sweep
+//! (docs/model.md#memory-sweep), result writers and an in-process runner.
 //!
 //! * [`world`]: TOML world files (`launch/worlds/*.toml`), errors with line/column,
 //!   [`World::generate`] for large deterministic grids.
@@ -10,7 +10,7 @@
 //!   planner implements `CoreIo` over the bus (inject → `core/inject`, `run_until(T)` →
 //!   `core/grant` + wait for `core/reached(T)`), `RobotIo` over `robot/cmd` / `robot/reply`.
 //! * [`coding`]: IL/OL neuron ids and memory operations (same as `brain::Layout`/`ops`).
-//! * [`sweep`]: SPEC §6 decoding; [`brain_io::sweep`] runs it on a fresh brain.
+//! * [`sweep`]: docs/model.md#memory-sweep decoding; [`brain_io::sweep`] runs it on a fresh brain.
 //! * [`output`]: `final_map.txt`, `final_w.txt`, `out_*_spikes.txt` byte-compatible with
 //!   the reference files; `summary.json`; `spikes.csv`; a text grid.
 //! * [`mock::MockCore`]: an operation-level stand-in for the core (tests).

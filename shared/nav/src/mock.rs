@@ -1,6 +1,6 @@
 //! A functional stand-in for the spiking core, at the level of memory operations
 //! (no neurons): for controller tests that do not need the real network, and for
-//! other crates' planner tests. Timing follows SPEC §4: a recall at t gives OL cue
+//! other crates' planner tests. Timing follows docs/model.md#the-network: a recall at t gives OL cue
 //! bits at t+6 and the stored content at t+7; a recall in slot k of a PPC search
 //! (t = S + 30k, k < 4) of a goal/step/crossroad cell gives PPC output k at t+10.
 //! A learn pattern (cue + content at t, t+1, t+2) stores the content immediately.

@@ -1,4 +1,4 @@
-//! Result files in the reference text formats (SPEC §10), plus summary JSON, spike
+//! Result files in the reference text formats (docs/experiments.md#reference-data-formats), plus summary JSON, spike
 //! CSV and a text rendering of maps. Reusable by the map-store service.
 use crate::coding::state;
 use crate::controller::{NavError, Pop, Spike, Summary};

@@ -35,7 +35,7 @@ impl Default for RunOptions {
 
 pub struct RunResult {
     pub summary: Summary,
-    /// Swept map (SPEC §6); empty if the sweep was skipped.
+    /// Swept map (docs/model.md#memory-sweep); empty if the sweep was skipped.
     pub final_map: Vec<u8>,
     pub weights: Vec<(u32, u32, f64)>,
     pub recorder: Recorder,

@@ -1,4 +1,4 @@
-//! Memory sweep (SPEC §6): read the map out of a memory by recalling every position.
+//! Memory sweep (docs/model.md#memory-sweep): read the map out of a memory by recalling every position.
 use crate::coding::{state, Coding};
 use crate::controller::{CoreIo, NavError, Pop, Spike};
 use std::collections::BTreeMap;
@@ -39,7 +39,7 @@ pub fn sweep_core(
     Ok((decode_sweep(coding, &by_tick), spikes))
 }
 
-/// SPEC §6 decoding of OL spikes grouped by tick.
+/// docs/model.md#memory-sweep decoding of OL spikes grouped by tick.
 pub fn decode_sweep(coding: Coding, by_tick: &BTreeMap<u64, Vec<u32>>) -> Vec<u8> {
     let n = coding.positions();
     let mut map = vec![state::UNEXPLORED; n as usize];

@@ -10,12 +10,12 @@
 //! """
 //! ```
 //! `.` free, `#` obstacle, `S` start, `G` goal. Row 0 is y = 0 (top); the position of
-//! cell (x, y) is `p = y·W + x + 1` (SPEC §4.1).
+//! cell (x, y) is `p = y·W + x + 1` (docs/model.md#sizes-and-coding).
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::Path;
 
-/// Allocentric direction; the discriminant is the PPC command / SPEC §5 code.
+/// Allocentric direction; the discriminant is the PPC command / docs/controller.md#navigation-controller code.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Heading {
@@ -269,7 +269,7 @@ impl World {
         c.1 * self.width + c.0 + 1
     }
     /// Cell of a 1-based position (position 0 decodes as (W−1, 0) like the original's
-    /// `(p−1) mod W, (p−1) div W` with Python's floor semantics; SPEC §5).
+    /// `(p−1) mod W, (p−1) div W` with Python's floor semantics; docs/controller.md#navigation-controller).
     pub fn cell(&self, p: u32) -> Cell {
         if p == 0 {
             return (self.width - 1, 0);

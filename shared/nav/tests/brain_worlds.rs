@@ -91,7 +91,7 @@ fn robot_demo_with_scan_sensing_and_physical_timing() {
     };
     let r = run_opts(&w, &opts);
     assert!(r.summary.goal_reached);
-    // SPEC §10: accurate sensing + host rules give the 4×4 simulated map
+    // docs/experiments.md#reference-data-formats: accurate sensing + host rules give the 4×4 simulated map
     assert_eq!(
         format_map(&r.final_map, 4, 4),
         "[[0, 5, 4, 5], [5, 4, 4, 5], [5, 4, 6, 0], [2, 3, 5, 0]]"

@@ -1,5 +1,5 @@
-//! Closed-loop runs with the real spiking core against /work/shared/reference
-//! (override with HIPPONAV_REFERENCE).
+//! Closed-loop runs with the real spiking core against the original runs' result
+//! files vendored in `tests/data/reference` (see tests/data/README.md).
 use nav::output::{format_map, parse_map, parse_nested, parse_weights};
 use nav::record::Recorder;
 use nav::runner::{run_world, RunOptions, RunResult};
@@ -14,9 +14,10 @@ fn world(name: &str) -> World {
 }
 
 fn reference(exp: &str, file: &str) -> String {
-    let dir =
-        std::env::var("HIPPONAV_REFERENCE").unwrap_or_else(|_| "/work/shared/reference".into());
-    let p = PathBuf::from(dir).join(exp).join(file);
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/data/reference")
+        .join(exp)
+        .join(file);
     std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
@@ -205,7 +206,7 @@ fn check_experiment(name: &str) -> [(usize, usize, usize); 2] {
         if a.2 == b.2 {
             exact += 1;
         } else {
-            // SPEC §10: where the board saw a 3-tick learning gap (or 3 CA3cue spikes)
+            // docs/experiments.md#reference-data-formats: where the board saw a 3-tick learning gap (or 3 CA3cue spikes)
             // the old content kept ≈1.70 (or 6.0); the deterministic run leaves 0
             assert_eq!(
                 a.2, 0.0,
@@ -294,7 +295,7 @@ fn shipped_worlds_match_reference_initial_maps() {
     );
 }
 
-/// SPEC §6/§10: sweeping the reference weights gives the reference maps (robotDemo:
+/// docs/model.md#memory-sweep, docs/experiments.md#reference-data-formats: sweeping the reference weights gives the reference maps (robotDemo:
 /// position 11 reads free — the demo's sensor once missed the obstacle).
 #[test]
 fn sweep_of_reference_weights() {

@@ -75,7 +75,7 @@ code_enum! {
 }
 
 code_enum! {
-    /// Allocentric direction / heading. Numbering as SPEC §5.
+    /// Allocentric direction / heading. Numbering as docs/controller.md#navigation-controller.
     Direction: u8, "RobotCmd"."direction" {
         Up = 0,
         Left = 1,
@@ -283,7 +283,7 @@ pub struct Pose {
     pub theta: f64,
 }
 
-/// Cell states (SPEC §4.1).
+/// Cell states (docs/model.md#sizes-and-coding).
 pub mod state {
     pub const UNEXPLORED: u8 = 0;
     pub const START: u8 = 1;
@@ -418,7 +418,7 @@ impl<T> Topic<T> {
     }
 }
 
-/// Every topic of the system (ARCHITECTURE.md).
+/// Every topic of the system (docs/architecture.md).
 pub mod topics {
     use super::*;
     pub const CORE_INJECT: Topic<SpikeBatch> = Topic::new("core/inject");

@@ -1,4 +1,4 @@
-//! Firmware emulator: plays the original robot on UDP (SPEC §7).
+//! Firmware emulator: plays the original robot on UDP (docs/protocols.md#robot-udp-protocol).
 //!
 //! [`Emulator`] is the firmware logic without sockets (deterministic, unit-testable);
 //! [`UdpEmulator`] puts it on a UDP socket like the ESP32 bridge.
@@ -11,7 +11,7 @@
 //! the emulator's ground truth; with the turn logic fixed and the robot put down
 //! facing down the two agree.
 //!
-//! Firmware quirks (SPEC §7, option `quirks`): the turn logic does not wrap modulo 4
+//! Firmware quirks (docs/protocols.md#robot-udp-protocol, option `quirks`): the turn logic does not wrap modulo 4
 //! but turns 90° towards the sign of `target − belief` (codes count counter-clockwise),
 //! so facing up a "right" command (3 − 0 > 0) turns left, and up→down or left→right
 //! turn 90° instead of 180°.
@@ -190,7 +190,7 @@ pub struct Emulator {
     stats: EmuStats,
 }
 
-/// The firmware's heading after power-on (SPEC §7).
+/// The firmware's heading after power-on (docs/protocols.md#robot-udp-protocol).
 pub const FIRMWARE_START_HEADING: Direction = Direction::Down;
 
 impl Emulator {
@@ -505,7 +505,7 @@ mod tests {
     use super::*;
 
     fn demo() -> GridWorld {
-        // robotDemo (SPEC §9): 4×4, start (2,0), goal (0,3), obstacle at position 11 = (2,2).
+        // robotDemo (docs/experiments.md#the-three-experiments): 4×4, start (2,0), goal (0,3), obstacle at position 11 = (2,2).
         GridWorld::parse(
             "grid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"",
             "demo",

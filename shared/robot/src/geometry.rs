@@ -1,14 +1,14 @@
 //! Grid cell + heading ↔ metric 2-D pose, and the cells the sensor sees.
 //!
-//! Frames: the grid has x to the right and y *down* (row 0 on top, SPEC §4.1).
+//! Frames: the grid has x to the right and y *down* (row 0 on top, docs/model.md#sizes-and-coding).
 //! The metric frame is the usual right-handed robotics frame: origin at the
 //! centre of cell (0, 0), x along grid x, y *up* (so metric y = −grid y · 0.30 m),
 //! θ counter-clockwise from +x. Headings are then θ = 0 right, π/2 up, π left,
-//! −π/2 down, and the SPEC §5 direction codes (0 up, 1 left, 2 down, 3 right)
+//! −π/2 down, and the docs/controller.md#navigation-controller direction codes (0 up, 1 left, 2 down, 3 right)
 //! are counter-clockwise quarter turns starting at up: θ = (code + 1)·π/2.
 //!
 //! Right / front / left are computed by rotating the heading by −90°, 0°, +90°
-//! (not by a lookup table), so the geometry and the SPEC's "d−1, d, d+1" agree by
+//! (not by a lookup table), so the geometry and the controller's (docs/controller.md) "d−1, d, d+1" agree by
 //! construction and the tests check it.
 use nalgebra::{Isometry2, Point2, UnitComplex, Vector2};
 use protocol::{Direction, Pose};
@@ -124,7 +124,7 @@ mod tests {
         assert_eq!(sensor_directions(Left), [Up, Left, Down]);
         assert_eq!(sensor_directions(Down), [Left, Down, Right]);
         assert_eq!(sensor_directions(Right), [Down, Right, Up]);
-        // And they are the SPEC's d−1, d, d+1 (mod 4).
+        // And they are the controller's (docs/controller.md) d−1, d, d+1 (mod 4).
         for d in Direction::ALL {
             let c = d.code() as i32;
             let want =

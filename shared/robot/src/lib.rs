@@ -1,4 +1,4 @@
-//! The original robot's UDP protocol (SPEC §7), link client, firmware emulator,
+//! The original robot's UDP protocol (docs/protocols.md#robot-udp-protocol), link client, firmware emulator,
 //! grid simulator, pose geometry, and the logic of the robot-link / robot-sim
 //! services (kept here so it is testable in one process).
 //!

@@ -1,4 +1,4 @@
-//! Blocking UDP client for the physical robot (SPEC §7).
+//! Blocking UDP client for the physical robot (docs/protocols.md#robot-udp-protocol).
 //!
 //! One socket, bound to the host's reply port (8889), sends commands to the robot
 //! (8888) and receives the scan readings. The protocol has no sequence numbers and

@@ -1,4 +1,4 @@
-//! The robot's UDP protocol byte for byte (SPEC §7).
+//! The robot's UDP protocol byte for byte (docs/protocols.md#robot-udp-protocol).
 //!
 //! * host → robot (port 8888): one byte, `1` up, `2` left, `3` down, `4` right
 //!   (allocentric moves: turn, then drive one 30 cm cell), `5` scan.
@@ -50,7 +50,7 @@ impl HostByte {
     ];
 
     /// The move byte for an allocentric direction: the wire numbers directions in
-    /// the same order as SPEC §5 (up, left, down, right), one higher.
+    /// the same order as docs/controller.md#navigation-controller (up, left, down, right), one higher.
     pub fn of_direction(d: Direction) -> HostByte {
         match d {
             Direction::Up => HostByte::Up,

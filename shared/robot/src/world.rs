@@ -162,7 +162,7 @@ impl GridWorld {
             Sight::Free
         }
     }
-    /// 1-based position `y·W + x + 1` (SPEC §4.1).
+    /// 1-based position `y·W + x + 1` (docs/model.md#sizes-and-coding).
     pub fn pos(&self, c: Cell) -> u32 {
         c.1 as u32 * self.width + c.0 as u32 + 1
     }

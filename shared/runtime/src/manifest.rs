@@ -21,7 +21,7 @@ pub struct ManifestError {
     pub message: String,
 }
 
-/// Clock mode handed to the services (`{clock}`, SPEC §2).
+/// Clock mode handed to the services (`{clock}`, docs/architecture.md#clock-protocol).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Clock {

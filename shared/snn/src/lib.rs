@@ -1,4 +1,4 @@
-//! Spiking neural network engine with sPyNNaker semantics (SPEC §3): current-based
+//! Spiking neural network engine with sPyNNaker semantics (docs/model.md#neurons-synapses-and-plasticity): current-based
 //! LIF neurons (`IF_curr_exp`) advanced per 1 ms tick, excitatory / inhibitory
 //! receptors, integer axonal delays through ring buffers, array spike sources and
 //! live injectors, static and STDP projections, spike / voltage recording.

@@ -1,5 +1,5 @@
 //! Current-based LIF with exponential synapses (PyNN `IF_curr_exp`), advanced per
-//! 1 ms tick exactly the way sPyNNaker does it (SPEC §3).
+//! 1 ms tick exactly the way sPyNNaker does it (docs/model.md#neurons-synapses-and-plasticity).
 
 /// PyNN `IF_curr_exp` parameters (ms, nF, mV, nA).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -16,7 +16,7 @@ pub struct LifParams {
 }
 
 impl LifParams {
-    /// SPEC §3 "STD".
+    /// docs/model.md#neurons-synapses-and-plasticity "STD".
     pub const STD: LifParams = LifParams {
         cm: 0.27,
         tau_m: 3.0,
@@ -28,12 +28,12 @@ impl LifParams {
         v_thresh: -57.0,
         i_offset: 0.0,
     };
-    /// SPEC §3 "OUT".
+    /// docs/model.md#neurons-synapses-and-plasticity "OUT".
     pub const OUT: LifParams = LifParams {
         v_thresh: -57.5,
         ..LifParams::STD
     };
-    /// SPEC §3 "GATE" (sPyBlocks gates: fire on one weight-1 input, no refractory period).
+    /// docs/model.md#neurons-synapses-and-plasticity "GATE" (sPyBlocks gates: fire on one weight-1 input, no refractory period).
     pub const GATE: LifParams = LifParams {
         cm: 0.1,
         tau_m: 0.1,

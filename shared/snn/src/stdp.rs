@@ -1,4 +1,4 @@
-//! The STDP rule of SPEC §3 as sPyNNaker 7 computes it on the board: spike-pair,
+//! The STDP rule of docs/model.md#neurons-synapses-and-plasticity as sPyNNaker 7 computes it on the board: spike-pair,
 //! additive weights, fixed-point traces through an exponential table, updates
 //! deferred to pre spikes, dendritic delay 1, s16.15 arithmetic, weights stored
 //! rounded down to the synaptic weight resolution.

@@ -1,4 +1,4 @@
-//! Per-tick arithmetic of the engine against hand-computed values (SPEC §3),
+//! Per-tick arithmetic of the engine against hand-computed values (docs/model.md#neurons-synapses-and-plasticity),
 //! delays, refractoriness, STDP, build errors, determinism.
 use snn::*;
 

@@ -27,9 +27,9 @@ pub struct Args {
     /// Also run the Brian2 baseline (cpp_standalone, 1 thread) on the gate-level grids.
     #[arg(long)]
     brian2: bool,
-    /// Directory holding brian2_memory_bench.py (default: ../shared/baselines from the repo root).
-    #[arg(long, env = "HIPPONAV_BASELINES")]
-    baselines: Option<PathBuf>,
+    /// The Brian2 peer script (default: bench/brian2/memory_bench.py of this repo).
+    #[arg(long, env = "HIPPONAV_BRIAN2_SCRIPT")]
+    brian2_script: Option<PathBuf>,
     /// Python interpreter for Brian2.
     #[arg(long, default_value = "python3")]
     python: String,
@@ -296,17 +296,17 @@ fn run_one(n: u32, dec: Decoder, a: &Args) -> anyhow::Result<Row> {
     Ok(r)
 }
 
-fn baselines_dir(a: &Args) -> PathBuf {
-    if let Some(d) = &a.baselines {
-        return d.clone();
+fn brian2_script(a: &Args) -> PathBuf {
+    if let Some(p) = &a.brian2_script {
+        return p.clone();
     }
-    // repo root = two levels above this crate's manifest; fall back to the cwd
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let cand = root.join("../shared/baselines");
-    if let Ok(c) = cand.canonicalize() {
-        c
+    // The repo is two levels above this crate's manifest; a binary copied
+    // elsewhere finds the script relative to the working directory instead.
+    let in_repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../bench/brian2/memory_bench.py");
+    if in_repo.exists() {
+        in_repo
     } else {
-        PathBuf::from("../shared/baselines")
+        PathBuf::from("bench/brian2/memory_bench.py")
     }
 }
 
@@ -318,7 +318,7 @@ fn brian2(a: &Args, n: u32) -> Result<serde_json::Value, String> {
     if !ok.status.success() {
         return Err("not installed".into());
     }
-    let script = baselines_dir(a).join("brian2_memory_bench.py");
+    let script = brian2_script(a);
     if !script.exists() {
         return Err(format!("{} not found", script.display()));
     }
@@ -443,7 +443,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     }
     println!("(wall = best of {}+ runs, host in the loop; neurons = LIF neurons; recalls = decoded correctly / made)", args.repeats);
     if args.brian2 {
-        println!("(Brian2 = baselines/brian2_memory_bench.py, cpp_standalone 1 thread, open loop, best run)");
+        println!("(Brian2 = bench/brian2/memory_bench.py, cpp_standalone 1 thread, open loop, best run)");
     }
     for n in b2notes {
         println!("note: {n}");
