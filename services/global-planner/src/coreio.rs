@@ -1,5 +1,6 @@
 //! [`nav::CoreIo`] over the bus: injections become `core/inject` batches, `run_until(T)`
 //! becomes `Grant{T}` followed by collecting `core/spikes` until `core/reached`.
+use crate::peers::Shared;
 use bus::{Bus, Publisher, Subscriber};
 use nav::{CoreIo, NavError, Pop, Spike};
 use protocol::{grant_flags, topics, Grant, Population, Reached, SpikeBatch, MAX_SPIKES};
@@ -16,6 +17,12 @@ pub struct BusCore {
     pub grants: u64,
     pub batches: u64,
     buf: Vec<SpikeBatch>,
+    peers: Shared,
+    pub restores: u64,
+    /// Real time: schedule injections this many ticks ahead of the core's clock.
+    pub lead: Option<u64>,
+    /// The newest core tick heard of (any `reached`) and when.
+    heard: Option<(u64, Instant)>,
 }
 
 fn core_err(e: impl std::fmt::Display) -> NavError {
@@ -23,7 +30,7 @@ fn core_err(e: impl std::fmt::Display) -> NavError {
 }
 
 impl BusCore {
-    pub fn open(bus: &Bus, timeout: Duration) -> anyhow::Result<BusCore> {
+    pub fn open(bus: &Bus, timeout: Duration, peers: Shared) -> anyhow::Result<BusCore> {
         Ok(BusCore {
             // Subscribers first: nothing the core answers may be missed.
             spikes: bus.subscriber(topics::CORE_SPIKES)?,
@@ -35,6 +42,10 @@ impl BusCore {
             grants: 0,
             batches: 0,
             buf: Vec::with_capacity(256),
+            peers,
+            restores: 0,
+            lead: None,
+            heard: None,
         })
     }
 
@@ -72,9 +83,22 @@ impl BusCore {
                     self.timeout
                 )));
             }
-            bus::wait_any(&[&self.spikes, &self.reached], deadline - now).map_err(core_err)?;
+            {
+                let p = self.peers.borrow();
+                bus::wait_any(&[&self.spikes, &self.reached, p.subscriber()], deadline - now)
+                    .map_err(core_err)?;
+            }
+            if self.peers.borrow_mut().poll() || self.peers.borrow().pending() {
+                // The run rewinds; this grant's answer (if any) is stale from now on.
+                return Err(NavError::Core(format!(
+                    "grant seq {seq} abandoned: a process restarted"
+                )));
+            }
             self.forward(sink)?;
             while let Some(r) = self.reached.try_recv().map_err(core_err)? {
+                if self.heard.is_none_or(|(t, _)| r.tick >= t) {
+                    self.heard = Some((r.tick, Instant::now()));
+                }
                 if r.seq == seq {
                     // Everything ≤ T was published before reached.
                     self.forward(sink)?;
@@ -118,6 +142,68 @@ impl BusCore {
         Ok(r.tick + 1)
     }
 
+    /// Rewind the core to its durable state with next tick `next` (0: fresh). Spikes of
+    /// abandoned grants still queued are dropped. Resent (new seq) until answered, as a
+    /// restarted core may subscribe after the first try. Err(Ok(msg)): the core has no
+    /// such state (it is lost); Err(Err(e)): no answer.
+    pub fn restore(&mut self, next: u64) -> Result<(), Result<String, NavError>> {
+        let deadline = Instant::now() + self.timeout;
+        loop {
+            self.seq += 1;
+            let seq = self.seq;
+            self.grant
+                .send(&Grant {
+                    seq,
+                    until: next,
+                    flags: grant_flags::RESTORE,
+                    _pad: 0,
+                })
+                .map_err(|e| Err(core_err(e)))?;
+            self.grants += 1;
+            let try_until = (Instant::now() + Duration::from_millis(500)).min(deadline);
+            loop {
+                let now = Instant::now();
+                if now >= try_until {
+                    break;
+                }
+                bus::wait_any(&[&self.spikes, &self.reached], try_until - now)
+                    .map_err(|e| Err(core_err(e)))?;
+                self.buf.clear();
+                self.spikes
+                    .drain_into(&mut self.buf)
+                    .map_err(|e| Err(core_err(e)))?;
+                while let Some(r) = self.reached.try_recv().map_err(|e| Err(core_err(e)))? {
+                    if r.seq != seq {
+                        continue;
+                    }
+                    // Spikes published before this answer belong to abandoned grants.
+                    self.buf.clear();
+                    let _ = self.spikes.drain_into(&mut self.buf);
+                    if r.max_late_us == grant_flags::RESTORE_FAILED {
+                        return Err(Ok(format!(
+                            "the core has no durable state at next tick {next} (it is at tick {})",
+                            r.tick
+                        )));
+                    }
+                    if r.tick != next.saturating_sub(1) {
+                        return Err(Ok(format!(
+                            "the core answered the rewind to next tick {next} at tick {}",
+                            r.tick
+                        )));
+                    }
+                    self.restores += 1;
+                    return Ok(());
+                }
+            }
+            if Instant::now() >= deadline {
+                return Err(Err(NavError::Core(format!(
+                    "no answer to the rewind to tick {next} within {:?}: is spiking-core running?",
+                    self.timeout
+                ))));
+            }
+        }
+    }
+
     /// Last grant: weight snapshot, then the core may stop.
     pub fn finish(&mut self, last_tick: u64) -> Result<Reached, NavError> {
         self.grant(
@@ -152,5 +238,12 @@ impl CoreIo for BusCore {
 
     fn run_until(&mut self, tick: u64, sink: &mut dyn FnMut(Spike)) -> Result<(), NavError> {
         self.grant(tick, 0, sink).map(|_| ())
+    }
+
+    fn earliest(&mut self) -> Option<u64> {
+        let lead = self.lead?;
+        // The core's clock now, from the last tick heard plus the wall time since.
+        let (t, at) = self.heard?;
+        Some(t + 1 + at.elapsed().as_millis() as u64 + lead)
     }
 }

@@ -51,7 +51,7 @@ struct Args {
     #[arg(long)]
     no_map_store: bool,
     /// The core's clock mode (realtime: start after the core's current tick).
-    #[arg(long, value_enum, default_value = "lockstep")]
+    #[arg(long, value_enum, default_value = "lockstep", env = "HIPPONAV_CLOCK")]
     clock: ClockArg,
     /// Sensing rules of the controller.
     #[arg(long, value_enum, default_value = "world")]
@@ -90,6 +90,10 @@ struct Args {
     /// Weight snapshot to the map-store every N iterations (0: only the final one).
     #[arg(long, default_value_t = 10)]
     snapshot_every: u64,
+    /// Real time: schedule the first operation this many ticks after the core's clock
+    /// (delivery jitter below it does not make injections late).
+    #[arg(long, default_value_t = 20)]
+    lead_ticks: u64,
     /// Also write the summary JSON to this file.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -103,6 +107,9 @@ fn main() {
             tracing::warn!("{e}");
             eprintln!("global-planner: {e}");
             std::process::exit(3);
+        }
+        Err(e) if e.downcast_ref::<planner::Fatal>().is_some() => {
+            runtime::fail_fatal(planner::SERVICE, &e)
         }
         Err(e) => runtime::fail(planner::SERVICE, &e),
     }
@@ -143,8 +150,10 @@ fn real_main() -> anyhow::Result<()> {
         stop_after: a.stop_after_iterations,
         snapshot_every: a.snapshot_every,
         realtime: a.clock == ClockArg::Realtime,
+        lead: a.lead_ticks,
     };
     let bus = bus::Bus::iceoryx2(&a.robot, planner::SERVICE)?;
+    bus::heartbeat::spawn(&a.robot, planner::SERVICE, bus::heartbeat::PERIOD);
     println!("READY");
     std::io::stdout().flush()?;
     let out = planner::run(&bus, task, &opts, &stop)?;

@@ -2,20 +2,42 @@
 //! iteration boundary a `map/checkpoint`; both are kept until the map-store's
 //! `map/ack` and resent (after `resend_every`, or at once when the map-store
 //! announces a (re)start on `status`).
+use crate::peers::Shared;
 use bus::{Bus, Publisher, Subscriber};
 use nav::controller::IterationReport;
 use nav::{Heading, Observer};
-use protocol::{topics, Checkpoint, FixedStr, MapAck, MapUpdate, ServiceState, Status};
+use protocol::{topics, Checkpoint, FixedStr, MapAck, MapUpdate};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
-pub const MAP_STORE: &str = "map-store";
+pub use crate::peers::MAP_STORE;
+
+/// A checkpoint the run can rewind to: the controller state, its message seq and the
+/// last map update before it.
+#[derive(Clone, Debug)]
+pub struct Consistent {
+    pub seq: u64,
+    pub last_update: u64,
+    pub cp: nav::Checkpoint,
+}
+
+/// Waiting was cut short: a process restarted and the run must rewind.
+#[derive(Debug)]
+pub struct RewindNeeded;
+
+impl std::fmt::Display for RewindNeeded {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("a process restarted: rewinding to the last consistent checkpoint")
+    }
+}
+
+impl std::error::Error for RewindNeeded {}
 
 pub struct MapSink {
     upd: Publisher<MapUpdate>,
     cp: Publisher<Checkpoint>,
     acks: Subscriber<MapAck>,
-    status: Subscriber<Status>,
+    peers: Shared,
     pub next_update: u64,
     pub next_checkpoint: u64,
     unacked: BTreeMap<u64, MapUpdate>,
@@ -30,6 +52,14 @@ pub struct MapSink {
     /// The map-store reported Failed.
     pub store_failed: Option<String>,
     pub iterations: Vec<IterationReport>,
+    /// Checkpoints published and not superseded by a newer acknowledged one.
+    published: BTreeMap<u64, Consistent>,
+    /// The newest checkpoint the map-store acknowledged (its spikes and updates are
+    /// committed with it): where a rewind goes.
+    acked_cp: Option<Consistent>,
+    /// The map-store restarted: checkpoint acks no longer prove the spikes before them
+    /// are stored (some were published while it was down) until the run rewound.
+    pub rewind_needed: bool,
 }
 
 impl MapSink {
@@ -38,10 +68,11 @@ impl MapSink {
         first_update: u64,
         first_checkpoint: u64,
         resend_every: Duration,
+        peers: Shared,
     ) -> anyhow::Result<MapSink> {
         Ok(MapSink {
             acks: bus.subscriber(topics::MAP_ACK)?,
-            status: bus.subscriber(topics::STATUS)?,
+            peers,
             upd: bus.publisher(topics::MAP_UPDATE)?,
             cp: bus.publisher(topics::MAP_CHECKPOINT)?,
             next_update: first_update.max(1),
@@ -55,7 +86,41 @@ impl MapSink {
             store_done: None,
             store_failed: None,
             iterations: Vec::new(),
+            published: BTreeMap::new(),
+            acked_cp: None,
+            rewind_needed: false,
         })
+    }
+
+    /// The checkpoint a rewind goes to (None: the start of the run).
+    pub fn rewind_target(&self) -> Option<Consistent> {
+        self.acked_cp.clone()
+    }
+
+    /// A resumed run: the store's checkpoint counts as acknowledged.
+    pub fn set_acked(&mut self, c: Consistent) {
+        self.acked_cp = Some(c);
+    }
+
+    /// Forget everything after the rewind target: updates and checkpoints are
+    /// regenerated, with the same seqs, by the replay.
+    pub fn rewind(&mut self) {
+        let (last_update, next_cp) = match &self.acked_cp {
+            Some(c) => (c.last_update, c.seq + 1),
+            None => (0, 1),
+        };
+        self.unacked.retain(|&seq, _| seq <= last_update);
+        if self.pending_cp.as_ref().is_some_and(|c| c.seq >= next_cp) {
+            self.pending_cp = None;
+        }
+        self.published.retain(|&seq, _| seq < next_cp);
+        self.next_update = last_update + 1;
+        self.next_checkpoint = next_cp;
+        self.rewind_needed = false;
+        self.store_done = None;
+        self.store_failed = None;
+        // The store may have missed what is still unacknowledged.
+        self.resend_all();
     }
 
     pub fn wait_for_store(&self, timeout: Duration) -> bool {
@@ -85,6 +150,14 @@ impl MapSink {
 
     /// Publish the controller state (serialized by nav) as the newest checkpoint.
     pub fn publish_checkpoint(&mut self, cp: &nav::Checkpoint) {
+        self.published.insert(
+            self.next_checkpoint,
+            Consistent {
+                seq: self.next_checkpoint,
+                last_update: self.next_update - 1,
+                cp: cp.clone(),
+            },
+        );
         let json = match serde_json::to_string(cp) {
             Ok(j) => j,
             Err(e) => {
@@ -130,7 +203,24 @@ impl MapSink {
 
     /// Handle acks and map-store status; resend what is overdue. Never blocks.
     pub fn pump(&mut self) {
-        let mut restart = false;
+        // Status first: acks of a restarted store must not count as proof that the
+        // spikes before a checkpoint are stored.
+        let restart = {
+            let mut p = self.peers.borrow_mut();
+            p.poll();
+            let r = std::mem::take(&mut p.store_restarted);
+            if p.store_done.is_some() {
+                self.store_done = p.store_done.clone();
+            }
+            if p.store_failed.is_some() {
+                self.store_failed = p.store_failed.clone();
+            }
+            r
+        };
+        if restart {
+            self.rewind_needed = true;
+            self.store_done = None;
+        }
         while let Ok(Some(a)) = self.acks.try_recv() {
             match a.kind {
                 1 => {
@@ -143,21 +233,16 @@ impl MapSink {
                         self.pending_cp = None;
                         self.acked += 1;
                     }
+                    if !self.rewind_needed {
+                        if let Some(c) = self.published.get(&a.seq).cloned() {
+                            if self.acked_cp.as_ref().is_none_or(|x| x.seq < c.seq) {
+                                self.acked_cp = Some(c);
+                            }
+                            self.published.retain(|&s, _| s > a.seq);
+                        }
+                    }
                 }
                 k => tracing::warn!(kind = k, seq = a.seq, "map/ack of unknown kind ignored"),
-            }
-        }
-        while let Ok(Some(s)) = self.status.try_recv() {
-            if s.service.as_str() != MAP_STORE {
-                continue;
-            }
-            match s.state() {
-                Ok(ServiceState::Starting | ServiceState::Ready) => restart = true,
-                Ok(ServiceState::Done) => self.store_done = Some(s.detail.as_str().into_owned()),
-                Ok(ServiceState::Failed) => {
-                    self.store_failed = Some(s.detail.as_str().into_owned())
-                }
-                _ => {}
             }
         }
         if self.unacked() == 0 {
@@ -188,6 +273,9 @@ impl MapSink {
             if let Some(f) = &self.store_failed {
                 anyhow::bail!("map-store failed: {f}");
             }
+            if self.rewind_needed || self.peers.borrow().pending() {
+                return Err(RewindNeeded.into());
+            }
             if self.unacked() == 0 && (!need_done || self.store_done.is_some()) {
                 return Ok(());
             }
@@ -206,7 +294,8 @@ impl MapSink {
             }
             // Wakes on an ack or status; bounded by the resend period.
             let wait = (deadline - now).min(self.resend_every);
-            let _ = bus::wait_any(&[&self.acks, &self.status], wait);
+            let p = self.peers.borrow();
+            let _ = bus::wait_any(&[&self.acks, p.subscriber()], wait);
         }
     }
 }

@@ -1,7 +1,8 @@
 //! The planner process logic: handshake, resume, the controller loop, the final
 //! snapshot, waiting for the map-store's outputs.
 use crate::coreio::BusCore;
-use crate::mapsink::MapSink;
+use crate::mapsink::{Consistent, MapSink, RewindNeeded};
+use crate::peers::Peers;
 use crate::robotio::BusRobot;
 use anyhow::Context;
 use bus::Bus;
@@ -55,6 +56,9 @@ pub struct Options {
     /// The core runs a real-time clock: it is already ahead when the planner starts,
     /// so a fresh run starts a few ticks after the core's current tick.
     pub realtime: bool,
+    /// Real time: injections are scheduled this many ticks ahead of the core's clock,
+    /// so delivery jitter below the lead does not change the run.
+    pub lead: u64,
 }
 
 impl Default for Options {
@@ -73,6 +77,7 @@ impl Default for Options {
             stop_after: None,
             snapshot_every: 10,
             realtime: false,
+            lead: 20,
         }
     }
 }
@@ -93,6 +98,7 @@ pub struct Outcome {
     pub robot_realigns: u64,
     /// What the map-store reported when it finished.
     pub map_store: Option<String>,
+    pub recovery: Recovery,
 }
 
 /// Robot services answer a repeated seq from a cache, so a restarted planner must not
@@ -110,21 +116,45 @@ fn status(p: &bus::Publisher<Status>, s: ServiceState, detail: &str) {
     let _ = p.send(&Status::new(SERVICE, s, detail));
 }
 
+/// The run cannot continue with a correct result (state lost, or the map-store's
+/// self-check failed): the planner exits with [`runtime::EXIT_FATAL`] so it is not
+/// restarted into the same outcome.
+#[derive(Debug)]
+pub struct Fatal(pub String);
+
+impl std::fmt::Display for Fatal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Fatal {}
+
+/// What the store holds to resume from: the checkpoint (with its seq and last
+/// update), the next update / checkpoint seqs, and the robot's last stored cell.
+struct Resume {
+    at: Option<Consistent>,
+    last_pose: Option<(i32, i32)>,
+}
+
 /// The checkpoint to resume from, if the store holds one for this task.
-fn find_checkpoint(
-    opts: &Options,
-    task: &Task,
-) -> anyhow::Result<(Option<nav::Checkpoint>, u64, u64)> {
+fn find_checkpoint(opts: &Options, task: &Task) -> anyhow::Result<Resume> {
+    let none = Resume {
+        at: None,
+        last_pose: None,
+    };
     let Some(path) = &opts.store else {
-        return Ok((None, 1, 1));
+        return Ok(none);
     };
     let Some(store) = map_store::store::Store::open_read_only(path)? else {
-        return Ok((None, 1, 1));
+        return Ok(none);
     };
-    let next_update = store.max_update_seq()? + 1;
-    let next_cp = store.max_checkpoint_seq()? + 1;
+    let last_pose = store.path_cells()?.last().copied();
     let Some(row) = store.latest_checkpoint()? else {
-        return Ok((None, next_update, next_cp));
+        return Ok(Resume {
+            at: None,
+            last_pose,
+        });
     };
     let cp: nav::Checkpoint = serde_json::from_str(&row.json).with_context(|| {
         format!(
@@ -140,22 +170,115 @@ fn find_checkpoint(
             cp.task
         );
     }
-    Ok((Some(cp), next_update.max(row.last_update + 1), next_cp))
+    Ok(Resume {
+        at: Some(Consistent {
+            seq: row.seq,
+            last_update: row.last_update,
+            cp,
+        }),
+        last_pose,
+    })
+}
+
+/// Counters of the crash handling, in the outcome.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Recovery {
+    /// Rewinds done (after restarts of other processes, or this planner's own).
+    pub rewinds: u64,
+    /// Each rewind: who restarted and where the run went back to.
+    pub log: Vec<String>,
+}
+
+struct Ctx<'a> {
+    task: Task,
+    opts: &'a Options,
+    st: &'a bus::Publisher<Status>,
+}
+
+/// Rewind every process to `target` (None: the start of the run): the core to its
+/// durable state, the robot to the checkpoint's pose, the map sink's seqs to the
+/// checkpoint's, and a fresh controller from the checkpoint. Fatal where state cannot
+/// come back.
+fn rewind(
+    cx: &Ctx,
+    target: Option<&Consistent>,
+    core: &mut BusCore,
+    robot: &mut BusRobot,
+    sink: &mut MapSink,
+    why: &str,
+) -> anyhow::Result<Controller> {
+    let (next, iteration, seq) = match target {
+        Some(c) => (c.cp.tick, c.cp.iteration, c.seq),
+        None => (0, 0, 0),
+    };
+    let manual = match target {
+        Some(c) => format!(
+            "a manual resume is possible from checkpoint seq {} (iteration {}, tick {}) in {}",
+            c.seq,
+            c.cp.iteration,
+            c.cp.tick,
+            cx.opts
+                .store
+                .as_ref()
+                .map(|p| p.display().to_string())
+                .unwrap_or_else(|| "the map-store database".into())
+        ),
+        None => "no checkpoint was committed yet: start a new run".into(),
+    };
+    tracing::warn!(why, next, iteration, seq, "rewinding");
+    status(
+        cx.st,
+        ServiceState::Running,
+        &format!("rewinding to iteration {iteration} (tick {next}): {why}"),
+    );
+    match core.restore(next) {
+        Ok(()) => {}
+        Err(Ok(lost)) => {
+            return Err(Fatal(format!(
+                "spiking-core lost its state ({why}): {lost}; {manual}"
+            ))
+            .into())
+        }
+        Err(Err(e)) => return Err(anyhow::anyhow!(e).context("rewinding the core")),
+    }
+    let (cell, heading) = match target {
+        Some(c) => ((c.cp.c.0 as i32, c.cp.c.1 as i32), c.cp.d),
+        None => (
+            (cx.task.start.0 as i32, cx.task.start.1 as i32),
+            cx.task.heading,
+        ),
+    };
+    let physical = cx.opts.config.sensing == nav::Sensing::Scan;
+    if let Err(lost) = robot.rewind_to(cell, heading, physical) {
+        return Err(Fatal(format!("robot state lost ({why}): {lost}; {manual}")).into());
+    }
+    sink.rewind();
+    let ctl = match target {
+        Some(c) => Controller::resume(cx.opts.config.clone(), c.cp.clone()),
+        None => Controller::new(cx.task, cx.opts.config.clone()),
+    };
+    Ok(ctl)
 }
 
 pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::Result<Outcome> {
     let t0 = Instant::now();
     let st = bus.publisher(topics::STATUS)?;
     status(&st, ServiceState::Starting, "opening topics");
-    let (resume, first_update, first_cp) = find_checkpoint(opts, &task)?;
-    let mut core = BusCore::open(bus, opts.core_timeout)?;
+    let resume = find_checkpoint(opts, &task)?;
+    let peers = Peers::open(bus)?;
+    let mut core = BusCore::open(bus, opts.core_timeout, peers.clone())?;
     let mut robot = BusRobot::open(
         bus,
         opts.robot_timeout,
         opts.robot_retries,
         opts.robot_first_seq,
+        peers.clone(),
     )?;
-    let mut sink = MapSink::open(bus, first_update, first_cp, opts.resend_every)?;
+    let (first_update, first_cp) = match &resume.at {
+        Some(c) => (c.last_update + 1, c.seq + 1),
+        None => (1, 1),
+    };
+    let mut sink = MapSink::open(bus, first_update, first_cp, opts.resend_every, peers.clone())?;
     if !core.wait_for_core(opts.startup_timeout) {
         anyhow::bail!(
             "no spiking-core subscribed to core/grant within {:?}",
@@ -179,101 +302,201 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         ServiceState::Ready,
         "core, robot and map-store connected",
     );
-
+    let cx = Ctx {
+        task,
+        opts,
+        st: &st,
+    };
+    let mut recovery = Recovery::default();
     let core_next = core.next_tick()?;
-    let resumed_from = resume.as_ref().map(|c| c.iteration);
+    if opts.realtime {
+        core.lead = Some(opts.lead);
+    }
+    let resumed_from = resume.at.as_ref().map(|c| c.cp.iteration);
     robot.realign = opts.config.sensing == nav::Sensing::World;
-    let mut ctl = match resume {
-        Some(mut cp) => {
+    let mut ctl = match &resume.at {
+        Some(c) if !opts.realtime => {
+            tracing::info!(
+                iteration = c.cp.iteration,
+                tick = c.cp.tick,
+                core_next,
+                "resuming from checkpoint"
+            );
+            robot.body = crate::robotio::Body {
+                cell: resume
+                    .last_pose
+                    .unwrap_or((c.cp.c.0 as i32, c.cp.c.1 as i32)),
+                heading: c.cp.d,
+                synced: false,
+            };
+            sink.set_acked(c.clone());
+            recovery.rewinds += 1;
+            recovery
+                .log
+                .push(format!("planner restart: resumed from iteration {}", c.cp.iteration));
+            // Everyone goes back to the checkpoint: the run continues bit for bit.
+            rewind(&cx, Some(c), &mut core, &mut robot, &mut sink, "planner restarted")?
+        }
+        Some(c) => {
+            // Real time: the core's clock cannot go back without a gap; continue from it.
+            let mut cp = c.cp.clone();
             robot.body = crate::robotio::Body {
                 cell: (cp.c.0 as i32, cp.c.1 as i32),
                 heading: cp.d,
                 synced: false,
             };
-            tracing::info!(
-                iteration = cp.iteration,
-                tick = cp.tick,
-                core_next,
-                "resuming from checkpoint"
-            );
-            // The core may be ahead (it ran part of the interrupted iteration): continue
-            // from its clock. Same final map, not a bit-identical run.
-            cp.tick = cp.tick.max(core_next);
+            sink.set_acked(c.clone());
+            cp.tick = cp.tick.max(core_next + opts.lead);
             Controller::resume(opts.config.clone(), cp)
         }
         None => {
             let mut config = opts.config.clone();
             if opts.realtime {
-                // Leave the core a few ms to receive the first injections in time.
-                config.timing.start_tick = config.timing.start_tick.max(core_next + 5);
+                // The core's clock is already running: start a lead ahead of it, so the
+                // first injections arrive before their tick.
+                config.timing.start_tick = config.timing.start_tick.max(core_next + opts.lead);
             }
             let start = config.timing.start_tick;
-            if core_next > start.max(1) {
-                anyhow::bail!(
-                    "spiking-core is at tick {core_next} but there is no checkpoint to resume from \
-                     (--store); restart the core for a fresh run"
-                );
-            }
             robot.body = crate::robotio::Body {
                 cell: (task.start.0 as i32, task.start.1 as i32),
                 heading: task.heading,
                 synced: true,
             };
-            Controller::new(task, config)
+            if core_next > start.max(1) {
+                // A planner restarted before its first checkpoint: back to the start.
+                tracing::info!(core_next, "core is ahead without a checkpoint: rewinding to the start");
+                rewind(&cx, None, &mut core, &mut robot, &mut sink, "planner restarted before its first checkpoint")?
+            } else {
+                Controller::new(task, config)
+            }
         }
     };
+    peers.borrow_mut().arm();
     status(
         &st,
         ServiceState::Running,
         &format!("from tick {core_next}"),
     );
-    while !ctl.done() {
-        let it = ctl.checkpoint().iteration;
-        if stop.load(Ordering::Relaxed) || opts.stop_after.is_some_and(|n| it >= n) {
-            status(
-                &st,
-                ServiceState::Stopping,
-                "interrupted; resume from the last checkpoint",
-            );
-            // Let the map-store commit the last checkpoint, so a restart resumes from it.
-            if opts.use_store {
-                if let Err(e) =
-                    sink.wait_settled(false, opts.final_timeout.min(Duration::from_secs(5)))
-                {
-                    tracing::warn!("{e:#}");
+    const MAX_REWINDS: u64 = 50;
+    let mut snapshots_requested = false;
+    loop {
+        // Restarts noticed anywhere (status), or a store that lost spikes: rewind.
+        sink.pump();
+        let pending = peers.borrow().pending() || sink.rewind_needed;
+        if pending {
+            if recovery.rewinds >= MAX_REWINDS {
+                return Err(Fatal(format!("{MAX_REWINDS} rewinds: giving up")).into());
+            }
+            peers
+                .borrow_mut()
+                .wait_restarted_ready(opts.startup_timeout)?;
+            let who: Vec<String> = peers
+                .borrow_mut()
+                .take_restarts()
+                .into_iter()
+                .map(|(n, pid)| format!("{n} (pid {pid})"))
+                .collect();
+            let why = if who.is_empty() {
+                "map-store restarted".to_string()
+            } else {
+                format!("restarted: {}", who.join(", "))
+            };
+            let target = sink.rewind_target();
+            if opts.realtime {
+                tracing::warn!("real-time run: the rewind is not bit-exact (the clock keeps running)");
+            }
+            ctl = rewind(&cx, target.as_ref(), &mut core, &mut robot, &mut sink, &why)?;
+            recovery.rewinds += 1;
+            recovery.log.push(format!(
+                "{why}: rewound to iteration {}",
+                target.as_ref().map(|c| c.cp.iteration).unwrap_or(0)
+            ));
+            snapshots_requested = false;
+            continue;
+        }
+        if !ctl.done() {
+            let it = ctl.checkpoint().iteration;
+            if stop.load(Ordering::Relaxed) || opts.stop_after.is_some_and(|n| it >= n) {
+                status(
+                    &st,
+                    ServiceState::Stopping,
+                    "interrupted; resume from the last checkpoint",
+                );
+                // Let the map-store commit the last checkpoint, so a restart resumes from it.
+                if opts.use_store {
+                    if let Err(e) =
+                        sink.wait_settled(false, opts.final_timeout.min(Duration::from_secs(5)))
+                    {
+                        tracing::warn!("{e:#}");
+                    }
+                }
+                return Err(Interrupted { iteration: it }.into());
+            }
+            if let Err(e) = ctl.step(&mut core, &mut robot, &mut sink) {
+                if peers.borrow().pending() || sink.rewind_needed {
+                    tracing::warn!(error = %e, "step abandoned for a rewind");
+                    continue;
+                }
+                status(&st, ServiceState::Failed, &e.to_string());
+                return Err(anyhow::anyhow!(e));
+            }
+            let cp = ctl.checkpoint().clone();
+            // The core makes this point durable before the checkpoint is published, so
+            // any committed checkpoint has a core state to rewind to.
+            let mut flags = protocol::grant_flags::CHECKPOINT;
+            if opts.snapshot_every > 0
+                && cp.iteration > 0
+                && cp.iteration % opts.snapshot_every == 0
+                && !ctl.done()
+            {
+                flags |= protocol::grant_flags::SNAPSHOT;
+            }
+            // A grant for a past tick: answered at once, nothing simulated.
+            if let Err(e) = core.grant(cp.tick.saturating_sub(1), flags, &mut |_| {}) {
+                if peers.borrow().pending() || sink.rewind_needed {
+                    continue;
+                }
+                return Err(anyhow::anyhow!(e).context("checkpoint"));
+            }
+            sink.publish_checkpoint(&cp);
+            continue;
+        }
+        // The end: a final durable point and weight snapshot; the core stays up until
+        // the map-store wrote the outputs (a store restart may need the snapshot again).
+        let last = ctl.checkpoint().tick.saturating_sub(1);
+        if !snapshots_requested {
+            let flags = protocol::grant_flags::SNAPSHOT | protocol::grant_flags::CHECKPOINT;
+            if let Err(e) = core.grant(last, flags, &mut |_| {}) {
+                if peers.borrow().pending() || sink.rewind_needed {
+                    continue;
+                }
+                return Err(anyhow::anyhow!(e).context("final snapshot"));
+            }
+            snapshots_requested = true;
+        }
+        if opts.use_store {
+            match sink.wait_settled(true, opts.final_timeout) {
+                Ok(()) => {}
+                Err(e) if e.downcast_ref::<RewindNeeded>().is_some() => continue,
+                Err(e) => {
+                    if let Some(f) = &sink.store_failed {
+                        return Err(Fatal(format!("map-store failed: {f}")).into());
+                    }
+                    return Err(e);
                 }
             }
-            return Err(Interrupted { iteration: it }.into());
         }
-        ctl.step(&mut core, &mut robot, &mut sink).map_err(|e| {
-            status(&st, ServiceState::Failed, &e.to_string());
-            anyhow::anyhow!(e)
-        })?;
-        sink.publish_checkpoint(ctl.checkpoint());
-        let cp = ctl.checkpoint();
-        if opts.snapshot_every > 0
-            && cp.iteration > 0
-            && cp.iteration % opts.snapshot_every == 0
-            && !ctl.done()
-        {
-            // A grant for a past tick: answered at once, nothing simulated.
-            core.grant(
-                cp.tick.saturating_sub(1),
-                protocol::grant_flags::SNAPSHOT,
-                &mut |_| {},
-            )
-            .map_err(|e| anyhow::anyhow!(e))
-            .context("periodic weight snapshot")?;
+        if let Err(e) = core.finish(last) {
+            if peers.borrow().pending() {
+                // The outputs are written; a core restart now changes nothing.
+                tracing::warn!(error = %e, "core restarted after the outputs were written");
+            } else {
+                return Err(anyhow::anyhow!(e).context("final grant"));
+            }
         }
+        break;
     }
     let mut summary = ctl.summary();
-    let last = ctl.checkpoint().tick.saturating_sub(1);
-    core.finish(last)
-        .map_err(|e| anyhow::anyhow!(e))
-        .context("final snapshot")?;
-    if opts.use_store {
-        sink.wait_settled(true, opts.final_timeout)?;
-    }
     summary.wall_s = t0.elapsed().as_secs_f64();
     let out = Outcome {
         summary,
@@ -286,6 +509,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         robot_resends: robot.resends,
         robot_realigns: robot.realigns,
         map_store: sink.store_done.clone(),
+        recovery,
     };
     let detail = format!(
         "{} after {} iterations, {} ticks, path {:?}",

@@ -1,6 +1,7 @@
 //! [`nav::RobotIo`] over the bus: `robot/cmd` with a seq, wait for the `robot/reply`
 //! with the same seq; resend on timeout (robot services answer a repeated seq
 //! idempotently), fail clearly after the retries.
+use crate::peers::Shared;
 use bus::{Bus, Publisher, Subscriber};
 use nav::{Heading, NavError, Reading, RobotIo};
 use protocol::{topics, CmdKind, Direction, ReplyKind, RobotCmd, RobotReply};
@@ -23,6 +24,7 @@ pub struct BusRobot {
     /// heading. Off for physical-robot sensing, which keeps the original's behaviour.
     pub realign: bool,
     pub realigns: u64,
+    peers: Shared,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -54,6 +56,7 @@ impl BusRobot {
         timeout: Duration,
         retries: u32,
         first_seq: u64,
+        peers: Shared,
     ) -> anyhow::Result<BusRobot> {
         Ok(BusRobot {
             reply: bus.subscriber(topics::ROBOT_REPLY)?,
@@ -70,7 +73,46 @@ impl BusRobot {
             },
             realign: false,
             realigns: 0,
+            peers,
         })
+    }
+
+    /// Put the robot at `cell` facing `heading` (a rewind). Simulator: a Reset. The
+    /// physical robot cannot be carried back: Err unless it is already there.
+    pub fn rewind_to(
+        &mut self,
+        cell: (i32, i32),
+        heading: Heading,
+        physical: bool,
+    ) -> Result<(), String> {
+        if physical {
+            if self.body.cell != cell {
+                return Err(format!(
+                    "the robot is at cell {:?} but the checkpoint has it at {:?}: a physical robot cannot be moved back automatically",
+                    self.body.cell, cell
+                ));
+            }
+            self.body.heading = heading;
+            return Ok(());
+        }
+        self.body = Body {
+            cell,
+            heading,
+            synced: false,
+        };
+        let r = self
+            .request(CmdKind::Reset, heading)
+            .map_err(|e| format!("reset to {cell:?} {heading}: {e}"))?;
+        match r.kind() {
+            Ok(ReplyKind::MoveDone) => {
+                self.body.synced = true;
+                Ok(())
+            }
+            _ => Err(format!(
+                "reset to {cell:?} {heading} refused: {}",
+                r.detail.as_str()
+            )),
+        }
     }
 
     pub fn wait_for_robot(&self, timeout: Duration) -> bool {
@@ -102,12 +144,22 @@ impl BusRobot {
                 if now >= deadline {
                     break;
                 }
-                match self.reply.recv_timeout(deadline - now).map_err(robot_err)? {
-                    Some(r) if r.seq == cmd.seq => return Ok(r),
-                    Some(r) => {
-                        tracing::debug!(got = r.seq, want = cmd.seq, "stale robot/reply ignored")
+                {
+                    let p = self.peers.borrow();
+                    bus::wait_any(&[&self.reply, p.subscriber()], deadline - now)
+                        .map_err(robot_err)?;
+                }
+                if self.peers.borrow_mut().poll() || self.peers.borrow().pending() {
+                    return Err(NavError::Robot(format!(
+                        "{kind:?} seq {} abandoned: a process restarted",
+                        cmd.seq
+                    )));
+                }
+                while let Some(r) = self.reply.try_recv().map_err(robot_err)? {
+                    if r.seq == cmd.seq {
+                        return Ok(r);
                     }
-                    None => break,
+                    tracing::debug!(got = r.seq, want = cmd.seq, "stale robot/reply ignored");
                 }
             }
         }

@@ -68,6 +68,7 @@ fn start(hub: &MemHub, w: &World, world_file: &Path, db: &Path, out: &Path) -> S
             decoder: Decoder::GateLevel,
             record_spikes: true,
             exit_when_done: true,
+            lockstep: true,
         },
     )
     .unwrap();

@@ -18,6 +18,7 @@ fn store(hub: &MemHub, db: &Path, out: PathBuf) -> MapStore {
         decoder: brain::Decoder::GateLevel,
         record_spikes: false,
         exit_when_done: true,
+            lockstep: true,
     };
     MapStore::open(
         &Bus::in_memory("r1", hub),

@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 mod bench;
+mod chaos;
 mod export;
 mod launch;
 mod poc;
@@ -31,6 +32,9 @@ enum Cmd {
     Bench(bench::Args),
     /// Export the network for other simulators (PyNN / sPyNNaker).
     Export(export::Args),
+    /// Kill matrix: SIGKILL / SIGSTOP every process of a manifest at several points
+    /// and compare the outputs with the undisturbed run.
+    Chaos(chaos::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -43,6 +47,7 @@ fn main() -> std::process::ExitCode {
         Cmd::Launch(a) => launch::main(a),
         Cmd::Bench(a) => bench::main(a),
         Cmd::Export(a) => export::main(a),
+        Cmd::Chaos(a) => chaos::main(a),
     };
     match res {
         Ok(()) => std::process::ExitCode::SUCCESS,

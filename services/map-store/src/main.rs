@@ -55,6 +55,16 @@ struct Args {
     /// always reopens it; `new` always moves it aside.
     #[arg(long, value_enum, default_value = "auto")]
     existing: Existing,
+    /// The run's clock: in lockstep a self-check disagreement (memory sweep vs map
+    /// log) fails the run; in real time it is reported in summary.json.
+    #[arg(long, value_enum, default_value = "lockstep", env = "HIPPONAV_CLOCK")]
+    clock: ClockArg,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum ClockArg {
+    Lockstep,
+    Realtime,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -89,6 +99,10 @@ fn move_aside(db: &std::path::Path) -> anyhow::Result<()> {
 fn main() {
     runtime::logging::init(SERVICE);
     if let Err(e) = real_main() {
+        if e.downcast_ref::<map_store::service::SelfCheckFailed>().is_some() {
+            // A restart would write the same wrong map: do not retry.
+            runtime::fail_fatal(SERVICE, &e);
+        }
         runtime::fail(SERVICE, &e);
     }
 }
@@ -103,6 +117,7 @@ fn real_main() -> anyhow::Result<()> {
     }
     let store = Store::open(&a.db, a.sync)?;
     let bus = bus::Bus::iceoryx2(&a.robot, SERVICE)?;
+    bus::heartbeat::spawn(&a.robot, SERVICE, bus::heartbeat::PERIOD);
     let opts = Options {
         out: a.out.clone(),
         decoder: match a.decoder {
@@ -111,6 +126,7 @@ fn real_main() -> anyhow::Result<()> {
         },
         record_spikes: !a.no_spikes,
         exit_when_done: !a.stay,
+        lockstep: a.clock == ClockArg::Lockstep,
     };
     let world_name = world.clone();
     let mut ms = MapStore::open(&bus, store, world, opts)?;

@@ -24,7 +24,59 @@ pub struct Options {
     pub record_spikes: bool,
     /// Return from `run` once the outputs are written.
     pub exit_when_done: bool,
+    /// Lockstep: a self-check disagreement fails the run. Real time: it is reported.
+    pub lockstep: bool,
 }
+
+/// End-of-run self-check: the memory sweep against the map log (the last
+/// acknowledged learned state of every cell).
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct SelfCheck {
+    pub agree: bool,
+    pub mismatches: usize,
+    /// (position, swept state, logged state) of every disagreeing cell.
+    pub cells: Vec<(u32, u8, u8)>,
+}
+
+impl SelfCheck {
+    pub fn compare(swept: &[u8], logged: &[u8]) -> SelfCheck {
+        let cells: Vec<(u32, u8, u8)> = swept
+            .iter()
+            .zip(logged)
+            .enumerate()
+            .filter(|(_, (a, b))| a != b)
+            .map(|(i, (&a, &b))| (i as u32 + 1, a, b))
+            .collect();
+        SelfCheck {
+            agree: cells.is_empty() && swept.len() == logged.len(),
+            mismatches: cells.len(),
+            cells,
+        }
+    }
+
+    /// "position 11: swept free, map log obstacle; ..."
+    pub fn describe(&self) -> String {
+        let name = |k: u8| protocol::state::NAMES.get(k as usize).copied().unwrap_or("?");
+        self.cells
+            .iter()
+            .map(|(p, a, b)| format!("position {p}: swept {}, map log {}", name(*a), name(*b)))
+            .collect::<Vec<_>>()
+            .join("; ")
+    }
+}
+
+/// The self-check failed in lockstep: outputs are written (for inspection) but the run
+/// has a wrong map.
+#[derive(Debug)]
+pub struct SelfCheckFailed(pub String);
+
+impl std::fmt::Display for SelfCheckFailed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for SelfCheckFailed {}
 
 /// What the end of the run produced.
 #[derive(Clone, Debug, PartialEq)]
@@ -43,6 +95,7 @@ pub struct Stats {
     pub snapshots: u64,
     pub poses: u64,
     pub bad: u64,
+    pub spikes: u64,
 }
 
 pub struct MapStore {
@@ -56,9 +109,12 @@ pub struct MapStore {
     spikes: Option<Subscriber<SpikeBatch>>,
     ack: Publisher<MapAck>,
     status: Publisher<Status>,
-    recorded: Vec<Spike>,
+    /// Spikes received but not committed yet (committed every poll and before every
+    /// checkpoint, so a committed checkpoint implies its spikes are durable).
+    recorded: Vec<(u64, u32, u32)>,
     pub stats: Stats,
     pub finished: Option<Finished>,
+    pub self_check: Option<SelfCheck>,
 }
 
 fn be(e: BusError) -> anyhow::Error {
@@ -97,6 +153,7 @@ impl MapStore {
             recorded: Vec::new(),
             stats: Stats::default(),
             finished: None,
+            self_check: None,
         };
         // Ready tells a running planner to resend whatever we have not acknowledged.
         let detail = format!(
@@ -122,25 +179,7 @@ impl MapStore {
 
     /// Handle everything queued now. Returns the number of messages handled.
     pub fn poll(&mut self) -> anyhow::Result<usize> {
-        let mut n = 0;
-        if let Some(s) = &self.spikes {
-            while let Some(b) = s.try_recv().map_err(be)? {
-                n += 1;
-                let pop = match b.population() {
-                    Ok(Population::Il) => Pop::Il,
-                    Ok(Population::Ol) => Pop::Ol,
-                    Ok(Population::PpcOut) => Pop::PpcOut,
-                    _ => continue,
-                };
-                for &neuron in b.neurons.as_slice() {
-                    self.recorded.push(Spike {
-                        tick: b.tick,
-                        pop,
-                        neuron,
-                    });
-                }
-            }
-        }
+        let mut n = self.drain_spikes()?;
         while let Some(u) = self.updates.try_recv().map_err(be)? {
             n += 1;
             let np = self.world.positions();
@@ -166,6 +205,9 @@ impl MapStore {
         let mut check_finish = false;
         while let Some(c) = self.checkpoints.try_recv().map_err(be)? {
             n += 1;
+            // Every spike up to the checkpoint was published before it: commit them
+            // first, so a restarted store that has this checkpoint has its spikes too.
+            n += self.drain_spikes()?;
             if self.store.apply_checkpoint(&c)? {
                 self.stats.checkpoints += 1;
             }
@@ -204,6 +246,28 @@ impl MapStore {
         Ok(n)
     }
 
+    /// Receive every queued spike batch and commit it (one transaction).
+    fn drain_spikes(&mut self) -> anyhow::Result<usize> {
+        let mut n = 0;
+        if let Some(s) = &self.spikes {
+            while let Some(b) = s.try_recv().map_err(be)? {
+                n += 1;
+                match b.population() {
+                    Ok(Population::Il | Population::Ol | Population::PpcOut) => {}
+                    _ => continue,
+                };
+                for &neuron in b.neurons.as_slice() {
+                    self.recorded.push((b.tick, b.population, neuron));
+                }
+            }
+        }
+        if !self.recorded.is_empty() {
+            self.stats.spikes += self.store.add_spikes(&self.recorded)?;
+            self.recorded.clear();
+        }
+        Ok(n)
+    }
+
     /// The run is over when the newest checkpoint is terminal and a complete snapshot
     /// was taken at or after its tick.
     fn try_finish(&mut self) -> anyhow::Result<()> {
@@ -228,6 +292,34 @@ impl MapStore {
         }
         match self.write_outputs(&cp, &snap) {
             Ok(f) => {
+                let check = self.self_check.clone().unwrap_or(SelfCheck {
+                    agree: true,
+                    mismatches: 0,
+                    cells: vec![],
+                });
+                if !check.agree && self.opts.lockstep {
+                    let detail = format!(
+                        "self-check failed: the memory sweep disagrees with the map log in {} cell(s): {} (outputs written to {} for inspection)",
+                        check.mismatches,
+                        check.describe(),
+                        self.opts.out.display()
+                    );
+                    let _ = self
+                        .status
+                        .send(&Status::new(SERVICE, ServiceState::Failed, &detail));
+                    self.finished = Some(f);
+                    return Err(SelfCheckFailed(detail).into());
+                }
+                if !check.agree {
+                    // Real time is not bit-exact (SPEC §10): reported, not fatal.
+                    let msg = format!(
+                        "self-check: {} cell(s) disagree (real-time run): {}",
+                        check.mismatches,
+                        check.describe()
+                    );
+                    tracing::warn!("{msg}");
+                    eprintln!("map-store: {msg}");
+                }
                 let detail = format!(
                     "outputs written to {}: {}",
                     self.opts.out.display(),
@@ -267,6 +359,36 @@ impl MapStore {
         let t = std::time::Instant::now();
         let (final_map, _) = nav::brain_io::sweep(w.width, w.height, self.opts.decoder, &weights)?;
         let sweep_s = t.elapsed().as_secs_f64();
+        // The map log as of the terminal checkpoint: what the planner learned and the
+        // store acknowledged.
+        let row = self.store.latest_checkpoint()?;
+        let logged = match &row {
+            Some(r) => self.store.map_at(w.width, w.height, r.last_update)?,
+            None => self.store.current_map(w.width, w.height)?,
+        };
+        let check = SelfCheck::compare(&final_map, &logged);
+        if !check.agree {
+            tracing::error!(
+                mismatches = check.mismatches,
+                cells = %check.describe(),
+                "self-check: the memory sweep disagrees with the map log"
+            );
+        }
+        self.self_check = Some(check.clone());
+        let spikes: Vec<Spike> = self
+            .store
+            .spikes()?
+            .into_iter()
+            .filter_map(|(tick, p, neuron)| {
+                let pop = match Population::try_from(p) {
+                    Ok(Population::Il) => Pop::Il,
+                    Ok(Population::Ol) => Pop::Ol,
+                    Ok(Population::PpcOut) => Pop::PpcOut,
+                    _ => return None,
+                };
+                Some(Spike { tick, pop, neuron })
+            })
+            .collect();
         let task = cp.task;
         let summary = nav::Summary {
             goal_reached: cp.finish && cp.c == task.goal,
@@ -289,7 +411,7 @@ impl MapStore {
                 initial_map: &w.initial_map(),
                 final_map: &final_map,
                 weights: &weights,
-                spikes: &self.recorded,
+                spikes: &spikes,
                 summary: &summary,
                 extra: serde_json::json!({
                     "world": w.name,
@@ -300,8 +422,23 @@ impl MapStore {
                     "snapshot_tick": snap.tick,
                     "sweep_s": sweep_s,
                     "map_updates": self.store.update_count()?,
-                    "spikes_recorded": self.recorded.len(),
+                    "spikes_recorded": spikes.len(),
                     "current_map": self.store.current_map(w.width, w.height)?,
+                    // The planner's own map (its acknowledged learns) beside the sweep.
+                    "planner_map": logged,
+                    "swept_map": final_map,
+                    // Real time: the core's pacing figures (spiking-core --timing-out).
+                    "realtime": std::fs::read_to_string(self.opts.out.join("core_timing.json"))
+                        .ok()
+                        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()),
+                    "self_check": {
+                        "agree": check.agree,
+                        "mismatches": check.mismatches,
+                        "cells": check.cells.iter().map(|(p, s, l)| serde_json::json!({
+                            "position": p, "swept": s, "map_log": l,
+                        })).collect::<Vec<_>>(),
+                        "clock": if self.opts.lockstep { "lockstep" } else { "realtime" },
+                    },
                 }),
             },
         )?;
@@ -363,6 +500,11 @@ impl MapStore {
         let _ = self
             .status
             .send(&Status::new(SERVICE, ServiceState::Running, "serving"));
+        // A store restarted after the last checkpoint and snapshot were committed
+        // (killed while writing the outputs) finishes without waiting for a resend.
+        if self.finished.is_none() {
+            self.try_finish()?;
+        }
         while !stop.load(Ordering::Relaxed) {
             self.wait(Duration::from_millis(200))?;
             self.poll()?;

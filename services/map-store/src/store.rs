@@ -88,7 +88,32 @@ CREATE TABLE IF NOT EXISTS snapshots(snapshot INTEGER PRIMARY KEY, tick INTEGER 
 CREATE TABLE IF NOT EXISTS snapshot_chunks(snapshot INTEGER NOT NULL, offset INTEGER NOT NULL,
     weights BLOB NOT NULL, PRIMARY KEY(snapshot, offset));
 CREATE TABLE IF NOT EXISTS outputs(name TEXT PRIMARY KEY, path TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS spikes(tick INTEGER NOT NULL, pop INTEGER NOT NULL,
+    neuron INTEGER NOT NULL, PRIMARY KEY(tick, pop, neuron)) WITHOUT ROWID;
 ";
+
+/// `PRAGMA quick_check` on an existing database: Err naming the file and what SQLite
+/// found (not a database, malformed pages, ...).
+fn check_integrity(conn: &Connection, path: &str) -> Result<()> {
+    let bad = |msg: String| StoreError::Bad {
+        path: path.to_string(),
+        msg: format!(
+            "{msg}; the database is damaged (truncated or not a map-store file): \
+             move it aside to start a new run, or restore it from a copy to resume"
+        ),
+    };
+    let r: std::result::Result<Vec<String>, rusqlite::Error> = conn
+        .prepare("PRAGMA quick_check")
+        .and_then(|mut st| {
+            st.query_map([], |r| r.get::<_, String>(0))?
+                .collect::<std::result::Result<Vec<_>, _>>()
+        });
+    match r {
+        Ok(v) if v.len() == 1 && v[0] == "ok" => Ok(()),
+        Ok(v) => Err(bad(format!("integrity check: {}", v.join("; ")))),
+        Err(e) => Err(bad(e.to_string())),
+    }
+}
 
 fn i(x: u64) -> i64 {
     // SQLite integers are i64; ticks and seqs never get near 2^63.
@@ -103,7 +128,13 @@ impl Store {
             path: p.clone(),
             source,
         };
+        let existed = path.exists();
         let conn = Connection::open(path).map_err(sql)?;
+        if existed {
+            // A restarted store must not build on a damaged file: a truncated or
+            // garbage database is an error naming the file, never a silent fresh start.
+            check_integrity(&conn, &p)?;
+        }
         conn.pragma_update(None, "journal_mode", "WAL")
             .map_err(sql)?;
         let s = match sync {
@@ -147,7 +178,21 @@ impl Store {
             )
             .map_err(sql)?;
         if has == 0 {
-            return Ok(None);
+            let tables: i64 = conn
+                .query_row(
+                    "SELECT count(*) FROM sqlite_master WHERE type='table'",
+                    [],
+                    |r| r.get(0),
+                )
+                .map_err(sql)?;
+            if tables == 0 {
+                // Created but not written yet (the map-store is starting).
+                return Ok(None);
+            }
+            return Err(StoreError::Bad {
+                path: p.clone(),
+                msg: "an SQLite database without map-store tables (not a map-store file)".into(),
+            });
         }
         Ok(Some(Store {
             conn,
@@ -232,18 +277,108 @@ impl Store {
         Ok(n == 1)
     }
 
-    /// Commit a checkpoint. Returns false if this seq was already stored.
+    /// Commit a checkpoint. Returns false if this seq was already stored with the same
+    /// content. A seq stored with other content is replaced: after a rewind the planner
+    /// re-sends the same seqs, and the newest life of the run is the one that counts.
     pub fn apply_checkpoint(&mut self, c: &Checkpoint) -> Result<bool> {
         let json = c.json.as_str().into_owned();
-        let n = self
+        let old: Option<(i64, i64, i64, String)> = self
             .conn
+            .query_row(
+                "SELECT iteration, tick, last_update, json FROM checkpoints WHERE seq=?1",
+                [i(c.seq)],
+                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)),
+            )
+            .optional()
+            .map_err(|e| self.err(e))?;
+        if old.as_ref().is_some_and(|o| {
+            o.0 == i(c.iteration) && o.1 == i(c.tick) && o.2 == i(c.last_update) && o.3 == json
+        }) {
+            return Ok(false);
+        }
+        self.conn
             .execute(
-                "INSERT OR IGNORE INTO checkpoints(seq, iteration, tick, last_update, json)
+                "INSERT OR REPLACE INTO checkpoints(seq, iteration, tick, last_update, json)
                  VALUES(?1, ?2, ?3, ?4, ?5)",
                 params![i(c.seq), i(c.iteration), i(c.tick), i(c.last_update), json],
             )
             .map_err(|e| self.err(e))?;
-        Ok(n == 1)
+        Ok(true)
+    }
+
+    /// Commit output spikes `(tick, population code, neuron)` in one transaction. A
+    /// spike already stored (a replay after a rewind re-emits the same ones) is a
+    /// no-op. Returns how many were new.
+    pub fn add_spikes(&mut self, spikes: &[(u64, u32, u32)]) -> Result<u64> {
+        if spikes.is_empty() {
+            return Ok(0);
+        }
+        let path = self.path.display().to_string();
+        let sql = |source| StoreError::Sql {
+            path: path.clone(),
+            source,
+        };
+        let tx = self.conn.transaction().map_err(sql)?;
+        let mut n = 0u64;
+        {
+            let mut st = tx
+                .prepare_cached("INSERT OR IGNORE INTO spikes(tick, pop, neuron) VALUES(?1, ?2, ?3)")
+                .map_err(sql)?;
+            for &(t, p, k) in spikes {
+                n += st.execute(params![i(t), p, k]).map_err(sql)? as u64;
+            }
+        }
+        tx.commit().map_err(sql)?;
+        Ok(n)
+    }
+
+    /// Every stored spike in output order: tick, then population (IL, OL, PPC), then
+    /// neuron — the order the core emits them in.
+    pub fn spikes(&self) -> Result<Vec<(u64, u32, u32)>> {
+        let mut st = self
+            .conn
+            .prepare("SELECT tick, pop, neuron FROM spikes ORDER BY tick, pop, neuron")
+            .map_err(|e| self.err(e))?;
+        let rows = st
+            .query_map([], |r| {
+                Ok((r.get::<_, i64>(0)? as u64, r.get(1)?, r.get(2)?))
+            })
+            .map_err(|e| self.err(e))?;
+        rows.collect::<std::result::Result<Vec<_>, _>>()
+            .map_err(|e| self.err(e))
+    }
+
+    /// The checkpoint with this seq, if stored.
+    pub fn checkpoint(&self, seq: u64) -> Result<Option<CheckpointRow>> {
+        self.conn
+            .query_row(
+                "SELECT seq, iteration, tick, last_update, json FROM checkpoints WHERE seq=?1",
+                [i(seq)],
+                |r| {
+                    Ok(CheckpointRow {
+                        seq: r.get::<_, i64>(0)? as u64,
+                        iteration: r.get::<_, i64>(1)? as u64,
+                        tick: r.get::<_, i64>(2)? as u64,
+                        last_update: r.get::<_, i64>(3)? as u64,
+                        json: r.get(4)?,
+                    })
+                },
+            )
+            .optional()
+            .map_err(|e| self.err(e))
+    }
+
+    /// The learned state per position (index = position − 1) from the updates with
+    /// seq ≤ `last_update`: the map log as of a checkpoint.
+    pub fn map_at(&self, width: u32, height: u32, last_update: u64) -> Result<Vec<u8>> {
+        let n = (width * height) as usize;
+        let mut map = vec![0u8; n];
+        for (seq, _, p, s) in self.updates()? {
+            if seq <= last_update && p >= 1 && (p as usize) <= n {
+                map[p as usize - 1] = s;
+            }
+        }
+        Ok(map)
     }
 
     pub fn apply_pose(&mut self, p: &Pose) -> Result<bool> {

@@ -98,3 +98,97 @@ fn weight_snapshot_assembles_from_chunks_in_any_order() {
     let e = s.add_weight_chunk(&bad).unwrap_err().to_string();
     assert!(e.contains("exceeds 100x8"), "{e}");
 }
+
+#[test]
+fn spikes_are_durable_and_replays_do_not_duplicate_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("map.db");
+    {
+        let mut s = Store::open(&db, Sync::Normal).unwrap();
+        assert_eq!(s.add_spikes(&[(5, 1, 3), (5, 0, 2), (4, 2, 1)]).unwrap(), 3);
+    }
+    let mut s = Store::open(&db, Sync::Normal).unwrap();
+    // A replay after a rewind re-emits the same spikes: no duplicates.
+    assert_eq!(s.add_spikes(&[(5, 1, 3), (6, 1, 0)]).unwrap(), 1);
+    assert_eq!(
+        s.spikes().unwrap(),
+        vec![(4, 2, 1), (5, 0, 2), (5, 1, 3), (6, 1, 0)],
+        "in emission order: tick, population, neuron"
+    );
+}
+
+#[test]
+fn map_log_as_of_a_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = Store::open(&dir.path().join("map.db"), Sync::Normal).unwrap();
+    for u in [upd(1, 3, 1), upd(2, 4, 5), upd(3, 4, 3), upd(4, 5, 5)] {
+        s.apply_update(&u).unwrap();
+    }
+    let m = s.map_at(3, 2, 2).unwrap();
+    assert_eq!(m, vec![0, 0, 1, 5, 0, 0]);
+    let m = s.map_at(3, 2, 4).unwrap();
+    assert_eq!(m, vec![0, 0, 1, 3, 5, 0]);
+}
+
+#[test]
+fn a_checkpoint_resent_with_other_content_replaces_the_old_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = Store::open(&dir.path().join("map.db"), Sync::Normal).unwrap();
+    let cp = |tick: u64, j: &str| Checkpoint {
+        seq: 7,
+        iteration: 3,
+        tick,
+        last_update: 9,
+        json: FixedStr::try_from_str(j).unwrap(),
+    };
+    assert!(s.apply_checkpoint(&cp(100, "{\"a\":1}")).unwrap());
+    assert!(!s.apply_checkpoint(&cp(100, "{\"a\":1}")).unwrap());
+    assert!(s.apply_checkpoint(&cp(120, "{\"a\":2}")).unwrap());
+    let row = s.latest_checkpoint().unwrap().unwrap();
+    assert_eq!((row.tick, row.json.as_str()), (120, "{\"a\":2}"));
+}
+
+#[test]
+fn damaged_databases_are_errors_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("map.db");
+    std::fs::write(&db, b"this is not an sqlite database, just garbage bytes....").unwrap();
+    let e = Store::open(&db, Sync::Normal).err().expect("garbage must not open");
+    let msg = e.to_string();
+    assert!(msg.contains("map.db"), "{msg}");
+    let e = Store::open_read_only(&db).err().expect("garbage must not open read-only");
+    assert!(e.to_string().contains("map.db"), "{e}");
+
+    // A real database cut in half.
+    let good = dir.path().join("good.db");
+    {
+        let mut s = Store::open(&good, Sync::Full).unwrap();
+        s.bind_world("w", 6, 6).unwrap();
+        for i in 1..=500u64 {
+            s.apply_update(&upd(i, (i % 36) as u32 + 1, 5)).unwrap();
+        }
+        s.add_spikes(&(0..5000u64).map(|t| (t, 1, 3)).collect::<Vec<_>>()).unwrap();
+    }
+    // Fold the WAL into the main file, then truncate it.
+    {
+        let c = rusqlite::Connection::open(&good).unwrap();
+        c.execute_batch("PRAGMA wal_checkpoint(TRUNCATE);").unwrap();
+    }
+    let _ = std::fs::remove_file(dir.path().join("good.db-wal"));
+    let _ = std::fs::remove_file(dir.path().join("good.db-shm"));
+    let bytes = std::fs::read(&good).unwrap();
+    let cut = dir.path().join("cut.db");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let e = Store::open(&cut, Sync::Normal).err().expect("a truncated database must not open");
+    let msg = e.to_string();
+    assert!(msg.contains("cut.db") && msg.contains("damaged"), "{msg}");
+
+    // An SQLite file of something else.
+    let other = dir.path().join("other.db");
+    rusqlite::Connection::open(&other)
+        .unwrap()
+        .execute_batch("CREATE TABLE t(x);")
+        .unwrap();
+    let e = Store::open_read_only(&other).err().expect("not a map-store file");
+    assert!(e.to_string().contains("other.db"), "{e}");
+}

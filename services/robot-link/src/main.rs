@@ -106,6 +106,7 @@ fn main() -> anyhow::Result<()> {
         signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;
     }
     let bus = bus::Bus::iceoryx2(&a.robot, "robot-link")?;
+    bus::heartbeat::spawn(&a.robot, "robot-link", bus::heartbeat::PERIOD);
     let mut core = Core::new(LinkBackend::new(link, start, heading));
     let opts = ServeOptions {
         service: "robot-link".into(),

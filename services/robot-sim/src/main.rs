@@ -56,6 +56,7 @@ fn main() -> anyhow::Result<()> {
         scan_delay: Duration::from_millis(a.scan_delay_ms),
     };
     let bus = bus::Bus::iceoryx2(&a.robot, "robot-sim")?;
+    bus::heartbeat::spawn(&a.robot, "robot-sim", bus::heartbeat::PERIOD);
     let mut core = Core::new(SimBackend(SimRobot::new(world, cfg)));
     let opts = ServeOptions {
         service: "robot-sim".into(),

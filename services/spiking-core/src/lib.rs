@@ -22,6 +22,13 @@ use protocol::{
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+pub mod journal;
+pub use journal::Journal;
+
+/// Builds the network as it was at the start of the run (a RESTORE rebuilds it and
+/// replays the journal).
+pub type BrainFactory = Box<dyn Fn() -> anyhow::Result<Brain>>;
+
 pub const SERVICE: &str = "spiking-core";
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -39,6 +46,9 @@ pub struct Options {
     pub exit_on_finish: bool,
     /// Publish the IL echo of injected spikes on `core/spikes`.
     pub echo_il: bool,
+    /// Real time: write tick lateness / late injections / drift to this JSON file at
+    /// every checkpoint and snapshot grant (the map-store puts it in summary.json).
+    pub timing_out: Option<std::path::PathBuf>,
 }
 
 impl Default for Options {
@@ -48,6 +58,7 @@ impl Default for Options {
             report_every: 100,
             exit_on_finish: true,
             echo_il: true,
+            timing_out: None,
         }
     }
 }
@@ -65,6 +76,10 @@ pub struct Stats {
     pub snapshots: u64,
     /// Real-time: worst lateness of a tick start over the whole run, µs.
     pub max_late_us: u64,
+    /// Checkpoints made durable (journal marks) and rewinds done.
+    pub checkpoints: u64,
+    pub restores: u64,
+    pub failed_restores: u64,
 }
 
 pub struct Core {
@@ -80,6 +95,30 @@ pub struct Core {
     pub stats: Stats,
     running: bool,
     finished: bool,
+    journal: Option<Journal>,
+    factory: Option<BrainFactory>,
+    /// Real time: the time base was reset (a RESTORE moved the clock).
+    rebase: bool,
+    /// Real time: lateness of every tick start, µs, and when the clock started.
+    late_us: Vec<u32>,
+    rt_started: Option<(Instant, u64)>,
+    wall_ms_before: f64,
+    ticks_before: u64,
+}
+
+/// Real-time pacing figures (SPEC §2): how late ticks started, how many injections
+/// missed their tick, and how far the clock drifted from the wall.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct Timing {
+    pub ticks: u64,
+    pub late_p50_us: u64,
+    pub late_p99_us: u64,
+    pub late_max_us: u64,
+    /// Injected spikes applied after their tick.
+    pub late_injections: u64,
+    /// Wall time minus simulated time, ms (positive: the clock fell behind).
+    pub drift_ms: f64,
+    pub drift_pct: f64,
 }
 
 fn bus_err(e: BusError) -> anyhow::Error {
@@ -108,6 +147,13 @@ impl Core {
             stats: Stats::default(),
             running: false,
             finished: false,
+            journal: None,
+            factory: None,
+            rebase: false,
+            late_us: Vec::new(),
+            rt_started: None,
+            wall_ms_before: 0.0,
+            ticks_before: 0,
         };
         let l = core.brain.layout();
         let detail = format!(
@@ -121,6 +167,18 @@ impl Core {
             .status
             .send(&Status::new(SERVICE, ServiceState::Ready, &detail));
         Ok(core)
+    }
+
+    /// Make checkpoints durable in `journal` (already replayed into the brain) and
+    /// rebuild the network with `factory` on a RESTORE.
+    pub fn with_journal(mut self, journal: Journal, factory: BrainFactory) -> Core {
+        self.journal = Some(journal);
+        self.factory = Some(factory);
+        self
+    }
+
+    pub fn journal(&self) -> Option<&Journal> {
+        self.journal.as_ref()
     }
 
     pub fn brain(&self) -> &Brain {
@@ -160,14 +218,25 @@ impl Core {
                 self.stats.late += b.neurons.len() as u64;
                 tick = self.brain.now();
             }
+            let mut accepted: [u32; MAX_SPIKES] = [0; MAX_SPIKES];
+            let mut na = 0;
             for &neuron in b.neurons.as_slice() {
                 match self.brain.inject(tick, neuron) {
-                    Ok(()) => self.stats.injected += 1,
+                    Ok(()) => {
+                        self.stats.injected += 1;
+                        if na < MAX_SPIKES {
+                            accepted[na] = neuron;
+                            na += 1;
+                        }
+                    }
                     Err(e) => {
                         self.stats.rejected += 1;
                         tracing::warn!(error = %e, "core/inject: spike dropped");
                     }
                 }
+            }
+            if let Some(j) = &mut self.journal {
+                j.inject(tick, &accepted[..na]);
             }
         }
         Ok(n)
@@ -263,11 +332,146 @@ impl Core {
         self.reached.send(&r).map_err(bus_err)
     }
 
+    /// The real-time figures so far.
+    pub fn timing(&self) -> Timing {
+        let mut v = self.late_us.clone();
+        v.sort_unstable();
+        let q = |f: f64| -> u64 {
+            if v.is_empty() {
+                0
+            } else {
+                v[((v.len() - 1) as f64 * f).round() as usize] as u64
+            }
+        };
+        let (wall_ms, ticks) = match self.rt_started {
+            Some((at, t0)) => (
+                self.wall_ms_before + at.elapsed().as_secs_f64() * 1000.0,
+                self.ticks_before + self.brain.now().saturating_sub(t0),
+            ),
+            None => (self.wall_ms_before, self.ticks_before),
+        };
+        Timing {
+            ticks: v.len() as u64,
+            late_p50_us: q(0.5),
+            late_p99_us: q(0.99),
+            late_max_us: v.last().copied().unwrap_or(0) as u64,
+            late_injections: self.stats.late,
+            drift_ms: wall_ms - ticks as f64,
+            drift_pct: if ticks > 0 {
+                100.0 * (wall_ms - ticks as f64) / ticks as f64
+            } else {
+                0.0
+            },
+        }
+    }
+
+    fn write_timing(&self) {
+        let Some(f) = &self.opts.timing_out else {
+            return;
+        };
+        if self.opts.clock != Clock::Realtime {
+            return;
+        }
+        let t = self.timing();
+        let tmp = f.with_extension("json.tmp");
+        let r = serde_json::to_string_pretty(&t)
+            .map_err(anyhow::Error::from)
+            .and_then(|j| std::fs::write(&tmp, j + "\n").map_err(anyhow::Error::from))
+            .and_then(|_| std::fs::rename(&tmp, f).map_err(anyhow::Error::from));
+        if let Err(e) = r {
+            tracing::warn!(file = %f.display(), "timing not written: {e}");
+        }
+    }
+
     fn finish_flags(&mut self, g: &Grant) -> anyhow::Result<()> {
+        if g.flags & (grant_flags::CHECKPOINT | grant_flags::SNAPSHOT | grant_flags::FINISH) != 0 {
+            self.write_timing();
+        }
+        if g.flags & grant_flags::CHECKPOINT != 0 {
+            if let Some(j) = &mut self.journal {
+                j.mark(self.brain.now())?;
+                self.stats.checkpoints += 1;
+            }
+        }
         if g.flags & grant_flags::SNAPSHOT != 0 {
             self.publish_snapshot()?;
         }
         Ok(())
+    }
+
+    /// RESTORE `g.until`: back to the durable state whose next tick is `g.until`.
+    /// Injections still queued belong to the branch being abandoned and are dropped.
+    /// Returns false if there is no such state (answered with RESTORE_FAILED).
+    fn restore(&mut self, g: &Grant) -> anyhow::Result<bool> {
+        let mut dropped = 0u64;
+        while let Some(b) = self.injects.try_recv().map_err(bus_err)? {
+            dropped += b.neurons.len() as u64;
+        }
+        let target = g.until;
+        let ok = match &self.journal {
+            Some(j) => j.has_mark(target),
+            None => target == 0 && self.brain.now() == 0 && self.stats.injected == 0,
+        };
+        if !ok {
+            self.stats.failed_restores += 1;
+            let why = match &self.journal {
+                Some(j) => format!(
+                    "no durable state with next tick {target} in {} (checkpoints at {:?}); the network is at tick {}",
+                    j.path().display(),
+                    j.marks(),
+                    self.brain.now()
+                ),
+                None => format!(
+                    "no journal (--journal): cannot rewind to tick {target} from tick {}",
+                    self.brain.now()
+                ),
+            };
+            tracing::error!("restore failed: {why}");
+            let _ = self.status.send(&Status::new(
+                SERVICE,
+                ServiceState::Running,
+                &format!("restore failed: {why}"),
+            ));
+            return Ok(false);
+        }
+        let clean = self.brain.now() == target
+            && self.journal.as_ref().is_none_or(|j| {
+                !j.dirty() && j.marks().last().copied().unwrap_or(0) == target
+            });
+        if !clean {
+            let t0 = Instant::now();
+            let factory = self
+                .factory
+                .as_ref()
+                .ok_or_else(|| anyhow::anyhow!("RESTORE without a network factory"))?;
+            let mut brain = factory()?;
+            if let Some(j) = self.journal.as_mut() {
+                j.rewind(target, &mut brain)?;
+            }
+            self.brain = brain;
+            tracing::info!(
+                target,
+                dropped_injections = dropped,
+                ms = t0.elapsed().as_millis() as u64,
+                "rewound to a checkpoint"
+            );
+        }
+        self.stats.restores += 1;
+        self.rebase = true;
+        Ok(true)
+    }
+
+    fn answer_restore(&mut self, g: &Grant) -> anyhow::Result<()> {
+        self.mark_running();
+        self.stats.grants += 1;
+        let ok = self.restore(g)?;
+        let r = Reached {
+            seq: g.seq,
+            tick: self.last_tick(),
+            batches: self.stats.batches,
+            max_late_us: if ok { 0 } else { grant_flags::RESTORE_FAILED },
+        };
+        self.reached.send(&r).map_err(bus_err)
     }
 
     fn after_reached(&mut self, g: &Grant) {
@@ -304,6 +508,9 @@ impl Core {
     pub fn handle_grant(&mut self, g: Grant) -> anyhow::Result<()> {
         let _span =
             tracing::debug_span!("grant", seq = g.seq, until = g.until, flags = g.flags).entered();
+        if g.flags & grant_flags::RESTORE != 0 {
+            return self.answer_restore(&g);
+        }
         self.mark_running();
         self.stats.grants += 1;
         // The planner publishes its injections before the grant; they are queued now.
@@ -349,12 +556,30 @@ impl Core {
     }
 
     fn run_realtime(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
-        let start = Instant::now();
-        let t0 = self.brain.now();
+        let mut start = Instant::now();
+        let mut t0 = self.brain.now();
         let mut pending: Vec<Grant> = Vec::new();
         let mut late_window = 0u64;
         let mut next_report = t0 + self.opts.report_every.max(1);
         while !self.done(stop) {
+            // A RESTORE is answered at once (it moves the clock, so it cannot wait for
+            // a tick), and the wall-clock time base restarts at the restored tick.
+            if let Some(i) = pending.iter().position(|g| g.flags & grant_flags::RESTORE != 0) {
+                let g = pending.remove(i);
+                pending.clear();
+                self.answer_restore(&g)?;
+            }
+            if self.rebase || self.rt_started.is_none() {
+                if let Some((at, t)) = self.rt_started {
+                    self.wall_ms_before += at.elapsed().as_secs_f64() * 1000.0;
+                    self.ticks_before += self.brain.now().saturating_sub(t);
+                }
+                self.rebase = false;
+                start = Instant::now();
+                t0 = self.brain.now();
+                self.rt_started = Some((start, t0));
+                next_report = t0 + self.opts.report_every.max(1);
+            }
             let k = self.brain.now();
             let due = start + Duration::from_millis(k - t0);
             loop {
@@ -371,12 +596,19 @@ impl Core {
                 if stop.load(Ordering::Relaxed) {
                     return Ok(());
                 }
+                if pending.iter().any(|g| g.flags & grant_flags::RESTORE != 0) {
+                    break;
+                }
             }
             self.drain_injects()?;
             while let Some(g) = self.grants.try_recv().map_err(bus_err)? {
                 pending.push(g);
             }
+            if pending.iter().any(|g| g.flags & grant_flags::RESTORE != 0) {
+                continue;
+            }
             let late = Instant::now().saturating_duration_since(due).as_micros() as u64;
+            self.late_us.push(late.min(u32::MAX as u64) as u32);
             late_window = late_window.max(late);
             self.stats.max_late_us = self.stats.max_late_us.max(late);
             self.simulate(k)?;

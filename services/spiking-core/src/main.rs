@@ -2,7 +2,7 @@
 use anyhow::Context;
 use brain::{Brain, BrainConfig, Decoder};
 use clap::{Parser, ValueEnum};
-use spiking_core::{restore_from_db, restore_from_file, Clock, Core, Options};
+use spiking_core::{journal, restore_from_db, restore_from_file, Clock, Core, Journal, Options};
 use std::io::Write;
 use std::path::PathBuf;
 
@@ -72,6 +72,19 @@ struct Args {
     /// Do not echo injected IL spikes on core/spikes.
     #[arg(long)]
     no_il_echo: bool,
+    /// Durable state: journal every accepted injection with a mark at each checkpoint
+    /// grant, so a restarted core comes back to its last checkpoint and the planner can
+    /// rewind it (RESTORE). Under the launcher the first start (HIPPONAV_RESTART=0)
+    /// begins a new journal; a restart (or a run outside the launcher) resumes it.
+    #[arg(long, conflicts_with = "restore_db")]
+    journal: Option<PathBuf>,
+    /// Real time: write tick lateness p50/p99/max, late injections and drift to this
+    /// JSON file at every checkpoint (the map-store copies it into summary.json).
+    #[arg(long)]
+    timing_out: Option<PathBuf>,
+    /// fsync the journal at every checkpoint (survives power loss, not only crashes).
+    #[arg(long, requires = "journal")]
+    journal_sync: bool,
 }
 
 fn main() {
@@ -100,12 +113,21 @@ fn real_main() -> anyhow::Result<()> {
         DecoderArg::Compact => Decoder::Compact,
     };
     let t0 = std::time::Instant::now();
-    let mut brain = Brain::new(&BrainConfig {
-        width,
-        height,
-        decoder,
-    })
-    .with_context(|| format!("building the {width}x{height} network"))?;
+    let restore_from = args.restore_from.clone();
+    // The network as it is at the start of the run (rebuilt for a RESTORE).
+    let factory = move || -> anyhow::Result<Brain> {
+        let mut b = Brain::new(&BrainConfig {
+            width,
+            height,
+            decoder,
+        })
+        .with_context(|| format!("building the {width}x{height} network"))?;
+        if let Some(f) = &restore_from {
+            restore_from_file(&mut b, f)?;
+        }
+        Ok(b)
+    };
+    let mut brain = factory()?;
     tracing::info!(
         width,
         height,
@@ -113,13 +135,54 @@ fn real_main() -> anyhow::Result<()> {
         build_ms = t0.elapsed().as_millis() as u64,
         "network built"
     );
-    if let Some(f) = &args.restore_from {
-        restore_from_file(&mut brain, f)?;
-    }
     if let Some(db) = &args.restore_db {
         restore_from_db(&mut brain, db)?;
     }
+    let journal = match &args.journal {
+        None => None,
+        Some(path) => {
+            let header = journal::header(
+                width,
+                height,
+                match decoder {
+                    Decoder::GateLevel => "gate",
+                    Decoder::Compact => "compact",
+                },
+            );
+            let first_start = std::env::var("HIPPONAV_RESTART").is_ok_and(|r| r.trim() == "0");
+            if path.exists() && !first_start {
+                let t = std::time::Instant::now();
+                let (j, rec) = Journal::open(path, &header, args.journal_sync)?;
+                j.replay_all(&mut brain)?;
+                tracing::info!(
+                    journal = %path.display(),
+                    tick = rec.last_mark,
+                    checkpoints = rec.marks,
+                    dropped_records = rec.dropped_records,
+                    torn_bytes = rec.torn_bytes,
+                    replay_ms = t.elapsed().as_millis() as u64,
+                    "restored from the journal's last checkpoint"
+                );
+                if rec.torn_bytes > 0 || rec.dropped_records > 0 {
+                    eprintln!(
+                        "spiking-core: {}: recovered from the last good checkpoint (next tick {}); dropped {} record(s) after it and {} byte(s) of a torn last line",
+                        path.display(),
+                        rec.last_mark,
+                        rec.dropped_records,
+                        rec.torn_bytes
+                    );
+                }
+                Some(j)
+            } else {
+                if !first_start && std::env::var("HIPPONAV_RESTART").is_ok() {
+                    tracing::warn!(journal = %path.display(), "restarted but no journal: the network starts fresh (a rewind to a later checkpoint will fail)");
+                }
+                Some(Journal::create(path, &header, args.journal_sync)?)
+            }
+        }
+    };
     let bus = bus::Bus::iceoryx2(&args.robot, spiking_core::SERVICE)?;
+    bus::heartbeat::spawn(&args.robot, spiking_core::SERVICE, bus::heartbeat::PERIOD);
     let opts = Options {
         clock: match args.clock {
             ClockArg::Lockstep => Clock::Lockstep,
@@ -128,8 +191,12 @@ fn real_main() -> anyhow::Result<()> {
         report_every: args.report_every,
         exit_on_finish: !args.stay,
         echo_il: !args.no_il_echo,
+        timing_out: args.timing_out.clone(),
     };
     let mut core = Core::open(&bus, brain, opts)?;
+    if let Some(j) = journal {
+        core = core.with_journal(j, Box::new(factory));
+    }
     // The launcher waits for this line: every topic is open.
     println!("READY");
     std::io::stdout().flush()?;

@@ -102,6 +102,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     let a = cli.run;
     protocol::validate_robot_id(&a.robot).map_err(anyhow::Error::msg)?;
     let bus = bus::Bus::iceoryx2(&a.robot, "spinnaker-link")?;
+    bus::heartbeat::spawn(&a.robot, "spinnaker-link", bus::heartbeat::PERIOD);
     let mut io = spinnaker_link::BusIo::new(&bus)?;
     let cfg = LinkConfig {
         notify_bind: a.notify,

@@ -92,6 +92,7 @@ fn main() -> anyhow::Result<()> {
     let cfg = cfg.with_in(&ins);
 
     let bus = Bus::iceoryx2(&args.robot, "zenoh-bridge").context("opening the local bus")?;
+    bus::heartbeat::spawn(&args.robot, "zenoh-bridge", bus::heartbeat::PERIOD);
     let status = bus.publisher(topics::STATUS).context("status topic")?;
     let send_status = |state, detail: &str| {
         if let Err(e) = status.send(&Status::new("zenoh-bridge", state, detail)) {

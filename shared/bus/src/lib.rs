@@ -100,6 +100,7 @@ use std::time::{Duration, Instant};
 
 mod ipc;
 mod mem;
+pub mod heartbeat;
 pub mod zenoh;
 
 pub use mem::MemHub;

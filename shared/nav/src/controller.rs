@@ -57,6 +57,13 @@ pub trait CoreIo {
     fn inject(&mut self, spikes: &[(u64, u32)]) -> Result<(), NavError>;
     /// Simulate up to and including `tick`, delivering every output spike in tick order.
     fn run_until(&mut self, tick: u64, sink: &mut dyn FnMut(Spike)) -> Result<(), NavError>;
+    /// Real time: the earliest tick an injection sent now is sure to arrive before
+    /// (the core's clock plus a lead). The controller starts each operation no earlier,
+    /// so delivery jitter below the lead does not change the run. None (lockstep):
+    /// time only moves when granted.
+    fn earliest(&mut self) -> Option<u64> {
+        None
+    }
 }
 
 /// One ultrasound reading.
@@ -501,6 +508,14 @@ impl Controller {
     }
 
     /// Reinforced learn (SPEC §4.2) of state k at position p.
+    /// Real time: move the schedule to the core's clock plus its lead (see
+    /// [`CoreIo::earliest`]); a no-op in lockstep.
+    fn catch_up(&mut self, core: &mut dyn CoreIo) {
+        if let Some(e) = core.earliest() {
+            self.st.tick = self.st.tick.max(e);
+        }
+    }
+
     fn learn(
         &mut self,
         core: &mut dyn CoreIo,
@@ -508,6 +523,7 @@ impl Controller {
         p: u32,
         k: u8,
     ) -> Result<(), NavError> {
+        self.catch_up(core);
         let t = self.st.tick;
         let (inj, next) = self.coding.reinforced_learn(t, p, k);
         core.inject(&inj)?;
@@ -617,19 +633,25 @@ impl Controller {
         obs: &mut dyn Observer,
     ) -> Result<Window, NavError> {
         let task = self.st.task;
+        self.catch_up(core);
         let s = self.st.tick;
         let slot = self.cfg.timing.slot;
         let mut win = Window::default();
-        core.inject(&[(s, self.coding.search())])?;
+        // The whole window is injected up front (the same spikes as slot by slot, and
+        // in real time the recalls keep their exact spacing to the search spike).
+        let mut inj = vec![(s, self.coding.search())];
         for (k, i) in Heading::ALL.into_iter().enumerate() {
             let t = s + slot * k as u64;
             if let Some(q) = task.neighbour(self.st.c, i) {
                 if Some(q) != self.st.l && (self.st.backtracking || !self.in_path(q)) {
-                    core.inject(&self.coding.recall(t, task.pos(q)))?;
+                    inj.extend(self.coding.recall(t, task.pos(q)));
                     self.st.counts.recalls += 1;
                 }
             }
-            self.advance(core, obs, t + slot, Some(&mut win))?;
+        }
+        core.inject(&inj)?;
+        for k in 0..4u64 {
+            self.advance(core, obs, s + slot * (k + 1), Some(&mut win))?;
         }
         Ok(win)
     }

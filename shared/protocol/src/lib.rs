@@ -175,6 +175,17 @@ pub mod grant_flags {
     pub const SNAPSHOT: u32 = 1;
     /// The run is over: this is the last grant (the core may report done).
     pub const FINISH: u32 = 2;
+    /// After reaching the tick, make the core's state durable (a consistent point the
+    /// run can rewind to) before answering.
+    pub const CHECKPOINT: u32 = 4;
+    /// Rewind: put the core back in the state it had when its clock's next tick was
+    /// `until` at a durable checkpoint (`until = 0`: the fresh network), dropping
+    /// everything after it. Answered with `reached.tick = until − 1`, or, if the core
+    /// has no such checkpoint, with its state unchanged and
+    /// `reached.max_late_us = RESTORE_FAILED`.
+    pub const RESTORE: u32 = 8;
+    /// `Reached::max_late_us` of a RESTORE the core could not do.
+    pub const RESTORE_FAILED: u64 = u64::MAX;
 }
 
 /// The core simulated up to `tick`, and every spike ≤ `tick` has been published.

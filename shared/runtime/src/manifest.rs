@@ -56,6 +56,11 @@ pub struct Manifest {
     /// SIGTERM → SIGKILL grace period at shutdown, ms.
     #[serde(default = "default_grace_ms")]
     pub grace_ms: u64,
+    /// Hang detection: a process that sent heartbeats on the status topic and then
+    /// stays silent this long is killed (SIGKILL) and handled by its restart policy.
+    /// 0 = off.
+    #[serde(default)]
+    pub watchdog_ms: u64,
     /// User variables, substituted as `{name}` in args, env and other vars.
     #[serde(default)]
     pub vars: BTreeMap<String, String>,
@@ -314,6 +319,8 @@ pub struct Plan {
     /// Name of the main process.
     pub main: Option<String>,
     pub grace: Duration,
+    /// See [`Manifest::watchdog_ms`].
+    pub watchdog: Option<Duration>,
     pub roles: BTreeMap<String, String>,
     pub zenoh: Zenoh,
     /// All variables after substitution (builtins included), for `--dry-run`.
@@ -473,6 +480,11 @@ impl Manifest {
             "main" => self.main = Some(value),
             "grace_ms" => {
                 self.grace_ms = value
+                    .parse()
+                    .map_err(|_| bad(self, format!("expected milliseconds, got {value:?}")))?
+            }
+            "watchdog_ms" => {
+                self.watchdog_ms = value
                     .parse()
                     .map_err(|_| bad(self, format!("expected milliseconds, got {value:?}")))?
             }
@@ -796,6 +808,7 @@ impl Manifest {
             processes,
             main,
             grace: Duration::from_millis(self.grace_ms),
+            watchdog: (self.watchdog_ms > 0).then(|| Duration::from_millis(self.watchdog_ms)),
             roles: self.roles.clone(),
             zenoh: self.zenoh.clone(),
             vars,

@@ -81,6 +81,9 @@ impl Options {
     }
 }
 
+/// `Status::detail` of a liveness heartbeat (see `bus::heartbeat`).
+pub const HEARTBEAT: &str = "heartbeat";
+
 /// One Status message as the supervisor needs it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct StatusNote {
@@ -134,6 +137,8 @@ pub struct ProcReport {
     pub exits: Vec<ExitRecord>,
     /// Needed SIGKILL after the grace period at shutdown.
     pub killed_after_grace: bool,
+    /// Killed by the watchdog (silent on the status topic for `watchdog_ms`).
+    pub hangs: u32,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -272,6 +277,9 @@ struct Proc {
     /// Was ready at least once (a dependency that exited cleanly after being
     /// ready, e.g. a setup job, still counts as satisfied).
     ever_ready: bool,
+    /// Last status message (heartbeat or other) from the current instance.
+    last_beat: Option<Instant>,
+    hangs: u32,
 }
 
 struct Sup<'a> {
@@ -327,6 +335,8 @@ pub fn run(plan: &Plan, opts: Options) -> anyhow::Result<Report> {
             ready_s: None,
             killed_after_grace: false,
             ever_ready: false,
+            last_beat: None,
+            hangs: 0,
         })
         .collect();
     let mut sup = Sup {
@@ -386,9 +396,10 @@ impl Sup<'_> {
             for i in 0..self.procs.len() {
                 self.poll_exit(i, now);
             }
-            // 4. Readiness by delay / timeout.
+            // 4. Readiness by delay / timeout; hangs.
             for i in 0..self.procs.len() {
                 self.check_ready_timers(i, now);
+                self.check_watchdog(i, now);
             }
             if self.outcome.is_none() {
                 // 5. Restarts due.
@@ -482,6 +493,11 @@ impl Sup<'_> {
             else {
                 continue;
             };
+            self.procs[i].last_beat = Some(Instant::now());
+            // Heartbeats prove liveness only: not shown, not readiness.
+            if note.detail == HEARTBEAT {
+                continue;
+            }
             if self.shown_status.get(&note.pid) != Some(&note.state) {
                 self.shown_status.insert(note.pid, note.state.clone());
                 let name = self.procs[i].spec.name.clone();
@@ -574,6 +590,7 @@ impl Sup<'_> {
                 p.pid = child.id();
                 p.pids.push(p.pid);
                 p.started = Instant::now();
+                p.last_beat = None;
                 p.exit = None;
                 p.stop_requested = false;
                 p.term_sent = None;
@@ -611,6 +628,35 @@ impl Sup<'_> {
                 self.begin_shutdown(Outcome::ProcessFailed { process: name, why });
             }
         }
+    }
+
+    /// A process that sent status messages (heartbeats) and then went silent for the
+    /// watchdog period is hung (SIGSTOP, a stuck loop): SIGKILL, then the exit is
+    /// handled like any crash (restart policy).
+    fn check_watchdog(&mut self, i: usize, now: Instant) {
+        let Some(limit) = self.plan.watchdog else {
+            return;
+        };
+        let p = &self.procs[i];
+        if p.child.is_none() || p.exit.is_some() || p.stop_requested || self.outcome.is_some() {
+            return;
+        }
+        let Some(beat) = p.last_beat else { return };
+        let silent = now.duration_since(beat);
+        if silent < limit {
+            return;
+        }
+        let (name, pid) = (p.spec.name.clone(), p.pid);
+        self.status(format!(
+            "{name} (pid {pid}) silent for {} ms (watchdog {} ms): hung, killing it",
+            silent.as_millis(),
+            limit.as_millis()
+        ));
+        let p = &mut self.procs[i];
+        p.last_beat = None;
+        p.hangs += 1;
+        self.dirty = true;
+        signal_group(pid, libc::SIGKILL);
     }
 
     fn check_ready_timers(&mut self, i: usize, now: Instant) {
@@ -695,12 +741,16 @@ impl Sup<'_> {
             };
             return;
         }
-        let wants_restart = match p.spec.restart.policy {
-            RestartPolicy::Never => false,
-            RestartPolicy::OnFailure => failed,
-            // A main that finished fine ends the run; it is not restarted.
-            RestartPolicy::Always => failed || !is_main,
-        };
+        // EXIT_FATAL: the process found its state lost or its result wrong; a restart
+        // would only repeat that.
+        let fatal = code == Some(crate::EXIT_FATAL);
+        let wants_restart = !fatal
+            && match p.spec.restart.policy {
+                RestartPolicy::Never => false,
+                RestartPolicy::OnFailure => failed,
+                // A main that finished fine ends the run; it is not restarted.
+                RestartPolicy::Always => failed || !is_main,
+            };
         if wants_restart && p.restarts < p.spec.restart.max {
             p.restarts += 1;
             let delay = p.spec.restart.delay(p.restarts);
@@ -832,6 +882,7 @@ impl Sup<'_> {
                     state: p.state.label().into(),
                     exits: p.exits.clone(),
                     killed_after_grace: p.killed_after_grace,
+                    hangs: p.hangs,
                 })
                 .collect(),
         }

@@ -1,0 +1,153 @@
+//! Who is alive: the planner watches `status` for the processes it depends on. A new
+//! pid for one of them (a Starting / Ready from a process it has not seen, once the run
+//! is under way) is a restart: the planner rewinds the run to its last consistent
+//! checkpoint (see `planner::rewind`). Also carries the map-store's Done / Failed.
+use bus::{Bus, Subscriber};
+use protocol::{topics, ServiceState, Status};
+use std::cell::RefCell;
+use std::collections::HashMap;
+use std::rc::Rc;
+use std::time::{Duration, Instant};
+
+pub const MAP_STORE: &str = "map-store";
+
+/// Processes whose restart loses state the run depends on.
+pub const WATCHED: [&str; 5] = [
+    "spiking-core",
+    "spinnaker-link",
+    "robot-sim",
+    "robot-link",
+    MAP_STORE,
+];
+
+pub type Shared = Rc<RefCell<Peers>>;
+
+pub struct Peers {
+    status: Subscriber<Status>,
+    /// Last pid and state seen per service.
+    seen: HashMap<String, (u32, ServiceState)>,
+    /// Restarts noticed and not yet handled by a rewind: (service, new pid).
+    pub restarts: Vec<(String, u32)>,
+    /// The map-store restarted since the planner last resent its pending messages.
+    pub store_restarted: bool,
+    /// The map-store reported Done (outputs written) / Failed.
+    pub store_done: Option<String>,
+    pub store_failed: Option<String>,
+    armed: bool,
+}
+
+impl Peers {
+    pub fn open(bus: &Bus) -> anyhow::Result<Shared> {
+        Ok(Rc::new(RefCell::new(Peers {
+            status: bus.subscriber(topics::STATUS)?,
+            seen: HashMap::new(),
+            restarts: Vec::new(),
+            store_restarted: false,
+            store_done: None,
+            store_failed: None,
+            armed: false,
+        })))
+    }
+
+    pub fn subscriber(&self) -> &Subscriber<Status> {
+        &self.status
+    }
+
+    /// From now on a new process in a WATCHED role is a restart.
+    pub fn arm(&mut self) {
+        self.poll();
+        self.armed = true;
+    }
+
+    /// Handle every queued status message. Returns true if a restart was noticed.
+    pub fn poll(&mut self) -> bool {
+        let before = self.restarts.len();
+        while let Ok(Some(s)) = self.status.try_recv() {
+            let name = s.service.as_str().into_owned();
+            let Ok(state) = s.state() else { continue };
+            if name == MAP_STORE {
+                match state {
+                    ServiceState::Done => self.store_done = Some(s.detail.as_str().into_owned()),
+                    ServiceState::Failed => {
+                        self.store_failed = Some(s.detail.as_str().into_owned())
+                    }
+                    _ => {}
+                }
+            }
+            if !WATCHED.contains(&name.as_str()) {
+                continue;
+            }
+            let beat = s.detail.as_str() == bus::heartbeat::DETAIL;
+            let prev = self.seen.get(&name).copied();
+            // A heartbeat proves the process exists, not that its topics are open.
+            let state = match (beat, prev) {
+                (true, Some((pid, st))) if pid == s.pid => st,
+                (true, _) => ServiceState::Starting,
+                (false, _) => state,
+            };
+            if beat && prev.is_none() && self.armed {
+                // Unknown until it says more than a heartbeat (a restarted process
+                // announces itself with Starting / Ready next).
+                continue;
+            }
+            self.seen.insert(name.clone(), (s.pid, state));
+            let new_process = match prev {
+                Some((pid, _)) => pid != s.pid,
+                None => !beat && matches!(state, ServiceState::Starting | ServiceState::Ready),
+            };
+            if new_process && (self.armed || prev.is_some()) {
+                tracing::warn!(service = %name, pid = s.pid, ?state, "restart noticed");
+                if name == MAP_STORE {
+                    self.store_restarted = true;
+                    self.store_done = None;
+                    self.store_failed = None;
+                }
+                if !self.restarts.iter().any(|(n, p)| *n == name && *p == s.pid) {
+                    self.restarts.push((name, s.pid));
+                }
+            }
+        }
+        self.restarts.len() > before
+    }
+
+    pub fn pending(&self) -> bool {
+        !self.restarts.is_empty()
+    }
+
+    /// Wait until every restarted process reported Ready or Running (its topics are
+    /// open), up to `timeout`. Err names who did not come back.
+    pub fn wait_restarted_ready(&mut self, timeout: Duration) -> anyhow::Result<()> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            self.poll();
+            let missing: Vec<String> = self
+                .restarts
+                .iter()
+                .filter(|(n, pid)| {
+                    !matches!(
+                        self.seen.get(n),
+                        Some((p, ServiceState::Ready | ServiceState::Running | ServiceState::Done))
+                            if p == pid
+                    )
+                })
+                .map(|(n, pid)| format!("{n} (pid {pid})"))
+                .collect();
+            if missing.is_empty() {
+                return Ok(());
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                anyhow::bail!(
+                    "restarted but not ready within {timeout:?}: {}",
+                    missing.join(", ")
+                );
+            }
+            let _ = bus::wait_any(&[&self.status], (deadline - now).min(Duration::from_millis(50)));
+        }
+    }
+
+    /// The rewind handled these restarts.
+    pub fn take_restarts(&mut self) -> Vec<(String, u32)> {
+        std::mem::take(&mut self.restarts)
+    }
+}

@@ -1,0 +1,388 @@
+//! `hipponav chaos MANIFEST`: the kill matrix. One undisturbed launch, then one launch
+//! per (process × early / middle / late SIGKILL) and one SIGSTOP hang per process,
+//! each compared file by file with the undisturbed run. Prints a markdown table and
+//! writes it with a JSON copy.
+//!
+//! Verdicts: `same` (every output file and the outcome fields of summary.json
+//! byte-identical), `failed` (the launch failed, saying why: state was lost), and
+//! `WRONG` (the launch reported success with different outputs — the one outcome a
+//! run must never have).
+use anyhow::Context;
+use serde::Serialize;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Run the kill matrix of a launch manifest against its undisturbed run.
+#[derive(clap::Args)]
+#[command(after_help = "Example:
+  hipponav chaos launch/sim-6x6.toml --set sim_move_delay_ms=20 --out out/chaos
+Writes <out>/chaos.md and <out>/chaos.json; exit code 1 if any row is WRONG
+(a success with different outputs).")]
+pub struct Args {
+    /// The launch manifest.
+    pub file: PathBuf,
+    /// Passed to every launch (`hipponav launch --set`). Repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Output directory: one sub-directory per launch, chaos.md, chaos.json.
+    #[arg(long, default_value = "out/chaos")]
+    pub out: PathBuf,
+    /// Only these processes (default: every process of the undisturbed run).
+    #[arg(long, value_delimiter = ',')]
+    pub processes: Vec<String>,
+    /// Skip the SIGSTOP hang rows.
+    #[arg(long)]
+    pub no_hangs: bool,
+    /// Limit per launch.
+    #[arg(long, default_value_t = 180)]
+    pub timeout_s: u64,
+}
+
+/// Files compared byte for byte.
+pub const FILES: [&str; 6] = [
+    "initial_map.txt",
+    "final_map.txt",
+    "final_w.txt",
+    "out_mem_spikes.txt",
+    "out_ppc_spikes.txt",
+    "spikes.csv",
+];
+
+/// summary.json fields that describe the outcome (not timing or counters of the
+/// transport, which a restart changes by design).
+pub const OUTCOME: [&str; 17] = [
+    "goal_reached",
+    "unachievable",
+    "reason",
+    "iterations",
+    "path",
+    "ticks",
+    "final_cell",
+    "learns",
+    "recalls",
+    "scans",
+    "moves",
+    "backtrack_moves",
+    "dead_ends",
+    "ppc_fallbacks",
+    "ppc_geometry_mismatches",
+    "planner_map",
+    "swept_map",
+];
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    pub process: String,
+    /// `SIGKILL` or `SIGSTOP`.
+    pub action: String,
+    /// early / middle / late, and the planner iteration it was triggered at.
+    pub point: String,
+    pub iteration: u64,
+    pub triggered: bool,
+    pub launch_ok: bool,
+    pub restarts: u64,
+    pub hangs: u64,
+    /// Files (and `summary.json` outcome) that differ from the undisturbed run.
+    pub differ: Vec<String>,
+    pub verdict: String,
+    pub wall_s: f64,
+    /// First error line of a failed launch.
+    pub error: Option<String>,
+}
+
+struct Outcome {
+    ok: bool,
+    stderr: String,
+    triggered: bool,
+    wall_s: f64,
+}
+
+fn bus_prefix(tag: &str) -> String {
+    format!("hnc{}{tag}", std::process::id())
+}
+
+/// One `hipponav launch`; with `signal = Some((process, sig, iteration))` that process
+/// gets `sig` when the planner logs `iteration=N`.
+fn launch(
+    a: &Args,
+    out: &Path,
+    tag: &str,
+    signal: Option<(&str, i32, u64)>,
+) -> anyhow::Result<Outcome> {
+    let _ = std::fs::remove_dir_all(out);
+    let exe = std::env::current_exe().context("finding the hipponav binary")?;
+    let mut cmd = Command::new(exe);
+    cmd.arg("launch").arg(&a.file).arg("--out").arg(out);
+    for s in &a.set {
+        cmd.args(["--set", s]);
+    }
+    let t0 = Instant::now();
+    let mut child = cmd
+        .env("HIPPONAV_BUS_PREFIX", bus_prefix(tag))
+        .env("NO_COLOR", "1")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .context("starting hipponav launch")?;
+    let stderr = child.stderr.take().expect("piped");
+    let report = out.join("launch.json");
+    let trigger = signal.map(|(p, sig, it)| (p.to_string(), sig, format!("iteration={it} ")));
+    let reader = std::thread::spawn(move || {
+        let mut all = String::new();
+        let mut fired = false;
+        for line in BufReader::new(stderr).lines() {
+            let Ok(line) = line else { break };
+            if let Some((p, sig, pat)) = &trigger {
+                if !fired && line.contains("[global-planner]") && line.contains(pat.as_str()) {
+                    if let Some(pid) = last_pid(&report, p) {
+                        // SAFETY: plain kill(2) of a pid we just read from our own launch.
+                        unsafe { libc::kill(pid as i32, *sig) };
+                        fired = true;
+                    }
+                }
+            }
+            all.push_str(&line);
+            all.push('\n');
+        }
+        (all, fired)
+    });
+    let limit = Duration::from_secs(a.timeout_s);
+    let status = loop {
+        if let Some(st) = child.try_wait()? {
+            break st;
+        }
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            break child.wait()?;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let (stderr, triggered) = reader.join().unwrap_or_default();
+    Ok(Outcome {
+        ok: status.success(),
+        stderr,
+        triggered,
+        wall_s: t0.elapsed().as_secs_f64(),
+    })
+}
+
+fn last_pid(report: &Path, process: &str) -> Option<u32> {
+    let t = std::fs::read_to_string(report).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&t).ok()?;
+    v["processes"]
+        .as_array()?
+        .iter()
+        .find(|p| p["name"] == process)?["pids"]
+        .as_array()?
+        .last()?
+        .as_u64()
+        .map(|p| p as u32)
+}
+
+fn read_json(p: &Path) -> Option<serde_json::Value> {
+    serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok()
+}
+
+/// What differs between two output directories.
+pub fn compare(base: &Path, got: &Path) -> Vec<String> {
+    let mut differ = Vec::new();
+    for f in FILES {
+        let (a, b) = (std::fs::read(base.join(f)), std::fs::read(got.join(f)));
+        match (a, b) {
+            (Ok(a), Ok(b)) if a == b => {}
+            _ => differ.push(f.to_string()),
+        }
+    }
+    let (sa, sb) = (
+        read_json(&base.join("summary.json")),
+        read_json(&got.join("summary.json")),
+    );
+    match (sa, sb) {
+        (Some(a), Some(b)) => {
+            for k in OUTCOME {
+                if a.get(k) != b.get(k) {
+                    differ.push(format!("summary.json:{k}"));
+                }
+            }
+            if b["self_check"]["agree"] != serde_json::Value::Bool(true) {
+                differ.push("summary.json:self_check".into());
+            }
+        }
+        _ => differ.push("summary.json".into()),
+    }
+    differ
+}
+
+pub fn main(a: Args) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("creating {}", a.out.display()))?;
+    let base_dir = a.out.join("base");
+    eprintln!("chaos: undisturbed run ...");
+    let base = launch(&a, &base_dir, "base", None)?;
+    if !base.ok {
+        anyhow::bail!(
+            "the undisturbed run failed (see {}):\n{}",
+            base_dir.display(),
+            tail(&base.stderr, 20)
+        );
+    }
+    let summary = read_json(&base_dir.join("summary.json"))
+        .with_context(|| format!("{}/summary.json", base_dir.display()))?;
+    let n = summary["iterations"].as_u64().unwrap_or(0).max(3);
+    let report = read_json(&base_dir.join("launch.json"))
+        .with_context(|| format!("{}/launch.json", base_dir.display()))?;
+    let mut procs: Vec<String> = report["processes"]
+        .as_array()
+        .map(|v| {
+            v.iter()
+                .filter_map(|p| p["name"].as_str().map(String::from))
+                .collect()
+        })
+        .unwrap_or_default();
+    if !a.processes.is_empty() {
+        procs.retain(|p| a.processes.contains(p));
+    }
+    let points = [
+        ("early", (n / 6).max(1)),
+        ("middle", n / 2),
+        ("late", n - (n / 6).max(1)),
+    ];
+    let mut rows = Vec::new();
+    for p in &procs {
+        let mut cases: Vec<(&str, i32, &str, u64)> = points
+            .iter()
+            .map(|(name, it)| ("SIGKILL", libc::SIGKILL, *name, *it))
+            .collect();
+        if !a.no_hangs {
+            cases.push(("SIGSTOP", libc::SIGSTOP, "middle", n / 2));
+        }
+        for (action, sig, point, it) in cases {
+            let tag = format!("{}{}{}", rows.len(), &action[3..4], &point[..1]);
+            let dir = a.out.join(format!("{p}-{action}-{point}"));
+            eprintln!("chaos: {p} {action} at {point} (iteration {it}) ...");
+            let o = launch(&a, &dir, &tag, Some((p, sig, it)))?;
+            let r = read_json(&dir.join("launch.json"));
+            let pr = r.as_ref().and_then(|r| {
+                r["processes"]
+                    .as_array()
+                    .and_then(|v| v.iter().find(|x| x["name"] == p.as_str()).cloned())
+            });
+            let restarts = pr.as_ref().and_then(|x| x["restarts"].as_u64()).unwrap_or(0);
+            let hangs = pr.as_ref().and_then(|x| x["hangs"].as_u64()).unwrap_or(0);
+            let differ = if o.ok { compare(&base_dir, &dir) } else { vec![] };
+            let verdict = match (o.ok, differ.is_empty()) {
+                (true, true) => "same",
+                (true, false) => "WRONG",
+                (false, _) => "failed",
+            };
+            let error = (!o.ok).then(|| first_error(&o.stderr));
+            rows.push(Row {
+                process: p.clone(),
+                action: action.into(),
+                point: point.into(),
+                iteration: it,
+                triggered: o.triggered,
+                launch_ok: o.ok,
+                restarts,
+                hangs,
+                differ,
+                verdict: verdict.into(),
+                wall_s: o.wall_s,
+                error,
+            });
+        }
+    }
+    let md = markdown(&a, &rows, base.wall_s);
+    println!("{md}");
+    std::fs::write(a.out.join("chaos.md"), &md)?;
+    std::fs::write(
+        a.out.join("chaos.json"),
+        serde_json::to_string_pretty(&serde_json::json!({
+            "manifest": a.file.display().to_string(),
+            "set": a.set,
+            "undisturbed_wall_s": base.wall_s,
+            "iterations": n,
+            "rows": rows,
+        }))? + "\n",
+    )?;
+    let wrong = rows.iter().filter(|r| r.verdict == "WRONG").count();
+    if wrong > 0 {
+        anyhow::bail!("{wrong} row(s) reported success with outputs different from the undisturbed run");
+    }
+    Ok(())
+}
+
+fn tail(s: &str, n: usize) -> String {
+    let v: Vec<&str> = s.lines().collect();
+    v[v.len().saturating_sub(n)..].join("\n")
+}
+
+fn first_error(stderr: &str) -> String {
+    stderr
+        .lines()
+        .find(|l| l.contains("fatal:") || l.contains("error:"))
+        .or_else(|| stderr.lines().last())
+        .unwrap_or("")
+        .chars()
+        .take(200)
+        .collect()
+}
+
+fn markdown(a: &Args, rows: &[Row], base_s: f64) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "Kill matrix of {} ({}), undisturbed run {base_s:.2} s\n",
+        a.file.display(),
+        if a.set.is_empty() {
+            "no --set".to_string()
+        } else {
+            a.set.join(" ")
+        }
+    );
+    let _ = writeln!(
+        s,
+        "| process | signal | point (iteration) | fired | launch | restarts | hangs | differs | verdict | wall s |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} ({}) | {} | {} | {} | {} | {} | {} | {:.2} |",
+            r.process,
+            r.action,
+            r.point,
+            r.iteration,
+            if r.triggered { "yes" } else { "no" },
+            if r.launch_ok { "ok" } else { "failed" },
+            r.restarts,
+            r.hangs,
+            if r.differ.is_empty() {
+                "-".to_string()
+            } else {
+                r.differ.join(", ")
+            },
+            r.verdict,
+            r.wall_s
+        );
+    }
+    let failed: Vec<&Row> = rows.iter().filter(|r| !r.launch_ok).collect();
+    if !failed.is_empty() {
+        let _ = writeln!(s, "\nFailed launches (what they said):\n");
+        for r in failed {
+            let _ = writeln!(
+                s,
+                "* {} {} {}: {}",
+                r.process,
+                r.action,
+                r.point,
+                r.error.as_deref().unwrap_or("")
+            );
+        }
+    }
+    s
+}

@@ -1,0 +1,47 @@
+//! Liveness heartbeats: a thread that publishes `Status{service, Running,
+//! "heartbeat"}` on `hipponav/<robot>/status` at a fixed period, so the launcher's
+//! watchdog can tell a hung process (SIGSTOP, a wedged machine) from a busy one.
+use crate::Bus;
+use protocol::{topics, ServiceState, Status};
+use std::time::Duration;
+
+/// `Status::detail` of a heartbeat (the launcher neither prints nor counts it as
+/// readiness).
+pub const DETAIL: &str = "heartbeat";
+
+/// Default period: several beats fit in the shipped manifests' `watchdog_ms`.
+pub const PERIOD: Duration = Duration::from_millis(250);
+
+/// Start the heartbeat thread (its own iceoryx2 node). Best effort: a bus problem
+/// is logged and ends the thread; the process itself goes on.
+pub fn spawn(robot: &str, service: &str, every: Duration) {
+    let robot = robot.to_string();
+    let service = service.to_string();
+    let r = std::thread::Builder::new()
+        .name("heartbeat".into())
+        .spawn(move || {
+            let bus = match Bus::iceoryx2(&robot, &format!("{service}-heartbeat")) {
+                Ok(b) => b,
+                Err(e) => {
+                    tracing::warn!("heartbeat: {e}");
+                    return;
+                }
+            };
+            let publisher = match bus.publisher(topics::STATUS) {
+                Ok(p) => p,
+                Err(e) => {
+                    tracing::warn!("heartbeat: {e}");
+                    return;
+                }
+            };
+            loop {
+                if let Err(e) = publisher.send(&Status::new(&service, ServiceState::Running, DETAIL)) {
+                    tracing::debug!("heartbeat: {e}");
+                }
+                std::thread::sleep(every);
+            }
+        });
+    if let Err(e) = r {
+        tracing::warn!("heartbeat thread: {e}");
+    }
+}

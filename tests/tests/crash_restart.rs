@@ -1,0 +1,344 @@
+//! Crash-consistent restarts on launch/sim-6x6.toml (lockstep): a SIGKILL of any one
+//! process, with the shipped restart policies, gives byte-identical outputs to the
+//! undisturbed run; state that cannot come back fails the run naming what was lost;
+//! bad durable state on restart is a clear error; a SIGSTOP hang is found by the
+//! watchdog. Also `hipponav chaos` on sim-6x6 (the whole kill matrix).
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::OnceLock;
+use std::time::Duration;
+use system_tests::*;
+
+const LIMIT: Duration = Duration::from_secs(240);
+const MANIFEST: &str = "launch/sim-6x6.toml";
+/// Moves take wall-clock time, so that "iteration 8" is mid-run and a kill of the
+/// robot can land inside a move (the case of issue 10).
+const SLOW: &str = "sim_move_delay_ms=100";
+
+/// Every file a run writes that must not change with a restart.
+const FILES: [&str; 6] = [
+    "initial_map.txt",
+    "final_map.txt",
+    "final_w.txt",
+    "out_mem_spikes.txt",
+    "out_ppc_spikes.txt",
+    "spikes.csv",
+];
+const OUTCOME: [&str; 11] = [
+    "goal_reached",
+    "unachievable",
+    "iterations",
+    "path",
+    "ticks",
+    "final_cell",
+    "learns",
+    "recalls",
+    "moves",
+    "planner_map",
+    "swept_map",
+];
+
+struct Launch {
+    out: PathBuf,
+    ok: bool,
+    stdout: String,
+    stderr: String,
+    report: serde_json::Value,
+    fired: bool,
+}
+
+fn keep_dir(tag: &str) -> PathBuf {
+    tempfile::Builder::new()
+        .prefix(&format!("hipponav-crash-{tag}-"))
+        .tempdir()
+        .unwrap()
+        .keep()
+}
+
+/// `hipponav launch sim-6x6 --set SLOW ...`; `act(out, pid)` runs on process
+/// `target`'s current pid once the planner logs `iteration=N`.
+fn launch(
+    tag: &str,
+    sets: &[&str],
+    trigger: Option<(&str, u64, Box<dyn FnOnce(&Path, u32) + Send>)>,
+) -> Launch {
+    let out = keep_dir(tag);
+    let mut cmd = Command::new(bin("hipponav"));
+    cmd.args(["launch", MANIFEST, "--out"]).arg(&out);
+    for s in ["process.zenoh-bridge.disabled=true", SLOW].iter().chain(sets) {
+        cmd.args(["--set", s]);
+    }
+    let mut child = cmd
+        .current_dir(repo())
+        .env("HIPPONAV_BUS_PREFIX", format!("hcr{}{tag}", std::process::id()))
+        .env("NO_COLOR", "1")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let report_path = out.join("launch.json");
+    let out2 = out.clone();
+    let t = std::thread::spawn(move || {
+        let mut all = String::new();
+        let mut trigger = trigger.map(|(p, it, f)| (p.to_string(), format!("iteration={it} "), f));
+        let mut fired = false;
+        for line in BufReader::new(stderr).lines() {
+            let Ok(line) = line else { break };
+            if line.contains("[global-planner]")
+                && trigger.as_ref().is_some_and(|(_, pat, _)| line.contains(pat.as_str()))
+            {
+                let (p, _, f) = trigger.take().unwrap();
+                let r = read_json(&report_path);
+                let pid = proc(&r, &p)["pids"]
+                    .as_array()
+                    .unwrap()
+                    .last()
+                    .unwrap()
+                    .as_u64()
+                    .unwrap() as u32;
+                f(&out2, pid);
+                fired = true;
+            }
+            all.push_str(&line);
+            all.push('\n');
+        }
+        (all, fired)
+    });
+    let o = wait_output(child, LIMIT);
+    let (stderr, fired) = t.join().unwrap();
+    let report = read_json(&out.join("launch.json"));
+    Launch {
+        ok: o.status.success(),
+        stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
+        stderr,
+        report,
+        out,
+        fired,
+    }
+}
+
+fn kill(sig: i32) -> Box<dyn FnOnce(&Path, u32) + Send> {
+    Box::new(move |_, pid| unsafe {
+        libc::kill(pid as i32, sig);
+    })
+}
+
+/// The undisturbed run, once per test binary.
+fn baseline() -> &'static Launch {
+    static L: OnceLock<Launch> = OnceLock::new();
+    L.get_or_init(|| {
+        let l = launch("base", &[], None);
+        assert!(l.ok, "undisturbed launch failed:\n{}\n{}", l.stdout, l.stderr);
+        l
+    })
+}
+
+fn summary(out: &Path) -> serde_json::Value {
+    read_json(&out.join("summary.json"))
+}
+
+/// Every output file and the summary's outcome fields equal the undisturbed run's.
+fn same_as_baseline(l: &Launch) {
+    let base = &baseline().out;
+    for f in FILES {
+        let a = std::fs::read(base.join(f)).unwrap();
+        let b = std::fs::read(l.out.join(f))
+            .unwrap_or_else(|e| panic!("{}/{f}: {e}", l.out.display()));
+        assert!(a == b, "{f} differs from the undisturbed run ({} vs {})", base.display(), l.out.display());
+    }
+    let (a, b) = (summary(base), summary(&l.out));
+    for k in OUTCOME {
+        assert_eq!(a[k], b[k], "summary.json {k} differs");
+    }
+    assert_eq!(b["self_check"]["agree"], true, "{:#}", b["self_check"]);
+}
+
+fn assert_restarted_and_same(process: &str, l: &Launch) {
+    assert!(l.fired, "the trigger line was never seen");
+    assert!(l.ok, "launch failed after a {process} kill:\n{}\n{}", l.stdout, l.stderr);
+    let p = proc(&l.report, process);
+    assert_eq!(p["restarts"], 1, "{process}: {p:#}");
+    same_as_baseline(l);
+}
+
+#[test]
+fn undisturbed_run_passes_its_self_check_and_matches_the_reference() {
+    let l = baseline();
+    let s = summary(&l.out);
+    assert_eq!(s["self_check"]["agree"], true, "{:#}", s["self_check"]);
+    assert_eq!(s["self_check"]["mismatches"], 0);
+    assert_eq!(s["planner_map"], s["swept_map"]);
+    // The in-process run (`hipponav run`) writes the same files.
+    let inproc = keep_dir("inproc");
+    let o = Command::new(bin("hipponav"))
+        .args(["run", "--world", "launch/worlds/test6x6simple.toml", "--out"])
+        .arg(&inproc)
+        .current_dir(repo())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in FILES {
+        let a = std::fs::read(inproc.join(f)).unwrap();
+        let b = std::fs::read(l.out.join(f)).unwrap();
+        assert!(a == b, "{f}: multi-process differs from in-process");
+    }
+    let _ = std::fs::remove_dir_all(&inproc);
+}
+
+#[test]
+fn sigkilled_core_comes_back_from_its_journal_with_the_same_outputs() {
+    let l = launch("core", &[], Some(("spiking-core", 8, kill(libc::SIGKILL))));
+    assert_restarted_and_same("spiking-core", &l);
+    assert!(l.stderr.contains("rewinding"), "the planner rewinds the run");
+    let _ = std::fs::remove_dir_all(&l.out);
+}
+
+#[test]
+fn sigkilled_robot_sim_is_reset_to_the_checkpoint_pose_with_the_same_outputs() {
+    let l = launch("robot", &[], Some(("robot-sim", 8, kill(libc::SIGKILL))));
+    assert_restarted_and_same("robot-sim", &l);
+    let _ = std::fs::remove_dir_all(&l.out);
+}
+
+#[test]
+fn sigkilled_map_store_loses_no_spike_and_no_update() {
+    let l = launch("store", &[], Some(("map-store", 8, kill(libc::SIGKILL))));
+    assert_restarted_and_same("map-store", &l);
+    let _ = std::fs::remove_dir_all(&l.out);
+}
+
+#[test]
+fn sigkilled_planner_resumes_bit_for_bit() {
+    let l = launch("plan", &[], Some(("global-planner", 8, kill(libc::SIGKILL))));
+    assert_restarted_and_same("global-planner", &l);
+    assert!(l.stderr.contains("resuming from checkpoint"));
+    let _ = std::fs::remove_dir_all(&l.out);
+}
+
+#[test]
+fn sigstopped_core_is_found_by_the_watchdog_and_restarted() {
+    let l = launch(
+        "hang",
+        &["watchdog_ms=1500"],
+        Some(("spiking-core", 8, kill(libc::SIGSTOP))),
+    );
+    assert!(l.ok, "{}\n{}", l.stdout, l.stderr);
+    let p = proc(&l.report, "spiking-core");
+    assert_eq!(p["hangs"], 1, "{p:#}");
+    assert_eq!(p["restarts"], 1, "{p:#}");
+    assert!(l.stdout.contains("hung, killing it"), "{}", l.stdout);
+    same_as_baseline(&l);
+    let _ = std::fs::remove_dir_all(&l.out);
+}
+
+#[test]
+fn a_core_whose_journal_is_gone_fails_the_run_naming_what_was_lost() {
+    let l = launch(
+        "lost",
+        &[],
+        Some((
+            "spiking-core",
+            8,
+            Box::new(|out: &Path, pid: u32| {
+                unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+                std::fs::remove_file(out.join("core.journal")).unwrap();
+            }),
+        )),
+    );
+    assert!(l.fired);
+    assert!(!l.ok, "a run whose core lost its state must not succeed");
+    assert!(
+        l.stderr.contains("spiking-core lost its state")
+            && l.stderr.contains("manual resume is possible from checkpoint"),
+        "{}",
+        l.stderr
+    );
+    // Not retried into the same outcome: the planner exits EXIT_FATAL once.
+    let p = proc(&l.report, "global-planner");
+    assert_eq!(p["restarts"], 0, "{p:#}");
+    let _ = std::fs::remove_dir_all(&l.out);
+}
+
+#[test]
+fn a_garbage_journal_on_restart_is_an_error_naming_the_file() {
+    let l = launch(
+        "garbage",
+        &[],
+        Some((
+            "spiking-core",
+            8,
+            Box::new(|out: &Path, pid: u32| {
+                unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+                std::fs::write(out.join("core.journal"), b"\x00\x01garbage\n").unwrap();
+            }),
+        )),
+    );
+    assert!(!l.ok);
+    assert!(
+        l.stderr.contains("core.journal") && l.stderr.contains("not a core journal"),
+        "{}",
+        l.stderr
+    );
+    let _ = std::fs::remove_dir_all(&l.out);
+}
+
+#[test]
+fn a_garbage_database_on_map_store_restart_is_an_error_naming_the_file() {
+    let l = launch(
+        "baddb",
+        &[],
+        Some((
+            "map-store",
+            8,
+            Box::new(|out: &Path, pid: u32| {
+                unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+                for f in ["map.db-wal", "map.db-shm"] {
+                    let _ = std::fs::remove_file(out.join(f));
+                }
+                std::fs::write(out.join("map.db"), vec![0x5au8; 8192]).unwrap();
+            }),
+        )),
+    );
+    assert!(!l.ok);
+    assert!(l.stderr.contains("map.db"), "{}", l.stderr);
+    let _ = std::fs::remove_dir_all(&l.out);
+}
+
+/// `hipponav chaos` on sim-6x6: every row is `same` or a failure that says why; none
+/// is a success with different outputs.
+#[test]
+fn chaos_matrix_on_sim_6x6_has_no_wrong_success() {
+    let out = keep_dir("chaos");
+    let o = Command::new(bin("hipponav"))
+        .args([
+            "chaos",
+            MANIFEST,
+            "--set",
+            "process.zenoh-bridge.disabled=true",
+            "--set",
+            "sim_move_delay_ms=20",
+            "--set",
+            "watchdog_ms=1500",
+            "--out",
+        ])
+        .arg(&out)
+        .current_dir(repo())
+        .env("NO_COLOR", "1")
+        .output()
+        .unwrap();
+    let (stdout, stderr) = text(&o);
+    assert!(o.status.success(), "chaos found a wrong success:\n{stdout}\n{stderr}");
+    let j = read_json(&out.join("chaos.json"));
+    let rows = j["rows"].as_array().unwrap();
+    assert!(rows.len() >= 4 * 4, "{}", rows.len());
+    for r in rows {
+        assert_ne!(r["verdict"], "WRONG", "{r:#}");
+        // Every single-process SIGKILL / SIGSTOP in lockstep recovers exactly.
+        assert_eq!(r["verdict"], "same", "{r:#}\n{stdout}");
+    }
+    println!("{stdout}");
+    let _ = std::fs::remove_dir_all(&out);
+}
