@@ -1227,6 +1227,87 @@ after = ["svc"]
     }
 
     #[test]
+    fn fatal_exit_is_not_restarted() {
+        let (r, lines) = run_plan(&plan(&format!(
+            r#"
+main = "m"
+[process.bad]
+binary = "sh"
+args = ["-c", "exit {}"]
+restart = {{ policy = "on-failure", max = 3, backoff_ms = 10 }}
+[process.m]
+binary = "sh"
+args = ["-c", "exec sleep 30"]
+"#,
+            crate::EXIT_FATAL
+        )));
+        assert!(!r.success, "{lines:#?}");
+        assert_eq!(r.process("bad").unwrap().restarts, 0, "{lines:#?}");
+    }
+
+    /// A process that sent heartbeats and then stops (SIGSTOP) is killed by the
+    /// watchdog and restarted by its policy.
+    #[test]
+    fn watchdog_kills_a_silent_process_and_the_restart_policy_applies() {
+        let dir = tempfile::tempdir().unwrap();
+        let pidfile = dir.path().join("pid");
+        let second = dir.path().join("second");
+        let text = format!(
+            r#"
+main = "m"
+watchdog_ms = 300
+[process.svc]
+binary = "sh"
+# First life: stop itself after a while (a hang); second life: stay up.
+args = ["-c", "echo $$ > {p}.tmp; mv {p}.tmp {p}; if [ -e {p}.once ]; then touch {s}; exec sleep 30; else touch {p}.once; sleep 0.5; kill -STOP $$; fi"]
+restart = {{ policy = "on-failure", max = 2, backoff_ms = 20 }}
+[process.m]
+binary = "sh"
+args = ["-c", "while [ ! -e {s} ]; do sleep 0.02; done; exit 0"]
+"#,
+            p = pidfile.display(),
+            s = second.display()
+        );
+        let p = plan(&text);
+        let sink = MemSink::default();
+        let mut opts = Options::new(Arc::new(AtomicBool::new(false)), Box::new(sink.clone()));
+        opts.status = Some(Box::new(move || {
+            // Heartbeats from whatever pid the process has, unless it is stopped.
+            let Some(pid) = std::fs::read_to_string(&pidfile)
+                .ok()
+                .and_then(|t| t.trim().parse::<u32>().ok())
+            else {
+                return vec![];
+            };
+            let stopped = std::fs::read_to_string(format!("/proc/{pid}/stat"))
+                .ok()
+                .and_then(|s| s.rsplit_once(") ").map(|(_, r)| r.starts_with('T')))
+                .unwrap_or(true);
+            if stopped {
+                return vec![];
+            }
+            vec![StatusNote {
+                service: "svc".into(),
+                pid,
+                state: "running".into(),
+                detail: HEARTBEAT.into(),
+            }]
+        }));
+        let r = run(&p, opts).unwrap();
+        let lines = sink.lines();
+        assert!(r.success, "{lines:#?}");
+        let f = r.process("svc").unwrap();
+        assert_eq!(f.hangs, 1, "{lines:#?}");
+        assert_eq!(f.restarts, 1, "{lines:#?}");
+        assert_eq!(f.exits[0].signal, Some(libc::SIGKILL));
+        assert!(lines.iter().any(|l| l.contains("hung, killing it")), "{lines:#?}");
+        assert!(
+            !lines.iter().any(|l| l.contains("heartbeat")),
+            "heartbeats are not printed: {lines:#?}"
+        );
+    }
+
+    #[test]
     fn stop_flag_shuts_everything_down() {
         let p = plan(
             r#"
