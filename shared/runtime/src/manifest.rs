@@ -42,6 +42,11 @@ impl Clock {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Manifest {
+    /// Manifests this one builds on (paths relative to this file): their tables are
+    /// merged first, then this file's keys replace theirs (tables merge key by key,
+    /// everything else is replaced). Followed by [`Manifest::load`].
+    #[serde(default)]
+    pub extends: Vec<String>,
     /// Robot id: namespaces every topic (`hipponav/<robot>/...`).
     #[serde(default = "default_robot_id")]
     pub robot_id: String,
@@ -157,42 +162,47 @@ pub struct ProcessDef {
     pub restart: RestartDef,
 }
 
-/// `ready = { ... }`: when the process counts as ready (its dependents may start).
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ReadyDef {
-    /// `none` (ready once started), `line` (a line containing `pattern`),
-    /// `status` (a Status message ready/running from its pid), `delay` (after `delay_ms`).
-    #[serde(default = "default_ready_kind")]
-    pub kind: String,
-    pub pattern: Option<String>,
-    /// `stdout`, `stderr` or `any` (for `line`).
-    #[serde(default = "default_stream")]
-    pub stream: String,
-    #[serde(default)]
-    pub delay_ms: u64,
-    #[serde(default = "default_ready_timeout")]
-    pub timeout_ms: u64,
+/// `ready = { kind = ..., ... }`: when the process counts as ready (its dependents
+/// may start). A bad `kind` or a field the kind does not take is an error naming it.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum ReadyDef {
+    /// Ready once started.
+    None,
+    /// Ready when it publishes a Status ready/running from its own pid (the one
+    /// readiness protocol the hipponav services speak).
+    Status {
+        #[serde(default = "default_ready_timeout")]
+        timeout_ms: u64,
+    },
+    /// Ready when a line containing `pattern` appears (for foreign programs).
+    Line {
+        pattern: String,
+        #[serde(default)]
+        stream: StreamDef,
+        #[serde(default = "default_ready_timeout")]
+        timeout_ms: u64,
+    },
+    /// Ready after a fixed delay (for programs that say nothing).
+    Delay { delay_ms: u64 },
 }
 
 impl Default for ReadyDef {
     fn default() -> Self {
-        ReadyDef {
-            kind: default_ready_kind(),
-            pattern: None,
-            stream: default_stream(),
-            delay_ms: 0,
-            timeout_ms: default_ready_timeout(),
-        }
+        ReadyDef::None
     }
 }
 
-fn default_ready_kind() -> String {
-    "none".into()
+/// Which output stream a `line` readiness watches.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StreamDef {
+    #[default]
+    Any,
+    Stdout,
+    Stderr,
 }
-fn default_stream() -> String {
-    "any".into()
-}
+
 fn default_ready_timeout() -> u64 {
     30_000
 }
@@ -203,7 +213,7 @@ fn default_ready_timeout() -> u64 {
 pub struct RestartDef {
     /// `never`, `on-failure` (non-zero exit or killed by a signal) or `always`.
     #[serde(default = "default_policy")]
-    pub policy: String,
+    pub policy: RestartPolicy,
     /// Most restarts over the run; then the run fails.
     #[serde(default = "default_max")]
     pub max: u32,
@@ -225,8 +235,8 @@ impl Default for RestartDef {
     }
 }
 
-fn default_policy() -> String {
-    "never".into()
+fn default_policy() -> RestartPolicy {
+    RestartPolicy::Never
 }
 fn default_max() -> u32 {
     3
@@ -264,7 +274,7 @@ pub enum Readiness {
     Status { timeout: Duration },
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RestartPolicy {
     Never,
@@ -406,23 +416,22 @@ fn is_executable(p: &Path) -> bool {
 }
 
 impl Manifest {
-    /// Read and parse a manifest file.
+    /// Read and parse a manifest file, with the manifests it `extends`.
     pub fn load(path: &Path) -> Result<Manifest, ManifestError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ManifestError {
+        let merged = load_value(path, &mut Vec::new())?;
+        let mut m: Manifest = merged.try_into().map_err(|e: toml::de::Error| ManifestError {
             file: path.display().to_string(),
-            key: "(file)".into(),
-            message: format!("cannot read: {e}"),
+            key: "(merged with extends)".into(),
+            message: e.message().to_string(),
         })?;
-        Self::parse(&text, path)
+        m.path = path.to_path_buf();
+        Ok(m)
     }
 
     /// Parse manifest text; `path` is used for errors and `{manifest_dir}`.
+    /// `extends` is not followed here (use [`Manifest::load`]).
     pub fn parse(text: &str, path: &Path) -> Result<Manifest, ManifestError> {
-        let mut m: Manifest = toml::from_str(text).map_err(|e| ManifestError {
-            file: path.display().to_string(),
-            key: "(syntax)".into(),
-            message: e.to_string().trim_end().to_string(),
-        })?;
+        let mut m: Manifest = toml::from_str(text).map_err(|e| syntax_error(text, path, &e))?;
         m.path = path.to_path_buf();
         Ok(m)
     }
@@ -868,59 +877,38 @@ impl Manifest {
     }
 
     fn readiness(&self, name: &str, r: &ReadyDef) -> Result<Readiness, ManifestError> {
-        let key = |k: &str| format!("process.{name}.ready.{k}");
-        let timeout = Duration::from_millis(r.timeout_ms);
-        match r.kind.as_str() {
-            "none" => Ok(Readiness::Started),
-            "delay" => Ok(Readiness::Delay(Duration::from_millis(r.delay_ms))),
-            "status" => Ok(Readiness::Status { timeout }),
-            "line" => {
-                let pattern =
-                    match &r.pattern {
-                        Some(p) if !p.is_empty() => p.clone(),
-                        _ => return Err(self.err(
-                            key("pattern"),
-                            "kind = \"line\" needs a non-empty pattern, e.g. pattern = \"READY\"",
-                        )),
-                    };
-                let stream = match r.stream.as_str() {
-                    "any" => None,
-                    "stdout" => Some(Stream::Stdout),
-                    "stderr" => Some(Stream::Stderr),
-                    s => {
-                        return Err(self.err(
-                            key("stream"),
-                            format!("expected stdout, stderr or any, got {s:?}"),
-                        ))
-                    }
-                };
-                Ok(Readiness::Line {
-                    pattern,
-                    stream,
-                    timeout,
-                })
-            }
-            k => Err(self.err(
-                key("kind"),
-                format!("expected none, line or delay, got {k:?}"),
-            )),
-        }
-    }
-
-    fn restart(&self, name: &str, r: &RestartDef) -> Result<Restart, ManifestError> {
-        let policy = match r.policy.as_str() {
-            "never" => RestartPolicy::Never,
-            "on-failure" => RestartPolicy::OnFailure,
-            "always" => RestartPolicy::Always,
-            p => {
+        let ms = Duration::from_millis;
+        Ok(match r {
+            ReadyDef::None => Readiness::Started,
+            ReadyDef::Delay { delay_ms } => Readiness::Delay(ms(*delay_ms)),
+            ReadyDef::Status { timeout_ms } => Readiness::Status {
+                timeout: ms(*timeout_ms),
+            },
+            ReadyDef::Line { pattern, .. } if pattern.is_empty() => {
                 return Err(self.err(
-                    format!("process.{name}.restart.policy"),
-                    format!("expected never, on-failure or always, got {p:?}"),
+                    format!("process.{name}.ready.pattern"),
+                    "kind = \"line\" needs a non-empty pattern, e.g. pattern = \"READY\"",
                 ))
             }
-        };
+            ReadyDef::Line {
+                pattern,
+                stream,
+                timeout_ms,
+            } => Readiness::Line {
+                pattern: pattern.clone(),
+                stream: match stream {
+                    StreamDef::Any => None,
+                    StreamDef::Stdout => Some(Stream::Stdout),
+                    StreamDef::Stderr => Some(Stream::Stderr),
+                },
+                timeout: ms(*timeout_ms),
+            },
+        })
+    }
+
+    fn restart(&self, _name: &str, r: &RestartDef) -> Result<Restart, ManifestError> {
         Ok(Restart {
-            policy,
+            policy: r.policy,
             max: r.max,
             backoff: Duration::from_millis(r.backoff_ms),
             backoff_max: Duration::from_millis(r.backoff_max_ms.max(r.backoff_ms)),
@@ -996,6 +984,122 @@ fn protocol_robot_id(id: &str) -> Result<(), String> {
         ));
     }
     Ok(())
+}
+
+/// A manifest file as a TOML table, with everything it `extends` merged under it.
+/// Each file is also parsed on its own first, so a mistake is reported against
+/// the file and line where it is.
+fn load_value(path: &Path, stack: &mut Vec<PathBuf>) -> Result<toml::Table, ManifestError> {
+    let file_err = |key: &str, message: String| ManifestError {
+        file: path.display().to_string(),
+        key: key.into(),
+        message,
+    };
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| file_err("(file)", format!("cannot read: {e}")))?;
+    let own = Manifest::parse(&text, path)?;
+    let canon = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
+    if stack.contains(&canon) {
+        let chain: Vec<String> = stack.iter().map(|p| p.display().to_string()).collect();
+        return Err(file_err(
+            "extends",
+            format!("cycle: {} -> {}", chain.join(" -> "), canon.display()),
+        ));
+    }
+    stack.push(canon);
+    let table: toml::Table =
+        toml::from_str(&text).map_err(|e| syntax_error(&text, path, &e))?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut merged = toml::Table::new();
+    for (i, base) in own.extends.iter().enumerate() {
+        let base_path = dir.join(base);
+        if !base_path.is_file() {
+            return Err(file_err(
+                &format!("extends[{i}]"),
+                format!("no manifest at {}", base_path.display()),
+            ));
+        }
+        merge_table(&mut merged, load_value(&base_path, stack)?);
+    }
+    stack.pop();
+    merge_table(&mut merged, table);
+    merged.remove("extends");
+    Ok(merged)
+}
+
+/// `over`'s keys replace `base`'s; tables (not arrays) merge recursively.
+fn merge_table(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_table(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+/// A TOML/serde error as a [`ManifestError`] naming the dotted key at the error's
+/// position (e.g. `process.map-store.restart.policy`), the line and the problem.
+fn syntax_error(text: &str, path: &Path, e: &toml::de::Error) -> ManifestError {
+    let at = e.span().map(|r| r.start).unwrap_or(0).min(text.len());
+    let line_no = text[..at].matches('\n').count() + 1;
+    ManifestError {
+        file: path.display().to_string(),
+        key: key_at(text, at).unwrap_or_else(|| "(syntax)".into()),
+        message: format!("line {line_no}: {}", e.message()),
+    }
+}
+
+/// The dotted key being defined at byte `at`: the last `[table]` header before it,
+/// then the `key =` names of the line (outer to inner inline tables).
+fn key_at(text: &str, at: usize) -> Option<String> {
+    let line_start = text[..at].rfind('\n').map_or(0, |i| i + 1);
+    let header = text[..line_start]
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('[') && !l.starts_with("[["))
+        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim().to_string());
+    let mut parts: Vec<String> = header.into_iter().collect();
+    // Keys on this line before the error: `a = { b = { c = ` gives a.b.c; a key
+    // whose inline table closed before the error position is dropped again.
+    let mut depth_keys: Vec<String> = Vec::new();
+    let mut word = String::new();
+    let mut last_key: Option<String> = None;
+    let mut in_str = false;
+    for ch in text[line_start..at].chars() {
+        match ch {
+            '"' => in_str = !in_str,
+            _ if in_str => {}
+            '=' => {
+                let k = word.trim().trim_matches('"').to_string();
+                if !k.is_empty() {
+                    last_key = Some(k);
+                }
+                word.clear();
+            }
+            '{' => {
+                if let Some(k) = last_key.take() {
+                    depth_keys.push(k);
+                }
+                word.clear();
+            }
+            '}' => {
+                depth_keys.pop();
+                last_key = None;
+                word.clear();
+            }
+            ',' => {
+                last_key = None;
+                word.clear();
+            }
+            c => word.push(c),
+        }
+    }
+    parts.extend(depth_keys);
+    parts.extend(last_key);
+    (!parts.is_empty()).then(|| parts.join("."))
 }
 
 fn absolute(p: &Path) -> PathBuf {
@@ -1258,23 +1362,31 @@ after = ["core", "robot", "map-store"]
         );
 
         let e = err_of(&SIM.replace("aft", "aftr"), &[]);
-        assert!(e.starts_with("launch/test.toml: (syntax): "), "{e}");
+        assert!(e.starts_with("launch/test.toml: process."), "{e}");
         assert!(e.contains("unknown field `aftrer`"), "{e}");
 
         let e = err_of(
             &SIM.replace("policy = \"on-failure\"", "policy = \"sometimes\""),
             &[],
         );
-        assert!(e.contains("process.map-store.restart.policy: expected never, on-failure or always, got \"sometimes\""), "{e}");
+        assert!(
+            e.contains("process.map-store.restart.policy: line ")
+                && e.contains("unknown variant `sometimes`, expected one of `never`, `on-failure`, `always`"),
+            "{e}"
+        );
+        let e = err_of(&SIM.replace("kind = \"line\", pattern", "kind = \"lines\", pattern"), &[]);
+        assert!(
+            e.contains("process.spiking-core.ready.kind: line ")
+                && e.contains("unknown variant `lines`, expected one of `none`, `status`, `line`, `delay`"),
+            "{e}"
+        );
 
         let e = err_of(
             &SIM.replace("kind = \"line\", pattern = \"READY\"", "kind = \"line\""),
             &[],
         );
         assert!(
-            e.contains(
-                "process.spiking-core.ready.pattern: kind = \"line\" needs a non-empty pattern"
-            ),
+            e.contains("process.spiking-core.ready: line ") && e.contains("missing field `pattern`"),
             "{e}"
         );
 
@@ -1286,9 +1398,52 @@ after = ["core", "robot", "map-store"]
             &[],
         );
         assert!(
-            e.contains("(syntax)") && e.contains("lockstep") && e.contains("realtime"),
+            e.contains(": clock: line ") && e.contains("lockstep") && e.contains("realtime"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn extends_merges_tables_and_names_the_file_of_a_mistake() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("base")).unwrap();
+        std::fs::write(
+            dir.path().join("base/sim.toml"),
+            "clock = \"lockstep\"\n[vars]\nworld = \"a.toml\"\nspeed = \"1\"\n\
+             [process.a]\nargs = [\"{world}\"]\nready = { kind = \"status\" }\n[process.b]\n",
+        )
+        .unwrap();
+        let top = dir.path().join("six.toml");
+        std::fs::write(
+            &top,
+            "extends = [\"base/sim.toml\"]\n[vars]\nworld = \"b.toml\"\n[process.b]\ndisabled = true\n",
+        )
+        .unwrap();
+        let m = Manifest::load(&top).unwrap();
+        assert_eq!(m.vars["world"], "b.toml");
+        assert_eq!(m.vars["speed"], "1");
+        assert_eq!(m.processes["a"].ready, ReadyDef::Status { timeout_ms: 30_000 });
+        assert!(m.processes["b"].disabled);
+        assert_eq!(m.path, top);
+
+        std::fs::write(
+            dir.path().join("base/sim.toml"),
+            "[process.a]\nrestart = { policy = \"later\" }\n",
+        )
+        .unwrap();
+        let e = Manifest::load(&top).unwrap_err().to_string();
+        assert!(
+            e.contains("base/sim.toml: process.a.restart.policy: line 2: unknown variant `later`"),
+            "{e}"
+        );
+
+        std::fs::write(dir.path().join("base/sim.toml"), "extends = [\"../six.toml\"]\n").unwrap();
+        let e = Manifest::load(&top).unwrap_err().to_string();
+        assert!(e.contains("extends: cycle: "), "{e}");
+
+        std::fs::write(&top, "extends = [\"nope.toml\"]\n").unwrap();
+        let e = Manifest::load(&top).unwrap_err().to_string();
+        assert!(e.contains("six.toml: extends[0]: no manifest at "), "{e}");
     }
 
     #[test]
