@@ -233,6 +233,13 @@ fn print_plan(plan: &Plan, bins: &BinSearch) {
             }
         );
     }
+    let graph = runtime::topology::graph(&plan.processes);
+    if !graph.is_empty() {
+        println!("topics (publishers -> subscribers, checked):");
+        for line in runtime::topology::format(&graph) {
+            println!("  {line}");
+        }
+    }
 }
 
 /// Shell-style quoting for display only.

@@ -4,6 +4,7 @@ pub mod logging;
 pub mod manifest;
 pub mod shutdown;
 pub mod supervisor;
+pub mod topology;
 
 /// How a service's `main` ends on an error, the same for every service: the error
 /// with its causes to the log and to stderr as `SERVICE: error: ...`, exit code 1.

@@ -76,6 +76,9 @@ pub struct Manifest {
     pub roles: BTreeMap<String, String>,
     #[serde(default, rename = "process")]
     pub processes: BTreeMap<String, ProcessDef>,
+    /// Rules for the declared topics (see [`crate::topology`]).
+    #[serde(default)]
+    pub topics: crate::topology::TopicRules,
     /// Where the manifest came from (for errors and `{manifest_dir}`); not in the file.
     #[serde(skip)]
     pub path: PathBuf,
@@ -160,6 +163,13 @@ pub struct ProcessDef {
     pub ready: ReadyDef,
     #[serde(default)]
     pub restart: RestartDef,
+    /// Topics (names under `hipponav/<robot>/`) this process publishes, for the
+    /// topic check and graph of `--dry-run` (see [`crate::topology`]).
+    #[serde(default)]
+    pub publishes: Vec<String>,
+    /// Topics it subscribes to; `"*"` = any (a bridge).
+    #[serde(default)]
+    pub subscribes: Vec<String>,
 }
 
 /// `ready = { kind = ..., ... }`: when the process counts as ready (its dependents
@@ -315,6 +325,8 @@ pub struct ProcSpec {
     pub ready: Readiness,
     pub restart: Restart,
     pub optional: bool,
+    pub publishes: Vec<String>,
+    pub subscribes: Vec<String>,
 }
 
 /// A checked manifest: what the supervisor runs.
@@ -800,9 +812,12 @@ impl Manifest {
                     ready,
                     restart,
                     optional: p.optional,
+                    publishes: p.publishes.clone(),
+                    subscribes: p.subscribes.clone(),
                 },
             );
         }
+        crate::topology::check(&self.topics, specs.values(), |k, m| self.err(k, m))?;
 
         let order = self.start_order(&specs)?;
         let processes = order
