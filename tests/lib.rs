@@ -158,9 +158,11 @@ pub fn launch(args: &[&str], limit: Duration) -> Output {
     wait_output(child, limit)
 }
 
+/// `hipponav launch -v ARGS` (verbose: the children's lines are streamed, which
+/// the supervisor tests read), stdout and stderr piped.
 pub fn spawn_launch(args: &[&str]) -> Child {
     Command::new(bin("hipponav"))
-        .arg("launch")
+        .args(["launch", "-v"])
         .args(args)
         .current_dir(repo())
         .stdin(Stdio::null())

@@ -61,7 +61,8 @@ struct Launch {
 /// prefix, stdout and stderr piped.
 fn spawn_manifest(manifest: &str, out: &Path, tag: &str, sets: &[&str]) -> Child {
     let mut cmd = Command::new(bin("hipponav"));
-    cmd.args(["launch", manifest, "--out"]).arg(out);
+    // -v: the kill triggers and checks below read the children's log lines.
+    cmd.args(["launch", "-v", manifest, "--out"]).arg(out);
     // The Zenoh bridge has its own test (launch_zenoh.rs).
     for s in ["process.zenoh-bridge.disabled=true"].iter().chain(sets) {
         cmd.args(["--set", s]);

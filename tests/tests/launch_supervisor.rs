@@ -268,9 +268,10 @@ args = ["-c", "while [ ! -e {f} ]; do sleep 0.02; done; exit 4"]
     std::fs::write(&flag, "").unwrap();
     let o = wait_output(child, LIMIT);
     let (stdout, stderr) = text(&o);
+    // A failed main is a failure (exit 1) whatever its own code; the code is in the words.
     assert_eq!(
         o.status.code(),
-        Some(4),
+        Some(1),
         "stdout:\n{stdout}\nstderr:\n{stderr}"
     );
     assert!(
@@ -284,8 +285,8 @@ args = ["-c", "while [ ! -e {f} ]; do sleep 0.02; done; exit 4"]
         "{stdout}"
     );
     assert!(
-        stderr.contains("run failed: main exited with code 4"),
-        "{stderr}"
+        stdout.lines().any(|l| l == "failed: main exited with code 4"),
+        "{stdout}"
     );
     let r = read_json(&report);
     let w = proc(&r, "worker");

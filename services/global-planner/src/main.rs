@@ -98,7 +98,9 @@ struct Args {
 fn main() {
     runtime::logging::init(planner::SERVICE);
     match real_main() {
-        Ok(()) => {}
+        // A result, not a failure: the launcher must not restart the planner for it.
+        Ok(false) => std::process::exit(runtime::exit::UNACHIEVABLE),
+        Ok(true) => {}
         Err(e) if e.downcast_ref::<planner::Interrupted>().is_some() => {
             tracing::warn!("{e}");
             eprintln!("global-planner: {e}");
@@ -108,10 +110,11 @@ fn main() {
     }
 }
 
-fn real_main() -> anyhow::Result<()> {
-    let a = Args::parse();
+/// Ok(goal reached?).
+fn real_main() -> anyhow::Result<bool> {
+    let a = runtime::exit::parse_args::<Args>();
     let stop = runtime::shutdown::flag();
-    let world = nav::World::load(&a.world)?;
+    let world = nav::World::load(&a.world).map_err(runtime::exit::permanent)?;
     let task = nav::Task::from_world(&world);
     let config = nav::Config {
         sensing: match a.sensing {
@@ -149,9 +152,12 @@ fn real_main() -> anyhow::Result<()> {
     std::io::stdout().flush()?;
     let out = planner::run(&bus, task, &opts, &stop)?;
     let js = serde_json::to_string_pretty(&out)?;
-    println!("{js}");
+    // The JSON goes to the --summary file when there is one, else to stdout.
     if let Some(f) = &a.summary {
         std::fs::write(f, js + "\n").map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?;
+        println!("summary written to {}", f.display());
+    } else {
+        println!("{js}");
     }
     tracing::info!(
         goal_reached = out.summary.goal_reached,
@@ -160,5 +166,5 @@ fn real_main() -> anyhow::Result<()> {
         wall_s = out.summary.wall_s,
         "run finished"
     );
-    Ok(())
+    Ok(out.summary.goal_reached)
 }

@@ -22,11 +22,14 @@ pub struct Interrupted {
 
 impl std::fmt::Display for Interrupted {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "interrupted after iteration {}; rerun with the same --store to resume",
-            self.iteration
-        )
+        // Under `hipponav launch` a new launch starts a fresh run (the map-store
+        // moves the database aside), so only a direct rerun can resume.
+        let hint = if std::env::var_os("HIPPONAV_PROCESS").is_some() {
+            "the checkpoint is in the map-store database; a new launch starts a fresh run"
+        } else {
+            "rerun with the same --store to resume"
+        };
+        write!(f, "interrupted after iteration {}; {hint}", self.iteration)
     }
 }
 
@@ -233,7 +236,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             status(
                 &st,
                 ServiceState::Stopping,
-                "interrupted; resume from the last checkpoint",
+                "interrupted; the last checkpoint is committed",
             );
             // Let the map-store commit the last checkpoint, so a restart resumes from it.
             if opts.use_store {

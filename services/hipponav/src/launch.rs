@@ -1,21 +1,34 @@
 //! `hipponav launch FILE`: start the multi-process runtime described by a launch
 //! manifest (`launch/*.toml`, format in `launch/README.md`) and supervise it until
-//! the main process finishes. The machinery is in `runtime::{manifest, supervisor}`;
-//! this module is the command line around it: overrides, dry run, the output
-//! directory, `launch.json`, and the final summary (map, outputs).
+//! the main process finishes. The machinery is in `runtime::{manifest, supervisor,
+//! claims}`; this module is the command line around it: overrides, pre-flight
+//! checks (also `--dry-run`), isolation from other runs, the output directory,
+//! what is printed (quiet / default / verbose), and the outcome with its exit code.
+use crate::console;
+use crate::outcome::{self, Verdict};
 use anyhow::Context;
-use runtime::manifest::{BinSearch, Manifest, Plan, Readiness, RestartPolicy};
-use runtime::supervisor::{self, describe_exit, Options, Report, StatusNote, StdSink};
+use runtime::claims::{self, Claim, Held};
+use runtime::exit;
+use runtime::manifest::{BinSearch, Manifest, Plan, Readiness, RestartPolicy, Stream};
+use runtime::supervisor::{self, describe_exit, log_level, Options, Outcome, Report, Sink, StatusNote};
 use std::path::{Path, PathBuf};
 
 /// Start the processes of a launch manifest and supervise them.
 #[derive(clap::Args)]
 #[command(after_help = "Examples:
-  hipponav launch launch/sim-6x6.toml --out out/six
-  hipponav launch launch/sim-6x6.toml --set robot=robot-link          # swap the robot role
+  hipponav launch launch/sim-6x6.toml --out /tmp/six
+  hipponav launch launch/sim-6x6.toml --set robot=robot-link --out /tmp/swap   # swap the robot role
   hipponav launch launch/sim-4x4.toml --set world=launch/worlds/robotDemo.toml --dry-run
-Manifest format: launch/README.md. Writes <out>/launch.json; exit code 0 on success,
-the main process's code if it failed, 130 after Ctrl-C.")]
+
+Prints a start line, one line per iteration, warnings and the result; each
+process's output goes to <out>/logs/<process>.log (-v also streams it).
+Concurrent launches are isolated (own bus namespace); one that needs the same
+output directory, local port, robot or board as a running one is refused.
+
+Exit codes: 0 goal reached, 2 goal unachievable, 1 failed, 78 permanent failure
+(bad input or configuration, a device that does not answer; also a failed
+pre-flight check), 64 usage error, 130 interrupted.
+Manifest format: launch/README.md. Writes <out>/launch.json.")]
 pub struct Args {
     /// The launch manifest (TOML).
     pub file: PathBuf,
@@ -25,73 +38,311 @@ pub struct Args {
     /// `process.NAME.optional`, `process.NAME.binary`, or `vars.NAME` / `roles.NAME`. Repeatable.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// Output directory (default: the manifest's `out`). Created if missing.
+    /// Output directory (default: the manifest's `out`). Created if missing; one run at a time.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
-    /// Check the manifest and print what would be started, without starting anything.
+    /// Run the pre-flight checks and print what would be started, without starting anything.
     #[arg(long)]
     pub dry_run: bool,
+    /// Also stream every process's log and the launcher's own steps.
+    #[arg(short, long)]
+    pub verbose: bool,
+    /// Print the result only.
+    #[arg(short, long, conflicts_with = "verbose")]
+    pub quiet: bool,
+    /// iceoryx2 namespace of this run (default: a fresh one per launch, so
+    /// concurrent runs never see each other's messages). Two launches with the
+    /// same prefix and robot id are refused.
+    #[arg(long, env = "HIPPONAV_BUS_PREFIX", value_name = "NAME")]
+    pub bus_prefix: Option<String>,
 }
 
-pub fn main(args: Args) -> anyhow::Result<()> {
-    let mut manifest = Manifest::load(&args.file)?;
+pub fn main(args: Args) -> anyhow::Result<i32> {
+    console::set_level(args.quiet, args.verbose as u8);
+    let mut manifest = Manifest::load(&args.file).map_err(exit::permanent)?;
     for s in &args.set {
-        manifest.set(s)?;
+        if let Err(e) = manifest.set(s) {
+            console::error(&format!("hipponav launch: error: {e}"));
+            return Ok(exit::USAGE);
+        }
     }
     let mut bins = BinSearch::next_to_current_exe();
     bins.allow_missing = args.dry_run;
-    let plan = manifest.resolve(args.out.as_deref(), &bins)?;
+    let mut plan = manifest
+        .resolve(args.out.as_deref(), &bins)
+        .map_err(exit::permanent)?;
+    plan.bus_prefix = Some(match args.bus_prefix.as_deref().filter(|s| !s.is_empty()) {
+        Some(p) => p.to_string(),
+        None => fresh_prefix(),
+    });
+    let claims = run_claims(&plan);
 
     if args.dry_run {
         print_plan(&plan, &bins);
-        return Ok(());
+        let problems = preflight(&plan, &claims, true);
+        if problems.is_empty() {
+            println!("pre-flight: ok (inputs parse, --out usable, ports and devices free)");
+            return Ok(exit::OK);
+        }
+        for p in &problems {
+            println!("pre-flight: {p}");
+        }
+        return Ok(exit::PERMANENT);
+    }
+    let problems = preflight(&plan, &claims, false);
+    if !problems.is_empty() {
+        return Err(exit::permanent(anyhow::anyhow!(
+            "pre-flight check failed, nothing was started:\n  {}",
+            problems.join("\n  ")
+        )));
     }
     warn_if_exposed(&plan);
     std::fs::create_dir_all(&plan.out)
-        .with_context(|| format!("creating output directory {}", plan.out.display()))?;
+        .with_context(|| format!("creating output directory {}", plan.out.display()))
+        .map_err(exit::permanent)?;
+    // Isolation: this run owns its output directory and every claim until it ends.
+    let note = format!("hipponav launch {} --out {}", plan.manifest.display(), plan.out.display());
+    let mut held = Held::default();
+    claims::lock_out(&plan.out, &mut held, &note).map_err(exit::permanent)?;
+    claims::take(&claims, &mut held, &note).map_err(exit::permanent)?;
+
     let report_path = plan.out.join("launch.json");
-    println!(
-        "[launch] {} robot {} clock {} out {}",
+    let log_dir = plan.out.join("logs");
+    console::info(&format!(
+        "hipponav launch {}: robot {}, {} clock, out {} (logs in logs/, bus {})",
         plan.manifest.display(),
         plan.robot_id,
         plan.clock.as_str(),
-        plan.out.display()
-    );
-    let mut opts = Options::new(runtime::shutdown::flag(), Box::new(StdSink));
+        plan.out.display(),
+        plan.bus_prefix.as_deref().unwrap_or("-"),
+    ));
+    let mut opts = Options::new(runtime::shutdown::flag(), Box::new(ConsoleSink));
     opts.report_path = Some(report_path.clone());
-    // Watch the status topic (before any child starts: the bus has no history).
-    // Only `ready = { kind = "status" }` needs it; otherwise a bus problem is
-    // just a warning.
+    opts.log_dir = Some(log_dir);
+    // Watch the status topic (before any child starts: the bus has no history)
+    // and the planner's checkpoints (one progress line per iteration). Only
+    // `ready = { kind = "status" }` needs the bus; otherwise a problem is a warning.
     let needs_status = plan
         .processes
         .iter()
         .any(|p| matches!(p.ready, Readiness::Status { .. }));
-    match status_probe(&plan.robot_id) {
+    match bus_probe(&plan) {
         Ok(probe) => opts.status = Some(probe),
         Err(e) if needs_status => {
             return Err(e.context("watching the status topic for `ready = { kind = \"status\" }`"))
         }
-        Err(e) => tracing::warn!("not watching the status topic: {e:#}"),
+        Err(e) => console::warn(&format!("warning: not watching the status topic: {e:#}")),
     }
     let report = supervisor::run(&plan, opts)?;
-    print_summary(&plan, &report, &report_path);
-    if report.success {
-        Ok(())
-    } else {
-        // Propagate the main process's exit code (130 for Ctrl-C) rather than a bare 1.
-        eprintln!("hipponav: error: run failed: {}", report.describe());
-        std::process::exit(report.exit_code().clamp(1, 255));
+    drop(held);
+    let verdict = verdict(&plan, &report);
+    print_summary(&plan, &report, &report_path, &verdict);
+    Ok(verdict.exit_code())
+}
+
+/// A bus namespace of this launch alone (pid + a little of the clock, so a
+/// reused pid does not meet a crashed run's leftovers).
+fn fresh_prefix() -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    format!("hn{}x{:x}", std::process::id(), nanos & 0xfff)
+}
+
+/// Everything this run takes exclusively: the processes' claims and its bus
+/// namespace for its robot id.
+fn run_claims(plan: &Plan) -> Vec<Claim> {
+    let mut v: Vec<Claim> = plan
+        .processes
+        .iter()
+        .flat_map(|p| p.claims.iter().cloned())
+        .collect();
+    if let Some(b) = &plan.bus_prefix {
+        v.push(Claim {
+            what: format!("bus/{b}/{}", plan.robot_id),
+            by: "launch".into(),
+            hint: "another --bus-prefix (or leave it unset for a fresh one)".into(),
+        });
+    }
+    v
+}
+
+/// Every check that can be made before anything starts; the problems found.
+/// `dry`: do not create or keep anything.
+fn preflight(plan: &Plan, claims_: &[Claim], dry: bool) -> Vec<String> {
+    let mut problems = Vec::new();
+    // Inputs, once per file (several processes read the world).
+    let mut seen = std::collections::BTreeSet::new();
+    for p in &plan.processes {
+        for i in &p.inputs {
+            if !seen.insert((i.kind.clone(), i.path.clone())) {
+                continue;
+            }
+            let hint = i
+                .var
+                .as_deref()
+                .map(|v| format!(" (set with --set {v}=...)"))
+                .unwrap_or_default();
+            if let Err(e) = check_input(&i.kind, &i.path) {
+                problems.push(format!("{} ({}): {e}{hint}", i.key, p.name));
+            }
+        }
+        if dry && !p.program.is_file() {
+            problems.push(format!(
+                "{}: binary {} not found (build it: cargo build --release --bin {})",
+                p.name,
+                p.program.display(),
+                p.binary
+            ));
+        }
+    }
+    if let Err(e) = check_out_dir(&plan.out) {
+        problems.push(e);
+    }
+    if dry {
+        // Try the claims without keeping them (the locks go with `held`).
+        let mut held = Held::default();
+        if plan.out.is_dir() {
+            if let Err(e) = claims::lock_out(&plan.out, &mut held, "hipponav launch --dry-run") {
+                problems.push(format!("{e:#}"));
+            }
+        }
+        for c in claims_ {
+            if let Err(e) = claims::take(std::slice::from_ref(c), &mut held, "hipponav launch --dry-run") {
+                problems.push(format!("{e:#}"));
+            }
+        }
+    }
+    problems
+}
+
+/// A world must parse, a file be readable, a directory exist.
+pub fn check_input(kind: &str, path: &Path) -> Result<(), String> {
+    match kind {
+        "world" => nav::World::load(path).map(drop).map_err(|e| e.to_string()),
+        "dir" if path.is_dir() => Ok(()),
+        "dir" => Err(format!("{} is not a directory", path.display())),
+        _ => std::fs::File::open(path)
+            .map(drop)
+            .map_err(|e| format!("{}: {e}", path.display())),
     }
 }
 
-/// A subscriber on `hipponav/<robot>/status`, drained on every call.
-fn status_probe(robot: &str) -> anyhow::Result<Box<dyn FnMut() -> Vec<StatusNote>>> {
-    let bus = bus::Bus::iceoryx2(robot, "hipponav-launch")?;
+/// `--out` must be a directory, or creatable: no file in the way, a writable
+/// existing ancestor.
+pub fn check_out_dir(out: &Path) -> Result<(), String> {
+    if out.exists() {
+        if !out.is_dir() {
+            return Err(format!(
+                "--out {} is a file, not a directory: choose a directory (it is created if missing)",
+                out.display()
+            ));
+        }
+        return writable(out);
+    }
+    let mut a = out.parent();
+    while let Some(d) = a {
+        if d.exists() {
+            if !d.is_dir() {
+                return Err(format!(
+                    "--out {}: {} is a file, so the directory cannot be created",
+                    out.display(),
+                    d.display()
+                ));
+            }
+            return writable(d);
+        }
+        a = d.parent();
+    }
+    Ok(())
+}
+
+fn writable(d: &Path) -> Result<(), String> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(d.as_os_str().as_bytes()).map_err(|e| e.to_string())?;
+    if unsafe { libc::access(c.as_ptr(), libc::W_OK) } == 0 {
+        Ok(())
+    } else {
+        Err(format!(
+            "--out: directory {} is not writable ({})",
+            d.display(),
+            std::io::Error::last_os_error()
+        ))
+    }
+}
+
+/// Child output and the supervisor's own lines, filtered by verbosity: by
+/// default only warnings and errors (child logs are in `<out>/logs/`), with -v
+/// everything, with -q nothing.
+struct ConsoleSink;
+
+impl Sink for ConsoleSink {
+    fn line(&mut self, stream: Stream, text: &str) {
+        if console::verbose() {
+            console::stream(stream == Stream::Stderr, text);
+        }
+    }
+    fn child_line(&mut self, process: &str, stream: Stream, text: &str) {
+        let line = format!("[{process}] {text}");
+        if console::verbose() {
+            console::stream(stream == Stream::Stderr, &line);
+        } else if stream == Stream::Stderr
+            && (matches!(log_level(text), Some("WARN") | Some("ERROR")) || supervisor::is_error_line(text))
+        {
+            console::warn(&line);
+        }
+    }
+    fn status_line(&mut self, text: &str) {
+        let line = format!("[launch] {text}");
+        let t = text;
+        let notable = t.contains("restart")
+            || t.contains("fail")
+            || t.contains("not ready")
+            || t.contains("SIGKILL")
+            || t.contains("cannot")
+            || ((t.contains("killed by signal") || t.contains("exited with code"))
+                && !t.contains("asked to stop")
+                && !t.contains("exited with code 0"));
+        if console::verbose() {
+            console::stream(false, &line);
+        } else if notable {
+            console::warn(&line);
+        }
+    }
+}
+
+/// On the run's bus: the status topic (for `ready = { kind = "status" }`) and
+/// the planner's checkpoints, one progress line per iteration.
+fn bus_probe(plan: &Plan) -> anyhow::Result<Box<dyn FnMut() -> Vec<StatusNote>>> {
+    let cfg = bus::BusConfig {
+        prefix: plan.bus_prefix.clone(),
+        ..bus::BusConfig::default()
+    };
+    let bus = bus::Bus::iceoryx2_with(&plan.robot_id, "hipponav-launch", cfg)?;
     let sub = bus.subscriber(protocol::topics::STATUS)?;
+    let cps = bus.subscriber(protocol::topics::MAP_CHECKPOINT)?;
     let mut buf = Vec::new();
+    let mut last_seq = 0u64;
     Ok(Box::new(move || {
-        // Keep the node alive as long as the subscriber.
+        // Keep the node alive as long as the subscribers.
         let _ = &bus;
+        loop {
+            match cps.try_recv_with(|c| (c.seq, c.json.as_str().into_owned())) {
+                Ok(Some((seq, json))) if seq > last_seq => {
+                    last_seq = seq;
+                    if let Ok(cp) = serde_json::from_str::<nav::Checkpoint>(&json) {
+                        console::info(&progress_line(&cp));
+                    }
+                }
+                Ok(Some(_)) => {}
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::debug!("checkpoint topic: {e}");
+                    break;
+                }
+            }
+        }
         buf.clear();
         if let Err(e) = sub.drain_into(&mut buf) {
             tracing::debug!("status topic: {e}");
@@ -110,6 +361,26 @@ fn status_probe(robot: &str) -> anyhow::Result<Box<dyn FnMut() -> Vec<StatusNote
     }))
 }
 
+fn progress_line(cp: &nav::Checkpoint) -> String {
+    format!(
+        "iter {:>4}  tick {:>7}  at ({},{}) facing {:<5}  path {:>3} cells{}{}",
+        cp.iteration,
+        cp.tick,
+        cp.c.0,
+        cp.c.1,
+        cp.d.name(),
+        cp.path.len(),
+        if cp.backtracking { "  [backtracking]" } else { "" },
+        if cp.finish {
+            "  goal"
+        } else if cp.unachievable.is_some() {
+            "  unachievable"
+        } else {
+            ""
+        }
+    )
+}
+
 /// The bridge listening beyond loopback, or accepting commands, is a deliberate
 /// choice: say so loudly.
 fn warn_if_exposed(plan: &Plan) {
@@ -117,14 +388,79 @@ fn warn_if_exposed(plan: &Plan) {
         let host = ep.split_once('/').map(|(_, a)| a).unwrap_or(ep);
         let loopback =
             host.starts_with("127.") || host.starts_with("[::1]") || host.starts_with("localhost");
-        if !loopback {
-            tracing::warn!(endpoint = %ep, "zenoh listens beyond loopback: other hosts can see this robot's topics");
+        if !loopback && plan.processes.iter().any(|p| p.args.iter().any(|a| a.contains(ep.as_str()))) {
+            console::warn(&format!(
+                "warning: zenoh listens on {ep}, beyond loopback: other hosts can see this robot's topics"
+            ));
         }
     }
     if plan.zenoh.allow_remote_commands {
-        tracing::warn!(
-            "zenoh.allow_remote_commands = true: remote peers can command the robot and the core"
+        console::warn(
+            "warning: zenoh.allow_remote_commands = true: remote peers can command the robot and the core",
         );
+    }
+}
+
+/// The navigation summary this run wrote (the map-store's `summary.json`), if
+/// it is from this run (not an earlier run's file in the same directory).
+fn this_runs_summary(plan: &Plan, report: &Report) -> Option<nav::Summary> {
+    let p = plan.out.join("summary.json");
+    if !written_by_this_run(&p, report) {
+        return None;
+    }
+    serde_json::from_str(&std::fs::read_to_string(&p).ok()?).ok()
+}
+
+/// Was `p` written after this run started (not left by an earlier run)?
+fn written_by_this_run(p: &Path, report: &Report) -> bool {
+    let ms = std::fs::metadata(p)
+        .and_then(|m| m.modified())
+        .ok()
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map(|d| d.as_millis());
+    // 1 s of slack for file systems with coarse timestamps.
+    ms.is_some_and(|ms| ms + 1000 >= report.started_unix_ms)
+}
+
+/// The root cause: the process that failed first, how, and its last error line.
+fn verdict(plan: &Plan, report: &Report) -> Verdict {
+    let failed = |name: &str, how: String| {
+        let p = report.process(name);
+        let code = p
+            .and_then(|p| p.exits.last())
+            .and_then(|e| e.code)
+            .filter(|c| *c == exit::PERMANENT)
+            .unwrap_or(exit::FAILED);
+        Verdict::Failed {
+            headline: format!("{name} {how}"),
+            cause: p.and_then(|p| p.last_error.clone()),
+            log: p.and_then(|p| p.log.clone()),
+            code,
+        }
+    };
+    match &report.outcome {
+        Some(Outcome::Interrupted) => Verdict::Interrupted,
+        Some(Outcome::ProcessFailed { process, why }) => failed(process, why.clone()),
+        Some(Outcome::MainExited { code, signal }) => {
+            let main = report.main.clone().unwrap_or_default();
+            let summary = this_runs_summary(plan, report);
+            match (code, summary) {
+                (Some(0), Some(s)) | (Some(exit::UNACHIEVABLE), Some(s)) => outcome::from_summary(&s),
+                (Some(exit::UNACHIEVABLE), None) => Verdict::Unachievable {
+                    why: format!("{main} says so (no summary.json was written)"),
+                    iterations: 0,
+                },
+                (Some(0), None) => Verdict::Finished(format!("{main} exited with code 0")),
+                _ => failed(&main, describe_exit(*code, *signal)),
+            }
+        }
+        Some(Outcome::AllExited) => Verdict::Finished("every process exited".into()),
+        None => Verdict::Failed {
+            headline: "the launcher stopped without an outcome".into(),
+            cause: None,
+            log: None,
+            code: exit::FAILED,
+        },
     }
 }
 
@@ -140,6 +476,10 @@ fn print_plan(plan: &Plan, bins: &BinSearch) {
             .unwrap_or("(none: the run ends when all processes exit)")
     );
     println!("grace    : {} ms", plan.grace.as_millis());
+    println!(
+        "bus      : prefix {} (HIPPONAV_BUS_PREFIX of every process)",
+        plan.bus_prefix.as_deref().unwrap_or("(inherited)")
+    );
     let roles: Vec<String> = plan.roles.iter().map(|(r, p)| format!("{r}={p}")).collect();
     println!("roles    : {}", roles.join(" "));
     println!(
@@ -209,6 +549,18 @@ fn print_plan(plan: &Plan, bins: &BinSearch) {
             ),
         };
         println!("    ready   : {ready}");
+        if !p.claims.is_empty() {
+            let c: Vec<&str> = p.claims.iter().map(|c| c.what.as_str()).collect();
+            println!("    claims  : {}", c.join(", "));
+        }
+        if !p.inputs.is_empty() {
+            let c: Vec<String> = p
+                .inputs
+                .iter()
+                .map(|i| format!("{} {}", i.kind, i.path.display()))
+                .collect();
+            println!("    inputs  : {}", c.join(", "));
+        }
         let r = &p.restart;
         let restart = match r.policy {
             RestartPolicy::Never => "never".to_string(),
@@ -247,18 +599,40 @@ fn quote(s: &str) -> String {
     }
 }
 
-fn print_summary(plan: &Plan, report: &Report, report_path: &Path) {
-    println!();
-    println!(
-        "[launch] run {} after {:.2} s: {}",
-        if report.success {
-            "succeeded"
-        } else {
-            "FAILED"
-        },
-        report.wall_s,
-        report.describe()
-    );
+fn print_summary(plan: &Plan, report: &Report, report_path: &Path, verdict: &Verdict) {
+    let failed = matches!(verdict, Verdict::Failed { .. });
+    if console::verbose() || failed {
+        print_table(report);
+    }
+    if !console::quiet() {
+        let map_path = plan.out.join("final_map.txt");
+        if !failed && written_by_this_run(&map_path, report) {
+            if let Ok(text) = std::fs::read_to_string(&map_path) {
+                console::info("");
+                console::info(&format!("final map ({}):", map_path.display()));
+                console::info(format_map(&text).trim_end());
+            }
+        }
+        let mut entries: Vec<String> = std::fs::read_dir(&plan.out)
+            .map(|rd| {
+                rd.filter_map(|e| e.ok())
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|n| !n.starts_with('.'))
+                    .map(|n| if plan.out.join(&n).is_dir() { format!("{n}/") } else { n })
+                    .collect()
+            })
+            .unwrap_or_default();
+        entries.sort();
+        console::info(&format!("outputs in {}: {}", plan.out.display(), entries.join(" ")));
+        console::detail(&format!("launch log: {}", report_path.display()));
+        console::info(&format!("wall time {:.2} s", report.wall_s));
+    }
+    for l in verdict.lines() {
+        console::result(&l);
+    }
+}
+
+fn print_table(report: &Report) {
     let w = report
         .processes
         .iter()
@@ -266,10 +640,10 @@ fn print_summary(plan: &Plan, report: &Report, report_path: &Path) {
         .max()
         .unwrap_or(4)
         .max(7);
-    println!(
+    console::result(&format!(
         "  {:<w$}  {:>8}  {:>8}  last exit",
         "process", "pid", "restarts"
-    );
+    ));
     for p in &report.processes {
         let pids: Vec<String> = p.pids.iter().map(u32::to_string).collect();
         let last = match p.exits.last() {
@@ -290,38 +664,8 @@ fn print_summary(plan: &Plan, report: &Report, report_path: &Path) {
         } else {
             pids.join(",")
         };
-        println!("  {:<w$}  {:>8}  {:>8}  {last}", p.name, pids, p.restarts);
+        console::result(&format!("  {:<w$}  {:>8}  {:>8}  {last}", p.name, pids, p.restarts));
     }
-    let map_path = plan.out.join("final_map.txt");
-    match std::fs::read_to_string(&map_path) {
-        Ok(text) => {
-            println!();
-            println!("final map ({}):", map_path.display());
-            print!("{}", format_map(&text));
-        }
-        Err(_) => println!("\n(no final map: {} was not written)", map_path.display()),
-    }
-    println!();
-    println!("outputs in {}:", plan.out.display());
-    if let Ok(rd) = std::fs::read_dir(&plan.out) {
-        let mut entries: Vec<(String, String)> = rd
-            .filter_map(|e| e.ok())
-            .map(|e| {
-                let name = e.file_name().to_string_lossy().into_owned();
-                let what = match e.metadata() {
-                    Ok(m) if m.is_dir() => "dir".to_string(),
-                    Ok(m) => format!("{} B", m.len()),
-                    Err(_) => "?".into(),
-                };
-                (name, what)
-            })
-            .collect();
-        entries.sort();
-        for (name, what) in entries {
-            println!("  {name}  ({what})");
-        }
-    }
-    println!("launch log: {}", report_path.display());
 }
 
 /// `[[0, 5, 4], [..]]` (row-major H×W, row = y) as an aligned grid with a legend;

@@ -3,15 +3,26 @@
 use clap::{Parser, Subcommand};
 
 mod bench;
+#[macro_use]
+mod console;
 mod export;
 mod launch;
+mod outcome;
 mod poc;
 mod replay;
 mod run;
 
 /// hipponav — spike-based hippocampus + PPC navigation runtime.
 #[derive(Parser)]
-#[command(name = "hipponav", version, about, long_about = None)]
+#[command(
+    name = "hipponav",
+    version,
+    about,
+    long_about = None,
+    after_help = "Exit codes (run, launch): 0 goal reached, 2 goal unachievable, 1 failed,
+78 permanent failure (bad input or configuration, nothing answers), 64 usage error,
+130 interrupted."
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -34,21 +45,30 @@ enum Cmd {
 }
 
 fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
+    let cli = runtime::exit::parse_args::<Cli>();
     runtime::logging::init("hipponav");
-    let res = match cli.cmd {
-        Cmd::Poc(a) => poc::main(a),
-        Cmd::Replay(a) => replay::main(a),
-        Cmd::Run(a) => run::main(a),
-        Cmd::Launch(a) => launch::main(a),
-        Cmd::Bench(a) => bench::main(a),
-        Cmd::Export(a) => export::main(a),
-    };
-    match res {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("hipponav: error: {e:#}");
-            std::process::ExitCode::FAILURE
+    if !matches!(cli.cmd, Cmd::Run(_) | Cmd::Launch(_)) {
+        // Plain printing commands: a closed pipe (`| head`) ends them quietly, as
+        // for any Unix filter. `run` and `launch` print through `console`, which
+        // stops printing but lets the run (and its children) finish properly.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
         }
     }
+    let res = match cli.cmd {
+        Cmd::Poc(a) => poc::main(a).map(|()| 0),
+        Cmd::Replay(a) => replay::main(a).map(|()| 0),
+        Cmd::Run(a) => run::main(a),
+        Cmd::Launch(a) => launch::main(a),
+        Cmd::Bench(a) => bench::main(a).map(|()| 0),
+        Cmd::Export(a) => export::main(a).map(|()| 0),
+    };
+    let code = match res {
+        Ok(code) => code,
+        Err(e) => {
+            console::error(&format!("hipponav: error: {e:#}"));
+            runtime::exit::code_of(&e)
+        }
+    };
+    std::process::ExitCode::from(code.clamp(0, 255) as u8)
 }

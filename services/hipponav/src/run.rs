@@ -11,7 +11,7 @@ use nav::{Config, World};
 use std::path::{Path, PathBuf};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum Mode {
+pub enum ClockArg {
     /// The controller grants time; as fast as possible, deterministic.
     Lockstep,
     /// 1 tick per ms, paced by absolute deadlines.
@@ -45,25 +45,36 @@ pub enum QuirksArg {
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum TimingArg {
     /// Scans and moves take no time (default for --sensing world).
-    Sim,
+    #[value(alias = "sim")]
+    Simulator,
     /// Physical-robot waits: 3.8 s per scan, 3.2 s per move (default for --sensing scan).
     Physical,
 }
 
 #[derive(clap::Args, Debug)]
+#[command(after_help = "Examples:
+  hipponav run --world launch/worlds/test6x6simple.toml --out /tmp/run6
+  hipponav run --world launch/worlds/test4x4simple.toml --out /tmp/rt4 --clock realtime
+
+The last line states the outcome. Exit codes: 0 goal reached, 2 goal
+unachievable, 1 failed, 78 bad input (world, --out), 64 usage error.")]
 pub struct Args {
     /// World file (TOML, see launch/worlds/).
     #[arg(long)]
     pub world: PathBuf,
-    /// Output directory (created if missing).
+    /// Output directory (created if missing; checked before the run starts).
     #[arg(long)]
     pub out: PathBuf,
-    #[arg(long, value_enum, default_value = "lockstep")]
-    pub mode: Mode,
+    /// How simulated time advances (the same names as the services' --clock).
+    #[arg(long, value_enum, default_value = "lockstep", alias = "mode")]
+    pub clock: ClockArg,
+    /// Sensing rules of the controller.
     #[arg(long, value_enum, default_value = "world")]
     pub sensing: SensingArg,
+    /// DG decoder of the memory network.
     #[arg(long, value_enum, default_value = "gate")]
     pub decoder: DecoderArg,
+    /// Behave like the original host program, or corrected.
     #[arg(long, value_enum, default_value = "paper")]
     pub quirks: QuirksArg,
     /// Host waits for scans and moves (default depends on --sensing).
@@ -72,8 +83,8 @@ pub struct Args {
     /// Iteration cap (default 16·W·H + 64); reaching it ends the run "unachievable".
     #[arg(long)]
     pub max_iterations: Option<u64>,
-    /// Do not print one line per iteration.
-    #[arg(long)]
+    /// Print the result only (no line per iteration, no map).
+    #[arg(short, long)]
     pub quiet: bool,
     /// Do not write spikes.csv / spike lists / PNGs (large grids).
     #[arg(long)]
@@ -86,7 +97,7 @@ pub fn options(a: &Args) -> RunOptions {
         SensingArg::Scan => Sensing::Scan,
     };
     let timing = match a.timing {
-        Some(TimingArg::Sim) => Timing::simulator(),
+        Some(TimingArg::Simulator) => Timing::simulator(),
         Some(TimingArg::Physical) => Timing::physical(),
         None if matches!(sensing, Sensing::Scan) => Timing::physical(),
         None => Timing::simulator(),
@@ -106,9 +117,9 @@ pub fn options(a: &Args) -> RunOptions {
             DecoderArg::Gate => Decoder::GateLevel,
             DecoderArg::Compact => Decoder::Compact,
         },
-        clock: match a.mode {
-            Mode::Lockstep => ClockMode::Lockstep,
-            Mode::Realtime => ClockMode::Realtime,
+        clock: match a.clock {
+            ClockArg::Lockstep => ClockMode::Lockstep,
+            ClockArg::Realtime => ClockMode::Realtime,
         },
         sweep: true,
     }
@@ -174,8 +185,21 @@ pub fn write_outputs(
     Ok(files)
 }
 
-pub fn main(a: Args) -> anyhow::Result<()> {
-    let world = World::load(&a.world)?;
+pub fn main(a: Args) -> anyhow::Result<i32> {
+    crate::console::set_level(a.quiet, 0);
+    // Pre-flight: the inputs and the output directory, before any simulation.
+    let world = World::load(&a.world).map_err(runtime::exit::permanent)?;
+    crate::launch::check_out_dir(&a.out).map_err(|e| runtime::exit::permanent(anyhow::anyhow!(e)))?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("creating output directory {}", a.out.display()))
+        .map_err(runtime::exit::permanent)?;
+    let mut held = runtime::claims::Held::default();
+    runtime::claims::lock_out(
+        &a.out,
+        &mut held,
+        &format!("hipponav run --world {} --out {}", a.world.display(), a.out.display()),
+    )
+    .map_err(runtime::exit::permanent)?;
     let opts = options(&a);
     let mut rec = Recorder {
         skip_il: world.positions() > 4096,
@@ -183,34 +207,36 @@ pub fn main(a: Args) -> anyhow::Result<()> {
     };
     if !a.quiet {
         let w = world.clone();
-        rec.progress = Some(Box::new(move |r| println!("{}", progress_line(&w, r))));
+        rec.progress = Some(Box::new(move |r| say!("{}", progress_line(&w, r))));
     }
-    println!(
-        "world {} ({}×{}), start {} goal {}, heading {}, {:?} sensing, {:?} clock",
+    say!(
+        "hipponav run {}: {}×{}, start {} goal {}, heading {}, {} sensing, {} clock, out {}",
         world.name,
         world.width,
         world.height,
         world.pos(world.start),
         world.pos(world.goal),
         world.heading,
-        opts.config.sensing,
-        opts.clock
+        match opts.config.sensing {
+            Sensing::World => "world",
+            Sensing::Scan => "scan",
+        },
+        match opts.clock {
+            ClockMode::Lockstep => "lockstep",
+            ClockMode::Realtime => "realtime",
+        },
+        a.out.display()
     );
     let r =
         run_world(&world, &opts, rec).with_context(|| format!("running {}", a.world.display()))?;
     let s = &r.summary;
-    println!("\nfinal map (memory sweep):");
-    print!(
+    say!("\nfinal map (memory sweep):");
+    say!(
         "{}",
-        render_grid(&r.final_map, world.width, world.height, &s.path)
+        render_grid(&r.final_map, world.width, world.height, &s.path).trim_end()
     );
-    println!(
-        "\n{}: {} iterations, {} ticks ({:.1} s biological), wall {:.3} s (+ sweep {:.3} s); path {:?}",
-        if s.goal_reached {
-            "goal reached".to_string()
-        } else {
-            format!("unachievable ({:?})", s.reason)
-        },
+    say!(
+        "{} iterations, {} ticks ({:.1} s biological), wall {:.3} s (+ sweep {:.3} s); path {:?}",
         s.iterations,
         s.ticks,
         s.ticks as f64 / 1000.0,
@@ -219,86 +245,61 @@ pub fn main(a: Args) -> anyhow::Result<()> {
         s.path
     );
     if s.counts.ppc_fallbacks > 0 {
-        println!(
+        crate::console::warn(&format!(
             "warning: {} moves derived from geometry (no PPC output)",
             s.counts.ppc_fallbacks
-        );
+        ));
     }
+    let verdict = crate::outcome::from_summary(s);
     let files = write_outputs(&world, &r, &a.out, &opts, !a.no_spikes)?;
-    println!("wrote {}: {}", a.out.display(), files.join(", "));
-    Ok(())
+    say!("outputs in {}: {}", a.out.display(), files.join(" "));
+    for l in verdict.lines() {
+        crate::console::result(&l);
+    }
+    Ok(verdict.exit_code())
 }
 
-/// PNG figures: the final map with the path (final_map.png), the whole run's OL/PPC
-/// raster (spike_raster.png) and the first iteration's neighbour-recall window
-/// (spike_raster_iter1.png, like the paper's "Iter. 1 - Check map" figure).
+/// PNG figures (final_map.png with the whole trajectory, spike_raster.png,
+/// spike_raster_iter1.png like the paper's "Iter. 1 - Check map"), drawn by the
+/// renderer the map-store uses too ([`viz::run_figures`]).
 pub fn write_pngs(
     w: &World,
     r: &RunResult,
     out: &Path,
     spikes: bool,
 ) -> anyhow::Result<Vec<String>> {
-    let mut files = Vec::new();
     let s = &r.summary;
-    let title = format!("{} - final map (iter. {})", w.name, s.iterations);
-    // the robot's trajectory (path plus backtracking moves)
     let mut traj = vec![w.pos(w.start)];
     traj.extend(r.recorder.moves.iter().map(|m| m.1));
-    let png = viz::map_png(
-        &r.final_map,
-        w.width,
-        w.height,
-        &traj,
-        w.pos(w.start),
-        w.pos(w.goal),
-        &title,
-    )?;
-    let p = out.join("final_map.png");
-    std::fs::write(&p, png).with_context(|| p.display().to_string())?;
-    files.push("final_map.png".to_string());
-    if !spikes {
-        return Ok(files);
-    }
-    let b = 32 - w.positions().leading_zeros();
-    let mut rows = Vec::new();
-    for i in 0..b {
-        rows.push(viz::RasterRow {
-            label: format!("MemCue{i}"),
-            colour: [20, 20, 230],
-        });
-    }
-    for k in 0..8 {
-        rows.push(viz::RasterRow {
-            label: format!("MemCont{k}"),
-            colour: [230, 20, 20],
-        });
-    }
-    for k in 0..4 {
-        rows.push(viz::RasterRow {
-            label: format!("PPC{k}"),
-            colour: [20, 150, 20],
-        });
-    }
-    let pts: Vec<(u64, u32)> = r
-        .recorder
-        .spikes
-        .iter()
-        .filter_map(|sp| match sp.pop {
-            nav::Pop::Ol => Some((sp.tick, sp.neuron)),
-            nav::Pop::PpcOut => Some((sp.tick, b + 8 + sp.neuron)),
-            nav::Pop::Il => None,
-        })
-        .collect();
-    let end = s.ticks.max(1);
-    let png = viz::raster_png(&rows, &pts, 0, end, &format!("{} - output spikes", w.name))?;
-    std::fs::write(out.join("spike_raster.png"), png)?;
-    files.push("spike_raster.png".to_string());
-    if let Some(it) = r.recorder.reports.first() {
-        let t0 = it.window_start;
-        let win_end = t0 + 120;
-        let png = viz::raster_png(&rows, &pts, t0, win_end, "Iter. 1 - check map")?;
-        std::fs::write(out.join("spike_raster_iter1.png"), png)?;
-        files.push("spike_raster_iter1.png".to_string());
+    let pick = |pop: nav::Pop| -> Vec<(u64, u32)> {
+        r.recorder
+            .spikes
+            .iter()
+            .filter(|sp| sp.pop == pop)
+            .map(|sp| (sp.tick, sp.neuron))
+            .collect()
+    };
+    let (ol, ppc) = (pick(nav::Pop::Ol), pick(nav::Pop::PpcOut));
+    let figs = viz::run_figures(&viz::RunPicture {
+        name: &w.name,
+        width: w.width,
+        height: w.height,
+        final_map: &r.final_map,
+        trajectory: &traj,
+        start: w.pos(w.start),
+        goal: w.pos(w.goal),
+        goal_reached: s.goal_reached,
+        iterations: s.iterations,
+        cue_bits: 32 - w.positions().leading_zeros(),
+        spikes: spikes.then_some((&ol[..], &ppc[..])),
+        end_tick: s.ticks,
+        iter1_window: r.recorder.reports.first().map(|it| it.window_start),
+    })?;
+    let mut files = Vec::new();
+    for (name, png) in figs {
+        let p = out.join(name);
+        std::fs::write(&p, png).with_context(|| p.display().to_string())?;
+        files.push(name.to_string());
     }
     Ok(files)
 }

@@ -94,9 +94,9 @@ fn main() {
 }
 
 fn real_main() -> anyhow::Result<()> {
-    let a = Args::parse();
+    let a = runtime::exit::parse_args::<Args>();
     let stop = runtime::shutdown::flag();
-    let world = nav::World::load(&a.world)?;
+    let world = nav::World::load(&a.world).map_err(runtime::exit::permanent)?;
     let first_start = std::env::var("HIPPONAV_RESTART").is_ok_and(|r| r.trim() == "0");
     if a.existing == Existing::New || (a.existing == Existing::Auto && first_start) {
         move_aside(&a.db)?;

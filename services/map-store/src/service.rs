@@ -306,22 +306,51 @@ impl MapStore {
             },
         )?;
         files.retain(|f| self.opts.record_spikes || !(f.contains("spikes")));
-        // The figure is a convenience: a rendering problem must not fail the run.
-        let title = format!("{}: final map (memory sweep)", w.name);
-        match viz::map_png(
-            &final_map,
-            w.width,
-            w.height,
-            &cp.path,
-            task.pos(task.start),
-            task.pos(task.goal),
-            &title,
-        ) {
-            Ok(png) => match std::fs::write(self.opts.out.join("final_map.png"), png) {
-                Ok(()) => files.push("final_map.png".into()),
-                Err(e) => tracing::warn!(error = %e, "final_map.png not written"),
-            },
-            Err(e) => tracing::warn!(error = %e, "final_map.png not rendered"),
+        // The figures are a convenience: a rendering problem must not fail the run.
+        // The same renderer as `hipponav run`, from the robot's stored poses (the
+        // whole trajectory, backtracking included).
+        let traj: Vec<u32> = std::iter::once(task.pos(task.start))
+            .chain(
+                self.store
+                    .path_cells()?
+                    .into_iter()
+                    .filter(|c| c.0 >= 0 && c.1 >= 0 && (c.0 as u32) < w.width && (c.1 as u32) < w.height)
+                    .map(|(x, y)| y as u32 * w.width + x as u32 + 1),
+            )
+            .collect();
+        let pick = |pop: Pop| -> Vec<(u64, u32)> {
+            self.recorded
+                .iter()
+                .filter(|sp| sp.pop == pop)
+                .map(|sp| (sp.tick, sp.neuron))
+                .collect()
+        };
+        let (ol, ppc) = (pick(Pop::Ol), pick(Pop::PpcOut));
+        let figs = viz::run_figures(&viz::RunPicture {
+            name: &w.name,
+            width: w.width,
+            height: w.height,
+            final_map: &final_map,
+            trajectory: &traj,
+            start: task.pos(task.start),
+            goal: task.pos(task.goal),
+            goal_reached: summary.goal_reached,
+            iterations: summary.iterations,
+            cue_bits,
+            spikes: self.opts.record_spikes.then_some((&ol[..], &ppc[..])),
+            end_tick: summary.ticks,
+            iter1_window: None,
+        });
+        match figs {
+            Ok(figs) => {
+                for (name, png) in figs {
+                    match std::fs::write(self.opts.out.join(name), png) {
+                        Ok(()) => files.push(name.into()),
+                        Err(e) => tracing::warn!(error = %e, "{name} not written"),
+                    }
+                }
+            }
+            Err(e) => tracing::warn!(error = %e, "figures not rendered"),
         }
         for f in &files {
             self.store.record_output(f, &self.opts.out.join(f))?;

@@ -42,8 +42,8 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     runtime::logging::init("robot-emu");
-    let args = Args::parse();
-    let world = GridWorld::load(&args.world)?;
+    let args = runtime::exit::parse_args::<Args>();
+    let world = GridWorld::load(&args.world).map_err(runtime::exit::permanent)?;
     let cfg = EmuConfig {
         move_delay: Duration::from_millis(args.move_delay_ms),
         quirks: args.quirks,

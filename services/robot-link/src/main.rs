@@ -58,6 +58,11 @@ struct Args {
     /// Health / heartbeat period.
     #[arg(long, default_value_t = 1000)]
     heartbeat_ms: u64,
+    /// Before serving, send one scan and require an answer within this many ms;
+    /// a robot that does not answer is a permanent failure (exit 78), reported
+    /// once instead of a run that waits for it. 0: no check.
+    #[arg(long, default_value_t = 0, value_name = "MS")]
+    probe_ms: u64,
 }
 
 fn parse_cell(s: &str) -> Result<(i32, i32), String> {
@@ -76,11 +81,22 @@ fn parse_heading(s: &str) -> Result<protocol::Direction, String> {
     parse_direction(s).ok_or_else(|| format!("`{s}`: expected up, left, down or right"))
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() {
     runtime::logging::init("robot-link");
-    let a = Args::parse();
+    if let Err(e) = real_main() {
+        runtime::fail("robot-link", &e);
+    }
+}
+
+fn real_main() -> anyhow::Result<()> {
+    let a = runtime::exit::parse_args::<Args>();
     protocol::validate_robot_id(&a.robot).map_err(anyhow::Error::msg)?;
-    let world = a.world.as_deref().map(GridWorld::load).transpose()?;
+    let world = a
+        .world
+        .as_deref()
+        .map(GridWorld::load)
+        .transpose()
+        .map_err(runtime::exit::permanent)?;
     let start = a
         .start
         .or(world.as_ref().map(|w| w.start))
@@ -98,8 +114,25 @@ fn main() -> anyhow::Result<()> {
         settle: Duration::from_millis(a.settle_ms),
         check_source: !a.any_source,
     };
-    let link =
-        RobotLink::open(cfg).with_context(|| format!("robot-link: cannot bind {}", a.bind))?;
+    if a.probe_ms > 0 {
+        let probe = LinkConfig {
+            scan_timeout: Duration::from_millis(a.probe_ms),
+            scan_attempts: 1,
+            ..cfg.clone()
+        };
+        let mut link = RobotLink::open(probe)
+            .with_context(|| format!("cannot bind {}", a.bind))
+            .map_err(runtime::exit::permanent)?;
+        if let Err(e) = link.scan() {
+            return Err(runtime::exit::permanent(anyhow::anyhow!(
+                "robot {} did not answer a scan within {} ms ({e}) — is it powered on, and is this host on its Wi-Fi?",
+                a.robot_addr,
+                a.probe_ms
+            )));
+        }
+        tracing::info!(robot = %a.robot_addr, "robot answered the probe scan");
+    }
+    let link = RobotLink::open(cfg).with_context(|| format!("cannot bind {}", a.bind))?;
     let local = link.local_addr()?;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {

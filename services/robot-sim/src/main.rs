@@ -37,9 +37,9 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     runtime::logging::init("robot-sim");
-    let a = Args::parse();
+    let a = runtime::exit::parse_args::<Args>();
     protocol::validate_robot_id(&a.robot).map_err(anyhow::Error::msg)?;
-    let world = GridWorld::load(&a.world)?;
+    let world = GridWorld::load(&a.world).map_err(runtime::exit::permanent)?;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;

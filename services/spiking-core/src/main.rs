@@ -82,14 +82,14 @@ fn main() {
 }
 
 fn real_main() -> anyhow::Result<()> {
-    let args = Args::parse();
+    let args = runtime::exit::parse_args::<Args>();
     if let Some(Mode::Board(b)) = args.mode {
         return board::run(b);
     }
     let stop = runtime::shutdown::flag();
     let (width, height) = match (&args.world, args.width, args.height) {
         (Some(w), _, _) => {
-            let world = nav::World::load(w)?;
+            let world = nav::World::load(w).map_err(runtime::exit::permanent)?;
             (world.width, world.height)
         }
         (None, Some(w), Some(h)) => (w, h),

@@ -81,7 +81,7 @@ fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
 }
 
 fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
+    let cli = runtime::exit::parse_args::<Cli>();
     runtime::logging::init("spinnaker-link");
     match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -64,7 +64,7 @@ fn nonempty(v: Vec<String>) -> Vec<String> {
 }
 
 fn main() -> anyhow::Result<()> {
-    let args = Args::parse();
+    let args = runtime::exit::parse_args::<Args>();
     runtime::logging::init("zenoh-bridge");
     if args.list_topics {
         for t in known_topics() {

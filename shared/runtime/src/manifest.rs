@@ -150,6 +150,17 @@ pub struct ProcessDef {
     pub ready: ReadyDef,
     #[serde(default)]
     pub restart: RestartDef,
+    /// What this process takes exclusively on the host, so a second run that
+    /// needs the same is refused at start: `tcp/HOST:PORT`, `udp/HOST:PORT`
+    /// (local ports, also checked free), `robot/HOST:PORT`, `board/IP` (devices).
+    /// Comma-separated values (e.g. `{zenoh_listen}`) give one claim each.
+    #[serde(default)]
+    pub claims: Vec<String>,
+    /// Files this process reads, checked before anything starts (and in
+    /// `--dry-run`): `world:PATH` (must parse as a world), `file:PATH` (must be
+    /// readable), `dir:PATH` (must be a directory).
+    #[serde(default)]
+    pub inputs: Vec<String>,
 }
 
 /// `ready = { ... }`: when the process counts as ready (its dependents may start).
@@ -300,6 +311,22 @@ pub struct ProcSpec {
     pub ready: Readiness,
     pub restart: Restart,
     pub optional: bool,
+    /// Exclusive host resources (see [`ProcessDef::claims`]).
+    pub claims: Vec<crate::claims::Claim>,
+    /// Files to check before start (see [`ProcessDef::inputs`]).
+    pub inputs: Vec<Input>,
+}
+
+/// A file a process needs, checked by the launcher before anything starts.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Input {
+    /// `world`, `file` or `dir`.
+    pub kind: String,
+    pub path: PathBuf,
+    /// Where it came from, e.g. `process.robot-sim.inputs[0]` (set with `--set world=...`).
+    pub key: String,
+    /// The variable that gave the path, if any (for the hint: `--set world=FILE`).
+    pub var: Option<String>,
 }
 
 /// A checked manifest: what the supervisor runs.
@@ -318,6 +345,10 @@ pub struct Plan {
     pub zenoh: Zenoh,
     /// All variables after substitution (builtins included), for `--dry-run`.
     pub vars: BTreeMap<String, String>,
+    /// iceoryx2 namespace of this run, handed to every child as
+    /// `HIPPONAV_BUS_PREFIX` (None: the children inherit the launcher's environment).
+    /// The launcher picks one per run so concurrent runs never share topics.
+    pub bus_prefix: Option<String>,
 }
 
 impl Plan {
@@ -766,6 +797,42 @@ impl Manifest {
             let program = bins.find(&binary).map_err(|m| self.err(key("binary"), m))?;
             let ready = self.readiness(name, &p.ready)?;
             let restart = self.restart(name, &p.restart)?;
+            let mut claims = Vec::new();
+            for (i, raw) in p.claims.iter().enumerate() {
+                let k = format!("{}[{i}]", key("claims"));
+                let v = substitute(raw, &vars).map_err(|m| self.err(&k, m))?;
+                let hint = claim_hint(raw, name);
+                for what in v.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+                    if !what.contains('/') {
+                        return Err(self.err(
+                            &k,
+                            format!("expected KIND/ADDRESS (tcp/HOST:PORT, udp/HOST:PORT, robot/HOST:PORT, board/IP), got {what:?}"),
+                        ));
+                    }
+                    claims.push(crate::claims::Claim {
+                        what: what.to_string(),
+                        by: name.to_string(),
+                        hint: hint.clone(),
+                    });
+                }
+            }
+            let mut inputs = Vec::new();
+            for (i, raw) in p.inputs.iter().enumerate() {
+                let k = format!("{}[{i}]", key("inputs"));
+                let Some((kind, path)) = raw.split_once(':') else {
+                    return Err(self.err(&k, format!("expected world:PATH, file:PATH or dir:PATH, got {raw:?}")));
+                };
+                if !matches!(kind, "world" | "file" | "dir") {
+                    return Err(self.err(&k, format!("unknown input kind {kind:?} (expected world, file or dir)")));
+                }
+                let path = substitute(path, &vars).map_err(|m| self.err(&k, m))?;
+                inputs.push(Input {
+                    kind: kind.to_string(),
+                    path: PathBuf::from(path),
+                    key: k,
+                    var: referenced(raw).into_iter().next(),
+                });
+            }
             specs.insert(
                 name.to_string(),
                 ProcSpec {
@@ -779,6 +846,8 @@ impl Manifest {
                     ready,
                     restart,
                     optional: p.optional,
+                    claims,
+                    inputs,
                 },
             );
         }
@@ -799,6 +868,7 @@ impl Manifest {
             roles: self.roles.clone(),
             zenoh: self.zenoh.clone(),
             vars,
+            bus_prefix: None,
         })
     }
 
@@ -992,6 +1062,18 @@ fn absolute(p: &Path) -> PathBuf {
         std::env::current_dir()
             .map(|d| d.join(p))
             .unwrap_or_else(|_| p.to_path_buf())
+    }
+}
+
+/// How to avoid a clash on a claim: set the variable it comes from.
+fn claim_hint(raw: &str, process: &str) -> String {
+    match referenced(raw).first().map(String::as_str) {
+        Some("zenoh_listen") => format!(
+            "--set zenoh.listen=tcp/127.0.0.1:PORT (or --set process.{process}.disabled=true)"
+        ),
+        Some("out") => "--out DIR".to_string(),
+        Some(v) => format!("--set {v}=..."),
+        None => format!("--set process.{process}.disabled=true"),
     }
 }
 

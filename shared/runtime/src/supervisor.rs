@@ -9,7 +9,7 @@
 //! an event channel fed by one reader thread per pipe), so no state is shared.
 use crate::manifest::{Plan, ProcSpec, Readiness, RestartPolicy, Stream};
 use serde::Serialize;
-use std::io::{BufRead, BufReader, IsTerminal, Read, Write};
+use std::io::{BufRead, BufReader, Read, Write};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -21,6 +21,14 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 /// Where prefixed child output and supervisor status lines go.
 pub trait Sink: Send {
     fn line(&mut self, stream: Stream, text: &str);
+    /// A line a child printed (default: `[name] text` on the same stream).
+    fn child_line(&mut self, process: &str, stream: Stream, text: &str) {
+        self.line(stream, &format!("[{process}] {text}"));
+    }
+    /// A line of the supervisor's own (default: `[launch] text` on stdout).
+    fn status_line(&mut self, text: &str) {
+        self.line(Stream::Stdout, &format!("[launch] {text}"));
+    }
 }
 
 /// Child stdout → our stdout, child stderr → our stderr, status → stdout.
@@ -68,6 +76,8 @@ pub struct Options {
     /// status topic; `runtime` itself stays free of the bus). Needed by
     /// `ready = { kind = "status" }`; without it such a plan is refused.
     pub status: Option<Box<dyn FnMut() -> Vec<StatusNote>>>,
+    /// Write each child's output to `<log_dir>/<name>.log` (created if missing).
+    pub log_dir: Option<PathBuf>,
 }
 
 impl Options {
@@ -77,8 +87,35 @@ impl Options {
             sink,
             report_path: None,
             status: None,
+            log_dir: None,
         }
     }
+}
+
+/// Exit codes after which a process is not restarted: the same command would
+/// fail the same way (see `crate::exit`).
+fn permanent_code(code: Option<i32>) -> bool {
+    matches!(code, Some(crate::exit::PERMANENT) | Some(crate::exit::USAGE))
+}
+
+/// A line that reports an error: `SERVICE: error: ...` (see [`crate::fail`]) or
+/// a tracing ERROR line.
+pub fn is_error_line(text: &str) -> bool {
+    text.contains(": error: ") || text.starts_with("error: ") || log_level(text) == Some("ERROR")
+}
+
+/// The level of a tracing fmt line (`2026-01-01T00:00:00.000Z  WARN message`).
+pub fn log_level(text: &str) -> Option<&'static str> {
+    let mut words = text.split_whitespace();
+    let first = words.next()?;
+    let level = if first.len() > 10 && first.as_bytes()[4] == b'-' {
+        words.next()?
+    } else {
+        first
+    };
+    ["ERROR", "WARN", "INFO", "DEBUG", "TRACE"]
+        .into_iter()
+        .find(|l| *l == level)
 }
 
 /// One Status message as the supervisor needs it.
@@ -134,6 +171,10 @@ pub struct ProcReport {
     pub exits: Vec<ExitRecord>,
     /// Needed SIGKILL after the grace period at shutdown.
     pub killed_after_grace: bool,
+    /// The last error line it printed (see [`is_error_line`]), for the root cause.
+    pub last_error: Option<String>,
+    /// Its output, if the launcher kept logs (`<out>/logs/<name>.log`).
+    pub log: Option<String>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -143,6 +184,8 @@ pub struct Report {
     pub clock: String,
     pub out: String,
     pub main: Option<String>,
+    /// The run's iceoryx2 namespace (`HIPPONAV_BUS_PREFIX` of every process).
+    pub bus_prefix: Option<String>,
     pub roles: std::collections::BTreeMap<String, String>,
     pub started_unix_ms: u128,
     pub wall_s: f64,
@@ -272,6 +315,9 @@ struct Proc {
     /// Was ready at least once (a dependency that exited cleanly after being
     /// ready, e.g. a setup job, still counts as satisfied).
     ever_ready: bool,
+    last_error: Option<String>,
+    /// `<log_dir>/<name>.log`, opened at the first start, appended across restarts.
+    log: Option<(PathBuf, std::fs::File)>,
 }
 
 struct Sup<'a> {
@@ -287,6 +333,7 @@ struct Sup<'a> {
     status: Option<Box<dyn FnMut() -> Vec<StatusNote>>>,
     /// Last state shown per pid (print changes only, not heartbeats).
     shown_status: std::collections::HashMap<u32, String>,
+    log_dir: Option<PathBuf>,
 }
 
 /// Run the plan to the end. Errors are only for the supervisor itself (e.g. the
@@ -327,6 +374,8 @@ pub fn run(plan: &Plan, opts: Options) -> anyhow::Result<Report> {
             ready_s: None,
             killed_after_grace: false,
             ever_ready: false,
+            last_error: None,
+            log: None,
         })
         .collect();
     let mut sup = Sup {
@@ -344,7 +393,12 @@ pub fn run(plan: &Plan, opts: Options) -> anyhow::Result<Report> {
         dirty: true,
         status: opts.status,
         shown_status: Default::default(),
+        log_dir: opts.log_dir,
     };
+    if let Some(d) = &sup.log_dir {
+        use anyhow::Context;
+        std::fs::create_dir_all(d).with_context(|| format!("creating log directory {}", d.display()))?;
+    }
     sup.main_loop(&rx, &opts.stop);
     let report = sup.report(true);
     sup.write_report(&report)?;
@@ -353,7 +407,7 @@ pub fn run(plan: &Plan, opts: Options) -> anyhow::Result<Report> {
 
 impl Sup<'_> {
     fn status(&mut self, text: String) {
-        self.sink.line(Stream::Stdout, &format!("[launch] {text}"));
+        self.sink.status_line(&text);
     }
 
     fn secs(&self) -> f64 {
@@ -444,9 +498,14 @@ impl Sup<'_> {
                 stream,
                 text,
             } => {
-                let name = &self.procs[idx].spec.name;
-                let line = format!("[{name}] {text}");
-                self.sink.line(stream, &line);
+                let p = &mut self.procs[idx];
+                if let Some((_, f)) = p.log.as_mut() {
+                    let _ = writeln!(f, "{text}");
+                }
+                if stream == Stream::Stderr && is_error_line(&text) {
+                    p.last_error = Some(text.clone());
+                }
+                self.sink.child_line(&p.spec.name, stream, &text);
                 let p = &self.procs[idx];
                 if gen == p.gen && p.state == State::Starting {
                     if let Readiness::Line {
@@ -540,6 +599,7 @@ impl Sup<'_> {
                 plan.zenoh.allow_remote_commands.to_string(),
             )
             .env("HIPPONAV_RESTART", p.restarts.to_string())
+            .envs(plan.bus_prefix.iter().map(|b| ("HIPPONAV_BUS_PREFIX", b.as_str())))
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -562,14 +622,29 @@ impl Sup<'_> {
                 Ok(())
             });
         }
-        // Output goes through pipes, so children's loggers would keep their
-        // colours only if we are on a terminal ourselves.
-        if std::env::var_os("NO_COLOR").is_none() && !std::io::stderr().is_terminal() {
-            cmd.env("NO_COLOR", "1");
-        }
+        // Output goes through pipes into log files: never colour codes.
+        cmd.env("NO_COLOR", "1");
         let name = spec.name.clone();
+        if p.log.is_none() {
+            if let Some(d) = &self.log_dir {
+                let path = d.join(format!("{name}.log"));
+                match std::fs::File::create(&path) {
+                    Ok(f) => p.log = Some((path, f)),
+                    Err(e) => tracing::warn!("{}: {e}", path.display()),
+                }
+            }
+        }
         match cmd.spawn() {
             Ok(mut child) => {
+                if let Some((_, f)) = p.log.as_mut() {
+                    let _ = writeln!(
+                        f,
+                        "--- {} pid {} (hipponav launch: {})",
+                        if p.restarts == 0 { "started".to_string() } else { format!("restart {}", p.restarts) },
+                        child.id(),
+                        p.spec.program.display()
+                    );
+                }
                 p.gen += 1;
                 p.pid = child.id();
                 p.pids.push(p.pid);
@@ -683,8 +758,9 @@ impl Sup<'_> {
         let failed = code != Some(0);
         self.dirty = true;
         self.status(format!(
-            "{name} (pid {pid}) {}",
-            describe_exit(code, signal)
+            "{name} (pid {pid}) {}{}",
+            describe_exit(code, signal),
+            if requested { " (asked to stop)" } else { "" }
         ));
         let p = &mut self.procs[i];
         if shutting_down {
@@ -695,12 +771,25 @@ impl Sup<'_> {
             };
             return;
         }
-        let wants_restart = match p.spec.restart.policy {
-            RestartPolicy::Never => false,
-            RestartPolicy::OnFailure => failed,
-            // A main that finished fine ends the run; it is not restarted.
-            RestartPolicy::Always => failed || !is_main,
-        };
+        // A permanent failure (exit 78 / 64) would only repeat itself, and a
+        // main that reports the goal unachievable (exit 2) has a result.
+        let permanent = permanent_code(code);
+        let result = is_main && code == Some(crate::exit::UNACHIEVABLE);
+        let wants_restart = !permanent
+            && !result
+            && match p.spec.restart.policy {
+                RestartPolicy::Never => false,
+                RestartPolicy::OnFailure => failed,
+                // A main that finished fine ends the run; it is not restarted.
+                RestartPolicy::Always => failed || !is_main,
+            };
+        if permanent && p.spec.restart.policy != RestartPolicy::Never {
+            self.status(format!(
+                "{name} failed permanently (exit {}): not restarting it",
+                code.unwrap_or(0)
+            ));
+        }
+        let p = &mut self.procs[i];
         if wants_restart && p.restarts < p.spec.restart.max {
             p.restarts += 1;
             let delay = p.spec.restart.delay(p.restarts);
@@ -728,6 +817,8 @@ impl Sup<'_> {
                     describe_exit(code, signal),
                     p.restarts
                 )
+            } else if permanent {
+                format!("{} (permanent failure, not restarted)", describe_exit(code, signal))
             } else {
                 describe_exit(code, signal)
             };
@@ -812,6 +903,7 @@ impl Sup<'_> {
             clock: self.plan.clock.as_str().into(),
             out: self.plan.out.display().to_string(),
             main: self.plan.main.clone(),
+            bus_prefix: self.plan.bus_prefix.clone(),
             roles: self.plan.roles.clone(),
             started_unix_ms: self.started_unix_ms,
             wall_s: self.secs(),
@@ -832,6 +924,8 @@ impl Sup<'_> {
                     state: p.state.label().into(),
                     exits: p.exits.clone(),
                     killed_after_grace: p.killed_after_grace,
+                    last_error: p.last_error.clone(),
+                    log: p.log.as_ref().map(|(path, _)| path.display().to_string()),
                 })
                 .collect(),
         }

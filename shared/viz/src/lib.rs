@@ -348,6 +348,18 @@ pub fn raster_png(
             }
         }
     }
+    if !short {
+        // A labelled x axis: round ticks every `step` ms.
+        let step = nice_step(t1 - t0, 10);
+        let mut t = t0.div_ceil(step) * step;
+        while t <= t1 {
+            let x = xof(t);
+            c.rect(x, my + plot_h, 1, 6, BLACK);
+            let label = t.to_string();
+            c.text(x - Canvas::text_width(&label, 2) / 2, my + plot_h + 10, 2, &label, BLACK);
+            t += step;
+        }
+    }
     let m = (row_h / 4).clamp(1, 5);
     for &&(t, r) in &inside {
         let (x, y) = (xof(t), yof(r));
@@ -363,6 +375,112 @@ pub fn raster_png(
         BLACK,
     );
     c.encode_png()
+}
+
+/// Everything the figures of one run are drawn from. `hipponav run` and the
+/// map-store (behind `hipponav launch`) both fill this and call [`run_figures`],
+/// so the same run gives the same PNG bytes whichever way it was run.
+pub struct RunPicture<'a> {
+    pub name: &'a str,
+    pub width: u32,
+    pub height: u32,
+    pub final_map: &'a [u8],
+    /// Every cell the robot stood on, in order, backtracking included (1-based
+    /// positions; consecutive repeats are ignored).
+    pub trajectory: &'a [u32],
+    pub start: u32,
+    pub goal: u32,
+    pub goal_reached: bool,
+    pub iterations: u64,
+    /// Bits of the memory cue (MemCue rows of the raster).
+    pub cue_bits: u32,
+    /// Output-layer spikes (tick, neuron: cue bits then 8 contents) and PPC
+    /// spikes (tick, 0..4); None: no rasters.
+    pub spikes: Option<(&'a [(u64, u32)], &'a [(u64, u32)])>,
+    /// Last tick of the run (raster x axis).
+    pub end_tick: u64,
+    /// Start tick of the first iteration's neighbour recall, for
+    /// spike_raster_iter1.png (None: not drawn).
+    pub iter1_window: Option<u64>,
+}
+
+/// The outcome as a figure title says it.
+pub fn outcome_title(name: &str, goal_reached: bool, iterations: u64) -> String {
+    if goal_reached {
+        format!("{name} - goal reached in {iterations} iterations")
+    } else {
+        format!("{name} - goal unachievable ({iterations} iterations)")
+    }
+}
+
+/// final_map.png (map, full trajectory, outcome in the title), and with spikes
+/// spike_raster.png (whole run) and spike_raster_iter1.png (first recall window).
+pub fn run_figures(p: &RunPicture) -> Result<Vec<(&'static str, Vec<u8>)>, VizError> {
+    let mut traj: Vec<u32> = Vec::with_capacity(p.trajectory.len());
+    for &c in p.trajectory {
+        if traj.last() != Some(&c) {
+            traj.push(c);
+        }
+    }
+    let title = outcome_title(p.name, p.goal_reached, p.iterations);
+    let mut files = vec![(
+        "final_map.png",
+        map_png(p.final_map, p.width, p.height, &traj, p.start, p.goal, &title)?,
+    )];
+    let Some((ol, ppc)) = p.spikes else {
+        return Ok(files);
+    };
+    let b = p.cue_bits;
+    let mut rows = Vec::new();
+    for i in 0..b {
+        rows.push(RasterRow {
+            label: format!("MemCue{i}"),
+            colour: [20, 20, 230],
+        });
+    }
+    for k in 0..8 {
+        rows.push(RasterRow {
+            label: format!("MemCont{k}"),
+            colour: [230, 20, 20],
+        });
+    }
+    for k in 0..4 {
+        rows.push(RasterRow {
+            label: format!("PPC{k}"),
+            colour: [20, 150, 20],
+        });
+    }
+    let pts: Vec<(u64, u32)> = ol
+        .iter()
+        .copied()
+        .chain(ppc.iter().map(|&(t, n)| (t, b + 8 + n)))
+        .collect();
+    let end = p.end_tick.max(1);
+    files.push((
+        "spike_raster.png",
+        raster_png(&rows, &pts, 0, end, &format!("{} - output spikes", p.name))?,
+    ));
+    if let Some(t0) = p.iter1_window {
+        files.push((
+            "spike_raster_iter1.png",
+            raster_png(&rows, &pts, t0, t0 + 120, "Iter. 1 - check map")?,
+        ));
+    }
+    Ok(files)
+}
+
+/// A round step for about `n` axis ticks over `span` (1, 2 or 5 times a power of 10).
+pub fn nice_step(span: u64, n: u64) -> u64 {
+    let raw = (span / n.max(1)).max(1);
+    let mut p = 1u64;
+    while p * 10 <= raw {
+        p *= 10;
+    }
+    [1, 2, 5, 10]
+        .into_iter()
+        .map(|m| m * p)
+        .find(|s| *s >= raw)
+        .unwrap_or(10 * p)
 }
 
 #[cfg(test)]
@@ -390,6 +508,39 @@ mod tests {
         let i = ((y as u32 * w + x as u32) * 3) as usize;
         assert_eq!(&px[i..i + 3], &STATE_COLOURS[6]);
         assert!(map_png(&map, 3, 3, &[], 1, 2, "x").is_err());
+    }
+
+    #[test]
+    fn nice_steps() {
+        assert_eq!(nice_step(8100, 10), 1000);
+        assert_eq!(nice_step(300, 10), 50);
+        assert_eq!(nice_step(0, 10), 1);
+    }
+
+    #[test]
+    fn figures_drop_repeated_cells_and_title_the_outcome() {
+        let map = [1, 3, 3, 2];
+        let pic = |traj: &'static [u32]| RunPicture {
+            name: "w",
+            width: 2,
+            height: 2,
+            final_map: &map,
+            trajectory: traj,
+            start: 1,
+            goal: 4,
+            goal_reached: true,
+            iterations: 2,
+            cue_bits: 3,
+            spikes: Some((&[(5, 1)], &[(6, 0)])),
+            end_tick: 100,
+            iter1_window: None,
+        };
+        let a = run_figures(&pic(&[1, 2, 2, 4])).unwrap();
+        let b = run_figures(&pic(&[1, 2, 4])).unwrap();
+        assert_eq!(a[0].1, b[0].1);
+        let names: Vec<&str> = a.iter().map(|f| f.0).collect();
+        assert_eq!(names, ["final_map.png", "spike_raster.png"]);
+        assert_eq!(outcome_title("w", false, 7), "w - goal unachievable (7 iterations)");
     }
 
     #[test]
