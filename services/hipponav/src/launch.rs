@@ -299,7 +299,7 @@ impl Sink for ConsoleSink {
         let notable = t.contains("restart")
             || t.contains("fail")
             || t.contains("not ready")
-            || t.contains("SIGKILL")
+            || t.contains("still running after")
             || t.contains("cannot")
             || ((t.contains("killed by signal") || t.contains("exited with code"))
                 && !t.contains("asked to stop")
