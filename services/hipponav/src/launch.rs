@@ -303,6 +303,7 @@ impl Sink for ConsoleSink {
             || t.contains("cannot")
             || ((t.contains("killed by signal") || t.contains("exited with code"))
                 && !t.contains("asked to stop")
+                && !t.contains("(goal unachievable)")
                 && !t.contains("exited with code 0"));
         if console::verbose() {
             console::stream(false, &line);

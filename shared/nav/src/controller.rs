@@ -707,11 +707,17 @@ impl Controller {
                     );
                     Ok(h)
                 }
-                None => Err(format!(
-                    "no PPC output and next cell {:?} is not adjacent to cell {}",
-                    self.st.n.map(|n| task.pos(n)),
-                    task.pos(c)
-                )),
+                // Words, not debug text: this reaches the user as the reason.
+                None => Err(match self.st.n.map(|n| task.pos(n)) {
+                    Some(n) => format!(
+                        "no move at cell {}: the PPC gave none and the next cell, {n}, is not a neighbour",
+                        task.pos(c)
+                    ),
+                    None => format!(
+                        "no move at cell {}: the PPC gave none and there is no next cell",
+                        task.pos(c)
+                    ),
+                }),
             },
         }
     }

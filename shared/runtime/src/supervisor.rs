@@ -757,10 +757,16 @@ impl Sup<'_> {
         let pid = p.pid;
         let failed = code != Some(0);
         self.dirty = true;
+        let note = if requested {
+            " (asked to stop)"
+        } else if is_main && code == Some(crate::exit::UNACHIEVABLE) {
+            " (goal unachievable)"
+        } else {
+            ""
+        };
         self.status(format!(
-            "{name} (pid {pid}) {}{}",
-            describe_exit(code, signal),
-            if requested { " (asked to stop)" } else { "" }
+            "{name} (pid {pid}) {}{note}",
+            describe_exit(code, signal)
         ));
         let p = &mut self.procs[i];
         if shutting_down {
