@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 mod bench;
+mod chaos;
 #[macro_use]
 mod console;
 mod export;
@@ -42,6 +43,9 @@ enum Cmd {
     Bench(bench::Args),
     /// Export the network for other simulators (PyNN / sPyNNaker).
     Export(export::Args),
+    /// Kill matrix: SIGKILL / SIGSTOP every process of a manifest at several points
+    /// and compare the outputs with the undisturbed run.
+    Chaos(chaos::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -62,6 +66,7 @@ fn main() -> std::process::ExitCode {
         Cmd::Launch(a) => launch::main(a),
         Cmd::Bench(a) => bench::main(a).map(|()| 0),
         Cmd::Export(a) => export::main(a).map(|()| 0),
+        Cmd::Chaos(a) => chaos::main(a).map(|()| 0),
     };
     let code = match res {
         Ok(code) => code,

@@ -1,4 +1,4 @@
-//! robot-link: drives the physical robot over its UDP protocol (SPEC §7) for the
+//! robot-link: drives the physical robot over its UDP protocol (docs/protocols.md#robot-udp-protocol) for the
 //! bus topics `robot/cmd` → `robot/reply`, `robot/pose`, `robot/health`, `status`.
 //! The logic lives in `robot::service` (tested in-process); this is wiring.
 use anyhow::Context;
@@ -139,6 +139,7 @@ fn real_main() -> anyhow::Result<()> {
         signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;
     }
     let bus = bus::Bus::iceoryx2(&a.robot, "robot-link")?;
+    bus::heartbeat::spawn(&a.robot, "robot-link", bus::heartbeat::PERIOD);
     let mut core = Core::new(LinkBackend::new(link, start, heading));
     let opts = ServeOptions {
         service: "robot-link".into(),

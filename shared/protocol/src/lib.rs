@@ -75,7 +75,7 @@ code_enum! {
 }
 
 code_enum! {
-    /// Allocentric direction / heading. Numbering as SPEC §5.
+    /// Allocentric direction / heading. Numbering as docs/controller.md#navigation-controller.
     Direction: u8, "RobotCmd"."direction" {
         Up = 0,
         Left = 1,
@@ -175,6 +175,17 @@ pub mod grant_flags {
     pub const SNAPSHOT: u32 = 1;
     /// The run is over: this is the last grant (the core may report done).
     pub const FINISH: u32 = 2;
+    /// After reaching the tick, make the core's state durable (a consistent point the
+    /// run can rewind to) before answering.
+    pub const CHECKPOINT: u32 = 4;
+    /// Rewind: put the core back in the state it had when its clock's next tick was
+    /// `until` at a durable checkpoint (`until = 0`: the fresh network), dropping
+    /// everything after it. Answered with `reached.tick = until − 1`, or, if the core
+    /// has no such checkpoint, with its state unchanged and
+    /// `reached.max_late_us = RESTORE_FAILED`.
+    pub const RESTORE: u32 = 8;
+    /// `Reached::max_late_us` of a RESTORE the core could not do.
+    pub const RESTORE_FAILED: u64 = u64::MAX;
 }
 
 /// The core simulated up to `tick`, and every spike ≤ `tick` has been published.
@@ -283,7 +294,7 @@ pub struct Pose {
     pub theta: f64,
 }
 
-/// Cell states (SPEC §4.1).
+/// Cell states (docs/model.md#sizes-and-coding).
 pub mod state {
     pub const UNEXPLORED: u8 = 0;
     pub const START: u8 = 1;
@@ -418,7 +429,7 @@ impl<T> Topic<T> {
     }
 }
 
-/// Every topic of the system (ARCHITECTURE.md).
+/// Every topic of the system (docs/architecture.md).
 pub mod topics {
     use super::*;
     pub const CORE_INJECT: Topic<SpikeBatch> = Topic::new("core/inject");

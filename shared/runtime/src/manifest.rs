@@ -21,7 +21,7 @@ pub struct ManifestError {
     pub message: String,
 }
 
-/// Clock mode handed to the services (`{clock}`, SPEC §2).
+/// Clock mode handed to the services (`{clock}`, docs/architecture.md#clock-protocol).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Clock {
@@ -56,6 +56,11 @@ pub struct Manifest {
     /// SIGTERM → SIGKILL grace period at shutdown, ms.
     #[serde(default = "default_grace_ms")]
     pub grace_ms: u64,
+    /// Hang detection: a process that sent heartbeats on the status topic and then
+    /// stays silent this long is killed (SIGKILL) and handled by its restart policy.
+    /// 0 = off.
+    #[serde(default)]
+    pub watchdog_ms: u64,
     /// User variables, substituted as `{name}` in args, env and other vars.
     #[serde(default)]
     pub vars: BTreeMap<String, String>,
@@ -341,6 +346,8 @@ pub struct Plan {
     /// Name of the main process.
     pub main: Option<String>,
     pub grace: Duration,
+    /// See [`Manifest::watchdog_ms`].
+    pub watchdog: Option<Duration>,
     pub roles: BTreeMap<String, String>,
     pub zenoh: Zenoh,
     /// All variables after substitution (builtins included), for `--dry-run`.
@@ -504,6 +511,11 @@ impl Manifest {
             "main" => self.main = Some(value),
             "grace_ms" => {
                 self.grace_ms = value
+                    .parse()
+                    .map_err(|_| bad(self, format!("expected milliseconds, got {value:?}")))?
+            }
+            "watchdog_ms" => {
+                self.watchdog_ms = value
                     .parse()
                     .map_err(|_| bad(self, format!("expected milliseconds, got {value:?}")))?
             }
@@ -865,6 +877,7 @@ impl Manifest {
             processes,
             main,
             grace: Duration::from_millis(self.grace_ms),
+            watchdog: (self.watchdog_ms > 0).then(|| Duration::from_millis(self.watchdog_ms)),
             roles: self.roles.clone(),
             zenoh: self.zenoh.clone(),
             vars,

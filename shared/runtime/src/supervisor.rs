@@ -95,7 +95,10 @@ impl Options {
 /// Exit codes after which a process is not restarted: the same command would
 /// fail the same way (see `crate::exit`).
 fn permanent_code(code: Option<i32>) -> bool {
-    matches!(code, Some(crate::exit::PERMANENT) | Some(crate::exit::USAGE))
+    matches!(
+        code,
+        Some(crate::exit::PERMANENT) | Some(crate::exit::USAGE) | Some(crate::EXIT_FATAL)
+    )
 }
 
 /// A line that reports an error: `SERVICE: error: ...` (see [`crate::fail`]) or
@@ -117,6 +120,8 @@ pub fn log_level(text: &str) -> Option<&'static str> {
         .into_iter()
         .find(|l| *l == level)
 }
+/// `Status::detail` of a liveness heartbeat (see `bus::heartbeat`).
+pub const HEARTBEAT: &str = "heartbeat";
 
 /// One Status message as the supervisor needs it.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -175,6 +180,8 @@ pub struct ProcReport {
     pub last_error: Option<String>,
     /// Its output, if the launcher kept logs (`<out>/logs/<name>.log`).
     pub log: Option<String>,
+    /// Killed by the watchdog (silent on the status topic for `watchdog_ms`).
+    pub hangs: u32,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -318,6 +325,9 @@ struct Proc {
     last_error: Option<String>,
     /// `<log_dir>/<name>.log`, opened at the first start, appended across restarts.
     log: Option<(PathBuf, std::fs::File)>,
+    /// Last status message (heartbeat or other) from the current instance.
+    last_beat: Option<Instant>,
+    hangs: u32,
 }
 
 struct Sup<'a> {
@@ -376,6 +386,8 @@ pub fn run(plan: &Plan, opts: Options) -> anyhow::Result<Report> {
             ever_ready: false,
             last_error: None,
             log: None,
+            last_beat: None,
+            hangs: 0,
         })
         .collect();
     let mut sup = Sup {
@@ -440,9 +452,10 @@ impl Sup<'_> {
             for i in 0..self.procs.len() {
                 self.poll_exit(i, now);
             }
-            // 4. Readiness by delay / timeout.
+            // 4. Readiness by delay / timeout; hangs.
             for i in 0..self.procs.len() {
                 self.check_ready_timers(i, now);
+                self.check_watchdog(i, now);
             }
             if self.outcome.is_none() {
                 // 5. Restarts due.
@@ -541,6 +554,11 @@ impl Sup<'_> {
             else {
                 continue;
             };
+            self.procs[i].last_beat = Some(Instant::now());
+            // Heartbeats prove liveness only: not shown, not readiness.
+            if note.detail == HEARTBEAT {
+                continue;
+            }
             if self.shown_status.get(&note.pid) != Some(&note.state) {
                 self.shown_status.insert(note.pid, note.state.clone());
                 let name = self.procs[i].spec.name.clone();
@@ -649,6 +667,7 @@ impl Sup<'_> {
                 p.pid = child.id();
                 p.pids.push(p.pid);
                 p.started = Instant::now();
+                p.last_beat = None;
                 p.exit = None;
                 p.stop_requested = false;
                 p.term_sent = None;
@@ -686,6 +705,35 @@ impl Sup<'_> {
                 self.begin_shutdown(Outcome::ProcessFailed { process: name, why });
             }
         }
+    }
+
+    /// A process that sent status messages (heartbeats) and then went silent for the
+    /// watchdog period is hung (SIGSTOP, a stuck loop): SIGKILL, then the exit is
+    /// handled like any crash (restart policy).
+    fn check_watchdog(&mut self, i: usize, now: Instant) {
+        let Some(limit) = self.plan.watchdog else {
+            return;
+        };
+        let p = &self.procs[i];
+        if p.child.is_none() || p.exit.is_some() || p.stop_requested || self.outcome.is_some() {
+            return;
+        }
+        let Some(beat) = p.last_beat else { return };
+        let silent = now.duration_since(beat);
+        if silent < limit {
+            return;
+        }
+        let (name, pid) = (p.spec.name.clone(), p.pid);
+        self.status(format!(
+            "{name} (pid {pid}) silent for {} ms (watchdog {} ms): hung, killing it",
+            silent.as_millis(),
+            limit.as_millis()
+        ));
+        let p = &mut self.procs[i];
+        p.last_beat = None;
+        p.hangs += 1;
+        self.dirty = true;
+        signal_group(pid, libc::SIGKILL);
     }
 
     fn check_ready_timers(&mut self, i: usize, now: Instant) {
@@ -777,8 +825,9 @@ impl Sup<'_> {
             };
             return;
         }
-        // A permanent failure (exit 78 / 64) would only repeat itself, and a
-        // main that reports the goal unachievable (exit 2) has a result.
+        // A permanent failure (exit 78 / 64, or EXIT_FATAL: state lost or result
+        // wrong) would only repeat itself, and a main that reports the goal
+        // unachievable (exit 2) has a result.
         let permanent = permanent_code(code);
         let result = is_main && code == Some(crate::exit::UNACHIEVABLE);
         let wants_restart = !permanent
@@ -932,6 +981,7 @@ impl Sup<'_> {
                     killed_after_grace: p.killed_after_grace,
                     last_error: p.last_error.clone(),
                     log: p.log.as_ref().map(|(path, _)| path.display().to_string()),
+                    hangs: p.hangs,
                 })
                 .collect(),
         }
@@ -1273,6 +1323,87 @@ after = ["svc"]
         assert!(r.success, "{lines:#?}");
         assert!(pos(&lines, "svc status starting: topics open") < pos(&lines, "svc ready"));
         assert!(pos(&lines, "svc ready") < pos(&lines, "[m] main-up"));
+    }
+
+    #[test]
+    fn fatal_exit_is_not_restarted() {
+        let (r, lines) = run_plan(&plan(&format!(
+            r#"
+main = "m"
+[process.bad]
+binary = "sh"
+args = ["-c", "exit {}"]
+restart = {{ policy = "on-failure", max = 3, backoff_ms = 10 }}
+[process.m]
+binary = "sh"
+args = ["-c", "exec sleep 30"]
+"#,
+            crate::EXIT_FATAL
+        )));
+        assert!(!r.success, "{lines:#?}");
+        assert_eq!(r.process("bad").unwrap().restarts, 0, "{lines:#?}");
+    }
+
+    /// A process that sent heartbeats and then stops (SIGSTOP) is killed by the
+    /// watchdog and restarted by its policy.
+    #[test]
+    fn watchdog_kills_a_silent_process_and_the_restart_policy_applies() {
+        let dir = tempfile::tempdir().unwrap();
+        let pidfile = dir.path().join("pid");
+        let second = dir.path().join("second");
+        let text = format!(
+            r#"
+main = "m"
+watchdog_ms = 300
+[process.svc]
+binary = "sh"
+# First life: stop itself after a while (a hang); second life: stay up.
+args = ["-c", "echo $$ > {p}.tmp; mv {p}.tmp {p}; if [ -e {p}.once ]; then touch {s}; exec sleep 30; else touch {p}.once; sleep 0.5; kill -STOP $$; fi"]
+restart = {{ policy = "on-failure", max = 2, backoff_ms = 20 }}
+[process.m]
+binary = "sh"
+args = ["-c", "while [ ! -e {s} ]; do sleep 0.02; done; exit 0"]
+"#,
+            p = pidfile.display(),
+            s = second.display()
+        );
+        let p = plan(&text);
+        let sink = MemSink::default();
+        let mut opts = Options::new(Arc::new(AtomicBool::new(false)), Box::new(sink.clone()));
+        opts.status = Some(Box::new(move || {
+            // Heartbeats from whatever pid the process has, unless it is stopped.
+            let Some(pid) = std::fs::read_to_string(&pidfile)
+                .ok()
+                .and_then(|t| t.trim().parse::<u32>().ok())
+            else {
+                return vec![];
+            };
+            let stopped = std::fs::read_to_string(format!("/proc/{pid}/stat"))
+                .ok()
+                .and_then(|s| s.rsplit_once(") ").map(|(_, r)| r.starts_with('T')))
+                .unwrap_or(true);
+            if stopped {
+                return vec![];
+            }
+            vec![StatusNote {
+                service: "svc".into(),
+                pid,
+                state: "running".into(),
+                detail: HEARTBEAT.into(),
+            }]
+        }));
+        let r = run(&p, opts).unwrap();
+        let lines = sink.lines();
+        assert!(r.success, "{lines:#?}");
+        let f = r.process("svc").unwrap();
+        assert_eq!(f.hangs, 1, "{lines:#?}");
+        assert_eq!(f.restarts, 1, "{lines:#?}");
+        assert_eq!(f.exits[0].signal, Some(libc::SIGKILL));
+        assert!(lines.iter().any(|l| l.contains("hung, killing it")), "{lines:#?}");
+        assert!(
+            !lines.iter().any(|l| l.contains("heartbeat")),
+            "heartbeats are not printed: {lines:#?}"
+        );
     }
 
     #[test]
