@@ -203,8 +203,11 @@ impl Default for BusConfig {
             buffer_bytes: 1 << 20,
             min_buffer: 16,
             max_buffer: 4096,
-            max_subscribers: 8,
-            max_publishers: 8,
+            // The status topic has the most ports: every service's status and
+            // heartbeat publishers, the bridge's, and watchers (planner, launcher,
+            // bridge): 8 was too few for a launch with the Zenoh bridge.
+            max_subscribers: 16,
+            max_publishers: 16,
             max_nodes: 16,
             send_timeout: Duration::from_secs(2),
             linger: Duration::from_millis(50),
