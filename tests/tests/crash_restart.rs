@@ -65,7 +65,8 @@ fn launch(
 ) -> Launch {
     let out = keep_dir(tag);
     let mut cmd = Command::new(bin("hipponav"));
-    cmd.args(["launch", MANIFEST, "--out"]).arg(&out);
+    // -v: the trigger and the checks read the children's log lines.
+    cmd.args(["launch", "-v", MANIFEST, "--out"]).arg(&out);
     for s in ["process.zenoh-bridge.disabled=true", SLOW].iter().chain(sets) {
         cmd.args(["--set", s]);
     }

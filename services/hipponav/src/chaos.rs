@@ -114,7 +114,8 @@ fn launch(
     let _ = std::fs::remove_dir_all(out);
     let exe = std::env::current_exe().context("finding the hipponav binary")?;
     let mut cmd = Command::new(exe);
-    cmd.arg("launch").arg(&a.file).arg("--out").arg(out);
+    // -v: the kill trigger reads the planner's log lines.
+    cmd.args(["launch", "-v"]).arg(&a.file).arg("--out").arg(out);
     for s in &a.set {
         cmd.args(["--set", s]);
     }

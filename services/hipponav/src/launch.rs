@@ -116,7 +116,7 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
         plan.out.display(),
         plan.bus_prefix.as_deref().unwrap_or("-"),
     ));
-    let mut opts = Options::new(runtime::shutdown::flag(), Box::new(ConsoleSink));
+    let mut opts = Options::new(runtime::shutdown::flag(), Box::<ConsoleSink>::default());
     opts.report_path = Some(report_path.clone());
     opts.log_dir = Some(log_dir);
     // Watch the status topic (before any child starts: the bus has no history)
@@ -275,7 +275,26 @@ fn writable(d: &Path) -> Result<(), String> {
 /// Child output and the supervisor's own lines, filtered by verbosity: by
 /// default only warnings and errors (child logs are in `<out>/logs/`), with -v
 /// everything, with -q nothing.
-struct ConsoleSink;
+#[derive(Default)]
+struct ConsoleSink {
+    /// Per process, the message of the last error shown: a service logs its
+    /// error (tracing ERROR) and then prints it (`NAME: error: ...`); show it once.
+    last_error: std::collections::HashMap<String, String>,
+}
+
+/// The message of a log or error line, without timestamp, level or `NAME: error: `.
+fn message_of(text: &str) -> &str {
+    let t = text.trim();
+    if let Some(level) = log_level(t) {
+        if let Some(i) = t.find(level) {
+            return t[i + level.len()..].trim();
+        }
+    }
+    match t.find(": error: ") {
+        Some(i) => &t[i + ": error: ".len()..],
+        None => t,
+    }
+}
 
 impl Sink for ConsoleSink {
     fn line(&mut self, stream: Stream, text: &str) {
@@ -290,6 +309,13 @@ impl Sink for ConsoleSink {
         } else if stream == Stream::Stderr
             && (matches!(log_level(text), Some("WARN") | Some("ERROR")) || supervisor::is_error_line(text))
         {
+            let msg = message_of(text).to_string();
+            if supervisor::is_error_line(text) {
+                if self.last_error.get(process) == Some(&msg) {
+                    return;
+                }
+                self.last_error.insert(process.to_string(), msg);
+            }
             console::warn(&line);
         }
     }
@@ -641,8 +667,15 @@ fn print_table(report: &Report) {
         .max()
         .unwrap_or(4)
         .max(7);
+    let pw = report
+        .processes
+        .iter()
+        .map(|p| p.pids.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(",").len())
+        .max()
+        .unwrap_or(3)
+        .max(4);
     console::result(&format!(
-        "  {:<w$}  {:>8}  {:>8}  last exit",
+        "  {:<w$}  {:>pw$}  {:>8}  last exit",
         "process", "pid", "restarts"
     ));
     for p in &report.processes {
@@ -665,7 +698,7 @@ fn print_table(report: &Report) {
         } else {
             pids.join(",")
         };
-        console::result(&format!("  {:<w$}  {:>8}  {:>8}  {last}", p.name, pids, p.restarts));
+        console::result(&format!("  {:<w$}  {:>pw$}  {:>8}  {last}", p.name, pids, p.restarts));
     }
 }
 
@@ -714,6 +747,14 @@ fn format_map(text: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn error_and_log_line_give_the_same_message() {
+        let log = "2026-12-21T12:11:20.919568Z ERROR map store x.db: cannot open";
+        let err = "map-store: error: map store x.db: cannot open";
+        assert_eq!(message_of(log), message_of(err));
+        assert_eq!(message_of(log), "map store x.db: cannot open");
+    }
 
     #[test]
     fn map_is_aligned() {
