@@ -12,7 +12,7 @@ use std::time::Duration;
 enum ClockArg {
     /// Real board: Reached(T) once board time ≥ T + slack (timestamps / wall clock).
     Realtime,
-    /// hipponav's board side only (`board-emu --pacing granted`): deterministic lockstep.
+    /// hipponav's board side only (`board-emu --clock granted`): deterministic lockstep.
     Granted,
 }
 

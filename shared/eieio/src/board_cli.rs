@@ -57,7 +57,9 @@ pub struct BoardArgs {
     /// Run time in ms (ticks); 0 = until SIGINT/SIGTERM.
     #[arg(long, default_value_t = 0)]
     pub runtime_ms: u64,
-    #[arg(long, value_enum, default_value_t = PacingArg::Realtime)]
+    /// How the board's time advances; the same flag name as the services' --clock
+    /// (`--pacing` is the old spelling).
+    #[arg(long = "clock", alias = "pacing", value_enum, default_value_t = PacingArg::Realtime)]
     pub pacing: PacingArg,
     /// Real-time pacing: wall-clock length of one tick in µs.
     #[arg(long, default_value_t = 1000)]
