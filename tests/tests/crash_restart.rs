@@ -82,9 +82,10 @@ fn launch(
     let stderr = child.stderr.take().unwrap();
     let report_path = out.join("launch.json");
     let out2 = out.clone();
+    // Owned before the thread: `p` borrows from the caller.
+    let mut trigger = trigger.map(|(p, it, f)| (p.to_string(), format!("iteration={it} "), f));
     let t = std::thread::spawn(move || {
         let mut all = String::new();
-        let mut trigger = trigger.map(|(p, it, f)| (p.to_string(), format!("iteration={it} "), f));
         let mut fired = false;
         for line in BufReader::new(stderr).lines() {
             let Ok(line) = line else { break };
