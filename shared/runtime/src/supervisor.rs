@@ -1095,6 +1095,8 @@ ready = { kind = "line", pattern = "READY", stream = "stdout" }
 binary = "sh"
 args = ["-c", "echo b-up; exec sleep 30"]
 after = ["a"]
+# Ready on its line: with `none`, c could start (and print) before b's echo arrives.
+ready = { kind = "line", pattern = "b-up" }
 [process.c]
 binary = "sh"
 args = ["-c", "echo c-up $HIPPONAV_PROCESS $HIPPONAV_ROBOT; exit 0"]
