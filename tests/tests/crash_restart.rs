@@ -65,7 +65,8 @@ fn launch(
 ) -> Launch {
     let out = keep_dir(tag);
     let mut cmd = Command::new(bin("hipponav"));
-    cmd.args(["launch", MANIFEST, "--out"]).arg(&out);
+    // -v: the trigger and the checks read the children's log lines.
+    cmd.args(["launch", "-v", MANIFEST, "--out"]).arg(&out);
     for s in ["process.zenoh-bridge.disabled=true", SLOW].iter().chain(sets) {
         cmd.args(["--set", s]);
     }
@@ -81,9 +82,10 @@ fn launch(
     let stderr = child.stderr.take().unwrap();
     let report_path = out.join("launch.json");
     let out2 = out.clone();
+    // Owned before the thread: `p` borrows from the caller.
+    let mut trigger = trigger.map(|(p, it, f)| (p.to_string(), format!("iteration={it} "), f));
     let t = std::thread::spawn(move || {
         let mut all = String::new();
-        let mut trigger = trigger.map(|(p, it, f)| (p.to_string(), format!("iteration={it} "), f));
         let mut fired = false;
         for line in BufReader::new(stderr).lines() {
             let Ok(line) = line else { break };
