@@ -61,7 +61,7 @@ fn keep_dir(tag: &str) -> PathBuf {
 fn launch(
     tag: &str,
     sets: &[&str],
-    trigger: Option<(&str, u64, Box<dyn FnOnce(&Path, u32) + Send>)>,
+    trigger: Option<(&'static str, u64, Box<dyn FnOnce(&Path, u32) + Send>)>,
 ) -> Launch {
     let out = keep_dir(tag);
     let mut cmd = Command::new(bin("hipponav"));

@@ -92,7 +92,7 @@ struct Args {
     snapshot_every: u64,
     /// Real time: schedule the first operation this many ticks after the core's clock
     /// (delivery jitter below it does not make injections late).
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 50)]
     lead_ticks: u64,
     /// Also write the summary JSON to this file.
     #[arg(long)]

@@ -77,7 +77,7 @@ impl Default for Options {
             stop_after: None,
             snapshot_every: 10,
             realtime: false,
-            lead: 20,
+            lead: 50,
         }
     }
 }

@@ -314,11 +314,31 @@ impl Running<'_> {
                         now,
                         "injection stamped for a tick the board has passed"
                     );
+                    self.send_spikes(tick, &neurons);
+                } else {
+                    // A board applies a live spike at the tick it arrives: hold it until
+                    // its stamped tick (the planner sends with a lead), as the original
+                    // host sent each spike at its time.
+                    self.pending.entry(tick).or_default().extend(neurons);
                 }
-                self.send_spikes(tick, &neurons);
             }
             Clock::Granted => self.pending.entry(tick).or_default().extend(neurons),
         }
+    }
+
+    /// Real time: send the held injections whose tick has come.
+    fn send_due(&mut self) -> bool {
+        if !matches!(self.cfg.clock, Clock::RealTime { .. }) || self.pending.is_empty() {
+            return false;
+        }
+        let now = self.now_tick();
+        let due: Vec<u64> = self.pending.range(..=now).map(|(t, _)| *t).collect();
+        for t in &due {
+            if let Some(ns) = self.pending.remove(t) {
+                self.send_spikes(*t, &ns);
+            }
+        }
+        !due.is_empty()
     }
 
     fn grant(&mut self, seq: u64, until: u64, flags: u32) {
@@ -634,6 +654,7 @@ pub fn run_with<I: LinkIo + ?Sized>(
                     Err(e) => return Err(e.into()),
                 }
             }
+            busy |= r.send_due();
             r.check_grants(io);
             if last_notify_poll.elapsed() >= Duration::from_millis(2) {
                 last_notify_poll = Instant::now();
