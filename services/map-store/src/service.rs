@@ -311,7 +311,7 @@ impl MapStore {
                     return Err(SelfCheckFailed(detail).into());
                 }
                 if !check.agree {
-                    // Real time is not bit-exact (SPEC §10): reported, not fatal.
+                    // Real time is not bit-exact (docs/experiments.md#reference-data-formats): reported, not fatal.
                     let msg = format!(
                         "self-check: {} cell(s) disagree (real-time run): {}",
                         check.mismatches,

@@ -1,4 +1,4 @@
-//! spiking-core: owns the SNN ([`brain::Brain`]) and its tick clock (SPEC §1, §2).
+//! spiking-core: owns the SNN ([`brain::Brain`]) and its tick clock (docs/architecture.md#processes, docs/architecture.md#clock-protocol).
 //!
 //! In: `core/inject` (IL spike batches stamped with the tick the injector emits
 //! them) and `core/grant`. Out: `core/spikes` (every IL echo / OL / PPC-out spike,
@@ -106,7 +106,7 @@ pub struct Core {
     ticks_before: u64,
 }
 
-/// Real-time pacing figures (SPEC §2): how late ticks started, how many injections
+/// Real-time pacing figures (docs/architecture.md#clock-protocol): how late ticks started, how many injections
 /// missed their tick, and how far the clock drifted from the wall.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct Timing {
