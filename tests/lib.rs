@@ -134,7 +134,29 @@ pub fn free_udp_addr() -> SocketAddr {
         .unwrap()
 }
 
-/// Run `python3 tests/python/SCRIPT ARGS...`; None (with a SKIP note) when there
+/// A peer a test needs (python3, a Python package, a sibling binary) is missing. In CI
+/// (environment variable `CI` set) that fails the test with the install line; outside
+/// CI it prints one `SKIP:` line naming what is missing, and the caller returns.
+pub fn skip_missing(what: &str, install: &str) {
+    if std::env::var_os("CI").is_some() {
+        panic!("{what} is missing (required in CI): {install}");
+    }
+    eprintln!("SKIP: {what} is missing; install it with: {install}");
+}
+
+/// A Python script printed `SKIP: ...` (its peer package could not be installed):
+/// [`skip_missing`] with that line. True if the caller should return.
+pub fn script_skipped(stdout: &str, install: &str) -> bool {
+    match stdout.lines().find(|l| l.trim_start().starts_with("SKIP")) {
+        Some(line) => {
+            skip_missing(line.trim(), install);
+            true
+        }
+        None => false,
+    }
+}
+
+/// Run `python3 tests/python/SCRIPT ARGS...`; None (see [`skip_missing`]) when there
 /// is no python3. Prints the script's stdout; stdout and stderr as text.
 pub fn run_python<I, S>(script: &str, args: I) -> Option<(Output, String, String)>
 where
@@ -142,7 +164,7 @@ where
     S: AsRef<std::ffi::OsStr>,
 {
     if Command::new("python3").arg("--version").output().is_err() {
-        eprintln!("SKIP: python3 not available");
+        skip_missing("python3", "apt-get install python3 python3-pip");
         return None;
     }
     let path = repo_root().join("tests/python").join(script);

@@ -62,8 +62,14 @@ struct Launch {
 fn spawn_manifest(manifest: &str, out: &Path, tag: &str, sets: &[&str]) -> Child {
     let mut cmd = Command::new(bin("hipponav"));
     cmd.args(["launch", manifest, "--out"]).arg(out);
-    // The Zenoh bridge has its own test (launch_zenoh.rs).
-    for s in ["process.zenoh-bridge.disabled=true"].iter().chain(sets) {
+    // The Zenoh bridge runs too, on a port of its own (tests run concurrently).
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let listen = format!("zenoh.listen=tcp/127.0.0.1:{port}");
+    for s in [listen.as_str()].iter().chain(sets) {
         cmd.args(["--set", s]);
     }
     cmd.current_dir(repo())
@@ -208,9 +214,35 @@ fn pids(r: &serde_json::Value) -> Vec<u32> {
 #[test]
 fn multi_process_run_equals_in_process_run() {
     let l = baseline();
-    for f in ["final_map.txt", "final_w.txt"] {
+    // Every output file, byte for byte.
+    for f in [
+        "initial_map.txt",
+        "final_map.txt",
+        "final_w.txt",
+        "out_mem_spikes.txt",
+        "out_ppc_spikes.txt",
+        "spikes.csv",
+    ] {
         same_file(inproc(), &l.out, f);
     }
+    let (a, b) = (
+        read_json(&inproc().join("summary.json")),
+        read_json(&l.out.join("summary.json")),
+    );
+    for k in [
+        "goal_reached",
+        "unachievable",
+        "iterations",
+        "path",
+        "ticks",
+        "final_cell",
+        "learns",
+        "recalls",
+        "moves",
+    ] {
+        assert_eq!(a[k], b[k], "summary.json {k}");
+    }
+    assert_eq!(b["self_check"]["agree"], true, "{:#}", b["self_check"]);
     // One OS process per service, each with its own pid.
     let r = &l.report;
     assert_eq!(r["success"], true);
@@ -222,12 +254,18 @@ fn multi_process_run_equals_in_process_run() {
         .collect();
     assert_eq!(
         names,
-        BTreeSet::from(["global-planner", "map-store", "robot-sim", "spiking-core"])
+        BTreeSet::from([
+            "global-planner",
+            "map-store",
+            "robot-sim",
+            "spiking-core",
+            "zenoh-bridge"
+        ])
     );
     let p = pids(r);
     assert_eq!(
         p.iter().collect::<BTreeSet<_>>().len(),
-        4,
+        5,
         "distinct pids: {p:?}"
     );
     assert!(!p.contains(&std::process::id()));
@@ -306,7 +344,16 @@ fn sigkilled_planner_is_restarted_and_the_run_completes() {
         l.stderr.contains("resuming from checkpoint"),
         "the restarted planner resumes"
     );
-    same_file(inproc(), &l.out, "final_map.txt");
+    // Every output file (spike records included), not only the map.
+    for f in [
+        "final_map.txt",
+        "final_w.txt",
+        "out_mem_spikes.txt",
+        "out_ppc_spikes.txt",
+        "spikes.csv",
+    ] {
+        same_file(inproc(), &l.out, f);
+    }
     nothing_lost(&l);
     let _ = std::fs::remove_dir_all(&l.out);
 }
@@ -319,7 +366,16 @@ fn sigkilled_map_store_is_restarted_and_loses_nothing() {
     assert_eq!(p["restarts"], 1, "{}", l.stdout);
     assert_eq!(p["exits"][0]["signal"], 9);
     assert_eq!(p["pids"][0], killed);
-    same_file(inproc(), &l.out, "final_map.txt");
+    // Every output file (spike records included), not only the map.
+    for f in [
+        "final_map.txt",
+        "final_w.txt",
+        "out_mem_spikes.txt",
+        "out_ppc_spikes.txt",
+        "spikes.csv",
+    ] {
+        same_file(inproc(), &l.out, f);
+    }
     nothing_lost(&l);
     let _ = std::fs::remove_dir_all(&l.out);
 }

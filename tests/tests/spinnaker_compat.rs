@@ -1,7 +1,7 @@
 //! Byte compatibility of the `eieio` crate with sPyNNaker's reference
 //! implementation (spinnman from PyPI): runs tests/python/spinnaker_eieio_compat.py
 //! against the `eieio-codec` fixture binary (built by `cargo build --workspace --bins`).
-use system_tests::{bin, run_python};
+use system_tests::{bin, run_python, script_skipped};
 
 #[test]
 fn eieio_sdp_scp_bytes_match_spinnman() {
@@ -18,8 +18,8 @@ fn eieio_sdp_scp_bytes_match_spinnman() {
         out.status.success(),
         "compat script failed:\n{stdout}\n{stderr}"
     );
-    assert!(
-        stdout.contains(" passed, 0 failed") || stdout.contains("SKIP"),
-        "{stdout}"
-    );
+    if script_skipped(&stdout, r#"pip install "spinnman==1!7.4.1" "spinnfrontendcommon==1!7.4.1""#) {
+        return;
+    }
+    assert!(stdout.contains(" passed, 0 failed"), "{stdout}");
 }

@@ -33,7 +33,7 @@ fn export_pynn_compiles_and_describes_the_network() {
             assert!(text.contains(needle), "{world}: script lacks {needle}");
         }
         if Command::new("python3").arg("--version").output().is_err() {
-            eprintln!("SKIP: python3 not available");
+            system_tests::skip_missing("python3", "apt-get install python3");
             return;
         }
         let c = Command::new("python3")

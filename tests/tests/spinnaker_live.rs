@@ -1,7 +1,7 @@
 //! sPyNNaker's LiveEventConnection (spinnfrontendcommon from PyPI) against
 //! hipponav's board side (`spinnaker-link board-emu`): database, SCP IP tag,
 //! injection, live output. Runs tests/python/spinnaker_live.py.
-use system_tests::{bin, loopback_ip, run_python};
+use system_tests::{bin, loopback_ip, run_python, script_skipped};
 
 #[test]
 fn live_event_connection_talks_to_board_side() {
@@ -22,8 +22,8 @@ fn live_event_connection_talks_to_board_side() {
         out.status.success(),
         "live script failed:\n{stdout}\n{stderr}"
     );
-    assert!(
-        stdout.contains(" passed, 0 failed") || stdout.contains("SKIP"),
-        "{stdout}"
-    );
+    if script_skipped(&stdout, r#"pip install "spinnman==1!7.4.1" "spinnfrontendcommon==1!7.4.1""#) {
+        return;
+    }
+    assert!(stdout.contains(" passed, 0 failed"), "{stdout}");
 }

@@ -5,7 +5,7 @@
 //! of spynnaker the first time), so opt-in:
 //! `cargo test -p system-tests --test spinnaker_toolchain -- --ignored`.
 use std::process::Command;
-use system_tests::{bin, run_python};
+use system_tests::{bin, run_python, script_skipped};
 
 #[test]
 #[ignore = "slow: runs sPyNNaker's mapping on a virtual board (pip installs spynnaker)"]
@@ -34,8 +34,8 @@ fn spynnaker_toolchain_notifies_and_we_read_its_database() {
         return;
     };
     assert!(out.status.success(), "{stdout}\n{stderr}");
-    assert!(
-        stdout.contains(" passed, 0 failed") || stdout.contains("SKIP"),
-        "{stdout}"
-    );
+    if script_skipped(&stdout, r#"pip install "spynnaker==1!7.4.1""#) {
+        return;
+    }
+    assert!(stdout.contains(" passed, 0 failed"), "{stdout}");
 }

@@ -3,7 +3,7 @@
 //! the reference, and both result files must be byte-identical to the in-process run.
 //!
 //! Needs the four binaries built (`cargo build -p spiking-core -p map-store -p robot-sim
-//! -p global-planner`); the test is skipped with a message if one is missing.
+//! -p global-planner`); a missing one fails the test with that build line.
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -82,11 +82,11 @@ fn wait_exit(p: &mut Proc, timeout: Duration) -> std::process::ExitStatus {
 fn four_processes_over_iceoryx2_match_the_reference() {
     for b in ["spiking-core", "map-store", "robot-sim", "global-planner"] {
         if !bin_dir().join(b).exists() {
-            eprintln!(
-                "SKIPPED: {} not built (cargo build -p spiking-core -p map-store -p robot-sim -p global-planner)",
+            // A test that passes without its processes would check nothing.
+            panic!(
+                "{} not built: run `cargo build -p spiking-core -p map-store -p robot-sim -p global-planner` first",
                 bin_dir().join(b).display()
             );
-            return;
         }
     }
     let dir = tempfile::tempdir().unwrap();
@@ -163,8 +163,10 @@ fn four_processes_over_iceoryx2_match_the_reference() {
 fn planner_process_restart_resumes_from_the_store() {
     for b in ["spiking-core", "map-store", "robot-sim", "global-planner"] {
         if !bin_dir().join(b).exists() {
-            eprintln!("SKIPPED: {} not built", bin_dir().join(b).display());
-            return;
+            panic!(
+                "{} not built: run `cargo build -p spiking-core -p map-store -p robot-sim -p global-planner` first",
+                bin_dir().join(b).display()
+            );
         }
     }
     let dir = tempfile::tempdir().unwrap();

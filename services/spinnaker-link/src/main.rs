@@ -47,6 +47,10 @@ struct RunArgs {
     /// Real-time clock: ticks past T to wait before answering Reached(T).
     #[arg(long, default_value_t = 2)]
     slack_ticks: u64,
+    /// Real time: the board answers hipponav's weight-snapshot command (the emulated
+    /// board, `board-emu`, does; a real board does not).
+    #[arg(long)]
+    board_snapshots: bool,
     /// Exit after one run (pause/stop) instead of waiting for a rerun.
     #[arg(long)]
     once: bool,
@@ -123,6 +127,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         },
         once: a.once,
         notify_timeout: None::<Duration>,
+        board_snapshots: a.board_snapshots,
     };
     let stats = eieio::link::run(&cfg, &mut io, &stop)?;
     tracing::info!(?stats, "spinnaker-link stopped");

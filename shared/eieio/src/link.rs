@@ -92,6 +92,9 @@ pub struct LinkConfig {
     pub once: bool,
     /// Give up waiting for the notification after this long.
     pub notify_timeout: Option<Duration>,
+    /// Real time: the board answers hipponav's weight-snapshot command (the emulated
+    /// board does; a real board does not, and its weights are read after the run).
+    pub board_snapshots: bool,
 }
 
 impl Default for LinkConfig {
@@ -108,6 +111,7 @@ impl Default for LinkConfig {
             ],
             scamp_port: crate::SCAMP_PORT,
             clock: Clock::RealTime { slack_ticks: 2 },
+            board_snapshots: false,
             once: false,
             notify_timeout: None,
         }
@@ -326,6 +330,18 @@ impl Running<'_> {
         }
     }
 
+    fn request_snapshot(&mut self, id: u64) {
+        let c = Command::Other {
+            id: CMD_SNAPSHOT,
+            payload: &id.to_le_bytes(),
+        }
+        .encode();
+        let d = self.sdp(&c);
+        if let Err(e) = self.send.send_to(&d, self.plan.inject_dest) {
+            tracing::warn!("snapshot request to {}: {e}", self.plan.inject_dest);
+        }
+    }
+
     /// Real time: send the held injections whose tick has come.
     fn send_due(&mut self) -> bool {
         if !matches!(self.cfg.clock, Clock::RealTime { .. }) || self.pending.is_empty() {
@@ -343,10 +359,14 @@ impl Running<'_> {
 
     fn grant(&mut self, seq: u64, until: u64, flags: u32) {
         // Snapshots need hipponav's board side (granted clock); a real board runs on.
-        let snap = flags & GRANT_SNAPSHOT != 0 && self.cfg.clock == Clock::Granted;
+        let snap = flags & GRANT_SNAPSHOT != 0
+            && (self.cfg.clock == Clock::Granted || self.cfg.board_snapshots);
         let late = match self.cfg.clock {
             Clock::RealTime { .. } => {
                 let now = self.now_tick();
+                if snap {
+                    self.request_snapshot(until);
+                }
                 if now > until {
                     (now - until) * 1000
                 } else {
@@ -366,15 +386,7 @@ impl Running<'_> {
                 }
                 self.run_until(until);
                 if snap {
-                    let c = Command::Other {
-                        id: CMD_SNAPSHOT,
-                        payload: &until.to_le_bytes(),
-                    }
-                    .encode();
-                    let d = self.sdp(&c);
-                    if let Err(e) = self.send.send_to(&d, self.plan.inject_dest) {
-                        tracing::warn!("snapshot request to {}: {e}", self.plan.inject_dest);
-                    }
+                    self.request_snapshot(until);
                 }
                 0
             }
