@@ -94,6 +94,10 @@ struct Args {
     /// (delivery jitter below it does not make injections late).
     #[arg(long, default_value_t = 50)]
     lead_ticks: u64,
+    /// No durable core checkpoints at iteration boundaries (benchmark of their cost;
+    /// a core restart can then only fail).
+    #[arg(long)]
+    no_checkpoints: bool,
     /// Also write the summary JSON to this file.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -151,6 +155,7 @@ fn real_main() -> anyhow::Result<()> {
         snapshot_every: a.snapshot_every,
         realtime: a.clock == ClockArg::Realtime,
         lead: a.lead_ticks,
+        checkpoints: !a.no_checkpoints,
     };
     let bus = bus::Bus::iceoryx2(&a.robot, planner::SERVICE)?;
     bus::heartbeat::spawn(&a.robot, planner::SERVICE, bus::heartbeat::PERIOD);

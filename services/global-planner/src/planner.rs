@@ -59,6 +59,9 @@ pub struct Options {
     /// Real time: injections are scheduled this many ticks ahead of the core's clock,
     /// so delivery jitter below the lead does not change the run.
     pub lead: u64,
+    /// Ask the core for a durable checkpoint at every iteration boundary (off: a
+    /// restart of the core can only go back to the start; for benchmarks).
+    pub checkpoints: bool,
 }
 
 impl Default for Options {
@@ -78,6 +81,7 @@ impl Default for Options {
             snapshot_every: 10,
             realtime: false,
             lead: 50,
+            checkpoints: true,
         }
     }
 }
@@ -443,7 +447,11 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             let cp = ctl.checkpoint().clone();
             // The core makes this point durable before the checkpoint is published, so
             // any committed checkpoint has a core state to rewind to.
-            let mut flags = protocol::grant_flags::CHECKPOINT;
+            let mut flags = if opts.checkpoints {
+                protocol::grant_flags::CHECKPOINT
+            } else {
+                0
+            };
             if opts.snapshot_every > 0
                 && cp.iteration > 0
                 && cp.iteration % opts.snapshot_every == 0
@@ -452,11 +460,13 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                 flags |= protocol::grant_flags::SNAPSHOT;
             }
             // A grant for a past tick: answered at once, nothing simulated.
-            if let Err(e) = core.grant(cp.tick.saturating_sub(1), flags, &mut |_| {}) {
-                if peers.borrow().pending() || sink.rewind_needed {
-                    continue;
+            if flags != 0 {
+                if let Err(e) = core.grant(cp.tick.saturating_sub(1), flags, &mut |_| {}) {
+                    if peers.borrow().pending() || sink.rewind_needed {
+                        continue;
+                    }
+                    return Err(anyhow::anyhow!(e).context("checkpoint"));
                 }
-                return Err(anyhow::anyhow!(e).context("checkpoint"));
             }
             sink.publish_checkpoint(&cp);
             continue;

@@ -427,8 +427,9 @@ impl MapStore {
                     // The planner's own map (its acknowledged learns) beside the sweep.
                     "planner_map": logged,
                     "swept_map": final_map,
-                    // Real time: the core's pacing figures (spiking-core --timing-out).
-                    "realtime": std::fs::read_to_string(self.opts.out.join("core_timing.json"))
+                    // The core's figures (spiking-core --timing-out): real-time lateness,
+                    // late injections, drift; durable checkpoints written.
+                    "core_timing": std::fs::read_to_string(self.opts.out.join("core_timing.json"))
                         .ok()
                         .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()),
                     "self_check": {

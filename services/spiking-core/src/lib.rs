@@ -80,6 +80,8 @@ pub struct Stats {
     pub checkpoints: u64,
     pub restores: u64,
     pub failed_restores: u64,
+    pub checkpoint_write_us_total: u64,
+    pub checkpoint_write_us_max: u64,
 }
 
 pub struct Core {
@@ -119,6 +121,12 @@ pub struct Timing {
     /// Wall time minus simulated time, ms (positive: the clock fell behind).
     pub drift_ms: f64,
     pub drift_pct: f64,
+    /// Durable checkpoints (journal marks): how many, bytes written, write time.
+    pub checkpoints: u64,
+    pub journal_bytes: u64,
+    pub checkpoint_write_us_total: u64,
+    pub checkpoint_write_us_max: u64,
+    pub restores: u64,
 }
 
 fn bus_err(e: BusError) -> anyhow::Error {
@@ -362,6 +370,11 @@ impl Core {
             } else {
                 0.0
             },
+            checkpoints: self.stats.checkpoints,
+            journal_bytes: self.journal.as_ref().map(|j| j.written).unwrap_or(0),
+            checkpoint_write_us_total: self.stats.checkpoint_write_us_total,
+            checkpoint_write_us_max: self.stats.checkpoint_write_us_max,
+            restores: self.stats.restores,
         }
     }
 
@@ -369,9 +382,6 @@ impl Core {
         let Some(f) = &self.opts.timing_out else {
             return;
         };
-        if self.opts.clock != Clock::Realtime {
-            return;
-        }
         let t = self.timing();
         let tmp = f.with_extension("json.tmp");
         let r = serde_json::to_string_pretty(&t)
@@ -384,14 +394,18 @@ impl Core {
     }
 
     fn finish_flags(&mut self, g: &Grant) -> anyhow::Result<()> {
-        if g.flags & (grant_flags::CHECKPOINT | grant_flags::SNAPSHOT | grant_flags::FINISH) != 0 {
-            self.write_timing();
-        }
         if g.flags & grant_flags::CHECKPOINT != 0 {
             if let Some(j) = &mut self.journal {
+                let t = Instant::now();
                 j.mark(self.brain.now())?;
+                let us = t.elapsed().as_micros() as u64;
                 self.stats.checkpoints += 1;
+                self.stats.checkpoint_write_us_total += us;
+                self.stats.checkpoint_write_us_max = self.stats.checkpoint_write_us_max.max(us);
             }
+        }
+        if g.flags & (grant_flags::CHECKPOINT | grant_flags::SNAPSHOT | grant_flags::FINISH) != 0 {
+            self.write_timing();
         }
         if g.flags & grant_flags::SNAPSHOT != 0 {
             self.publish_snapshot()?;

@@ -78,8 +78,9 @@ struct Args {
     /// begins a new journal; a restart (or a run outside the launcher) resumes it.
     #[arg(long, conflicts_with = "restore_db")]
     journal: Option<PathBuf>,
-    /// Real time: write tick lateness p50/p99/max, late injections and drift to this
-    /// JSON file at every checkpoint (the map-store copies it into summary.json).
+    /// Write the core's figures to this JSON file at every checkpoint: real time tick
+    /// lateness p50/p99/max, late injections and drift; checkpoint count, journal bytes
+    /// and write time (the map-store copies it into summary.json as `core_timing`).
     #[arg(long)]
     timing_out: Option<PathBuf>,
     /// fsync the journal at every checkpoint (survives power loss, not only crashes).

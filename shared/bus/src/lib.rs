@@ -204,8 +204,8 @@ impl Default for BusConfig {
             min_buffer: 16,
             max_buffer: 4096,
             max_subscribers: 8,
-            max_publishers: 8,
-            max_nodes: 16,
+            max_publishers: 16,
+            max_nodes: 32,
             send_timeout: Duration::from_secs(2),
             linger: Duration::from_millis(50),
             prefix: std::env::var("HIPPONAV_BUS_PREFIX")

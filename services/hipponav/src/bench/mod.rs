@@ -4,6 +4,7 @@ use clap::Subcommand;
 
 mod bus;
 mod core;
+mod crash;
 mod run;
 
 #[derive(clap::Args)]
@@ -20,6 +21,12 @@ enum Which {
     Bus(bus::Args),
     /// Whole-experiment wall time, in-process and multi-process.
     Run(run::Args),
+    /// Crash consistency: restart cost per process, checkpoint size / write time,
+    /// lockstep wall time with checkpoints on vs off.
+    Crash(crash::CrashArgs),
+    /// Real-time pacing: tick lateness, late injections, drift (idle and loaded), and
+    /// repeated runs against the reference maps.
+    Realtime(crash::RealtimeArgs),
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
@@ -27,5 +34,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         Which::Core(a) => core::main(a),
         Which::Bus(a) => bus::main(a),
         Which::Run(a) => run::main(a),
+        Which::Crash(a) => crash::crash(a),
+        Which::Realtime(a) => crash::realtime(a),
     }
 }

@@ -1,0 +1,375 @@
+//! `hipponav bench crash` and `hipponav bench realtime`: the cost of crash
+//! consistency and the quality of real-time pacing, from real `hipponav launch` runs.
+//!
+//! * crash: restart cost per process (kill → the planner's next iteration line),
+//!   checkpoint size / write time per iteration (any manifest + world), and the
+//!   lockstep wall time with checkpoints on vs off.
+//! * realtime: tick lateness p50/p99/max, late injections and drift, idle and with
+//!   two CPU burners (`yes > /dev/null`), and N runs per world checked against the
+//!   reference map.
+use anyhow::Context;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+#[derive(clap::Args)]
+pub struct CrashArgs {
+    /// Manifest for the restart / on-off runs.
+    #[arg(long, default_value = "launch/sim-6x6.toml")]
+    pub manifest: PathBuf,
+    /// Worlds for the checkpoint size / write time rows (run with sim-6x6.toml).
+    #[arg(long = "world", default_values = ["launch/worlds/test6x6simple.toml", "launch/worlds/gen64x64.toml"])]
+    pub worlds: Vec<PathBuf>,
+    /// Runs per on/off variant (median reported).
+    #[arg(long, default_value_t = 5)]
+    pub runs: usize,
+    /// Scratch directory.
+    #[arg(long, default_value = "out/bench-crash")]
+    pub out: PathBuf,
+    /// Also write the table here (markdown).
+    #[arg(long)]
+    pub table: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+pub struct RealtimeArgs {
+    /// (manifest, world) pairs as MANIFEST:WORLD (default: the 4x4, 6x6 and robotDemo worlds).
+    #[arg(long = "case")]
+    pub cases: Vec<String>,
+    /// Real-time runs per case and load.
+    #[arg(long, default_value_t = 10)]
+    pub runs: usize,
+    /// Skip the loaded (two `yes > /dev/null`) pass.
+    #[arg(long)]
+    pub idle_only: bool,
+    #[arg(long, default_value = "out/bench-realtime")]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub table: Option<PathBuf>,
+}
+
+struct Run {
+    ok: bool,
+    wall_s: f64,
+    stderr: String,
+    /// Unix time (s) the signal was sent.
+    killed_at: Option<f64>,
+}
+
+fn unix_now() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+/// `hipponav launch` of `manifest` with `sets`; optionally SIGKILL `process` when the
+/// planner logs `iteration=N`.
+fn launch(manifest: &Path, out: &Path, sets: &[String], kill: Option<(&str, u64)>) -> anyhow::Result<Run> {
+    let _ = std::fs::remove_dir_all(out);
+    let exe = std::env::current_exe()?;
+    let mut cmd = Command::new(exe);
+    cmd.arg("launch").arg(manifest).arg("--out").arg(out);
+    cmd.args(["--set", "process.zenoh-bridge.disabled=true"]);
+    for s in sets {
+        cmd.args(["--set", s]);
+    }
+    let t0 = Instant::now();
+    let mut child = cmd
+        .env(
+            "HIPPONAV_BUS_PREFIX",
+            format!("hbc{}{}", std::process::id(), t0.elapsed().as_nanos() % 100000),
+        )
+        .env("NO_COLOR", "1")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()?;
+    let stderr = child.stderr.take().expect("piped");
+    let report = out.join("launch.json");
+    let kill = kill.map(|(p, it)| (p.to_string(), format!("iteration={it} ")));
+    let reader = std::thread::spawn(move || {
+        let mut all = String::new();
+        let mut at = None;
+        for line in BufReader::new(stderr).lines() {
+            let Ok(line) = line else { break };
+            if let Some((p, pat)) = &kill {
+                if at.is_none() && line.contains("[global-planner]") && line.contains(pat.as_str()) {
+                    if let Some(pid) = last_pid(&report, p) {
+                        // SAFETY: kill(2) of a pid of our own launch.
+                        unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+                        at = Some(unix_now());
+                    }
+                }
+            }
+            all.push_str(&line);
+            all.push('\n');
+        }
+        (all, at)
+    });
+    let st = loop {
+        if let Some(st) = child.try_wait()? {
+            break st;
+        }
+        if t0.elapsed() > Duration::from_secs(600) {
+            let _ = child.kill();
+            break child.wait()?;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let wall_s = t0.elapsed().as_secs_f64();
+    let (stderr, killed_at) = reader.join().unwrap_or_default();
+    Ok(Run {
+        ok: st.success(),
+        wall_s,
+        stderr,
+        killed_at,
+    })
+}
+
+fn last_pid(report: &Path, process: &str) -> Option<u32> {
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(report).ok()?).ok()?;
+    v["processes"]
+        .as_array()?
+        .iter()
+        .find(|p| p["name"] == process)?["pids"]
+        .as_array()?
+        .last()?
+        .as_u64()
+        .map(|p| p as u32)
+}
+
+/// Seconds since the Unix epoch of a tracing timestamp `2026-12-21T11:52:59.576839Z`
+/// (the date is taken as today's: runs do not cross midnight).
+fn log_time(line: &str) -> Option<f64> {
+    let i = line.find('T')?;
+    let t = line.get(i + 1..i + 16)?;
+    let h: f64 = t.get(0..2)?.parse().ok()?;
+    let m: f64 = t.get(3..5)?.parse().ok()?;
+    let s: f64 = t.get(6..15)?.parse().ok()?;
+    let now = unix_now();
+    let day = (now / 86400.0).floor() * 86400.0;
+    Some(day + h * 3600.0 + m * 60.0 + s)
+}
+
+/// Kill → the planner's first `iteration=` line after it (the run moving again).
+fn restart_cost(r: &Run) -> Option<f64> {
+    let k = r.killed_at?;
+    r.stderr
+        .lines()
+        .filter(|l| l.contains("[global-planner]") && l.contains(" iteration=") && l.contains("iteration"))
+        .filter_map(log_time)
+        .find(|&t| t > k + 0.0005)
+        .map(|t| t - k)
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn read_json(p: &Path) -> anyhow::Result<serde_json::Value> {
+    let t = std::fs::read_to_string(p).with_context(|| p.display().to_string())?;
+    Ok(serde_json::from_str(&t)?)
+}
+
+/// A manifest copy in `dir` without the core journal (checkpoints off).
+fn manifest_without_checkpoints(m: &Path, dir: &Path) -> anyhow::Result<PathBuf> {
+    let text = std::fs::read_to_string(m).with_context(|| m.display().to_string())?;
+    let mdir = std::fs::canonicalize(m.parent().unwrap_or(Path::new(".")))?;
+    let t = text
+        .replace("{manifest_dir}", &mdir.display().to_string())
+        .replace("\"--journal\", \"{out}/core.journal\",", "")
+        .replace(
+            "\"--summary\", \"{out}/planner_summary.json\"]",
+            "\"--summary\", \"{out}/planner_summary.json\", \"--no-checkpoints\"]",
+        );
+    std::fs::create_dir_all(dir)?;
+    let p = dir.join("no-checkpoints.toml");
+    std::fs::write(&p, t)?;
+    Ok(p)
+}
+
+pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
+    use std::fmt::Write;
+    std::fs::create_dir_all(&a.out)?;
+    let mut t = String::new();
+    // 1. Checkpoint size and write time per iteration.
+    let _ = writeln!(t, "Durable checkpoints (core journal) per iteration, lockstep, {}:\n", a.manifest.display());
+    let _ = writeln!(t, "| world | iterations | checkpoints | journal bytes | bytes / iteration | write µs mean | write µs max |");
+    let _ = writeln!(t, "|---|---|---|---|---|---|---|");
+    for w in &a.worlds {
+        let out = a.out.join("size");
+        let r = launch(&a.manifest, &out, &[format!("world={}", std::fs::canonicalize(w)?.display())], None)?;
+        if !r.ok {
+            anyhow::bail!("{}: launch failed\n{}", w.display(), r.stderr);
+        }
+        let s = read_json(&out.join("summary.json"))?;
+        let c = &s["core_timing"];
+        let n = c["checkpoints"].as_u64().unwrap_or(0).max(1);
+        let it = s["iterations"].as_u64().unwrap_or(0).max(1);
+        let _ = writeln!(
+            t,
+            "| {} | {} | {} | {} | {:.0} | {:.1} | {} |",
+            w.file_stem().unwrap_or_default().to_string_lossy(),
+            it,
+            c["checkpoints"],
+            c["journal_bytes"],
+            c["journal_bytes"].as_u64().unwrap_or(0) as f64 / it as f64,
+            c["checkpoint_write_us_total"].as_u64().unwrap_or(0) as f64 / n as f64,
+            c["checkpoint_write_us_max"]
+        );
+        eprintln!("bench crash: {} done", w.display());
+    }
+    // 2. On vs off.
+    let off = manifest_without_checkpoints(&a.manifest, &a.out)?;
+    let (mut on_s, mut off_s) = (Vec::new(), Vec::new());
+    for i in 0..a.runs {
+        for (m, v) in [(&a.manifest, &mut on_s), (&off, &mut off_s)] {
+            let r = launch(m, &a.out.join(format!("onoff{i}")), &[], None)?;
+            if !r.ok {
+                anyhow::bail!("{}: launch failed\n{}", m.display(), r.stderr);
+            }
+            v.push(r.wall_s);
+        }
+    }
+    let (on, offm) = (median(&mut on_s), median(&mut off_s));
+    let _ = writeln!(t, "\nLockstep whole-run wall time (hipponav launch, spawn → exit), median of {}:\n", a.runs);
+    let _ = writeln!(t, "| checkpoints | wall s (median) | min | max |");
+    let _ = writeln!(t, "|---|---|---|---|");
+    let _ = writeln!(t, "| on (journal + CHECKPOINT grants) | {on:.3} | {:.3} | {:.3} |", on_s[0], on_s[on_s.len() - 1]);
+    let _ = writeln!(t, "| off | {offm:.3} | {:.3} | {:.3} |", off_s[0], off_s[off_s.len() - 1]);
+    let _ = writeln!(t, "\non/off = {:.3} ({:+.1} %)", on / offm, 100.0 * (on / offm - 1.0));
+    // 3. Restart cost per process.
+    let _ = writeln!(t, "\nRestart cost (SIGKILL at iteration 8 → the planner's next iteration; restart backoff 200 ms included), median of 3:\n");
+    let _ = writeln!(t, "| process | restart cost s (median) | runs ok |");
+    let _ = writeln!(t, "|---|---|---|");
+    for p in ["spiking-core", "robot-sim", "map-store", "global-planner"] {
+        let mut v = Vec::new();
+        let mut ok = 0;
+        for i in 0..3 {
+            let r = launch(&a.manifest, &a.out.join(format!("restart-{p}-{i}")), &["sim_move_delay_ms=50".into()], Some((p, 8)))?;
+            ok += r.ok as usize;
+            if let Some(c) = restart_cost(&r) {
+                v.push(c);
+            }
+        }
+        let _ = writeln!(t, "| {p} | {:.3} | {ok}/3 |", median(&mut v));
+        eprintln!("bench crash: restart {p} done");
+    }
+    println!("{t}");
+    if let Some(f) = &a.table {
+        std::fs::write(f, &t)?;
+    }
+    Ok(())
+}
+
+fn burners(n: usize) -> anyhow::Result<Vec<Child>> {
+    (0..n)
+        .map(|_| {
+            Command::new("yes")
+                .stdout(Stdio::null())
+                .spawn()
+                .context("starting `yes` (CPU burner)")
+        })
+        .collect()
+}
+
+pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
+    use std::fmt::Write;
+    std::fs::create_dir_all(&a.out)?;
+    let cases: Vec<(String, String)> = if a.cases.is_empty() {
+        vec![
+            ("launch/sim-4x4.toml".into(), "launch/worlds/test4x4simple.toml".into()),
+            ("launch/sim-6x6.toml".into(), "launch/worlds/test6x6simple.toml".into()),
+            ("launch/robot-emu-4x4.toml".into(), "launch/worlds/robotDemo.toml".into()),
+        ]
+    } else {
+        a.cases
+            .iter()
+            .map(|c| {
+                let (m, w) = c.split_once(':').unwrap_or((c.as_str(), ""));
+                (m.to_string(), w.to_string())
+            })
+            .collect()
+    };
+    let mut t = String::new();
+    let _ = writeln!(t, "Real-time multi-process runs (`--set clock=realtime`), {} per case and load:\n", a.runs);
+    let _ = writeln!(t, "| world | load | reference map | self-check ok | late p50 µs | late p99 µs | late max µs | late injections (total) | drift % (median) | ppc fallbacks |");
+    let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|---|");
+    let loads: &[usize] = if a.idle_only { &[0] } else { &[0, 2] };
+    for (m, w) in &cases {
+        // The reference: the lockstep in-process run of the same world.
+        let world = std::fs::canonicalize(w).with_context(|| w.clone())?;
+        let refdir = a.out.join("reference");
+        let _ = std::fs::remove_dir_all(&refdir);
+        let st = Command::new(std::env::current_exe()?)
+            .args(["run", "--world"])
+            .arg(&world)
+            .arg("--out")
+            .arg(&refdir)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()?;
+        anyhow::ensure!(st.success(), "hipponav run --world {} failed", world.display());
+        let reference = std::fs::read(refdir.join("final_map.txt"))?;
+        for &load in loads {
+            let mut b = burners(load)?;
+            let (mut ok_map, mut ok_check) = (0, 0);
+            let (mut p50, mut p99, mut mx, mut drift) = (Vec::new(), Vec::new(), 0u64, Vec::new());
+            let (mut late, mut fallbacks) = (0u64, 0u64);
+            for i in 0..a.runs {
+                let out = a.out.join(format!("rt-{i}"));
+                let r = launch(
+                    Path::new(m),
+                    &out,
+                    &["clock=realtime".into(), format!("world={}", world.display())],
+                    None,
+                )?;
+                if !r.ok {
+                    eprintln!("bench realtime: {m} run {i} failed:\n{}", r.stderr.lines().rev().take(5).collect::<Vec<_>>().join("\n"));
+                    continue;
+                }
+                if std::fs::read(out.join("final_map.txt")).ok().as_deref() == Some(&reference[..]) {
+                    ok_map += 1;
+                }
+                let s = read_json(&out.join("summary.json"))?;
+                if s["self_check"]["agree"] == true {
+                    ok_check += 1;
+                }
+                let c = &s["core_timing"];
+                p50.push(c["late_p50_us"].as_f64().unwrap_or(f64::NAN));
+                p99.push(c["late_p99_us"].as_f64().unwrap_or(f64::NAN));
+                mx = mx.max(c["late_max_us"].as_u64().unwrap_or(0));
+                late += c["late_injections"].as_u64().unwrap_or(0);
+                drift.push(c["drift_pct"].as_f64().unwrap_or(f64::NAN));
+                fallbacks += s["ppc_fallbacks"].as_u64().unwrap_or(0);
+            }
+            for mut c in b.drain(..) {
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+            let _ = writeln!(
+                t,
+                "| {} | {} | {ok_map}/{} | {ok_check}/{} | {:.0} | {:.0} | {mx} | {late} | {:.3} | {fallbacks} |",
+                world.file_stem().unwrap_or_default().to_string_lossy(),
+                if load == 0 { "idle".to_string() } else { format!("{load} × yes") },
+                a.runs,
+                a.runs,
+                median(&mut p50),
+                median(&mut p99),
+                median(&mut drift)
+            );
+            eprintln!("bench realtime: {m} load {load} done");
+        }
+    }
+    println!("{t}");
+    if let Some(f) = &a.table {
+        std::fs::write(f, &t)?;
+    }
+    Ok(())
+}
