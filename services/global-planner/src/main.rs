@@ -92,8 +92,12 @@ struct Args {
     snapshot_every: u64,
     /// Real time: schedule the first operation this many ticks after the core's clock
     /// (delivery jitter below it does not make injections late).
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 50)]
     lead_ticks: u64,
+    /// No durable core checkpoints at iteration boundaries (benchmark of their cost;
+    /// a core restart can then only fail).
+    #[arg(long)]
+    no_checkpoints: bool,
     /// Also write the summary JSON to this file.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -154,6 +158,7 @@ fn real_main() -> anyhow::Result<bool> {
         snapshot_every: a.snapshot_every,
         realtime: a.clock == ClockArg::Realtime,
         lead: a.lead_ticks,
+        checkpoints: !a.no_checkpoints,
     };
     let bus = bus::Bus::iceoryx2(&a.robot, planner::SERVICE)?;
     bus::heartbeat::spawn(&a.robot, planner::SERVICE, bus::heartbeat::PERIOD);

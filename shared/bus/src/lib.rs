@@ -208,7 +208,7 @@ impl Default for BusConfig {
             // bridge): 8 was too few for a launch with the Zenoh bridge.
             max_subscribers: 16,
             max_publishers: 16,
-            max_nodes: 16,
+            max_nodes: 32,
             send_timeout: Duration::from_secs(2),
             linger: Duration::from_millis(50),
             prefix: std::env::var("HIPPONAV_BUS_PREFIX")

@@ -92,6 +92,9 @@ pub struct LinkConfig {
     pub once: bool,
     /// Give up waiting for the notification after this long.
     pub notify_timeout: Option<Duration>,
+    /// Real time: the board answers hipponav's weight-snapshot command (the emulated
+    /// board does; a real board does not, and its weights are read after the run).
+    pub board_snapshots: bool,
 }
 
 impl Default for LinkConfig {
@@ -108,6 +111,7 @@ impl Default for LinkConfig {
             ],
             scamp_port: crate::SCAMP_PORT,
             clock: Clock::RealTime { slack_ticks: 2 },
+            board_snapshots: false,
             once: false,
             notify_timeout: None,
         }
@@ -314,19 +318,55 @@ impl Running<'_> {
                         now,
                         "injection stamped for a tick the board has passed"
                     );
+                    self.send_spikes(tick, &neurons);
+                } else {
+                    // A board applies a live spike at the tick it arrives: hold it until
+                    // its stamped tick (the planner sends with a lead), as the original
+                    // host sent each spike at its time.
+                    self.pending.entry(tick).or_default().extend(neurons);
                 }
-                self.send_spikes(tick, &neurons);
             }
             Clock::Granted => self.pending.entry(tick).or_default().extend(neurons),
         }
     }
 
+    fn request_snapshot(&mut self, id: u64) {
+        let c = Command::Other {
+            id: CMD_SNAPSHOT,
+            payload: &id.to_le_bytes(),
+        }
+        .encode();
+        let d = self.sdp(&c);
+        if let Err(e) = self.send.send_to(&d, self.plan.inject_dest) {
+            tracing::warn!("snapshot request to {}: {e}", self.plan.inject_dest);
+        }
+    }
+
+    /// Real time: send the held injections whose tick has come.
+    fn send_due(&mut self) -> bool {
+        if !matches!(self.cfg.clock, Clock::RealTime { .. }) || self.pending.is_empty() {
+            return false;
+        }
+        let now = self.now_tick();
+        let due: Vec<u64> = self.pending.range(..=now).map(|(t, _)| *t).collect();
+        for t in &due {
+            if let Some(ns) = self.pending.remove(t) {
+                self.send_spikes(*t, &ns);
+            }
+        }
+        !due.is_empty()
+    }
+
     fn grant(&mut self, seq: u64, until: u64, flags: u32) {
         // Snapshots need hipponav's board side (granted clock); a real board runs on.
-        let snap = flags & GRANT_SNAPSHOT != 0 && self.cfg.clock == Clock::Granted;
+        let snap = flags & GRANT_SNAPSHOT != 0
+            && (self.cfg.clock == Clock::Granted || self.cfg.board_snapshots);
         let late = match self.cfg.clock {
             Clock::RealTime { .. } => {
                 let now = self.now_tick();
+                if snap {
+                    self.request_snapshot(until);
+                }
                 if now > until {
                     (now - until) * 1000
                 } else {
@@ -346,15 +386,7 @@ impl Running<'_> {
                 }
                 self.run_until(until);
                 if snap {
-                    let c = Command::Other {
-                        id: CMD_SNAPSHOT,
-                        payload: &until.to_le_bytes(),
-                    }
-                    .encode();
-                    let d = self.sdp(&c);
-                    if let Err(e) = self.send.send_to(&d, self.plan.inject_dest) {
-                        tracing::warn!("snapshot request to {}: {e}", self.plan.inject_dest);
-                    }
+                    self.request_snapshot(until);
                 }
                 0
             }
@@ -634,6 +666,7 @@ pub fn run_with<I: LinkIo + ?Sized>(
                     Err(e) => return Err(e.into()),
                 }
             }
+            busy |= r.send_due();
             r.check_grants(io);
             if last_notify_poll.elapsed() >= Duration::from_millis(2) {
                 last_notify_poll = Instant::now();
