@@ -2,6 +2,7 @@
 //! them when the map-store (re)starts; the map-store dedups by seq across restarts.
 use bus::{Bus, MemHub};
 use global_planner::mapsink::MapSink;
+use global_planner::peers::Peers;
 use map_store::service::{MapStore, Options};
 use map_store::store::{Store, Sync};
 use std::path::{Path, PathBuf};
@@ -35,8 +36,9 @@ fn unacked_updates_are_resent_after_a_map_store_restart() {
     let db = dir.path().join("map.db");
     let hub = MemHub::new();
     // A long resend period: only the map-store's (re)start triggers resends here.
+    let bus = Bus::in_memory("r1", &hub);
     let mut sink =
-        MapSink::open(&Bus::in_memory("r1", &hub), 1, 1, Duration::from_secs(3600)).unwrap();
+        MapSink::open(&bus, 1, 1, Duration::from_secs(3600), Peers::open(&bus).unwrap()).unwrap();
 
     // No map-store yet: the updates go nowhere, but are kept.
     sink.publish_update(3, 1, 1);
@@ -99,7 +101,8 @@ fn overdue_updates_are_resent_periodically() {
     let hub = MemHub::new();
     // Resend period zero: every pump resends whatever is still unacknowledged, as a
     // planner does when acks are lost or late.
-    let mut sink = MapSink::open(&Bus::in_memory("r1", &hub), 7, 1, Duration::ZERO).unwrap();
+    let bus = Bus::in_memory("r1", &hub);
+    let mut sink = MapSink::open(&bus, 7, 1, Duration::ZERO, Peers::open(&bus).unwrap()).unwrap();
     let mut ms = store(&hub, &dir.path().join("m.db"), dir.path().join("out"));
     sink.pump(); // the Ready status (nothing pending yet)
     sink.publish_update(5, 5, 10); // sent, and resent at once (no ack yet)

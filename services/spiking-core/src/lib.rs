@@ -27,7 +27,7 @@ pub use journal::Journal;
 
 /// Builds the network as it was at the start of the run (a RESTORE rebuilds it and
 /// replays the journal).
-pub type BrainFactory = Box<dyn Fn() -> anyhow::Result<Brain>>;
+pub type BrainFactory = Box<dyn Fn() -> anyhow::Result<Brain> + Send>;
 
 pub const SERVICE: &str = "spiking-core";
 
