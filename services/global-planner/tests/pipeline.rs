@@ -55,8 +55,23 @@ fn start(hub: &MemHub, w: &World, world_file: &Path, db: &Path, out: &Path) -> S
         decoder: Decoder::GateLevel,
     })
     .unwrap();
+    // A journal beside the database, so a planner that resumes can rewind the core
+    // to its checkpoint (as spiking-core --journal does under the launcher).
+    let cfg = BrainConfig {
+        width: w.width,
+        height: w.height,
+        decoder: Decoder::GateLevel,
+    };
+    let journal = spiking_core::Journal::create(
+        &db.with_extension("journal"),
+        &spiking_core::journal::header(w.width, w.height, "gate"),
+        false,
+    )
+    .unwrap();
     let mut core =
-        spiking_core::Core::open(&Bus::in_memory("r1", hub), brain, Default::default()).unwrap();
+        spiking_core::Core::open(&Bus::in_memory("r1", hub), brain, Default::default())
+            .unwrap()
+            .with_journal(journal, Box::new(move || Ok(Brain::new(&cfg)?)));
     let s = stop.clone();
     let core_t = std::thread::spawn(move || core.run(&s).unwrap());
     let mut ms = MapStore::open(

@@ -175,9 +175,11 @@ fn planner_process_restart_resumes_from_the_store() {
     let wf = repo().join("launch/worlds/test6x6simple.toml");
     let w = wf.to_str().unwrap();
     let robot = "res";
+    // The core keeps a journal: a planner that comes back rewinds it to the
+    // checkpoint it resumes from.
     let mut core = spawn(
         "spiking-core",
-        &["--robot", robot, "--world", w],
+        &["--robot", robot, "--world", w, "--journal", "core.journal"],
         &prefix,
         d,
     );

@@ -30,52 +30,39 @@ fn store(hub: &MemHub, db: &Path, out: PathBuf) -> MapStore {
     .unwrap()
 }
 
+/// What a map-store restart must not lose: every update it committed. (The planner's
+/// answer to a restart is a rewind to the last acknowledged checkpoint, which needs a
+/// new pid to notice: tests/tests/crash_restart.rs kills a real map-store.)
 #[test]
-fn unacked_updates_are_resent_after_a_map_store_restart() {
+fn a_restarted_map_store_keeps_what_it_committed_and_dedups_by_seq() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("map.db");
     let hub = MemHub::new();
-    // A long resend period: only the map-store's (re)start triggers resends here.
     let bus = Bus::in_memory("r1", &hub);
     let mut sink =
         MapSink::open(&bus, 1, 1, Duration::from_secs(3600), Peers::open(&bus).unwrap()).unwrap();
-
-    // No map-store yet: the updates go nowhere, but are kept.
-    sink.publish_update(3, 1, 1);
-    sink.publish_update(36, 2, 64);
-    assert_eq!(sink.unacked(), 2);
-
-    // The map-store starts: its Ready status makes the planner resend.
     let mut ms = store(&hub, &db, dir.path().join("out"));
-    sink.pump();
-    assert_eq!(sink.resent, 2);
-    ms.poll().unwrap();
-    sink.pump();
-    assert_eq!(sink.unacked(), 0);
-    assert_eq!(ms.store.update_count().unwrap(), 2);
+    sink.pump(); // its Ready status
 
     // Normal operation: committed and acknowledged, no resend.
+    sink.publish_update(3, 1, 1);
+    sink.publish_update(36, 2, 64);
     sink.publish_update(4, 5, 127);
     ms.poll().unwrap();
     sink.pump();
-    assert_eq!((sink.unacked(), sink.resent), (0, 2));
+    assert_eq!((sink.unacked(), sink.resent), (0, 0));
 
-    // The map-store dies; updates published meanwhile are lost on the wire.
+    // The map-store dies; updates published meanwhile stay pending.
     drop(ms);
     sink.publish_update(10, 5, 190);
     sink.publish_update(4, 3, 253);
     assert_eq!(sink.unacked(), 2);
 
-    // Restarted on the same file: nothing committed is lost, the rest is resent.
+    // Restarted on the same file: nothing committed is lost.
     let mut ms = store(&hub, &db, dir.path().join("out"));
     assert_eq!(ms.store.update_count().unwrap(), 3);
-    sink.pump();
-    ms.poll().unwrap();
-    sink.pump();
-    assert_eq!(sink.unacked(), 0);
-    assert_eq!(ms.store.update_count().unwrap(), 5);
     let map = ms.store.current_map(6, 6).unwrap();
-    assert_eq!((map[2], map[35], map[3], map[9]), (1, 2, 3, 5));
+    assert_eq!((map[2], map[35], map[3]), (1, 2, 5));
 
     // A stray duplicate of seq 1 (e.g. a late resend) is acknowledged, not re-applied.
     let hub_pub = Bus::in_memory("r1", &hub)
