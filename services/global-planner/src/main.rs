@@ -20,6 +20,12 @@ enum ClockArg {
     Realtime,
 }
 
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
+enum OnOff {
+    On,
+    Off,
+}
+
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum QuirksArg {
     Paper,
@@ -94,10 +100,10 @@ struct Args {
     /// (delivery jitter below it does not make injections late).
     #[arg(long, default_value_t = 50)]
     lead_ticks: u64,
-    /// No durable core checkpoints at iteration boundaries (benchmark of their cost;
-    /// a core restart can then only fail).
-    #[arg(long)]
-    no_checkpoints: bool,
+    /// Durable core checkpoints at iteration boundaries; `off` only to measure their
+    /// cost (a core restart can then only fail).
+    #[arg(long, value_enum, default_value = "on")]
+    checkpoints: OnOff,
     /// Also write the summary JSON to this file.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -155,7 +161,7 @@ fn real_main() -> anyhow::Result<()> {
         snapshot_every: a.snapshot_every,
         realtime: a.clock == ClockArg::Realtime,
         lead: a.lead_ticks,
-        checkpoints: !a.no_checkpoints,
+        checkpoints: a.checkpoints == OnOff::On,
     };
     let bus = bus::Bus::iceoryx2(&a.robot, planner::SERVICE)?;
     bus::heartbeat::spawn(&a.robot, planner::SERVICE, bus::heartbeat::PERIOD);

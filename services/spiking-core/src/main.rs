@@ -139,7 +139,9 @@ fn real_main() -> anyhow::Result<()> {
     if let Some(db) = &args.restore_db {
         restore_from_db(&mut brain, db)?;
     }
-    let journal = match &args.journal {
+    // An empty --journal (a manifest variable set to "") means no journal.
+    let journal_path = args.journal.clone().filter(|p| !p.as_os_str().is_empty());
+    let journal = match &journal_path {
         None => None,
         Some(path) => {
             let header = journal::header(

@@ -177,23 +177,6 @@ fn read_json(p: &Path) -> anyhow::Result<serde_json::Value> {
     Ok(serde_json::from_str(&t)?)
 }
 
-/// A manifest copy in `dir` without the core journal (checkpoints off).
-fn manifest_without_checkpoints(m: &Path, dir: &Path) -> anyhow::Result<PathBuf> {
-    let text = std::fs::read_to_string(m).with_context(|| m.display().to_string())?;
-    let mdir = std::fs::canonicalize(m.parent().unwrap_or(Path::new(".")))?;
-    let t = text
-        .replace("{manifest_dir}", &mdir.display().to_string())
-        .replace("\"--journal\", \"{out}/core.journal\",", "")
-        .replace(
-            "\"--summary\", \"{out}/planner_summary.json\"]",
-            "\"--summary\", \"{out}/planner_summary.json\", \"--no-checkpoints\"]",
-        );
-    std::fs::create_dir_all(dir)?;
-    let p = dir.join("no-checkpoints.toml");
-    std::fs::write(&p, t)?;
-    Ok(p)
-}
-
 pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
     use std::fmt::Write;
     std::fs::create_dir_all(&a.out)?;
@@ -226,13 +209,14 @@ pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
         eprintln!("bench crash: {} done", w.display());
     }
     // 2. On vs off.
-    let off = manifest_without_checkpoints(&a.manifest, &a.out)?;
+    // Off: no core journal, no CHECKPOINT grants (the manifest variables of base/sim.toml).
+    let off: Vec<String> = vec!["core_journal=".into(), "checkpoints=off".into()];
     let (mut on_s, mut off_s) = (Vec::new(), Vec::new());
     for i in 0..a.runs {
-        for (m, v) in [(&a.manifest, &mut on_s), (&off, &mut off_s)] {
-            let r = launch(m, &a.out.join(format!("onoff{i}")), &[], None)?;
+        for (sets, v) in [(&Vec::new(), &mut on_s), (&off, &mut off_s)] {
+            let r = launch(&a.manifest, &a.out.join(format!("onoff{i}")), sets, None)?;
             if !r.ok {
-                anyhow::bail!("{}: launch failed\n{}", m.display(), r.stderr);
+                anyhow::bail!("{}: launch failed\n{}", a.manifest.display(), r.stderr);
             }
             v.push(r.wall_s);
         }
