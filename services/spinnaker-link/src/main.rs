@@ -12,7 +12,7 @@ use std::time::Duration;
 enum ClockArg {
     /// Real board: Reached(T) once board time ≥ T + slack (timestamps / wall clock).
     Realtime,
-    /// hipponav's board side only (`board-emu --pacing granted`): deterministic lockstep.
+    /// hipponav's board side only (`board-emu --clock granted`): deterministic lockstep.
     Granted,
 }
 
@@ -85,7 +85,7 @@ fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
 }
 
 fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
+    let cli = runtime::exit::parse_args::<Cli>();
     runtime::logging::init("spinnaker-link");
     match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,

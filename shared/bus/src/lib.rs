@@ -203,7 +203,10 @@ impl Default for BusConfig {
             buffer_bytes: 1 << 20,
             min_buffer: 16,
             max_buffer: 4096,
-            max_subscribers: 8,
+            // The status topic has the most ports: every service's status and
+            // heartbeat publishers, the bridge's, and watchers (planner, launcher,
+            // bridge): 8 was too few for a launch with the Zenoh bridge.
+            max_subscribers: 16,
             max_publishers: 16,
             max_nodes: 32,
             send_timeout: Duration::from_secs(2),
