@@ -128,10 +128,17 @@ fn overlapping_launches_differing_only_in_out_both_give_the_reference_map() {
             r.stderr
         );
         assert_eq!(final_map(out), REF_6X6, "launch {name}: wrong map");
-        assert!(last_line(&r.stdout).starts_with("goal reached in "), "{}", r.stdout);
+        assert!(
+            last_line(&r.stdout).starts_with("goal reached in "),
+            "{}",
+            r.stdout
+        );
     }
     // Different bus namespaces, picked by the launcher itself.
-    let (ja, jb) = (read_json(&a.join("launch.json")), read_json(&b.join("launch.json")));
+    let (ja, jb) = (
+        read_json(&a.join("launch.json")),
+        read_json(&b.join("launch.json")),
+    );
     assert!(ja["bus_prefix"].is_string(), "{ja:#}");
     assert_ne!(ja["bus_prefix"], jb["bus_prefix"]);
     let _ = std::fs::remove_dir_all(&a);
@@ -150,12 +157,19 @@ fn clashing_launch_is_refused_with_holder_and_flag() {
         .port();
     let listen = format!("zenoh.listen=tcp/127.0.0.1:{port}");
     let (a, b) = (tmp("clash-a"), tmp("clash-b"));
-    let sets = ["sim_move_delay_ms=50", listen.as_str()];
+    // 100 ms moves: A runs for a few seconds while B, C and D are refused.
+    let sets = ["sim_move_delay_ms=100", listen.as_str()];
     let (ca, ta) = start_launch(&launch_args(SIX, &a, &sets));
     let pid_a = ca.id();
 
     let rb = run(&launch_args(SIX, &b, &sets));
-    assert_eq!(rb.code, Some(78), "stdout:\n{}\nstderr:\n{}", rb.stdout, rb.stderr);
+    assert_eq!(
+        rb.code,
+        Some(78),
+        "stdout:\n{}\nstderr:\n{}",
+        rb.stdout,
+        rb.stderr
+    );
     for want in [
         format!("tcp/127.0.0.1:{port}"),
         format!("pid {pid_a}"),
@@ -163,19 +177,47 @@ fn clashing_launch_is_refused_with_holder_and_flag() {
     ] {
         assert!(rb.stderr.contains(&want), "{want:?} not in:\n{}", rb.stderr);
     }
-    assert!(!b.join("launch.json").exists(), "the refused launch started something");
+    assert!(
+        !b.join("launch.json").exists(),
+        "the refused launch started something"
+    );
 
     let rc = run(&launch_args(SIX, &a, &[NO_BRIDGE]));
     assert_eq!(rc.code, Some(78), "stderr:\n{}", rc.stderr);
     assert!(
-        rc.stderr.contains("is in use by another run") && rc.stderr.contains(&format!("pid {pid_a}")),
+        rc.stderr.contains("is in use by another run")
+            && rc.stderr.contains(&format!("pid {pid_a}")),
         "{}",
         rc.stderr
     );
     assert!(rc.stderr.contains("--out"), "{}", rc.stderr);
 
+    // `hipponav run` into a running launch's directory: refused before simulating.
+    let rd = run(&[
+        "run",
+        "--world",
+        "launch/worlds/test6x6simple.toml",
+        "--out",
+        a.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        rd.code,
+        Some(78),
+        "stdout:\n{}\nstderr:\n{}",
+        rd.stdout,
+        rd.stderr
+    );
+    assert!(rd.stderr.contains(&format!("pid {pid_a}")), "{}", rd.stderr);
+    assert!(!rd.stdout.contains("iter "), "it simulated:\n{}", rd.stdout);
+
     let ra = finish(ca, ta);
-    assert_eq!(ra.code, Some(0), "stdout:\n{}\nstderr:\n{}", ra.stdout, ra.stderr);
+    assert_eq!(
+        ra.code,
+        Some(0),
+        "stdout:\n{}\nstderr:\n{}",
+        ra.stdout,
+        ra.stderr
+    );
     assert_eq!(final_map(&a), REF_6X6);
     let _ = std::fs::remove_dir_all(&a);
     let _ = std::fs::remove_dir_all(&b);
@@ -203,33 +245,86 @@ fn exit_codes_tell_reached_unachievable_and_failed_apart() {
     // Unachievable: launch and run agree, in words, exit 2.
     let out = dir.join("walled-launch");
     let r = run(&launch_args(FOUR, &out, &[&wset, NO_BRIDGE]));
-    assert_eq!(r.code, Some(2), "stdout:\n{}\nstderr:\n{}", r.stdout, r.stderr);
+    assert_eq!(
+        r.code,
+        Some(2),
+        "stdout:\n{}\nstderr:\n{}",
+        r.stdout,
+        r.stderr
+    );
     let last = last_line(&r.stdout);
     assert!(last.starts_with("goal unachievable after "), "{}", r.stdout);
     for debug in ["Some(", "Stuck(", "Repeats", "IterationCap"] {
-        assert!(!r.stdout.contains(debug), "Rust debug text {debug:?}:\n{}", r.stdout);
+        assert!(
+            !r.stdout.contains(debug),
+            "Rust debug text {debug:?}:\n{}",
+            r.stdout
+        );
     }
     let planner = proc(&read_json(&out.join("launch.json")), "global-planner").clone();
-    assert_eq!(planner["restarts"], 0, "an unachievable goal is not a crash");
+    assert_eq!(
+        planner["restarts"], 0,
+        "an unachievable goal is not a crash"
+    );
 
     let out = dir.join("walled-run");
-    let r = run(&["run", "--world", world.to_str().unwrap(), "--out", out.to_str().unwrap()]);
-    assert_eq!(r.code, Some(2), "stdout:\n{}\nstderr:\n{}", r.stdout, r.stderr);
-    assert!(last_line(&r.stdout).starts_with("goal unachievable after "), "{}", r.stdout);
+    let r = run(&[
+        "run",
+        "--world",
+        world.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        r.code,
+        Some(2),
+        "stdout:\n{}\nstderr:\n{}",
+        r.stdout,
+        r.stderr
+    );
+    assert!(
+        last_line(&r.stdout).starts_with("goal unachievable after "),
+        "{}",
+        r.stdout
+    );
 
     // Reached: exit 0 and the iteration count.
     let out = dir.join("reached");
-    let r = run(&["run", "--world", "launch/worlds/test4x4simple.toml", "--out", out.to_str().unwrap()]);
+    let r = run(&[
+        "run",
+        "--world",
+        "launch/worlds/test4x4simple.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(r.code, Some(0), "{}", r.stderr);
-    assert!(last_line(&r.stdout).starts_with("goal reached in "), "{}", r.stdout);
+    assert!(
+        last_line(&r.stdout).starts_with("goal reached in "),
+        "{}",
+        r.stdout
+    );
 
     // Failed: the root cause (process, its error, its log) in the last lines, exit 1.
     let out = dir.join("failed");
-    let r = run(&launch_args(FOUR, &out, &[NO_BRIDGE, "db=/proc/no-such-dir/map.db"]));
-    assert_eq!(r.code, Some(1), "stdout:\n{}\nstderr:\n{}", r.stdout, r.stderr);
+    let r = run(&launch_args(
+        FOUR,
+        &out,
+        &[NO_BRIDGE, "db=/proc/no-such-dir/map.db"],
+    ));
+    assert_eq!(
+        r.code,
+        Some(1),
+        "stdout:\n{}\nstderr:\n{}",
+        r.stdout,
+        r.stderr
+    );
     let tail: Vec<&str> = r.stdout.lines().rev().take(3).collect();
     let tail = tail.into_iter().rev().collect::<Vec<_>>().join("\n");
-    assert!(tail.contains("failed: map-store exited with code 1"), "{}", r.stdout);
+    assert!(
+        tail.contains("failed: map-store exited with code 1"),
+        "{}",
+        r.stdout
+    );
     assert!(tail.contains("cause: map-store: error: "), "{}", r.stdout);
     assert!(tail.contains("logs/map-store.log"), "{}", r.stdout);
     let _ = std::fs::remove_dir_all(&dir);
@@ -240,11 +335,17 @@ fn exit_codes_tell_reached_unachievable_and_failed_apart() {
 #[test]
 fn quiet_default_and_verbose_output_on_the_6x6_launch() {
     let dir = tmp("quiet");
-    let q = run(&launch_args(SIX, &dir.join("q"), &[NO_BRIDGE]).into_iter().chain(["-q"]).collect::<Vec<_>>());
+    let q = run(&launch_args(SIX, &dir.join("q"), &[NO_BRIDGE])
+        .into_iter()
+        .chain(["-q"])
+        .collect::<Vec<_>>());
     assert_eq!(q.code, Some(0), "{}", q.stderr);
     let d = run(&launch_args(SIX, &dir.join("d"), &[NO_BRIDGE]));
     assert_eq!(d.code, Some(0), "{}", d.stderr);
-    let v = run(&launch_args(SIX, &dir.join("v"), &[NO_BRIDGE]).into_iter().chain(["-v"]).collect::<Vec<_>>());
+    let v = run(&launch_args(SIX, &dir.join("v"), &[NO_BRIDGE])
+        .into_iter()
+        .chain(["-v"])
+        .collect::<Vec<_>>());
     assert_eq!(v.code, Some(0), "{}", v.stderr);
     let count = |r: &Ran| (r.stdout.lines().count(), r.stderr.lines().count());
     println!(
@@ -268,11 +369,18 @@ fn quiet_default_and_verbose_output_on_the_6x6_launch() {
         d.stdout
     );
     assert!(lines.len() <= progress + 16, "too chatty:\n{}", d.stdout);
-    assert!(d.stderr.is_empty(), "a clean run warns about nothing:\n{}", d.stderr);
+    assert!(
+        d.stderr.is_empty(),
+        "a clean run warns about nothing:\n{}",
+        d.stderr
+    );
     assert!(!d.stdout.contains("[global-planner]") && !d.stdout.contains("{"));
     assert_eq!(
         last_line(&d.stdout),
-        format!("goal reached in {iters} iterations ({:.1} s of simulated time)", summary["ticks"].as_f64().unwrap() / 1000.0)
+        format!(
+            "goal reached in {iters} iterations ({:.1} s of simulated time)",
+            summary["ticks"].as_f64().unwrap() / 1000.0
+        )
     );
     // The child logs are in files, without colour codes.
     let log = std::fs::read_to_string(dir.join("d/logs/global-planner.log")).unwrap();
@@ -293,7 +401,13 @@ fn broken_pipe_ends_quietly_and_the_run_completes() {
     let run_out = dir.join("run");
     let launch_out = dir.join("launch");
     let cases: [Vec<&str>; 2] = [
-        vec!["run", "--world", "launch/worlds/test6x6simple.toml", "--out", run_out.to_str().unwrap()],
+        vec![
+            "run",
+            "--world",
+            "launch/worlds/test6x6simple.toml",
+            "--out",
+            run_out.to_str().unwrap(),
+        ],
         launch_args(SIX, &launch_out, &[NO_BRIDGE]),
     ];
     for (args, out) in cases.iter().zip([&run_out, &launch_out]) {
@@ -306,7 +420,12 @@ fn broken_pipe_ends_quietly_and_the_run_completes() {
         let o = wait_output(child, LIMIT);
         let stderr = String::from_utf8_lossy(&o.stderr);
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
-        assert_eq!(o.status.code(), Some(0), "{args:?}: {:?}\n{stderr}", o.status);
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{args:?}: {:?}\n{stderr}",
+            o.status
+        );
         assert_eq!(final_map(out), REF_6X6, "{args:?}");
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -322,10 +441,24 @@ fn bad_out_and_missing_world_fail_before_anything_starts() {
     let f = file.to_str().unwrap();
 
     // run --out FILE: refused before simulating (nothing written beside it).
-    let r = run(&["run", "--world", "launch/worlds/test6x6simple.toml", "--out", f]);
+    let r = run(&[
+        "run",
+        "--world",
+        "launch/worlds/test6x6simple.toml",
+        "--out",
+        f,
+    ]);
     assert_eq!(r.code, Some(78), "{}", r.stderr);
-    assert!(r.stderr.contains("is a file, not a directory"), "{}", r.stderr);
-    assert!(!r.stdout.contains("iter "), "it simulated first:\n{}", r.stdout);
+    assert!(
+        r.stderr.contains("is a file, not a directory"),
+        "{}",
+        r.stderr
+    );
+    assert!(
+        !r.stdout.contains("iter "),
+        "it simulated first:\n{}",
+        r.stdout
+    );
 
     // launch --out FILE, with and without --dry-run.
     for dry in [true, false] {
@@ -349,11 +482,20 @@ fn bad_out_and_missing_world_fail_before_anything_starts() {
         let r = run(&a);
         let all = r.stdout.clone() + &r.stderr;
         assert_eq!(r.code, Some(78), "dry {dry}: {all}");
-        assert!(all.contains("missing.toml") && all.contains("--set world="), "{all}");
+        assert!(
+            all.contains("missing.toml") && all.contains("--set world="),
+            "{all}"
+        );
         assert!(!out.join("launch.json").exists() && !out.join("logs").exists());
     }
     // A clean dry run passes its checks.
-    let r = run(&["launch", SIX, "--dry-run", "--out", dir.join("ok").to_str().unwrap()]);
+    let r = run(&[
+        "launch",
+        SIX,
+        "--dry-run",
+        "--out",
+        dir.join("ok").to_str().unwrap(),
+    ]);
     assert_eq!(r.code, Some(0), "{}{}", r.stdout, r.stderr);
     assert!(r.stdout.contains("pre-flight: ok"), "{}", r.stdout);
     let _ = std::fs::remove_dir_all(&dir);
@@ -365,16 +507,26 @@ fn bad_out_and_missing_world_fail_before_anything_starts() {
 fn robot_that_does_not_answer_fails_fast_with_a_hint() {
     let silent = free_udp_addr();
     let mut c = Command::new(bin("robot-link"));
-    c.args(["--robot-addr", &silent.to_string(), "--bind", "127.0.0.1:0", "--start", "0,0", "--probe-ms", "300"])
-        .env("HIPPONAV_BUS_PREFIX", unique("hnprobe"))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
+    c.args([
+        "--robot-addr",
+        &silent.to_string(),
+        "--bind",
+        "127.0.0.1:0",
+        "--start",
+        "0,0",
+        "--probe-ms",
+        "300",
+    ])
+    .env("HIPPONAV_BUS_PREFIX", unique("hnprobe"))
+    .stdout(Stdio::piped())
+    .stderr(Stdio::piped());
     let o = wait_output(c.spawn().unwrap(), Duration::from_secs(20));
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(78), "{stderr}");
     assert!(
-        stderr.contains(&format!("robot {silent} did not answer a scan within 300 ms"))
-            && stderr.contains("powered on"),
+        stderr.contains(&format!(
+            "robot {silent} did not answer a scan within 300 ms"
+        )) && stderr.contains("powered on"),
         "{stderr}"
     );
 
@@ -386,11 +538,25 @@ fn robot_that_does_not_answer_fails_fast_with_a_hint() {
         &out,
         &[&addr, "link_bind=127.0.0.1:0", "probe_ms=300", NO_BRIDGE],
     ));
-    assert_eq!(r.code, Some(78), "stdout:\n{}\nstderr:\n{}", r.stdout, r.stderr);
-    assert!(r.stdout.contains("failed: robot-link exited with code 78"), "{}", r.stdout);
+    assert_eq!(
+        r.code,
+        Some(78),
+        "stdout:\n{}\nstderr:\n{}",
+        r.stdout,
+        r.stderr
+    );
+    assert!(
+        r.stdout.contains("failed: robot-link exited with code 78"),
+        "{}",
+        r.stdout
+    );
     assert!(r.stdout.contains("did not answer a scan"), "{}", r.stdout);
     let link = proc(&read_json(&out.join("launch.json")), "robot-link").clone();
-    assert_eq!(link["pids"].as_array().unwrap().len(), 1, "restarted: {link}");
+    assert_eq!(
+        link["pids"].as_array().unwrap().len(),
+        1,
+        "restarted: {link}"
+    );
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -402,13 +568,27 @@ fn robot_that_does_not_answer_fails_fast_with_a_hint() {
 fn run_and_launch_write_the_same_final_map_png() {
     let dir = tmp("png");
     let (r_out, l_out) = (dir.join("run"), dir.join("launch"));
-    let r = run(&["run", "--world", "launch/worlds/test6x6simple.toml", "--out", r_out.to_str().unwrap()]);
+    let r = run(&[
+        "run",
+        "--world",
+        "launch/worlds/test6x6simple.toml",
+        "--out",
+        r_out.to_str().unwrap(),
+    ]);
     assert_eq!(r.code, Some(0), "{}", r.stderr);
     let l = run(&launch_args(SIX, &l_out, &[NO_BRIDGE]));
     assert_eq!(l.code, Some(0), "{}", l.stderr);
     let a = std::fs::read(r_out.join("final_map.png")).unwrap();
     let b = std::fs::read(l_out.join("final_map.png")).unwrap();
-    assert!(a == b, "final_map.png differs between run and launch ({} vs {} bytes)", a.len(), b.len());
-    assert!(l_out.join("spike_raster.png").is_file(), "no raster from the launch");
+    assert!(
+        a == b,
+        "final_map.png differs between run and launch ({} vs {} bytes)",
+        a.len(),
+        b.len()
+    );
+    assert!(
+        l_out.join("spike_raster.png").is_file(),
+        "no raster from the launch"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -24,7 +24,11 @@ pub fn verbose() -> bool {
 }
 
 fn write(to_stderr: bool, text: &str) {
-    let gone = if to_stderr { &STDERR_GONE } else { &STDOUT_GONE };
+    let gone = if to_stderr {
+        &STDERR_GONE
+    } else {
+        &STDOUT_GONE
+    };
     if gone.load(Ordering::Relaxed) {
         return;
     }

@@ -6,8 +6,14 @@ use runtime::exit;
 /// The end of a run as the user is told it.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Verdict {
-    Reached { iterations: u64, ticks: u64 },
-    Unachievable { why: String, iterations: u64 },
+    Reached {
+        iterations: u64,
+        ticks: u64,
+    },
+    Unachievable {
+        why: String,
+        iterations: u64,
+    },
     /// `headline`: which process, how it ended; `cause`: its last error line.
     Failed {
         headline: String,
@@ -38,7 +44,9 @@ impl Verdict {
                 *ticks as f64 / 1000.0
             )],
             Verdict::Unachievable { why, iterations } => {
-                vec![format!("goal unachievable after {iterations} iterations: {why}")]
+                vec![format!(
+                    "goal unachievable after {iterations} iterations: {why}"
+                )]
             }
             Verdict::Failed {
                 headline,

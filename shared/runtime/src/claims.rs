@@ -46,7 +46,13 @@ impl Claim {
         };
         let clean: String = key
             .chars()
-            .map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' })
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' {
+                    c
+                } else {
+                    '_'
+                }
+            })
             .collect();
         format!("{clean}.lock")
     }
@@ -185,12 +191,7 @@ pub fn take(claims: &[Claim], held: &mut Held, note: &str) -> anyhow::Result<()>
         }
         if let Some((proto, addr)) = c.local_port() {
             port_free(proto, addr).map_err(|why| {
-                anyhow::anyhow!(
-                    "{} (needed by {}) {why}; use {}",
-                    c.what,
-                    c.by,
-                    c.hint
-                )
+                anyhow::anyhow!("{} (needed by {}) {why}; use {}", c.what, c.by, c.hint)
             })?;
         }
     }
@@ -251,7 +252,11 @@ pub fn port_holder(proto: &str, port: u16) -> Option<(u32, String)> {
         return None;
     }
     for entry in std::fs::read_dir("/proc").ok()?.flatten() {
-        let Some(pid) = entry.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+        let Some(pid) = entry
+            .file_name()
+            .to_str()
+            .and_then(|s| s.parse::<u32>().ok())
+        else {
             continue;
         };
         let Ok(fds) = std::fs::read_dir(entry.path().join("fd")) else {
@@ -297,10 +302,7 @@ mod tests {
         let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
         let port = l.local_addr().unwrap().port();
         let e = port_free("tcp", &format!("127.0.0.1:{port}")).unwrap_err();
-        assert!(
-            e.contains(&format!("pid {}", std::process::id())),
-            "{e}"
-        );
+        assert!(e.contains(&format!("pid {}", std::process::id())), "{e}");
         drop(l);
         port_free("tcp", &format!("127.0.0.1:{port}")).unwrap();
         assert!(port_free("udp", "nonsense").is_err());
