@@ -146,14 +146,14 @@ fn same_file(a: &Path, b: &Path, name: &str) {
 }
 
 fn updates(out: &Path) -> Vec<(u64, u64, u32, u8)> {
-    let store = map_store::store::Store::open_read_only(&out.join("map.db"))
+    let store = store::Store::open_read_only(&out.join("map.db"))
         .unwrap()
         .expect("map.db exists");
     store.updates().unwrap()
 }
 
 fn current_map(out: &Path) -> Vec<u8> {
-    let store = map_store::store::Store::open_read_only(&out.join("map.db"))
+    let store = store::Store::open_read_only(&out.join("map.db"))
         .unwrap()
         .expect("map.db exists");
     store.current_map(6, 6).unwrap()

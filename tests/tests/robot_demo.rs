@@ -7,7 +7,6 @@
 use nav::{Config, Controller, CoreIo, Heading, NavError, Reading, RobotIo, Sensing, Task, World};
 use robot::link::{LinkConfig, RobotLink};
 use robot::sim::{SimConfig, SimRobot};
-use robot::world::{direction, GridWorld};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
@@ -38,7 +37,7 @@ impl RobotIo for UdpRobot {
     fn step(&mut self, d: Heading) -> Result<(), NavError> {
         self.moves += 1;
         self.link
-            .send_move(direction(d))
+            .send_move(d)
             .map_err(|e| NavError::Robot(e.to_string()))
     }
 }
@@ -48,14 +47,10 @@ struct GridRobot(SimRobot);
 
 impl RobotIo for GridRobot {
     fn scan(&mut self, _heading: Heading) -> Result<[Reading; 3], NavError> {
-        Ok(self.0.scan().map(|r| match r {
-            protocol::Reading::Free => Reading::Free,
-            protocol::Reading::Obstacle => Reading::Obstacle,
-            _ => Reading::Wall,
-        }))
+        Ok(self.0.scan())
     }
     fn step(&mut self, d: Heading) -> Result<(), NavError> {
-        self.0.step(direction(d)).map_err(NavError::Robot)
+        self.0.step(d).map_err(NavError::Robot)
     }
 }
 
@@ -76,7 +71,8 @@ fn try_navigate(
     robot: &mut dyn RobotIo,
 ) -> (Result<nav::Summary, NavError>, Vec<u8>) {
     let mut brain =
-        nav::brain_io::new_brain(world.width, world.height, brain::Decoder::GateLevel).unwrap();
+        experiment::core::BrainCore::new(world.width, world.height, brain::Decoder::GateLevel)
+            .unwrap();
     let cfg = Config {
         sensing: Sensing::Scan,
         ..Config::default()
@@ -87,7 +83,7 @@ fn try_navigate(
         robot,
         &mut nav::controller::NoObserver,
     );
-    let (map, _) = nav::brain_io::sweep(
+    let (map, _) = experiment::core::sweep(
         world.width,
         world.height,
         brain::Decoder::GateLevel,
@@ -176,11 +172,7 @@ fn demo_over_udp(
 #[test]
 fn robot_demo_over_udp_reproduces_the_reference_map() {
     let world = World::load(&demo_path()).unwrap();
-    // The robot crate's reader and nav's agree on the world.
-    let gw = GridWorld::load(&demo_path()).unwrap();
-    assert_eq!((gw.width, gw.height), (world.width, world.height));
-    assert_eq!(gw.obstacles, world.obstacles);
-    assert_eq!((gw.start.0 as u32, gw.start.1 as u32), world.start);
+    let gw = world.clone();
 
     let (s, map, h, udp) = demo_over_udp(&[]);
     let s = s.unwrap();
@@ -272,7 +264,7 @@ impl RobotIo for BusRobot {
     }
     fn step(&mut self, d: Heading) -> Result<(), NavError> {
         self.0
-            .step(direction(d))
+            .step(d)
             .map_err(|e| NavError::Robot(e.to_string()))
     }
 }

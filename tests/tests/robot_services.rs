@@ -3,7 +3,7 @@
 //! client), robot-sim and robot-link on the iceoryx2 bus, their CLIs and their
 //! clean exit on SIGTERM. Everything on 127.0.0.1 with ephemeral ports, a unique
 //! iceoryx2 prefix per test, and every wait bounded.
-use protocol::{topics, Direction, Reading, ReplyKind, RobotReply, ServiceState, Status};
+use protocol::{topics, Heading, Reading, ReplyKind, RobotReply, ServiceState, Status};
 use robot::link::{LinkConfig, RobotLink};
 use robot::service::Command as Cmd;
 use robot::wire::SensorByte::{Free, Obstacle};
@@ -81,7 +81,7 @@ fn link_client_against_the_emulator_process_with_faults() {
     })
     .unwrap();
     assert_eq!(link.scan().unwrap(), [Free, Free, Free]); // scans 1 (dropped) + 2
-    link.send_move(Direction::Down).unwrap();
+    link.send_move(Heading::Down).unwrap();
     assert_eq!(link.scan().unwrap(), [Free, Obstacle, Free]); // scans 3 (garbage) + 4
     let h = link.health();
     assert_eq!(
@@ -202,26 +202,26 @@ fn script(p: &Planner, moves_refused: bool) {
     let free = Reading::Free;
     assert_eq!(p.call(1, Cmd::Scan).readings().unwrap(), [free; 3]);
     assert_eq!(
-        p.call(2, Cmd::Move(Direction::Down)).kind().unwrap(),
+        p.call(2, Cmd::Move(Heading::Down)).kind().unwrap(),
         ReplyKind::MoveDone
     );
     // A restarted planner re-sends seq 2: same reply, no second move.
     assert_eq!(
-        p.call(2, Cmd::Move(Direction::Down)).kind().unwrap(),
+        p.call(2, Cmd::Move(Heading::Down)).kind().unwrap(),
         ReplyKind::MoveDone
     );
     assert_eq!(
         p.call(3, Cmd::Scan).readings().unwrap(),
         [free, Reading::Obstacle, free]
     );
-    let r = p.call(4, Cmd::Move(Direction::Left));
+    let r = p.call(4, Cmd::Move(Heading::Left));
     assert_eq!(r.kind().unwrap(), ReplyKind::MoveDone);
     // (1,1) facing left: right = up (1,0) free, front (0,1) free, left = down (1,2) free.
     assert_eq!(p.call(5, Cmd::Scan).readings().unwrap(), [free; 3]);
     if moves_refused {
-        let r = p.call(6, Cmd::Move(Direction::Up));
+        let r = p.call(6, Cmd::Move(Heading::Up));
         assert_eq!(r.kind().unwrap(), ReplyKind::MoveDone);
-        let r = p.call(7, Cmd::Move(Direction::Up));
+        let r = p.call(7, Cmd::Move(Heading::Up));
         assert_eq!(r.kind().unwrap(), ReplyKind::Error);
         assert!(r.detail.as_str().contains("the wall"), "{:?}", r.detail);
     }

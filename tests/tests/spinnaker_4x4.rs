@@ -1,12 +1,12 @@
 //! The 4×4 experiment (SPEC §9 test4x4simple) closed-loop through the SpiNNaker
-//! path: nav's controller → eieio::link (EIEIO injection in SDP, SCP IP tag, live
+//! path: nav's controller → spinnaker_link::link (EIEIO injection in SDP, SCP IP tag, live
 //! output, database handshake on loopback UDP) → the emulated board running
 //! brain::Brain in granted (lockstep) pacing. The memory sweep of the board's final
 //! weights must equal reference/test4x4simple/final_map.txt.
-use eieio::board::{self, BoardConfig, BrainNetwork, Pacing};
-use eieio::link::{self, Clock, LinkConfig, LinkIo};
+use board::{BoardConfig, BrainNetwork, Pacing};
+use spinnaker_link::link::{self, Clock, LinkConfig, LinkIo};
 use eieio::notify::Listener;
-use nav::controller::{Config, Controller, CoreIo, NavError, NoObserver, Pop, Spike, Task};
+use nav::controller::{Config, Controller, CoreIo, NavError, NoObserver, Population, Spike, Task};
 use std::net::Ipv4Addr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
@@ -69,11 +69,7 @@ impl CoreIo for LinkCore {
         loop {
             match self.out.recv_timeout(Duration::from_secs(30)) {
                 Ok(Ev::Spikes(t, p, ns)) => {
-                    let pop = match p {
-                        link::POP_IL => Pop::Il,
-                        link::POP_OL => Pop::Ol,
-                        _ => Pop::PpcOut,
-                    };
+                    let pop = Population::from_code(p).unwrap_or(Population::PpcOut);
                     for n in ns {
                         sink(Spike {
                             tick: t,
@@ -163,7 +159,7 @@ fn test4x4simple_through_spinnaker_link_and_board_side() {
     assert_eq!(stats.bad_datagrams, 0);
     let ls = linkt.join().unwrap().unwrap();
     assert_eq!(ls.unknown_keys + ls.bad_datagrams, 0);
-    let (map, _) = nav::brain_io::sweep(w, h, brain::Decoder::GateLevel, &weights).unwrap();
+    let (map, _) = experiment::core::sweep(w, h, brain::Decoder::GateLevel, &weights).unwrap();
     let rows: Vec<Vec<u8>> = map.chunks(w as usize).map(|r| r.to_vec()).collect();
     let reference =
         std::fs::read_to_string(system_tests::kit().join("reference/test4x4simple/final_map.txt"))

@@ -1,7 +1,7 @@
 //! [`nav::CoreIo`] over the bus: injections become `core/inject` batches, `run_until(T)`
 //! becomes `Grant{T}` followed by collecting `core/spikes` until `core/reached`.
 use bus::{Bus, Publisher, Subscriber};
-use nav::{CoreIo, NavError, Pop, Spike};
+use nav::{CoreIo, NavError, Spike};
 use protocol::{grant_flags, topics, Grant, Population, Reached, SpikeBatch, MAX_SPIKES};
 use std::time::{Duration, Instant};
 
@@ -91,9 +91,7 @@ impl BusCore {
         self.batches += self.buf.len() as u64;
         for b in &self.buf {
             let pop = match b.population() {
-                Ok(Population::Il) => Pop::Il,
-                Ok(Population::Ol) => Pop::Ol,
-                Ok(Population::PpcOut) => Pop::PpcOut,
+                Ok(p @ (Population::Il | Population::Ol | Population::PpcOut)) => p,
                 Ok(_) => continue,
                 Err(e) => {
                     tracing::warn!(error = %e, "core/spikes: batch dropped");

@@ -118,7 +118,7 @@ fn find_checkpoint(
     let Some(path) = &opts.store else {
         return Ok((None, 1, 1));
     };
-    let Some(store) = map_store::store::Store::open_read_only(path)? else {
+    let Some(store) = store::Store::open_read_only(path)? else {
         return Ok((None, 1, 1));
     };
     let next_update = store.max_update_seq()? + 1;

@@ -3,7 +3,7 @@
 //! idempotently), fail clearly after the retries.
 use bus::{Bus, Publisher, Subscriber};
 use nav::{Heading, NavError, Reading, RobotIo};
-use protocol::{topics, CmdKind, Direction, ReplyKind, RobotCmd, RobotReply};
+use protocol::{topics, CmdKind, ReplyKind, RobotCmd, RobotReply};
 use std::time::{Duration, Instant};
 
 pub struct BusRobot {
@@ -35,15 +35,6 @@ pub struct Body {
 
 fn robot_err(e: impl std::fmt::Display) -> NavError {
     NavError::Robot(e.to_string())
-}
-
-pub fn direction(h: Heading) -> Direction {
-    match h {
-        Heading::Up => Direction::Up,
-        Heading::Left => Direction::Left,
-        Heading::Down => Direction::Down,
-        Heading::Right => Direction::Right,
-    }
 }
 
 impl BusRobot {
@@ -84,7 +75,7 @@ impl BusRobot {
         let cmd = RobotCmd {
             seq: self.seq,
             kind: kind.code(),
-            direction: direction(dir).code(),
+            direction: dir.code(),
             _pad: [0; 2],
             // Reset only (the robot's own cell); ignored otherwise.
             x,
@@ -121,15 +112,14 @@ impl BusRobot {
 }
 
 fn reading(code: u8) -> Result<Reading, NavError> {
-    match protocol::Reading::try_from(code).map_err(robot_err)? {
-        protocol::Reading::Free => Ok(Reading::Free),
-        protocol::Reading::Obstacle => Ok(Reading::Obstacle),
-        protocol::Reading::Wall => Ok(Reading::Wall),
+    match Reading::from_code(code) {
         // A lost reading: do not drive into the unknown.
-        protocol::Reading::Missing => {
+        Some(Reading::Missing) => {
             tracing::warn!("scan reading missing; treated as obstacle");
             Ok(Reading::Obstacle)
         }
+        Some(r) => Ok(r),
+        None => Err(NavError::Robot(format!("scan reading code {code} unknown"))),
     }
 }
 

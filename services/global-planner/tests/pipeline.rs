@@ -1,11 +1,11 @@
 //! Planner + spiking-core + map-store + a simulated robot, each on its own thread over
 //! the in-memory hub: the multi-service run must give byte-identical result files to
-//! the in-process `nav::runner::run_world`, and the map-store must match the reference.
+//! the in-process `experiment::run_world`, and the map-store must match the reference.
 use brain::{Brain, BrainConfig, Decoder};
 use bus::{Bus, MemHub};
 use global_planner::planner::{self, Options};
 use map_store::service::{MapStore, Options as StoreOptions};
-use map_store::store::{Store, Sync};
+use store::{Store, Sync};
 use nav::World;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -23,7 +23,7 @@ fn world_file(name: &str) -> PathBuf {
 
 /// robot-sim's own service logic (robot::service) on a thread.
 fn robot(bus: Bus, w: &Path, stop: Arc<AtomicBool>) -> JoinHandle<()> {
-    let world = robot::world::GridWorld::load(w).unwrap();
+    let world = vocab::World::load(w).unwrap();
     std::thread::spawn(move || {
         let cfg = robot::sim::SimConfig {
             move_delay: Duration::ZERO,
@@ -116,9 +116,9 @@ fn six_by_six_matches_in_process_run_and_reference() {
     let got_map = std::fs::read_to_string(out.join("final_map.txt")).unwrap();
     assert_eq!(got_map, reference);
     // Byte-identical to the in-process run.
-    let r = nav::runner::run_world(
+    let r = experiment::run_world(
         &w,
-        &nav::runner::RunOptions::default(),
+        &experiment::RunOptions::default(),
         nav::record::Recorder::default(),
     )
     .unwrap();
@@ -186,9 +186,9 @@ fn interrupted_planner_resumes_from_the_map_store_checkpoint() {
         t.join().unwrap();
     }
     // The core was exactly at the checkpoint's tick, so the run is bit-identical.
-    let r = nav::runner::run_world(
+    let r = experiment::run_world(
         &w,
-        &nav::runner::RunOptions::default(),
+        &experiment::RunOptions::default(),
         nav::record::Recorder::default(),
     )
     .unwrap();
@@ -238,9 +238,9 @@ fn other_worlds_match_the_in_process_run() {
         for t in sys.threads {
             t.join().unwrap();
         }
-        let r = nav::runner::run_world(
+        let r = experiment::run_world(
             &w,
-            &nav::runner::RunOptions::default(),
+            &experiment::RunOptions::default(),
             nav::record::Recorder::default(),
         )
         .unwrap();

@@ -138,9 +138,9 @@ fn four_processes_over_iceoryx2_match_the_reference() {
             .unwrap();
     assert_eq!(got_map, reference);
     let world = nav::World::load(&wf).unwrap();
-    let r = nav::runner::run_world(
+    let r = experiment::run_world(
         &world,
-        &nav::runner::RunOptions::default(),
+        &experiment::RunOptions::default(),
         nav::record::Recorder::default(),
     )
     .unwrap();

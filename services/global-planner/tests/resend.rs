@@ -3,7 +3,7 @@
 use bus::{Bus, MemHub};
 use global_planner::mapsink::MapSink;
 use map_store::service::{MapStore, Options};
-use map_store::store::{Store, Sync};
+use store::{Store, Sync};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 

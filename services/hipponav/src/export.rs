@@ -33,15 +33,15 @@ const TEMPLATE: &str = include_str!("export_pynn.py.in");
 
 /// The script text for `world`.
 pub fn pynn_script(world: &nav::World, runtime_ms: u64) -> anyhow::Result<String> {
-    let l = brain::Layout::new(world.width, world.height).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let l = brain::layout(world.width, world.height).map_err(|e| anyhow::anyhow!("{e}"))?;
     let (sp, gp) = (world.pos(world.start), world.pos(world.goal));
     // Demo: reinforced learn start (1) and goal (2), then recall both with the PPC search.
-    let (mut spikes, t) = brain::ops::reinforced_learn(&l, 1, sp, 1);
-    let (s2, t) = brain::ops::reinforced_learn(&l, t, gp, 2);
+    let (mut spikes, t) = l.reinforced_learn(1, sp, 1);
+    let (s2, t) = l.reinforced_learn(t, gp, 2);
     spikes.extend(s2);
-    spikes.push((t, l.il_search()));
-    spikes.extend(brain::ops::recall(&l, t, gp));
-    spikes.extend(brain::ops::recall(&l, t + 30, sp));
+    spikes.push((t, l.search()));
+    spikes.extend(l.recall(t, gp));
+    spikes.extend(l.recall(t + 30, sp));
     let end = t + 200;
     let demo = format!(
         "[{}]",

@@ -356,8 +356,7 @@ fn format_map(text: &str) -> String {
         }
         out.push('\n');
     }
-    // protocol's names (`dead_end`): the legend spells states as map-store does.
-    let legend: Vec<String> = protocol::state::NAMES
+    let legend: Vec<String> = vocab::CellState::NAMES
         .iter()
         .enumerate()
         .map(|(i, n)| format!("{i} {n}"))

@@ -1,7 +1,7 @@
 //! `hipponav poc`: the paper's proofs of concept — the PPC (SPEC §4.3 / paper §3.1)
 //! and a small learn / recall / overwrite demonstration of the memory (SPEC §4.2).
 use anyhow::Context;
-use brain::{ops, Brain, BrainConfig, Decoder, OutPop};
+use brain::{Brain, BrainConfig, Decoder, Population};
 use clap::Subcommand;
 
 #[derive(clap::Args)]
@@ -89,26 +89,26 @@ fn memory(width: u32, height: u32, compact: bool) -> anyhow::Result<()> {
         b.network().counts().1
     );
     let mut t = 10;
-    let steps: [(&str, u32); 3] = [("learn", 5), ("learn", 6), ("learn", 3)];
+    let steps: [(&str, u8); 3] = [("learn", 5), ("learn", 6), ("learn", 3)];
     for (what, k) in steps {
-        let (v, next) = ops::reinforced_learn(&l, t, p, k);
+        let (v, next) = l.reinforced_learn(t, p, k);
         for (tt, n) in v {
             b.inject(tt, n)?;
         }
         b.run_until(next - 1, &mut |_| {});
         println!(
             "t={t:>4}: reinforced {what}(p={p}, {})  -> weights of p: {:?}",
-            nav::coding::state::NAMES[k as usize],
+            vocab::CellState::label_of(k as u8),
             weights_of(&b, p)
         );
         t = next;
-        for (tt, n) in ops::recall(&l, t, p) {
+        for (tt, n) in l.recall(t, p) {
             b.inject(tt, n)?;
         }
         let mut cue = Vec::new();
         let mut cont = Vec::new();
-        b.run_until(t + ops::OP_TICKS - 1, &mut |s| {
-            if s.pop == OutPop::Ol {
+        b.run_until(t + vocab::layout::OP_TICKS - 1, &mut |s| {
+            if s.pop == Population::Ol {
                 if s.neuron < l.cue_bits {
                     cue.push((s.tick - t, s.neuron));
                 } else {
@@ -119,7 +119,7 @@ fn memory(width: u32, height: u32, compact: bool) -> anyhow::Result<()> {
         let cue_ids: Vec<u32> = cue.iter().map(|c| c.1).collect();
         let recalled: Vec<String> = cont
             .iter()
-            .map(|&(dt, k)| format!("{} (+{dt})", nav::coding::state::NAMES[k as usize]))
+            .map(|&(dt, k)| format!("{} (+{dt})", vocab::CellState::label_of(k as u8)))
             .collect();
         println!(
             "t={t:>4}: recall(p={p}) -> cue bits {:?} at +{} = position {}, content: {}",
@@ -132,7 +132,7 @@ fn memory(width: u32, height: u32, compact: bool) -> anyhow::Result<()> {
                 recalled.join(", ")
             }
         );
-        t += ops::OP_TICKS;
+        t += vocab::layout::OP_TICKS;
     }
     Ok(())
 }

@@ -2,7 +2,7 @@
 //! CA3cue / CA3cont trains behind a recorded out_mem_spikes.txt, drive the CA3
 //! plastic projection with them and print the final weights (final_w.txt format).
 use anyhow::Context;
-use brain::{replay, Layout};
+use brain::replay;
 use clap::Subcommand;
 use std::path::PathBuf;
 
@@ -40,7 +40,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         out,
         compare,
     } = args.which;
-    let l = Layout::new(width, height)?;
+    let l = brain::layout(width, height)?;
     let what = ol_spikes.display().to_string();
     let text = std::fs::read_to_string(&ol_spikes).with_context(|| format!("reading {what}"))?;
     let w = replay::replay_text(&l, &text, &what)?;

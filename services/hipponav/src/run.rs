@@ -6,7 +6,7 @@ use clap::ValueEnum;
 use nav::controller::{IterationReport, Quirks, Sensing, Timing};
 use nav::output::{render_grid, write_run, RunOutputs};
 use nav::record::Recorder;
-use nav::runner::{run_world, ClockMode, Decoder, RunOptions, RunResult};
+use experiment::{run_world, ClockMode, Decoder, RunOptions, RunResult};
 use nav::{Config, World};
 use std::path::{Path, PathBuf};
 
@@ -140,7 +140,7 @@ pub fn write_outputs(
     opts: &RunOptions,
     spikes: bool,
 ) -> anyhow::Result<Vec<String>> {
-    let b = 32 - world.positions().leading_zeros();
+    let b = vocab::layout::cue_bits(world.positions());
     let empty = [];
     let mut files = write_run(
         out,
@@ -163,9 +163,9 @@ pub fn write_outputs(
                 "clock": format!("{:?}", opts.clock),
                 "sweep_s": r.sweep_s,
                 "spike_counts": {
-                    "il": r.recorder.spikes.iter().filter(|s| s.pop == nav::Pop::Il).count(),
-                    "ol": r.recorder.spikes.iter().filter(|s| s.pop == nav::Pop::Ol).count(),
-                    "ppc": r.recorder.spikes.iter().filter(|s| s.pop == nav::Pop::PpcOut).count(),
+                    "il": r.recorder.spikes.iter().filter(|s| s.pop == nav::Population::Il).count(),
+                    "ol": r.recorder.spikes.iter().filter(|s| s.pop == nav::Population::Ol).count(),
+                    "ppc": r.recorder.spikes.iter().filter(|s| s.pop == nav::Population::PpcOut).count(),
                 },
             }),
         },
@@ -259,7 +259,7 @@ pub fn write_pngs(
     if !spikes {
         return Ok(files);
     }
-    let b = 32 - w.positions().leading_zeros();
+    let b = vocab::layout::cue_bits(w.positions());
     let mut rows = Vec::new();
     for i in 0..b {
         rows.push(viz::RasterRow {
@@ -284,9 +284,9 @@ pub fn write_pngs(
         .spikes
         .iter()
         .filter_map(|sp| match sp.pop {
-            nav::Pop::Ol => Some((sp.tick, sp.neuron)),
-            nav::Pop::PpcOut => Some((sp.tick, b + 8 + sp.neuron)),
-            nav::Pop::Il => None,
+            nav::Population::Ol => Some((sp.tick, sp.neuron)),
+            nav::Population::PpcOut => Some((sp.tick, b + 8 + sp.neuron)),
+            _ => None,
         })
         .collect();
     let end = s.ticks.max(1);

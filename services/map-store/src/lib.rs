@@ -1,4 +1,3 @@
-//! map-store: the durable map of a hipponav run (SPEC §1). `store` is the embedded
-//! database; `service` the bus glue (subscribe, commit, ack, final outputs).
+//! map-store: the durable map of a hipponav run (SPEC §1). The database schema is the
+//! `store` crate's; `service` is the bus glue (subscribe, commit, ack, final outputs).
 pub mod service;
-pub mod store;

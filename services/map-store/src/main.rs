@@ -1,7 +1,7 @@
 //! map-store binary: CLI → [`map_store::service::MapStore::run`].
 use clap::{Parser, ValueEnum};
 use map_store::service::{MapStore, Options, SERVICE};
-use map_store::store::{Store, Sync};
+use store::{Store, Sync};
 use std::io::Write;
 use std::path::PathBuf;
 

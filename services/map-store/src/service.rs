@@ -2,9 +2,9 @@
 //! acknowledge commits on `map/ack`, and at the end of the run (a terminal
 //! checkpoint plus a complete weight snapshot taken at or after it) run the memory
 //! sweep and write the result files, then publish `Status Done`.
-use crate::store::{Snapshot, Store};
+use store::{Snapshot, Store};
 use bus::{Bus, BusError, Publisher, Subscriber};
-use nav::{Pop, Spike, World};
+use nav::{Spike, World};
 use protocol::{
     topics, Checkpoint, MapAck, MapUpdate, Population, Pose, ServiceState, SpikeBatch, Status,
     WeightChunk,
@@ -127,9 +127,7 @@ impl MapStore {
             while let Some(b) = s.try_recv().map_err(be)? {
                 n += 1;
                 let pop = match b.population() {
-                    Ok(Population::Il) => Pop::Il,
-                    Ok(Population::Ol) => Pop::Ol,
-                    Ok(Population::PpcOut) => Pop::PpcOut,
+                    Ok(p @ (Population::Il | Population::Ol | Population::PpcOut)) => p,
                     _ => continue,
                 };
                 for &neuron in b.neurons.as_slice() {
@@ -265,7 +263,7 @@ impl MapStore {
         }
         let weights = snap.triples();
         let t = std::time::Instant::now();
-        let (final_map, _) = nav::brain_io::sweep(w.width, w.height, self.opts.decoder, &weights)?;
+        let (final_map, _) = experiment::core::sweep(w.width, w.height, self.opts.decoder, &weights)?;
         let sweep_s = t.elapsed().as_secs_f64();
         let task = cp.task;
         let summary = nav::Summary {
@@ -279,7 +277,7 @@ impl MapStore {
             final_cell: task.pos(cp.c),
             counts: cp.counts.clone(),
         };
-        let cue_bits = 32 - w.positions().leading_zeros();
+        let cue_bits = vocab::layout::cue_bits(w.positions());
         let mut files = nav::output::write_run(
             &self.opts.out,
             &nav::output::RunOutputs {
@@ -397,7 +395,7 @@ pub fn current_map_json(
         return Ok(serde_json::json!({
             "position": p,
             "state": st,
-            "name": protocol::state::NAMES.get(st as usize).copied().unwrap_or("?"),
+            "name": vocab::CellState::name_of(st),
         }));
     }
     Ok(serde_json::json!({

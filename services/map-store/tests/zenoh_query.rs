@@ -1,5 +1,5 @@
 //! map/current over Zenoh: a local peer session serves and queries itself (no ports).
-use map_store::store::{Store, Sync};
+use store::{Store, Sync};
 use protocol::MapUpdate;
 use std::time::Duration;
 

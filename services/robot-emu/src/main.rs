@@ -3,11 +3,9 @@
 use anyhow::Context;
 use clap::Parser;
 use robot::emu::{EmuConfig, Emulator, Fault, ReplyTo, UdpEmulator};
-use robot::world::GridWorld;
+use vocab::World;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
 use std::time::Duration;
 
 /// Emulate the robot: one-byte commands on --listen (1 up, 2 left, 3 down, 4 right,
@@ -43,7 +41,7 @@ struct Args {
 fn main() -> anyhow::Result<()> {
     runtime::logging::init("robot-emu");
     let args = Args::parse();
-    let world = GridWorld::load(&args.world)?;
+    let world = World::load(&args.world)?;
     let cfg = EmuConfig {
         move_delay: Duration::from_millis(args.move_delay_ms),
         quirks: args.quirks,
@@ -52,10 +50,8 @@ fn main() -> anyhow::Result<()> {
     let emu = Emulator::new(world, cfg);
     let server = UdpEmulator::bind(args.listen, args.reply_to, emu)
         .with_context(|| format!("robot-emu: cannot listen on {}", args.listen))?;
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;
-    }
+    // SIGINT/SIGTERM stop cleanly; a second one kills (runtime::shutdown).
+    let stop = runtime::shutdown::flag();
     let addr = server.local_addr()?;
     tracing::info!(%addr, reply_to = ?args.reply_to, world = %args.world.display(), "robot-emu listening");
     // One machine-readable line on stdout for scripts that bind port 0.

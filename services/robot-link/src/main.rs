@@ -5,11 +5,9 @@ use anyhow::Context;
 use clap::Parser;
 use robot::link::{LinkConfig, RobotLink};
 use robot::service::{serve, Core, LinkBackend, ServeOptions};
-use robot::world::{parse_direction, GridWorld};
+use vocab::{Cell, Heading, World};
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
 use std::time::Duration;
 
 /// Physical robot link: moves are sent once and "done" after --move-time-ms (the
@@ -36,10 +34,10 @@ struct Args {
     world: Option<PathBuf>,
     /// Start cell X,Y (overrides the world file's S).
     #[arg(long, value_parser = parse_cell)]
-    start: Option<(i32, i32)>,
+    start: Option<Cell>,
     /// Start heading: up, left, down, right (overrides the world file's).
-    #[arg(long, value_parser = parse_heading)]
-    heading: Option<protocol::Direction>,
+    #[arg(long)]
+    heading: Option<Heading>,
     /// Time a move takes; "move done" is published after it.
     #[arg(long, default_value_t = 3200)]
     move_time_ms: u64,
@@ -60,27 +58,23 @@ struct Args {
     heartbeat_ms: u64,
 }
 
-fn parse_cell(s: &str) -> Result<(i32, i32), String> {
+fn parse_cell(s: &str) -> Result<Cell, String> {
     let (x, y) = s
         .split_once(',')
         .ok_or_else(|| format!("`{s}`: expected X,Y"))?;
     let n = |t: &str| {
         t.trim()
-            .parse::<i32>()
-            .map_err(|_| format!("`{s}`: `{t}` is not an integer"))
+            .parse::<u32>()
+            .map_err(|_| format!("`{s}`: `{t}` is not a cell coordinate (0, 1, 2, ...)"))
     };
     Ok((n(x)?, n(y)?))
-}
-
-fn parse_heading(s: &str) -> Result<protocol::Direction, String> {
-    parse_direction(s).ok_or_else(|| format!("`{s}`: expected up, left, down or right"))
 }
 
 fn main() -> anyhow::Result<()> {
     runtime::logging::init("robot-link");
     let a = Args::parse();
     protocol::validate_robot_id(&a.robot).map_err(anyhow::Error::msg)?;
-    let world = a.world.as_deref().map(GridWorld::load).transpose()?;
+    let world = a.world.as_deref().map(World::load).transpose()?;
     let start = a
         .start
         .or(world.as_ref().map(|w| w.start))
@@ -88,7 +82,7 @@ fn main() -> anyhow::Result<()> {
     let heading = a
         .heading
         .or(world.as_ref().map(|w| w.heading))
-        .unwrap_or(protocol::Direction::Down);
+        .unwrap_or(Heading::Down);
     let cfg = LinkConfig {
         robot: a.robot_addr,
         bind: a.bind,
@@ -101,10 +95,8 @@ fn main() -> anyhow::Result<()> {
     let link =
         RobotLink::open(cfg).with_context(|| format!("robot-link: cannot bind {}", a.bind))?;
     let local = link.local_addr()?;
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;
-    }
+    // SIGINT/SIGTERM stop cleanly; a second one kills (runtime::shutdown).
+    let stop = runtime::shutdown::flag();
     let bus = bus::Bus::iceoryx2(&a.robot, "robot-link")?;
     let mut core = Core::new(LinkBackend::new(link, start, heading));
     let opts = ServeOptions {

@@ -1,14 +1,11 @@
 //! robot-sim: a simulated grid robot on the same topics as robot-link
 //! (`robot/cmd` → `robot/reply`, `robot/pose`, `status`). The logic lives in
 //! `robot::service` / `robot::sim` (tested in-process); this is wiring.
-use anyhow::Context;
 use clap::Parser;
 use robot::service::{serve, Core, ServeOptions, SimBackend};
 use robot::sim::{SimConfig, SimRobot};
-use robot::world::GridWorld;
+use vocab::World;
 use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
 use std::time::Duration;
 
 /// Simulated robot: starts on the world's S facing its heading; scans answer
@@ -39,11 +36,9 @@ fn main() -> anyhow::Result<()> {
     runtime::logging::init("robot-sim");
     let a = Args::parse();
     protocol::validate_robot_id(&a.robot).map_err(anyhow::Error::msg)?;
-    let world = GridWorld::load(&a.world)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, stop.clone()).context("installing signal handler")?;
-    }
+    let world = World::load(&a.world)?;
+    // SIGINT/SIGTERM stop cleanly; a second one kills (runtime::shutdown).
+    let stop = runtime::shutdown::flag();
     let detail = format!(
         "world {} ({}×{}) from {}",
         world.name,

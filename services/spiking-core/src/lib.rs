@@ -13,7 +13,7 @@
 //!   injections are applied at their tick, or at the next simulated tick if they
 //!   arrive late (counted). Grants are answered once their tick has passed, and a
 //!   `reached{seq: 0}` with the worst lateness goes out every `report_every` ticks.
-use brain::{Brain, OutPop, OutSpike};
+use brain::{Brain, OutSpike};
 use bus::{Bus, BusError, Publisher, Subscriber};
 use protocol::{
     grant_flags, topics, FixedVec, Grant, Population, Reached, ServiceState, SpikeBatch, Status,
@@ -196,15 +196,11 @@ impl Core {
                 j += 1;
             }
             let seg = &out[i..j];
-            for (pop, code) in [
-                (OutPop::Il, Population::Il),
-                (OutPop::Ol, Population::Ol),
-                (OutPop::PpcOut, Population::PpcOut),
-            ] {
-                if pop == OutPop::Il && !self.opts.echo_il {
+            for pop in [Population::Il, Population::Ol, Population::PpcOut] {
+                if pop == Population::Il && !self.opts.echo_il {
                     continue;
                 }
-                let mut b = SpikeBatch::new(tick, code);
+                let mut b = SpikeBatch::new(tick, pop);
                 for s in seg.iter().filter(|s| s.pop == pop) {
                     if b.neurons.len() == MAX_SPIKES {
                         self.spikes.send(&b).map_err(bus_err)?;
@@ -430,7 +426,7 @@ pub fn restore_from_file(brain: &mut Brain, f: &std::path::Path) -> anyhow::Resu
 /// database; the clock continues after the snapshot's tick (idle ticks, no output).
 /// Returns the snapshot tick, or None if the database holds no snapshot.
 pub fn restore_from_db(brain: &mut Brain, db: &std::path::Path) -> anyhow::Result<Option<u64>> {
-    let store = map_store::store::Store::open_read_only(db)?
+    let store = store::Store::open_read_only(db)?
         .ok_or_else(|| anyhow::anyhow!("{}: no map-store database there", db.display()))?;
     let Some(s) = store.latest_snapshot()? else {
         tracing::warn!(db = %db.display(), "no complete weight snapshot; starting from fresh weights");

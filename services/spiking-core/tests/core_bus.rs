@@ -1,5 +1,5 @@
 //! The core's protocol over the in-memory hub: grants, spikes, reached, snapshots.
-use brain::{ops, Brain, BrainConfig, Decoder, Layout};
+use brain::{Brain, BrainConfig, Decoder, Layout};
 use bus::{Bus, MemHub};
 use protocol::{grant_flags, topics, Grant, Population, Reached, SpikeBatch, WeightChunk};
 use spiking_core::{Core, Options};
@@ -106,9 +106,9 @@ fn ol_at(batches: &[SpikeBatch], tick: u64) -> Vec<u32> {
 #[test]
 fn learn_then_recall_gives_cue_and_content() {
     let (p, stop, th) = start(6, 6);
-    let l = Layout::new(6, 6).unwrap();
+    let l = Layout::new(6, 6);
     // Reinforced learn of free (5) at position 11 from tick 1.
-    let (inj, next) = ops::reinforced_learn(&l, 1, 11, 5);
+    let (inj, next) = l.reinforced_learn(1, 11, 5);
     p.inject(&inj);
     let (r, b) = p.grant(1, next - 1, 0);
     assert_eq!(r.tick, next - 1);
@@ -123,10 +123,10 @@ fn learn_then_recall_gives_cue_and_content() {
     // Batches come in tick order.
     assert!(b.windows(2).all(|w| w[0].tick <= w[1].tick));
     // A plain recall at tick 100: OL cue bits at 106, content 5 at 107.
-    p.inject(&ops::recall(&l, 100, 11));
+    p.inject(&l.recall(100, 11));
     let (_, b) = p.grant(2, 130, 0);
     assert_eq!(ol_at(&b, 106), l.cue_neurons(11));
-    assert_eq!(ol_at(&b, 107), vec![l.il_content(5)]);
+    assert_eq!(ol_at(&b, 107), vec![l.content(5)]);
     stop.store(true, Ordering::Relaxed);
     th.join().unwrap();
 }
@@ -215,14 +215,14 @@ fn restored_weights_are_recalled() {
         .to_string();
     assert!(e.contains("bad.txt") && e.contains("triples"), "{e}");
     let (p, stop, th) = start_with(brain, Options::default(), |_| {});
-    let l = Layout::new(6, 6).unwrap();
-    let mut inj = ops::recall(&l, 10, 11);
-    inj.extend(ops::recall(&l, 50, 3));
+    let l = Layout::new(6, 6);
+    let mut inj = l.recall(10, 11);
+    inj.extend(l.recall(50, 3));
     p.inject(&inj);
     let (_, b) = p.grant(1, 80, 0);
     assert_eq!(ol_at(&b, 16), l.cue_neurons(11));
-    assert_eq!(ol_at(&b, 17), vec![l.il_content(4)]);
-    assert_eq!(ol_at(&b, 57), vec![l.il_content(2)]);
+    assert_eq!(ol_at(&b, 17), vec![l.content(4)]);
+    assert_eq!(ol_at(&b, 57), vec![l.content(2)]);
     stop.store(true, Ordering::Relaxed);
     th.join().unwrap();
     let _ = std::fs::remove_dir_all(&dir);
@@ -230,7 +230,7 @@ fn restored_weights_are_recalled() {
 
 #[test]
 fn realtime_clock_applies_injections_at_their_tick_and_reports() {
-    let l = Layout::new(6, 6).unwrap();
+    let l = Layout::new(6, 6);
     let brain = Brain::new(&BrainConfig {
         width: 6,
         height: 6,
@@ -244,7 +244,7 @@ fn realtime_clock_applies_injections_at_their_tick_and_reports() {
     };
     // Queued before the clock starts, so every spike is on time.
     let (p, stop, th) = start_with(brain, opts, |p| {
-        p.inject(&ops::reinforced_learn(&l, 1, 11, 5).0)
+        p.inject(&l.reinforced_learn(1, 11, 5).0)
     });
     // The grant is answered once tick 70 has passed (about 70 ms of wall clock).
     p.grant
@@ -274,9 +274,9 @@ fn realtime_clock_applies_injections_at_their_tick_and_reports() {
     assert!(periodic >= 3, "a periodic reached every 20 ticks");
     // Same network answer as lockstep: recall at 34 → cue bits 40, content 41.
     assert_eq!(ol_at(&got, 40), l.cue_neurons(11));
-    assert_eq!(ol_at(&got, 41), vec![l.il_content(5)]);
+    assert_eq!(ol_at(&got, 41), vec![l.content(5)]);
     // An injection for a tick already past is applied at the next tick and counted.
-    p.inject(&[(5, l.il_cue(0))]);
+    p.inject(&[(5, 0)]);
     p.grant
         .send(&Grant {
             seq: 10,
@@ -300,7 +300,7 @@ fn restore_from_map_store_snapshot_continues_the_clock() {
     let mut w = vec![0f32; 36 * 8];
     w[10 * 8 + 3] = 6.0; // position 11 holds step (3)
     {
-        let mut s = map_store::store::Store::open(&db, map_store::store::Sync::Normal).unwrap();
+        let mut s = store::Store::open(&db, store::Sync::Normal).unwrap();
         let chunk = WeightChunk {
             snapshot: 500,
             tick: 500,
@@ -335,13 +335,13 @@ fn restore_from_map_store_snapshot_continues_the_clock() {
         .to_string();
     assert!(e.contains("36x8") && e.contains("16x8"), "{e}");
     let (p, stop, th) = start_with(brain, Options::default(), |_| {});
-    let l = Layout::new(6, 6).unwrap();
+    let l = Layout::new(6, 6);
     // A restarted planner asks the time, then recalls.
     let (r, _) = p.grant(1, 0, 0);
     assert_eq!(r.tick, 500);
-    p.inject(&ops::recall(&l, 510, 11));
+    p.inject(&l.recall(510, 11));
     let (_, b) = p.grant(2, 530, 0);
-    assert_eq!(ol_at(&b, 517), vec![l.il_content(3)]);
+    assert_eq!(ol_at(&b, 517), vec![l.content(3)]);
     stop.store(true, Ordering::Relaxed);
     th.join().unwrap();
     let _ = std::fs::remove_dir_all(&dir);

@@ -1,7 +1,9 @@
-//! spinnaker-link: the bus side of [`eieio::link`] — core/inject + core/grant in,
+//! spinnaker-link: the host side of the live link ([`link`]) and its bus side — core/inject + core/grant in,
 //! core/spikes + core/reached out, the same topics as spiking-core.
 use bus::{Bus, BusError, Publisher, Subscriber};
-use eieio::link::LinkIo;
+pub mod link;
+
+use link::LinkIo;
 use protocol::{topics, Grant, Population, Reached, ServiceState, SpikeBatch, Status, WeightChunk};
 
 pub struct BusIo {
@@ -135,8 +137,8 @@ impl LinkIo for BusIo {
 mod tests {
     use super::*;
     use bus::MemHub;
-    use eieio::board::{self, BoardConfig, EchoNetwork, Pacing};
-    use eieio::link::{Clock, LinkConfig};
+    use board::{BoardConfig, EchoNetwork, Pacing};
+    use crate::link::{Clock, LinkConfig};
     use eieio::notify::Listener;
     use std::net::Ipv4Addr;
     use std::sync::atomic::AtomicBool;
@@ -186,7 +188,7 @@ mod tests {
                 notify_timeout: Some(Duration::from_secs(30)),
                 ..Default::default()
             };
-            eieio::link::run_with(&c, &mut listener, &mut io, &l2)
+            crate::link::run_with(&c, &mut listener, &mut io, &l2)
         });
         let r = reached
             .recv_timeout(Duration::from_secs(30))
@@ -233,13 +235,13 @@ mod tests {
                 height: 2,
                 decoder: brain::Decoder::GateLevel,
             };
-            let mut net = eieio::board::BrainNetwork {
+            let mut net = board::BrainNetwork {
                 brain: brain::Brain::new(&cfg_b).unwrap(),
             };
             board::run(&mut net, &cfg, &s2)
         });
-        let layout = brain::Layout::new(2, 2).unwrap();
-        let (spikes, _) = brain::ops::reinforced_learn(&layout, 1, 1, 2);
+        let layout = brain::Layout::new(2, 2);
+        let (spikes, _) = layout.reinforced_learn(1, 1, 2);
         let mut by_tick = std::collections::BTreeMap::<u64, Vec<u32>>::new();
         for (t, n) in spikes {
             by_tick.entry(t).or_default().push(n);
@@ -266,7 +268,7 @@ mod tests {
                 notify_timeout: Some(Duration::from_secs(30)),
                 ..Default::default()
             };
-            eieio::link::run_with(&c, &mut listener, &mut io, &l3)
+            crate::link::run_with(&c, &mut listener, &mut io, &l3)
         });
         let r = reached
             .recv_timeout(Duration::from_secs(30))

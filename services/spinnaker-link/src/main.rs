@@ -2,7 +2,7 @@
 //! the network under sPyNNaker (EIEIO live spikes + database notification), so it
 //! can replace spiking-core in a launch manifest. `board-emu` plays the board.
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use eieio::link::{Clock, LinkConfig};
+use spinnaker_link::link::{Clock, LinkConfig};
 use std::net::SocketAddr;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -28,13 +28,13 @@ struct RunArgs {
     #[arg(long, default_value = "0.0.0.0:0")]
     receive: SocketAddr,
     /// Label of the SpikeInjector population (IL) in the database.
-    #[arg(long, default_value = eieio::board::LABEL_IL)]
+    #[arg(long, default_value = eieio::ext::LABEL_IL)]
     il_label: String,
     /// Label of the output layer population.
-    #[arg(long, default_value = eieio::board::LABEL_OL)]
+    #[arg(long, default_value = eieio::ext::LABEL_OL)]
     ol_label: String,
     /// Label of the PPC output population.
-    #[arg(long, default_value = eieio::board::LABEL_PPC)]
+    #[arg(long, default_value = eieio::ext::LABEL_PPC)]
     ppc_label: String,
     /// Label (prefix) of the live packet gatherer vertex.
     #[arg(long, default_value = "LiveSpikeReceiver")]
@@ -55,7 +55,7 @@ struct RunArgs {
 #[derive(Subcommand, Debug)]
 enum Cmd {
     /// Play the board + tool chain (hipponav's network on an emulated SpiNNaker board).
-    BoardEmu(eieio::board_cli::BoardArgs),
+    BoardEmu(board::cli::BoardArgs),
 }
 
 /// Bridge hipponav's core/* topics to a SpiNNaker board (sPyNNaker live I/O).
@@ -72,12 +72,9 @@ struct Cli {
     run: RunArgs,
 }
 
+/// SIGINT/SIGTERM stop cleanly; a second one kills (runtime::shutdown).
 fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, stop.clone())?;
-    }
-    Ok(stop)
+    Ok(runtime::shutdown::flag())
 }
 
 fn main() -> std::process::ExitCode {
@@ -95,7 +92,7 @@ fn main() -> std::process::ExitCode {
 fn run(cli: Cli) -> anyhow::Result<()> {
     let stop = stop_flag()?;
     if let Some(Cmd::BoardEmu(a)) = cli.cmd {
-        let stats = eieio::board_cli::run(&a, &stop)?;
+        let stats = board::cli::run(&a, &stop)?;
         tracing::info!(?stats, "board emulation finished");
         return Ok(());
     }
@@ -109,9 +106,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         lpg_label: a.lpg_label,
         inject_label: a.il_label.clone(),
         outputs: vec![
-            (a.il_label, eieio::link::POP_IL),
-            (a.ol_label, eieio::link::POP_OL),
-            (a.ppc_label, eieio::link::POP_PPC_OUT),
+            (a.il_label, vocab::Population::Il.code()),
+            (a.ol_label, vocab::Population::Ol.code()),
+            (a.ppc_label, vocab::Population::PpcOut.code()),
         ],
         scamp_port: a.scamp_port,
         clock: match a.clock {
@@ -123,7 +120,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         once: a.once,
         notify_timeout: None::<Duration>,
     };
-    let stats = eieio::link::run(&cfg, &mut io, &stop)?;
+    let stats = spinnaker_link::link::run(&cfg, &mut io, &stop)?;
     tracing::info!(?stats, "spinnaker-link stopped");
     Ok(())
 }

@@ -40,60 +40,19 @@ pub enum Decoder {
     Compact,
 }
 
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Layout {
-    pub width: u32,
-    pub height: u32,
-    pub cue_bits: u32,
-}
+pub use vocab::{Layout, Population};
 
-impl Layout {
-    pub fn new(width: u32, height: u32) -> Result<Layout, BuildError> {
-        let n = width as u64 * height as u64;
-        if width == 0 || height == 0 || !(2..=(1 << 20)).contains(&n) {
-            return Err(BuildError::Grid {
-                width,
-                height,
-                why: "need 2 <= W*H <= 2^20".into(),
-            });
-        }
-        let mut b = 0u32;
-        while (1u64 << b) < n + 1 {
-            b += 1;
-        }
-        Ok(Layout {
+/// The grid → neuron layout of a grid the brain can be built for (2 ≤ W·H ≤ 2^20).
+pub fn layout(width: u32, height: u32) -> Result<Layout, BuildError> {
+    let n = width as u64 * height as u64;
+    if width == 0 || height == 0 || !(2..=(1 << 20)).contains(&n) {
+        return Err(BuildError::Grid {
             width,
             height,
-            cue_bits: b,
-        })
+            why: "need 2 <= W*H <= 2^20".into(),
+        });
     }
-    pub fn positions(&self) -> u32 {
-        self.width * self.height
-    }
-    pub fn il_size(&self) -> u32 {
-        self.cue_bits + 9
-    }
-    pub fn il_cue(&self, bit: u32) -> u32 {
-        bit
-    }
-    pub fn il_content(&self, k: u32) -> u32 {
-        self.cue_bits + k
-    }
-    pub fn il_search(&self) -> u32 {
-        self.cue_bits + 8
-    }
-    pub fn ol_size(&self) -> u32 {
-        self.cue_bits + 8
-    }
-    pub fn cue_neurons(&self, p: u32) -> Vec<u32> {
-        (0..self.cue_bits).filter(|b| (p >> b) & 1 == 1).collect()
-    }
-    pub fn decode_cue(&self, ol_neurons: &[u32]) -> u32 {
-        ol_neurons
-            .iter()
-            .filter(|&&i| i < self.cue_bits)
-            .fold(0, |acc, &i| acc | (1 << i))
-    }
+    Ok(Layout::new(width, height))
 }
 
 #[derive(Clone, Debug)]
@@ -104,16 +63,10 @@ pub struct BrainConfig {
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum OutPop {
-    Il,
-    Ol,
-    PpcOut,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct OutSpike {
     pub tick: u64,
-    pub pop: OutPop,
+    /// Il (echo of injections), Ol or PpcOut.
+    pub pop: Population,
     pub neuron: u32,
 }
 
@@ -132,7 +85,7 @@ pub struct Brain {
 
 impl Brain {
     pub fn new(cfg: &BrainConfig) -> Result<Brain, BuildError> {
-        let layout = Layout::new(cfg.width, cfg.height)?;
+        let layout = layout(cfg.width, cfg.height)?;
         let mut net = Network::new();
         net.injector("IL", layout.il_size())?;
         let mem = memory::build(&mut net, &layout, cfg.decoder, "IL")?;
@@ -141,7 +94,7 @@ impl Brain {
             &mut net,
             "PPC.",
             ppc::PpcParams::NAV,
-            ("IL", layout.il_search()),
+            ("IL", layout.search()),
             &[("CA3cont", 2), ("CA3cont", 3), ("CA3cont", 4)],
         )?;
         let _ = b;
@@ -189,9 +142,9 @@ impl Brain {
             let t = self.net.now();
             self.net.step();
             for (id, pop) in [
-                (self.il, OutPop::Il),
-                (self.ol, OutPop::Ol),
-                (self.ppc_out, OutPop::PpcOut),
+                (self.il, Population::Il),
+                (self.ol, Population::Ol),
+                (self.ppc_out, Population::PpcOut),
             ] {
                 for &n in self.net.last_spikes(id) {
                     sink(OutSpike {
@@ -250,32 +203,5 @@ impl Brain {
     /// Weight resolution of the CA3 plastic projection.
     pub fn ca3_resolution(&self) -> f64 {
         memory::stdp_params(self.layout.positions()).resolution()
-    }
-}
-
-/// Host-side memory operations (SPEC §4.2): lists of (tick, il_neuron) to inject.
-pub mod ops {
-    use super::Layout;
-    pub const OP_TICKS: u64 = 30;
-    pub fn learn(l: &Layout, t: u64, p: u32, k: u32) -> Vec<(u64, u32)> {
-        let mut v = Vec::new();
-        for dt in 0..3 {
-            for b in l.cue_neurons(p) {
-                v.push((t + dt, l.il_cue(b)));
-            }
-            v.push((t + dt, l.il_content(k)));
-        }
-        v
-    }
-    pub fn recall(l: &Layout, t: u64, p: u32) -> Vec<(u64, u32)> {
-        l.cue_neurons(p)
-            .into_iter()
-            .map(|b| (t, l.il_cue(b)))
-            .collect()
-    }
-    pub fn reinforced_learn(l: &Layout, t: u64, p: u32, k: u32) -> (Vec<(u64, u32)>, u64) {
-        let mut v = learn(l, t, p, k);
-        v.extend(recall(l, t + 3 + OP_TICKS, p));
-        (v, t + 3 + 2 * OP_TICKS)
     }
 }

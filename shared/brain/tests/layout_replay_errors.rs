@@ -1,26 +1,27 @@
 //! Layout coding, ops schedules, replay input errors and the Python float format.
-use brain::{ops, replay, Layout};
+use brain::{replay, Layout};
 
 #[test]
 fn layout_coding() {
-    let l = Layout::new(6, 6).unwrap();
+    let l = Layout::new(6, 6);
     assert_eq!(l.cue_bits, 6);
     assert_eq!(
-        (l.il_size(), l.ol_size(), l.il_search(), l.il_content(2)),
+        (l.il_size(), l.ol_size(), l.search(), l.content(2)),
         (15, 14, 14, 8)
     );
     assert_eq!(l.cue_neurons(37 - 1), vec![2, 5]);
     assert_eq!(l.decode_cue(&[2, 5, 9]), 36);
-    assert_eq!(Layout::new(4, 4).unwrap().cue_bits, 5);
-    assert_eq!(Layout::new(256, 256).unwrap().cue_bits, 17);
-    assert_eq!(Layout::new(2, 2).unwrap().cue_bits, 3);
-    assert!(Layout::new(0, 5).is_err());
+    assert_eq!(Layout::new(4, 4).cue_bits, 5);
+    assert_eq!(Layout::new(256, 256).cue_bits, 17);
+    assert_eq!(Layout::new(2, 2).cue_bits, 3);
+    assert!(brain::layout(0, 5).is_err());
+    assert!(brain::layout(1, 1).is_err());
 }
 
 #[test]
 fn ops_schedules() {
-    let l = Layout::new(4, 4).unwrap();
-    let v = ops::learn(&l, 100, 6, 5);
+    let l = Layout::new(4, 4);
+    let v = l.learn(100, 6, 5);
     assert_eq!(
         v,
         vec![
@@ -35,15 +36,15 @@ fn ops_schedules() {
             (102, 10)
         ]
     );
-    assert_eq!(ops::recall(&l, 7, 6), vec![(7, 1), (7, 2)]);
-    let (r, next) = ops::reinforced_learn(&l, 100, 6, 5);
+    assert_eq!(l.recall(7, 6), vec![(7, 1), (7, 2)]);
+    let (r, next) = l.reinforced_learn(100, 6, 5);
     assert_eq!(next, 163);
     assert_eq!(&r[9..], &[(133, 1), (133, 2)]);
 }
 
 #[test]
 fn replay_rejects_bad_input_with_position() {
-    let l = Layout::new(4, 4).unwrap();
+    let l = Layout::new(4, 4);
     let e = replay::replay_text(&l, "[[1.0, 2.0], [3.0 x]]", "f.txt")
         .unwrap_err()
         .to_string();

@@ -1,5 +1,5 @@
 //! Hippocampal memory behaviour (SPEC §4.2) through the public `Brain` API.
-use brain::{ops, Brain, BrainConfig, Decoder, OutPop, OutSpike};
+use brain::{Brain, BrainConfig, Decoder, Population, OutSpike};
 
 fn brain(w: u32, h: u32, d: Decoder) -> Brain {
     Brain::new(&BrainConfig {
@@ -20,7 +20,7 @@ fn inject(b: &mut Brain, v: &[(u64, u32)]) {
 fn run_ol(b: &mut Brain, until: u64) -> Vec<(u64, u32)> {
     let mut v = Vec::new();
     b.run_until(until, &mut |s: OutSpike| {
-        if s.pop == OutPop::Ol {
+        if s.pop == Population::Ol {
             v.push((s.tick, s.neuron))
         }
     });
@@ -39,7 +39,7 @@ fn w(b: &Brain, p: u32, k: u32) -> f64 {
 /// Reinforced learn of (p, k) at `t` with the OL spikes it produces; returns next free tick.
 fn reinforced(b: &mut Brain, t: u64, p: u32, k: u32) -> (u64, Vec<(u64, u32)>) {
     let l = b.layout().clone();
-    let (v, next) = ops::reinforced_learn(&l, t, p, k);
+    let (v, next) = l.reinforced_learn(t, p, k as u8);
     inject(b, &v);
     (next, run_ol(b, next - 1))
 }
@@ -63,7 +63,7 @@ fn learn_then_recall_every_position_6x6() {
         assert_eq!(at(&ol, t + 40), vec![bits + k], "reinforce p={p}");
         assert_eq!(w(&b, p, k), 6.0, "p={p}");
         // a separate recall
-        inject(&mut b, &ops::recall(&l, next, p));
+        inject(&mut b, &l.recall(next, p));
         let ol = run_ol(&mut b, next + 29);
         cue.sort();
         assert_eq!(at(&ol, next + 6), cue, "recall p={p}");
@@ -104,12 +104,12 @@ fn relearn_overwrites_and_unrelated_weights_stay_6() {
     let mut t = t;
     for p in [1, 2, 3, 20, 36, 9] {
         t = reinforced(&mut b, t, p, 4).0;
-        inject(&mut b, &ops::recall(&l, t, p));
+        inject(&mut b, &l.recall(t, p));
         t += 30;
     }
     assert_eq!(w(&b, 8, 6), 6.0);
     assert_eq!(w(&b, 7, 3), 6.0);
-    inject(&mut b, &ops::recall(&l, t, 7));
+    inject(&mut b, &l.recall(t, 7));
     let ol = run_ol(&mut b, t + 30);
     assert_eq!(
         at(&ol, t + 7),
@@ -130,14 +130,14 @@ fn overwrite_residual(wd: u32, ht: u32, gap: u64) -> f64 {
     let l = b.layout().clone();
     let (t, _) = reinforced(&mut b, 10, 3, 5);
     assert_eq!(w(&b, 3, 5), 6.0);
-    let mut v = ops::learn(&l, t, 3, 1);
+    let mut v = l.learn(t, 3, 1);
     if gap == 3 {
         for e in v.iter_mut().filter(|e| e.0 == t + 2) {
             e.0 = t + 3;
         }
     }
     inject(&mut b, &v);
-    inject(&mut b, &ops::recall(&l, t + 33, 3));
+    inject(&mut b, &l.recall(t + 33, 3));
     let _ = run_ol(&mut b, t + 62);
     assert_eq!(w(&b, 3, 1), 6.0, "new state stored");
     w(&b, 3, 5)
@@ -155,10 +155,10 @@ fn overwrite_gap3_leaves_resolution_rounded_residual() {
 fn learn_alone_leaves_weight_near_zero_recall_stores_it() {
     let mut b = brain(4, 4, Decoder::GateLevel);
     let l = b.layout().clone();
-    inject(&mut b, &ops::learn(&l, 10, 6, 2));
+    inject(&mut b, &l.learn(10, 6, 2));
     run_ol(&mut b, 40);
     assert_eq!(w(&b, 6, 2), 0.0);
-    inject(&mut b, &ops::recall(&l, 43, 6));
+    inject(&mut b, &l.recall(43, 6));
     run_ol(&mut b, 70);
     assert_eq!(w(&b, 6, 2), 6.0);
 }
@@ -169,8 +169,8 @@ fn ca3cue_trace(wd: u32, ht: u32, d: Decoder) -> Vec<(u64, u32)> {
     let l = b.layout().clone();
     let mut t = 5;
     for p in 1..=l.positions() {
-        inject(&mut b, &ops::learn(&l, t, p, p % 8));
-        inject(&mut b, &ops::recall(&l, t + 33, p));
+        inject(&mut b, &l.learn(t, p, (p % 8) as u8));
+        inject(&mut b, &l.recall(t + 33, p));
         t += 40;
     }
     let mut out = Vec::new();
@@ -202,7 +202,7 @@ fn compact_large_grid_recall() {
     let mut t = 5;
     for p in [1, 2, 255, 256, 257, 4096, 65535, 65536, 40000] {
         let (next, _) = reinforced(&mut b, t, p, 5);
-        inject(&mut b, &ops::recall(&l, next, p));
+        inject(&mut b, &l.recall(next, p));
         let ol = run_ol(&mut b, next + 29);
         assert_eq!(at(&ol, next + 6), l.cue_neurons(p), "p={p}");
         assert_eq!(at(&ol, next + 7), vec![l.cue_bits + 5], "p={p}");
@@ -215,7 +215,7 @@ fn brain_builds_gate_level_64x64() {
     let mut b = brain(64, 64, Decoder::GateLevel);
     let l = b.layout().clone();
     let (next, _) = reinforced(&mut b, 5, 4000, 6);
-    inject(&mut b, &ops::recall(&l, next, 4000));
+    inject(&mut b, &l.recall(next, 4000));
     let ol = run_ol(&mut b, next + 10);
     assert_eq!(at(&ol, next + 7), vec![l.cue_bits + 6]);
 }
@@ -244,11 +244,11 @@ fn ppc_in_brain_outputs_command_for_goal_neighbour() {
     let mut b = brain(4, 4, Decoder::GateLevel);
     let l = b.layout().clone();
     let (t, _) = reinforced(&mut b, 10, 9, 2);
-    b.inject(t, l.il_search()).unwrap();
-    inject(&mut b, &ops::recall(&l, t + 60, 9));
+    b.inject(t, l.search()).unwrap();
+    inject(&mut b, &l.recall(t + 60, 9));
     let mut outs = Vec::new();
     b.run_until(t + 150, &mut |s| {
-        if s.pop == OutPop::PpcOut {
+        if s.pop == Population::PpcOut {
             outs.push((s.tick - t, s.neuron))
         }
     });
@@ -264,13 +264,13 @@ fn brain_is_deterministic() {
         let mut t = 3;
         let mut out = Vec::new();
         for p in [4, 9, 4, 30, 9] {
-            let (v, next) = ops::reinforced_learn(&l, t, p, (p % 3) + 2);
+            let (v, next) = l.reinforced_learn(t, p, ((p % 3) + 2) as u8);
             inject(&mut b, &v);
-            b.inject(next, l.il_search()).unwrap();
+            b.inject(next, l.search()).unwrap();
             for s in 0..4 {
                 inject(
                     &mut b,
-                    &ops::recall(&l, next + 30 * s, [4, 9, 30, 7][s as usize]),
+                    &l.recall(next + 30 * s, [4, 9, 30, 7][s as usize]),
                 );
             }
             t = next + 130;
@@ -280,7 +280,7 @@ fn brain_is_deterministic() {
         (out, w)
     };
     let a = run(Decoder::GateLevel);
-    assert!(a.0.iter().any(|s| s.pop == OutPop::PpcOut));
+    assert!(a.0.iter().any(|s| s.pop == Population::PpcOut));
     assert_eq!(a, run(Decoder::GateLevel));
     assert_eq!(a, run(Decoder::Compact));
 }

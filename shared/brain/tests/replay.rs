@@ -15,7 +15,7 @@ fn reference(exp: &str, file: &str) -> String {
 }
 
 fn check(exp: &str, w: u32, h: u32) {
-    let l = Layout::new(w, h).unwrap();
+    let l = Layout::new(w, h);
     let got = replay::replay_text(&l, &reference(exp, "out_mem_spikes.txt"), exp).unwrap();
     let want_text = reference(exp, "final_w.txt");
     let want = replay::parse_weights(&want_text, "final_w.txt").unwrap();

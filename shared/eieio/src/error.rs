@@ -41,7 +41,7 @@ impl ParseError {
         }
     }
     /// Shift the offset when a sub-message was parsed out of a larger buffer.
-    pub(crate) fn shifted(self, by: usize) -> ParseError {
+    pub fn shifted(self, by: usize) -> ParseError {
         match self {
             ParseError::Truncated {
                 field,

@@ -7,20 +7,19 @@
 //! * [`db`]: the tool chain's SQLite database (schema of `db.sql` in spinnfrontendcommon):
 //!   writer for the board side, reader for the host side.
 //! * [`notify`]: the database notification handshake, both halves.
-//! * [`board`]: plays the board + tool chain for tests and board-less users.
-//! * [`link`]: the host logic of the spinnaker-link service.
+//! * [`ext`]: hipponav's own command ids and population labels.
+//!
+//! The emulated board is the `board` crate; the host logic of the link lives in the
+//! spinnaker-link service.
 //!
 //! The wire format was taken from the reference implementation's documented
 //! behaviour (spinnman 7.4); the byte-compatibility tests in
 //! `tests/python/spinnaker_eieio_compat.py` check it against that package.
-pub mod board;
-#[cfg(feature = "brain")]
-pub mod board_cli;
 pub mod command;
 pub mod data;
 pub mod db;
 mod error;
-pub mod link;
+pub mod ext;
 pub mod notify;
 pub mod sdp;
 

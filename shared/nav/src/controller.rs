@@ -6,34 +6,15 @@
 //! [`Quirks::Corrected`] changes exactly two things, both marked in the code:
 //! the initial "last chosen free cell" m is none instead of cell (0,0), and in
 //! [`Sensing::Scan`] the right/left replies use directions d−1 / d+1 wrapped modulo 4.
-use crate::coding::{state, Coding};
-use crate::world::{Cell, Heading, World};
+pub use vocab::{Population, Reading};
+use vocab::{state, Cell, Grid, Heading, Layout, World};
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
-
-/// Output population of a spike observed from the core.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
-pub enum Pop {
-    /// Echo of injected spikes.
-    Il,
-    Ol,
-    PpcOut,
-}
-
-impl Pop {
-    pub fn name(self) -> &'static str {
-        match self {
-            Pop::Il => "il",
-            Pop::Ol => "ol",
-            Pop::PpcOut => "ppc",
-        }
-    }
-}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Spike {
     pub tick: u64,
-    pub pop: Pop,
+    pub pop: Population,
     pub neuron: u32,
 }
 
@@ -44,7 +25,7 @@ pub enum NavError {
     #[error("robot: {0}")]
     Robot(String),
     #[error(transparent)]
-    World(#[from] crate::world::WorldError),
+    World(#[from] vocab::WorldError),
     #[error("{path}: {msg}")]
     Io { path: String, msg: String },
     #[error("checkpoint: {0}")]
@@ -57,16 +38,6 @@ pub trait CoreIo {
     fn inject(&mut self, spikes: &[(u64, u32)]) -> Result<(), NavError>;
     /// Simulate up to and including `tick`, delivering every output spike in tick order.
     fn run_until(&mut self, tick: u64, sink: &mut dyn FnMut(Spike)) -> Result<(), NavError>;
-}
-
-/// One ultrasound reading.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub enum Reading {
-    Free,
-    Obstacle,
-    /// The neighbour is outside the grid (the physical robot reports the arena wall
-    /// as an obstacle; the host ignores it because the cell is outside the grid).
-    Wall,
 }
 
 pub trait RobotIo {
@@ -181,24 +152,23 @@ impl Task {
             heading: w.heading,
         }
     }
+    pub fn grid(&self) -> Grid {
+        Grid {
+            width: self.width,
+            height: self.height,
+        }
+    }
     pub fn pos(&self, c: Cell) -> u32 {
-        c.1 * self.width + c.0 + 1
+        self.grid().pos(c)
     }
     pub fn cell(&self, p: u32) -> Cell {
-        if p == 0 {
-            return (self.width - 1, 0);
-        }
-        ((p - 1) % self.width, (p - 1) / self.width)
+        self.grid().cell(p)
     }
     pub fn neighbour(&self, c: Cell, d: Heading) -> Option<Cell> {
-        let (dx, dy) = d.delta();
-        let (x, y) = (c.0 as i64 + dx, c.1 as i64 + dy);
-        (x >= 0 && y >= 0 && x < self.width as i64 && y < self.height as i64)
-            .then_some((x as u32, y as u32))
+        self.grid().neighbour(c, d)
     }
     fn manhattan(&self, a: Cell) -> u64 {
-        (a.0 as i64 - self.goal.0 as i64).unsigned_abs()
-            + (a.1 as i64 - self.goal.1 as i64).unsigned_abs()
+        Grid::manhattan(a, self.goal)
     }
 }
 
@@ -339,7 +309,7 @@ pub struct Summary {
 
 pub struct Controller {
     cfg: Config,
-    coding: Coding,
+    layout: Layout,
     st: Checkpoint,
     on_path: HashSet<u32>,
     known_obst: HashSet<u32>,
@@ -387,12 +357,12 @@ impl Controller {
     /// Continue from a checkpoint (e.g. after a planner restart). The core must be at
     /// the checkpoint's tick with the weights it had then.
     pub fn resume(cfg: Config, cp: Checkpoint) -> Controller {
-        let coding = Coding::new(cp.task.width, cp.task.height);
+        let layout = Layout::new(cp.task.width, cp.task.height);
         Controller {
             on_path: cp.path.iter().copied().collect(),
             known_obst: cp.known_obstacles.iter().copied().collect(),
             cfg,
-            coding,
+            layout,
             st: cp,
         }
     }
@@ -400,8 +370,8 @@ impl Controller {
     pub fn checkpoint(&self) -> &Checkpoint {
         &self.st
     }
-    pub fn coding(&self) -> Coding {
-        self.coding
+    pub fn layout(&self) -> Layout {
+        self.layout
     }
     pub fn done(&self) -> bool {
         self.st.finish || self.st.unachievable.is_some()
@@ -409,7 +379,7 @@ impl Controller {
     fn max_iterations(&self) -> u64 {
         self.cfg
             .max_iterations
-            .unwrap_or(16 * self.coding.positions() as u64 + 64)
+            .unwrap_or(16 * self.layout.positions() as u64 + 64)
     }
 
     /// Run to the end (goal or unachievable).
@@ -479,9 +449,9 @@ impl Controller {
                 obs.spike(&s);
                 if let Some(w) = win.as_deref_mut() {
                     match s.pop {
-                        Pop::Ol => w.ol.push((s.tick, s.neuron)),
-                        Pop::PpcOut => w.ppc.push((s.tick, s.neuron)),
-                        Pop::Il => {}
+                        Population::Ol => w.ol.push((s.tick, s.neuron)),
+                        Population::PpcOut => w.ppc.push((s.tick, s.neuron)),
+                        _ => {}
                     }
                 }
             })?;
@@ -509,7 +479,7 @@ impl Controller {
         k: u8,
     ) -> Result<(), NavError> {
         let t = self.st.tick;
-        let (inj, next) = self.coding.reinforced_learn(t, p, k);
+        let (inj, next) = self.layout.reinforced_learn(t, p, k);
         core.inject(&inj)?;
         obs.learn(p, k, t);
         self.st.counts.learns += 1;
@@ -620,12 +590,12 @@ impl Controller {
         let s = self.st.tick;
         let slot = self.cfg.timing.slot;
         let mut win = Window::default();
-        core.inject(&[(s, self.coding.search())])?;
+        core.inject(&[(s, self.layout.search())])?;
         for (k, i) in Heading::ALL.into_iter().enumerate() {
             let t = s + slot * k as u64;
             if let Some(q) = task.neighbour(self.st.c, i) {
                 if Some(q) != self.st.l && (self.st.backtracking || !self.in_path(q)) {
-                    core.inject(&self.coding.recall(t, task.pos(q)))?;
+                    core.inject(&self.layout.recall(t, task.pos(q)))?;
                     self.st.counts.recalls += 1;
                 }
             }
@@ -647,7 +617,7 @@ impl Controller {
                 j += 1;
             }
             let ids: Vec<u32> = win.ol[i..j].iter().map(|x| x.1).collect();
-            let has = |k: u8| self.coding.contents(&ids).any(|c| c == k);
+            let has = |k: u8| self.layout.contents(&ids).any(|c| c == k);
             if has(state::DEAD_END) {
                 // ignored
             } else if has(state::OBSTACLE) {
@@ -664,7 +634,7 @@ impl Controller {
             } else if has(state::FREE) {
                 free.push(task.cell(last_cue));
             } else {
-                last_cue = self.coding.decode_cue(&ids);
+                last_cue = self.layout.decode_cue(&ids);
             }
             i = j;
         }

@@ -1,33 +1,32 @@
-//! Navigation: world files, the global-planner controller (SPEC §5), the memory sweep
-//! (SPEC §6), result writers and an in-process runner.
+//! Navigation: the global-planner controller (SPEC §5), the memory-sweep decoding
+//! (SPEC §6) and the result writers. No engine, no transport: the spiking core and the
+//! robot are traits ([`CoreIo`], [`RobotIo`]); `experiment` runs the controller on the
+//! in-process brain, `global-planner` over the bus.
 //!
-//! * [`world`]: TOML world files (`launch/worlds/*.toml`), errors with line/column,
-//!   [`World::generate`] for large deterministic grids.
+//! World files, cells, headings, cell states and the cue-bit layout are the
+//! `vocab` crate's.
+//!
 //! * [`controller`]: [`Controller`] drives a [`CoreIo`] (injected spikes in, output
 //!   spikes out, lockstep grants per operation) and a [`RobotIo`]. [`Observer`] sees
 //!   spikes, map updates (`learn`), moves and iteration boundaries with a
 //!   serde [`Checkpoint`]; [`Controller::resume`] continues from one. A multi-process
 //!   planner implements `CoreIo` over the bus (inject → `core/inject`, `run_until(T)` →
 //!   `core/grant` + wait for `core/reached(T)`), `RobotIo` over `robot/cmd` / `robot/reply`.
-//! * [`coding`]: IL/OL neuron ids and memory operations (same as `brain::Layout`/`ops`).
-//! * [`sweep`]: SPEC §6 decoding; [`brain_io::sweep`] runs it on a fresh brain.
+//! * [`sweep`]: SPEC §6 sweep over any `CoreIo` and its decoding.
+//! * [`realtime::Realtime`]: wall-clock pacing of a `CoreIo` (real-time mode).
 //! * [`output`]: `final_map.txt`, `final_w.txt`, `out_*_spikes.txt` byte-compatible with
 //!   the reference files; `summary.json`; `spikes.csv`; a text grid.
 //! * [`mock::MockCore`]: an operation-level stand-in for the core (tests).
-//! * [`runner::run_world`]: brain + controller + [`sim::SimRobot`] in one process.
-pub mod brain_io;
-pub mod coding;
 pub mod controller;
 pub mod mock;
 pub mod output;
+pub mod realtime;
 pub mod record;
-pub mod runner;
 pub mod sim;
 pub mod sweep;
-pub mod world;
 
 pub use controller::{
-    Checkpoint, Config, Controller, CoreIo, NavError, Observer, Pop, Quirks, Reading, RobotIo,
+    Checkpoint, Config, Controller, CoreIo, NavError, Observer, Population, Quirks, Reading, RobotIo,
     Sensing, Spike, Summary, Task, Timing,
 };
-pub use world::{Heading, World};
+pub use vocab::{Cell, Heading, World};

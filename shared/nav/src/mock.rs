@@ -4,15 +4,15 @@
 //! bits at t+6 and the stored content at t+7; a recall in slot k of a PPC search
 //! (t = S + 30k, k < 4) of a goal/step/crossroad cell gives PPC output k at t+10.
 //! A learn pattern (cue + content at t, t+1, t+2) stores the content immediately.
-use crate::coding::Coding;
-use crate::controller::{CoreIo, NavError, Pop, Spike};
+use vocab::Layout;
+use crate::controller::{CoreIo, NavError, Population, Spike};
 use std::collections::{BTreeMap, HashMap};
 
 pub struct MockCore {
-    coding: Coding,
+    layout: Layout,
     now: u64,
     pending: BTreeMap<u64, Vec<u32>>,
-    out: BTreeMap<u64, Vec<(Pop, u32)>>,
+    out: BTreeMap<u64, Vec<(Population, u32)>>,
     /// position → state
     pub map: HashMap<u32, u8>,
     last_search: Option<u64>,
@@ -22,7 +22,7 @@ pub struct MockCore {
 impl MockCore {
     pub fn new(width: u32, height: u32) -> MockCore {
         MockCore {
-            coding: Coding::new(width, height),
+            layout: Layout::new(width, height),
             now: 0,
             pending: BTreeMap::new(),
             out: BTreeMap::new(),
@@ -36,12 +36,12 @@ impl MockCore {
     }
 
     fn process(&mut self, t: u64, ids: &[u32]) {
-        let b = self.coding.cue_bits;
-        let p = self.coding.decode_cue(ids);
-        if ids.contains(&self.coding.search()) {
+        let b = self.layout.cue_bits;
+        let p = self.layout.decode_cue(ids);
+        if ids.contains(&self.layout.search()) {
             self.last_search = Some(t);
         }
-        let content: Vec<u8> = self.coding.contents(ids).collect();
+        let content: Vec<u8> = self.layout.contents(ids).collect();
         if let Some(&k) = content.first() {
             // the 2nd/3rd tick of a learn pattern repeat the first
             if self.last_learn != Some((t.saturating_sub(1), p))
@@ -51,21 +51,21 @@ impl MockCore {
                 self.last_learn = Some((t, p));
             }
         } else if p != 0 {
-            let mut cue: Vec<(Pop, u32)> =
-                self.coding.cue_neurons(p).map(|n| (Pop::Ol, n)).collect();
+            let mut cue: Vec<(Population, u32)> =
+                self.layout.cue_neurons(p).into_iter().map(|n| (Population::Ol, n)).collect();
             self.out.entry(t + 6).or_default().append(&mut cue);
             if let Some(&k) = self.map.get(&p) {
                 self.out
                     .entry(t + 7)
                     .or_default()
-                    .push((Pop::Ol, b + k as u32));
+                    .push((Population::Ol, b + k as u32));
                 if let Some(s) = self.last_search {
                     let dt = t - s;
                     if (2..=4).contains(&k) && dt.is_multiple_of(30) && dt / 30 < 4 {
                         self.out
                             .entry(t + 10)
                             .or_default()
-                            .push((Pop::PpcOut, (dt / 30) as u32));
+                            .push((Population::PpcOut, (dt / 30) as u32));
                     }
                 }
             }
@@ -82,7 +82,7 @@ impl CoreIo for MockCore {
                     self.now
                 )));
             }
-            if n > self.coding.search() {
+            if n > self.layout.search() {
                 return Err(NavError::Core(format!("IL neuron {n} does not exist")));
             }
             self.pending.entry(t).or_default().push(n);
@@ -97,7 +97,7 @@ impl CoreIo for MockCore {
                 for &n in &ids {
                     sink(Spike {
                         tick: t,
-                        pop: Pop::Il,
+                        pop: Population::Il,
                         neuron: n,
                     });
                 }

@@ -1,7 +1,6 @@
 //! Result files in the reference text formats (SPEC §10), plus summary JSON, spike
 //! CSV and a text rendering of maps. Reusable by the map-store service.
-use crate::coding::state;
-use crate::controller::{NavError, Pop, Spike, Summary};
+use crate::controller::{NavError, Population, Spike, Summary};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -68,7 +67,7 @@ pub fn format_weights(w: &[(u32, u32, f64)]) -> String {
 
 /// `out_mem_spikes.txt` / `out_ppc_spikes.txt`: per neuron `0..n`, its spike ticks as
 /// floats (ms).
-pub fn format_spike_lists(spikes: &[Spike], pop: Pop, n: u32) -> String {
+pub fn format_spike_lists(spikes: &[Spike], pop: Population, n: u32) -> String {
     let mut per: Vec<Vec<u64>> = vec![Vec::new(); n as usize];
     for s in spikes.iter().filter(|s| s.pop == pop) {
         if let Some(v) = per.get_mut(s.neuron as usize) {
@@ -230,12 +229,12 @@ pub fn write_run(dir: &Path, o: &RunOutputs) -> Result<Vec<String>, NavError> {
     write(
         dir,
         "out_mem_spikes.txt",
-        &format_spike_lists(o.spikes, Pop::Ol, o.cue_bits + 8),
+        &format_spike_lists(o.spikes, Population::Ol, o.cue_bits + 8),
     )?;
     write(
         dir,
         "out_ppc_spikes.txt",
-        &format_spike_lists(o.spikes, Pop::PpcOut, 4),
+        &format_spike_lists(o.spikes, Population::PpcOut, 4),
     )?;
     write(dir, "spikes.csv", &format_spikes_csv(o.spikes))?;
     let mut js =
@@ -288,8 +287,8 @@ pub fn render_grid(map: &[u8], width: u32, height: u32, path: &[u32]) -> String 
         s.push('\n');
     }
     s.push_str("legend: ");
-    for (k, name) in state::NAMES.iter().enumerate() {
-        let _ = write!(s, "{}={} ", STATE_CHARS[k], name);
+    for k in vocab::CellState::ALL {
+        let _ = write!(s, "{}={} ", STATE_CHARS[k as usize], k.label());
     }
     s.push_str(" [ ]=robot path\n");
     s
@@ -331,22 +330,22 @@ mod tests {
         let sp = [
             Spike {
                 tick: 11,
-                pop: Pop::Ol,
+                pop: Population::Ol,
                 neuron: 0,
             },
             Spike {
                 tick: 14,
-                pop: Pop::Ol,
+                pop: Population::Ol,
                 neuron: 0,
             },
             Spike {
                 tick: 15,
-                pop: Pop::Ol,
+                pop: Population::Ol,
                 neuron: 2,
             },
         ];
         assert_eq!(
-            format_spike_lists(&sp, Pop::Ol, 3),
+            format_spike_lists(&sp, Population::Ol, 3),
             "[[11.0, 14.0], [], [15.0]]"
         );
     }

@@ -1,7 +1,7 @@
 //! An [`Observer`] that records everything a run produces, with an optional
 //! per-iteration progress callback.
 use crate::controller::{Checkpoint, IterationReport, Observer, Spike};
-use crate::world::Heading;
+use vocab::Heading;
 
 #[derive(Default)]
 pub struct Recorder {
@@ -32,7 +32,7 @@ impl Recorder {
 
 impl Observer for Recorder {
     fn spike(&mut self, s: &Spike) {
-        if !(self.skip_il && s.pop == crate::controller::Pop::Il) {
+        if !(self.skip_il && s.pop == vocab::Population::Il) {
             self.spikes.push(*s);
         }
     }

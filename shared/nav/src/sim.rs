@@ -1,6 +1,6 @@
 //! A simulated robot in a grid world.
 use crate::controller::{NavError, Reading, RobotIo};
-use crate::world::{Cell, Heading, World};
+use vocab::{Cell, Heading, World};
 
 pub struct SimRobot {
     world: World,
@@ -33,7 +33,7 @@ impl SimRobot {
 
 impl RobotIo for SimRobot {
     fn scan(&mut self, heading: Heading) -> Result<[Reading; 3], NavError> {
-        let h = heading.code();
+        let h = heading.code() as u32;
         let at = |c: u32| self.read(Heading::from_code(c % 4).expect("code < 4"));
         Ok([at(h + 3), at(h), at(h + 1)])
     }

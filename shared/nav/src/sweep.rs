@@ -1,6 +1,6 @@
 //! Memory sweep (SPEC §6): read the map out of a memory by recalling every position.
-use crate::coding::{state, Coding};
-use crate::controller::{CoreIo, NavError, Pop, Spike};
+use vocab::{state, Layout};
+use crate::controller::{CoreIo, NavError, Population, Spike};
 use std::collections::BTreeMap;
 
 /// Ticks between consecutive recalls of the sweep.
@@ -12,9 +12,9 @@ pub const SWEEP_START: u64 = 5;
 /// and decode the map. Returns the map (row-major state ids) and the spikes seen.
 pub fn sweep_core(
     core: &mut dyn CoreIo,
-    coding: Coding,
+    layout: Layout,
 ) -> Result<(Vec<u8>, Vec<Spike>), NavError> {
-    let n = coding.positions();
+    let n = layout.positions();
     let mut spikes = Vec::new();
     let mut by_tick: BTreeMap<u64, Vec<u32>> = BTreeMap::new();
     // inject in chunks so huge grids do not queue everything at once
@@ -24,27 +24,27 @@ pub fn sweep_core(
         let hi = (p + chunk - 1).min(n);
         let mut inj = Vec::new();
         for q in p..=hi {
-            inj.extend(coding.recall(SWEEP_START + SWEEP_SPACING * (q - 1) as u64, q));
+            inj.extend(layout.recall(SWEEP_START + SWEEP_SPACING * (q - 1) as u64, q));
         }
         core.inject(&inj)?;
         let end = SWEEP_START + SWEEP_SPACING * hi as u64 - 1;
         core.run_until(end, &mut |s: Spike| {
-            if s.pop == Pop::Ol {
+            if s.pop == Population::Ol {
                 by_tick.entry(s.tick).or_default().push(s.neuron);
             }
             spikes.push(s);
         })?;
         p = hi + 1;
     }
-    Ok((decode_sweep(coding, &by_tick), spikes))
+    Ok((decode_sweep(layout, &by_tick), spikes))
 }
 
 /// SPEC §6 decoding of OL spikes grouped by tick.
-pub fn decode_sweep(coding: Coding, by_tick: &BTreeMap<u64, Vec<u32>>) -> Vec<u8> {
-    let n = coding.positions();
+pub fn decode_sweep(layout: Layout, by_tick: &BTreeMap<u64, Vec<u32>>) -> Vec<u8> {
+    let n = layout.positions();
     let mut map = vec![state::UNEXPLORED; n as usize];
     for (&t, ids) in by_tick {
-        let p = coding.decode_cue(ids);
+        let p = layout.decode_cue(ids);
         if p == 0 || p > n {
             continue;
         }
@@ -52,7 +52,7 @@ pub fn decode_sweep(coding: Coding, by_tick: &BTreeMap<u64, Vec<u32>>) -> Vec<u8
             continue;
         };
         let mut fired = [false; 8];
-        for k in coding.contents(next) {
+        for k in layout.contents(next) {
             fired[k as usize] = true;
         }
         if fired[state::STEP as usize] || fired[state::CROSSROAD as usize] {
@@ -75,7 +75,7 @@ mod tests {
         core.map.insert(3, 4);
         core.map.insert(11, 6);
         core.map.insert(16, 7);
-        let (m, _) = sweep_core(&mut core, Coding::new(4, 4)).unwrap();
+        let (m, _) = sweep_core(&mut core, Layout::new(4, 4)).unwrap();
         let mut want = vec![0u8; 16];
         want[2] = 4;
         want[10] = 6;
@@ -84,7 +84,7 @@ mod tests {
     }
     #[test]
     fn priority_rule() {
-        let c = Coding::new(4, 4);
+        let c = Layout::new(4, 4);
         let mut bt = BTreeMap::new();
         // position 3 (bits 0,1): step + free → step; position 4: free + obstacle → obstacle
         bt.insert(10, vec![0, 1]);

@@ -156,7 +156,7 @@ impl CoreIo for NoPpc {
     }
     fn run_until(&mut self, t: u64, sink: &mut dyn FnMut(Spike)) -> Result<(), NavError> {
         self.0.run_until(t, &mut |s: Spike| {
-            if s.pop != Pop::PpcOut {
+            if s.pop != Population::PpcOut {
                 sink(s)
             }
         })

@@ -18,6 +18,8 @@ use std::marker::PhantomData;
 
 pub mod fixed;
 pub use fixed::{CapacityError, FixedStr, FixedVec};
+/// The shared vocabulary the messages carry as raw codes.
+pub use vocab::{state, validate_robot_id, CellState, Heading, Population, Reading};
 
 /// Bumped whenever any message layout or meaning changes.
 pub const PROTOCOL_VERSION: u16 = 1;
@@ -61,30 +63,6 @@ macro_rules! code_enum {
 }
 
 code_enum! {
-    /// Which population a spike batch belongs to.
-    Population: u32, "SpikeBatch"."population" {
-        /// Input layer (injector): cue bits, content neurons, PPC searching input.
-        Il = 0,
-        /// Output layer: cue bits and content neurons.
-        Ol = 1,
-        /// PPC command outputs (0 up, 1 left, 2 down, 3 right).
-        PpcOut = 2,
-        Ca3Cue = 3,
-        Ca3Cont = 4,
-    }
-}
-
-code_enum! {
-    /// Allocentric direction / heading. Numbering as SPEC §5.
-    Direction: u8, "RobotCmd"."direction" {
-        Up = 0,
-        Left = 1,
-        Down = 2,
-        Right = 3,
-    }
-}
-
-code_enum! {
     /// What a robot command asks for.
     CmdKind: u8, "RobotCmd"."kind" {
         Move = 1,
@@ -100,18 +78,6 @@ code_enum! {
         MoveDone = 1,
         Scan = 2,
         Error = 3,
-    }
-}
-
-code_enum! {
-    /// One sensor reading (scan reply), in the robot's own codes where they exist.
-    Reading: u8, "RobotReply"."readings" {
-        Free = 5,
-        Obstacle = 6,
-        /// Outside the grid (the simulator knows; the physical robot reports Obstacle).
-        Wall = 0xFE,
-        /// The reading was lost (timeout after retries).
-        Missing = 0xFF,
     }
 }
 
@@ -151,7 +117,12 @@ impl SpikeBatch {
         }
     }
     pub fn population(&self) -> Result<Population, DecodeError> {
-        Population::try_from(self.population)
+        Population::from_code(self.population).ok_or(DecodeError {
+            message: "SpikeBatch",
+            field: "population",
+            value: self.population as u64,
+            expected: "0=Il 1=Ol 2=PpcOut 3=Ca3Cue 4=Ca3Cont",
+        })
     }
 }
 
@@ -218,7 +189,7 @@ pub struct RobotCmd {
     pub seq: u64,
     /// [`CmdKind`] code.
     pub kind: u8,
-    /// [`Direction`] code (moves; for Reset the heading).
+    /// [`Heading`] code (moves; for Reset the heading).
     pub direction: u8,
     #[serde(skip)]
     pub _pad: [u8; 2],
@@ -231,8 +202,8 @@ impl RobotCmd {
     pub fn kind(&self) -> Result<CmdKind, DecodeError> {
         CmdKind::try_from(self.kind)
     }
-    pub fn direction(&self) -> Result<Direction, DecodeError> {
-        Direction::try_from(self.direction)
+    pub fn direction(&self) -> Result<Heading, DecodeError> {
+        decode_heading(self.direction, "RobotCmd", "direction")
     }
 }
 
@@ -257,11 +228,15 @@ impl RobotReply {
         ReplyKind::try_from(self.kind)
     }
     pub fn readings(&self) -> Result<[Reading; 3], DecodeError> {
-        Ok([
-            Reading::try_from(self.readings[0])?,
-            Reading::try_from(self.readings[1])?,
-            Reading::try_from(self.readings[2])?,
-        ])
+        let r = |c: u8| {
+            Reading::from_code(c).ok_or(DecodeError {
+                message: "RobotReply",
+                field: "readings",
+                value: c as u64,
+                expected: "5=Free 6=Obstacle 254=Wall 255=Missing",
+            })
+        };
+        Ok([r(self.readings[0])?, r(self.readings[1])?, r(self.readings[2])?])
     }
 }
 
@@ -274,7 +249,7 @@ pub struct Pose {
     pub seq: u64,
     pub cell_x: i32,
     pub cell_y: i32,
-    /// [`Direction`] code.
+    /// [`Heading`] code.
     pub heading: u8,
     #[serde(skip)]
     pub _pad: [u8; 7],
@@ -283,26 +258,24 @@ pub struct Pose {
     pub theta: f64,
 }
 
-/// Cell states (SPEC §4.1).
-pub mod state {
-    pub const UNEXPLORED: u8 = 0;
-    pub const START: u8 = 1;
-    pub const GOAL: u8 = 2;
-    pub const STEP: u8 = 3;
-    pub const CROSSROAD: u8 = 4;
-    pub const FREE: u8 = 5;
-    pub const OBSTACLE: u8 = 6;
-    pub const DEAD_END: u8 = 7;
-    pub const NAMES: [&str; 8] = [
-        "unexplored",
-        "start",
-        "goal",
-        "step",
-        "crossroad",
-        "free",
-        "obstacle",
-        "dead_end",
-    ];
+impl Pose {
+    pub fn heading(&self) -> Result<Heading, DecodeError> {
+        decode_heading(self.heading, "Pose", "heading")
+    }
+}
+
+/// A heading code field.
+pub fn decode_heading(
+    code: u8,
+    message: &'static str,
+    field: &'static str,
+) -> Result<Heading, DecodeError> {
+    Heading::from_code(code as u32).ok_or(DecodeError {
+        message,
+        field,
+        value: code as u64,
+        expected: "0=Up 1=Left 2=Down 3=Right",
+    })
 }
 
 /// The planner stored `state` for `position` (1-based) at `tick` (a reinforced learn).
@@ -436,23 +409,6 @@ pub mod topics {
     pub const STATUS: Topic<Status> = Topic::new("status");
 }
 
-/// Robot ids become part of iceoryx2 service names and Zenoh keys: keep them to
-/// characters valid in both.
-pub fn validate_robot_id(id: &str) -> Result<(), String> {
-    if id.is_empty() || id.len() > 32 {
-        return Err(format!("robot id {id:?}: must be 1..=32 characters"));
-    }
-    if let Some(c) = id
-        .chars()
-        .find(|c| !(c.is_ascii_alphanumeric() || *c == '_' || *c == '-'))
-    {
-        return Err(format!(
-            "robot id {id:?}: character {c:?} not allowed (use a-z, A-Z, 0-9, '_', '-')"
-        ));
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -479,7 +435,12 @@ mod tests {
 
     #[test]
     fn unknown_codes_name_the_field() {
-        let e = Population::try_from(9).unwrap_err();
+        let e = SpikeBatch {
+            population: 9,
+            ..Default::default()
+        }
+        .population()
+        .unwrap_err();
         assert_eq!(e.field, "population");
         assert!(
             e.to_string()

@@ -118,7 +118,7 @@ impl RobotClient {
         })
     }
 
-    pub fn step(&mut self, d: protocol::Direction) -> Result<(), ClientError> {
+    pub fn step(&mut self, d: protocol::Heading) -> Result<(), ClientError> {
         self.call(Command::Move(d)).map(|_| ())
     }
 }

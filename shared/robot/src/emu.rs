@@ -19,10 +19,9 @@
 //! Fault injection ([`Fault`]) for tests: dropped, garbage or late replies, a silent
 //! robot, and a restart (the command is lost, the firmware forgets its heading and
 //! ignores commands while booting; the robot does not move, it is a physical body).
-use crate::geometry::{self, Cell};
+use crate::geometry;
 use crate::wire::{HostByte, SensorByte};
-use crate::world::{GridWorld, Sight};
-use protocol::Direction;
+use vocab::{Cell, Heading, Reading, World};
 use std::net::{SocketAddr, UdpSocket};
 use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -181,21 +180,21 @@ pub struct EmuStats {
 }
 
 pub struct Emulator {
-    world: GridWorld,
+    world: World,
     cell: Cell,
-    heading: Direction,
-    believed: Direction,
+    heading: Heading,
+    believed: Heading,
     cfg: EmuConfig,
     deaf_until: u32,
     stats: EmuStats,
 }
 
 /// The firmware's heading after power-on (SPEC §7).
-pub const FIRMWARE_START_HEADING: Direction = Direction::Down;
+pub const FIRMWARE_START_HEADING: Heading = Heading::Down;
 
 impl Emulator {
     /// A robot standing on the world's start cell, physically facing the world's heading.
-    pub fn new(world: GridWorld, cfg: EmuConfig) -> Emulator {
+    pub fn new(world: World, cfg: EmuConfig) -> Emulator {
         Emulator {
             cell: world.start,
             heading: world.heading,
@@ -207,26 +206,26 @@ impl Emulator {
         }
     }
     /// Physical pose (ground truth).
-    pub fn pose(&self) -> (Cell, Direction) {
+    pub fn pose(&self) -> (Cell, Heading) {
         (self.cell, self.heading)
     }
     /// The firmware's believed heading.
-    pub fn believed_heading(&self) -> Direction {
+    pub fn believed_heading(&self) -> Heading {
         self.believed
     }
     pub fn stats(&self) -> &EmuStats {
         &self.stats
     }
-    pub fn world(&self) -> &GridWorld {
+    pub fn world(&self) -> &World {
         &self.world
     }
 
     /// The three reading bytes the sensor would give now (right, front, left).
     pub fn readings(&self) -> [SensorByte; 3] {
-        geometry::sensor_cells(self.cell, self.heading).map(|c| match self.world.sight(c) {
-            Sight::Free => SensorByte::Free,
+        geometry::sensor_directions(self.heading).map(|d| match self.world.sight(self.cell, d) {
+            Reading::Free => SensorByte::Free,
             // The ultrasound sees the arena wall like any obstacle.
-            Sight::Obstacle | Sight::Wall => SensorByte::Obstacle,
+            _ => SensorByte::Obstacle,
         })
     }
 
@@ -273,7 +272,7 @@ impl Emulator {
         }
     }
 
-    fn do_move(&mut self, target: Direction) -> Response {
+    fn do_move(&mut self, target: Heading) -> Response {
         self.stats.moves += 1;
         let diff = target.code() as i32 - self.believed.code() as i32;
         let turn = if self.cfg.quirks {
@@ -286,8 +285,8 @@ impl Emulator {
         };
         self.heading = geometry::rotate(self.heading, turn);
         self.believed = target;
-        let ahead = geometry::neighbour(self.cell, self.heading);
-        if self.world.sight(ahead) == Sight::Free {
+        let ahead = self.world.neighbour(self.cell, self.heading);
+        if let Some(ahead) = ahead.filter(|&q| !self.world.is_obstacle(q)) {
             self.cell = ahead;
         } else {
             self.stats.bumps += 1;
@@ -365,7 +364,7 @@ pub struct EmuHandle {
 }
 
 impl EmuHandle {
-    pub fn pose(&self) -> (Cell, Direction) {
+    pub fn pose(&self) -> (Cell, Heading) {
         self.emu
             .lock()
             .map(|e| e.pose())
@@ -504,9 +503,9 @@ impl UdpEmulator {
 mod tests {
     use super::*;
 
-    fn demo() -> GridWorld {
+    fn demo() -> World {
         // robotDemo (SPEC §9): 4×4, start (2,0), goal (0,3), obstacle at position 11 = (2,2).
-        GridWorld::parse(
+        World::parse(
             "grid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"",
             "demo",
             "demo",
@@ -522,15 +521,15 @@ mod tests {
         assert_eq!(r.replies, vec![vec![5], vec![5], vec![5]]);
         // Move down to (2,1): front is now the obstacle (2,2).
         assert!(e.handle(&[3]).replies.is_empty());
-        assert_eq!(e.pose(), ((2, 1), Direction::Down));
+        assert_eq!(e.pose(), ((2, 1), Heading::Down));
         assert_eq!(e.handle(&[5]).replies, vec![vec![5], vec![6], vec![5]]);
         // Move right to (3,1), facing right: right (3,2) free, front (4,1) wall → 6, left (3,0) free.
         e.handle(&[4]);
-        assert_eq!(e.pose(), ((3, 1), Direction::Right));
+        assert_eq!(e.pose(), ((3, 1), Heading::Right));
         assert_eq!(e.handle(&[5]).replies, vec![vec![5], vec![6], vec![5]]);
         // Moving into the wall: the robot stays.
         e.handle(&[4]);
-        assert_eq!(e.pose(), ((3, 1), Direction::Right));
+        assert_eq!(e.pose(), ((3, 1), Heading::Right));
         assert_eq!(e.stats().bumps, 1);
         // Bad datagrams are counted and ignored.
         assert_eq!(e.handle(&[9]), Response::default());
@@ -549,17 +548,17 @@ mod tests {
         let mut e = Emulator::new(w.clone(), cfg.clone());
         // Belief down(2) → up(0): diff −2 → one clockwise quarter turn: physically facing left.
         e.handle(&[1]);
-        assert_eq!(e.pose(), ((0, 1), Direction::Left));
-        assert_eq!(e.believed_heading(), Direction::Up);
+        assert_eq!(e.pose(), ((0, 1), Heading::Left));
+        assert_eq!(e.believed_heading(), Heading::Up);
         // Belief up(0) → right(3): diff +3 → turns left (ccw): from left to down.
         e.handle(&[4]);
-        assert_eq!(e.pose(), ((0, 2), Direction::Down));
+        assert_eq!(e.pose(), ((0, 2), Heading::Down));
         // Without quirks the same commands go where they should.
         let mut e = Emulator::new(w, EmuConfig::default());
         e.handle(&[1]);
-        assert_eq!(e.pose(), ((1, 0), Direction::Up));
+        assert_eq!(e.pose(), ((1, 0), Heading::Up));
         e.handle(&[4]);
-        assert_eq!(e.pose(), ((2, 0), Direction::Right));
+        assert_eq!(e.pose(), ((2, 0), Heading::Right));
     }
 
     #[test]
@@ -590,7 +589,7 @@ mod tests {
         assert_eq!(e.handle(&[4]), Response::default()); // cmd 8: restart, move lost
         assert_eq!(e.handle(&[5]), Response::default()); // cmd 9: booting
         assert_eq!(e.handle(&[5]).replies.len(), 3); // cmd 10
-        assert_eq!(e.pose(), ((2, 1), Direction::Down));
+        assert_eq!(e.pose(), ((2, 1), Heading::Down));
         assert_eq!(e.stats().restarts, 1);
         assert_eq!(e.stats().ignored, 4);
     }

@@ -7,7 +7,8 @@
 //! * [`link`]: blocking UDP client for the physical robot (timeouts, retries, health).
 //! * [`emu`]: firmware emulator (logic + UDP server), with quirks and fault injection.
 //! * [`sim`]: a simulated grid robot (robot-sim).
-//! * [`world`]: the grid world the emulator and simulator move in.
+//!
+//! The grid world the emulator and simulator move in is `vocab::World`.
 //! * [`service`]: seq-idempotent command handling shared by robot-link and robot-sim.
 //! * [`client`]: the planner side of the robot topics (send a command, await its reply).
 pub mod client;
@@ -17,7 +18,5 @@ pub mod link;
 pub mod service;
 pub mod sim;
 pub mod wire;
-pub mod world;
 
-pub use geometry::Cell;
-pub use protocol::{Direction, Reading};
+pub use vocab::{Cell, Heading, Reading, World};

@@ -18,7 +18,7 @@
 //!
 //! Every failure is a [`LinkError`]; every wait is bounded.
 use crate::wire::{self, HostByte, SensorByte, WireError};
-use protocol::{Direction, LinkHealth};
+use protocol::{Heading, LinkHealth};
 use std::io::ErrorKind;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
@@ -223,7 +223,7 @@ impl RobotLink {
     }
 
     /// Send a move and wait the move time (the robot does not answer moves).
-    pub fn send_move(&mut self, d: Direction) -> Result<(), LinkError> {
+    pub fn send_move(&mut self, d: Heading) -> Result<(), LinkError> {
         self.health.requests += 1;
         self.health.moves += 1;
         self.drain()?;

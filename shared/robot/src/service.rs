@@ -8,13 +8,13 @@
 //! was already executed (a restarted planner re-sending what was not acknowledged)
 //! gets the kept reply again and is **not** executed a second time (never a second
 //! physical move). The same seq with a different command is refused with an error.
-use crate::geometry::{self, Cell};
+use crate::geometry;
+use vocab::Cell;
 use crate::link::{Health, LinkError, RobotLink};
 use crate::sim::SimRobot;
-use crate::world::direction_name;
 use bus::{Bus, BusError};
 use protocol::{
-    topics, CmdKind, Direction, FixedStr, LinkHealth, Pose, Reading, ReplyKind, RobotCmd,
+    topics, CmdKind, Heading, FixedStr, LinkHealth, Pose, Reading, ReplyKind, RobotCmd,
     RobotReply, ServiceState, Status,
 };
 use std::collections::{BTreeMap, VecDeque};
@@ -24,12 +24,12 @@ use std::time::{Duration, Instant};
 /// A decoded command.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Command {
-    Move(Direction),
+    Move(Heading),
     Scan,
     /// Put the robot (simulator) / tell the link where the robot was put (physical).
     Reset {
         cell: Cell,
-        heading: Direction,
+        heading: Heading,
     },
 }
 
@@ -38,17 +38,29 @@ impl Command {
         Ok(match c.kind()? {
             CmdKind::Move => Command::Move(c.direction()?),
             CmdKind::Scan => Command::Scan,
-            CmdKind::Reset => Command::Reset {
-                cell: (c.x, c.y),
-                heading: c.direction()?,
-            },
+            CmdKind::Reset => {
+                let coord = |v: i32, field| {
+                    u32::try_from(v).map_err(|_| protocol::DecodeError {
+                        message: "RobotCmd",
+                        field,
+                        value: v as u64,
+                        expected: "a cell coordinate >= 0",
+                    })
+                };
+                Command::Reset {
+                    cell: (coord(c.x, "x")?, coord(c.y, "y")?),
+                    heading: c.direction()?,
+                }
+            }
         })
     }
     pub fn encode(self, seq: u64) -> RobotCmd {
         let (kind, direction, x, y) = match self {
             Command::Move(d) => (CmdKind::Move, d, 0, 0),
-            Command::Scan => (CmdKind::Scan, Direction::Up, 0, 0),
-            Command::Reset { cell, heading } => (CmdKind::Reset, heading, cell.0, cell.1),
+            Command::Scan => (CmdKind::Scan, Heading::Up, 0, 0),
+            Command::Reset { cell, heading } => {
+                (CmdKind::Reset, heading, cell.0 as i32, cell.1 as i32)
+            }
         };
         RobotCmd {
             seq,
@@ -73,7 +85,7 @@ pub enum Outcome {
 /// A robot the service drives.
 pub trait Backend {
     fn execute(&mut self, cmd: Command) -> Result<Outcome, String>;
-    fn pose(&self) -> (Cell, Direction);
+    fn pose(&self) -> (Cell, Heading);
     /// Link health (physical link only).
     fn health(&self) -> Option<&Health> {
         None
@@ -91,12 +103,12 @@ pub trait Backend {
 pub struct LinkBackend {
     link: RobotLink,
     cell: Cell,
-    heading: Direction,
+    heading: Heading,
     faulted: Option<String>,
 }
 
 impl LinkBackend {
-    pub fn new(link: RobotLink, cell: Cell, heading: Direction) -> LinkBackend {
+    pub fn new(link: RobotLink, cell: Cell, heading: Heading) -> LinkBackend {
         LinkBackend {
             link,
             cell,
@@ -129,7 +141,12 @@ impl Backend for LinkBackend {
         }
         let r = match cmd {
             Command::Move(d) => self.link.send_move(d).map(|_| {
-                self.cell = geometry::neighbour(self.cell, d);
+                // Dead reckoning; the link knows no grid. A move off the top or
+                // left edge cannot be represented: the robot hit the arena wall.
+                match d.step(self.cell) {
+                    Some(c) => self.cell = c,
+                    None => tracing::warn!(cell = ?self.cell, dir = %d, "robot link: move off the grid edge; pose kept"),
+                }
                 self.heading = d;
                 Outcome::MoveDone
             }),
@@ -146,7 +163,7 @@ impl Backend for LinkBackend {
             msg
         })
     }
-    fn pose(&self) -> (Cell, Direction) {
+    fn pose(&self) -> (Cell, Heading) {
         (self.cell, self.heading)
     }
     fn health(&self) -> Option<&Health> {
@@ -165,7 +182,7 @@ impl Backend for SimBackend {
             Command::Reset { cell, heading } => self.0.reset(cell, heading).map(|_| Outcome::Reset),
         }
     }
-    fn pose(&self) -> (Cell, Direction) {
+    fn pose(&self) -> (Cell, Heading) {
         self.0.pose()
     }
 }
@@ -190,7 +207,7 @@ pub struct Core<B: Backend> {
     /// Highest seq dropped from the cache: older seqs can no longer be answered.
     evicted: Option<u64>,
     pose_seq: u64,
-    last_pose: Option<(Cell, Direction)>,
+    last_pose: Option<(Cell, Heading)>,
     pub executed: u64,
     pub duplicates: u64,
 }
@@ -423,10 +440,10 @@ pub fn serve<B: Backend>(
 
 pub fn describe(cmd: Command) -> String {
     match cmd {
-        Command::Move(d) => format!("move {}", direction_name(d)),
+        Command::Move(d) => format!("move {}", d.name()),
         Command::Scan => "scan".into(),
         Command::Reset { cell, heading } => {
-            format!("reset to {cell:?} facing {}", direction_name(heading))
+            format!("reset to {cell:?} facing {}", heading.name())
         }
     }
 }

@@ -3,9 +3,8 @@
 //! Unlike the physical robot it knows the grid: a reading outside the grid is
 //! `Reading::Wall`, and a move into an obstacle or the wall is refused (the
 //! robot stays; the command gets an error) instead of crashing into it.
-use crate::geometry::{self, Cell};
-use crate::world::{direction_name, GridWorld, Sight};
-use protocol::{Direction, Reading};
+use crate::geometry;
+use vocab::{Cell, Heading, Reading, World};
 use std::time::Duration;
 
 #[derive(Clone, Debug, Default)]
@@ -17,9 +16,9 @@ pub struct SimConfig {
 }
 
 pub struct SimRobot {
-    world: GridWorld,
+    world: World,
     cell: Cell,
-    heading: Direction,
+    heading: Heading,
     cfg: SimConfig,
     pub moves: u64,
     pub scans: u64,
@@ -27,7 +26,7 @@ pub struct SimRobot {
 
 impl SimRobot {
     /// On the world's start cell, facing the world's heading.
-    pub fn new(world: GridWorld, cfg: SimConfig) -> SimRobot {
+    pub fn new(world: World, cfg: SimConfig) -> SimRobot {
         SimRobot {
             cell: world.start,
             heading: world.heading,
@@ -37,10 +36,10 @@ impl SimRobot {
             scans: 0,
         }
     }
-    pub fn world(&self) -> &GridWorld {
+    pub fn world(&self) -> &World {
         &self.world
     }
-    pub fn pose(&self) -> (Cell, Direction) {
+    pub fn pose(&self) -> (Cell, Heading) {
         (self.cell, self.heading)
     }
 
@@ -50,30 +49,28 @@ impl SimRobot {
         if !self.cfg.scan_delay.is_zero() {
             std::thread::sleep(self.cfg.scan_delay);
         }
-        geometry::sensor_cells(self.cell, self.heading).map(|c| match self.world.sight(c) {
-            Sight::Free => Reading::Free,
-            Sight::Obstacle => Reading::Obstacle,
-            Sight::Wall => Reading::Wall,
-        })
+        geometry::sensor_directions(self.heading).map(|d| self.world.sight(self.cell, d))
     }
 
     /// Turn to `d` and drive one cell. Refused (robot unchanged) into an obstacle or the wall.
-    pub fn step(&mut self, d: Direction) -> Result<(), String> {
-        let to = geometry::neighbour(self.cell, d);
-        let what = match self.world.sight(to) {
-            Sight::Free => None,
-            Sight::Obstacle => Some("an obstacle"),
-            Sight::Wall => Some("the wall"),
+    pub fn step(&mut self, d: Heading) -> Result<(), String> {
+        let what = match self.world.sight(self.cell, d) {
+            Reading::Free => None,
+            Reading::Wall => Some("the wall".to_string()),
+            _ => Some(format!(
+                "an obstacle at {:?}",
+                self.world.neighbour(self.cell, d).unwrap_or(self.cell)
+            )),
         };
         if let Some(what) = what {
             return Err(format!(
-                "move {} from cell {:?} (position {}) blocked by {what} at {:?}",
-                direction_name(d),
+                "move {} from cell {:?} (position {}) blocked by {what}",
+                d.name(),
                 self.cell,
                 self.world.pos(self.cell),
-                to
             ));
         }
+        let to = self.world.neighbour(self.cell, d).expect("a free reading is in the grid");
         if !self.cfg.move_delay.is_zero() {
             std::thread::sleep(self.cfg.move_delay);
         }
@@ -84,18 +81,20 @@ impl SimRobot {
     }
 
     /// Put the robot on a free cell with a heading.
-    pub fn reset(&mut self, cell: Cell, heading: Direction) -> Result<(), String> {
-        match self.world.sight(cell) {
-            Sight::Free => {
-                self.cell = cell;
-                self.heading = heading;
-                Ok(())
-            }
-            s => Err(format!(
-                "reset to cell {cell:?}: it is {s:?}, not a free cell of the {}×{} grid",
-                self.world.width, self.world.height
-            )),
-        }
+    pub fn reset(&mut self, cell: Cell, heading: Heading) -> Result<(), String> {
+        let what = if !self.world.grid().contains(cell) {
+            "outside"
+        } else if self.world.is_obstacle(cell) {
+            "an obstacle"
+        } else {
+            self.cell = cell;
+            self.heading = heading;
+            return Ok(());
+        };
+        Err(format!(
+            "reset to cell {cell:?}: it is {what}, not a free cell of the {}×{} grid",
+            self.world.width, self.world.height
+        ))
     }
 }
 
@@ -106,20 +105,20 @@ mod tests {
     #[test]
     fn sim_reads_walls_and_refuses_bad_moves() {
         let w =
-            GridWorld::parse("grid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"", "d", "d").unwrap();
+            World::parse("grid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"", "d", "d").unwrap();
         let mut s = SimRobot::new(w, SimConfig::default());
         // (2,0) facing down: right (1,0), front (2,1), left (3,0).
         assert_eq!(s.scan(), [Reading::Free; 3]);
-        s.step(Direction::Down).unwrap();
+        s.step(Heading::Down).unwrap();
         assert_eq!(s.scan(), [Reading::Free, Reading::Obstacle, Reading::Free]);
-        let e = s.step(Direction::Down).unwrap_err();
+        let e = s.step(Heading::Down).unwrap_err();
         assert!(e.contains("blocked by an obstacle at (2, 2)"), "{e}");
-        s.step(Direction::Right).unwrap();
+        s.step(Heading::Right).unwrap();
         assert_eq!(s.scan(), [Reading::Free, Reading::Wall, Reading::Free]);
-        assert!(s.step(Direction::Right).unwrap_err().contains("the wall"));
-        assert_eq!(s.pose(), ((3, 1), Direction::Right));
-        assert!(s.reset((2, 2), Direction::Up).is_err());
-        s.reset((0, 0), Direction::Up).unwrap();
+        assert!(s.step(Heading::Right).unwrap_err().contains("the wall"));
+        assert_eq!(s.pose(), ((3, 1), Heading::Right));
+        assert!(s.reset((2, 2), Heading::Up).is_err());
+        s.reset((0, 0), Heading::Up).unwrap();
         assert_eq!(s.scan(), [Reading::Free, Reading::Wall, Reading::Wall]);
     }
 }

@@ -8,7 +8,7 @@
 //!
 //! Anything else on the wire is a [`WireError`] naming the byte, the length or the
 //! sender, never a panic.
-use protocol::{Direction, Reading};
+use protocol::{Heading, Reading};
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::time::Duration;
 
@@ -51,21 +51,21 @@ impl HostByte {
 
     /// The move byte for an allocentric direction: the wire numbers directions in
     /// the same order as SPEC §5 (up, left, down, right), one higher.
-    pub fn of_direction(d: Direction) -> HostByte {
+    pub fn of_direction(d: Heading) -> HostByte {
         match d {
-            Direction::Up => HostByte::Up,
-            Direction::Left => HostByte::Left,
-            Direction::Down => HostByte::Down,
-            Direction::Right => HostByte::Right,
+            Heading::Up => HostByte::Up,
+            Heading::Left => HostByte::Left,
+            Heading::Down => HostByte::Down,
+            Heading::Right => HostByte::Right,
         }
     }
     /// The direction of a move byte (`None` for scan).
-    pub fn direction(self) -> Option<Direction> {
+    pub fn direction(self) -> Option<Heading> {
         match self {
-            HostByte::Up => Some(Direction::Up),
-            HostByte::Left => Some(Direction::Left),
-            HostByte::Down => Some(Direction::Down),
-            HostByte::Right => Some(Direction::Right),
+            HostByte::Up => Some(Heading::Up),
+            HostByte::Left => Some(Heading::Left),
+            HostByte::Down => Some(Heading::Down),
+            HostByte::Right => Some(Heading::Right),
             HostByte::Scan => None,
         }
     }
@@ -173,10 +173,10 @@ mod tests {
 
     #[test]
     fn host_bytes_are_spec_values() {
-        assert_eq!(HostByte::of_direction(Direction::Up).encode(), [1]);
-        assert_eq!(HostByte::of_direction(Direction::Left).encode(), [2]);
-        assert_eq!(HostByte::of_direction(Direction::Down).encode(), [3]);
-        assert_eq!(HostByte::of_direction(Direction::Right).encode(), [4]);
+        assert_eq!(HostByte::of_direction(Heading::Up).encode(), [1]);
+        assert_eq!(HostByte::of_direction(Heading::Left).encode(), [2]);
+        assert_eq!(HostByte::of_direction(Heading::Down).encode(), [3]);
+        assert_eq!(HostByte::of_direction(Heading::Right).encode(), [4]);
         assert_eq!(HostByte::Scan.encode(), [5]);
         for b in HostByte::ALL {
             assert_eq!(HostByte::decode(&b.encode()), Ok(b));

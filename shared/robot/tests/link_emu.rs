@@ -1,19 +1,19 @@
 //! The link client against the firmware emulator on 127.0.0.1 ephemeral ports,
 //! with injected faults. Every wait is bounded by the link's own timeouts.
-use protocol::{Direction, Reading, ReplyKind};
+use protocol::{Heading, Reading, ReplyKind};
 use robot::emu::{EmuConfig, EmuHandle, Emulator, ReplyTo, UdpEmulator};
 use robot::link::{LinkConfig, LinkError, RobotLink};
 use robot::service::{Command, Core, LinkBackend};
 use robot::wire::SensorByte::{self, Free, Obstacle};
-use robot::world::GridWorld;
+use vocab::World;
 use std::net::UdpSocket;
 use std::time::Duration;
 
 const DEMO: &str =
     "name = \"robotDemo\"\nheading = \"down\"\ngrid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"\n";
 
-fn world() -> GridWorld {
-    GridWorld::parse(DEMO, "demo", "demo").unwrap()
+fn world() -> World {
+    World::parse(DEMO, "demo", "demo").unwrap()
 }
 
 fn emu(faults: &[&str]) -> EmuHandle {
@@ -51,15 +51,15 @@ fn scans_and_moves_match_the_world() {
     let mut l = link(&e);
     // (2,0) facing down: right (1,0), front (2,1), left (3,0) all free.
     assert_eq!(l.scan().unwrap(), [Free, Free, Free]);
-    l.send_move(Direction::Down).unwrap();
+    l.send_move(Heading::Down).unwrap();
     assert_eq!(l.scan().unwrap(), [Free, Obstacle, Free]);
-    l.send_move(Direction::Left).unwrap();
+    l.send_move(Heading::Left).unwrap();
     // (1,1) facing left: right = up (1,0) free, front (0,1) free, left = down (1,2) free.
     assert_eq!(l.scan().unwrap(), [Free, Free, Free]);
-    l.send_move(Direction::Left).unwrap();
+    l.send_move(Heading::Left).unwrap();
     // (0,1) facing left: right (0,0) free, front = wall → obstacle, left (0,2) free.
     assert_eq!(l.scan().unwrap(), [Free, Obstacle, Free]);
-    assert_eq!(e.pose(), ((0, 1), Direction::Left));
+    assert_eq!(e.pose(), ((0, 1), Heading::Left));
     let h = l.health().clone();
     assert_eq!(
         (
@@ -166,14 +166,14 @@ fn late_replies_are_discarded_not_mixed() {
     // Scan 1's replies come 180 ms late (after the 150 ms timeout, inside the quiet time).
     let e = emu(&["late:1:180"]);
     let mut l = link(&e);
-    l.send_move(Direction::Down).unwrap(); // so the true readings differ from "all free"
+    l.send_move(Heading::Down).unwrap(); // so the true readings differ from "all free"
     assert_eq!(l.scan().unwrap(), [Free, Obstacle, Free]);
     assert!(l.health().stale >= 1, "{:?}", l.health());
     // Much later than the quiet time: the retry sees old and new replies interleaved
     // and discards the attempt; it must never return a wrong order.
     let e = emu(&["late:1:400"]);
     let mut l = link(&e);
-    l.send_move(Direction::Down).unwrap();
+    l.send_move(Heading::Down).unwrap();
     if let Ok(r) = l.scan() {
         assert_eq!(r, [Free, Obstacle, Free]);
     }
@@ -204,7 +204,7 @@ fn foreign_datagrams_are_ignored() {
 fn restart_mid_run_faults_the_link_until_reset() {
     // Commands: 1 scan, 2 move down, 3 move right (lost: restart), 4..6 booting.
     let e = emu(&["restart:3:3"]);
-    let mut core = Core::new(LinkBackend::new(link(&e), (2, 0), Direction::Down));
+    let mut core = Core::new(LinkBackend::new(link(&e), (2, 0), Heading::Down));
     let mut seq = 0;
     let mut send = |core: &mut Core<LinkBackend>, c: Command| {
         seq += 1;
@@ -213,7 +213,7 @@ fn restart_mid_run_faults_the_link_until_reset() {
     let r = send(&mut core, Command::Scan);
     assert_eq!(r.reply.readings().unwrap(), [Reading::Free; 3]);
     assert_eq!(
-        send(&mut core, Command::Move(Direction::Down))
+        send(&mut core, Command::Move(Heading::Down))
             .reply
             .kind()
             .unwrap(),
@@ -221,7 +221,7 @@ fn restart_mid_run_faults_the_link_until_reset() {
     );
     // The robot reboots on this move: it is lost, but the link cannot know yet.
     assert_eq!(
-        send(&mut core, Command::Move(Direction::Right))
+        send(&mut core, Command::Move(Heading::Right))
             .reply
             .kind()
             .unwrap(),
@@ -250,7 +250,7 @@ fn restart_mid_run_faults_the_link_until_reset() {
         &mut core,
         Command::Reset {
             cell: (2, 1),
-            heading: Direction::Down,
+            heading: Heading::Down,
         },
     );
     assert_eq!(r.reply.kind().unwrap(), ReplyKind::MoveDone);
@@ -259,14 +259,14 @@ fn restart_mid_run_faults_the_link_until_reset() {
         r.reply.readings().unwrap(),
         [Reading::Free, Reading::Obstacle, Reading::Free]
     );
-    assert_eq!(e.pose(), ((2, 1), Direction::Down));
+    assert_eq!(e.pose(), ((2, 1), Heading::Down));
 }
 
 #[test]
 fn duplicate_seq_never_moves_twice() {
     let e = emu(&[]);
-    let mut core = Core::new(LinkBackend::new(link(&e), (2, 0), Direction::Down));
-    let mv = Command::Move(Direction::Down).encode(7);
+    let mut core = Core::new(LinkBackend::new(link(&e), (2, 0), Heading::Down));
+    let mv = Command::Move(Heading::Down).encode(7);
     let first = core.handle(&mv);
     assert!(first.executed);
     assert_eq!(first.pose.map(|p| (p.cell_x, p.cell_y)), Some((2, 1)));
@@ -276,9 +276,9 @@ fn duplicate_seq_never_moves_twice() {
     assert_eq!(again.reply, first.reply);
     assert_eq!(again.pose, None);
     assert_eq!(e.stats().moves, 1);
-    assert_eq!(e.pose(), ((2, 1), Direction::Down));
+    assert_eq!(e.pose(), ((2, 1), Heading::Down));
     // The same seq for a different command is refused, not executed.
-    let other = core.handle(&Command::Move(Direction::Left).encode(7));
+    let other = core.handle(&Command::Move(Heading::Left).encode(7));
     assert_eq!(other.reply.kind().unwrap(), ReplyKind::Error);
     assert_eq!(e.stats().moves, 1);
     let scan = core.handle(&Command::Scan.encode(8));

@@ -1,11 +1,11 @@
 //! robot-sim and robot-link service logic on the in-memory bus.
 use bus::{Bus, MemHub};
-use protocol::{topics, Direction, Reading, ReplyKind, ServiceState};
+use protocol::{topics, Heading, Reading, ReplyKind, ServiceState};
 use robot::emu::{EmuConfig, Emulator, ReplyTo, UdpEmulator};
 use robot::link::{LinkConfig, RobotLink};
 use robot::service::{serve, Backend, Command, Core, LinkBackend, ServeOptions, SimBackend};
 use robot::sim::{SimConfig, SimRobot};
-use robot::world::GridWorld;
+use vocab::World;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -43,14 +43,14 @@ fn run_script<B: Backend + Send + 'static>(
     let p0 = poses.recv_timeout(T).unwrap().expect("initial pose");
     assert_eq!(
         (p0.cell_x, p0.cell_y, p0.heading),
-        (2, 0, Direction::Down.code())
+        (2, 0, Heading::Down.code())
     );
     let script = [
         Command::Scan.encode(1),
-        Command::Move(Direction::Down).encode(2),
-        Command::Move(Direction::Down).encode(2), // re-sent by a restarted planner
+        Command::Move(Heading::Down).encode(2),
+        Command::Move(Heading::Down).encode(2), // re-sent by a restarted planner
         Command::Scan.encode(3),
-        Command::Move(Direction::Down).encode(4), // into the obstacle (sim refuses)
+        Command::Move(Heading::Down).encode(4), // into the obstacle (sim refuses)
         Command::Scan.encode(3),                  // duplicate again
     ];
     let mut out = Vec::new();
@@ -90,7 +90,7 @@ fn run_script<B: Backend + Send + 'static>(
 
 #[test]
 fn robot_sim_service_is_idempotent_by_seq() {
-    let w = GridWorld::parse(DEMO, "demo", "demo").unwrap();
+    let w = World::parse(DEMO, "demo", "demo").unwrap();
     let out = run_script(
         SimBackend(SimRobot::new(w, SimConfig::default())),
         "robot-sim",
@@ -108,7 +108,7 @@ fn robot_sim_service_is_idempotent_by_seq() {
 
 #[test]
 fn robot_link_service_against_the_emulator() {
-    let w = GridWorld::parse(DEMO, "demo", "demo").unwrap();
+    let w = World::parse(DEMO, "demo", "demo").unwrap();
     let emu = UdpEmulator::bind(
         "127.0.0.1:0".parse().unwrap(),
         ReplyTo::Sender,
@@ -126,7 +126,7 @@ fn robot_link_service_against_the_emulator() {
     })
     .unwrap();
     let out = run_script(
-        LinkBackend::new(link, (2, 0), Direction::Down),
+        LinkBackend::new(link, (2, 0), Heading::Down),
         "robot-link",
     );
     let (free, obst) = (Reading::Free.code(), Reading::Obstacle.code());

@@ -546,7 +546,7 @@ impl Manifest {
 
     /// Check everything and build the plan. `out` overrides the manifest's `out`.
     pub fn resolve(&self, out: Option<&Path>, bins: &BinSearch) -> Result<Plan, ManifestError> {
-        protocol_robot_id(&self.robot_id).map_err(|m| self.err("robot_id", m))?;
+        vocab::validate_robot_id(&self.robot_id).map_err(|m| self.err("robot_id", m))?;
         let out_dir = match out {
             Some(o) => o.to_path_buf(),
             None => PathBuf::from(&self.out),
@@ -966,23 +966,6 @@ fn find_cycle(left: &[&ProcSpec]) -> Vec<String> {
         }
         path.push(next.clone());
     }
-}
-
-fn protocol_robot_id(id: &str) -> Result<(), String> {
-    // Same rule as protocol::validate_robot_id (kept here so `runtime` does not
-    // pull in iceoryx2 through `protocol`).
-    if id.is_empty() || id.len() > 32 {
-        return Err(format!("robot id {id:?}: must be 1..=32 characters"));
-    }
-    if let Some(c) = id
-        .chars()
-        .find(|c| !(c.is_ascii_alphanumeric() || *c == '_' || *c == '-'))
-    {
-        return Err(format!(
-            "robot id {id:?}: character {c:?} not allowed (use a-z, A-Z, 0-9, '_', '-')"
-        ));
-    }
-    Ok(())
 }
 
 fn absolute(p: &Path) -> PathBuf {

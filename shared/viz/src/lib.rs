@@ -27,16 +27,6 @@ pub const STATE_COLOURS: [Rgb; 8] = [
     [250, 172, 146], // obstacle
     [138, 136, 130], // dead end
 ];
-pub const STATE_NAMES: [&str; 8] = [
-    "unexplored",
-    "start",
-    "goal",
-    "path step",
-    "crossroad",
-    "free",
-    "obstacle",
-    "dead end",
-];
 
 pub struct Canvas {
     pub width: u32,
@@ -252,7 +242,7 @@ pub fn map_png(
             lx + 32,
             ly + 6,
             2,
-            &format!("({k}) {}", STATE_NAMES[k]),
+            &format!("({k}) {}", vocab::CellState::label_of(k as u8)),
             BLACK,
         );
         ly += 30;

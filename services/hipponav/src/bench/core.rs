@@ -7,7 +7,7 @@
 //! neighbour, decoded each window), then a move to a neighbour the memory says is
 //! free (step / crossroad / dead-end learns as the controller does).
 use anyhow::Context;
-use brain::{ops, Brain, BrainConfig, Decoder, OutPop};
+use brain::{Brain, BrainConfig, Decoder, Population};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -100,7 +100,7 @@ impl Host {
     fn run(&mut self, until: u64) -> Vec<(u64, u32)> {
         let mut v = Vec::new();
         self.b.run_until(until, &mut |s| {
-            if s.pop == OutPop::Ol {
+            if s.pop == Population::Ol {
                 v.push((s.tick, s.neuron))
             }
         });
@@ -126,17 +126,17 @@ impl Host {
     /// Reinforced learn, two host round trips (learn + wait, recall + wait).
     fn learn(&mut self, t: u64, p: u32, k: u32) -> anyhow::Result<u64> {
         let l = self.b.layout().clone();
-        self.inject(&ops::learn(&l, t, p, k))?;
+        self.inject(&l.learn(t, p, k as u8))?;
         self.run(t + 32);
-        let r = t + 3 + ops::OP_TICKS;
-        self.inject(&ops::recall(&l, r, p))?;
-        let ol = self.run(r + ops::OP_TICKS - 1);
+        let r = t + 3 + vocab::layout::OP_TICKS;
+        self.inject(&l.recall(r, p))?;
+        let ol = self.run(r + vocab::layout::OP_TICKS - 1);
         self.truth.insert(p, k);
         self.recall_total += 1;
         if self.decode(&ol, r) == Some(k) {
             self.recall_ok += 1;
         }
-        Ok(r + ops::OP_TICKS)
+        Ok(r + vocab::layout::OP_TICKS)
     }
 }
 
@@ -171,12 +171,12 @@ fn schedule(h: &mut Host, end: u64) -> anyhow::Result<()> {
         h.run(t + 14);
         t += 15;
         // 2. recall window: searching spike, 4 slots of 30 ticks, decoded per slot
-        h.b.inject(t, l.il_search())?;
+        h.b.inject(t, l.search())?;
         let mut seen = [None; 4];
         for s in 0..4usize {
             let r = t + 3 + 30 * s as u64;
             if let Some(&(_, q)) = nbr.iter().find(|n| n.0 == s) {
-                h.inject(&ops::recall(&l, r, pos(q.0, q.1)))?;
+                h.inject(&l.recall(r, pos(q.0, q.1)))?;
             }
             let ol = h.run(r + 29);
             if let Some(&(_, q)) = nbr.iter().find(|n| n.0 == s) {

@@ -3,7 +3,7 @@
 //! process, lockstep) and multi-process (`hipponav launch` of a manifest: separate
 //! OS processes over iceoryx2, lockstep), so the cost of the runtime is visible.
 use nav::record::Recorder;
-use nav::runner::{run_world, Decoder, RunOptions};
+use experiment::{run_world, Decoder, RunOptions};
 use nav::World;
 use std::path::PathBuf;
 

@@ -1,11 +1,12 @@
 //! One experiment end to end in one process: brain + controller + simulated robot,
 //! then the memory sweep.
-use crate::brain_io::{new_brain, sweep, Realtime};
-use crate::controller::{Config, Controller, CoreIo, NavError, Summary, Task};
-use crate::record::Recorder;
-use crate::sim::SimRobot;
-use crate::world::World;
-pub use brain::Decoder;
+use crate::core::{sweep, BrainCore};
+use brain::Decoder;
+use nav::realtime::Realtime;
+use nav::record::Recorder;
+use nav::sim::SimRobot;
+use nav::{Config, Controller, CoreIo, NavError, Summary, Task};
+use vocab::World;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum ClockMode {
@@ -49,7 +50,7 @@ pub fn run_world(
     opts: &RunOptions,
     mut rec: Recorder,
 ) -> Result<RunResult, NavError> {
-    let brain = new_brain(world.width, world.height, opts.decoder)?;
+    let brain = BrainCore::new(world.width, world.height, opts.decoder)?;
     let mut robot = SimRobot::new(world);
     let mut ctl = Controller::new(Task::from_world(world), opts.config.clone());
     let (summary, weights) = match opts.clock {

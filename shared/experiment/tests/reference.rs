@@ -2,8 +2,8 @@
 //! (override with HIPPONAV_REFERENCE).
 use nav::output::{format_map, parse_map, parse_nested, parse_weights};
 use nav::record::Recorder;
-use nav::runner::{run_world, RunOptions, RunResult};
-use nav::{Pop, World};
+use experiment::{run_world, RunOptions, RunResult};
+use nav::{Population, World};
 use std::path::PathBuf;
 
 fn world(name: &str) -> World {
@@ -25,7 +25,7 @@ fn run(name: &str) -> RunResult {
 }
 
 /// Per-neuron spike trains of one population.
-fn trains(r: &RunResult, pop: Pop, n: usize) -> Vec<Vec<f64>> {
+fn trains(r: &RunResult, pop: Population, n: usize) -> Vec<Vec<f64>> {
     let mut v = vec![Vec::new(); n];
     for s in r.recorder.spikes.iter().filter(|s| s.pop == pop) {
         v[s.neuron as usize].push(s.tick as f64);
@@ -222,11 +222,11 @@ fn check_experiment(name: &str) -> [(usize, usize, usize); 2] {
     let want_exact = if name == "test4x4simple" { 124 } else { 277 };
     assert_eq!(exact, want_exact, "{name}: exact weight matches");
 
-    let b = (32 - (w * h).leading_zeros()) as usize;
+    let b = vocab::layout::cue_bits(w * h) as usize;
     let ol_ref = parse_nested(&reference(name, "out_mem_spikes.txt"), "mem").unwrap();
     let ppc_ref = parse_nested(&reference(name, "out_ppc_spikes.txt"), "ppc").unwrap();
-    let ol = trains(&r, Pop::Ol, b + 8);
-    let ppc = trains(&r, Pop::PpcOut, 4);
+    let ol = trains(&r, Population::Ol, b + 8);
+    let ppc = trains(&r, Population::PpcOut, 4);
     compare(&ol, &ol_ref, &format!("{name} OL"));
     compare(&ppc, &ppc_ref, &format!("{name} PPC"));
     // same neurons fire at all
@@ -303,10 +303,10 @@ fn sweep_of_reference_weights() {
         let (want, width, height) =
             parse_map(&reference(name, "final_map.txt"), "final_map").unwrap();
         for decoder in [
-            nav::runner::Decoder::GateLevel,
-            nav::runner::Decoder::Compact,
+            experiment::Decoder::GateLevel,
+            experiment::Decoder::Compact,
         ] {
-            let (m, _) = nav::brain_io::sweep(width, height, decoder, &w).unwrap();
+            let (m, _) = experiment::core::sweep(width, height, decoder, &w).unwrap();
             if name == "robotDemo" {
                 let mut want = want.clone();
                 want[10] = 5;

@@ -1,12 +1,13 @@
 //! Closed-loop runs with the real spiking core on other worlds, determinism,
 //! checkpoint/resume, sensing modes.
-use nav::brain_io::{new_brain, Realtime};
-use nav::coding::state;
+use experiment::core::BrainCore;
+use nav::realtime::Realtime;
+use vocab::state;
 use nav::controller::Checkpoint;
 use nav::mock::MockCore;
 use nav::output::{format_map, format_spike_lists, format_spikes_csv, format_weights};
 use nav::record::Recorder;
-use nav::runner::{run_world, Decoder, RunOptions, RunResult};
+use experiment::{run_world, Decoder, RunOptions, RunResult};
 use nav::sim::SimRobot;
 use nav::*;
 use std::path::PathBuf;
@@ -127,8 +128,8 @@ fn outputs(r: &RunResult, b: u32) -> Vec<String> {
     vec![
         format_map(&r.final_map, 6, 6),
         format_weights(&r.weights),
-        format_spike_lists(&r.recorder.spikes, Pop::Ol, b + 8),
-        format_spike_lists(&r.recorder.spikes, Pop::PpcOut, 4),
+        format_spike_lists(&r.recorder.spikes, Population::Ol, b + 8),
+        format_spike_lists(&r.recorder.spikes, Population::PpcOut, 4),
         format_spikes_csv(&r.recorder.spikes),
         serde_json::to_string(&r.summary.path).unwrap(),
     ]
@@ -150,7 +151,7 @@ fn resume_from_checkpoint_is_bit_identical() {
     let w = world("test6x6simple");
     let full = run_opts(&w, &RunOptions::default());
     for k in [1u64, 7, 14] {
-        let mut core = new_brain(w.width, w.height, Decoder::GateLevel).unwrap();
+        let mut core = BrainCore::new(w.width, w.height, Decoder::GateLevel).unwrap();
         let mut robot = SimRobot::new(&w);
         let mut rec = Recorder::default();
         let mut c = Controller::new(Task::from_world(&w), Config::default());

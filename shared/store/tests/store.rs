@@ -1,4 +1,4 @@
-use map_store::store::{Store, Sync};
+use store::{Store, Sync};
 use protocol::{Checkpoint, FixedStr, FixedVec, MapUpdate, WeightChunk};
 
 fn upd(seq: u64, position: u32, state: u8) -> MapUpdate {

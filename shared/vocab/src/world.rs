@@ -10,69 +10,10 @@
 //! """
 //! ```
 //! `.` free, `#` obstacle, `S` start, `G` goal. Row 0 is y = 0 (top); the position of
-//! cell (x, y) is `p = y·W + x + 1` (SPEC §4.1).
+//! cell (x, y) is `p = y·W + x + 1` (SPEC §4.1), see [`Grid`].
+use crate::{Cell, Heading, Reading};
 use serde::{Deserialize, Serialize};
-use std::fmt;
 use std::path::Path;
-
-/// Allocentric direction; the discriminant is the PPC command / SPEC §5 code.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Heading {
-    Up = 0,
-    Left = 1,
-    Down = 2,
-    Right = 3,
-}
-
-impl Heading {
-    pub const ALL: [Heading; 4] = [Heading::Up, Heading::Left, Heading::Down, Heading::Right];
-
-    pub fn from_code(c: u32) -> Option<Heading> {
-        Heading::ALL.get(c as usize).copied()
-    }
-    pub fn code(self) -> u32 {
-        self as u32
-    }
-    /// (dx, dy) with y growing downwards.
-    pub fn delta(self) -> (i64, i64) {
-        match self {
-            Heading::Up => (0, -1),
-            Heading::Left => (-1, 0),
-            Heading::Down => (0, 1),
-            Heading::Right => (1, 0),
-        }
-    }
-    pub fn reverse(self) -> Heading {
-        Heading::ALL[((self as u32 + 2) % 4) as usize]
-    }
-    pub fn name(self) -> &'static str {
-        match self {
-            Heading::Up => "up",
-            Heading::Left => "left",
-            Heading::Down => "down",
-            Heading::Right => "right",
-        }
-    }
-    pub fn parse(s: &str) -> Option<Heading> {
-        match s.trim().to_ascii_lowercase().as_str() {
-            "up" => Some(Heading::Up),
-            "left" => Some(Heading::Left),
-            "down" => Some(Heading::Down),
-            "right" => Some(Heading::Right),
-            _ => None,
-        }
-    }
-}
-
-impl fmt::Display for Heading {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-/// A cell (x, y), 0-based, y down.
-pub type Cell = (u32, u32);
 
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum WorldError {
@@ -93,6 +34,45 @@ pub enum WorldError {
     },
     #[error("{file}: {e}")]
     Io { file: String, e: String },
+}
+
+/// The geometry of a W×H grid: positions, cells, neighbours.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Grid {
+    pub width: u32,
+    pub height: u32,
+}
+
+impl Grid {
+    pub fn positions(&self) -> u32 {
+        self.width * self.height
+    }
+    /// 1-based position of a cell.
+    pub fn pos(&self, c: Cell) -> u32 {
+        c.1 * self.width + c.0 + 1
+    }
+    /// Cell of a 1-based position (position 0 decodes as (W−1, 0) like the original's
+    /// `(p−1) mod W, (p−1) div W` with Python's floor semantics; SPEC §5).
+    pub fn cell(&self, p: u32) -> Cell {
+        if p == 0 {
+            return (self.width - 1, 0);
+        }
+        ((p - 1) % self.width, (p - 1) / self.width)
+    }
+    pub fn contains(&self, c: Cell) -> bool {
+        c.0 < self.width && c.1 < self.height
+    }
+    pub fn in_grid(&self, x: i64, y: i64) -> bool {
+        x >= 0 && y >= 0 && x < self.width as i64 && y < self.height as i64
+    }
+    /// The neighbour of `c` in direction `d`, `None` outside the grid.
+    pub fn neighbour(&self, c: Cell, d: Heading) -> Option<Cell> {
+        d.step(c).filter(|&q| self.contains(q))
+    }
+    /// Manhattan distance.
+    pub fn manhattan(a: Cell, b: Cell) -> u64 {
+        (a.0 as i64 - b.0 as i64).unsigned_abs() + (a.1 as i64 - b.1 as i64).unsigned_abs()
+    }
 }
 
 /// A grid world.
@@ -120,6 +100,40 @@ struct WorldFile {
 pub const MAX_SIDE: u32 = 256;
 
 impl World {
+    /// Build a world from parts (checks the sizes and that start and goal are in the grid).
+    pub fn new(
+        name: &str,
+        width: u32,
+        height: u32,
+        obstacles: Vec<bool>,
+        start: Cell,
+        goal: Cell,
+        heading: Heading,
+    ) -> Result<World, String> {
+        if width == 0 || height == 0 || obstacles.len() != (width * height) as usize {
+            return Err(format!(
+                "{width}×{height} grid needs {} obstacle flags, got {}",
+                width * height,
+                obstacles.len()
+            ));
+        }
+        let w = World {
+            name: name.into(),
+            width,
+            height,
+            start,
+            goal,
+            heading,
+            obstacles,
+        };
+        for (what, c) in [("start", start), ("goal", goal)] {
+            if !w.grid().contains(c) {
+                return Err(format!("{what} {c:?} is outside the {width}×{height} grid"));
+            }
+        }
+        Ok(w)
+    }
+
     pub fn load(path: &Path) -> Result<World, WorldError> {
         let file = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| WorldError::Io {
@@ -261,31 +275,41 @@ impl World {
         })
     }
 
+    pub fn grid(&self) -> Grid {
+        Grid {
+            width: self.width,
+            height: self.height,
+        }
+    }
     pub fn positions(&self) -> u32 {
-        self.width * self.height
+        self.grid().positions()
     }
     /// 1-based position of a cell.
     pub fn pos(&self, c: Cell) -> u32 {
-        c.1 * self.width + c.0 + 1
+        self.grid().pos(c)
     }
-    /// Cell of a 1-based position (position 0 decodes as (W−1, 0) like the original's
-    /// `(p−1) mod W, (p−1) div W` with Python's floor semantics; SPEC §5).
+    /// Cell of a 1-based position (see [`Grid::cell`]).
     pub fn cell(&self, p: u32) -> Cell {
-        if p == 0 {
-            return (self.width - 1, 0);
-        }
-        ((p - 1) % self.width, (p - 1) / self.width)
+        self.grid().cell(p)
     }
     pub fn in_grid(&self, x: i64, y: i64) -> bool {
-        x >= 0 && y >= 0 && x < self.width as i64 && y < self.height as i64
+        self.grid().in_grid(x, y)
     }
     pub fn neighbour(&self, c: Cell, d: Heading) -> Option<Cell> {
-        let (dx, dy) = d.delta();
-        let (x, y) = (c.0 as i64 + dx, c.1 as i64 + dy);
-        self.in_grid(x, y).then_some((x as u32, y as u32))
+        self.grid().neighbour(c, d)
     }
+    /// What a sensor sees looking from `c` in direction `d`: the wall outside the
+    /// grid, else the obstacle flag.
+    pub fn sight(&self, c: Cell, d: Heading) -> Reading {
+        match self.neighbour(c, d) {
+            None => Reading::Wall,
+            Some(q) if self.is_obstacle(q) => Reading::Obstacle,
+            Some(_) => Reading::Free,
+        }
+    }
+    /// Whether a cell of the grid is an obstacle (cells outside the grid are not).
     pub fn is_obstacle(&self, c: Cell) -> bool {
-        self.obstacles[(c.1 * self.width + c.0) as usize]
+        self.grid().contains(c) && self.obstacles[(c.1 * self.width + c.0) as usize]
     }
     /// Obstacle positions (1-based), ascending.
     pub fn obstacle_positions(&self) -> Vec<u32> {

@@ -25,12 +25,12 @@
 //! tick t it first lets the board run to t − 1, so spikes land on their stamped
 //! tick — and answers Reached when the board reports `CMD_REACHED`: deterministic
 //! lockstep.
-use crate::board::{CMD_REACHED, CMD_RUN_UNTIL, CMD_SNAPSHOT, CMD_WEIGHTS};
-use crate::command::Command;
-use crate::data::{DataBuilder, DataMessage, EieioType};
-use crate::db::{Database, DbError};
-use crate::notify::{Listener, Notification, NotifyError};
-use crate::sdp::{looks_like_scp_ok, IpTagSet, SdpDatagram, SdpHeader};
+use eieio::ext::{CMD_REACHED, CMD_RUN_UNTIL, CMD_SNAPSHOT, CMD_WEIGHTS};
+use eieio::command::Command;
+use eieio::data::{DataBuilder, DataMessage, EieioType};
+use eieio::db::{Database, DbError};
+use eieio::notify::{Listener, Notification, NotifyError};
+use eieio::sdp::{looks_like_scp_ok, IpTagSet, SdpDatagram, SdpHeader};
 use std::collections::{BTreeMap, HashMap};
 use std::io;
 use std::net::{IpAddr, SocketAddr, ToSocketAddrs, UdpSocket};
@@ -38,10 +38,6 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-/// Population codes of hipponav's protocol (`protocol::Population`).
-pub const POP_IL: u32 = 0;
-pub const POP_OL: u32 = 1;
-pub const POP_PPC_OUT: u32 = 2;
 /// Grant flag: publish a weight snapshot before Reached (`protocol::grant_flags::SNAPSHOT`).
 pub const GRANT_SNAPSHOT: u32 = 1;
 /// Most neurons per published batch (`protocol::MAX_SPIKES`).
@@ -97,16 +93,16 @@ pub struct LinkConfig {
 impl Default for LinkConfig {
     fn default() -> Self {
         LinkConfig {
-            notify_bind: SocketAddr::from(([0, 0, 0, 0], crate::NOTIFY_PORT)),
+            notify_bind: SocketAddr::from(([0, 0, 0, 0], eieio::NOTIFY_PORT)),
             receive_bind: SocketAddr::from(([0, 0, 0, 0], 0)),
             lpg_label: "LiveSpikeReceiver".into(),
-            inject_label: crate::board::LABEL_IL.into(),
+            inject_label: eieio::ext::LABEL_IL.into(),
             outputs: vec![
-                (crate::board::LABEL_IL.into(), POP_IL),
-                (crate::board::LABEL_OL.into(), POP_OL),
-                (crate::board::LABEL_PPC.into(), POP_PPC_OUT),
+                (eieio::ext::LABEL_IL.into(), vocab::Population::Il.code()),
+                (eieio::ext::LABEL_OL.into(), vocab::Population::Ol.code()),
+                (eieio::ext::LABEL_PPC.into(), vocab::Population::PpcOut.code()),
             ],
-            scamp_port: crate::SCAMP_PORT,
+            scamp_port: eieio::SCAMP_PORT,
             clock: Clock::RealTime { slack_ticks: 2 },
             once: false,
             notify_timeout: None,
@@ -400,9 +396,9 @@ impl Running<'_> {
         if looks_like_scp_ok(b) {
             return; // a repeated tag OK
         }
-        match crate::Message::parse(b) {
-            Ok(crate::Message::Data(m)) => self.live(&m, io),
-            Ok(crate::Message::Command(Command::Other {
+        match eieio::Message::parse(b) {
+            Ok(eieio::Message::Data(m)) => self.live(&m, io),
+            Ok(eieio::Message::Command(Command::Other {
                 id: CMD_REACHED,
                 payload,
             })) if payload.len() == 8 => {
@@ -411,7 +407,7 @@ impl Running<'_> {
                 let t = u64::from_le_bytes(a);
                 self.board_reached = Some(self.board_reached.map_or(t, |r| r.max(t)));
             }
-            Ok(crate::Message::Command(Command::Other {
+            Ok(eieio::Message::Command(Command::Other {
                 id: CMD_WEIGHTS,
                 payload,
             })) if payload.len() >= 24 => {
@@ -436,7 +432,7 @@ impl Running<'_> {
                     io.weights(id, cues, contents, offset, chunks, &w);
                 }
             }
-            Ok(crate::Message::Command(_)) => {}
+            Ok(eieio::Message::Command(_)) => {}
             Err(e) => {
                 self.stats.bad_datagrams += 1;
                 tracing::warn!(len = b.len(), "live output: malformed datagram: {e}");

@@ -7,35 +7,21 @@
 //! packet gatherer's default) through the IP tag, and sends start/resume and
 //! pause/stop. Pacing is either real time (one tick per wall-clock period, as the
 //! board) or "granted": the board advances only when told, through hipponav's own
-//! EIEIO command [`CMD_RUN_UNTIL`] (unknown to real boards; see `link`).
-use crate::command::Command;
-use crate::data::{DataBuilder, DataMessage};
-use crate::db::{self, DbLpg, DbPopulation, DbSpec};
-use crate::notify::Notifier;
-use crate::sdp::{IpTagSet, ScpRequest, SdpDatagram, CMD_IPTAG, INJECT_SDP_PORT, RC_OK};
+//! EIEIO command [`CMD_RUN_UNTIL`] (unknown to real boards; see spinnaker-link).
+pub mod cli;
+
+use eieio::command::Command;
+use eieio::data::{DataBuilder, DataMessage};
+use eieio::db::{self, DbLpg, DbPopulation, DbSpec};
+pub use eieio::ext::*;
+use eieio::notify::Notifier;
+use eieio::sdp::{IpTagSet, ScpRequest, SdpDatagram, CMD_IPTAG, INJECT_SDP_PORT, RC_OK};
 use std::collections::BTreeMap;
 use std::io;
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-
-/// hipponav extension (granted pacing): "simulate up to and including tick T"
-/// (payload u64 LE), host → board in SDP to port 1.
-pub const CMD_RUN_UNTIL: u16 = 0x3F01;
-/// hipponav extension: "board reached tick T, every spike ≤ T was sent"
-/// (payload u64 LE), board → host through the live-output tag.
-pub const CMD_REACHED: u16 = 0x3F02;
-/// hipponav extension: "send a snapshot of the plastic weights" (payload u64 LE
-/// snapshot id), host → board.
-pub const CMD_SNAPSHOT: u16 = 0x3F03;
-/// hipponav extension, board → host: one chunk of a weight snapshot. Payload:
-/// snapshot u64, cues u32, contents u32, offset u32, chunks u32, then f32 LE
-/// weights (row-major `[cue][content]`, at most [`SNAPSHOT_CHUNK`]); `chunks = 0`:
-/// the network has no plastic weights.
-pub const CMD_WEIGHTS: u16 = 0x3F04;
-/// Weights per CMD_WEIGHTS datagram (protocol::WEIGHT_CHUNK).
-pub const SNAPSHOT_CHUNK: usize = 512;
 
 /// A population the network exposes on the board.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -95,7 +81,7 @@ impl BoardConfig {
     pub fn new(board_ip: Ipv4Addr, host_notify: SocketAddr, db_path: PathBuf) -> BoardConfig {
         BoardConfig {
             board_ip,
-            scamp_port: crate::SCAMP_PORT,
+            scamp_port: eieio::SCAMP_PORT,
             host_notify,
             db_path,
             runtime_ticks: None,
@@ -273,9 +259,9 @@ impl<N: Network> Board<'_, N> {
                 ),
             );
         }
-        match crate::Message::parse(sdp.payload) {
-            Ok(crate::Message::Data(m)) => self.inject(&m, sdp.header.dest_cpu, from),
-            Ok(crate::Message::Command(Command::Other {
+        match eieio::Message::parse(sdp.payload) {
+            Ok(eieio::Message::Data(m)) => self.inject(&m, sdp.header.dest_cpu, from),
+            Ok(eieio::Message::Command(Command::Other {
                 id: CMD_RUN_UNTIL,
                 payload,
             })) if payload.len() == 8 => {
@@ -286,7 +272,7 @@ impl<N: Network> Board<'_, N> {
                 // Injections that follow must land after t: run now.
                 self.advance(t);
             }
-            Ok(crate::Message::Command(Command::Other {
+            Ok(eieio::Message::Command(Command::Other {
                 id: CMD_SNAPSHOT,
                 payload,
             })) if payload.len() == 8 => {
@@ -294,7 +280,7 @@ impl<N: Network> Board<'_, N> {
                 a.copy_from_slice(payload);
                 self.snapshot(u64::from_le_bytes(a));
             }
-            Ok(crate::Message::Command(c)) => self.bad(
+            Ok(eieio::Message::Command(c)) => self.bad(
                 from,
                 &format!("EIEIO command {} not handled by the injector", c.name()),
             ),
@@ -562,11 +548,6 @@ pub fn run<N: Network>(
     Ok(b.stats)
 }
 
-/// Population labels the board side gives hipponav's network (and the link expects).
-pub const LABEL_IL: &str = "IL";
-pub const LABEL_OL: &str = "OL";
-pub const LABEL_PPC: &str = "PPC_out";
-
 /// Network for tests: one injector (echoed as IL live output at its tick) and an
 /// output population "OL" that repeats each injected neuron `delay` ticks later.
 pub struct EchoNetwork {
@@ -641,12 +622,10 @@ impl Network for EchoNetwork {
 /// hipponav's own network (memory + PPC) on the emulated board: IL is the
 /// injector (echoed as live output, as the original recorded it), OL and the
 /// PPC outputs are live output.
-#[cfg(feature = "brain")]
 pub struct BrainNetwork {
     pub brain: brain::Brain,
 }
 
-#[cfg(feature = "brain")]
 impl Network for BrainNetwork {
     fn populations(&self) -> Vec<NetPop> {
         let l = self.brain.layout();
@@ -693,12 +672,8 @@ impl Network for BrainNetwork {
     }
     fn run_until(&mut self, tick: u64, sink: &mut dyn FnMut(u64, usize, u32)) {
         self.brain.run_until(tick, &mut |s: brain::OutSpike| {
-            let pop = match s.pop {
-                brain::OutPop::Il => 0,
-                brain::OutPop::Ol => 1,
-                brain::OutPop::PpcOut => 2,
-            };
-            sink(s.tick, pop, s.neuron)
+            // The board's population index is the population code (IL 0, OL 1, PPC 2).
+            sink(s.tick, s.pop.code() as usize, s.neuron)
         });
     }
 }

@@ -1,12 +1,15 @@
 //! The host link against the emulated board on loopback: handshake, IP tag,
 //! injection, live output, granted lockstep.
-use eieio::board::{self, BoardConfig, EchoNetwork, Pacing};
-use eieio::link::{self, Clock, LinkConfig, LinkIo};
+use board::{BoardConfig, EchoNetwork, Pacing};
+use spinnaker_link::link::{self, Clock, LinkConfig, LinkIo};
 use eieio::notify::Listener;
 use std::net::{Ipv4Addr, SocketAddr};
 use std::sync::atomic::AtomicBool;
 use std::sync::mpsc;
 use std::time::Duration;
+
+const IL: u32 = vocab::Population::Il as u32;
+const OL: u32 = vocab::Population::Ol as u32;
 
 #[derive(Debug, Clone, PartialEq)]
 enum Ev {
@@ -97,10 +100,10 @@ fn granted_lockstep_injection_and_output() {
     assert_eq!(
         evs,
         vec![
-            Ev::Spikes(5, link::POP_IL, vec![1, 2]),
-            Ev::Spikes(7, link::POP_IL, vec![12]),
-            Ev::Spikes(8, link::POP_OL, vec![1, 2]),
-            Ev::Spikes(10, link::POP_OL, vec![12]),
+            Ev::Spikes(5, IL, vec![1, 2]),
+            Ev::Spikes(7, IL, vec![12]),
+            Ev::Spikes(8, OL, vec![1, 2]),
+            Ev::Spikes(10, OL, vec![12]),
             Ev::Reached(1, 20),
         ]
     );
@@ -162,11 +165,11 @@ fn realtime_board_and_realtime_link() {
     }
     let il: Vec<&Ev> = evs
         .iter()
-        .filter(|e| matches!(e, Ev::Spikes(_, link::POP_IL, _)))
+        .filter(|e| matches!(e, Ev::Spikes(_, p, _) if *p == IL))
         .collect();
     let ol: Vec<&Ev> = evs
         .iter()
-        .filter(|e| matches!(e, Ev::Spikes(_, link::POP_OL, _)))
+        .filter(|e| matches!(e, Ev::Spikes(_, p, _) if *p == OL))
         .collect();
     assert_eq!(il.len(), 1, "{evs:?}");
     assert_eq!(ol.len(), 1, "{evs:?}");

@@ -1,6 +1,6 @@
-//! Command-line front of the board side (`spiking-core --board`,
+//! Command-line front of the board side (`spiking-core board`,
 //! `spinnaker-link board-emu`): hipponav's network on an emulated SpiNNaker board.
-use crate::board::{self, BoardConfig, BoardStats, BrainNetwork, EchoNetwork, Pacing};
+use crate::{BoardConfig, BoardStats, BrainNetwork, EchoNetwork, Pacing};
 use std::net::{Ipv4Addr, SocketAddr};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
@@ -46,7 +46,7 @@ pub struct BoardArgs {
     #[arg(long, default_value = "127.0.0.1")]
     pub board_ip: Ipv4Addr,
     /// SCAMP UDP port (sPyNNaker hosts always use 17893).
-    #[arg(long, default_value_t = crate::SCAMP_PORT)]
+    #[arg(long, default_value_t = eieio::SCAMP_PORT)]
     pub scamp_port: u16,
     /// Where the host listens for the database notification.
     #[arg(long, default_value = "127.0.0.1:19999")]
@@ -81,7 +81,7 @@ fn parse_u32(s: &str) -> Result<u32, String> {
 #[derive(Debug, thiserror::Error)]
 pub enum BoardCliError {
     #[error(transparent)]
-    Board(#[from] board::BoardError),
+    Board(#[from] crate::BoardError),
     #[error("building the network: {0}")]
     Build(String),
     #[error("temporary directory: {0}")]
@@ -112,7 +112,7 @@ pub fn run(args: &BoardArgs, stop: &AtomicBool) -> Result<BoardStats, BoardCliEr
     cfg.confirm_timeout = Duration::from_secs(args.confirm_timeout_s);
     tracing::info!(board = %args.board_ip, notify = %args.notify, db = %cfg.db_path.display(), "board side starting");
     let stats = match args.network {
-        NetArg::Echo => board::run(
+        NetArg::Echo => crate::run(
             &mut EchoNetwork::new(args.width * args.height + 9, 3),
             &cfg,
             stop,
@@ -128,7 +128,7 @@ pub fn run(args: &BoardArgs, stop: &AtomicBool) -> Result<BoardStats, BoardCliEr
                 decoder,
             })
             .map_err(|e| BoardCliError::Build(e.to_string()))?;
-            board::run(&mut BrainNetwork { brain: b }, &cfg, stop)?
+            crate::run(&mut BrainNetwork { brain: b }, &cfg, stop)?
         }
     };
     if let Some(d) = tmp {
