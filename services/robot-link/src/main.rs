@@ -1,4 +1,4 @@
-//! robot-link: drives the physical robot over its UDP protocol (SPEC §7) for the
+//! robot-link: drives the physical robot over its UDP protocol (docs/protocols.md#robot-udp-protocol) for the
 //! bus topics `robot/cmd` → `robot/reply`, `robot/pose`, `robot/health`, `status`.
 //! The logic lives in `robot::service` (tested in-process); this is wiring.
 use anyhow::Context;
@@ -98,6 +98,7 @@ fn main() -> anyhow::Result<()> {
     // SIGINT/SIGTERM stop cleanly; a second one kills (runtime::shutdown).
     let stop = runtime::shutdown::flag();
     let bus = bus::Bus::iceoryx2(&a.robot, "robot-link")?;
+    bus::heartbeat::spawn(&a.robot, "robot-link", bus::heartbeat::PERIOD);
     let mut core = Core::new(LinkBackend::new(link, start, heading));
     let opts = ServeOptions {
         service: "robot-link".into(),

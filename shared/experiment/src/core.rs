@@ -1,5 +1,5 @@
 //! The spiking core in-process: [`BrainCore`] is the controller's [`CoreIo`] over a
-//! `brain::Brain`; [`sweep`] reads a map out of learned weights (SPEC §6).
+//! `brain::Brain`; [`sweep`] reads a map out of learned weights (docs/model.md#memory-sweep).
 use brain::{Brain, BrainConfig, Decoder};
 use nav::{CoreIo, NavError, Spike};
 use vocab::Layout;
@@ -46,7 +46,7 @@ impl CoreIo for BrainCore {
     }
 }
 
-/// SPEC §6: a fresh brain with the learned CA3 weights, swept position by position.
+/// docs/model.md#memory-sweep: a fresh brain with the learned CA3 weights, swept position by position.
 pub fn sweep(
     width: u32,
     height: u32,

@@ -1,5 +1,5 @@
-//! The navigation controller (global planner), SPEC §5, in lockstep with the core
-//! (SPEC §2). It talks to the spiking core only through injected spikes and observed
+//! The navigation controller (global planner), docs/controller.md#navigation-controller, in lockstep with the core
+//! (docs/architecture.md#clock-protocol). It talks to the spiking core only through injected spikes and observed
 //! output spikes ([`CoreIo`]) and to the robot through [`RobotIo`].
 //!
 //! Paper-compatible behaviour is the default ([`Quirks::Paper`]);
@@ -38,6 +38,13 @@ pub trait CoreIo {
     fn inject(&mut self, spikes: &[(u64, u32)]) -> Result<(), NavError>;
     /// Simulate up to and including `tick`, delivering every output spike in tick order.
     fn run_until(&mut self, tick: u64, sink: &mut dyn FnMut(Spike)) -> Result<(), NavError>;
+    /// Real time: the earliest tick an injection sent now is sure to arrive before
+    /// (the core's clock plus a lead). The controller starts each operation no earlier,
+    /// so delivery jitter below the lead does not change the run. None (lockstep):
+    /// time only moves when granted.
+    fn earliest(&mut self) -> Option<u64> {
+        None
+    }
 }
 
 pub trait RobotIo {
@@ -51,11 +58,11 @@ pub trait RobotIo {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub enum Sensing {
-    /// SPEC §5 simulator sensing: up, left, down, right skipping behind; obstacle
+    /// docs/controller.md#navigation-controller simulator sensing: up, left, down, right skipping behind; obstacle
     /// knowledge comes from the robot's scan readings.
     #[default]
     World,
-    /// SPEC §5 physical-robot host rules: replies right, front, left; known obstacles.
+    /// docs/controller.md#navigation-controller physical-robot host rules: replies right, front, left; known obstacles.
     Scan,
 }
 
@@ -113,7 +120,7 @@ pub struct Config {
     pub sensing: Sensing,
     pub quirks: Quirks,
     pub timing: Timing,
-    /// SPEC §5 repeats limit.
+    /// docs/controller.md#navigation-controller repeats limit.
     pub repeats_limit: u32,
     /// Hard cap on iterations (None: 16·W·H + 64); reaching it is "unachievable".
     pub max_iterations: Option<u64>,
@@ -191,7 +198,7 @@ pub struct Counts {
 /// Why the run ended unachievable.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Unachievable {
-    /// SPEC §5: `repeats` reached the limit.
+    /// docs/controller.md#navigation-controller: `repeats` reached the limit.
     Repeats,
     /// The hipponav iteration cap was reached.
     IterationCap(u64),
@@ -413,7 +420,7 @@ impl Controller {
         }
     }
 
-    /// One unit of work: the start/goal learns first, then one SPEC §5 iteration.
+    /// One unit of work: the start/goal learns first, then one docs/controller.md#navigation-controller iteration.
     pub fn step(
         &mut self,
         core: &mut dyn CoreIo,
@@ -470,7 +477,15 @@ impl Controller {
         self.advance(core, obs, until, None)
     }
 
-    /// Reinforced learn (SPEC §4.2) of state k at position p.
+    /// Real time: move the schedule to the core's clock plus its lead (see
+    /// [`CoreIo::earliest`]); a no-op in lockstep.
+    fn catch_up(&mut self, core: &mut dyn CoreIo) {
+        if let Some(e) = core.earliest() {
+            self.st.tick = self.st.tick.max(e);
+        }
+    }
+
+    /// Reinforced learn (docs/model.md#hippocampal-memory) of state k at position p.
     fn learn(
         &mut self,
         core: &mut dyn CoreIo,
@@ -478,6 +493,7 @@ impl Controller {
         p: u32,
         k: u8,
     ) -> Result<(), NavError> {
+        self.catch_up(core);
         let t = self.st.tick;
         let (inj, next) = self.layout.reinforced_learn(t, p, k);
         core.inject(&inj)?;
@@ -501,7 +517,7 @@ impl Controller {
         self.on_path.contains(&self.st.task.pos(c))
     }
 
-    // ---- SPEC §5 iteration ----------------------------------------------------------
+    // ---- docs/controller.md#navigation-controller iteration ----------------------------------------------------------
 
     fn sense(
         &mut self,
@@ -587,24 +603,30 @@ impl Controller {
         obs: &mut dyn Observer,
     ) -> Result<Window, NavError> {
         let task = self.st.task;
+        self.catch_up(core);
         let s = self.st.tick;
         let slot = self.cfg.timing.slot;
         let mut win = Window::default();
-        core.inject(&[(s, self.layout.search())])?;
+        // The whole window is injected up front (the same spikes as slot by slot, and
+        // in real time the recalls keep their exact spacing to the search spike).
+        let mut inj = vec![(s, self.layout.search())];
         for (k, i) in Heading::ALL.into_iter().enumerate() {
             let t = s + slot * k as u64;
             if let Some(q) = task.neighbour(self.st.c, i) {
                 if Some(q) != self.st.l && (self.st.backtracking || !self.in_path(q)) {
-                    core.inject(&self.layout.recall(t, task.pos(q)))?;
+                    inj.extend(self.layout.recall(t, task.pos(q)));
                     self.st.counts.recalls += 1;
                 }
             }
-            self.advance(core, obs, t + slot, Some(&mut win))?;
+        }
+        core.inject(&inj)?;
+        for k in 0..4u64 {
+            self.advance(core, obs, s + slot * (k + 1), Some(&mut win))?;
         }
         Ok(win)
     }
 
-    /// Decode a window (SPEC §5 "Output decoding"): returns (free, obstacles, PPC command).
+    /// Decode a window (docs/controller.md#navigation-controller "Output decoding"): returns (free, obstacles, PPC command).
     fn decode(&mut self, win: &Window) -> (Vec<Cell>, Vec<Cell>, Option<Heading>) {
         let task = self.st.task;
         let (mut free, mut obst) = (Vec::new(), Vec::new());
@@ -732,7 +754,7 @@ impl Controller {
         let (free, obstacles, cmd) = self.decode(&win);
         let found = self.st.n;
         if found.is_none() {
-            // keep the stale n like the original (SPEC §5 step 4)
+            // keep the stale n like the original (docs/controller.md#navigation-controller step 4)
             self.st.n = n_before;
         }
 

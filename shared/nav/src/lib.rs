@@ -1,5 +1,5 @@
-//! Navigation: the global-planner controller (SPEC §5), the memory-sweep decoding
-//! (SPEC §6) and the result writers. No engine, no transport: the spiking core and the
+//! Navigation: the global-planner controller (docs/controller.md#navigation-controller), the memory-sweep decoding
+//! (docs/model.md#memory-sweep) and the result writers. No engine, no transport: the spiking core and the
 //! robot are traits ([`CoreIo`], [`RobotIo`]); `experiment` runs the controller on the
 //! in-process brain, `global-planner` over the bus.
 //!
@@ -12,7 +12,7 @@
 //!   serde [`Checkpoint`]; [`Controller::resume`] continues from one. A multi-process
 //!   planner implements `CoreIo` over the bus (inject → `core/inject`, `run_until(T)` →
 //!   `core/grant` + wait for `core/reached(T)`), `RobotIo` over `robot/cmd` / `robot/reply`.
-//! * [`sweep`]: SPEC §6 sweep over any `CoreIo` and its decoding.
+//! * [`sweep`]: docs/model.md#memory-sweep sweep over any `CoreIo` and its decoding.
 //! * [`realtime::Realtime`]: wall-clock pacing of a `CoreIo` (real-time mode).
 //! * [`output`]: `final_map.txt`, `final_w.txt`, `out_*_spikes.txt` byte-compatible with
 //!   the reference files; `summary.json`; `spikes.csv`; a text grid.

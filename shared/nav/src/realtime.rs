@@ -1,4 +1,4 @@
-//! Real-time pacing of any [`CoreIo`] (SPEC §2): tick k is simulated no earlier than
+//! Real-time pacing of any [`CoreIo`] (docs/architecture.md#clock-protocol): tick k is simulated no earlier than
 //! `start + k ms` (absolute deadlines, so lateness never accumulates into drift).
 use crate::controller::{CoreIo, NavError, Spike};
 use std::time::{Duration, Instant};

@@ -10,7 +10,7 @@
 //! """
 //! ```
 //! `.` free, `#` obstacle, `S` start, `G` goal. Row 0 is y = 0 (top); the position of
-//! cell (x, y) is `p = y·W + x + 1` (SPEC §4.1), see [`Grid`].
+//! cell (x, y) is `p = y·W + x + 1` (docs/model.md#sizes-and-coding), see [`Grid`].
 use crate::{Cell, Heading, Reading};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -52,7 +52,7 @@ impl Grid {
         c.1 * self.width + c.0 + 1
     }
     /// Cell of a 1-based position (position 0 decodes as (W−1, 0) like the original's
-    /// `(p−1) mod W, (p−1) div W` with Python's floor semantics; SPEC §5).
+    /// `(p−1) mod W, (p−1) div W` with Python's floor semantics; docs/controller.md#navigation-controller).
     pub fn cell(&self, p: u32) -> Cell {
         if p == 0 {
             return (self.width - 1, 0);
