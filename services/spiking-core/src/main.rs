@@ -102,7 +102,7 @@ fn real_main() -> anyhow::Result<()> {
     let stop = runtime::shutdown::flag();
     let (width, height) = match (&args.world, args.width, args.height) {
         (Some(w), _, _) => {
-            let world = nav::World::load(w)?;
+            let world = vocab::World::load(w)?;
             (world.width, world.height)
         }
         (None, Some(w), Some(h)) => (w, h),
