@@ -153,7 +153,7 @@ fn find_checkpoint(opts: &Options, task: &Task) -> anyhow::Result<Resume> {
     let Some(path) = &opts.store else {
         return Ok(none);
     };
-    let Some(store) = map_store::store::Store::open_read_only(path)? else {
+    let Some(store) = store::Store::open_read_only(path)? else {
         return Ok(none);
     };
     let last_pose = store.path_cells()?.last().copied();

@@ -6,7 +6,7 @@ use clap::ValueEnum;
 use nav::controller::{IterationReport, Quirks, Sensing, Timing};
 use nav::output::{render_grid, write_run, RunOutputs};
 use nav::record::Recorder;
-use nav::runner::{run_world, ClockMode, Decoder, RunOptions, RunResult};
+use experiment::{run_world, ClockMode, Decoder, RunOptions, RunResult};
 use nav::{Config, World};
 use std::path::{Path, PathBuf};
 
@@ -151,7 +151,7 @@ pub fn write_outputs(
     opts: &RunOptions,
     spikes: bool,
 ) -> anyhow::Result<Vec<String>> {
-    let b = 32 - world.positions().leading_zeros();
+    let b = vocab::layout::cue_bits(world.positions());
     let empty = [];
     let mut files = write_run(
         out,
@@ -174,9 +174,9 @@ pub fn write_outputs(
                 "clock": format!("{:?}", opts.clock),
                 "sweep_s": r.sweep_s,
                 "spike_counts": {
-                    "il": r.recorder.spikes.iter().filter(|s| s.pop == nav::Pop::Il).count(),
-                    "ol": r.recorder.spikes.iter().filter(|s| s.pop == nav::Pop::Ol).count(),
-                    "ppc": r.recorder.spikes.iter().filter(|s| s.pop == nav::Pop::PpcOut).count(),
+                    "il": r.recorder.spikes.iter().filter(|s| s.pop == nav::Population::Il).count(),
+                    "ol": r.recorder.spikes.iter().filter(|s| s.pop == nav::Population::Ol).count(),
+                    "ppc": r.recorder.spikes.iter().filter(|s| s.pop == nav::Population::PpcOut).count(),
                 },
             }),
         },
@@ -271,7 +271,7 @@ pub fn write_pngs(
     let s = &r.summary;
     let mut traj = vec![w.pos(w.start)];
     traj.extend(r.recorder.moves.iter().map(|m| m.1));
-    let pick = |pop: nav::Pop| -> Vec<(u64, u32)> {
+    let pick = |pop: nav::Population| -> Vec<(u64, u32)> {
         r.recorder
             .spikes
             .iter()
@@ -279,7 +279,7 @@ pub fn write_pngs(
             .map(|sp| (sp.tick, sp.neuron))
             .collect()
     };
-    let (ol, ppc) = (pick(nav::Pop::Ol), pick(nav::Pop::PpcOut));
+    let (ol, ppc) = (pick(nav::Population::Ol), pick(nav::Population::PpcOut));
     let figs = viz::run_figures(&viz::RunPicture {
         name: &w.name,
         width: w.width,
@@ -290,7 +290,7 @@ pub fn write_pngs(
         goal: w.pos(w.goal),
         goal_reached: s.goal_reached,
         iterations: s.iterations,
-        cue_bits: 32 - w.positions().leading_zeros(),
+        cue_bits: vocab::layout::cue_bits(w.positions()),
         spikes: spikes.then_some((&ol[..], &ppc[..])),
         end_tick: s.ticks,
         iter1_window: r.recorder.reports.first().map(|it| it.window_start),

@@ -2,9 +2,9 @@
 //! acknowledge commits on `map/ack`, and at the end of the run (a terminal
 //! checkpoint plus a complete weight snapshot taken at or after it) run the memory
 //! sweep and write the result files, then publish `Status Done`.
-use crate::store::{Snapshot, Store};
+use store::{Snapshot, Store};
 use bus::{Bus, BusError, Publisher, Subscriber};
-use nav::{Pop, Spike, World};
+use nav::{Spike, World};
 use protocol::{
     topics, Checkpoint, MapAck, MapUpdate, Population, Pose, ServiceState, SpikeBatch, Status,
     WeightChunk,
@@ -56,7 +56,7 @@ impl SelfCheck {
 
     /// "position 11: swept free, map log obstacle; ..."
     pub fn describe(&self) -> String {
-        let name = |k: u8| protocol::state::NAMES.get(k as usize).copied().unwrap_or("?");
+        let name = vocab::CellState::name_of;
         self.cells
             .iter()
             .map(|(p, a, b)| format!("position {p}: swept {}, map log {}", name(*a), name(*b)))
@@ -357,7 +357,7 @@ impl MapStore {
         }
         let weights = snap.triples();
         let t = std::time::Instant::now();
-        let (final_map, _) = nav::brain_io::sweep(w.width, w.height, self.opts.decoder, &weights)?;
+        let (final_map, _) = experiment::core::sweep(w.width, w.height, self.opts.decoder, &weights)?;
         let sweep_s = t.elapsed().as_secs_f64();
         // The map log as of the terminal checkpoint: what the planner learned and the
         // store acknowledged.
@@ -380,10 +380,8 @@ impl MapStore {
             .spikes()?
             .into_iter()
             .filter_map(|(tick, p, neuron)| {
-                let pop = match Population::try_from(p) {
-                    Ok(Population::Il) => Pop::Il,
-                    Ok(Population::Ol) => Pop::Ol,
-                    Ok(Population::PpcOut) => Pop::PpcOut,
+                let pop = match Population::from_code(p) {
+                    Some(p @ (Population::Il | Population::Ol | Population::PpcOut)) => p,
                     _ => return None,
                 };
                 Some(Spike { tick, pop, neuron })
@@ -401,7 +399,7 @@ impl MapStore {
             final_cell: task.pos(cp.c),
             counts: cp.counts.clone(),
         };
-        let cue_bits = 32 - w.positions().leading_zeros();
+        let cue_bits = vocab::layout::cue_bits(w.positions());
         let mut files = nav::output::write_run(
             &self.opts.out,
             &nav::output::RunOutputs {
@@ -456,14 +454,14 @@ impl MapStore {
                     .map(|(x, y)| y as u32 * w.width + x as u32 + 1),
             )
             .collect();
-        let pick = |pop: Pop| -> Vec<(u64, u32)> {
+        let pick = |pop: nav::Population| -> Vec<(u64, u32)> {
             spikes
                 .iter()
                 .filter(|sp| sp.pop == pop)
                 .map(|sp| (sp.tick, sp.neuron))
                 .collect()
         };
-        let (ol, ppc) = (pick(Pop::Ol), pick(Pop::PpcOut));
+        let (ol, ppc) = (pick(nav::Population::Ol), pick(nav::Population::PpcOut));
         let figs = viz::run_figures(&viz::RunPicture {
             name: &w.name,
             width: w.width,
@@ -569,7 +567,7 @@ pub fn current_map_json(
         return Ok(serde_json::json!({
             "position": p,
             "state": st,
-            "name": protocol::state::NAMES.get(st as usize).copied().unwrap_or("?"),
+            "name": vocab::CellState::name_of(st),
         }));
     }
     Ok(serde_json::json!({

@@ -351,7 +351,7 @@ mod tests {
 
     /// A reinforced learn of (p, k) at t, journaled, then run to t+62.
     fn op(b: &mut Brain, j: &mut Journal, t: u64, p: u32, k: u32, out: &mut Vec<(u64, u32)>) {
-        let (inj, next) = brain::ops::reinforced_learn(b.layout(), t, p, k);
+        let (inj, next) = b.layout().reinforced_learn(t, p, k as u8);
         for (tick, n) in inj {
             b.inject(tick, n).unwrap();
             j.inject(tick, &[n]);

@@ -103,7 +103,7 @@ fn real_main() -> anyhow::Result<()> {
     let stop = runtime::shutdown::flag();
     let (width, height) = match (&args.world, args.width, args.height) {
         (Some(w), _, _) => {
-            let world = nav::World::load(w).map_err(runtime::exit::permanent)?;
+            let world = vocab::World::load(w).map_err(runtime::exit::permanent)?;
             (world.width, world.height)
         }
         (None, Some(w), Some(h)) => (w, h),
