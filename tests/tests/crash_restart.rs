@@ -67,12 +67,18 @@ fn launch(
     let mut cmd = Command::new(bin("hipponav"));
     // -v: the trigger and the checks read the children's log lines.
     cmd.args(["launch", "-v", MANIFEST, "--out"]).arg(&out);
-    for s in ["process.zenoh-bridge.disabled=true", SLOW].iter().chain(sets) {
+    for s in ["process.zenoh-bridge.disabled=true", SLOW]
+        .iter()
+        .chain(sets)
+    {
         cmd.args(["--set", s]);
     }
     let mut child = cmd
         .current_dir(repo())
-        .env("HIPPONAV_BUS_PREFIX", format!("hcr{}{tag}", std::process::id()))
+        .env(
+            "HIPPONAV_BUS_PREFIX",
+            format!("hcr{}{tag}", std::process::id()),
+        )
         .env("NO_COLOR", "1")
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -90,7 +96,9 @@ fn launch(
         for line in BufReader::new(stderr).lines() {
             let Ok(line) = line else { break };
             if line.contains("[global-planner]")
-                && trigger.as_ref().is_some_and(|(_, pat, _)| line.contains(pat.as_str()))
+                && trigger
+                    .as_ref()
+                    .is_some_and(|(_, pat, _)| line.contains(pat.as_str()))
             {
                 let (p, _, f) = trigger.take().unwrap();
                 let r = read_json(&report_path);
@@ -133,7 +141,11 @@ fn baseline() -> &'static Launch {
     static L: OnceLock<Launch> = OnceLock::new();
     L.get_or_init(|| {
         let l = launch("base", &[], None);
-        assert!(l.ok, "undisturbed launch failed:\n{}\n{}", l.stdout, l.stderr);
+        assert!(
+            l.ok,
+            "undisturbed launch failed:\n{}\n{}",
+            l.stdout, l.stderr
+        );
         l
     })
 }
@@ -147,9 +159,14 @@ fn same_as_baseline(l: &Launch) {
     let base = &baseline().out;
     for f in FILES {
         let a = std::fs::read(base.join(f)).unwrap();
-        let b = std::fs::read(l.out.join(f))
-            .unwrap_or_else(|e| panic!("{}/{f}: {e}", l.out.display()));
-        assert!(a == b, "{f} differs from the undisturbed run ({} vs {})", base.display(), l.out.display());
+        let b =
+            std::fs::read(l.out.join(f)).unwrap_or_else(|e| panic!("{}/{f}: {e}", l.out.display()));
+        assert!(
+            a == b,
+            "{f} differs from the undisturbed run ({} vs {})",
+            base.display(),
+            l.out.display()
+        );
     }
     let (a, b) = (summary(base), summary(&l.out));
     for k in OUTCOME {
@@ -160,7 +177,11 @@ fn same_as_baseline(l: &Launch) {
 
 fn assert_restarted_and_same(process: &str, l: &Launch) {
     assert!(l.fired, "the trigger line was never seen");
-    assert!(l.ok, "launch failed after a {process} kill:\n{}\n{}", l.stdout, l.stderr);
+    assert!(
+        l.ok,
+        "launch failed after a {process} kill:\n{}\n{}",
+        l.stdout, l.stderr
+    );
     let p = proc(&l.report, process);
     assert_eq!(p["restarts"], 1, "{process}: {p:#}");
     same_as_baseline(l);
@@ -176,7 +197,12 @@ fn undisturbed_run_passes_its_self_check_and_matches_the_reference() {
     // The in-process run (`hipponav run`) writes the same files.
     let inproc = keep_dir("inproc");
     let o = Command::new(bin("hipponav"))
-        .args(["run", "--world", "launch/worlds/test6x6simple.toml", "--out"])
+        .args([
+            "run",
+            "--world",
+            "launch/worlds/test6x6simple.toml",
+            "--out",
+        ])
         .arg(&inproc)
         .current_dir(repo())
         .output()
@@ -194,7 +220,10 @@ fn undisturbed_run_passes_its_self_check_and_matches_the_reference() {
 fn sigkilled_core_comes_back_from_its_journal_with_the_same_outputs() {
     let l = launch("core", &[], Some(("spiking-core", 8, kill(libc::SIGKILL))));
     assert_restarted_and_same("spiking-core", &l);
-    assert!(l.stderr.contains("rewinding"), "the planner rewinds the run");
+    assert!(
+        l.stderr.contains("rewinding"),
+        "the planner rewinds the run"
+    );
     let _ = std::fs::remove_dir_all(&l.out);
 }
 
@@ -214,7 +243,11 @@ fn sigkilled_map_store_loses_no_spike_and_no_update() {
 
 #[test]
 fn sigkilled_planner_resumes_bit_for_bit() {
-    let l = launch("plan", &[], Some(("global-planner", 8, kill(libc::SIGKILL))));
+    let l = launch(
+        "plan",
+        &[],
+        Some(("global-planner", 8, kill(libc::SIGKILL))),
+    );
     assert_restarted_and_same("global-planner", &l);
     assert!(l.stderr.contains("resuming from checkpoint"));
     let _ = std::fs::remove_dir_all(&l.out);
@@ -254,7 +287,8 @@ fn a_core_whose_journal_is_gone_fails_the_run_naming_what_was_lost() {
     assert!(!l.ok, "a run whose core lost its state must not succeed");
     assert!(
         l.stderr.contains("spiking-core lost its state")
-            && l.stderr.contains("manual resume is possible from checkpoint"),
+            && l.stderr
+                .contains("manual resume is possible from checkpoint"),
         "{}",
         l.stderr
     );
@@ -332,7 +366,10 @@ fn chaos_matrix_on_sim_6x6_has_no_wrong_success() {
         .output()
         .unwrap();
     let (stdout, stderr) = text(&o);
-    assert!(o.status.success(), "chaos found a wrong success:\n{stdout}\n{stderr}");
+    assert!(
+        o.status.success(),
+        "chaos found a wrong success:\n{stdout}\n{stderr}"
+    );
     let j = read_json(&out.join("chaos.json"));
     let rows = j["rows"].as_array().unwrap();
     assert!(rows.len() >= 4 * 4, "{}", rows.len());

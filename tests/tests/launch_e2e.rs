@@ -398,10 +398,7 @@ fn launch_manifest(manifest: &str, tag: &str, sets: &[String]) -> PathBuf {
 #[test]
 fn four_by_four_manifests_reproduce_the_reference_maps() {
     let reference = |exp: &str| {
-        std::fs::read_to_string(
-            system_tests::reference_file(exp, "final_map.txt"),
-        )
-        .unwrap()
+        std::fs::read_to_string(system_tests::reference_file(exp, "final_map.txt")).unwrap()
     };
     let map = |out: &Path| std::fs::read_to_string(out.join("final_map.txt")).unwrap();
     let out = launch_manifest("launch/sim-4x4.toml", "s4", &[]);

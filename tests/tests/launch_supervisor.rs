@@ -285,7 +285,9 @@ args = ["-c", "while [ ! -e {f} ]; do sleep 0.02; done; exit 4"]
         "{stdout}"
     );
     assert!(
-        stdout.lines().any(|l| l == "failed: main exited with code 4"),
+        stdout
+            .lines()
+            .any(|l| l == "failed: main exited with code 4"),
         "{stdout}"
     );
     let r = read_json(&report);

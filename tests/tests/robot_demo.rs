@@ -263,9 +263,7 @@ impl RobotIo for BusRobot {
             .map(|v| [v[0], v[1], v[2]])
     }
     fn step(&mut self, d: Heading) -> Result<(), NavError> {
-        self.0
-            .step(d)
-            .map_err(|e| NavError::Robot(e.to_string()))
+        self.0.step(d).map_err(|e| NavError::Robot(e.to_string()))
     }
 }
 

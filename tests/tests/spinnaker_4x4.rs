@@ -4,9 +4,9 @@
 //! brain::Brain in granted (lockstep) pacing. The memory sweep of the board's final
 //! weights must equal reference/test4x4simple/final_map.txt.
 use board::{BoardConfig, BrainNetwork, Pacing};
-use spinnaker_link::link::{self, Clock, LinkConfig, LinkIo};
 use eieio::notify::Listener;
 use nav::controller::{Config, Controller, CoreIo, NavError, NoObserver, Population, Spike, Task};
+use spinnaker_link::link::{self, Clock, LinkConfig, LinkIo};
 use std::net::Ipv4Addr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
@@ -161,9 +161,11 @@ fn test4x4simple_through_spinnaker_link_and_board_side() {
     assert_eq!(ls.unknown_keys + ls.bad_datagrams, 0);
     let (map, _) = experiment::core::sweep(w, h, brain::Decoder::GateLevel, &weights).unwrap();
     let rows: Vec<Vec<u8>> = map.chunks(w as usize).map(|r| r.to_vec()).collect();
-    let reference =
-        std::fs::read_to_string(system_tests::reference_file("test4x4simple", "final_map.txt"))
-            .unwrap();
+    let reference = std::fs::read_to_string(system_tests::reference_file(
+        "test4x4simple",
+        "final_map.txt",
+    ))
+    .unwrap();
     let want: Vec<Vec<u8>> = serde_json::from_str(reference.trim()).unwrap();
     assert_eq!(rows, want, "final map through the SpiNNaker path");
     println!("link stats: {ls:?}\nboard stats: {stats:?}");

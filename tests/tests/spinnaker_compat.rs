@@ -18,7 +18,10 @@ fn eieio_sdp_scp_bytes_match_spinnman() {
         out.status.success(),
         "compat script failed:\n{stdout}\n{stderr}"
     );
-    if script_skipped(&stdout, r#"pip install "spinnman==1!7.4.1" "spinnfrontendcommon==1!7.4.1""#) {
+    if script_skipped(
+        &stdout,
+        r#"pip install "spinnman==1!7.4.1" "spinnfrontendcommon==1!7.4.1""#,
+    ) {
         return;
     }
     assert!(stdout.contains(" passed, 0 failed"), "{stdout}");

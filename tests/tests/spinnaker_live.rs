@@ -22,7 +22,10 @@ fn live_event_connection_talks_to_board_side() {
         out.status.success(),
         "live script failed:\n{stdout}\n{stderr}"
     );
-    if script_skipped(&stdout, r#"pip install "spinnman==1!7.4.1" "spinnfrontendcommon==1!7.4.1""#) {
+    if script_skipped(
+        &stdout,
+        r#"pip install "spinnman==1!7.4.1" "spinnfrontendcommon==1!7.4.1""#,
+    ) {
         return;
     }
     assert!(stdout.contains(" passed, 0 failed"), "{stdout}");

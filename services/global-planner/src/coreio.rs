@@ -85,8 +85,11 @@ impl BusCore {
             }
             {
                 let p = self.peers.borrow();
-                bus::wait_any(&[&self.spikes, &self.reached, p.subscriber()], deadline - now)
-                    .map_err(core_err)?;
+                bus::wait_any(
+                    &[&self.spikes, &self.reached, p.subscriber()],
+                    deadline - now,
+                )
+                .map_err(core_err)?;
             }
             if self.peers.borrow_mut().poll() || self.peers.borrow().pending() {
                 // The run rewinds; this grant's answer (if any) is stale from now on.

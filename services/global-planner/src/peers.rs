@@ -142,7 +142,10 @@ impl Peers {
                     missing.join(", ")
                 );
             }
-            let _ = bus::wait_any(&[&self.status], (deadline - now).min(Duration::from_millis(50)));
+            let _ = bus::wait_any(
+                &[&self.status],
+                (deadline - now).min(Duration::from_millis(50)),
+            );
         }
     }
 

@@ -285,7 +285,13 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         Some(c) => (c.last_update + 1, c.seq + 1),
         None => (1, 1),
     };
-    let mut sink = MapSink::open(bus, first_update, first_cp, opts.resend_every, peers.clone())?;
+    let mut sink = MapSink::open(
+        bus,
+        first_update,
+        first_cp,
+        opts.resend_every,
+        peers.clone(),
+    )?;
     if !core.wait_for_core(opts.startup_timeout) {
         anyhow::bail!(
             "no spiking-core subscribed to core/grant within {:?}",
@@ -338,11 +344,19 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             };
             sink.set_acked(c.clone());
             recovery.rewinds += 1;
-            recovery
-                .log
-                .push(format!("planner restart: resumed from iteration {}", c.cp.iteration));
+            recovery.log.push(format!(
+                "planner restart: resumed from iteration {}",
+                c.cp.iteration
+            ));
             // Everyone goes back to the checkpoint: the run continues bit for bit.
-            rewind(&cx, Some(c), &mut core, &mut robot, &mut sink, "planner restarted")?
+            rewind(
+                &cx,
+                Some(c),
+                &mut core,
+                &mut robot,
+                &mut sink,
+                "planner restarted",
+            )?
         }
         Some(c) => {
             // Real time: the core's clock cannot go back without a gap; continue from it.
@@ -371,8 +385,18 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             };
             if core_next > start.max(1) {
                 // A planner restarted before its first checkpoint: back to the start.
-                tracing::info!(core_next, "core is ahead without a checkpoint: rewinding to the start");
-                rewind(&cx, None, &mut core, &mut robot, &mut sink, "planner restarted before its first checkpoint")?
+                tracing::info!(
+                    core_next,
+                    "core is ahead without a checkpoint: rewinding to the start"
+                );
+                rewind(
+                    &cx,
+                    None,
+                    &mut core,
+                    &mut robot,
+                    &mut sink,
+                    "planner restarted before its first checkpoint",
+                )?
             } else {
                 Controller::new(task, config)
             }
@@ -410,7 +434,9 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             };
             let target = sink.rewind_target();
             if opts.realtime {
-                tracing::warn!("real-time run: the rewind is not bit-exact (the clock keeps running)");
+                tracing::warn!(
+                    "real-time run: the rewind is not bit-exact (the clock keeps running)"
+                );
             }
             ctl = rewind(&cx, target.as_ref(), &mut core, &mut robot, &mut sink, &why)?;
             recovery.rewinds += 1;

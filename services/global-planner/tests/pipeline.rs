@@ -5,13 +5,13 @@ use brain::{Brain, BrainConfig, Decoder};
 use bus::{Bus, MemHub};
 use global_planner::planner::{self, Options};
 use map_store::service::{MapStore, Options as StoreOptions};
-use store::{Store, Sync};
 use nav::World;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
+use store::{Store, Sync};
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -68,10 +68,9 @@ fn start(hub: &MemHub, w: &World, world_file: &Path, db: &Path, out: &Path) -> S
         false,
     )
     .unwrap();
-    let mut core =
-        spiking_core::Core::open(&Bus::in_memory("r1", hub), brain, Default::default())
-            .unwrap()
-            .with_journal(journal, Box::new(move || Ok(Brain::new(&cfg)?)));
+    let mut core = spiking_core::Core::open(&Bus::in_memory("r1", hub), brain, Default::default())
+        .unwrap()
+        .with_journal(journal, Box::new(move || Ok(Brain::new(&cfg)?)));
     let s = stop.clone();
     let core_t = std::thread::spawn(move || core.run(&s).unwrap());
     let mut ms = MapStore::open(

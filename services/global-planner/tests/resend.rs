@@ -4,9 +4,9 @@ use bus::{Bus, MemHub};
 use global_planner::mapsink::MapSink;
 use global_planner::peers::Peers;
 use map_store::service::{MapStore, Options};
-use store::{Store, Sync};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
+use store::{Store, Sync};
 
 fn world() -> nav::World {
     let f = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/worlds/test6x6simple.toml");
@@ -19,7 +19,7 @@ fn store(hub: &MemHub, db: &Path, out: PathBuf) -> MapStore {
         decoder: brain::Decoder::GateLevel,
         record_spikes: false,
         exit_when_done: true,
-            lockstep: true,
+        lockstep: true,
     };
     MapStore::open(
         &Bus::in_memory("r1", hub),
@@ -39,8 +39,14 @@ fn a_restarted_map_store_keeps_what_it_committed_and_dedups_by_seq() {
     let db = dir.path().join("map.db");
     let hub = MemHub::new();
     let bus = Bus::in_memory("r1", &hub);
-    let mut sink =
-        MapSink::open(&bus, 1, 1, Duration::from_secs(3600), Peers::open(&bus).unwrap()).unwrap();
+    let mut sink = MapSink::open(
+        &bus,
+        1,
+        1,
+        Duration::from_secs(3600),
+        Peers::open(&bus).unwrap(),
+    )
+    .unwrap();
     let mut ms = store(&hub, &db, dir.path().join("out"));
     sink.pump(); // its Ready status
 

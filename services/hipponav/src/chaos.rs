@@ -115,7 +115,10 @@ fn launch(
     let exe = std::env::current_exe().context("finding the hipponav binary")?;
     let mut cmd = Command::new(exe);
     // -v: the kill trigger reads the planner's log lines.
-    cmd.args(["launch", "-v"]).arg(&a.file).arg("--out").arg(out);
+    cmd.args(["launch", "-v"])
+        .arg(&a.file)
+        .arg("--out")
+        .arg(out);
     for s in &a.set {
         cmd.args(["--set", s]);
     }
@@ -218,8 +221,7 @@ pub fn compare(base: &Path, got: &Path) -> Vec<String> {
 }
 
 pub fn main(a: Args) -> anyhow::Result<()> {
-    std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("creating {}", a.out.display()))?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let base_dir = a.out.join("base");
     eprintln!("chaos: undisturbed run ...");
     let base = launch(&a, &base_dir, "base", None)?;
@@ -271,9 +273,16 @@ pub fn main(a: Args) -> anyhow::Result<()> {
                     .as_array()
                     .and_then(|v| v.iter().find(|x| x["name"] == p.as_str()).cloned())
             });
-            let restarts = pr.as_ref().and_then(|x| x["restarts"].as_u64()).unwrap_or(0);
+            let restarts = pr
+                .as_ref()
+                .and_then(|x| x["restarts"].as_u64())
+                .unwrap_or(0);
             let hangs = pr.as_ref().and_then(|x| x["hangs"].as_u64()).unwrap_or(0);
-            let differ = if o.ok { compare(&base_dir, &dir) } else { vec![] };
+            let differ = if o.ok {
+                compare(&base_dir, &dir)
+            } else {
+                vec![]
+            };
             let verdict = match (o.ok, differ.is_empty()) {
                 (true, true) => "same",
                 (true, false) => "WRONG",
@@ -311,7 +320,9 @@ pub fn main(a: Args) -> anyhow::Result<()> {
     )?;
     let wrong = rows.iter().filter(|r| r.verdict == "WRONG").count();
     if wrong > 0 {
-        anyhow::bail!("{wrong} row(s) reported success with outputs different from the undisturbed run");
+        anyhow::bail!(
+            "{wrong} row(s) reported success with outputs different from the undisturbed run"
+        );
     }
     Ok(())
 }

@@ -10,7 +10,9 @@ use anyhow::Context;
 use runtime::claims::{self, Claim, Held};
 use runtime::exit;
 use runtime::manifest::{BinSearch, Manifest, Plan, Readiness, RestartPolicy, Stream};
-use runtime::supervisor::{self, describe_exit, log_level, Options, Outcome, Report, Sink, StatusNote};
+use runtime::supervisor::{
+    self, describe_exit, log_level, Options, Outcome, Report, Sink, StatusNote,
+};
 use std::path::{Path, PathBuf};
 
 /// Start the processes of a launch manifest and supervise them.
@@ -101,7 +103,11 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
         .with_context(|| format!("creating output directory {}", plan.out.display()))
         .map_err(exit::permanent)?;
     // Isolation: this run owns its output directory and every claim until it ends.
-    let note = format!("hipponav launch {} --out {}", plan.manifest.display(), plan.out.display());
+    let note = format!(
+        "hipponav launch {} --out {}",
+        plan.manifest.display(),
+        plan.out.display()
+    );
     let mut held = Held::default();
     claims::lock_out(&plan.out, &mut held, &note).map_err(exit::permanent)?;
     claims::take(&claims, &mut held, &note).map_err(exit::permanent)?;
@@ -209,7 +215,11 @@ fn preflight(plan: &Plan, claims_: &[Claim], dry: bool) -> Vec<String> {
             }
         }
         for c in claims_ {
-            if let Err(e) = claims::take(std::slice::from_ref(c), &mut held, "hipponav launch --dry-run") {
+            if let Err(e) = claims::take(
+                std::slice::from_ref(c),
+                &mut held,
+                "hipponav launch --dry-run",
+            ) {
                 problems.push(format!("{e:#}"));
             }
         }
@@ -307,7 +317,8 @@ impl Sink for ConsoleSink {
         if console::verbose() {
             console::stream(stream == Stream::Stderr, &line);
         } else if stream == Stream::Stderr
-            && (matches!(log_level(text), Some("WARN") | Some("ERROR")) || supervisor::is_error_line(text))
+            && (matches!(log_level(text), Some("WARN") | Some("ERROR"))
+                || supervisor::is_error_line(text))
         {
             let msg = message_of(text).to_string();
             if supervisor::is_error_line(text) {
@@ -397,7 +408,11 @@ fn progress_line(cp: &nav::Checkpoint) -> String {
         cp.c.1,
         cp.d.name(),
         cp.path.len(),
-        if cp.backtracking { "  [backtracking]" } else { "" },
+        if cp.backtracking {
+            "  [backtracking]"
+        } else {
+            ""
+        },
         if cp.finish {
             "  goal"
         } else if cp.unachievable.is_some() {
@@ -415,7 +430,12 @@ fn warn_if_exposed(plan: &Plan) {
         let host = ep.split_once('/').map(|(_, a)| a).unwrap_or(ep);
         let loopback =
             host.starts_with("127.") || host.starts_with("[::1]") || host.starts_with("localhost");
-        if !loopback && plan.processes.iter().any(|p| p.args.iter().any(|a| a.contains(ep.as_str()))) {
+        if !loopback
+            && plan
+                .processes
+                .iter()
+                .any(|p| p.args.iter().any(|a| a.contains(ep.as_str())))
+        {
             console::warn(&format!(
                 "warning: zenoh listens on {ep}, beyond loopback: other hosts can see this robot's topics"
             ));
@@ -472,7 +492,9 @@ fn verdict(plan: &Plan, report: &Report) -> Verdict {
             let main = report.main.clone().unwrap_or_default();
             let summary = this_runs_summary(plan, report);
             match (code, summary) {
-                (Some(0), Some(s)) | (Some(exit::UNACHIEVABLE), Some(s)) => outcome::from_summary(&s),
+                (Some(0), Some(s)) | (Some(exit::UNACHIEVABLE), Some(s)) => {
+                    outcome::from_summary(&s)
+                }
                 (Some(exit::UNACHIEVABLE), None) => Verdict::Unachievable {
                     why: format!("{main} says so (no summary.json was written)"),
                     iterations: 0,
@@ -652,12 +674,22 @@ fn print_summary(plan: &Plan, report: &Report, report_path: &Path, verdict: &Ver
                 rd.filter_map(|e| e.ok())
                     .map(|e| e.file_name().to_string_lossy().into_owned())
                     .filter(|n| !n.starts_with('.'))
-                    .map(|n| if plan.out.join(&n).is_dir() { format!("{n}/") } else { n })
+                    .map(|n| {
+                        if plan.out.join(&n).is_dir() {
+                            format!("{n}/")
+                        } else {
+                            n
+                        }
+                    })
                     .collect()
             })
             .unwrap_or_default();
         entries.sort();
-        console::info(&format!("outputs in {}: {}", plan.out.display(), entries.join(" ")));
+        console::info(&format!(
+            "outputs in {}: {}",
+            plan.out.display(),
+            entries.join(" ")
+        ));
         console::detail(&format!("launch log: {}", report_path.display()));
         console::info(&format!("wall time {:.2} s", report.wall_s));
     }
@@ -677,7 +709,14 @@ fn print_table(report: &Report) {
     let pw = report
         .processes
         .iter()
-        .map(|p| p.pids.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(",").len())
+        .map(|p| {
+            p.pids
+                .iter()
+                .map(|x| x.to_string())
+                .collect::<Vec<_>>()
+                .join(",")
+                .len()
+        })
         .max()
         .unwrap_or(3)
         .max(4);
@@ -705,7 +744,10 @@ fn print_table(report: &Report) {
         } else {
             pids.join(",")
         };
-        console::result(&format!("  {:<w$}  {:>pw$}  {:>8}  {last}", p.name, pids, p.restarts));
+        console::result(&format!(
+            "  {:<w$}  {:>pw$}  {:>8}  {last}",
+            p.name, pids, p.restarts
+        ));
     }
 }
 

@@ -3,10 +3,10 @@
 //! summary.json, spikes.csv and PNG figures.
 use anyhow::Context;
 use clap::ValueEnum;
+use experiment::{run_world, ClockMode, Decoder, RunOptions, RunResult};
 use nav::controller::{IterationReport, Quirks, Sensing, Timing};
 use nav::output::{render_grid, write_run, RunOutputs};
 use nav::record::Recorder;
-use experiment::{run_world, ClockMode, Decoder, RunOptions, RunResult};
 use nav::{Config, World};
 use std::path::{Path, PathBuf};
 
@@ -189,7 +189,8 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
     crate::console::set_level(a.quiet, 0);
     // Pre-flight: the inputs and the output directory, before any simulation.
     let world = World::load(&a.world).map_err(runtime::exit::permanent)?;
-    crate::launch::check_out_dir(&a.out).map_err(|e| runtime::exit::permanent(anyhow::anyhow!(e)))?;
+    crate::launch::check_out_dir(&a.out)
+        .map_err(|e| runtime::exit::permanent(anyhow::anyhow!(e)))?;
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("creating output directory {}", a.out.display()))
         .map_err(runtime::exit::permanent)?;
@@ -197,7 +198,11 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
     runtime::claims::lock_out(
         &a.out,
         &mut held,
-        &format!("hipponav run --world {} --out {}", a.world.display(), a.out.display()),
+        &format!(
+            "hipponav run --world {} --out {}",
+            a.world.display(),
+            a.out.display()
+        ),
     )
     .map_err(runtime::exit::permanent)?;
     let opts = options(&a);

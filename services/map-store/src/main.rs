@@ -1,9 +1,9 @@
 //! map-store binary: CLI → [`map_store::service::MapStore::run`].
 use clap::{Parser, ValueEnum};
 use map_store::service::{MapStore, Options, SERVICE};
-use store::{Store, Sync};
 use std::io::Write;
 use std::path::PathBuf;
+use store::{Store, Sync};
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum DecoderArg {
@@ -99,7 +99,9 @@ fn move_aside(db: &std::path::Path) -> anyhow::Result<()> {
 fn main() {
     runtime::logging::init(SERVICE);
     if let Err(e) = real_main() {
-        if e.downcast_ref::<map_store::service::SelfCheckFailed>().is_some() {
+        if e.downcast_ref::<map_store::service::SelfCheckFailed>()
+            .is_some()
+        {
             // A restart would write the same wrong map: do not retry.
             runtime::fail_fatal(SERVICE, &e);
         }

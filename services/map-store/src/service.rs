@@ -2,7 +2,6 @@
 //! acknowledge commits on `map/ack`, and at the end of the run (a terminal
 //! checkpoint plus a complete weight snapshot taken at or after it) run the memory
 //! sweep and write the result files, then publish `Status Done`.
-use store::{Snapshot, Store};
 use bus::{Bus, BusError, Publisher, Subscriber};
 use nav::{Spike, World};
 use protocol::{
@@ -12,6 +11,7 @@ use protocol::{
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
+use store::{Snapshot, Store};
 
 pub const SERVICE: &str = "map-store";
 
@@ -357,7 +357,8 @@ impl MapStore {
         }
         let weights = snap.triples();
         let t = std::time::Instant::now();
-        let (final_map, _) = experiment::core::sweep(w.width, w.height, self.opts.decoder, &weights)?;
+        let (final_map, _) =
+            experiment::core::sweep(w.width, w.height, self.opts.decoder, &weights)?;
         let sweep_s = t.elapsed().as_secs_f64();
         // The map log as of the terminal checkpoint: what the planner learned and the
         // store acknowledged.
@@ -450,7 +451,9 @@ impl MapStore {
                 self.store
                     .path_cells()?
                     .into_iter()
-                    .filter(|c| c.0 >= 0 && c.1 >= 0 && (c.0 as u32) < w.width && (c.1 as u32) < w.height)
+                    .filter(|c| {
+                        c.0 >= 0 && c.1 >= 0 && (c.0 as u32) < w.width && (c.1 as u32) < w.height
+                    })
                     .map(|(x, y)| y as u32 * w.width + x as u32 + 1),
             )
             .collect();

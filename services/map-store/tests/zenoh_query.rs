@@ -1,7 +1,7 @@
 //! map/current over Zenoh: a local peer session serves and queries itself (no ports).
-use store::{Store, Sync};
 use protocol::MapUpdate;
 use std::time::Duration;
+use store::{Store, Sync};
 
 #[test]
 fn current_map_query_answers_json() {

@@ -3,10 +3,10 @@
 use anyhow::Context;
 use clap::Parser;
 use robot::emu::{EmuConfig, Emulator, Fault, ReplyTo, UdpEmulator};
-use vocab::World;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
+use vocab::World;
 
 /// Emulate the robot: one-byte commands on --listen (1 up, 2 left, 3 down, 4 right,
 /// 5 scan); after a scan three one-byte readings (right, front, left; 5 free,

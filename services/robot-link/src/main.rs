@@ -5,10 +5,10 @@ use anyhow::Context;
 use clap::Parser;
 use robot::link::{LinkConfig, RobotLink};
 use robot::service::{serve, Core, LinkBackend, ServeOptions};
-use vocab::{Cell, Heading, World};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
+use vocab::{Cell, Heading, World};
 
 /// Physical robot link: moves are sent once and "done" after --move-time-ms (the
 /// robot never answers them); scans are re-sent after --scan-timeout-ms, up to

@@ -4,9 +4,9 @@
 use clap::Parser;
 use robot::service::{serve, Core, ServeOptions, SimBackend};
 use robot::sim::{SimConfig, SimRobot};
-use vocab::World;
 use std::path::PathBuf;
 use std::time::Duration;
+use vocab::World;
 
 /// Simulated robot: starts on the world's S facing its heading; scans answer
 /// right/front/left (free, obstacle, or wall outside the grid); moves into an

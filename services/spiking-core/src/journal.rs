@@ -377,7 +377,10 @@ mod tests {
         // Reopen: back to the mark, the same iteration gives the same spikes + weights.
         let (mut j2, rec) = Journal::open(&path, H, false).unwrap();
         assert_eq!(rec.last_mark, mark);
-        assert_eq!(rec.dropped_records, 0, "unmarked injections were never written");
+        assert_eq!(
+            rec.dropped_records, 0,
+            "unmarked injections were never written"
+        );
         let mut b2 = brain();
         j2.replay_all(&mut b2).unwrap();
         assert_eq!(b2.now(), mark);
@@ -422,7 +425,10 @@ mod tests {
 
         std::fs::write(&path, "SQLite format 3\0garbage\n").unwrap();
         let e = format!("{:#}", Journal::open(&path, H, false).err().unwrap());
-        assert!(e.contains("core.journal") && e.contains("not a core journal"), "{e}");
+        assert!(
+            e.contains("core.journal") && e.contains("not a core journal"),
+            "{e}"
+        );
 
         std::fs::write(&path, "").unwrap();
         let e = format!("{:#}", Journal::open(&path, H, false).err().unwrap());
@@ -431,7 +437,10 @@ mod tests {
         let other = "hipponav-core-journal 1 width=6 height=6 decoder=gate";
         std::fs::write(&path, format!("{other}\nm 10\n")).unwrap();
         let e = format!("{:#}", Journal::open(&path, H, false).err().unwrap());
-        assert!(e.contains("another network") && e.contains("width=6"), "{e}");
+        assert!(
+            e.contains("another network") && e.contains("width=6"),
+            "{e}"
+        );
 
         std::fs::write(&path, format!("{H}\nm 20\nm 10\n")).unwrap();
         let e = format!("{:#}", Journal::open(&path, H, false).err().unwrap());

@@ -445,9 +445,10 @@ impl Core {
             return Ok(false);
         }
         let clean = self.brain.now() == target
-            && self.journal.as_ref().is_none_or(|j| {
-                !j.dirty() && j.marks().last().copied().unwrap_or(0) == target
-            });
+            && self
+                .journal
+                .as_ref()
+                .is_none_or(|j| !j.dirty() && j.marks().last().copied().unwrap_or(0) == target);
         if !clean {
             let t0 = Instant::now();
             let factory = self
@@ -574,7 +575,10 @@ impl Core {
         while !self.done(stop) {
             // A RESTORE is answered at once (it moves the clock, so it cannot wait for
             // a tick), and the wall-clock time base restarts at the restored tick.
-            if let Some(i) = pending.iter().position(|g| g.flags & grant_flags::RESTORE != 0) {
+            if let Some(i) = pending
+                .iter()
+                .position(|g| g.flags & grant_flags::RESTORE != 0)
+            {
                 let g = pending.remove(i);
                 pending.clear();
                 self.answer_restore(&g)?;

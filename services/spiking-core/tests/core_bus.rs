@@ -243,9 +243,7 @@ fn realtime_clock_applies_injections_at_their_tick_and_reports() {
         ..Options::default()
     };
     // Queued before the clock starts, so every spike is on time.
-    let (p, stop, th) = start_with(brain, opts, |p| {
-        p.inject(&l.reinforced_learn(1, 11, 5).0)
-    });
+    let (p, stop, th) = start_with(brain, opts, |p| p.inject(&l.reinforced_learn(1, 11, 5).0));
     // The grant is answered once tick 70 has passed (about 70 ms of wall clock).
     p.grant
         .send(&Grant {

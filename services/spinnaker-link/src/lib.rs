@@ -136,9 +136,9 @@ impl LinkIo for BusIo {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use bus::MemHub;
-    use board::{BoardConfig, EchoNetwork, Pacing};
     use crate::link::{Clock, LinkConfig};
+    use board::{BoardConfig, EchoNetwork, Pacing};
+    use bus::MemHub;
     use eieio::notify::Listener;
     use std::net::Ipv4Addr;
     use std::sync::atomic::AtomicBool;

@@ -25,10 +25,10 @@
 //! tick t it first lets the board run to t − 1, so spikes land on their stamped
 //! tick — and answers Reached when the board reports `CMD_REACHED`: deterministic
 //! lockstep.
-use eieio::ext::{CMD_REACHED, CMD_RUN_UNTIL, CMD_SNAPSHOT, CMD_WEIGHTS};
 use eieio::command::Command;
 use eieio::data::{DataBuilder, DataMessage, EieioType};
 use eieio::db::{Database, DbError};
+use eieio::ext::{CMD_REACHED, CMD_RUN_UNTIL, CMD_SNAPSHOT, CMD_WEIGHTS};
 use eieio::notify::{Listener, Notification, NotifyError};
 use eieio::sdp::{looks_like_scp_ok, IpTagSet, SdpDatagram, SdpHeader};
 use std::collections::{BTreeMap, HashMap};
@@ -103,7 +103,10 @@ impl Default for LinkConfig {
             outputs: vec![
                 (eieio::ext::LABEL_IL.into(), vocab::Population::Il.code()),
                 (eieio::ext::LABEL_OL.into(), vocab::Population::Ol.code()),
-                (eieio::ext::LABEL_PPC.into(), vocab::Population::PpcOut.code()),
+                (
+                    eieio::ext::LABEL_PPC.into(),
+                    vocab::Population::PpcOut.code(),
+                ),
             ],
             scamp_port: eieio::SCAMP_PORT,
             clock: Clock::RealTime { slack_ticks: 2 },

@@ -1,8 +1,8 @@
 //! The host link against the emulated board on loopback: handshake, IP tag,
 //! injection, live output, granted lockstep.
 use board::{BoardConfig, EchoNetwork, Pacing};
-use spinnaker_link::link::{self, Clock, LinkConfig, LinkIo};
 use eieio::notify::Listener;
+use spinnaker_link::link::{self, Clock, LinkConfig, LinkIo};
 use std::net::{Ipv4Addr, SocketAddr};
 use std::sync::atomic::AtomicBool;
 use std::sync::mpsc;

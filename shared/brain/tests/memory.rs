@@ -1,5 +1,5 @@
 //! Hippocampal memory behaviour (docs/model.md#hippocampal-memory) through the public `Brain` API.
-use brain::{Brain, BrainConfig, Decoder, Population, OutSpike};
+use brain::{Brain, BrainConfig, Decoder, OutSpike, Population};
 
 fn brain(w: u32, h: u32, d: Decoder) -> Brain {
     Brain::new(&BrainConfig {
@@ -268,10 +268,7 @@ fn brain_is_deterministic() {
             inject(&mut b, &v);
             b.inject(next, l.search()).unwrap();
             for s in 0..4 {
-                inject(
-                    &mut b,
-                    &l.recall(next + 30 * s, [4, 9, 30, 7][s as usize]),
-                );
+                inject(&mut b, &l.recall(next + 30 * s, [4, 9, 30, 7][s as usize]));
             }
             t = next + 130;
             b.run_until(t - 1, &mut |s| out.push(s));

@@ -35,7 +35,9 @@ pub fn spawn(robot: &str, service: &str, every: Duration) {
                 }
             };
             loop {
-                if let Err(e) = publisher.send(&Status::new(&service, ServiceState::Running, DETAIL)) {
+                if let Err(e) =
+                    publisher.send(&Status::new(&service, ServiceState::Running, DETAIL))
+                {
                     tracing::debug!("heartbeat: {e}");
                 }
                 std::thread::sleep(every);

@@ -98,9 +98,9 @@ use serde::{de::DeserializeOwned, Serialize};
 use std::fmt::Debug;
 use std::time::{Duration, Instant};
 
+pub mod heartbeat;
 mod ipc;
 mod mem;
-pub mod heartbeat;
 pub mod zenoh;
 
 pub use mem::MemHub;

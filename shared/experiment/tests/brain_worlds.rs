@@ -1,16 +1,16 @@
 //! Closed-loop runs with the real spiking core on other worlds, determinism,
 //! checkpoint/resume, sensing modes.
 use experiment::core::BrainCore;
-use nav::realtime::Realtime;
-use vocab::state;
+use experiment::{run_world, Decoder, RunOptions, RunResult};
 use nav::controller::Checkpoint;
 use nav::mock::MockCore;
 use nav::output::{format_map, format_spike_lists, format_spikes_csv, format_weights};
+use nav::realtime::Realtime;
 use nav::record::Recorder;
-use experiment::{run_world, Decoder, RunOptions, RunResult};
 use nav::sim::SimRobot;
 use nav::*;
 use std::path::PathBuf;
+use vocab::state;
 
 fn world(name: &str) -> World {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -1,8 +1,8 @@
 //! Closed-loop runs with the real spiking core against the original runs' result
 //! files vendored in `tests/data/reference` (see tests/data/README.md).
+use experiment::{run_world, RunOptions, RunResult};
 use nav::output::{format_map, parse_map, parse_nested, parse_weights};
 use nav::record::Recorder;
-use experiment::{run_world, RunOptions, RunResult};
 use nav::{Population, World};
 use std::path::PathBuf;
 
@@ -303,10 +303,7 @@ fn sweep_of_reference_weights() {
         let w = parse_weights(&reference(name, "final_w.txt"), "final_w").unwrap();
         let (want, width, height) =
             parse_map(&reference(name, "final_map.txt"), "final_map").unwrap();
-        for decoder in [
-            experiment::Decoder::GateLevel,
-            experiment::Decoder::Compact,
-        ] {
+        for decoder in [experiment::Decoder::GateLevel, experiment::Decoder::Compact] {
             let (m, _) = experiment::core::sweep(width, height, decoder, &w).unwrap();
             if name == "robotDemo" {
                 let mut want = want.clone();

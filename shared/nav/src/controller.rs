@@ -6,10 +6,10 @@
 //! [`Quirks::Corrected`] changes exactly two things, both marked in the code:
 //! the initial "last chosen free cell" m is none instead of cell (0,0), and in
 //! [`Sensing::Scan`] the right/left replies use directions d−1 / d+1 wrapped modulo 4.
-pub use vocab::{Population, Reading};
-use vocab::{state, Cell, Grid, Heading, Layout, World};
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
+use vocab::{state, Cell, Grid, Heading, Layout, World};
+pub use vocab::{Population, Reading};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Spike {

@@ -4,9 +4,9 @@
 //! bits at t+6 and the stored content at t+7; a recall in slot k of a PPC search
 //! (t = S + 30k, k < 4) of a goal/step/crossroad cell gives PPC output k at t+10.
 //! A learn pattern (cue + content at t, t+1, t+2) stores the content immediately.
-use vocab::Layout;
 use crate::controller::{CoreIo, NavError, Population, Spike};
 use std::collections::{BTreeMap, HashMap};
+use vocab::Layout;
 
 pub struct MockCore {
     layout: Layout,
@@ -51,8 +51,12 @@ impl MockCore {
                 self.last_learn = Some((t, p));
             }
         } else if p != 0 {
-            let mut cue: Vec<(Population, u32)> =
-                self.layout.cue_neurons(p).into_iter().map(|n| (Population::Ol, n)).collect();
+            let mut cue: Vec<(Population, u32)> = self
+                .layout
+                .cue_neurons(p)
+                .into_iter()
+                .map(|n| (Population::Ol, n))
+                .collect();
             self.out.entry(t + 6).or_default().append(&mut cue);
             if let Some(&k) = self.map.get(&p) {
                 self.out

@@ -1,7 +1,7 @@
 //! Memory sweep (docs/model.md#memory-sweep): read the map out of a memory by recalling every position.
-use vocab::{state, Layout};
 use crate::controller::{CoreIo, NavError, Population, Spike};
 use std::collections::BTreeMap;
+use vocab::{state, Layout};
 
 /// Ticks between consecutive recalls of the sweep.
 pub const SWEEP_SPACING: u64 = 10;

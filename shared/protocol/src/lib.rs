@@ -247,7 +247,11 @@ impl RobotReply {
                 expected: "5=Free 6=Obstacle 254=Wall 255=Missing",
             })
         };
-        Ok([r(self.readings[0])?, r(self.readings[1])?, r(self.readings[2])?])
+        Ok([
+            r(self.readings[0])?,
+            r(self.readings[1])?,
+            r(self.readings[2])?,
+        ])
     }
 }
 

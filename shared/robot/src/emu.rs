@@ -21,12 +21,12 @@
 //! ignores commands while booting; the robot does not move, it is a physical body).
 use crate::geometry;
 use crate::wire::{HostByte, SensorByte};
-use vocab::{Cell, Heading, Reading, World};
 use std::net::{SocketAddr, UdpSocket};
 use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+use vocab::{Cell, Heading, Reading, World};
 
 /// An injected fault. Scans and commands are counted from 1 over the emulator's life
 /// (every received datagram counts as a command, good or bad).

@@ -9,17 +9,17 @@
 //! gets the kept reply again and is **not** executed a second time (never a second
 //! physical move). The same seq with a different command is refused with an error.
 use crate::geometry;
-use vocab::Cell;
 use crate::link::{Health, LinkError, RobotLink};
 use crate::sim::SimRobot;
 use bus::{Bus, BusError};
 use protocol::{
-    topics, CmdKind, Heading, FixedStr, LinkHealth, Pose, Reading, ReplyKind, RobotCmd,
-    RobotReply, ServiceState, Status,
+    topics, CmdKind, FixedStr, Heading, LinkHealth, Pose, Reading, ReplyKind, RobotCmd, RobotReply,
+    ServiceState, Status,
 };
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+use vocab::Cell;
 
 /// A decoded command.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

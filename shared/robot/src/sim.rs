@@ -4,8 +4,8 @@
 //! `Reading::Wall`, and a move into an obstacle or the wall is refused (the
 //! robot stays; the command gets an error) instead of crashing into it.
 use crate::geometry;
-use vocab::{Cell, Heading, Reading, World};
 use std::time::Duration;
+use vocab::{Cell, Heading, Reading, World};
 
 #[derive(Clone, Debug, Default)]
 pub struct SimConfig {
@@ -70,7 +70,10 @@ impl SimRobot {
                 self.world.pos(self.cell),
             ));
         }
-        let to = self.world.neighbour(self.cell, d).expect("a free reading is in the grid");
+        let to = self
+            .world
+            .neighbour(self.cell, d)
+            .expect("a free reading is in the grid");
         if !self.cfg.move_delay.is_zero() {
             std::thread::sleep(self.cfg.move_delay);
         }
@@ -104,8 +107,7 @@ mod tests {
 
     #[test]
     fn sim_reads_walls_and_refuses_bad_moves() {
-        let w =
-            World::parse("grid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"", "d", "d").unwrap();
+        let w = World::parse("grid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"", "d", "d").unwrap();
         let mut s = SimRobot::new(w, SimConfig::default());
         // (2,0) facing down: right (1,0), front (2,1), left (3,0).
         assert_eq!(s.scan(), [Reading::Free; 3]);

@@ -5,9 +5,9 @@ use robot::emu::{EmuConfig, EmuHandle, Emulator, ReplyTo, UdpEmulator};
 use robot::link::{LinkConfig, LinkError, RobotLink};
 use robot::service::{Command, Core, LinkBackend};
 use robot::wire::SensorByte::{self, Free, Obstacle};
-use vocab::World;
 use std::net::UdpSocket;
 use std::time::Duration;
+use vocab::World;
 
 const DEMO: &str =
     "name = \"robotDemo\"\nheading = \"down\"\ngrid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"\n";

@@ -5,10 +5,10 @@ use robot::emu::{EmuConfig, Emulator, ReplyTo, UdpEmulator};
 use robot::link::{LinkConfig, RobotLink};
 use robot::service::{serve, Backend, Command, Core, LinkBackend, ServeOptions, SimBackend};
 use robot::sim::{SimConfig, SimRobot};
-use vocab::World;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
+use vocab::World;
 
 const DEMO: &str = "grid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"\n";
 const T: Duration = Duration::from_secs(5);
@@ -51,7 +51,7 @@ fn run_script<B: Backend + Send + 'static>(
         Command::Move(Heading::Down).encode(2), // re-sent by a restarted planner
         Command::Scan.encode(3),
         Command::Move(Heading::Down).encode(4), // into the obstacle (sim refuses)
-        Command::Scan.encode(3),                  // duplicate again
+        Command::Scan.encode(3),                // duplicate again
     ];
     let mut out = Vec::new();
     for c in script {
@@ -125,10 +125,7 @@ fn robot_link_service_against_the_emulator() {
         ..LinkConfig::default()
     })
     .unwrap();
-    let out = run_script(
-        LinkBackend::new(link, (2, 0), Heading::Down),
-        "robot-link",
-    );
+    let out = run_script(LinkBackend::new(link, (2, 0), Heading::Down), "robot-link");
     let (free, obst) = (Reading::Free.code(), Reading::Obstacle.code());
     assert_eq!(out[0].2, [free; 3]);
     assert_eq!(out[2], out[1]);

@@ -462,11 +462,13 @@ impl Manifest {
     /// Read and parse a manifest file, with the manifests it `extends`.
     pub fn load(path: &Path) -> Result<Manifest, ManifestError> {
         let merged = load_value(path, &mut Vec::new())?;
-        let mut m: Manifest = merged.try_into().map_err(|e: toml::de::Error| ManifestError {
-            file: path.display().to_string(),
-            key: "(merged with extends)".into(),
-            message: e.message().to_string(),
-        })?;
+        let mut m: Manifest = merged
+            .try_into()
+            .map_err(|e: toml::de::Error| ManifestError {
+                file: path.display().to_string(),
+                key: "(merged with extends)".into(),
+                message: e.message().to_string(),
+            })?;
         m.path = path.to_path_buf();
         Ok(m)
     }
@@ -853,10 +855,16 @@ impl Manifest {
             for (i, raw) in p.inputs.iter().enumerate() {
                 let k = format!("{}[{i}]", key("inputs"));
                 let Some((kind, path)) = raw.split_once(':') else {
-                    return Err(self.err(&k, format!("expected world:PATH, file:PATH or dir:PATH, got {raw:?}")));
+                    return Err(self.err(
+                        &k,
+                        format!("expected world:PATH, file:PATH or dir:PATH, got {raw:?}"),
+                    ));
                 };
                 if !matches!(kind, "world" | "file" | "dir") {
-                    return Err(self.err(&k, format!("unknown input kind {kind:?} (expected world, file or dir)")));
+                    return Err(self.err(
+                        &k,
+                        format!("unknown input kind {kind:?} (expected world, file or dir)"),
+                    ));
                 }
                 let path = substitute(path, &vars).map_err(|m| self.err(&k, m))?;
                 inputs.push(Input {
@@ -1075,8 +1083,7 @@ fn load_value(path: &Path, stack: &mut Vec<PathBuf>) -> Result<toml::Table, Mani
         ));
     }
     stack.push(canon);
-    let table: toml::Table =
-        toml::from_str(&text).map_err(|e| syntax_error(&text, path, &e))?;
+    let table: toml::Table = toml::from_str(&text).map_err(|e| syntax_error(&text, path, &e))?;
     let dir = path.parent().unwrap_or(Path::new("."));
     let mut merged = toml::Table::new();
     for (i, base) in own.extends.iter().enumerate() {
@@ -1451,13 +1458,20 @@ after = ["core", "robot", "map-store"]
         );
         assert!(
             e.contains("process.map-store.restart.policy: line ")
-                && e.contains("unknown variant `sometimes`, expected one of `never`, `on-failure`, `always`"),
+                && e.contains(
+                    "unknown variant `sometimes`, expected one of `never`, `on-failure`, `always`"
+                ),
             "{e}"
         );
-        let e = err_of(&SIM.replace("kind = \"line\", pattern", "kind = \"lines\", pattern"), &[]);
+        let e = err_of(
+            &SIM.replace("kind = \"line\", pattern", "kind = \"lines\", pattern"),
+            &[],
+        );
         assert!(
             e.contains("process.spiking-core.ready.kind: line ")
-                && e.contains("unknown variant `lines`, expected one of `none`, `status`, `line`, `delay`"),
+                && e.contains(
+                    "unknown variant `lines`, expected one of `none`, `status`, `line`, `delay`"
+                ),
             "{e}"
         );
 
@@ -1466,7 +1480,8 @@ after = ["core", "robot", "map-store"]
             &[],
         );
         assert!(
-            e.contains("process.spiking-core.ready: line ") && e.contains("missing field `pattern`"),
+            e.contains("process.spiking-core.ready: line ")
+                && e.contains("missing field `pattern`"),
             "{e}"
         );
 
@@ -1502,7 +1517,10 @@ after = ["core", "robot", "map-store"]
         let m = Manifest::load(&top).unwrap();
         assert_eq!(m.vars["world"], "b.toml");
         assert_eq!(m.vars["speed"], "1");
-        assert_eq!(m.processes["a"].ready, ReadyDef::Status { timeout_ms: 30_000 });
+        assert_eq!(
+            m.processes["a"].ready,
+            ReadyDef::Status { timeout_ms: 30_000 }
+        );
         assert!(m.processes["b"].disabled);
         assert_eq!(m.path, top);
 
@@ -1517,7 +1535,11 @@ after = ["core", "robot", "map-store"]
             "{e}"
         );
 
-        std::fs::write(dir.path().join("base/sim.toml"), "extends = [\"../six.toml\"]\n").unwrap();
+        std::fs::write(
+            dir.path().join("base/sim.toml"),
+            "extends = [\"../six.toml\"]\n",
+        )
+        .unwrap();
         let e = Manifest::load(&top).unwrap_err().to_string();
         assert!(e.contains("extends: cycle: "), "{e}");
 

@@ -409,7 +409,8 @@ pub fn run(plan: &Plan, opts: Options) -> anyhow::Result<Report> {
     };
     if let Some(d) = &sup.log_dir {
         use anyhow::Context;
-        std::fs::create_dir_all(d).with_context(|| format!("creating log directory {}", d.display()))?;
+        std::fs::create_dir_all(d)
+            .with_context(|| format!("creating log directory {}", d.display()))?;
     }
     sup.main_loop(&rx, &opts.stop);
     let report = sup.report(true);
@@ -617,7 +618,11 @@ impl Sup<'_> {
                 plan.zenoh.allow_remote_commands.to_string(),
             )
             .env("HIPPONAV_RESTART", p.restarts.to_string())
-            .envs(plan.bus_prefix.iter().map(|b| ("HIPPONAV_BUS_PREFIX", b.as_str())))
+            .envs(
+                plan.bus_prefix
+                    .iter()
+                    .map(|b| ("HIPPONAV_BUS_PREFIX", b.as_str())),
+            )
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -658,7 +663,11 @@ impl Sup<'_> {
                     let _ = writeln!(
                         f,
                         "--- {} pid {} (hipponav launch: {})",
-                        if p.restarts == 0 { "started".to_string() } else { format!("restart {}", p.restarts) },
+                        if p.restarts == 0 {
+                            "started".to_string()
+                        } else {
+                            format!("restart {}", p.restarts)
+                        },
                         child.id(),
                         p.spec.program.display()
                     );
@@ -873,7 +882,10 @@ impl Sup<'_> {
                     p.restarts
                 )
             } else if permanent {
-                format!("{} (permanent failure, not restarted)", describe_exit(code, signal))
+                format!(
+                    "{} (permanent failure, not restarted)",
+                    describe_exit(code, signal)
+                )
             } else {
                 describe_exit(code, signal)
             };
@@ -1401,7 +1413,10 @@ args = ["-c", "while [ ! -e {s} ]; do sleep 0.02; done; exit 0"]
         assert_eq!(f.hangs, 1, "{lines:#?}");
         assert_eq!(f.restarts, 1, "{lines:#?}");
         assert_eq!(f.exits[0].signal, Some(libc::SIGKILL));
-        assert!(lines.iter().any(|l| l.contains("hung, killing it")), "{lines:#?}");
+        assert!(
+            lines.iter().any(|l| l.contains("hung, killing it")),
+            "{lines:#?}"
+        );
         assert!(
             !lines.iter().any(|l| l.contains("heartbeat")),
             "heartbeats are not printed: {lines:#?}"

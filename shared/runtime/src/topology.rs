@@ -34,13 +34,22 @@ pub fn graph<'a>(procs: impl IntoIterator<Item = &'a ProcSpec>) -> BTreeMap<Stri
     let mut g: BTreeMap<String, Edges> = BTreeMap::new();
     for p in &procs {
         for t in &p.publishes {
-            g.entry(t.clone()).or_default().publishers.push(p.name.clone());
+            g.entry(t.clone())
+                .or_default()
+                .publishers
+                .push(p.name.clone());
         }
         for t in p.subscribes.iter().filter(|t| *t != ANY) {
-            g.entry(t.clone()).or_default().subscribers.push(p.name.clone());
+            g.entry(t.clone())
+                .or_default()
+                .subscribers
+                .push(p.name.clone());
         }
     }
-    for p in procs.iter().filter(|p| p.subscribes.iter().any(|t| t == ANY)) {
+    for p in procs
+        .iter()
+        .filter(|p| p.subscribes.iter().any(|t| t == ANY))
+    {
         for e in g.values_mut() {
             e.subscribers.push(p.name.clone());
         }
@@ -179,15 +188,18 @@ subscribes = ["*"]
         assert_eq!(lines[1], "core/spikes  a -> bridge, p");
 
         // a second core in the same topics
-        let e = plan_err(&TWO.replace("[process.b]\nrole = \"core\"\n", "[process.b]\n"))
-            .unwrap_err();
+        let e =
+            plan_err(&TWO.replace("[process.b]\nrole = \"core\"\n", "[process.b]\n")).unwrap_err();
         assert!(
             e.contains("topics.one_publisher[0]: \"core/spikes\" must have exactly one publisher among the active processes, has 2 (a, b)"),
             "{e}"
         );
         // nobody publishes what p needs
-        let e = plan_err(&TWO.replace("subscribes = [\"core/spikes\"]", "subscribes = [\"map/ack\"]"))
-            .unwrap_err();
+        let e = plan_err(&TWO.replace(
+            "subscribes = [\"core/spikes\"]",
+            "subscribes = [\"map/ack\"]",
+        ))
+        .unwrap_err();
         assert!(
             e.contains("process.p.subscribes[0]: no active process publishes \"map/ack\""),
             "{e}"

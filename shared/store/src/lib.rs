@@ -103,9 +103,8 @@ fn check_integrity(conn: &Connection, path: &str) -> Result<()> {
              move it aside to start a new run, or restore it from a copy to resume"
         ),
     };
-    let r: std::result::Result<Vec<String>, rusqlite::Error> = conn
-        .prepare("PRAGMA quick_check")
-        .and_then(|mut st| {
+    let r: std::result::Result<Vec<String>, rusqlite::Error> =
+        conn.prepare("PRAGMA quick_check").and_then(|mut st| {
             st.query_map([], |r| r.get::<_, String>(0))?
                 .collect::<std::result::Result<Vec<_>, _>>()
         });
@@ -323,7 +322,9 @@ impl Store {
         let mut n = 0u64;
         {
             let mut st = tx
-                .prepare_cached("INSERT OR IGNORE INTO spikes(tick, pop, neuron) VALUES(?1, ?2, ?3)")
+                .prepare_cached(
+                    "INSERT OR IGNORE INTO spikes(tick, pop, neuron) VALUES(?1, ?2, ?3)",
+                )
                 .map_err(sql)?;
             for &(t, p, k) in spikes {
                 n += st.execute(params![i(t), p, k]).map_err(sql)? as u64;

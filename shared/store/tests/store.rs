@@ -1,5 +1,5 @@
-use store::{Store, Sync};
 use protocol::{Checkpoint, FixedStr, FixedVec, MapUpdate, WeightChunk};
+use store::{Store, Sync};
 
 fn upd(seq: u64, position: u32, state: u8) -> MapUpdate {
     MapUpdate {
@@ -152,11 +152,19 @@ fn a_checkpoint_resent_with_other_content_replaces_the_old_one() {
 fn damaged_databases_are_errors_naming_the_file() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("map.db");
-    std::fs::write(&db, b"this is not an sqlite database, just garbage bytes....").unwrap();
-    let e = Store::open(&db, Sync::Normal).err().expect("garbage must not open");
+    std::fs::write(
+        &db,
+        b"this is not an sqlite database, just garbage bytes....",
+    )
+    .unwrap();
+    let e = Store::open(&db, Sync::Normal)
+        .err()
+        .expect("garbage must not open");
     let msg = e.to_string();
     assert!(msg.contains("map.db"), "{msg}");
-    let e = Store::open_read_only(&db).err().expect("garbage must not open read-only");
+    let e = Store::open_read_only(&db)
+        .err()
+        .expect("garbage must not open read-only");
     assert!(e.to_string().contains("map.db"), "{e}");
 
     // A real database cut in half.
@@ -167,7 +175,8 @@ fn damaged_databases_are_errors_naming_the_file() {
         for i in 1..=500u64 {
             s.apply_update(&upd(i, (i % 36) as u32 + 1, 5)).unwrap();
         }
-        s.add_spikes(&(0..5000u64).map(|t| (t, 1, 3)).collect::<Vec<_>>()).unwrap();
+        s.add_spikes(&(0..5000u64).map(|t| (t, 1, 3)).collect::<Vec<_>>())
+            .unwrap();
     }
     // Fold the WAL into the main file, then truncate it.
     {
@@ -179,7 +188,9 @@ fn damaged_databases_are_errors_naming_the_file() {
     let bytes = std::fs::read(&good).unwrap();
     let cut = dir.path().join("cut.db");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-    let e = Store::open(&cut, Sync::Normal).err().expect("a truncated database must not open");
+    let e = Store::open(&cut, Sync::Normal)
+        .err()
+        .expect("a truncated database must not open");
     let msg = e.to_string();
     assert!(msg.contains("cut.db") && msg.contains("damaged"), "{msg}");
 
@@ -189,6 +200,8 @@ fn damaged_databases_are_errors_naming_the_file() {
         .unwrap()
         .execute_batch("CREATE TABLE t(x);")
         .unwrap();
-    let e = Store::open_read_only(&other).err().expect("not a map-store file");
+    let e = Store::open_read_only(&other)
+        .err()
+        .expect("not a map-store file");
     assert!(e.to_string().contains("other.db"), "{e}");
 }

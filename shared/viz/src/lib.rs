@@ -346,7 +346,13 @@ pub fn raster_png(
             let x = xof(t);
             c.rect(x, my + plot_h, 1, 6, BLACK);
             let label = t.to_string();
-            c.text(x - Canvas::text_width(&label, 2) / 2, my + plot_h + 10, 2, &label, BLACK);
+            c.text(
+                x - Canvas::text_width(&label, 2) / 2,
+                my + plot_h + 10,
+                2,
+                &label,
+                BLACK,
+            );
             t += step;
         }
     }
@@ -415,7 +421,15 @@ pub fn run_figures(p: &RunPicture) -> Result<Vec<(&'static str, Vec<u8>)>, VizEr
     let title = outcome_title(p.name, p.goal_reached, p.iterations);
     let mut files = vec![(
         "final_map.png",
-        map_png(p.final_map, p.width, p.height, &traj, p.start, p.goal, &title)?,
+        map_png(
+            p.final_map,
+            p.width,
+            p.height,
+            &traj,
+            p.start,
+            p.goal,
+            &title,
+        )?,
     )];
     let Some((ol, ppc)) = p.spikes else {
         return Ok(files);
@@ -530,7 +544,10 @@ mod tests {
         assert_eq!(a[0].1, b[0].1);
         let names: Vec<&str> = a.iter().map(|f| f.0).collect();
         assert_eq!(names, ["final_map.png", "spike_raster.png"]);
-        assert_eq!(outcome_title("w", false, 7), "w - goal unachievable (7 iterations)");
+        assert_eq!(
+            outcome_title("w", false, 7),
+            "w - goal unachievable (7 iterations)"
+        );
     }
 
     #[test]

@@ -78,7 +78,12 @@ impl std::str::FromStr for CellState {
         CellState::ALL
             .into_iter()
             .find(|k| k.name() == t)
-            .ok_or_else(|| format!("`{s}` is not a cell state ({})", CellState::NAMES.join(", ")))
+            .ok_or_else(|| {
+                format!(
+                    "`{s}` is not a cell state ({})",
+                    CellState::NAMES.join(", ")
+                )
+            })
     }
 }
 

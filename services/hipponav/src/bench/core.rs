@@ -302,7 +302,8 @@ fn brian2_script(a: &Args) -> PathBuf {
     }
     // The repo is two levels above this crate's manifest; a binary copied
     // elsewhere finds the script relative to the working directory instead.
-    let in_repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../bench/brian2/memory_bench.py");
+    let in_repo =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../bench/brian2/memory_bench.py");
     if in_repo.exists() {
         in_repo
     } else {
@@ -443,7 +444,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     }
     println!("(wall = best of {}+ runs, host in the loop; neurons = LIF neurons; recalls = decoded correctly / made)", args.repeats);
     if args.brian2 {
-        println!("(Brian2 = bench/brian2/memory_bench.py, cpp_standalone 1 thread, open loop, best run)");
+        println!(
+            "(Brian2 = bench/brian2/memory_bench.py, cpp_standalone 1 thread, open loop, best run)"
+        );
     }
     for n in b2notes {
         println!("note: {n}");

@@ -66,7 +66,12 @@ fn unix_now() -> f64 {
 
 /// `hipponav launch` of `manifest` with `sets`; optionally SIGKILL `process` when the
 /// planner logs `iteration=N`.
-fn launch(manifest: &Path, out: &Path, sets: &[String], kill: Option<(&str, u64)>) -> anyhow::Result<Run> {
+fn launch(
+    manifest: &Path,
+    out: &Path,
+    sets: &[String],
+    kill: Option<(&str, u64)>,
+) -> anyhow::Result<Run> {
     let _ = std::fs::remove_dir_all(out);
     let exe = std::env::current_exe()?;
     let mut cmd = Command::new(exe);
@@ -79,7 +84,11 @@ fn launch(manifest: &Path, out: &Path, sets: &[String], kill: Option<(&str, u64)
     let mut child = cmd
         .env(
             "HIPPONAV_BUS_PREFIX",
-            format!("hbc{}{}", std::process::id(), t0.elapsed().as_nanos() % 100000),
+            format!(
+                "hbc{}{}",
+                std::process::id(),
+                t0.elapsed().as_nanos() % 100000
+            ),
         )
         .env("NO_COLOR", "1")
         .stdin(Stdio::null())
@@ -95,7 +104,8 @@ fn launch(manifest: &Path, out: &Path, sets: &[String], kill: Option<(&str, u64)
         for line in BufReader::new(stderr).lines() {
             let Ok(line) = line else { break };
             if let Some((p, pat)) = &kill {
-                if at.is_none() && line.contains("[global-planner]") && line.contains(pat.as_str()) {
+                if at.is_none() && line.contains("[global-planner]") && line.contains(pat.as_str())
+                {
                     if let Some(pid) = last_pid(&report, p) {
                         // SAFETY: kill(2) of a pid of our own launch.
                         unsafe { libc::kill(pid as i32, libc::SIGKILL) };
@@ -158,7 +168,9 @@ fn restart_cost(r: &Run) -> Option<f64> {
     let k = r.killed_at?;
     r.stderr
         .lines()
-        .filter(|l| l.contains("[global-planner]") && l.contains(" iteration=") && l.contains("iteration"))
+        .filter(|l| {
+            l.contains("[global-planner]") && l.contains(" iteration=") && l.contains("iteration")
+        })
         .filter_map(log_time)
         .find(|&t| t > k + 0.0005)
         .map(|t| t - k)
@@ -182,12 +194,21 @@ pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&a.out)?;
     let mut t = String::new();
     // 1. Checkpoint size and write time per iteration.
-    let _ = writeln!(t, "Durable checkpoints (core journal) per iteration, lockstep, {}:\n", a.manifest.display());
+    let _ = writeln!(
+        t,
+        "Durable checkpoints (core journal) per iteration, lockstep, {}:\n",
+        a.manifest.display()
+    );
     let _ = writeln!(t, "| world | iterations | checkpoints | journal bytes | bytes / iteration | write µs mean | write µs max |");
     let _ = writeln!(t, "|---|---|---|---|---|---|---|");
     for w in &a.worlds {
         let out = a.out.join("size");
-        let r = launch(&a.manifest, &out, &[format!("world={}", std::fs::canonicalize(w)?.display())], None)?;
+        let r = launch(
+            &a.manifest,
+            &out,
+            &[format!("world={}", std::fs::canonicalize(w)?.display())],
+            None,
+        )?;
         if !r.ok {
             anyhow::bail!("{}: launch failed\n{}", w.display(), r.stderr);
         }
@@ -222,12 +243,31 @@ pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
         }
     }
     let (on, offm) = (median(&mut on_s), median(&mut off_s));
-    let _ = writeln!(t, "\nLockstep whole-run wall time (hipponav launch, spawn → exit), median of {}:\n", a.runs);
+    let _ = writeln!(
+        t,
+        "\nLockstep whole-run wall time (hipponav launch, spawn → exit), median of {}:\n",
+        a.runs
+    );
     let _ = writeln!(t, "| checkpoints | wall s (median) | min | max |");
     let _ = writeln!(t, "|---|---|---|---|");
-    let _ = writeln!(t, "| on (journal + CHECKPOINT grants) | {on:.3} | {:.3} | {:.3} |", on_s[0], on_s[on_s.len() - 1]);
-    let _ = writeln!(t, "| off | {offm:.3} | {:.3} | {:.3} |", off_s[0], off_s[off_s.len() - 1]);
-    let _ = writeln!(t, "\non/off = {:.3} ({:+.1} %)", on / offm, 100.0 * (on / offm - 1.0));
+    let _ = writeln!(
+        t,
+        "| on (journal + CHECKPOINT grants) | {on:.3} | {:.3} | {:.3} |",
+        on_s[0],
+        on_s[on_s.len() - 1]
+    );
+    let _ = writeln!(
+        t,
+        "| off | {offm:.3} | {:.3} | {:.3} |",
+        off_s[0],
+        off_s[off_s.len() - 1]
+    );
+    let _ = writeln!(
+        t,
+        "\non/off = {:.3} ({:+.1} %)",
+        on / offm,
+        100.0 * (on / offm - 1.0)
+    );
     // 3. Restart cost per process.
     let _ = writeln!(t, "\nRestart cost (SIGKILL at iteration 8 → the planner's next iteration; restart backoff 200 ms included), median of 3:\n");
     let _ = writeln!(t, "| process | restart cost s (median) | runs ok |");
@@ -236,7 +276,12 @@ pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
         let mut v = Vec::new();
         let mut ok = 0;
         for i in 0..3 {
-            let r = launch(&a.manifest, &a.out.join(format!("restart-{p}-{i}")), &["sim_move_delay_ms=50".into()], Some((p, 8)))?;
+            let r = launch(
+                &a.manifest,
+                &a.out.join(format!("restart-{p}-{i}")),
+                &["sim_move_delay_ms=50".into()],
+                Some((p, 8)),
+            )?;
             ok += r.ok as usize;
             if let Some(c) = restart_cost(&r) {
                 v.push(c);
@@ -268,9 +313,18 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&a.out)?;
     let cases: Vec<(String, String)> = if a.cases.is_empty() {
         vec![
-            ("launch/sim-4x4.toml".into(), "launch/worlds/test4x4simple.toml".into()),
-            ("launch/sim-6x6.toml".into(), "launch/worlds/test6x6simple.toml".into()),
-            ("launch/robot-emu-4x4.toml".into(), "launch/worlds/robotDemo.toml".into()),
+            (
+                "launch/sim-4x4.toml".into(),
+                "launch/worlds/test4x4simple.toml".into(),
+            ),
+            (
+                "launch/sim-6x6.toml".into(),
+                "launch/worlds/test6x6simple.toml".into(),
+            ),
+            (
+                "launch/robot-emu-4x4.toml".into(),
+                "launch/worlds/robotDemo.toml".into(),
+            ),
         ]
     } else {
         a.cases
@@ -282,7 +336,11 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
             .collect()
     };
     let mut t = String::new();
-    let _ = writeln!(t, "Real-time multi-process runs (`--set clock=realtime`), {} per case and load:\n", a.runs);
+    let _ = writeln!(
+        t,
+        "Real-time multi-process runs (`--set clock=realtime`), {} per case and load:\n",
+        a.runs
+    );
     let _ = writeln!(t, "| world | load | reference map | self-check ok | late p50 µs | late p99 µs | late max µs | late injections (total) | drift % (median) | ppc fallbacks |");
     let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|---|");
     let loads: &[usize] = if a.idle_only { &[0] } else { &[0, 2] };
@@ -299,7 +357,11 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .status()?;
-        anyhow::ensure!(st.success(), "hipponav run --world {} failed", world.display());
+        anyhow::ensure!(
+            st.success(),
+            "hipponav run --world {} failed",
+            world.display()
+        );
         let reference = std::fs::read(refdir.join("final_map.txt"))?;
         for &load in loads {
             let mut b = burners(load)?;
@@ -311,14 +373,26 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
                 let r = launch(
                     Path::new(m),
                     &out,
-                    &["clock=realtime".into(), format!("world={}", world.display())],
+                    &[
+                        "clock=realtime".into(),
+                        format!("world={}", world.display()),
+                    ],
                     None,
                 )?;
                 if !r.ok {
-                    eprintln!("bench realtime: {m} run {i} failed:\n{}", r.stderr.lines().rev().take(5).collect::<Vec<_>>().join("\n"));
+                    eprintln!(
+                        "bench realtime: {m} run {i} failed:\n{}",
+                        r.stderr
+                            .lines()
+                            .rev()
+                            .take(5)
+                            .collect::<Vec<_>>()
+                            .join("\n")
+                    );
                     continue;
                 }
-                if std::fs::read(out.join("final_map.txt")).ok().as_deref() == Some(&reference[..]) {
+                if std::fs::read(out.join("final_map.txt")).ok().as_deref() == Some(&reference[..])
+                {
                     ok_map += 1;
                 }
                 let s = read_json(&out.join("summary.json"))?;

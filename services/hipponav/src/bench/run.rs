@@ -2,8 +2,8 @@
 //! Two modes side by side: in-process (brain + controller + simulated robot in one
 //! process, lockstep) and multi-process (`hipponav launch` of a manifest: separate
 //! OS processes over iceoryx2, lockstep), so the cost of the runtime is visible.
-use nav::record::Recorder;
 use experiment::{run_world, Decoder, RunOptions};
+use nav::record::Recorder;
 use nav::World;
 use std::path::PathBuf;
 
