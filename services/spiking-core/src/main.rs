@@ -74,7 +74,7 @@ struct Args {
     no_il_echo: bool,
     /// Durable state: journal every accepted injection with a mark at each checkpoint
     /// grant, so a restarted core comes back to its last checkpoint and the planner can
-    /// rewind it (RESTORE). Under the launcher the first start (HIPPONAV_RESTART=0)
+    /// rewind it (RESTORE); `none`: no journal. Under the launcher the first start (HIPPONAV_RESTART=0)
     /// begins a new journal; a restart (or a run outside the launcher) resumes it.
     #[arg(long, conflicts_with = "restore_db")]
     journal: Option<PathBuf>,
@@ -139,8 +139,8 @@ fn real_main() -> anyhow::Result<()> {
     if let Some(db) = &args.restore_db {
         restore_from_db(&mut brain, db)?;
     }
-    // An empty --journal (a manifest variable set to "") means no journal.
-    let journal_path = args.journal.clone().filter(|p| !p.as_os_str().is_empty());
+    // `--journal none` (a manifest variable set to none) means no journal.
+    let journal_path = args.journal.clone().filter(|p| p.as_os_str() != "none");
     let journal = match &journal_path {
         None => None,
         Some(path) => {

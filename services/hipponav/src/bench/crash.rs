@@ -210,7 +210,7 @@ pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
     }
     // 2. On vs off.
     // Off: no core journal, no CHECKPOINT grants (the manifest variables of base/sim.toml).
-    let off: Vec<String> = vec!["core_journal=".into(), "checkpoints=off".into()];
+    let off: Vec<String> = vec!["core_journal=none".into(), "checkpoints=off".into()];
     let (mut on_s, mut off_s) = (Vec::new(), Vec::new());
     for i in 0..a.runs {
         for (sets, v) in [(&Vec::new(), &mut on_s), (&off, &mut off_s)] {
