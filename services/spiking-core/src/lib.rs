@@ -103,6 +103,9 @@ pub struct Core {
     rebase: bool,
     /// Real time: lateness of every tick start, µs, and when the clock started.
     late_us: Vec<u32>,
+    /// The clock and injection count at the last CHECKPOINT grant: without a journal a
+    /// RESTORE to exactly that point (nothing injected since) is still exact.
+    last_checkpoint: Option<(u64, u64)>,
     rt_started: Option<(Instant, u64)>,
     wall_ms_before: f64,
     ticks_before: u64,
@@ -159,6 +162,7 @@ impl Core {
             factory: None,
             rebase: false,
             late_us: Vec::new(),
+            last_checkpoint: None,
             rt_started: None,
             wall_ms_before: 0.0,
             ticks_before: 0,
@@ -395,6 +399,7 @@ impl Core {
 
     fn finish_flags(&mut self, g: &Grant) -> anyhow::Result<()> {
         if g.flags & grant_flags::CHECKPOINT != 0 {
+            self.last_checkpoint = Some((self.brain.now(), self.stats.injected));
             if let Some(j) = &mut self.journal {
                 let t = Instant::now();
                 j.mark(self.brain.now())?;
@@ -424,7 +429,12 @@ impl Core {
         let target = g.until;
         let ok = match &self.journal {
             Some(j) => j.has_mark(target),
-            None => target == 0 && self.brain.now() == 0 && self.stats.injected == 0,
+            None => {
+                (target == 0 && self.brain.now() == 0 && self.stats.injected == 0)
+                    || (dropped == 0
+                        && self.last_checkpoint == Some((target, self.stats.injected))
+                        && self.brain.now() == target)
+            }
         };
         if !ok {
             self.stats.failed_restores += 1;
