@@ -120,6 +120,17 @@ fn i(x: u64) -> i64 {
     x as i64
 }
 
+/// One `checkpoints` row, selected as `seq, iteration, tick, last_update, json`.
+fn checkpoint_row(r: &rusqlite::Row) -> rusqlite::Result<CheckpointRow> {
+    Ok(CheckpointRow {
+        seq: r.get::<_, i64>(0)? as u64,
+        iteration: r.get::<_, i64>(1)? as u64,
+        tick: r.get::<_, i64>(2)? as u64,
+        last_update: r.get::<_, i64>(3)? as u64,
+        json: r.get(4)?,
+    })
+}
+
 impl Store {
     /// Open (creating if needed) for writing.
     pub fn open(path: &Path, sync: Sync) -> Result<Store> {
@@ -356,15 +367,7 @@ impl Store {
             .query_row(
                 "SELECT seq, iteration, tick, last_update, json FROM checkpoints WHERE seq=?1",
                 [i(seq)],
-                |r| {
-                    Ok(CheckpointRow {
-                        seq: r.get::<_, i64>(0)? as u64,
-                        iteration: r.get::<_, i64>(1)? as u64,
-                        tick: r.get::<_, i64>(2)? as u64,
-                        last_update: r.get::<_, i64>(3)? as u64,
-                        json: r.get(4)?,
-                    })
-                },
+                checkpoint_row,
             )
             .optional()
             .map_err(|e| self.err(e))
@@ -531,15 +534,7 @@ impl Store {
                 "SELECT seq, iteration, tick, last_update, json FROM checkpoints
                  ORDER BY seq DESC LIMIT 1",
                 [],
-                |r| {
-                    Ok(CheckpointRow {
-                        seq: r.get::<_, i64>(0)? as u64,
-                        iteration: r.get::<_, i64>(1)? as u64,
-                        tick: r.get::<_, i64>(2)? as u64,
-                        last_update: r.get::<_, i64>(3)? as u64,
-                        json: r.get(4)?,
-                    })
-                },
+                checkpoint_row,
             )
             .optional()
             .map_err(|e| self.err(e))
