@@ -276,15 +276,10 @@ pub fn write_pngs(
     let s = &r.summary;
     let mut traj = vec![w.pos(w.start)];
     traj.extend(r.recorder.moves.iter().map(|m| m.1));
-    let pick = |pop: nav::Population| -> Vec<(u64, u32)> {
-        r.recorder
-            .spikes
-            .iter()
-            .filter(|sp| sp.pop == pop)
-            .map(|sp| (sp.tick, sp.neuron))
-            .collect()
-    };
-    let (ol, ppc) = (pick(nav::Population::Ol), pick(nav::Population::PpcOut));
+    let (ol, ppc) = (
+        nav::spikes_of(&r.recorder.spikes, nav::Population::Ol),
+        nav::spikes_of(&r.recorder.spikes, nav::Population::PpcOut),
+    );
     let figs = viz::run_figures(&viz::RunPicture {
         name: &w.name,
         width: w.width,

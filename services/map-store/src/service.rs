@@ -457,14 +457,10 @@ impl MapStore {
                     .map(|(x, y)| y as u32 * w.width + x as u32 + 1),
             )
             .collect();
-        let pick = |pop: nav::Population| -> Vec<(u64, u32)> {
-            spikes
-                .iter()
-                .filter(|sp| sp.pop == pop)
-                .map(|sp| (sp.tick, sp.neuron))
-                .collect()
-        };
-        let (ol, ppc) = (pick(nav::Population::Ol), pick(nav::Population::PpcOut));
+        let (ol, ppc) = (
+            nav::spikes_of(&spikes, nav::Population::Ol),
+            nav::spikes_of(&spikes, nav::Population::PpcOut),
+        );
         let figs = viz::run_figures(&viz::RunPicture {
             name: &w.name,
             width: w.width,

@@ -18,6 +18,15 @@ pub struct Spike {
     pub neuron: u32,
 }
 
+/// `(tick, neuron)` of the spikes of one population, in order (what the figures plot).
+pub fn spikes_of(spikes: &[Spike], pop: Population) -> Vec<(u64, u32)> {
+    spikes
+        .iter()
+        .filter(|sp| sp.pop == pop)
+        .map(|sp| (sp.tick, sp.neuron))
+        .collect()
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum NavError {
     #[error("spiking core: {0}")]

@@ -26,7 +26,7 @@ pub mod sim;
 pub mod sweep;
 
 pub use controller::{
-    Checkpoint, Config, Controller, CoreIo, NavError, Observer, Population, Quirks, Reading,
-    RobotIo, Sensing, Spike, Summary, Task, Timing,
+    spikes_of, Checkpoint, Config, Controller, CoreIo, NavError, Observer, Population, Quirks,
+    Reading, RobotIo, Sensing, Spike, Summary, Task, Timing,
 };
 pub use vocab::{Cell, Heading, World};
