@@ -8,7 +8,7 @@ fn eieio_sdp_scp_bytes_match_spinnman() {
     let codec = bin("eieio-codec");
     assert!(
         codec.exists(),
-        "{} missing: run `cargo build -p eieio --bins` first",
+        "{} missing: run `cargo build -p hipponav-eieio --bins` first",
         codec.display()
     );
     let Some((out, stdout, stderr)) = run_python("spinnaker_eieio_compat.py", [&codec]) else {

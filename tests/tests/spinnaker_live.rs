@@ -8,7 +8,7 @@ fn live_event_connection_talks_to_board_side() {
     let exe = bin("spinnaker-link");
     assert!(
         exe.exists(),
-        "{} missing: run `cargo build -p spinnaker-link` first",
+        "{} missing: run `cargo build -p hipponav-spinnaker-link` first",
         exe.display()
     );
     // A loopback address of its own: the SCAMP port is fixed (17893) in the reference client.

@@ -11,7 +11,7 @@ fn link_and_board_emu_processes_over_iceoryx2() {
     let exe = bin("spinnaker-link");
     assert!(
         exe.exists(),
-        "{} missing: run `cargo build -p spinnaker-link` first",
+        "{} missing: run `cargo build -p hipponav-spinnaker-link` first",
         exe.display()
     );
     let (robot, prefix) = (format!("sl{}", std::process::id()), unique("slp"));

@@ -3,7 +3,7 @@
 //! read its database exactly as the reference DatabaseReader does
 //! (tests/python/spinnaker_toolchain.py). Slow (sPyNNaker mapping, and a pip install
 //! of spynnaker the first time), so opt-in:
-//! `cargo test -p system-tests --test spinnaker_toolchain -- --ignored`.
+//! `cargo test -p hipponav-system-tests --test spinnaker_toolchain -- --ignored`.
 use std::process::Command;
 use system_tests::{bin, run_python, script_skipped};
 

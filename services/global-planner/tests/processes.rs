@@ -2,8 +2,8 @@
 //! and global-planner binaries from the workspace target dir. The final map must equal
 //! the reference, and both result files must be byte-identical to the in-process run.
 //!
-//! Needs the four binaries built (`cargo build -p spiking-core -p map-store -p robot-sim
-//! -p global-planner`); a missing one fails the test with that build line.
+//! Needs the four binaries built (`cargo build -p hipponav-spiking-core -p hipponav-map-store -p hipponav-robot-sim
+//! -p hipponav-global-planner`); a missing one fails the test with that build line.
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -84,7 +84,7 @@ fn four_processes_over_iceoryx2_match_the_reference() {
         if !bin_dir().join(b).exists() {
             // A test that passes without its processes would check nothing.
             panic!(
-                "{} not built: run `cargo build -p spiking-core -p map-store -p robot-sim -p global-planner` first",
+                "{} not built: run `cargo build -p hipponav-spiking-core -p hipponav-map-store -p hipponav-robot-sim -p hipponav-global-planner` first",
                 bin_dir().join(b).display()
             );
         }
@@ -164,7 +164,7 @@ fn planner_process_restart_resumes_from_the_store() {
     for b in ["spiking-core", "map-store", "robot-sim", "global-planner"] {
         if !bin_dir().join(b).exists() {
             panic!(
-                "{} not built: run `cargo build -p spiking-core -p map-store -p robot-sim -p global-planner` first",
+                "{} not built: run `cargo build -p hipponav-spiking-core -p hipponav-map-store -p hipponav-robot-sim -p hipponav-global-planner` first",
                 bin_dir().join(b).display()
             );
         }

@@ -1,4 +1,4 @@
-//! `cargo run --release -p bus --example timeout_precision [-- --precise]`:
+//! `cargo run --release -p hipponav-bus --example timeout_precision [-- --precise]`:
 //! measures how long `recv_timeout` / `wait_any` take on empty topics for short timeouts.
 use bus::{Bus, BusConfig};
 use protocol::topics;

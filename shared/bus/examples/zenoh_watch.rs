@@ -1,7 +1,7 @@
 //! Prints every Zenoh sample under a key expression as one JSON line: a minimal
 //! remote viewer for the bridge.
 //!
-//! `cargo run -p bus --example zenoh_watch -- [ENDPOINT] [KEYEXPR] [COUNT]`
+//! `cargo run -p hipponav-bus --example zenoh_watch -- [ENDPOINT] [KEYEXPR] [COUNT]`
 //! (defaults: tcp/127.0.0.1:7447, hipponav/**, unlimited).
 use bus::zenoh::{Wait, ZenohConfig};
 

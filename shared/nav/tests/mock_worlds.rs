@@ -93,7 +93,7 @@ fn other_worlds() {
 }
 
 #[test]
-#[ignore = "exploration helper: cargo test -p nav --test mock_worlds explore -- --ignored --nocapture"]
+#[ignore = "exploration helper: cargo test -p hipponav-nav --test mock_worlds explore -- --ignored --nocapture"]
 fn explore_generated() {
     for side in [16u32, 64, 256] {
         for density in [0u32, 5, 10, 20] {
@@ -114,7 +114,7 @@ fn explore_generated() {
 }
 
 /// The generated worlds shipped in launch/worlds/ (regenerate with
-/// `cargo test -p nav --test mock_worlds write_generated -- --ignored`).
+/// `cargo test -p hipponav-nav --test mock_worlds write_generated -- --ignored`).
 fn generated() -> Vec<(&'static str, World)> {
     let mut a = World::generate(64, 64, 20, 0);
     a.name = "gen64x64".into();
