@@ -14,8 +14,7 @@ use std::time::Duration;
 use system_tests::{bin, free_udp_addr, spawn_listening, Proc};
 
 /// The physical robot as the controller sees it: scans relative to the robot's own
-/// body (the `heading` argument is the controller's belief and is not sent), moves
-/// as one byte each.
+/// body, moves as one byte each.
 struct UdpRobot {
     link: RobotLink,
     scans: u32,
@@ -23,7 +22,7 @@ struct UdpRobot {
 }
 
 impl RobotIo for UdpRobot {
-    fn scan(&mut self, _heading: Heading) -> Result<[Reading; 3], NavError> {
+    fn scan(&mut self) -> Result<[Reading; 3], NavError> {
         self.scans += 1;
         let r = self
             .link
@@ -39,18 +38,6 @@ impl RobotIo for UdpRobot {
         self.link
             .send_move(d)
             .map_err(|e| NavError::Robot(e.to_string()))
-    }
-}
-
-/// robot-sim's grid robot (exact sensing, walls known).
-struct GridRobot(SimRobot);
-
-impl RobotIo for GridRobot {
-    fn scan(&mut self, _heading: Heading) -> Result<[Reading; 3], NavError> {
-        Ok(self.0.scan())
-    }
-    fn step(&mut self, d: Heading) -> Result<(), NavError> {
-        self.0.step(d).map_err(NavError::Robot)
     }
 }
 
@@ -189,7 +176,7 @@ fn robot_demo_over_udp_reproduces_the_reference_map() {
     assert_eq!((h.timeouts, h.retries, h.bad_datagrams), (0, 0, 0));
 
     // The simulated grid robot (robot-sim) gives the same map and path.
-    let mut sim = GridRobot(SimRobot::new(gw, SimConfig::default()));
+    let mut sim = experiment::SimRobotIo(SimRobot::new(gw, SimConfig::default()));
     let (reached2, map2, path2) = navigate(&world, &mut sim);
     assert!(reached2);
     assert_eq!(map2, map);
@@ -250,7 +237,7 @@ fn robot_demo_restart_mid_run_is_a_clear_error_and_no_wrong_cell() {
 struct BusRobot(robot::client::RobotClient);
 
 impl RobotIo for BusRobot {
-    fn scan(&mut self, _heading: Heading) -> Result<[Reading; 3], NavError> {
+    fn scan(&mut self) -> Result<[Reading; 3], NavError> {
         let r = self.0.scan().map_err(|e| NavError::Robot(e.to_string()))?;
         r.iter()
             .map(|x| match x {

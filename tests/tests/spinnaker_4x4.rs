@@ -149,7 +149,7 @@ fn test4x4simple_through_spinnaker_link_and_board_side() {
         out: or,
         seq: 0,
     };
-    let mut robot = nav::sim::SimRobot::new(&world);
+    let mut robot = experiment::SimRobotIo::new(&world);
     let summary = Controller::new(Task::from_world(&world), Config::default())
         .run(&mut core, &mut robot, &mut NoObserver)
         .unwrap();

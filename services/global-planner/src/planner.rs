@@ -101,8 +101,6 @@ pub struct Outcome {
     pub map_resends: u64,
     pub robot_requests: u64,
     pub robot_resends: u64,
-    /// Turns sent before scans (simulator sensing; see `BusRobot::realign`).
-    pub robot_realigns: u64,
     /// What the map-store reported when it finished.
     pub map_store: Option<String>,
     pub recovery: Recovery,
@@ -141,7 +139,7 @@ impl std::error::Error for Fatal {}
 /// update), the next update / checkpoint seqs, and the robot's last stored cell.
 struct Resume {
     at: Option<Consistent>,
-    last_pose: Option<(i32, i32)>,
+    last_pose: Option<vocab::Cell>,
 }
 
 /// The checkpoint to resume from, if the store holds one for this task.
@@ -156,7 +154,11 @@ fn find_checkpoint(opts: &Options, task: &Task) -> anyhow::Result<Resume> {
     let Some(store) = store::Store::open_read_only(path)? else {
         return Ok(none);
     };
-    let last_pose = store.path_cells()?.last().copied();
+    // A stored cell is never negative (robot services keep cells in the grid).
+    let last_pose = store
+        .path_cells()?
+        .last()
+        .and_then(|&(x, y)| Some((u32::try_from(x).ok()?, u32::try_from(y).ok()?)));
     let Some(row) = store.latest_checkpoint()? else {
         return Ok(Resume {
             at: None,
@@ -248,12 +250,11 @@ fn rewind(
         }
         Err(Err(e)) => return Err(anyhow::anyhow!(e).context("rewinding the core")),
     }
+    // The robot's body as it was at the checkpoint (not the controller's heading d,
+    // which differs right after a dead end).
     let (cell, heading) = match target {
-        Some(c) => ((c.cp.c.0 as i32, c.cp.c.1 as i32), c.cp.d),
-        None => (
-            (cx.task.start.0 as i32, cx.task.start.1 as i32),
-            cx.task.heading,
-        ),
+        Some(c) => (c.cp.c, c.cp.body),
+        None => (cx.task.start, cx.task.heading),
     };
     let physical = cx.opts.config.sensing == nav::Sensing::Scan;
     if let Err(lost) = robot.rewind_to(cell, heading, physical) {
@@ -326,7 +327,6 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         core.lead = Some(opts.lead);
     }
     let resumed_from = resume.at.as_ref().map(|c| c.cp.iteration);
-    robot.realign = opts.config.sensing == nav::Sensing::World;
     let mut ctl = match &resume.at {
         Some(c) if !opts.realtime => {
             tracing::info!(
@@ -336,11 +336,8 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                 "resuming from checkpoint"
             );
             robot.body = crate::robotio::Body {
-                cell: resume
-                    .last_pose
-                    .unwrap_or((c.cp.c.0 as i32, c.cp.c.1 as i32)),
-                heading: c.cp.d,
-                synced: false,
+                cell: resume.last_pose.unwrap_or(c.cp.c),
+                heading: c.cp.body,
             };
             sink.set_acked(c.clone());
             recovery.rewinds += 1;
@@ -362,10 +359,14 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             // Real time: the core's clock cannot go back without a gap; continue from it.
             let mut cp = c.cp.clone();
             robot.body = crate::robotio::Body {
-                cell: (cp.c.0 as i32, cp.c.1 as i32),
-                heading: cp.d,
-                synced: false,
+                cell: resume.last_pose.unwrap_or(cp.c),
+                heading: cp.body,
             };
+            // The robot may have moved on after the checkpoint: put it back.
+            let physical = opts.config.sensing == nav::Sensing::Scan;
+            if let Err(lost) = robot.rewind_to(cp.c, cp.body, physical) {
+                return Err(Fatal(format!("robot state lost (planner restarted): {lost}")).into());
+            }
             sink.set_acked(c.clone());
             cp.tick = cp.tick.max(core_next + opts.lead);
             Controller::resume(opts.config.clone(), cp)
@@ -379,9 +380,8 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             }
             let start = config.timing.start_tick;
             robot.body = crate::robotio::Body {
-                cell: (task.start.0 as i32, task.start.1 as i32),
+                cell: task.start,
                 heading: task.heading,
-                synced: true,
             };
             if core_next > start.max(1) {
                 // A planner restarted before its first checkpoint: back to the start.
@@ -544,9 +544,8 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         spike_batches: core.batches,
         map_updates: sink.next_update - first_update,
         map_resends: sink.resent,
-        robot_requests: robot.requests,
-        robot_resends: robot.resends,
-        robot_realigns: robot.realigns,
+        robot_requests: robot.requests(),
+        robot_resends: robot.resends(),
         map_store: sink.store_done.clone(),
         recovery,
     };

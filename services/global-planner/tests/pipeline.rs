@@ -152,8 +152,13 @@ fn six_by_six_matches_in_process_run_and_reference() {
     assert_eq!(ms.store.update_count().unwrap(), r.summary.counts.learns);
     assert_eq!(outcome.map_resends, 0);
     assert_eq!(outcome.robot_resends, 0);
-    // The robot's body was turned after the dead-end reversal (see BusRobot::realign).
-    assert!(outcome.robot_realigns >= 1);
+    // One robot command per scan and per move: no turns or resets besides (robot-sim
+    // scans relative to its body like the firmware; the controller maps the readings).
+    assert!(r.summary.counts.dead_ends >= 1, "the world has a dead end");
+    assert_eq!(
+        outcome.robot_requests,
+        r.summary.counts.scans + r.summary.counts.moves
+    );
 }
 
 #[test]

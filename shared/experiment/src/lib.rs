@@ -3,10 +3,15 @@
 //! * [`core::BrainCore`]: the spiking core (`brain`) as the controller's `CoreIo`;
 //!   [`core::sweep`]: the memory sweep (docs/model.md#memory-sweep) on a fresh brain.
 //! * [`runner::run_world`]: brain + controller + simulated robot, then the sweep.
+//! * [`robot::SimRobotIo`]: robot-sim's grid robot (`robot::sim`) as the controller's
+//!   `RobotIo`: the one simulated robot, in process as over the bus.
 //!
-//! `nav` (the controller) knows only the vocabulary; this crate joins it to `brain`.
+//! `nav` (the controller) knows only the vocabulary; this crate joins it to `brain`
+//! and `robot`.
 pub mod core;
+pub mod robot;
 pub mod runner;
 
 pub use brain::Decoder;
+pub use robot::SimRobotIo;
 pub use runner::{run_world, ClockMode, RunOptions, RunResult};

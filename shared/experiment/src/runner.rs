@@ -1,10 +1,10 @@
 //! One experiment end to end in one process: brain + controller + simulated robot,
 //! then the memory sweep.
 use crate::core::{sweep, BrainCore};
+use crate::robot::SimRobotIo;
 use brain::Decoder;
 use nav::realtime::Realtime;
 use nav::record::Recorder;
-use nav::sim::SimRobot;
 use nav::{Config, Controller, CoreIo, NavError, Summary, Task};
 use vocab::World;
 
@@ -51,7 +51,7 @@ pub fn run_world(
     mut rec: Recorder,
 ) -> Result<RunResult, NavError> {
     let brain = BrainCore::new(world.width, world.height, opts.decoder)?;
-    let mut robot = SimRobot::new(world);
+    let mut robot = SimRobotIo::new(world);
     let mut ctl = Controller::new(Task::from_world(world), opts.config.clone());
     let (summary, weights) = match opts.clock {
         ClockMode::Lockstep => {

@@ -1,13 +1,13 @@
 //! Closed-loop runs with the real spiking core on other worlds, determinism,
 //! checkpoint/resume, sensing modes.
 use experiment::core::BrainCore;
+use experiment::SimRobotIo;
 use experiment::{run_world, Decoder, RunOptions, RunResult};
 use nav::controller::Checkpoint;
 use nav::mock::MockCore;
 use nav::output::{format_map, format_spike_lists, format_spikes_csv, format_weights};
 use nav::realtime::Realtime;
 use nav::record::Recorder;
-use nav::sim::SimRobot;
 use nav::*;
 use std::path::PathBuf;
 use vocab::state;
@@ -152,7 +152,7 @@ fn resume_from_checkpoint_is_bit_identical() {
     let full = run_opts(&w, &RunOptions::default());
     for k in [1u64, 7, 14] {
         let mut core = BrainCore::new(w.width, w.height, Decoder::GateLevel).unwrap();
-        let mut robot = SimRobot::new(&w);
+        let mut robot = SimRobotIo::new(&w);
         let mut rec = Recorder::default();
         let mut c = Controller::new(Task::from_world(&w), Config::default());
         while c.checkpoint().iteration < k || !c.checkpoint().initialised {
@@ -177,11 +177,11 @@ fn realtime_pacing_gives_the_same_spikes() {
     let mut a = Recorder::default();
     let mut b = Recorder::default();
     let sa = Controller::new(Task::from_world(&w), Config::default())
-        .run(&mut MockCore::new(2, 2), &mut SimRobot::new(&w), &mut a)
+        .run(&mut MockCore::new(2, 2), &mut SimRobotIo::new(&w), &mut a)
         .unwrap();
     let mut rt = Realtime::new(MockCore::new(2, 2));
     let sb = Controller::new(Task::from_world(&w), Config::default())
-        .run(&mut rt, &mut SimRobot::new(&w), &mut b)
+        .run(&mut rt, &mut SimRobotIo::new(&w), &mut b)
         .unwrap();
     assert!(sa.goal_reached);
     assert_eq!(sa.path, sb.path);

@@ -56,13 +56,27 @@ pub trait CoreIo {
     }
 }
 
+/// The robot as the controller sees it, the firmware's contract
+/// (docs/controller.md#step-1-sense): it scans relative to its own body and turns only
+/// by moving.
 pub trait RobotIo {
-    /// Readings right, front, left of `heading` (the controller's heading; a physical
-    /// robot scans relative to its own body, which differs after a dead-end reversal
-    /// because the original host sends no turn then).
-    fn scan(&mut self, heading: Heading) -> Result<[Reading; 3], NavError>;
-    /// Move one cell in the allocentric direction `dir`.
+    /// Readings right, front, left of the robot's **body** heading: the direction of
+    /// its last move (the world's heading before the first move or after a reset). The
+    /// controller tracks that heading itself ([`Checkpoint::body`]).
+    fn scan(&mut self) -> Result<[Reading; 3], NavError>;
+    /// Turn to the allocentric direction `dir` and move one cell.
     fn step(&mut self, dir: Heading) -> Result<(), NavError>;
+}
+
+/// A scan by allocentric direction (indexed by [`Heading::code`]): right, front, left
+/// of `body` are `body − 1`, `body`, `body + 1` (mod 4); behind the body is `None`
+/// (the robot has no sensor there).
+pub fn scan_by_direction(body: Heading, readings: [Reading; 3]) -> [Option<Reading>; 4] {
+    let mut by = [None; 4];
+    for (j, r) in readings.into_iter().enumerate() {
+        by[body.turned(j as i32 - 1).code() as usize] = Some(r);
+    }
+    by
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -226,6 +240,10 @@ pub struct Checkpoint {
     pub c: Cell,
     pub l: Option<Cell>,
     pub d: Heading,
+    /// The robot's body heading: the direction of its last move (the task's heading
+    /// before the first move). It differs from `d` only right after a dead end, where
+    /// the controller turns round without a robot command (docs/controller.md#step-1-sense).
+    pub body: Heading,
     pub path: Vec<u32>,
     pub backtracking: bool,
     pub next_found: bool,
@@ -353,6 +371,7 @@ impl Controller {
             c: task.start,
             l: Some(task.start),
             d: task.heading,
+            body: task.heading,
             path: vec![task.pos(task.start)],
             backtracking: false,
             next_found: false,
@@ -453,7 +472,7 @@ impl Controller {
 
     /// Simulate up to (excluding) `until`, forwarding spikes to the observer and,
     /// if given, into the window.
-    fn advance(
+    fn simulate_until(
         &mut self,
         core: &mut dyn CoreIo,
         obs: &mut dyn Observer,
@@ -483,7 +502,7 @@ impl Controller {
         ticks: u64,
     ) -> Result<(), NavError> {
         let until = self.st.tick + ticks;
-        self.advance(core, obs, until, None)
+        self.simulate_until(core, obs, until, None)
     }
 
     /// Real time: move the schedule to the core's clock plus its lead (see
@@ -508,7 +527,7 @@ impl Controller {
         core.inject(&inj)?;
         obs.learn(p, k, t);
         self.st.counts.learns += 1;
-        self.advance(core, obs, next, None)
+        self.simulate_until(core, obs, next, None)
     }
 
     fn learn_cell(
@@ -528,81 +547,117 @@ impl Controller {
 
     // ---- docs/controller.md#navigation-controller iteration ----------------------------------------------------------
 
+    /// docs/controller.md#step-1-sense: scan, learn the cells around the robot by the
+    /// configured rule set, wait.
     fn sense(
         &mut self,
         core: &mut dyn CoreIo,
         robot: &mut dyn RobotIo,
         obs: &mut dyn Observer,
     ) -> Result<(), NavError> {
-        let task = self.st.task;
-        let d = self.st.d;
-        let readings = robot.scan(d)?;
+        let readings = robot.scan()?;
         self.st.counts.scans += 1;
         if self.cfg.timing.scan_wait > 0 {
             self.wait(core, obs, self.cfg.timing.scan_wait)?;
         }
-        let c = self.st.c;
         match self.cfg.sensing {
-            Sensing::World => {
-                for i in Heading::ALL {
-                    if i.reverse() == d {
-                        continue;
-                    }
-                    let Some(q) = task.neighbour(c, i) else {
-                        continue;
-                    };
-                    // readings are right (d−1), front (d), left (d+1) of d
-                    let r = readings[((i.code() + 5 - d.code()) % 4) as usize];
-                    if Some(q) == self.st.m || q == task.goal {
-                        continue;
-                    }
-                    if r != Reading::Free {
-                        self.learn_cell(core, obs, q, state::OBSTACLE)?;
-                    } else if !self.in_path(q) && !self.st.backtracking {
-                        self.learn_cell(core, obs, q, state::FREE)?;
-                    }
-                }
-            }
-            Sensing::Scan => {
-                for (j, r) in readings.iter().enumerate() {
-                    let code = d.code() as i64 - 1 + j as i64;
-                    let dir = match self.cfg.quirks {
-                        // The original does not wrap d−1 / d+1: −1 and 4 match no
-                        // direction and the reply lands on the robot's own cell,
-                        // which is always skipped (it is on the path).
-                        Quirks::Paper => match code {
-                            0..=3 => Heading::from_code(code as u32),
-                            _ => None,
-                        },
-                        Quirks::Corrected => Heading::from_code(code.rem_euclid(4) as u32),
-                    };
-                    let Some(dir) = dir else { continue };
-                    let Some(q) = task.neighbour(c, dir) else {
-                        continue;
-                    };
-                    let qp = task.pos(q);
-                    if Some(q) == self.st.m
-                        || q == task.goal
-                        || self.in_path(q)
-                        || self.st.backtracking
-                        || self.known_obst.contains(&qp)
-                    {
-                        continue;
-                    }
-                    let k = if *r == Reading::Free {
-                        state::FREE
-                    } else {
-                        state::OBSTACLE
-                    };
-                    self.learn(core, obs, qp, k)?;
-                    if k == state::OBSTACLE {
-                        self.known_obst.insert(qp);
-                        self.st.known_obstacles.push(qp);
-                    }
-                }
-            }
+            Sensing::World => self.sense_world(core, obs, readings)?,
+            Sensing::Scan => self.sense_scan(core, obs, readings)?,
         }
         self.wait(core, obs, self.cfg.timing.sense_wait)
+    }
+
+    /// Simulator sensing (docs/controller.md#simulator-sensing-world): the three
+    /// directions except behind the controller's heading d, in the order up, left,
+    /// down, right.
+    ///
+    /// The readings are relative to the robot's body. The body faces d except right
+    /// after a dead end, where d was reversed without a move: then the scan covers
+    /// d ± 1 but not d itself, which is behind the body — the cell the robot came
+    /// from by its last move, free by odometry (before the first move: not seen).
+    /// That happens only while backtracking, when a free cell is not stored, so
+    /// skipping it stores what a reading would have.
+    fn sense_world(
+        &mut self,
+        core: &mut dyn CoreIo,
+        obs: &mut dyn Observer,
+        readings: [Reading; 3],
+    ) -> Result<(), NavError> {
+        let task = self.st.task;
+        let (c, d) = (self.st.c, self.st.d);
+        let by_dir = scan_by_direction(self.st.body, readings);
+        for i in Heading::ALL {
+            if i.reverse() == d {
+                continue;
+            }
+            let Some(q) = task.neighbour(c, i) else {
+                continue;
+            };
+            if Some(q) == self.st.m || q == task.goal {
+                continue;
+            }
+            let Some(r) = by_dir[i.code() as usize] else {
+                debug_assert!(self.st.backtracking, "body ≠ heading outside a dead end");
+                continue;
+            };
+            if r != Reading::Free {
+                self.learn_cell(core, obs, q, state::OBSTACLE)?;
+            } else if !self.in_path(q) && !self.st.backtracking {
+                self.learn_cell(core, obs, q, state::FREE)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Physical-robot sensing (docs/controller.md#physical-robot-sensing-scan), the
+    /// original host's rules: the replies are taken as directions d − 1, d, d + 1 of
+    /// the controller's heading (not wrapped in paper mode). They are only used when
+    /// not backtracking, and then the body faces d.
+    fn sense_scan(
+        &mut self,
+        core: &mut dyn CoreIo,
+        obs: &mut dyn Observer,
+        readings: [Reading; 3],
+    ) -> Result<(), NavError> {
+        let task = self.st.task;
+        let (c, d) = (self.st.c, self.st.d);
+        for (j, r) in readings.iter().enumerate() {
+            let code = d.code() as i64 - 1 + j as i64;
+            let dir = match self.cfg.quirks {
+                // The original does not wrap d−1 / d+1: −1 and 4 match no
+                // direction and the reply lands on the robot's own cell,
+                // which is always skipped (it is on the path).
+                Quirks::Paper => match code {
+                    0..=3 => Heading::from_code(code as u32),
+                    _ => None,
+                },
+                Quirks::Corrected => Heading::from_code(code.rem_euclid(4) as u32),
+            };
+            let Some(dir) = dir else { continue };
+            let Some(q) = task.neighbour(c, dir) else {
+                continue;
+            };
+            let qp = task.pos(q);
+            if Some(q) == self.st.m
+                || q == task.goal
+                || self.in_path(q)
+                || self.st.backtracking
+                || self.known_obst.contains(&qp)
+            {
+                continue;
+            }
+            let k = if *r == Reading::Free {
+                state::FREE
+            } else {
+                state::OBSTACLE
+            };
+            self.learn(core, obs, qp, k)?;
+            if k == state::OBSTACLE {
+                self.known_obst.insert(qp);
+                self.st.known_obstacles.push(qp);
+            }
+        }
+        Ok(())
     }
 
     /// Recall the neighbours with the PPC searching; returns the window's spikes.
@@ -630,7 +685,7 @@ impl Controller {
         }
         core.inject(&inj)?;
         for k in 0..4u64 {
-            self.advance(core, obs, s + slot * (k + 1), Some(&mut win))?;
+            self.simulate_until(core, obs, s + slot * (k + 1), Some(&mut win))?;
         }
         Ok(win)
     }
@@ -734,6 +789,7 @@ impl Controller {
         robot.step(dir)?;
         self.st.counts.moves += 1;
         self.st.d = dir;
+        self.st.body = dir;
         let task = self.st.task;
         obs.moved(task.pos(from), task.pos(self.st.c), dir, self.st.tick);
         if self.cfg.timing.move_wait > 0 {
@@ -749,144 +805,274 @@ impl Controller {
         }
     }
 
+    /// One iteration (docs/controller.md#the-run): sense, recall the neighbours, then
+    /// one decision — advance, pick a free cell or dead end when going forward, a
+    /// backtracking move when retreating — and the end-of-iteration report.
     fn iteration(
         &mut self,
         core: &mut dyn CoreIo,
         robot: &mut dyn RobotIo,
         obs: &mut dyn Observer,
     ) -> Result<(), NavError> {
-        let task = self.st.task;
-        let tick_start = self.st.tick;
-        let cell0 = self.st.c;
-        let heading0 = self.st.d;
-        let backtracking0 = self.st.backtracking;
-
+        let begin = Begin {
+            tick: self.st.tick,
+            cell: self.st.c,
+            heading: self.st.d,
+            backtracking: self.st.backtracking,
+        };
         self.sense(core, robot, obs)?;
         let window_start = self.st.tick;
+        let recalled = self.recall(core, obs)?;
+        let decision = if begin.backtracking {
+            self.backtrack(core, robot, obs, recalled.cmd)?
+        } else if self.st.next_found {
+            self.advance(core, robot, obs, recalled.cmd)?
+        } else if !recalled.free.is_empty() {
+            self.pick_free(core, obs, &recalled.free)?
+        } else {
+            self.dead_end(core, obs)?
+        };
+        self.end_iteration(obs, begin, window_start, &recalled, decision);
+        Ok(())
+    }
+
+    /// docs/controller.md#step-2-recall-the-neighbours: open the window and decode it.
+    /// A candidate n found in an earlier iteration is kept if this window finds none.
+    fn recall(
+        &mut self,
+        core: &mut dyn CoreIo,
+        obs: &mut dyn Observer,
+    ) -> Result<Recalled, NavError> {
         let win = self.recall_window(core, obs)?;
         let n_before = self.st.n;
         self.st.n = None;
         let (free, obstacles, cmd) = self.decode(&win);
         let found = self.st.n;
         if found.is_none() {
-            // keep the stale n like the original (docs/controller.md#navigation-controller step 4)
             self.st.n = n_before;
         }
+        Ok(Recalled {
+            free,
+            obstacles,
+            cmd,
+            found,
+        })
+    }
 
-        let decision;
-        if !backtracking0 {
-            if self.st.next_found {
-                self.st.next_found = false;
-                let n = self.st.n.expect("next_found sets n");
-                let dir = self.move_dir(cmd);
-                self.st.l = Some(self.st.c);
-                let from = self.st.c;
-                self.st.c = n;
-                self.st.path.push(task.pos(n));
-                self.on_path.insert(task.pos(n));
-                match dir {
-                    Ok(dir) => self.do_move(core, robot, obs, from, dir)?,
-                    // unreachable in practice: n came from a recalled neighbour
-                    Err(e) => self.st.unachievable = Some(Unachievable::Stuck(e)),
-                }
-                if self.st.goal_next {
-                    self.st.finish = true;
-                }
-                self.st.crossroad_next = false;
-                self.st.repeats = 0;
-                decision = Decision::Advance;
-            } else if !free.is_empty() {
-                let best = free.iter().map(|&q| task.manhattan(q)).min().unwrap_or(0);
-                let m = *free
-                    .iter()
-                    .rev()
-                    .find(|&&q| task.manhattan(q) == best)
-                    .expect("free is non-empty");
-                self.st.m = Some(m);
-                self.learn_cell(core, obs, m, state::STEP)?;
-                let c = self.st.c;
-                if free.len() > 1 {
-                    self.learn_cell(core, obs, c, state::CROSSROAD)?;
-                }
-                if self.st.crossroad_next {
-                    self.st.crossroad_next = false;
-                    if free.len() == 1 {
-                        self.learn_cell(core, obs, c, state::STEP)?;
-                    }
-                }
-                self.bump_repeats();
-                decision = Decision::Pick { m: task.pos(m) };
-            } else {
-                let c = self.st.c;
-                if self.st.crossroad_next {
-                    self.learn_cell(core, obs, c, state::DEAD_END)?;
-                    self.st.crossroad_next = false;
-                }
-                self.st.backtracking = true;
-                self.st.d = self.st.d.reverse();
-                self.st.repeats = 0;
-                self.st.l = None;
-                self.st.counts.dead_ends += 1;
-                self.bump_repeats();
-                decision = Decision::DeadEnd;
-            }
-        } else {
-            if self.st.crossroad_next {
-                self.st.backtracking = false;
-                self.st.next_found = false;
-            } else if self.st.next_found {
-                self.st.next_found = false;
-                self.st.repeats = 0;
-            }
-            let c = self.st.c;
-            self.learn_cell(core, obs, c, state::DEAD_END)?;
-            let dir = self.move_dir(cmd);
-            match (dir, self.st.n) {
-                (Ok(dir), Some(n)) => {
-                    self.st.l = Some(c);
-                    self.st.c = n;
-                    self.do_move(core, robot, obs, c, dir)?;
-                    self.st.counts.backtrack_moves += 1;
-                    self.bump_repeats();
-                    if !self.st.backtracking {
-                        self.st.repeats = 0;
-                    }
-                    decision = Decision::Backtrack {
-                        ended: !self.st.backtracking,
-                    };
-                }
-                (Err(e), _) => {
-                    self.st.unachievable = Some(Unachievable::Stuck(e));
-                    decision = Decision::Stop;
-                }
-                (Ok(_), None) => {
-                    self.st.unachievable =
-                        Some(Unachievable::Stuck("backtracking with no next cell".into()));
-                    decision = Decision::Stop;
-                }
+    /// docs/controller.md#step-3-decide-when-not-backtracking, advance: move to the
+    /// recalled next cell n and append it to the path.
+    fn advance(
+        &mut self,
+        core: &mut dyn CoreIo,
+        robot: &mut dyn RobotIo,
+        obs: &mut dyn Observer,
+        cmd: Option<Heading>,
+    ) -> Result<Decision, NavError> {
+        let task = self.st.task;
+        self.st.next_found = false;
+        let n = self.st.n.expect("next_found sets n");
+        let dir = self.move_dir(cmd);
+        let from = self.st.c;
+        self.st.l = Some(from);
+        self.st.c = n;
+        self.st.path.push(task.pos(n));
+        self.on_path.insert(task.pos(n));
+        match dir {
+            Ok(dir) => self.do_move(core, robot, obs, from, dir)?,
+            // unreachable in practice: n came from a recalled neighbour
+            Err(e) => self.st.unachievable = Some(Unachievable::Stuck(e)),
+        }
+        if self.st.goal_next {
+            self.st.finish = true;
+        }
+        self.st.crossroad_next = false;
+        self.st.repeats = 0;
+        Ok(Decision::Advance)
+    }
+
+    /// docs/controller.md#step-3-decide-when-not-backtracking, pick a free cell: the
+    /// one closest to the goal (ties: recalled last) becomes m and is stored as step;
+    /// the robot does not move.
+    fn pick_free(
+        &mut self,
+        core: &mut dyn CoreIo,
+        obs: &mut dyn Observer,
+        free: &[Cell],
+    ) -> Result<Decision, NavError> {
+        let task = self.st.task;
+        let best = free.iter().map(|&q| task.manhattan(q)).min().unwrap_or(0);
+        let m = *free
+            .iter()
+            .rev()
+            .find(|&&q| task.manhattan(q) == best)
+            .expect("free is non-empty");
+        self.st.m = Some(m);
+        self.learn_cell(core, obs, m, state::STEP)?;
+        let c = self.st.c;
+        if free.len() > 1 {
+            self.learn_cell(core, obs, c, state::CROSSROAD)?;
+        }
+        if self.st.crossroad_next {
+            self.st.crossroad_next = false;
+            if free.len() == 1 {
+                self.learn_cell(core, obs, c, state::STEP)?;
             }
         }
+        self.bump_repeats();
+        Ok(Decision::Pick { m: task.pos(m) })
+    }
 
+    /// docs/controller.md#step-3-decide-when-not-backtracking, dead end: start
+    /// backtracking and turn round — the heading only: the original sends the robot
+    /// no turn, so its body keeps facing the way it came in.
+    fn dead_end(
+        &mut self,
+        core: &mut dyn CoreIo,
+        obs: &mut dyn Observer,
+    ) -> Result<Decision, NavError> {
+        let c = self.st.c;
+        if self.st.crossroad_next {
+            self.learn_cell(core, obs, c, state::DEAD_END)?;
+            self.st.crossroad_next = false;
+        }
+        self.st.backtracking = true;
+        self.st.d = self.st.d.reverse();
+        self.st.repeats = 0;
+        self.st.l = None;
+        self.st.counts.dead_ends += 1;
+        self.bump_repeats();
+        Ok(Decision::DeadEnd)
+    }
+
+    /// docs/controller.md#step-4-backtracking-move: store the cell left behind as dead
+    /// end and move to n (not appended to the path); a recalled crossroad ends the
+    /// retreat.
+    fn backtrack(
+        &mut self,
+        core: &mut dyn CoreIo,
+        robot: &mut dyn RobotIo,
+        obs: &mut dyn Observer,
+        cmd: Option<Heading>,
+    ) -> Result<Decision, NavError> {
+        if self.st.crossroad_next {
+            self.st.backtracking = false;
+            self.st.next_found = false;
+        } else if self.st.next_found {
+            self.st.next_found = false;
+            self.st.repeats = 0;
+        }
+        let c = self.st.c;
+        self.learn_cell(core, obs, c, state::DEAD_END)?;
+        let dir = self.move_dir(cmd);
+        Ok(match (dir, self.st.n) {
+            (Ok(dir), Some(n)) => {
+                self.st.l = Some(c);
+                self.st.c = n;
+                self.do_move(core, robot, obs, c, dir)?;
+                self.st.counts.backtrack_moves += 1;
+                self.bump_repeats();
+                if !self.st.backtracking {
+                    self.st.repeats = 0;
+                }
+                Decision::Backtrack {
+                    ended: !self.st.backtracking,
+                }
+            }
+            (Err(e), _) => {
+                self.st.unachievable = Some(Unachievable::Stuck(e));
+                Decision::Stop
+            }
+            (Ok(_), None) => {
+                self.st.unachievable =
+                    Some(Unachievable::Stuck("backtracking with no next cell".into()));
+                Decision::Stop
+            }
+        })
+    }
+
+    /// docs/controller.md#step-5-end-of-the-iteration: count it, apply the iteration
+    /// cap, hand the report and the checkpoint to the observer.
+    fn end_iteration(
+        &mut self,
+        obs: &mut dyn Observer,
+        begin: Begin,
+        window_start: u64,
+        recalled: &Recalled,
+        decision: Decision,
+    ) {
+        let task = self.st.task;
         self.st.iteration += 1;
         if !self.done() && self.st.iteration >= self.max_iterations() {
             self.st.unachievable = Some(Unachievable::IterationCap(self.st.iteration));
         }
         let report = IterationReport {
             iteration: self.st.iteration,
-            cell: task.pos(cell0),
-            heading: heading0,
-            backtracking: backtracking0,
-            free: free.iter().map(|&q| task.pos(q)).collect(),
-            obstacles: obstacles.iter().map(|&q| task.pos(q)).collect(),
-            next: found.map(|n| task.pos(n)),
-            ppc_command: cmd,
+            cell: task.pos(begin.cell),
+            heading: begin.heading,
+            backtracking: begin.backtracking,
+            free: recalled.free.iter().map(|&q| task.pos(q)).collect(),
+            obstacles: recalled.obstacles.iter().map(|&q| task.pos(q)).collect(),
+            next: recalled.found.map(|n| task.pos(n)),
+            ppc_command: recalled.cmd,
             decision,
             to: task.pos(self.st.c),
-            tick_start,
+            tick_start: begin.tick,
             window_start,
             tick_end: self.st.tick,
         };
         obs.iteration(&report, &self.st);
-        Ok(())
+    }
+}
+
+/// The state an iteration starts from (for its report).
+#[derive(Clone, Copy)]
+struct Begin {
+    tick: u64,
+    cell: Cell,
+    heading: Heading,
+    backtracking: bool,
+}
+
+/// What the recall window gave (docs/controller.md#output-decoding).
+struct Recalled {
+    free: Vec<Cell>,
+    obstacles: Vec<Cell>,
+    /// The PPC command (the last PPC output spike).
+    cmd: Option<Heading>,
+    /// The next cell found in this window (goal / step / crossroad recalled).
+    found: Option<Cell>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use Reading::{Free, Obstacle, Wall};
+
+    #[test]
+    fn scan_maps_right_front_left_of_the_body() {
+        let r = [Free, Obstacle, Wall]; // right, front, left
+        let at = |body| scan_by_direction(body, r);
+        // Codes: up 0, left 1, down 2, right 3; right/front/left = body −1, body, body +1.
+        assert_eq!(
+            at(Heading::Down),
+            [None, Some(Free), Some(Obstacle), Some(Wall)]
+        );
+        assert_eq!(
+            at(Heading::Up),
+            [Some(Obstacle), Some(Wall), None, Some(Free)]
+        );
+        assert_eq!(
+            at(Heading::Left),
+            [Some(Free), Some(Obstacle), Some(Wall), None]
+        );
+        assert_eq!(
+            at(Heading::Right),
+            [Some(Wall), None, Some(Free), Some(Obstacle)]
+        );
+        // Nothing behind the body, and the front is the body's own direction.
+        for h in Heading::ALL {
+            assert_eq!(at(h)[h.reverse().code() as usize], None);
+            assert_eq!(at(h)[h.code() as usize], Some(Obstacle));
+        }
     }
 }

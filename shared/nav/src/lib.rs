@@ -22,11 +22,10 @@ pub mod mock;
 pub mod output;
 pub mod realtime;
 pub mod record;
-pub mod sim;
 pub mod sweep;
 
 pub use controller::{
-    spikes_of, Checkpoint, Config, Controller, CoreIo, NavError, Observer, Population, Quirks,
-    Reading, RobotIo, Sensing, Spike, Summary, Task, Timing,
+    scan_by_direction, spikes_of, Checkpoint, Config, Controller, CoreIo, NavError, Observer,
+    Population, Quirks, Reading, RobotIo, Sensing, Spike, Summary, Task, Timing,
 };
 pub use vocab::{Cell, Heading, World};

@@ -1,9 +1,11 @@
-//! Planner side of the robot topics: send a `robot/cmd`, wait for the
-//! `robot/reply` with the same seq. Works with robot-link and robot-sim alike.
+//! The planner side of the robot topics, the one robot command client: send a
+//! `robot/cmd` with a seq, wait for the `robot/reply` with the same seq. Works with
+//! robot-link and robot-sim alike; the global-planner and the tests use it.
 //!
 //! A command whose reply does not come within `timeout` is re-sent with the
 //! **same** seq: the services answer a seq they already executed from their
-//! cache, so a re-send can never move the robot twice.
+//! cache, so a re-send can never move the robot twice. A [`Watch`] can cut a wait
+//! short (the planner abandons a command when a process restarts).
 use crate::service::Command;
 use bus::{Bus, BusError, Publisher, Subscriber};
 use protocol::{topics, Reading, ReplyKind, RobotCmd, RobotReply};
@@ -14,7 +16,7 @@ pub enum ClientError {
     #[error(transparent)]
     Bus(#[from] BusError),
     #[error(
-        "robot command seq {seq} ({what}): no reply after {attempts} attempt(s) of {timeout:?}"
+        "robot command seq {seq} ({what}): no robot/reply after {attempts} attempt(s) of {timeout:?}: is robot-sim / robot-link running?"
     )]
     NoReply {
         seq: u64,
@@ -30,6 +32,34 @@ pub enum ClientError {
     },
     #[error("robot command seq {seq}: bad reply: {detail}")]
     BadReply { seq: u64, detail: String },
+    #[error("robot command seq {seq} ({what}) abandoned: {why}")]
+    Abandoned { seq: u64, what: String, why: String },
+}
+
+/// What else a wait for a reply watches.
+pub trait Watch {
+    /// Block until `replies` has a message or this watch has news, at most `timeout`
+    /// (returning early is harmless).
+    fn wait(&mut self, replies: &Subscriber<RobotReply>, timeout: Duration)
+        -> Result<(), BusError>;
+    /// `Some(why)`: give the command up now.
+    fn abandon(&mut self) -> Option<String>;
+}
+
+/// Wait for the reply only.
+pub struct NoWatch;
+
+impl Watch for NoWatch {
+    fn wait(
+        &mut self,
+        replies: &Subscriber<RobotReply>,
+        timeout: Duration,
+    ) -> Result<(), BusError> {
+        bus::wait_any(&[replies], timeout).map(|_| ())
+    }
+    fn abandon(&mut self) -> Option<String> {
+        None
+    }
 }
 
 pub struct RobotClient {
@@ -39,11 +69,16 @@ pub struct RobotClient {
     /// Per attempt.
     pub timeout: Duration,
     pub attempts: u32,
+    /// Commands sent (not counting re-sends).
+    pub requests: u64,
+    /// Re-sends after a timeout.
+    pub resends: u64,
 }
 
 impl RobotClient {
-    /// `first_seq`: the first seq to use. A planner resuming from a checkpoint passes
-    /// the seq of the command it was waiting for, so the service answers from its cache.
+    /// `first_seq`: the first seq to use. Robot services answer a seq they already
+    /// executed from their cache, so a restarted planner must start past the seqs of
+    /// its previous life.
     pub fn new(bus: &Bus, first_seq: u64) -> Result<RobotClient, BusError> {
         Ok(RobotClient {
             replies: bus.subscriber(topics::ROBOT_REPLY)?,
@@ -51,6 +86,8 @@ impl RobotClient {
             next_seq: first_seq.max(1),
             timeout: Duration::from_secs(10),
             attempts: 3,
+            requests: 0,
+            resends: 0,
         })
     }
     /// Wait until the robot service subscribes to commands.
@@ -63,62 +100,115 @@ impl RobotClient {
 
     /// Send `cmd` and return its reply (error replies become [`ClientError::Robot`]).
     pub fn call(&mut self, cmd: Command) -> Result<RobotReply, ClientError> {
+        self.call_watching(cmd, &mut NoWatch)
+    }
+
+    /// [`call`](Self::call), giving up early when `watch` says so.
+    pub fn call_watching(
+        &mut self,
+        cmd: Command,
+        watch: &mut dyn Watch,
+    ) -> Result<RobotReply, ClientError> {
         let seq = self.next_seq;
         self.next_seq += 1;
+        self.requests += 1;
         let what = crate::service::describe(cmd);
         let msg = cmd.encode(seq);
-        for attempt in 1..=self.attempts.max(1) {
+        let attempts = self.attempts.max(1);
+        for attempt in 1..=attempts {
             if attempt > 1 {
-                tracing::warn!(seq, attempt, "no robot reply; re-sending the same seq");
+                self.resends += 1;
+                tracing::warn!(seq, attempt, %what, "no robot/reply; re-sending the same seq");
             }
             self.cmds.send(&msg)?;
             let end = Instant::now() + self.timeout;
             while let Some(left) = end.checked_duration_since(Instant::now()) {
-                let Some(r) = self.replies.recv_timeout(left)? else {
+                if left.is_zero() {
                     break;
-                };
-                if r.seq != seq {
-                    tracing::debug!(got = r.seq, want = seq, "ignoring reply to another command");
-                    continue;
                 }
-                return match r.kind() {
-                    Ok(ReplyKind::Error) => Err(ClientError::Robot {
-                        seq,
-                        what,
-                        detail: r.detail.as_str().into_owned(),
-                    }),
-                    Ok(_) => Ok(r),
-                    Err(e) => Err(ClientError::BadReply {
-                        seq,
-                        detail: e.to_string(),
-                    }),
-                };
+                watch.wait(&self.replies, left)?;
+                if let Some(why) = watch.abandon() {
+                    return Err(ClientError::Abandoned { seq, what, why });
+                }
+                while let Some(r) = self.replies.try_recv()? {
+                    if r.seq != seq {
+                        tracing::debug!(
+                            got = r.seq,
+                            want = seq,
+                            "ignoring reply to another command"
+                        );
+                        continue;
+                    }
+                    return match r.kind() {
+                        Ok(ReplyKind::Error) => Err(ClientError::Robot {
+                            seq,
+                            what,
+                            detail: r.detail.as_str().into_owned(),
+                        }),
+                        Ok(_) => Ok(r),
+                        Err(e) => Err(ClientError::BadReply {
+                            seq,
+                            detail: e.to_string(),
+                        }),
+                    };
+                }
             }
         }
         Err(ClientError::NoReply {
             seq,
             what,
-            attempts: self.attempts.max(1),
+            attempts,
             timeout: self.timeout,
         })
     }
 
-    /// Scan: right, front, left.
+    /// Scan: right, front, left of the robot's body.
     pub fn scan(&mut self) -> Result<[Reading; 3], ClientError> {
-        let r = self.call(Command::Scan)?;
-        if r.kind().ok() != Some(ReplyKind::Scan) {
-            return Err(ClientError::BadReply {
-                seq: r.seq,
-                detail: format!("kind {} to a scan", r.kind),
-            });
-        }
+        self.scan_watching(&mut NoWatch)
+    }
+
+    pub fn scan_watching(&mut self, watch: &mut dyn Watch) -> Result<[Reading; 3], ClientError> {
+        let r = self.call_watching(Command::Scan, watch)?;
+        expect_kind(&r, ReplyKind::Scan, "scan")?;
         r.readings().map_err(|e| ClientError::BadReply {
             seq: r.seq,
             detail: e.to_string(),
         })
     }
 
+    /// Turn to `d` and move one cell.
     pub fn step(&mut self, d: protocol::Heading) -> Result<(), ClientError> {
-        self.call(Command::Move(d)).map(|_| ())
+        self.step_watching(d, &mut NoWatch)
+    }
+
+    pub fn step_watching(
+        &mut self,
+        d: protocol::Heading,
+        watch: &mut dyn Watch,
+    ) -> Result<(), ClientError> {
+        let r = self.call_watching(Command::Move(d), watch)?;
+        expect_kind(&r, ReplyKind::MoveDone, "move")
+    }
+
+    /// Put the robot (simulator) / tell robot-link where the robot is (physical).
+    pub fn reset_watching(
+        &mut self,
+        cell: vocab::Cell,
+        heading: protocol::Heading,
+        watch: &mut dyn Watch,
+    ) -> Result<(), ClientError> {
+        let r = self.call_watching(Command::Reset { cell, heading }, watch)?;
+        expect_kind(&r, ReplyKind::MoveDone, "reset")
+    }
+}
+
+fn expect_kind(r: &RobotReply, want: ReplyKind, to: &str) -> Result<(), ClientError> {
+    if r.kind().ok() == Some(want) {
+        Ok(())
+    } else {
+        Err(ClientError::BadReply {
+            seq: r.seq,
+            detail: format!("kind {} to a {to}", r.kind),
+        })
     }
 }

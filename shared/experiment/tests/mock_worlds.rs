@@ -1,7 +1,7 @@
 //! Controller logic against the functional mock core (no neurons).
+use experiment::SimRobotIo;
 use nav::controller::{Decision, IterationReport};
 use nav::mock::MockCore;
-use nav::sim::SimRobot;
 use nav::*;
 use std::path::PathBuf;
 
@@ -28,7 +28,7 @@ impl Observer for Rec {
 
 fn run(w: &World, cfg: Config) -> (Summary, Rec, MockCore) {
     let mut core = MockCore::new(w.width, w.height);
-    let mut robot = SimRobot::new(w);
+    let mut robot = SimRobotIo::new(w);
     let mut rec = Rec::default();
     let mut c = Controller::new(Task::from_world(w), cfg);
     let s = c.run(&mut core, &mut robot, &mut rec).unwrap();
@@ -171,7 +171,7 @@ fn silent_ppc_falls_back_to_geometry() {
     let s = c
         .run(
             &mut core,
-            &mut SimRobot::new(&w),
+            &mut SimRobotIo::new(&w),
             &mut nav::controller::NoObserver,
         )
         .unwrap();
@@ -194,4 +194,39 @@ fn iteration_cap_ends_unachievable() {
         Some(nav::controller::Unachievable::IterationCap(5))
     );
     assert_eq!(rec.reports.len(), 5);
+}
+
+/// The controller's own account of the robot's body (`Checkpoint::body`) is the
+/// simulator's pose after every iteration; it differs from the heading d only right
+/// after a dead end (reversed, while backtracking), and no turn is ever sent.
+#[test]
+fn controller_tracks_the_simulated_robots_body() {
+    for name in ["test6x6simple", "blocked6x6", "unreachable6x6"] {
+        for sensing in [Sensing::World, Sensing::Scan] {
+            let w = world(name);
+            let mut core = MockCore::new(w.width, w.height);
+            let mut robot = SimRobotIo::new(&w);
+            let cfg = Config {
+                sensing,
+                ..Config::default()
+            };
+            let mut ctl = Controller::new(Task::from_world(&w), cfg);
+            let mut turned = 0;
+            while !ctl.done() {
+                ctl.step(&mut core, &mut robot, &mut nav::controller::NoObserver)
+                    .unwrap();
+                let cp = ctl.checkpoint();
+                let at = format!("{name} {sensing:?} iteration {}", cp.iteration);
+                assert_eq!(robot.0.pose(), (cp.c, cp.body), "{at}");
+                if cp.body != cp.d {
+                    assert_eq!(cp.body, cp.d.reverse(), "{at}");
+                    assert!(cp.backtracking, "{at}");
+                    turned += 1;
+                }
+            }
+            assert!(turned >= 1, "{name} {sensing:?}: no dead end");
+            assert_eq!(robot.0.moves, ctl.summary().counts.moves);
+            assert_eq!(robot.0.scans, ctl.summary().counts.scans);
+        }
+    }
 }
