@@ -58,11 +58,7 @@ fn keep_dir(tag: &str) -> PathBuf {
 
 /// `hipponav launch sim-6x6 --set SLOW ...`; `act(out, pid)` runs on process
 /// `target`'s current pid once the planner logs `iteration=N`.
-fn launch(
-    tag: &str,
-    sets: &[&str],
-    trigger: Option<(&'static str, u64, Box<dyn FnOnce(&Path, u32) + Send>)>,
-) -> Launch {
+fn launch(tag: &str, sets: &[&str], trigger: Option<(&'static str, u64, Action)>) -> Launch {
     let out = keep_dir(tag);
     let mut cmd = Command::new(bin("hipponav"));
     // -v: the trigger and the checks read the children's log lines.
@@ -130,7 +126,10 @@ fn launch(
     }
 }
 
-fn kill(sig: i32) -> Box<dyn FnOnce(&Path, u32) + Send> {
+/// What to do to a process (its out dir, its pid) when the trigger fires.
+type Action = Box<dyn FnOnce(&Path, u32) + Send>;
+
+fn kill(sig: i32) -> Action {
     Box::new(move |_, pid| unsafe {
         libc::kill(pid as i32, sig);
     })

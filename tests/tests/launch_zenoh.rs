@@ -94,9 +94,8 @@ fn python_subscriber_sees_spikes_pose_and_map_updates() {
     );
     assert_eq!(summary["bad"], 0, "{vout}");
     let report = read_json(&out.path().join("launch.json"));
-    assert_eq!(
+    assert!(
         proc(&report, "zenoh-bridge")["state"] != "failed",
-        true,
         "{report:#}"
     );
 }

@@ -80,7 +80,7 @@ fn memory(width: u32, height: u32, compact: bool) -> anyhow::Result<()> {
         height,
         decoder,
     })?;
-    let l = b.layout().clone();
+    let l = *b.layout();
     let p = (l.positions() / 2).max(1);
     println!(
         "memory {width}x{height} ({decoder:?} decoder): B = {} cue bits, {} neurons, {} synapses",
@@ -98,7 +98,7 @@ fn memory(width: u32, height: u32, compact: bool) -> anyhow::Result<()> {
         b.run_until(next - 1, &mut |_| {});
         println!(
             "t={t:>4}: reinforced {what}(p={p}, {})  -> weights of p: {:?}",
-            vocab::CellState::label_of(k as u8),
+            vocab::CellState::label_of(k),
             weights_of(&b, p)
         );
         t = next;

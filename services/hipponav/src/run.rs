@@ -5,7 +5,7 @@ use anyhow::Context;
 use clap::ValueEnum;
 use experiment::{run_world, ClockMode, Decoder, RunOptions, RunResult};
 use nav::controller::{IterationReport, Quirks, Sensing, Timing};
-use nav::output::{render_grid, write_run, RunOutputs};
+use nav::output::render_grid;
 use nav::record::Recorder;
 use nav::{Config, World};
 use std::path::{Path, PathBuf};
@@ -151,19 +151,18 @@ pub fn write_outputs(
     opts: &RunOptions,
     spikes: bool,
 ) -> anyhow::Result<Vec<String>> {
-    let b = vocab::layout::cue_bits(world.positions());
-    let empty = [];
-    let mut files = write_run(
+    let mut traj = vec![world.pos(world.start)];
+    traj.extend(r.recorder.moves.iter().map(|m| m.1));
+    Ok(experiment::outputs::write(
         out,
-        &RunOutputs {
-            width: world.width,
-            height: world.height,
-            cue_bits: b,
-            initial_map: &world.initial_map(),
+        &experiment::outputs::RunRecord {
+            world,
             final_map: &r.final_map,
             weights: &r.weights,
-            spikes: if spikes { &r.recorder.spikes } else { &empty },
+            spikes: spikes.then_some(&r.recorder.spikes[..]),
             summary: &r.summary,
+            trajectory: &traj,
+            iter1_window: r.recorder.reports.first().map(|it| it.window_start),
             extra: serde_json::json!({
                 "world": world.name,
                 "width": world.width,
@@ -173,16 +172,10 @@ pub fn write_outputs(
                 "decoder": format!("{:?}", opts.decoder),
                 "clock": format!("{:?}", opts.clock),
                 "sweep_s": r.sweep_s,
-                "spike_counts": {
-                    "il": r.recorder.spikes.iter().filter(|s| s.pop == nav::Population::Il).count(),
-                    "ol": r.recorder.spikes.iter().filter(|s| s.pop == nav::Population::Ol).count(),
-                    "ppc": r.recorder.spikes.iter().filter(|s| s.pop == nav::Population::PpcOut).count(),
-                },
+                "spike_counts": experiment::outputs::spike_counts(&r.recorder.spikes),
             }),
         },
-    )?;
-    files.extend(write_pngs(world, r, out, spikes)?);
-    Ok(files)
+    )?)
 }
 
 pub fn main(a: Args) -> anyhow::Result<i32> {
@@ -262,44 +255,4 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
         crate::console::result(&l);
     }
     Ok(verdict.exit_code())
-}
-
-/// PNG figures (final_map.png with the whole trajectory, spike_raster.png,
-/// spike_raster_iter1.png like the paper's "Iter. 1 - Check map"), drawn by the
-/// renderer the map-store uses too ([`viz::run_figures`]).
-pub fn write_pngs(
-    w: &World,
-    r: &RunResult,
-    out: &Path,
-    spikes: bool,
-) -> anyhow::Result<Vec<String>> {
-    let s = &r.summary;
-    let mut traj = vec![w.pos(w.start)];
-    traj.extend(r.recorder.moves.iter().map(|m| m.1));
-    let (ol, ppc) = (
-        nav::spikes_of(&r.recorder.spikes, nav::Population::Ol),
-        nav::spikes_of(&r.recorder.spikes, nav::Population::PpcOut),
-    );
-    let figs = viz::run_figures(&viz::RunPicture {
-        name: &w.name,
-        width: w.width,
-        height: w.height,
-        final_map: &r.final_map,
-        trajectory: &traj,
-        start: w.pos(w.start),
-        goal: w.pos(w.goal),
-        goal_reached: s.goal_reached,
-        iterations: s.iterations,
-        cue_bits: vocab::layout::cue_bits(w.positions()),
-        spikes: spikes.then_some((&ol[..], &ppc[..])),
-        end_tick: s.ticks,
-        iter1_window: r.recorder.reports.first().map(|it| it.window_start),
-    })?;
-    let mut files = Vec::new();
-    for (name, png) in figs {
-        let p = out.join(name);
-        std::fs::write(&p, png).with_context(|| p.display().to_string())?;
-        files.push(name.to_string());
-    }
-    Ok(files)
 }

@@ -400,18 +400,28 @@ impl MapStore {
             final_cell: task.pos(cp.c),
             counts: cp.counts.clone(),
         };
-        let cue_bits = vocab::layout::cue_bits(w.positions());
-        let mut files = nav::output::write_run(
+        // The robot's stored poses: the whole trajectory, backtracking included.
+        let traj: Vec<u32> = std::iter::once(task.pos(task.start))
+            .chain(
+                self.store
+                    .path_cells()?
+                    .into_iter()
+                    .filter(|c| {
+                        c.0 >= 0 && c.1 >= 0 && (c.0 as u32) < w.width && (c.1 as u32) < w.height
+                    })
+                    .map(|(x, y)| y as u32 * w.width + x as u32 + 1),
+            )
+            .collect();
+        let files = experiment::outputs::write(
             &self.opts.out,
-            &nav::output::RunOutputs {
-                width: w.width,
-                height: w.height,
-                cue_bits,
-                initial_map: &w.initial_map(),
+            &experiment::outputs::RunRecord {
+                world: w,
                 final_map: &final_map,
                 weights: &weights,
-                spikes: &spikes,
+                spikes: self.opts.record_spikes.then_some(&spikes[..]),
                 summary: &summary,
+                trajectory: &traj,
+                iter1_window: None,
                 extra: serde_json::json!({
                     "world": w.name,
                     "width": w.width,
@@ -442,51 +452,6 @@ impl MapStore {
                 }),
             },
         )?;
-        files.retain(|f| self.opts.record_spikes || !(f.contains("spikes")));
-        // The figures are a convenience: a rendering problem must not fail the run.
-        // The same renderer as `hipponav run`, from the robot's stored poses (the
-        // whole trajectory, backtracking included).
-        let traj: Vec<u32> = std::iter::once(task.pos(task.start))
-            .chain(
-                self.store
-                    .path_cells()?
-                    .into_iter()
-                    .filter(|c| {
-                        c.0 >= 0 && c.1 >= 0 && (c.0 as u32) < w.width && (c.1 as u32) < w.height
-                    })
-                    .map(|(x, y)| y as u32 * w.width + x as u32 + 1),
-            )
-            .collect();
-        let (ol, ppc) = (
-            nav::spikes_of(&spikes, nav::Population::Ol),
-            nav::spikes_of(&spikes, nav::Population::PpcOut),
-        );
-        let figs = viz::run_figures(&viz::RunPicture {
-            name: &w.name,
-            width: w.width,
-            height: w.height,
-            final_map: &final_map,
-            trajectory: &traj,
-            start: task.pos(task.start),
-            goal: task.pos(task.goal),
-            goal_reached: summary.goal_reached,
-            iterations: summary.iterations,
-            cue_bits,
-            spikes: self.opts.record_spikes.then_some((&ol[..], &ppc[..])),
-            end_tick: summary.ticks,
-            iter1_window: None,
-        });
-        match figs {
-            Ok(figs) => {
-                for (name, png) in figs {
-                    match std::fs::write(self.opts.out.join(name), png) {
-                        Ok(()) => files.push(name.into()),
-                        Err(e) => tracing::warn!(error = %e, "{name} not written"),
-                    }
-                }
-            }
-            Err(e) => tracing::warn!(error = %e, "figures not rendered"),
-        }
         for f in &files {
             self.store.record_output(f, &self.opts.out.join(f))?;
         }

@@ -38,7 +38,7 @@ fn w(b: &Brain, p: u32, k: u32) -> f64 {
 
 /// Reinforced learn of (p, k) at `t` with the OL spikes it produces; returns next free tick.
 fn reinforced(b: &mut Brain, t: u64, p: u32, k: u32) -> (u64, Vec<(u64, u32)>) {
-    let l = b.layout().clone();
+    let l = *b.layout();
     let (v, next) = l.reinforced_learn(t, p, k as u8);
     inject(b, &v);
     (next, run_ol(b, next - 1))
@@ -47,7 +47,7 @@ fn reinforced(b: &mut Brain, t: u64, p: u32, k: u32) -> (u64, Vec<(u64, u32)>) {
 #[test]
 fn learn_then_recall_every_position_6x6() {
     let mut b = brain(6, 6, Decoder::GateLevel);
-    let l = b.layout().clone();
+    let l = *b.layout();
     let bits = l.cue_bits;
     let mut t = 10;
     for p in 1..=l.positions() {
@@ -90,7 +90,7 @@ fn learn_then_recall_every_position_6x6() {
 #[test]
 fn relearn_overwrites_and_unrelated_weights_stay_6() {
     let mut b = brain(6, 6, Decoder::GateLevel);
-    let l = b.layout().clone();
+    let l = *b.layout();
     let (t, _) = reinforced(&mut b, 10, 7, 5);
     let (t, _) = reinforced(&mut b, t, 8, 6);
     let (t, _) = reinforced(&mut b, t, 7, 3); // overwrite 7: free -> step
@@ -127,7 +127,7 @@ fn relearn_overwrites_and_unrelated_weights_stay_6() {
 /// late, so CA3cue's two effective learning spikes are `gap` ticks apart.
 fn overwrite_residual(wd: u32, ht: u32, gap: u64) -> f64 {
     let mut b = brain(wd, ht, Decoder::GateLevel);
-    let l = b.layout().clone();
+    let l = *b.layout();
     let (t, _) = reinforced(&mut b, 10, 3, 5);
     assert_eq!(w(&b, 3, 5), 6.0);
     let mut v = l.learn(t, 3, 1);
@@ -154,7 +154,7 @@ fn overwrite_gap3_leaves_resolution_rounded_residual() {
 #[test]
 fn learn_alone_leaves_weight_near_zero_recall_stores_it() {
     let mut b = brain(4, 4, Decoder::GateLevel);
-    let l = b.layout().clone();
+    let l = *b.layout();
     inject(&mut b, &l.learn(10, 6, 2));
     run_ol(&mut b, 40);
     assert_eq!(w(&b, 6, 2), 0.0);
@@ -166,7 +166,7 @@ fn learn_alone_leaves_weight_near_zero_recall_stores_it() {
 /// CA3cue spikes (tick, cue index) under a schedule touching every position.
 fn ca3cue_trace(wd: u32, ht: u32, d: Decoder) -> Vec<(u64, u32)> {
     let mut b = brain(wd, ht, d);
-    let l = b.layout().clone();
+    let l = *b.layout();
     let mut t = 5;
     for p in 1..=l.positions() {
         inject(&mut b, &l.learn(t, p, (p % 8) as u8));
@@ -198,7 +198,7 @@ fn gate_level_and_compact_give_identical_ca3cue_spikes() {
 #[test]
 fn compact_large_grid_recall() {
     let mut b = brain(256, 256, Decoder::Compact);
-    let l = b.layout().clone();
+    let l = *b.layout();
     let mut t = 5;
     for p in [1, 2, 255, 256, 257, 4096, 65535, 65536, 40000] {
         let (next, _) = reinforced(&mut b, t, p, 5);
@@ -213,7 +213,7 @@ fn compact_large_grid_recall() {
 #[test]
 fn brain_builds_gate_level_64x64() {
     let mut b = brain(64, 64, Decoder::GateLevel);
-    let l = b.layout().clone();
+    let l = *b.layout();
     let (next, _) = reinforced(&mut b, 5, 4000, 6);
     inject(&mut b, &l.recall(next, 4000));
     let ol = run_ol(&mut b, next + 10);
@@ -242,7 +242,7 @@ fn inject_errors_name_the_value() {
 fn ppc_in_brain_outputs_command_for_goal_neighbour() {
     // goal learned at p; search + recall of p in command slot 2 -> PPC output 2
     let mut b = brain(4, 4, Decoder::GateLevel);
-    let l = b.layout().clone();
+    let l = *b.layout();
     let (t, _) = reinforced(&mut b, 10, 9, 2);
     b.inject(t, l.search()).unwrap();
     inject(&mut b, &l.recall(t + 60, 9));
@@ -260,7 +260,7 @@ fn ppc_in_brain_outputs_command_for_goal_neighbour() {
 fn brain_is_deterministic() {
     let run = |d: Decoder| {
         let mut b = brain(6, 6, d);
-        let l = b.layout().clone();
+        let l = *b.layout();
         let mut t = 3;
         let mut out = Vec::new();
         for p in [4, 9, 4, 30, 9] {

@@ -6,6 +6,7 @@
 //!
 //! `nav` (the controller) knows only the vocabulary; this crate joins it to `brain`.
 pub mod core;
+pub mod outputs;
 pub mod runner;
 
 pub use brain::Decoder;

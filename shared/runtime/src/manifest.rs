@@ -187,8 +187,10 @@ pub struct ProcessDef {
 /// may start). A bad `kind` or a field the kind does not take is an error naming it.
 #[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+#[derive(Default)]
 pub enum ReadyDef {
     /// Ready once started.
+    #[default]
     None,
     /// Ready when it publishes a Status ready/running from its own pid (the one
     /// readiness protocol the hipponav services speak).
@@ -206,12 +208,6 @@ pub enum ReadyDef {
     },
     /// Ready after a fixed delay (for programs that say nothing).
     Delay { delay_ms: u64 },
-}
-
-impl Default for ReadyDef {
-    fn default() -> Self {
-        ReadyDef::None
-    }
 }
 
 /// Which output stream a `line` readiness watches.

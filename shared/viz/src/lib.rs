@@ -376,6 +376,9 @@ pub fn raster_png(
 /// Everything the figures of one run are drawn from. `hipponav run` and the
 /// map-store (behind `hipponav launch`) both fill this and call [`run_figures`],
 /// so the same run gives the same PNG bytes whichever way it was run.
+/// (tick, neuron) pairs of one population.
+pub type TickSpikes<'a> = &'a [(u64, u32)];
+
 pub struct RunPicture<'a> {
     pub name: &'a str,
     pub width: u32,
@@ -392,7 +395,7 @@ pub struct RunPicture<'a> {
     pub cue_bits: u32,
     /// Output-layer spikes (tick, neuron: cue bits then 8 contents) and PPC
     /// spikes (tick, 0..4); None: no rasters.
-    pub spikes: Option<(&'a [(u64, u32)], &'a [(u64, u32)])>,
+    pub spikes: Option<(TickSpikes<'a>, TickSpikes<'a>)>,
     /// Last tick of the run (raster x axis).
     pub end_tick: u64,
     /// Start tick of the first iteration's neighbour recall, for

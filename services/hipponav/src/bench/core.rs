@@ -125,7 +125,7 @@ impl Host {
     }
     /// Reinforced learn, two host round trips (learn + wait, recall + wait).
     fn learn(&mut self, t: u64, p: u32, k: u32) -> anyhow::Result<u64> {
-        let l = self.b.layout().clone();
+        let l = *self.b.layout();
         self.inject(&l.learn(t, p, k as u8))?;
         self.run(t + 32);
         let r = t + 3 + vocab::layout::OP_TICKS;
@@ -141,7 +141,7 @@ impl Host {
 }
 
 fn schedule(h: &mut Host, end: u64) -> anyhow::Result<()> {
-    let l = h.b.layout().clone();
+    let l = *h.b.layout();
     let (w, hh) = (l.width as i64, l.height as i64);
     let pos = |x: i64, y: i64| (y * w + x + 1) as u32;
     let mut t = 10;
@@ -173,17 +173,17 @@ fn schedule(h: &mut Host, end: u64) -> anyhow::Result<()> {
         // 2. recall window: searching spike, 4 slots of 30 ticks, decoded per slot
         h.b.inject(t, l.search())?;
         let mut seen = [None; 4];
-        for s in 0..4usize {
+        for (s, seen_s) in seen.iter_mut().enumerate() {
             let r = t + 3 + 30 * s as u64;
             if let Some(&(_, q)) = nbr.iter().find(|n| n.0 == s) {
                 h.inject(&l.recall(r, pos(q.0, q.1)))?;
             }
             let ol = h.run(r + 29);
             if let Some(&(_, q)) = nbr.iter().find(|n| n.0 == s) {
-                seen[s] = h.decode(&ol, r);
+                *seen_s = h.decode(&ol, r);
                 if let Some(&k) = h.truth.get(&pos(q.0, q.1)) {
                     h.recall_total += 1;
-                    if seen[s] == Some(k) {
+                    if *seen_s == Some(k) {
                         h.recall_ok += 1;
                     }
                 }
