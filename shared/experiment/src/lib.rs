@@ -9,6 +9,7 @@
 //! `nav` (the controller) knows only the vocabulary; this crate joins it to `brain`
 //! and `robot`.
 pub mod core;
+pub mod outputs;
 pub mod robot;
 pub mod runner;
 
