@@ -244,6 +244,20 @@ fn multi_process_run_equals_in_process_run() {
         assert_eq!(a[k], b[k], "summary.json {k}");
     }
     assert_eq!(b["self_check"]["agree"], true, "{:#}", b["self_check"]);
+    // One simulator (robot::sim) in both runs, scanning relative to its body like the
+    // firmware: through the world's dead end robot-sim needs no realigning turn, the
+    // planner sends exactly one command per scan and per move.
+    assert!(
+        a["dead_ends"].as_u64().unwrap() >= 1,
+        "the world has a dead end"
+    );
+    let p = read_json(&l.out.join("planner_summary.json"));
+    assert!(p.get("robot_realigns").is_none(), "{p:#}");
+    assert_eq!(
+        p["robot_requests"].as_u64().unwrap(),
+        a["scans"].as_u64().unwrap() + a["moves"].as_u64().unwrap(),
+        "{p:#}"
+    );
     // One OS process per service, each with its own pid.
     let r = &l.report;
     assert_eq!(r["success"], true);
