@@ -178,6 +178,23 @@ where
     Some((out, stdout, stderr))
 }
 
+/// Run a peer script that checks us against an independent implementation
+/// ([`run_python`]): it must exit 0 and print "N passed, 0 failed". None when it
+/// was skipped (no python3, or its package `install` is missing outside CI).
+pub fn run_peer_check<I, S>(script: &str, args: I, install: &str) -> Option<String>
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<std::ffi::OsStr>,
+{
+    let (out, stdout, stderr) = run_python(script, args)?;
+    assert!(out.status.success(), "{script} failed:\n{stdout}\n{stderr}");
+    if script_skipped(&stdout, install) {
+        return None;
+    }
+    assert!(stdout.contains(" passed, 0 failed"), "{stdout}");
+    Some(stdout)
+}
+
 /// `hipponav launch ARGS` in the repo root, killed if it outlives `limit`.
 pub fn launch(args: &[&str], limit: Duration) -> Output {
     let child = spawn_launch(args);

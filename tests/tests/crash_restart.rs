@@ -17,14 +17,7 @@ const MANIFEST: &str = "launch/sim-6x6.toml";
 const SLOW: &str = "sim_move_delay_ms=100";
 
 /// Every file a run writes that must not change with a restart.
-const FILES: [&str; 6] = [
-    "initial_map.txt",
-    "final_map.txt",
-    "final_w.txt",
-    "out_mem_spikes.txt",
-    "out_ppc_spikes.txt",
-    "spikes.csv",
-];
+const FILES: [&str; 6] = nav::output::RESULT_FILES;
 const OUTCOME: [&str; 11] = [
     "goal_reached",
     "unachievable",

@@ -216,14 +216,7 @@ fn pids(r: &serde_json::Value) -> Vec<u32> {
 fn multi_process_run_equals_in_process_run() {
     let l = baseline();
     // Every output file, byte for byte.
-    for f in [
-        "initial_map.txt",
-        "final_map.txt",
-        "final_w.txt",
-        "out_mem_spikes.txt",
-        "out_ppc_spikes.txt",
-        "spikes.csv",
-    ] {
+    for f in nav::output::RESULT_FILES {
         same_file(inproc(), &l.out, f);
     }
     let (a, b) = (
@@ -346,13 +339,7 @@ fn sigkilled_planner_is_restarted_and_the_run_completes() {
         "the restarted planner resumes"
     );
     // Every output file (spike records included), not only the map.
-    for f in [
-        "final_map.txt",
-        "final_w.txt",
-        "out_mem_spikes.txt",
-        "out_ppc_spikes.txt",
-        "spikes.csv",
-    ] {
+    for f in nav::output::RESULT_FILES {
         same_file(inproc(), &l.out, f);
     }
     nothing_lost(&l);
@@ -368,13 +355,7 @@ fn sigkilled_map_store_is_restarted_and_loses_nothing() {
     assert_eq!(p["exits"][0]["signal"], 9);
     assert_eq!(p["pids"][0], killed);
     // Every output file (spike records included), not only the map.
-    for f in [
-        "final_map.txt",
-        "final_w.txt",
-        "out_mem_spikes.txt",
-        "out_ppc_spikes.txt",
-        "spikes.csv",
-    ] {
+    for f in nav::output::RESULT_FILES {
         same_file(inproc(), &l.out, f);
     }
     nothing_lost(&l);

@@ -6,39 +6,13 @@
 use board::{BoardConfig, BrainNetwork, Pacing};
 use eieio::notify::Listener;
 use nav::controller::{Config, Controller, CoreIo, NavError, NoObserver, Population, Spike, Task};
-use spinnaker_link::link::{self, Clock, LinkConfig, LinkIo};
+use spinnaker_link::link::{self, Clock, LinkConfig};
 use std::net::Ipv4Addr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
 
-enum Ev {
-    Spikes(u64, u32, Vec<u32>),
-    Reached(u64),
-}
-
-struct ChanIo {
-    inject: mpsc::Receiver<(u64, Vec<u32>)>,
-    grant: mpsc::Receiver<(u64, u64)>,
-    out: mpsc::Sender<Ev>,
-}
-
-impl LinkIo for ChanIo {
-    fn poll_inject(&mut self) -> Option<(u64, Vec<u32>)> {
-        self.inject.try_recv().ok()
-    }
-    fn poll_grant(&mut self) -> Option<(u64, u64, u32)> {
-        self.grant.try_recv().ok().map(|(s, u)| (s, u, 0))
-    }
-    fn spikes(&mut self, tick: u64, population: u32, neurons: &[u32]) {
-        let _ = self
-            .out
-            .send(Ev::Spikes(tick, population, neurons.to_vec()));
-    }
-    fn reached(&mut self, seq: u64, _tick: u64, _b: u64, _l: u64) {
-        let _ = self.out.send(Ev::Reached(seq));
-    }
-}
+use spinnaker_link::chan::{channel_io, LinkEvent as Ev};
 
 /// The controller's side of the link: injections and grants out, spikes + reached in.
 struct LinkCore {
@@ -78,8 +52,8 @@ impl CoreIo for LinkCore {
                         });
                     }
                 }
-                Ok(Ev::Reached(s)) if s == self.seq => return Ok(()),
-                Ok(Ev::Reached(_)) => {}
+                Ok(Ev::Reached(s, _)) if s == self.seq => return Ok(()),
+                Ok(Ev::Reached(..)) => {}
                 Err(e) => {
                     return Err(NavError::Core(format!(
                         "link: no reached for grant {} (tick {tick}): {e}",
@@ -120,9 +94,8 @@ fn test4x4simple_through_spinnaker_link_and_board_side() {
         let stats = board::run(&mut net, &cfg, &s2).unwrap();
         (stats, net.brain.ca3_weights())
     });
-    let (it, ir) = mpsc::channel();
-    let (gt, gr) = mpsc::channel();
-    let (ot, or) = mpsc::channel();
+    let (mut io, ends) = channel_io();
+    let (it, gt, or) = (ends.inject, ends.grant, ends.events);
     let lstop = Arc::new(AtomicBool::new(false));
     let l2 = lstop.clone();
     let linkt = std::thread::spawn(move || {
@@ -132,16 +105,7 @@ fn test4x4simple_through_spinnaker_link_and_board_side() {
             notify_timeout: Some(Duration::from_secs(30)),
             ..Default::default()
         };
-        link::run_with(
-            &c,
-            &mut listener,
-            &mut ChanIo {
-                inject: ir,
-                grant: gr,
-                out: ot,
-            },
-            &l2,
-        )
+        link::run_with(&c, &mut listener, &mut io, &l2)
     });
     let mut core = LinkCore {
         inject: it,

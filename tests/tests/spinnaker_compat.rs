@@ -1,7 +1,7 @@
 //! Byte compatibility of the `eieio` crate with sPyNNaker's reference
 //! implementation (spinnman from PyPI): runs tests/python/spinnaker_eieio_compat.py
 //! against the `eieio-codec` fixture binary (built by `cargo build --workspace --bins`).
-use system_tests::{bin, run_python, script_skipped};
+use system_tests::{bin, run_peer_check};
 
 #[test]
 fn eieio_sdp_scp_bytes_match_spinnman() {
@@ -11,18 +11,9 @@ fn eieio_sdp_scp_bytes_match_spinnman() {
         "{} missing: run `cargo build -p hipponav-eieio --bins` first",
         codec.display()
     );
-    let Some((out, stdout, stderr)) = run_python("spinnaker_eieio_compat.py", [&codec]) else {
-        return;
-    };
-    assert!(
-        out.status.success(),
-        "compat script failed:\n{stdout}\n{stderr}"
-    );
-    if script_skipped(
-        &stdout,
+    run_peer_check(
+        "spinnaker_eieio_compat.py",
+        [&codec],
         r#"pip install "spinnman==1!7.4.1" "spinnfrontendcommon==1!7.4.1""#,
-    ) {
-        return;
-    }
-    assert!(stdout.contains(" passed, 0 failed"), "{stdout}");
+    );
 }

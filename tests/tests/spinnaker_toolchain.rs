@@ -5,7 +5,7 @@
 //! of spynnaker the first time), so opt-in:
 //! `cargo test -p hipponav-system-tests --test spinnaker_toolchain -- --ignored`.
 use std::process::Command;
-use system_tests::{bin, run_python, script_skipped};
+use system_tests::{bin, run_peer_check};
 
 #[test]
 #[ignore = "slow: runs sPyNNaker's mapping on a virtual board (pip installs spynnaker)"]
@@ -29,13 +29,9 @@ fn spynnaker_toolchain_notifies_and_we_read_its_database() {
         .status()
         .unwrap();
     assert!(st.success());
-    let Some((out, stdout, stderr)) = run_python("spinnaker_toolchain.py", [&script, &codec])
-    else {
-        return;
-    };
-    assert!(out.status.success(), "{stdout}\n{stderr}");
-    if script_skipped(&stdout, r#"pip install "spynnaker==1!7.4.1""#) {
-        return;
-    }
-    assert!(stdout.contains(" passed, 0 failed"), "{stdout}");
+    run_peer_check(
+        "spinnaker_toolchain.py",
+        [&script, &codec],
+        r#"pip install "spynnaker==1!7.4.1""#,
+    );
 }

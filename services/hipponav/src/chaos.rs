@@ -41,14 +41,7 @@ pub struct Args {
 }
 
 /// Files compared byte for byte.
-pub const FILES: [&str; 6] = [
-    "initial_map.txt",
-    "final_map.txt",
-    "final_w.txt",
-    "out_mem_spikes.txt",
-    "out_ppc_spikes.txt",
-    "spikes.csv",
-];
+pub const FILES: [&str; 6] = nav::output::RESULT_FILES;
 
 /// summary.json fields that describe the outcome (not timing or counters of the
 /// transport, which a restart changes by design).
@@ -173,7 +166,8 @@ fn launch(
     })
 }
 
-fn last_pid(report: &Path, process: &str) -> Option<u32> {
+/// The newest pid of `process` in a launch report (launch_report.json).
+pub fn last_pid(report: &Path, process: &str) -> Option<u32> {
     let t = std::fs::read_to_string(report).ok()?;
     let v: serde_json::Value = serde_json::from_str(&t).ok()?;
     v["processes"]

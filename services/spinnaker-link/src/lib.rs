@@ -1,6 +1,7 @@
 //! spinnaker-link: the host side of the live link ([`link`]) and its bus side — core/inject + core/grant in,
 //! core/spikes + core/reached out, the same topics as spiking-core.
 use bus::{Bus, BusError, Publisher, Subscriber};
+pub mod chan;
 pub mod link;
 
 use link::LinkIo;

@@ -2,43 +2,15 @@
 //! injection, live output, granted lockstep.
 use board::{BoardConfig, EchoNetwork, Pacing};
 use eieio::notify::Listener;
-use spinnaker_link::link::{self, Clock, LinkConfig, LinkIo};
+use spinnaker_link::link::{self, Clock, LinkConfig};
 use std::net::{Ipv4Addr, SocketAddr};
 use std::sync::atomic::AtomicBool;
-use std::sync::mpsc;
 use std::time::Duration;
 
 const IL: u32 = vocab::Population::Il as u32;
 const OL: u32 = vocab::Population::Ol as u32;
 
-#[derive(Debug, Clone, PartialEq)]
-enum Ev {
-    Spikes(u64, u32, Vec<u32>),
-    Reached(u64, u64),
-}
-
-struct Io {
-    inject: mpsc::Receiver<(u64, Vec<u32>)>,
-    grant: mpsc::Receiver<(u64, u64)>,
-    out: mpsc::Sender<Ev>,
-}
-
-impl LinkIo for Io {
-    fn poll_inject(&mut self) -> Option<(u64, Vec<u32>)> {
-        self.inject.try_recv().ok()
-    }
-    fn poll_grant(&mut self) -> Option<(u64, u64, u32)> {
-        self.grant.try_recv().ok().map(|(s, u)| (s, u, 0))
-    }
-    fn spikes(&mut self, tick: u64, population: u32, neurons: &[u32]) {
-        let _ = self
-            .out
-            .send(Ev::Spikes(tick, population, neurons.to_vec()));
-    }
-    fn reached(&mut self, seq: u64, tick: u64, _batches: u64, _late: u64) {
-        let _ = self.out.send(Ev::Reached(seq, tick));
-    }
-}
+use spinnaker_link::chan::{channel_io, LinkEvent as Ev};
 
 /// A loopback address of its own per test process, so the fixed SCAMP port does not collide.
 fn board_ip(n: u8) -> Ipv4Addr {
@@ -64,9 +36,8 @@ fn granted_lockstep_injection_and_output() {
         let mut net = EchoNetwork::new(13, 3);
         board::run(&mut net, &cfg, &s2)
     });
-    let (it, ir) = mpsc::channel();
-    let (gt, gr) = mpsc::channel();
-    let (ot, or) = mpsc::channel();
+    let (mut io, ends) = channel_io();
+    let (it, gt, or) = (ends.inject, ends.grant, ends.events);
     let lstop = std::sync::Arc::new(AtomicBool::new(false));
     let l2 = lstop.clone();
     let l = std::thread::spawn(move || {
@@ -75,11 +46,6 @@ fn granted_lockstep_injection_and_output() {
             once: true,
             notify_timeout: Some(Duration::from_secs(30)),
             ..Default::default()
-        };
-        let mut io = Io {
-            inject: ir,
-            grant: gr,
-            out: ot,
         };
         link::run_with(&cfg, &mut listener, &mut io, &l2)
     });
@@ -131,9 +97,8 @@ fn realtime_board_and_realtime_link() {
     let stop = std::sync::Arc::new(AtomicBool::new(false));
     let s2 = stop.clone();
     let b = std::thread::spawn(move || board::run(&mut EchoNetwork::new(13, 3), &cfg, &s2));
-    let (it, ir) = mpsc::channel();
-    let (gt, gr) = mpsc::channel();
-    let (ot, or) = mpsc::channel();
+    let (mut io, ends) = channel_io();
+    let (it, gt, or) = (ends.inject, ends.grant, ends.events);
     let l2 = std::sync::Arc::new(AtomicBool::new(false));
     let l = std::thread::spawn(move || {
         let cfg = LinkConfig {
@@ -141,11 +106,6 @@ fn realtime_board_and_realtime_link() {
             once: true,
             notify_timeout: Some(Duration::from_secs(30)),
             ..Default::default()
-        };
-        let mut io = Io {
-            inject: ir,
-            grant: gr,
-            out: ot,
         };
         link::run_with(&cfg, &mut listener, &mut io, &l2)
     });

@@ -208,6 +208,18 @@ pub struct RunOutputs<'a> {
     pub extra: serde_json::Value,
 }
 
+/// The result files of a run that depend only on the model, the world and the
+/// options (no timing): what restarts, role swaps and replays must reproduce byte
+/// for byte.
+pub const RESULT_FILES: [&str; 6] = [
+    "initial_map.txt",
+    "final_map.txt",
+    "final_w.txt",
+    "out_mem_spikes.txt",
+    "out_ppc_spikes.txt",
+    "spikes.csv",
+];
+
 /// Write initial_map.txt, final_map.txt, final_w.txt, out_mem_spikes.txt,
 /// out_ppc_spikes.txt, spikes.csv and summary.json into `dir` (created if needed).
 pub fn write_run(dir: &Path, o: &RunOutputs) -> Result<Vec<String>, NavError> {
@@ -247,18 +259,11 @@ pub fn write_run(dir: &Path, o: &RunOutputs) -> Result<Vec<String>, NavError> {
     let text =
         serde_json::to_string_pretty(&js).map_err(|e| parse_err("summary", e.to_string()))?;
     write(dir, "summary.json", &(text + "\n"))?;
-    Ok([
-        "initial_map.txt",
-        "final_map.txt",
-        "final_w.txt",
-        "out_mem_spikes.txt",
-        "out_ppc_spikes.txt",
-        "spikes.csv",
-        "summary.json",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect())
+    Ok(RESULT_FILES
+        .iter()
+        .chain(&["summary.json"])
+        .map(|s| s.to_string())
+        .collect())
 }
 
 /// One character per state for the text grid.

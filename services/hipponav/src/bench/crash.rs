@@ -106,7 +106,7 @@ fn launch(
             if let Some((p, pat)) = &kill {
                 if at.is_none() && line.contains("[global-planner]") && line.contains(pat.as_str())
                 {
-                    if let Some(pid) = last_pid(&report, p) {
+                    if let Some(pid) = crate::chaos::last_pid(&report, p) {
                         // SAFETY: kill(2) of a pid of our own launch.
                         unsafe { libc::kill(pid as i32, libc::SIGKILL) };
                         at = Some(unix_now());
@@ -136,18 +136,6 @@ fn launch(
         stderr,
         killed_at,
     })
-}
-
-fn last_pid(report: &Path, process: &str) -> Option<u32> {
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(report).ok()?).ok()?;
-    v["processes"]
-        .as_array()?
-        .iter()
-        .find(|p| p["name"] == process)?["pids"]
-        .as_array()?
-        .last()?
-        .as_u64()
-        .map(|p| p as u32)
 }
 
 /// Seconds since the Unix epoch of a tracing timestamp `2026-12-21T11:52:59.576839Z`
