@@ -2,23 +2,10 @@
 //! summary (JSON) on stdout.
 use clap::{Parser, ValueEnum};
 use global_planner::planner::{self, Options};
-use std::io::Write;
+use runtime::cli::{Clock, QuirksArg, SensingArg, TimingArg};
+use runtime::service::{CommonArgs, Service};
 use std::path::PathBuf;
 use std::time::Duration;
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum SensingArg {
-    /// Simulator rules (docs/controller.md#navigation-controller step 1).
-    World,
-    /// Physical-robot host rules (right/front/left replies, known obstacles).
-    Scan,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
-enum ClockArg {
-    Lockstep,
-    Realtime,
-}
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
 enum OnOff {
@@ -26,27 +13,12 @@ enum OnOff {
     Off,
 }
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum QuirksArg {
-    Paper,
-    Corrected,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum TimingArg {
-    /// Scans and moves take no ticks.
-    Simulator,
-    /// The physical robot's host waits.
-    Physical,
-}
-
 /// The global planner: the docs/controller.md#navigation-controller navigation controller over the bus.
 #[derive(Parser, Debug)]
 #[command(name = "global-planner", version)]
 struct Args {
-    /// Robot id (topic namespace hipponav/<robot>/...).
-    #[arg(long, default_value = "r1", env = "HIPPONAV_ROBOT")]
-    robot: String,
+    #[command(flatten)]
+    common: CommonArgs,
     /// World file: the task (size, start, goal, heading); obstacles are not used.
     #[arg(long)]
     world: PathBuf,
@@ -58,7 +30,7 @@ struct Args {
     no_map_store: bool,
     /// The core's clock mode (realtime: start after the core's current tick).
     #[arg(long, value_enum, default_value = "lockstep", env = "HIPPONAV_CLOCK")]
-    clock: ClockArg,
+    clock: Clock,
     /// Sensing rules of the controller.
     #[arg(long, value_enum, default_value = "world")]
     sensing: SensingArg,
@@ -110,42 +82,31 @@ struct Args {
 }
 
 fn main() {
-    runtime::logging::init(planner::SERVICE);
-    match real_main() {
-        // A result, not a failure: the launcher must not restart the planner for it.
-        Ok(false) => std::process::exit(runtime::exit::UNACHIEVABLE),
-        Ok(true) => {}
-        Err(e) if e.downcast_ref::<planner::Interrupted>().is_some() => {
-            tracing::warn!("{e}");
-            eprintln!("global-planner: {e}");
-            std::process::exit(3);
+    let a = runtime::exit::parse_args::<Args>();
+    runtime::service::main(planner::SERVICE, a.common.clone(), |svc| {
+        match run(a, svc) {
+            // A result, not a failure: the launcher must not restart the planner for it.
+            Ok(false) => Ok(runtime::exit::UNACHIEVABLE),
+            Ok(true) => Ok(runtime::exit::OK),
+            Err(e) if e.is::<planner::Interrupted>() => {
+                tracing::warn!("{e}");
+                eprintln!("global-planner: {e}");
+                Ok(runtime::exit::STOPPED)
+            }
+            Err(e) if e.is::<planner::Fatal>() => Err(runtime::exit::fatal(e)),
+            Err(e) => Err(e),
         }
-        Err(e) if e.downcast_ref::<planner::Fatal>().is_some() => {
-            runtime::fail_fatal(planner::SERVICE, &e)
-        }
-        Err(e) => runtime::fail(planner::SERVICE, &e),
-    }
+    })
 }
 
 /// Ok(goal reached?).
-fn real_main() -> anyhow::Result<bool> {
-    let a = runtime::exit::parse_args::<Args>();
-    let stop = runtime::shutdown::flag();
+fn run(a: Args, svc: &mut Service) -> anyhow::Result<bool> {
     let world = nav::World::load(&a.world).map_err(runtime::exit::permanent)?;
     let task = nav::Task::from_world(&world);
     let config = nav::Config {
-        sensing: match a.sensing {
-            SensingArg::World => nav::Sensing::World,
-            SensingArg::Scan => nav::Sensing::Scan,
-        },
-        quirks: match a.quirks {
-            QuirksArg::Paper => nav::Quirks::Paper,
-            QuirksArg::Corrected => nav::Quirks::Corrected,
-        },
-        timing: match a.timing {
-            TimingArg::Simulator => nav::Timing::simulator(),
-            TimingArg::Physical => nav::Timing::physical(),
-        },
+        sensing: a.sensing.into(),
+        quirks: a.quirks.into(),
+        timing: a.timing.into(),
         max_iterations: a.max_iterations,
         ..nav::Config::default()
     };
@@ -162,15 +123,13 @@ fn real_main() -> anyhow::Result<bool> {
         final_timeout: Duration::from_millis(a.final_timeout_ms),
         stop_after: a.stop_after_iterations,
         snapshot_every: a.snapshot_every,
-        realtime: a.clock == ClockArg::Realtime,
+        realtime: a.clock == Clock::Realtime,
         lead: a.lead_ticks,
         checkpoints: a.checkpoints == OnOff::On,
     };
-    let bus = bus::Bus::iceoryx2(&a.robot, planner::SERVICE)?;
-    bus::heartbeat::spawn(&a.robot, planner::SERVICE, bus::heartbeat::PERIOD);
-    println!("READY");
-    std::io::stdout().flush()?;
-    let out = planner::run(&bus, task, &opts, &stop)?;
+    let bus = svc.bus()?;
+    svc.ready("planning");
+    let out = planner::run(&bus, task, &opts, &svc.stop())?;
     let js = serde_json::to_string_pretty(&out)?;
     // The JSON goes to the --summary file when there is one, else to stdout.
     if let Some(f) = &a.summary {

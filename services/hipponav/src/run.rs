@@ -2,54 +2,13 @@
 //! simulated robot), then the memory sweep; writes the reference-format result files,
 //! summary.json, spikes.csv and PNG figures.
 use anyhow::Context;
-use clap::ValueEnum;
 use experiment::{run_world, ClockMode, Decoder, RunOptions, RunResult};
-use nav::controller::{IterationReport, Quirks, Sensing, Timing};
+use nav::controller::{IterationReport, Sensing, Timing};
 use nav::output::{render_grid, write_run, RunOutputs};
 use nav::record::Recorder;
 use nav::{Config, World};
+use runtime::cli::{Clock, QuirksArg, SensingArg, TimingArg};
 use std::path::{Path, PathBuf};
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum ClockArg {
-    /// The controller grants time; as fast as possible, deterministic.
-    Lockstep,
-    /// 1 tick per ms, paced by absolute deadlines.
-    Realtime,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum SensingArg {
-    /// Simulator sensing (docs/controller.md#navigation-controller): up, left, down, right skipping behind.
-    World,
-    /// Physical-robot host rules: right/front/left replies, known obstacles.
-    Scan,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum DecoderArg {
-    /// Gate-level DG decoder (paper-compatible).
-    Gate,
-    /// Compact threshold decoder (large grids).
-    Compact,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum QuirksArg {
-    /// Behave like the original host (default).
-    Paper,
-    /// Initial m = none; d±1 wrapped modulo 4 in scan sensing.
-    Corrected,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum TimingArg {
-    /// Scans and moves take no time (default for --sensing world).
-    #[value(alias = "sim")]
-    Simulator,
-    /// Physical-robot waits: 3.8 s per scan, 3.2 s per move (default for --sensing scan).
-    Physical,
-}
 
 #[derive(clap::Args, Debug)]
 #[command(after_help = "Examples:
@@ -67,13 +26,13 @@ pub struct Args {
     pub out: PathBuf,
     /// How simulated time advances (the same names as the services' --clock).
     #[arg(long, value_enum, default_value = "lockstep", alias = "mode")]
-    pub clock: ClockArg,
+    pub clock: Clock,
     /// Sensing rules of the controller.
     #[arg(long, value_enum, default_value = "world")]
     pub sensing: SensingArg,
     /// DG decoder of the memory network.
     #[arg(long, value_enum, default_value = "gate")]
-    pub decoder: DecoderArg,
+    pub decoder: Decoder,
     /// Behave like the original host program, or corrected.
     #[arg(long, value_enum, default_value = "paper")]
     pub quirks: QuirksArg,
@@ -92,34 +51,24 @@ pub struct Args {
 }
 
 pub fn options(a: &Args) -> RunOptions {
-    let sensing = match a.sensing {
-        SensingArg::World => Sensing::World,
-        SensingArg::Scan => Sensing::Scan,
-    };
+    let sensing = Sensing::from(a.sensing);
     let timing = match a.timing {
-        Some(TimingArg::Simulator) => Timing::simulator(),
-        Some(TimingArg::Physical) => Timing::physical(),
+        Some(t) => t.into(),
         None if matches!(sensing, Sensing::Scan) => Timing::physical(),
         None => Timing::simulator(),
     };
     RunOptions {
         config: Config {
             sensing,
-            quirks: match a.quirks {
-                QuirksArg::Paper => Quirks::Paper,
-                QuirksArg::Corrected => Quirks::Corrected,
-            },
+            quirks: a.quirks.into(),
             timing,
             max_iterations: a.max_iterations,
             ..Config::default()
         },
-        decoder: match a.decoder {
-            DecoderArg::Gate => Decoder::GateLevel,
-            DecoderArg::Compact => Decoder::Compact,
-        },
+        decoder: a.decoder,
         clock: match a.clock {
-            ClockArg::Lockstep => ClockMode::Lockstep,
-            ClockArg::Realtime => ClockMode::Realtime,
+            Clock::Lockstep => ClockMode::Lockstep,
+            Clock::Realtime => ClockMode::Realtime,
         },
         sweep: true,
     }

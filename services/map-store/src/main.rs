@@ -1,24 +1,18 @@
 //! map-store binary: CLI → [`map_store::service::MapStore::run`].
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 use map_store::service::{MapStore, Options, SERVICE};
-use std::io::Write;
+use runtime::cli::Clock;
+use runtime::service::{CommonArgs, Service};
 use std::path::PathBuf;
 use store::{Store, Sync};
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum DecoderArg {
-    Gate,
-    Compact,
-}
 
 /// The map-store: durable map updates, checkpoints, poses and weight snapshots
 /// (SQLite, WAL); writes the final map files when the run ends.
 #[derive(Parser, Debug)]
 #[command(name = "map-store", version)]
 struct Args {
-    /// Robot id (topic namespace hipponav/<robot>/...).
-    #[arg(long, default_value = "r1", env = "HIPPONAV_ROBOT")]
-    robot: String,
+    #[command(flatten)]
+    common: CommonArgs,
     /// World file (TOML): size, and the initial map for the outputs.
     #[arg(long)]
     world: PathBuf,
@@ -30,7 +24,7 @@ struct Args {
     out: PathBuf,
     /// Decoder of the sweep network (must match the core's).
     #[arg(long, value_enum, default_value = "gate")]
-    decoder: DecoderArg,
+    decoder: brain::Decoder,
     /// Durability of each commit: normal (survives process crashes) or full (also
     /// power loss; one fsync per commit).
     #[arg(long, value_enum, default_value = "normal")]
@@ -58,13 +52,7 @@ struct Args {
     /// The run's clock: in lockstep a self-check disagreement (memory sweep vs map
     /// log) fails the run; in real time it is reported in summary.json.
     #[arg(long, value_enum, default_value = "lockstep", env = "HIPPONAV_CLOCK")]
-    clock: ClockArg,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-enum ClockArg {
-    Lockstep,
-    Realtime,
+    clock: Clock,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -97,41 +85,36 @@ fn move_aside(db: &std::path::Path) -> anyhow::Result<()> {
 }
 
 fn main() {
-    runtime::logging::init(SERVICE);
-    if let Err(e) = real_main() {
-        if e.downcast_ref::<map_store::service::SelfCheckFailed>()
-            .is_some()
-        {
-            // A restart would write the same wrong map: do not retry.
-            runtime::fail_fatal(SERVICE, &e);
-        }
-        runtime::fail(SERVICE, &e);
-    }
+    let a = runtime::exit::parse_args::<Args>();
+    runtime::service::main(SERVICE, a.common.clone(), |svc| {
+        run(a, svc).map_err(|e| {
+            if e.is::<map_store::service::SelfCheckFailed>() {
+                // A restart would write the same wrong map: do not retry.
+                runtime::exit::fatal(e)
+            } else {
+                e
+            }
+        })
+    })
 }
 
-fn real_main() -> anyhow::Result<()> {
-    let a = runtime::exit::parse_args::<Args>();
-    let stop = runtime::shutdown::flag();
+fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
     let world = nav::World::load(&a.world).map_err(runtime::exit::permanent)?;
     let first_start = std::env::var("HIPPONAV_RESTART").is_ok_and(|r| r.trim() == "0");
     if a.existing == Existing::New || (a.existing == Existing::Auto && first_start) {
         move_aside(&a.db)?;
     }
     let store = Store::open(&a.db, a.sync)?;
-    let bus = bus::Bus::iceoryx2(&a.robot, SERVICE)?;
-    bus::heartbeat::spawn(&a.robot, SERVICE, bus::heartbeat::PERIOD);
+    let bus = svc.bus()?;
     let opts = Options {
         out: a.out.clone(),
-        decoder: match a.decoder {
-            DecoderArg::Gate => brain::Decoder::GateLevel,
-            DecoderArg::Compact => brain::Decoder::Compact,
-        },
+        decoder: a.decoder,
         record_spikes: !a.no_spikes,
         exit_when_done: !a.stay,
-        lockstep: a.clock == ClockArg::Lockstep,
+        lockstep: a.clock == Clock::Lockstep,
     };
+    // The Zenoh queryable first: MapStore::open announces Status `ready`.
     let world_name = world.clone();
-    let mut ms = MapStore::open(&bus, store, world, opts)?;
     // Held for the life of the process.
     let _zenoh = match &a.zenoh {
         Some(ep) => {
@@ -146,7 +129,7 @@ fn real_main() -> anyhow::Result<()> {
             let session = cfg.open()?;
             let q = map_store::service::serve_current_map(
                 &session,
-                &a.robot,
+                svc.robot(),
                 a.db.clone(),
                 world_name,
             )?;
@@ -154,8 +137,7 @@ fn real_main() -> anyhow::Result<()> {
         }
         None => None,
     };
-    println!("READY");
-    std::io::stdout().flush()?;
-    ms.run(&stop)?;
-    Ok(())
+    let mut ms = MapStore::open(&bus, store, world, opts)?;
+    ms.run(&svc.stop())?;
+    Ok(runtime::exit::OK)
 }

@@ -3,6 +3,7 @@
 use anyhow::Context;
 use clap::Parser;
 use robot::emu::{EmuConfig, Emulator, Fault, ReplyTo, UdpEmulator};
+use runtime::service::{CommonArgs, Service};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -14,6 +15,12 @@ use vocab::World;
 #[derive(Parser, Debug)]
 #[command(name = "robot-emu", version)]
 struct Args {
+    #[command(flatten)]
+    common: CommonArgs,
+    /// Do not open the bus (no Status, no heartbeats): for scripts that run the
+    /// emulator alone. Under `hipponav launch` the launcher waits for its Status.
+    #[arg(long)]
+    no_bus: bool,
     /// World file (TOML: name, heading, grid of . # S G). The robot starts on S
     /// facing `heading`; the firmware itself always believes it faces down.
     #[arg(long)]
@@ -38,9 +45,19 @@ struct Args {
     faults: Vec<Fault>,
 }
 
-fn main() -> anyhow::Result<()> {
-    runtime::logging::init("robot-emu");
-    let args = runtime::exit::parse_args::<Args>();
+const SERVICE: &str = "robot-emu";
+
+fn main() {
+    let a = runtime::exit::parse_args::<Args>();
+    runtime::service::main(SERVICE, a.common.clone(), |svc| run(a, svc))
+}
+
+fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
+    // The emulator speaks UDP, not the bus; it opens a bus node only to announce
+    // Status like every process the launcher starts (and for its watchdog).
+    if !args.no_bus {
+        svc.bus()?;
+    }
     let world = World::load(&args.world).map_err(runtime::exit::permanent)?;
     let cfg = EmuConfig {
         move_delay: Duration::from_millis(args.move_delay_ms),
@@ -50,13 +67,12 @@ fn main() -> anyhow::Result<()> {
     let emu = Emulator::new(world, cfg);
     let server = UdpEmulator::bind(args.listen, args.reply_to, emu)
         .with_context(|| format!("robot-emu: cannot listen on {}", args.listen))?;
-    // SIGINT/SIGTERM stop cleanly; a second one kills (runtime::shutdown).
-    let stop = runtime::shutdown::flag();
     let addr = server.local_addr()?;
     tracing::info!(%addr, reply_to = ?args.reply_to, world = %args.world.display(), "robot-emu listening");
     // One machine-readable line on stdout for scripts that bind port 0.
     println!("listening {addr}");
-    server.run(&stop).context("robot-emu: socket error")?;
+    svc.ready(&format!("listening {addr}"));
+    server.run(&svc.stop()).context("robot-emu: socket error")?;
     tracing::info!(stats = ?server.stats(), "robot-emu stopped");
-    Ok(())
+    Ok(runtime::exit::OK)
 }

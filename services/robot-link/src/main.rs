@@ -5,6 +5,7 @@ use anyhow::Context;
 use clap::Parser;
 use robot::link::{LinkConfig, RobotLink};
 use robot::service::{serve, Core, LinkBackend, ServeOptions};
+use runtime::service::{CommonArgs, Service};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -19,9 +20,8 @@ use vocab::{Cell, Heading, World};
 #[derive(Parser, Debug)]
 #[command(name = "robot-link", version)]
 struct Args {
-    /// Robot id: topics are hipponav/<ID>/...
-    #[arg(long, default_value = "r1", env = "HIPPONAV_ROBOT")]
-    robot: String,
+    #[command(flatten)]
+    common: CommonArgs,
     /// The robot's command address.
     #[arg(long, default_value = "192.168.4.1:8888")]
     robot_addr: SocketAddr,
@@ -75,16 +75,14 @@ fn parse_cell(s: &str) -> Result<Cell, String> {
     Ok((n(x)?, n(y)?))
 }
 
+const SERVICE: &str = "robot-link";
+
 fn main() {
-    runtime::logging::init("robot-link");
-    if let Err(e) = real_main() {
-        runtime::fail("robot-link", &e);
-    }
+    let a = runtime::exit::parse_args::<Args>();
+    runtime::service::main(SERVICE, a.common.clone(), |svc| run(a, svc))
 }
 
-fn real_main() -> anyhow::Result<()> {
-    let a = runtime::exit::parse_args::<Args>();
-    protocol::validate_robot_id(&a.robot).map_err(anyhow::Error::msg)?;
+fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
     let world = a
         .world
         .as_deref()
@@ -128,19 +126,17 @@ fn real_main() -> anyhow::Result<()> {
     }
     let link = RobotLink::open(cfg).with_context(|| format!("cannot bind {}", a.bind))?;
     let local = link.local_addr()?;
-    // SIGINT/SIGTERM stop cleanly; a second one kills (runtime::shutdown).
-    let stop = runtime::shutdown::flag();
-    let bus = bus::Bus::iceoryx2(&a.robot, "robot-link")?;
-    bus::heartbeat::spawn(&a.robot, "robot-link", bus::heartbeat::PERIOD);
+    let bus = svc.bus()?;
     let mut core = Core::new(LinkBackend::new(link, start, heading));
     let opts = ServeOptions {
-        service: "robot-link".into(),
+        service: SERVICE.into(),
         detail: format!(
             "robot {} via {local}, start {start:?} facing {heading:?}",
             a.robot_addr
         ),
         heartbeat: Duration::from_millis(a.heartbeat_ms),
     };
-    serve(&bus, &mut core, &opts, &stop)?;
-    Ok(())
+    // `serve` announces Status `ready` once its topics are open.
+    serve(&bus, &mut core, &opts, &svc.stop())?;
+    Ok(runtime::exit::OK)
 }

@@ -4,6 +4,7 @@
 use clap::Parser;
 use robot::service::{serve, Core, ServeOptions, SimBackend};
 use robot::sim::{SimConfig, SimRobot};
+use runtime::service::{CommonArgs, Service};
 use std::path::PathBuf;
 use std::time::Duration;
 use vocab::World;
@@ -15,9 +16,8 @@ use vocab::World;
 #[derive(Parser, Debug)]
 #[command(name = "robot-sim", version)]
 struct Args {
-    /// Robot id: topics are hipponav/<ID>/...
-    #[arg(long, default_value = "r1", env = "HIPPONAV_ROBOT")]
-    robot: String,
+    #[command(flatten)]
+    common: CommonArgs,
     /// World file (TOML: name, heading, grid of . # S G).
     #[arg(long)]
     world: PathBuf,
@@ -32,13 +32,15 @@ struct Args {
     heartbeat_ms: u64,
 }
 
-fn main() -> anyhow::Result<()> {
-    runtime::logging::init("robot-sim");
+const SERVICE: &str = "robot-sim";
+
+fn main() {
     let a = runtime::exit::parse_args::<Args>();
-    protocol::validate_robot_id(&a.robot).map_err(anyhow::Error::msg)?;
+    runtime::service::main(SERVICE, a.common.clone(), |svc| run(a, svc))
+}
+
+fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
     let world = World::load(&a.world).map_err(runtime::exit::permanent)?;
-    // SIGINT/SIGTERM stop cleanly; a second one kills (runtime::shutdown).
-    let stop = runtime::shutdown::flag();
     let detail = format!(
         "world {} ({}×{}) from {}",
         world.name,
@@ -50,14 +52,14 @@ fn main() -> anyhow::Result<()> {
         move_delay: Duration::from_millis(a.move_delay_ms),
         scan_delay: Duration::from_millis(a.scan_delay_ms),
     };
-    let bus = bus::Bus::iceoryx2(&a.robot, "robot-sim")?;
-    bus::heartbeat::spawn(&a.robot, "robot-sim", bus::heartbeat::PERIOD);
+    let bus = svc.bus()?;
     let mut core = Core::new(SimBackend(SimRobot::new(world, cfg)));
     let opts = ServeOptions {
-        service: "robot-sim".into(),
+        service: SERVICE.into(),
         detail,
         heartbeat: Duration::from_millis(a.heartbeat_ms),
     };
-    serve(&bus, &mut core, &opts, &stop)?;
-    Ok(())
+    // `serve` announces Status `ready` once its topics are open.
+    serve(&bus, &mut core, &opts, &svc.stop())?;
+    Ok(runtime::exit::OK)
 }

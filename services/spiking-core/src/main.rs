@@ -1,46 +1,20 @@
 //! spiking-core binary: CLI, brain construction / restore, then [`spiking_core::Core::run`].
 use anyhow::Context;
 use brain::{Brain, BrainConfig, Decoder};
-use clap::{Parser, ValueEnum};
+use clap::Parser;
+use runtime::cli::Clock as ClockArg;
+use runtime::service::{CommonArgs, Service};
 use spiking_core::{journal, restore_from_db, restore_from_file, Clock, Core, Journal, Options};
-use std::io::Write;
 use std::path::PathBuf;
 
-mod board;
-
-#[derive(clap::Subcommand, Debug)]
-enum Mode {
-    /// Play a SpiNNaker board + tool chain on UDP (EIEIO live I/O, database
-    /// notification, SCP IP tags) around this core, for spinnaker-link and for
-    /// sPyNNaker-style host scripts (docs/protocols.md#spinnaker-link).
-    Board(board::BoardArgs),
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum DecoderArg {
-    /// Paper-compatible gate-level decoder.
-    Gate,
-    /// Compact decoder for large grids.
-    Compact,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum ClockArg {
-    /// Simulate only what the planner grants (deterministic).
-    Lockstep,
-    /// 1 tick = 1 ms of wall clock.
-    Realtime,
-}
-
 /// The spiking core: the hippocampal memory + PPC network behind the core/* topics.
+///
+/// (The emulated SpiNNaker board that runs this network is `spinnaker-link board-emu`.)
 #[derive(Parser, Debug)]
-#[command(name = "spiking-core", version, args_conflicts_with_subcommands = true)]
+#[command(name = "spiking-core", version)]
 struct Args {
-    #[command(subcommand)]
-    mode: Option<Mode>,
-    /// Robot id (topic namespace hipponav/<robot>/...).
-    #[arg(long, default_value = "r1", env = "HIPPONAV_ROBOT")]
-    robot: String,
+    #[command(flatten)]
+    common: CommonArgs,
     /// World file (TOML); only its size is used.
     #[arg(long, conflicts_with_all = ["width", "height"])]
     world: Option<PathBuf>,
@@ -52,7 +26,7 @@ struct Args {
     height: Option<u32>,
     /// Output decoder of the memory.
     #[arg(long, value_enum, default_value = "gate")]
-    decoder: DecoderArg,
+    decoder: Decoder,
     /// Clock mode.
     #[arg(long, value_enum, default_value = "lockstep")]
     clock: ClockArg,
@@ -89,18 +63,11 @@ struct Args {
 }
 
 fn main() {
-    runtime::logging::init(spiking_core::SERVICE);
-    if let Err(e) = real_main() {
-        runtime::fail(spiking_core::SERVICE, &e);
-    }
+    let a = runtime::exit::parse_args::<Args>();
+    runtime::service::main(spiking_core::SERVICE, a.common.clone(), |svc| run(a, svc))
 }
 
-fn real_main() -> anyhow::Result<()> {
-    let args = runtime::exit::parse_args::<Args>();
-    if let Some(Mode::Board(b)) = args.mode {
-        return board::run(b);
-    }
-    let stop = runtime::shutdown::flag();
+fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
     let (width, height) = match (&args.world, args.width, args.height) {
         (Some(w), _, _) => {
             let world = vocab::World::load(w).map_err(runtime::exit::permanent)?;
@@ -109,10 +76,7 @@ fn real_main() -> anyhow::Result<()> {
         (None, Some(w), Some(h)) => (w, h),
         _ => anyhow::bail!("give --world FILE or --width W --height H"),
     };
-    let decoder = match args.decoder {
-        DecoderArg::Gate => Decoder::GateLevel,
-        DecoderArg::Compact => Decoder::Compact,
-    };
+    let decoder = args.decoder;
     let t0 = std::time::Instant::now();
     let restore_from = args.restore_from.clone();
     // The network as it is at the start of the run (rebuilt for a RESTORE).
@@ -144,14 +108,7 @@ fn real_main() -> anyhow::Result<()> {
     let journal = match &journal_path {
         None => None,
         Some(path) => {
-            let header = journal::header(
-                width,
-                height,
-                match decoder {
-                    Decoder::GateLevel => "gate",
-                    Decoder::Compact => "compact",
-                },
-            );
+            let header = journal::header(width, height, decoder.name());
             let first_start = std::env::var("HIPPONAV_RESTART").is_ok_and(|r| r.trim() == "0");
             if path.exists() && !first_start {
                 let t = std::time::Instant::now();
@@ -184,8 +141,7 @@ fn real_main() -> anyhow::Result<()> {
             }
         }
     };
-    let bus = bus::Bus::iceoryx2(&args.robot, spiking_core::SERVICE)?;
-    bus::heartbeat::spawn(&args.robot, spiking_core::SERVICE, bus::heartbeat::PERIOD);
+    let bus = svc.bus()?;
     let opts = Options {
         clock: match args.clock {
             ClockArg::Lockstep => Clock::Lockstep,
@@ -200,10 +156,8 @@ fn real_main() -> anyhow::Result<()> {
     if let Some(j) = journal {
         core = core.with_journal(j, Box::new(factory));
     }
-    // The launcher waits for this line: every topic is open.
-    println!("READY");
-    std::io::stdout().flush()?;
-    core.run(&stop)?;
+    // Core::open announced Status `ready` (every topic open): the launcher waits for it.
+    core.run(&svc.stop())?;
     tracing::info!(?core.stats, "spiking-core exiting");
-    Ok(())
+    Ok(runtime::exit::OK)
 }

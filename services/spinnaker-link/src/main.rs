@@ -1,26 +1,19 @@
 //! spinnaker-link: forwards hipponav's core topics to a SpiNNaker board running
 //! the network under sPyNNaker (EIEIO live spikes + database notification), so it
 //! can replace spiking-core in a launch manifest. `board-emu` plays the board.
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use board::cli::BoardClock;
+use clap::{Args, Parser, Subcommand};
+use runtime::service::{CommonArgs, Service};
 use spinnaker_link::link::{Clock, LinkConfig};
 use std::net::SocketAddr;
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
 use std::time::Duration;
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum ClockArg {
-    /// Real board: Reached(T) once board time ≥ T + slack (timestamps / wall clock).
-    Realtime,
-    /// hipponav's board side only (`board-emu --clock granted`): deterministic lockstep.
-    Granted,
-}
+const SERVICE: &str = "spinnaker-link";
 
 #[derive(Args, Debug)]
 struct RunArgs {
-    /// Robot id (topic namespace hipponav/<robot>/...).
-    #[arg(long, default_value = "r1", env = "HIPPONAV_ROBOT")]
-    robot: String,
+    #[command(flatten)]
+    common: CommonArgs,
     /// Where to listen for the tool chain's database notification.
     #[arg(long, default_value = "0.0.0.0:19999")]
     notify: SocketAddr,
@@ -42,8 +35,10 @@ struct RunArgs {
     /// SCAMP port on the board.
     #[arg(long, default_value_t = eieio::SCAMP_PORT)]
     scamp_port: u16,
-    #[arg(long, value_enum, default_value_t = ClockArg::Realtime)]
-    clock: ClockArg,
+    /// The board's clock: `realtime` for a real board; `granted` (deterministic
+    /// lockstep) only against the emulated board (`board-emu --clock granted`).
+    #[arg(long, value_enum, default_value = "realtime")]
+    clock: BoardClock,
     /// Real-time clock: ticks past T to wait before answering Reached(T).
     #[arg(long, default_value_t = 2)]
     slack_ticks: u64,
@@ -58,8 +53,17 @@ struct RunArgs {
 
 #[derive(Subcommand, Debug)]
 enum Cmd {
-    /// Play the board + tool chain (hipponav's network on an emulated SpiNNaker board).
-    BoardEmu(board::cli::BoardArgs),
+    /// Play the board + tool chain (hipponav's network on an emulated SpiNNaker
+    /// board); Status `ready` once the host confirmed the database.
+    BoardEmu(BoardEmuArgs),
+}
+
+#[derive(Args, Debug)]
+struct BoardEmuArgs {
+    #[command(flatten)]
+    common: CommonArgs,
+    #[command(flatten)]
+    board: board::cli::BoardArgs,
 }
 
 /// Bridge hipponav's core/* topics to a SpiNNaker board (sPyNNaker live I/O).
@@ -76,34 +80,29 @@ struct Cli {
     run: RunArgs,
 }
 
-/// SIGINT/SIGTERM stop cleanly; a second one kills (runtime::shutdown).
-fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
-    Ok(runtime::shutdown::flag())
-}
-
-fn main() -> std::process::ExitCode {
-    let cli = runtime::exit::parse_args::<Cli>();
-    runtime::logging::init("spinnaker-link");
-    match run(cli) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("spinnaker-link: error: {e:#}");
-            std::process::ExitCode::FAILURE
+fn main() {
+    match runtime::exit::parse_args::<Cli>() {
+        Cli {
+            cmd: Some(Cmd::BoardEmu(a)),
+            ..
+        } => runtime::service::main("board-emu", a.common.clone(), |svc| board_emu(a, svc)),
+        Cli { run, .. } => {
+            runtime::service::main(SERVICE, run.common.clone(), |svc| link(run, svc))
         }
     }
 }
 
-fn run(cli: Cli) -> anyhow::Result<()> {
-    let stop = stop_flag()?;
-    if let Some(Cmd::BoardEmu(a)) = cli.cmd {
-        let stats = board::cli::run(&a, &stop)?;
-        tracing::info!(?stats, "board emulation finished");
-        return Ok(());
-    }
-    let a = cli.run;
-    protocol::validate_robot_id(&a.robot).map_err(anyhow::Error::msg)?;
-    let bus = bus::Bus::iceoryx2(&a.robot, "spinnaker-link")?;
-    bus::heartbeat::spawn(&a.robot, "spinnaker-link", bus::heartbeat::PERIOD);
+fn board_emu(a: BoardEmuArgs, svc: &mut Service) -> anyhow::Result<i32> {
+    svc.bus()?;
+    let stop = svc.stop();
+    let stats = board::cli::run(&a.board, &stop, &mut || svc.ready("board running"))?;
+    tracing::info!(?stats, "board emulation finished");
+    Ok(runtime::exit::OK)
+}
+
+fn link(a: RunArgs, svc: &mut Service) -> anyhow::Result<i32> {
+    let bus = svc.bus()?;
+    // Status `ready` (listening for the database notification) comes from BusIo.
     let mut io = spinnaker_link::BusIo::new(&bus)?;
     let cfg = LinkConfig {
         notify_bind: a.notify,
@@ -117,16 +116,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         ],
         scamp_port: a.scamp_port,
         clock: match a.clock {
-            ClockArg::Realtime => Clock::RealTime {
+            BoardClock::Realtime => Clock::RealTime {
                 slack_ticks: a.slack_ticks,
             },
-            ClockArg::Granted => Clock::Granted,
+            BoardClock::Granted => Clock::Granted,
         },
         once: a.once,
         notify_timeout: None::<Duration>,
         board_snapshots: a.board_snapshots,
     };
-    let stats = spinnaker_link::link::run(&cfg, &mut io, &stop)?;
+    let stats = spinnaker_link::link::run(&cfg, &mut io, &svc.stop())?;
     tracing::info!(?stats, "spinnaker-link stopped");
-    Ok(())
+    Ok(runtime::exit::OK)
 }

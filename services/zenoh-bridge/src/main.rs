@@ -4,9 +4,9 @@
 //! explicit allow-list of topics from Zenoh back into the local bus.
 use anyhow::Context;
 use bus::zenoh::{known_topics, Bridge, BridgeConfig, ZenohConfig};
-use bus::Bus;
 use clap::Parser;
-use protocol::{topics, ServiceState, Status};
+use protocol::{topics, ServiceState};
+use runtime::service::{CommonArgs, Service};
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
@@ -19,9 +19,8 @@ use std::time::Duration;
 #[derive(Parser, Debug)]
 #[command(name = "zenoh-bridge", version, about, long_about)]
 struct Args {
-    /// Robot id (topic namespace hipponav/<robot>/...).
-    #[arg(long, env = "HIPPONAV_ROBOT", default_value = "r1")]
-    robot: String,
+    #[command(flatten)]
+    common: CommonArgs,
     /// Zenoh endpoints to listen on (comma-separated or repeated). Empty entries are ignored.
     #[arg(long, value_delimiter = ',', default_value = bus::zenoh::DEFAULT_ENDPOINT)]
     listen: Vec<String>,
@@ -63,16 +62,19 @@ fn nonempty(v: Vec<String>) -> Vec<String> {
         .collect()
 }
 
-fn main() -> anyhow::Result<()> {
-    let args = runtime::exit::parse_args::<Args>();
-    runtime::logging::init("zenoh-bridge");
+fn main() {
+    let a = runtime::exit::parse_args::<Args>();
+    runtime::service::main("zenoh-bridge", a.common.clone(), |svc| run(a, svc))
+}
+
+fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
     if args.list_topics {
         for t in known_topics() {
             println!("{t}");
         }
-        return Ok(());
+        return Ok(runtime::exit::OK);
     }
-    let stop = runtime::shutdown::flag();
+    let stop = svc.stop();
     let zenoh = ZenohConfig {
         mode: args.mode.clone(),
         listen: nonempty(args.listen),
@@ -91,28 +93,14 @@ fn main() -> anyhow::Result<()> {
     }
     let cfg = cfg.with_in(&ins);
 
-    let bus = Bus::iceoryx2(&args.robot, "zenoh-bridge").context("opening the local bus")?;
-    bus::heartbeat::spawn(&args.robot, "zenoh-bridge", bus::heartbeat::PERIOD);
-    let status = bus.publisher(topics::STATUS).context("status topic")?;
-    let send_status = |state, detail: &str| {
-        if let Err(e) = status.send(&Status::new("zenoh-bridge", state, detail)) {
-            tracing::warn!("status: {e}");
-        }
-    };
-    send_status(ServiceState::Starting, "");
-    let bridge = match Bridge::start(&bus, cfg.clone()) {
-        Ok(b) => b,
-        Err(e) => {
-            send_status(ServiceState::Failed, &e.to_string());
-            return Err(e).context("starting the bridge");
-        }
-    };
+    let bus = svc.bus().context("opening the local bus")?;
+    // A start failure is published as Status `failed` by runtime::service::main.
+    let bridge = Bridge::start(&bus, cfg.clone()).context("starting the bridge")?;
     let detail = format!(
         "listen {:?} out {:?} in {:?}",
         cfg.zenoh.listen, cfg.out_topics, cfg.in_topics
     );
-    send_status(ServiceState::Running, &detail);
-    println!("READY");
+    svc.ready(&detail);
 
     let mut last_log = std::time::Instant::now();
     while !stop.load(Ordering::Relaxed) {
@@ -123,11 +111,11 @@ fn main() -> anyhow::Result<()> {
             last_log = std::time::Instant::now();
         }
     }
-    send_status(ServiceState::Stopping, "");
+    svc.publish(ServiceState::Stopping, "");
     log_stats(&bridge);
     bridge.stop();
-    send_status(ServiceState::Done, "");
-    Ok(())
+    svc.publish(ServiceState::Done, "");
+    Ok(runtime::exit::OK)
 }
 
 fn log_stats(b: &Bridge) {

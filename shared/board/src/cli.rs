@@ -1,16 +1,20 @@
-//! Command-line front of the board side (`spiking-core board`,
-//! `spinnaker-link board-emu`): hipponav's network on an emulated SpiNNaker board.
+//! Command-line front of the board side (`spinnaker-link board-emu`): hipponav's
+//! network on an emulated SpiNNaker board.
 use crate::{BoardConfig, BoardStats, BrainNetwork, EchoNetwork, Pacing};
 use std::net::{Ipv4Addr, SocketAddr};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
+/// How a SpiNNaker board's time advances: the `--clock` of the board side and of
+/// spinnaker-link (which must agree).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum PacingArg {
-    /// One tick per --tick-us of wall clock, as a real board.
+pub enum BoardClock {
+    /// Real time, as a real board: one tick per --tick-us of wall clock (the link
+    /// answers Reached(T) once board time ≥ T + slack).
     Realtime,
-    /// Advance only when the host asks (hipponav's spinnaker-link with --clock granted).
+    /// Advance only when the host grants time: deterministic lockstep (the
+    /// emulated board only).
     Granted,
 }
 
@@ -20,12 +24,6 @@ pub enum NetArg {
     Brain,
     /// Test network: OL repeats each injected IL neuron 3 ticks later.
     Echo,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum DecoderArg {
-    Gate,
-    Compact,
 }
 
 /// Play a SpiNNaker board + sPyNNaker tool chain: write the database, notify the
@@ -38,8 +36,8 @@ pub struct BoardArgs {
     /// Grid height (cells).
     #[arg(long, default_value_t = 4)]
     pub height: u32,
-    #[arg(long, value_enum, default_value_t = DecoderArg::Gate)]
-    pub decoder: DecoderArg,
+    #[arg(long, value_enum, default_value = "gate")]
+    pub decoder: brain::Decoder,
     #[arg(long, value_enum, default_value_t = NetArg::Brain)]
     pub network: NetArg,
     /// Address of the emulated Ethernet chip (any 127.x.y.z works locally).
@@ -59,8 +57,13 @@ pub struct BoardArgs {
     pub runtime_ms: u64,
     /// How the board's time advances; the same flag name as the services' --clock
     /// (`--pacing` is the old spelling).
-    #[arg(long = "clock", alias = "pacing", value_enum, default_value_t = PacingArg::Realtime)]
-    pub pacing: PacingArg,
+    #[arg(
+        long = "clock",
+        alias = "pacing",
+        value_enum,
+        default_value = "realtime"
+    )]
+    pub pacing: BoardClock,
     /// Real-time pacing: wall-clock length of one tick in µs.
     #[arg(long, default_value_t = 1000)]
     pub tick_us: u64,
@@ -90,8 +93,13 @@ pub enum BoardCliError {
     Io(#[from] std::io::Error),
 }
 
-/// Run the board side until its run time ends or `stop` is set.
-pub fn run(args: &BoardArgs, stop: &AtomicBool) -> Result<BoardStats, BoardCliError> {
+/// Run the board side until its run time ends or `stop` is set; `on_started` is
+/// called once the host confirmed the database (the board runs).
+pub fn run(
+    args: &BoardArgs,
+    stop: &AtomicBool,
+    on_started: &mut dyn FnMut(),
+) -> Result<BoardStats, BoardCliError> {
     let (tmp, db) = match &args.db {
         Some(p) => (None, p.clone()),
         None => {
@@ -105,32 +113,29 @@ pub fn run(args: &BoardArgs, stop: &AtomicBool) -> Result<BoardStats, BoardCliEr
     cfg.scamp_port = args.scamp_port;
     cfg.runtime_ticks = (args.runtime_ms > 0).then_some(args.runtime_ms);
     cfg.pacing = match args.pacing {
-        PacingArg::Realtime => Pacing::RealTime {
+        BoardClock::Realtime => Pacing::RealTime {
             tick: Duration::from_micros(args.tick_us.max(1)),
         },
-        PacingArg::Granted => Pacing::Granted,
+        BoardClock::Granted => Pacing::Granted,
     };
     cfg.inject_base_key = args.inject_key;
     cfg.confirm_timeout = Duration::from_secs(args.confirm_timeout_s);
     tracing::info!(board = %args.board_ip, notify = %args.notify, db = %cfg.db_path.display(), "board side starting");
     let stats = match args.network {
-        NetArg::Echo => crate::run(
+        NetArg::Echo => crate::run_with(
             &mut EchoNetwork::new(args.width * args.height + 9, 3),
             &cfg,
             stop,
+            on_started,
         )?,
         NetArg::Brain => {
-            let decoder = match args.decoder {
-                DecoderArg::Gate => brain::Decoder::GateLevel,
-                DecoderArg::Compact => brain::Decoder::Compact,
-            };
             let b = brain::Brain::new(&brain::BrainConfig {
                 width: args.width,
                 height: args.height,
-                decoder,
+                decoder: args.decoder,
             })
             .map_err(|e| BoardCliError::Build(e.to_string()))?;
-            crate::run(&mut BrainNetwork { brain: b }, &cfg, stop)?
+            crate::run_with(&mut BrainNetwork { brain: b }, &cfg, stop, on_started)?
         }
     };
     if let Some(d) = tmp {

@@ -429,6 +429,17 @@ pub fn run<N: Network>(
     cfg: &BoardConfig,
     stop: &AtomicBool,
 ) -> Result<BoardStats, BoardError> {
+    run_with(net, cfg, stop, &mut || {})
+}
+
+/// [`run`], calling `on_started` once the host confirmed the database and the
+/// board starts running (the readiness a launcher waits for).
+pub fn run_with<N: Network>(
+    net: &mut N,
+    cfg: &BoardConfig,
+    stop: &AtomicBool,
+    on_started: &mut dyn FnMut(),
+) -> Result<BoardStats, BoardError> {
     let pops = layout(&net.populations(), cfg.inject_base_key)?;
     let lpg_core = pops.len() as u8 + 1;
     let spec = DbSpec {
@@ -507,6 +518,7 @@ pub fn run<N: Network>(
     }
     tracing::info!("board side: database confirmed; starting");
     notifier.start_resume()?;
+    on_started();
     let end = cfg.runtime_ticks;
     match cfg.pacing {
         Pacing::RealTime { tick } => {

@@ -34,11 +34,26 @@ pub enum BrainError {
     BadWeight { index: usize, why: String },
 }
 
+/// Output decoder of the memory (`--decoder` of every binary, feature `clap`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Decoder {
+    /// Gate-level DG decoder (paper-compatible).
     #[default]
+    #[cfg_attr(feature = "clap", value(name = "gate"))]
     GateLevel,
+    /// Compact threshold decoder (large grids).
     Compact,
+}
+
+impl Decoder {
+    /// The command-line / journal spelling: `gate` or `compact`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Decoder::GateLevel => "gate",
+            Decoder::Compact => "compact",
+        }
+    }
 }
 
 pub use vocab::{Layout, Population};

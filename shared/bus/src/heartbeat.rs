@@ -1,7 +1,7 @@
 //! Liveness heartbeats: a thread that publishes `Status{service, Running,
 //! "heartbeat"}` on `hipponav/<robot>/status` at a fixed period, so the launcher's
 //! watchdog can tell a hung process (SIGSTOP, a wedged machine) from a busy one.
-use crate::Bus;
+use crate::{Bus, BusConfig};
 use protocol::{topics, ServiceState, Status};
 use std::time::Duration;
 
@@ -15,12 +15,17 @@ pub const PERIOD: Duration = Duration::from_millis(250);
 /// Start the heartbeat thread (its own iceoryx2 node). Best effort: a bus problem
 /// is logged and ends the thread; the process itself goes on.
 pub fn spawn(robot: &str, service: &str, every: Duration) {
+    spawn_with(robot, service, every, BusConfig::default())
+}
+
+/// [`spawn`] on the bus namespace of `config` (its prefix).
+pub fn spawn_with(robot: &str, service: &str, every: Duration, config: BusConfig) {
     let robot = robot.to_string();
     let service = service.to_string();
     let r = std::thread::Builder::new()
         .name("heartbeat".into())
         .spawn(move || {
-            let bus = match Bus::iceoryx2(&robot, &format!("{service}-heartbeat")) {
+            let bus = match Bus::iceoryx2_with(&robot, &format!("{service}-heartbeat"), config) {
                 Ok(b) => b,
                 Err(e) => {
                     tracing::warn!("heartbeat: {e}");

@@ -8,11 +8,18 @@ pub const OK: i32 = 0;
 pub const FAILED: i32 = 1;
 /// The run finished and the goal is unachievable: a result, not a failure.
 pub const UNACHIEVABLE: i32 = 2;
+/// Stopped early on request (`--stop-after-iterations`, a signal) with its state
+/// committed: rerunning the same command resumes.
+pub const STOPPED: i32 = 3;
 /// Bad command line (BSD `EX_USAGE`).
 pub const USAGE: i32 = 64;
 /// Bad input or configuration, or a device that does not answer: restarting the
 /// same command will fail the same way, so the launcher does not (BSD `EX_CONFIG`).
 pub const PERMANENT: i32 = 78;
+/// The result was found wrong or the state lost for good (a self-check
+/// disagreement, a checkpoint that cannot be restored): the launcher does not
+/// restart it, since a restart would repeat the same outcome.
+pub const FATAL: i32 = 4;
 /// Stopped by Ctrl-C / SIGTERM (128 + SIGINT).
 pub const INTERRUPTED: i32 = 130;
 
@@ -33,6 +40,32 @@ impl std::error::Error for Permanent {
     }
 }
 
+/// A wrong result or lost state (see [`FATAL`]). Displays as the error it wraps.
+#[derive(Debug)]
+pub struct Fatal(pub anyhow::Error);
+
+impl std::fmt::Display for Fatal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+
+impl std::error::Error for Fatal {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.0.source()
+    }
+}
+
+/// Mark an error as fatal (see [`FATAL`]).
+pub fn fatal(e: impl Into<anyhow::Error>) -> anyhow::Error {
+    anyhow::Error::new(Fatal(e.into()))
+}
+
+/// Is this error marked fatal ([`fatal`])?
+pub fn is_fatal(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| c.is::<Fatal>())
+}
+
 /// Mark an error as permanent (see [`PERMANENT`]).
 pub fn permanent(e: impl Into<anyhow::Error>) -> anyhow::Error {
     anyhow::Error::new(Permanent(e.into()))
@@ -51,9 +84,11 @@ pub fn is_permanent(e: &anyhow::Error) -> bool {
     })
 }
 
-/// The exit code for an error: [`PERMANENT`] or [`FAILED`].
+/// The exit code for an error: [`FATAL`], [`PERMANENT`] or [`FAILED`].
 pub fn code_of(e: &anyhow::Error) -> i32 {
-    if is_permanent(e) {
+    if is_fatal(e) {
+        FATAL
+    } else if is_permanent(e) {
         PERMANENT
     } else {
         FAILED
@@ -86,5 +121,8 @@ mod tests {
         let io = anyhow::Error::new(std::io::Error::from(std::io::ErrorKind::NotFound));
         assert_eq!(code_of(&io), PERMANENT);
         assert_eq!(code_of(&anyhow::anyhow!("timeout")), FAILED);
+        let f = fatal(anyhow::anyhow!("sweep disagrees")).context("map-store");
+        assert_eq!(code_of(&f), FATAL);
+        assert_eq!(format!("{f:#}"), "map-store: sweep disagrees");
     }
 }

@@ -1,31 +1,28 @@
-//! Process-level plumbing shared by every service: logging, shutdown signals,
+//! Process-level plumbing shared by every service: the service skeleton
+//! ([`service`]: common args, Status lifecycle, exit convention), shared CLI
+//! value enums ([`cli`]), logging, shutdown signals,
 //! and (in `manifest` / `supervisor`) the launch manifests behind `hipponav launch`.
 pub mod claims;
+pub mod cli;
 pub mod exit;
 pub mod logging;
 pub mod manifest;
+pub mod service;
 pub mod shutdown;
 pub mod supervisor;
 pub mod topology;
 
-/// How a service's `main` ends on an error, the same for every service: the error
-/// with its causes to the log and to stderr as `SERVICE: error: ...`; exit code
-/// [`exit::PERMANENT`] (78) when restarting cannot help (see [`exit::is_permanent`]),
-/// else [`exit::FAILED`] (1).
+/// How a service's `main` ends on an error, the same for every service (called by
+/// [`service::main`]): the error with its causes to the log and to stderr as
+/// `SERVICE: error: ...` (`SERVICE: fatal: ...` for [`exit::fatal`]); exit code
+/// [`exit::FATAL`] (4) for a wrong result or lost state, [`exit::PERMANENT`] (78)
+/// when restarting cannot help (see [`exit::is_permanent`]), else [`exit::FAILED`] (1).
 pub fn fail(service: &str, e: &anyhow::Error) -> ! {
     tracing::error!("{e:#}");
-    eprintln!("{service}: error: {e:#}");
+    let what = if exit::is_fatal(e) { "fatal" } else { "error" };
+    eprintln!("{service}: {what}: {e:#}");
     std::process::exit(exit::code_of(e))
 }
 
-/// Exit code of a service that found its result wrong or its state lost for good (a
-/// self-check disagreement, a checkpoint that cannot be restored): the supervisor does
-/// not restart it, since a restart would repeat the same outcome.
-pub const EXIT_FATAL: i32 = 4;
-
-/// Like [`fail`], with [`EXIT_FATAL`].
-pub fn fail_fatal(service: &str, e: &anyhow::Error) -> ! {
-    tracing::error!("{e:#}");
-    eprintln!("{service}: fatal: {e:#}");
-    std::process::exit(EXIT_FATAL)
-}
+/// The exit code of [`exit::fatal`] errors (the name the supervisor used first).
+pub const EXIT_FATAL: i32 = exit::FATAL;

@@ -9,13 +9,27 @@ pub fn colour(stream_is_terminal: bool) -> bool {
 }
 
 pub fn init(service: &str) {
+    let filter = std::env::var("RUST_LOG").unwrap_or_default();
+    init_with(service, &filter);
+}
+
+/// Like [`init`] with an explicit filter (`RUST_LOG` syntax; empty or invalid:
+/// `info`, with a warning for an invalid one).
+pub fn init_with(service: &str, filter: &str) {
     use tracing_subscriber::EnvFilter;
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let (filter, bad) = match EnvFilter::try_new(filter) {
+        Ok(f) if !filter.trim().is_empty() => (f, None),
+        Ok(_) => (EnvFilter::new("info"), None),
+        Err(e) => (EnvFilter::new("info"), Some(e)),
+    };
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .with_ansi(colour(std::io::stderr().is_terminal()))
         .with_target(false)
         .try_init();
+    if let Some(e) = bad {
+        tracing::warn!("log filter: {e}; using `info`");
+    }
     tracing::debug!(service, "logging initialised");
 }

@@ -22,21 +22,7 @@ pub struct ManifestError {
 }
 
 /// Clock mode handed to the services (`{clock}`, docs/architecture.md#clock-protocol).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Clock {
-    Lockstep,
-    Realtime,
-}
-
-impl Clock {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Clock::Lockstep => "lockstep",
-            Clock::Realtime => "realtime",
-        }
-    }
-}
+pub use crate::cli::Clock;
 
 /// The file as written.
 #[derive(Debug, Clone, Deserialize)]

@@ -756,18 +756,25 @@ impl Sup<'_> {
             Readiness::Line {
                 pattern, timeout, ..
             } if elapsed >= timeout => {
-                let name = p.spec.name.clone();
-                self.status(format!(
-                    "{name} not ready after {:.1} s (no line containing {pattern:?}): killing it",
-                    timeout.as_secs_f64()
-                ));
-                let p = &mut self.procs[i];
-                p.stop_requested = true;
-                p.kill_sent = true;
-                signal_group(p.pid, libc::SIGKILL);
+                self.ready_timed_out(i, timeout, &format!("no line containing {pattern:?}"))
+            }
+            Readiness::Status { timeout } if elapsed >= timeout => {
+                self.ready_timed_out(i, timeout, "no Status ready from its pid")
             }
             _ => {}
         }
+    }
+
+    fn ready_timed_out(&mut self, i: usize, timeout: Duration, what: &str) {
+        let name = self.procs[i].spec.name.clone();
+        self.status(format!(
+            "{name} not ready after {:.1} s ({what}): killing it",
+            timeout.as_secs_f64()
+        ));
+        let p = &mut self.procs[i];
+        p.stop_requested = true;
+        p.kill_sent = true;
+        signal_group(p.pid, libc::SIGKILL);
     }
 
     fn poll_exit(&mut self, i: usize, now: Instant) {

@@ -1,0 +1,271 @@
+//! The skeleton every service's `main` is built on (docs/architecture.md#service-skeleton):
+//!
+//! * [`CommonArgs`]: the arguments every service takes (`#[command(flatten)]`):
+//!   robot id, bus prefix, log filter;
+//! * [`main`]: logging, the shutdown flag, one exit convention ([`crate::fail`],
+//!   the codes of [`crate::exit`]);
+//! * [`Service`]: the bus node with liveness heartbeats and the Status lifecycle
+//!   guard — `starting` when the bus opens, `ready` when the service says so (the
+//!   one readiness signal the launcher waits for, `ready = { kind = "status" }`),
+//!   and `stopping` (clean exit) or `failed` (error, panic) when `main` ends.
+//!
+//! ```no_run
+//! #[derive(clap::Parser)]
+//! struct Args {
+//!     #[command(flatten)]
+//!     common: runtime::service::CommonArgs,
+//! }
+//! fn main() {
+//!     let a: Args = runtime::exit::parse_args();
+//!     runtime::service::main("demo", a.common.clone(), |svc| {
+//!         let _bus = svc.bus()?;
+//!         svc.ready("serving");
+//!         while !svc.stop_requested() {
+//!             runtime::shutdown::sleep(std::time::Duration::from_millis(100));
+//!         }
+//!         Ok(runtime::exit::OK)
+//!     })
+//! }
+//! ```
+use crate::exit;
+use bus::{Bus, BusConfig, Publisher};
+use protocol::{topics, ServiceState, Status};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+/// Arguments shared by every service, flattened into its own clap struct. Under
+/// `hipponav launch` all three come from the environment the launcher sets.
+#[derive(clap::Args, Debug, Clone, PartialEq, Eq)]
+pub struct CommonArgs {
+    /// Robot id: the topic namespace hipponav/<ROBOT>/... (letters, digits, - and _).
+    #[arg(long, default_value = "r1", env = "HIPPONAV_ROBOT", value_parser = robot_id)]
+    pub robot: String,
+    /// iceoryx2 namespace of the run, so runs on one host do not see each other
+    /// (`hipponav launch` gives every launch its own).
+    #[arg(long, env = "HIPPONAV_BUS_PREFIX", value_name = "PREFIX")]
+    pub bus_prefix: Option<String>,
+    /// Log filter in `RUST_LOG` syntax (e.g. `warn`, `info,spiking_core=debug`);
+    /// logs go to stderr.
+    #[arg(
+        long = "log",
+        env = "RUST_LOG",
+        value_name = "FILTER",
+        default_value = "info"
+    )]
+    pub log: String,
+}
+
+fn robot_id(s: &str) -> Result<String, String> {
+    vocab::validate_robot_id(s).map(|()| s.to_string())
+}
+
+impl CommonArgs {
+    /// The bus configuration of this process (its prefix; default limits).
+    pub fn bus_config(&self) -> BusConfig {
+        BusConfig {
+            prefix: self.bus_prefix.clone(),
+            ..BusConfig::default()
+        }
+    }
+}
+
+/// A running service: its name, common arguments, shutdown flag and (once
+/// [`Service::bus`] was called) its Status publisher.
+pub struct Service {
+    name: &'static str,
+    common: CommonArgs,
+    stop: Arc<AtomicBool>,
+    status: Option<Publisher<Status>>,
+    /// The last lifecycle state published (a final state is published once).
+    last: Option<ServiceState>,
+}
+
+impl Service {
+    fn new(name: &'static str, common: CommonArgs) -> Service {
+        Service {
+            name,
+            common,
+            stop: crate::shutdown::flag(),
+            status: None,
+            last: None,
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        self.name
+    }
+
+    pub fn robot(&self) -> &str {
+        &self.common.robot
+    }
+
+    pub fn common(&self) -> &CommonArgs {
+        &self.common
+    }
+
+    /// The process-wide shutdown flag (SIGINT / SIGTERM, see [`crate::shutdown`]).
+    pub fn stop(&self) -> Arc<AtomicBool> {
+        self.stop.clone()
+    }
+
+    pub fn stop_requested(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Open this service's iceoryx2 node, start its liveness heartbeats (the
+    /// launcher's watchdog) and publish `starting`. Call once; the Status
+    /// lifecycle is published from this node.
+    pub fn bus(&mut self) -> anyhow::Result<Bus> {
+        let cfg = self.common.bus_config();
+        let bus = Bus::iceoryx2_with(&self.common.robot, self.name, cfg.clone())?;
+        bus::heartbeat::spawn_with(&self.common.robot, self.name, bus::heartbeat::PERIOD, cfg);
+        self.status = Some(bus.publisher(topics::STATUS)?);
+        self.publish(ServiceState::Starting, "");
+        Ok(bus)
+    }
+
+    /// Announce readiness: every topic is open and the service serves. This is
+    /// what `ready = { kind = "status" }` in a launch manifest waits for.
+    pub fn ready(&mut self, detail: &str) {
+        tracing::info!(detail, "ready");
+        self.publish(ServiceState::Ready, detail);
+    }
+
+    /// Publish a Status of this service (e.g. `stopping` before a long flush).
+    pub fn publish(&mut self, state: ServiceState, detail: &str) {
+        self.last = Some(state);
+        if let Some(p) = &self.status {
+            if let Err(e) = p.send(&Status::new(self.name, state, detail)) {
+                tracing::warn!("status: {e}");
+            }
+        }
+    }
+
+    /// The final Status of a `main` that returned `res` (see [`main`]).
+    fn finish(&mut self, res: &anyhow::Result<i32>) {
+        if self.status.is_none() || matches!(self.last, Some(ServiceState::Failed)) {
+            return;
+        }
+        match res {
+            // Not `done`: a service's own `done` carries its result (the planner
+            // reads the map-store's), which this must not replace.
+            Ok(code) => {
+                let why = if self.stop_requested() {
+                    "stop requested, "
+                } else {
+                    ""
+                };
+                self.publish(ServiceState::Stopping, &format!("{why}exit {code}"));
+            }
+            Err(e) => self.publish(ServiceState::Failed, &format!("{e:#}")),
+        }
+    }
+}
+
+impl Drop for Service {
+    /// A panic unwinding out of the service body still tells the launcher.
+    fn drop(&mut self) {
+        if std::thread::panicking()
+            && !matches!(
+                self.last,
+                Some(ServiceState::Done) | Some(ServiceState::Failed)
+            )
+        {
+            self.publish(ServiceState::Failed, "panicked");
+        }
+    }
+}
+
+/// Run a service body with the one convention of every hipponav service:
+/// logging set up from `common.log`, the shutdown flag installed, and the exit —
+/// `Ok(code)` exits with `code` ([`exit::OK`], [`exit::UNACHIEVABLE`], ...),
+/// `Err(e)` through [`crate::fail`] (code [`exit::FAILED`], [`exit::PERMANENT`]
+/// or [`exit::FATAL`] by the error's marker). Either way the last Status
+/// (`stopping` with the exit code, or `failed` with the error) is published first.
+pub fn main(
+    name: &'static str,
+    common: CommonArgs,
+    body: impl FnOnce(&mut Service) -> anyhow::Result<i32>,
+) -> ! {
+    crate::logging::init_with(name, &common.log);
+    let mut svc = Service::new(name, common);
+    let res = body(&mut svc);
+    svc.finish(&res);
+    drop(svc);
+    match res {
+        Ok(code) => std::process::exit(code),
+        Err(e) => crate::fail(name, &e),
+    }
+}
+
+/// The exit code for a body result, as [`main`] exits (for tests and for
+/// commands that cannot exit the process).
+pub fn code_of(res: &anyhow::Result<i32>) -> i32 {
+    match res {
+        Ok(c) => *c,
+        Err(e) => exit::code_of(e),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser, Debug)]
+    struct Args {
+        #[command(flatten)]
+        common: CommonArgs,
+    }
+
+    #[test]
+    fn common_args_parse_and_validate_the_robot_id() {
+        let a = Args::try_parse_from(["x", "--robot", "r2", "--bus-prefix", "p1", "--log", "warn"])
+            .unwrap();
+        assert_eq!(a.common.robot, "r2");
+        assert_eq!(a.common.bus_config().prefix.as_deref(), Some("p1"));
+        assert_eq!(a.common.log, "warn");
+        let e = Args::try_parse_from(["x", "--robot", "a/b"]).unwrap_err();
+        assert!(e.to_string().contains("'/'"), "{e}");
+    }
+
+    #[test]
+    fn finish_publishes_stopping_or_failed_once() {
+        let hub = bus::MemHub::new();
+        let bus = Bus::in_memory("r1", &hub);
+        let sub = bus.subscriber(topics::STATUS).unwrap();
+        let mut svc = Service::new("t", Args::try_parse_from(["x"]).unwrap().common);
+        svc.status = Some(bus.publisher(topics::STATUS).unwrap());
+        svc.publish(ServiceState::Starting, "");
+        svc.ready("up");
+        svc.finish(&Err(anyhow::anyhow!("disk full")));
+        svc.finish(&Ok(0));
+        let mut got = Vec::new();
+        sub.drain_into(&mut got).unwrap();
+        let states: Vec<_> = got.iter().map(|s| s.state().unwrap()).collect();
+        assert_eq!(
+            states,
+            [
+                ServiceState::Starting,
+                ServiceState::Ready,
+                ServiceState::Failed
+            ]
+        );
+        assert_eq!(got[2].detail.as_str(), "disk full");
+        let mut ok = Service::new("t", Args::try_parse_from(["x"]).unwrap().common);
+        ok.status = Some(bus.publisher(topics::STATUS).unwrap());
+        ok.finish(&Ok(exit::UNACHIEVABLE));
+        let s = sub.try_recv().unwrap().unwrap();
+        assert_eq!(s.state().unwrap(), ServiceState::Stopping);
+        // (another test of this process may have raised SIGTERM: "stop requested, ")
+        assert!(
+            s.detail.as_str().ends_with("exit 2"),
+            "{}",
+            s.detail.as_str()
+        );
+        assert_eq!(
+            code_of(&Err(exit::fatal(anyhow::anyhow!("x")))),
+            exit::FATAL
+        );
+    }
+}
