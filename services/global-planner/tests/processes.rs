@@ -4,7 +4,7 @@
 //!
 //! Needs the four binaries built (`cargo build -p hipponav-spiking-core -p hipponav-map-store -p hipponav-robot-sim
 //! -p hipponav-global-planner`); a missing one fails the test with that build line.
-use std::io::{BufRead, BufReader, Read};
+use std::io::{BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -49,18 +49,49 @@ fn spawn(name: &'static str, args: &[&str], prefix: &str, dir: &Path) -> Proc {
     Proc { name, child }
 }
 
-/// Wait for the READY line (services print it once their topics are open).
-fn ready(p: &mut Proc) -> BufReader<std::process::ChildStdout> {
-    let mut r = BufReader::new(p.child.stdout.take().unwrap());
-    let mut line = String::new();
+/// The run's status topic, watched from before the first spawn (the bus keeps no
+/// history).
+struct Watch {
+    _bus: bus::Bus,
+    sub: bus::Subscriber<protocol::Status>,
+}
+
+fn watch(robot: &str, prefix: &str) -> Watch {
+    let cfg = bus::BusConfig {
+        prefix: Some(prefix.to_string()),
+        ..bus::BusConfig::default()
+    };
+    let bus = bus::Bus::iceoryx2_with(robot, "test-watch", cfg).unwrap();
+    let sub = bus.subscriber(protocol::topics::STATUS).unwrap();
+    Watch { _bus: bus, sub }
+}
+
+/// Wait for the process's Status `ready` (services announce it once their topics
+/// are open, as `hipponav launch` waits for it); returns its stdout.
+fn ready(p: &mut Proc, w: &Watch) -> BufReader<std::process::ChildStdout> {
+    let t0 = Instant::now();
+    let pid = p.child.id();
     loop {
-        line.clear();
-        let n = r.read_line(&mut line).unwrap();
-        assert!(n > 0, "{} exited before READY", p.name);
-        if line.trim() == "READY" {
-            return r;
+        while let Some(s) = w.sub.try_recv().unwrap() {
+            if s.pid == pid && matches!(s.state(), Ok(protocol::ServiceState::Ready)) {
+                return BufReader::new(p.child.stdout.take().unwrap());
+            }
         }
+        if let Some(st) = p.child.try_wait().unwrap() {
+            panic!("{} exited before its Status ready: {st}", p.name);
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "{}: no Status ready in 60 s",
+            p.name
+        );
+        std::thread::sleep(Duration::from_millis(5));
     }
+}
+
+/// The planner's stdout (its summary JSON at the end).
+fn stdout_of(p: &mut Proc) -> BufReader<std::process::ChildStdout> {
+    BufReader::new(p.child.stdout.take().unwrap())
 }
 
 fn wait_exit(p: &mut Proc, timeout: Duration) -> std::process::ExitStatus {
@@ -95,6 +126,7 @@ fn four_processes_over_iceoryx2_match_the_reference() {
     let wf = repo().join("launch/worlds/test6x6simple.toml");
     let w = wf.to_str().unwrap();
     let robot = "e2e";
+    let watch = watch(robot, &prefix);
     let t0 = Instant::now();
     let mut core = spawn(
         "spiking-core",
@@ -102,7 +134,7 @@ fn four_processes_over_iceoryx2_match_the_reference() {
         &prefix,
         d,
     );
-    let _c = ready(&mut core);
+    let _c = ready(&mut core, &watch);
     let mut store = spawn(
         "map-store",
         &[
@@ -111,7 +143,7 @@ fn four_processes_over_iceoryx2_match_the_reference() {
         &prefix,
         d,
     );
-    let _s = ready(&mut store);
+    let _s = ready(&mut store, &watch);
     let _sim = spawn("robot-sim", &["--robot", robot, "--world", w], &prefix, d);
     let mut planner = spawn(
         "global-planner",
@@ -119,7 +151,7 @@ fn four_processes_over_iceoryx2_match_the_reference() {
         &prefix,
         d,
     );
-    let mut out = ready(&mut planner);
+    let mut out = stdout_of(&mut planner);
     let status = wait_exit(&mut planner, Duration::from_secs(60));
     let mut js = String::new();
     out.read_to_string(&mut js).unwrap();
@@ -175,6 +207,7 @@ fn planner_process_restart_resumes_from_the_store() {
     let wf = repo().join("launch/worlds/test6x6simple.toml");
     let w = wf.to_str().unwrap();
     let robot = "res";
+    let watch = watch(robot, &prefix);
     // The core keeps a journal: a planner that comes back rewinds it to the
     // checkpoint it resumes from.
     let mut core = spawn(
@@ -183,7 +216,7 @@ fn planner_process_restart_resumes_from_the_store() {
         &prefix,
         d,
     );
-    let _c = ready(&mut core);
+    let _c = ready(&mut core, &watch);
     let mut store = spawn(
         "map-store",
         &[
@@ -200,7 +233,7 @@ fn planner_process_restart_resumes_from_the_store() {
         &prefix,
         d,
     );
-    let _s = ready(&mut store);
+    let _s = ready(&mut store, &watch);
     let _sim = spawn("robot-sim", &["--robot", robot, "--world", w], &prefix, d);
     // First life: stops after 12 iterations with its checkpoint committed (exit 3).
     let args = ["--robot", robot, "--world", w, "--store", "map.db"];
@@ -210,7 +243,7 @@ fn planner_process_restart_resumes_from_the_store() {
     assert_eq!(wait_exit(&mut p1, Duration::from_secs(60)).code(), Some(3));
     // Second life: resumes from iteration 12 and finishes.
     let mut p2 = spawn("global-planner", &args, &prefix, d);
-    let mut out = ready(&mut p2);
+    let mut out = stdout_of(&mut p2);
     let status = wait_exit(&mut p2, Duration::from_secs(60));
     let mut js = String::new();
     out.read_to_string(&mut js).unwrap();
