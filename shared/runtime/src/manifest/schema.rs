@@ -1,0 +1,239 @@
+//! The manifest file as written (serde): top-level keys, `[zenoh]`,
+//! `[process.NAME]` with its `ready` and `restart` tables, and their defaults.
+use super::*;
+
+/// Clock mode handed to the services (`{clock}`, docs/architecture.md#clock-protocol).
+pub use crate::cli::Clock;
+
+/// The file as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// Manifests this one builds on (paths relative to this file): their tables are
+    /// merged first, then this file's keys replace theirs (tables merge key by key,
+    /// everything else is replaced). Followed by [`Manifest::load`].
+    #[serde(default)]
+    pub extends: Vec<String>,
+    /// Robot id: namespaces every topic (`hipponav/<robot>/...`).
+    #[serde(default = "default_robot_id")]
+    pub robot_id: String,
+    #[serde(default = "default_clock")]
+    pub clock: Clock,
+    /// Default output directory (relative to the current directory); `--out` overrides.
+    #[serde(default = "default_out")]
+    pub out: String,
+    /// The process (or role) whose exit ends the run; its exit code decides success.
+    #[serde(default)]
+    pub main: Option<String>,
+    /// SIGTERM → SIGKILL grace period at shutdown, ms.
+    #[serde(default = "default_grace_ms")]
+    pub grace_ms: u64,
+    /// Hang detection: a process that sent heartbeats on the status topic and then
+    /// stays silent this long is killed (SIGKILL) and handled by its restart policy.
+    /// 0 = off.
+    #[serde(default)]
+    pub watchdog_ms: u64,
+    /// User variables, substituted as `{name}` in args, env and other vars.
+    #[serde(default)]
+    pub vars: BTreeMap<String, String>,
+    #[serde(default)]
+    pub zenoh: Zenoh,
+    /// role → the process that fills it.
+    #[serde(default)]
+    pub roles: BTreeMap<String, String>,
+    #[serde(default, rename = "process")]
+    pub processes: BTreeMap<String, ProcessDef>,
+    /// Rules for the declared topics (see [`crate::topology`]).
+    #[serde(default)]
+    pub topics: crate::topology::TopicRules,
+    /// Where the manifest came from (for errors and `{manifest_dir}`); not in the file.
+    #[serde(skip)]
+    pub path: PathBuf,
+    /// Variables given with `--set` (they win over `process.X.vars`).
+    #[serde(skip)]
+    pub set_vars: BTreeSet<String>,
+}
+
+fn default_robot_id() -> String {
+    "r1".into()
+}
+fn default_clock() -> Clock {
+    Clock::Lockstep
+}
+fn default_out() -> String {
+    "out/launch".into()
+}
+fn default_grace_ms() -> u64 {
+    3000
+}
+
+/// Zenoh options handed to the bridge (as `{zenoh_listen}` etc. and environment).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Zenoh {
+    /// Endpoints the bridge listens on. Loopback only unless changed on purpose.
+    #[serde(default = "default_listen")]
+    pub listen: Vec<String>,
+    /// Endpoints the bridge connects to (e.g. a router).
+    #[serde(default)]
+    pub connect: Vec<String>,
+    /// Whether commands (robot/cmd, core/inject, ...) arriving from Zenoh are
+    /// forwarded into the local bus. Off: remote peers can only watch.
+    #[serde(default)]
+    pub allow_remote_commands: bool,
+}
+
+impl Default for Zenoh {
+    fn default() -> Self {
+        Zenoh {
+            listen: default_listen(),
+            connect: Vec::new(),
+            allow_remote_commands: false,
+        }
+    }
+}
+
+fn default_listen() -> Vec<String> {
+    vec!["tcp/127.0.0.1:7447".into()]
+}
+
+/// One `[process.NAME]` table.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessDef {
+    /// Executable name (looked up next to `hipponav`, then on PATH) or a path. Default: NAME.
+    pub binary: Option<String>,
+    #[serde(default)]
+    pub args: Vec<String>,
+    #[serde(default)]
+    pub env: BTreeMap<String, String>,
+    /// Processes or roles that must be ready before this one starts.
+    #[serde(default)]
+    pub after: Vec<String>,
+    /// This process is a candidate for the role: it runs only if `roles.ROLE` names it.
+    pub role: Option<String>,
+    /// Variables this process sets while it is active, over `[vars]` (not over
+    /// `--set`): e.g. robot-link sets `sensing = "scan"` for the planner, so swapping
+    /// the robot role stays a one-line change.
+    #[serde(default)]
+    pub vars: BTreeMap<String, String>,
+    /// Run only together with that process (e.g. an emulator that only the link needs).
+    pub with: Option<String>,
+    /// Do not start this process at all (handy for `--set process.X.disabled=true`).
+    #[serde(default)]
+    pub disabled: bool,
+    /// Its failure (after restarts) is reported but does not end the run (e.g. a
+    /// monitoring bridge).
+    #[serde(default)]
+    pub optional: bool,
+    #[serde(default)]
+    pub ready: ReadyDef,
+    #[serde(default)]
+    pub restart: RestartDef,
+    /// Topics (names under `hipponav/<robot>/`) this process publishes, for the
+    /// topic check and graph of `--dry-run` (see [`crate::topology`]).
+    #[serde(default)]
+    pub publishes: Vec<String>,
+    /// Topics it subscribes to; `"*"` = any (a bridge).
+    #[serde(default)]
+    pub subscribes: Vec<String>,
+    /// What this process takes exclusively on the host, so a second run that
+    /// needs the same is refused at start: `tcp/HOST:PORT`, `udp/HOST:PORT`
+    /// (local ports, also checked free), `robot/HOST:PORT`, `board/IP` (devices).
+    /// Comma-separated values (e.g. `{zenoh_listen}`) give one claim each.
+    #[serde(default)]
+    pub claims: Vec<String>,
+    /// Files this process reads, checked before anything starts (and in
+    /// `--dry-run`): `world:PATH` (must parse as a world), `file:PATH` (must be
+    /// readable), `dir:PATH` (must be a directory).
+    #[serde(default)]
+    pub inputs: Vec<String>,
+}
+
+/// `ready = { kind = ..., ... }`: when the process counts as ready (its dependents
+/// may start). A bad `kind` or a field the kind does not take is an error naming it.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum ReadyDef {
+    /// Ready once started.
+    None,
+    /// Ready when it publishes a Status ready/running from its own pid (the one
+    /// readiness protocol the hipponav services speak).
+    Status {
+        #[serde(default = "default_ready_timeout")]
+        timeout_ms: u64,
+    },
+    /// Ready when a line containing `pattern` appears (for foreign programs).
+    Line {
+        pattern: String,
+        #[serde(default)]
+        stream: StreamDef,
+        #[serde(default = "default_ready_timeout")]
+        timeout_ms: u64,
+    },
+    /// Ready after a fixed delay (for programs that say nothing).
+    Delay { delay_ms: u64 },
+}
+
+impl Default for ReadyDef {
+    fn default() -> Self {
+        ReadyDef::None
+    }
+}
+
+/// Which output stream a `line` readiness watches.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StreamDef {
+    #[default]
+    Any,
+    Stdout,
+    Stderr,
+}
+
+fn default_ready_timeout() -> u64 {
+    30_000
+}
+
+/// `restart = { ... }`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RestartDef {
+    /// `never`, `on-failure` (non-zero exit or killed by a signal) or `always`.
+    #[serde(default = "default_policy")]
+    pub policy: RestartPolicy,
+    /// Most restarts over the run; then the run fails.
+    #[serde(default = "default_max")]
+    pub max: u32,
+    /// Delay before the first restart; doubles each time up to `backoff_max_ms`.
+    #[serde(default = "default_backoff")]
+    pub backoff_ms: u64,
+    #[serde(default = "default_backoff_max")]
+    pub backoff_max_ms: u64,
+}
+
+impl Default for RestartDef {
+    fn default() -> Self {
+        RestartDef {
+            policy: default_policy(),
+            max: default_max(),
+            backoff_ms: default_backoff(),
+            backoff_max_ms: default_backoff_max(),
+        }
+    }
+}
+
+fn default_policy() -> RestartPolicy {
+    RestartPolicy::Never
+}
+fn default_max() -> u32 {
+    3
+}
+fn default_backoff() -> u64 {
+    200
+}
+fn default_backoff_max() -> u64 {
+    5000
+}
+
+// ---------------------------------------------------------------- resolved plan

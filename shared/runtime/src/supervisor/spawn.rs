@@ -1,0 +1,173 @@
+//! Starting a process: its command, environment, pipes and log file.
+use super::*;
+use std::io::{BufRead, BufReader, Read};
+use std::os::unix::process::CommandExt;
+use std::process::{Command, Stdio};
+
+impl Sup<'_> {
+    pub(super) fn spawn(&mut self, i: usize) {
+        let plan = self.plan;
+        let p = &mut self.procs[i];
+        let spec = &p.spec;
+        let mut cmd = Command::new(&spec.program);
+        cmd.args(&spec.args)
+            .envs(spec.env.iter().map(|(k, v)| (k.as_str(), v.as_str())))
+            .env("HIPPONAV_PROCESS", &spec.name)
+            .env("HIPPONAV_ROBOT", &plan.robot_id)
+            .env("HIPPONAV_CLOCK", plan.clock.as_str())
+            .env("HIPPONAV_OUT", &plan.out)
+            .env("HIPPONAV_ZENOH_LISTEN", plan.zenoh.listen.join(","))
+            .env("HIPPONAV_ZENOH_CONNECT", plan.zenoh.connect.join(","))
+            .env(
+                "HIPPONAV_ZENOH_ALLOW_REMOTE_COMMANDS",
+                plan.zenoh.allow_remote_commands.to_string(),
+            )
+            .env("HIPPONAV_RESTART", p.restarts.to_string())
+            .envs(
+                plan.bus_prefix
+                    .iter()
+                    .map(|b| ("HIPPONAV_BUS_PREFIX", b.as_str())),
+            )
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            // Own process group: a terminal Ctrl-C reaches only the launcher,
+            // which then stops the children in order; and signalling the group
+            // also reaches what a child started (e.g. `sh -c`).
+            .process_group(0);
+        // SAFETY: prctl is async-signal-safe; it only sets a flag on the child.
+        // If the launcher dies (even by SIGKILL) the child gets SIGTERM instead
+        // of running on as an orphan.
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::prctl(
+                    libc::PR_SET_PDEATHSIG,
+                    libc::SIGTERM as libc::c_ulong,
+                    0,
+                    0,
+                    0,
+                );
+                Ok(())
+            });
+        }
+        // Output goes through pipes into log files: never colour codes.
+        cmd.env("NO_COLOR", "1");
+        let name = spec.name.clone();
+        if p.log.is_none() {
+            if let Some(d) = &self.log_dir {
+                let path = d.join(format!("{name}.log"));
+                match std::fs::File::create(&path) {
+                    Ok(f) => p.log = Some((path, f)),
+                    Err(e) => tracing::warn!("{}: {e}", path.display()),
+                }
+            }
+        }
+        match cmd.spawn() {
+            Ok(mut child) => {
+                if let Some((_, f)) = p.log.as_mut() {
+                    let _ = writeln!(
+                        f,
+                        "--- {} pid {} (hipponav launch: {})",
+                        if p.restarts == 0 {
+                            "started".to_string()
+                        } else {
+                            format!("restart {}", p.restarts)
+                        },
+                        child.id(),
+                        p.spec.program.display()
+                    );
+                }
+                p.gen += 1;
+                p.pid = child.id();
+                p.pids.push(p.pid);
+                p.started = Instant::now();
+                p.last_beat = None;
+                p.exit = None;
+                p.stop_requested = false;
+                p.term_sent = None;
+                p.kill_sent = false;
+                p.open_pipes = 0;
+                let (gen, pid) = (p.gen, p.pid);
+                if let Some(out) = child.stdout.take() {
+                    p.open_pipes += 1;
+                    pipe_reader(out, i, gen, Stream::Stdout, self.tx.clone());
+                }
+                if let Some(err) = child.stderr.take() {
+                    p.open_pipes += 1;
+                    pipe_reader(err, i, gen, Stream::Stderr, self.tx.clone());
+                }
+                p.child = Some(child);
+                p.state = State::Starting;
+                let restarts = p.restarts;
+                let ready = p.spec.ready.clone();
+                self.dirty = true;
+                let what = if restarts == 0 {
+                    "started".to_string()
+                } else {
+                    format!("restarted (restart {restarts})")
+                };
+                self.status(format!("{what} {name} pid {pid}"));
+                if ready == Readiness::Started {
+                    self.mark_ready(i);
+                }
+            }
+            Err(e) => {
+                let why = format!("cannot start {}: {e}", spec.program.display());
+                p.state = State::Failed;
+                self.dirty = true;
+                self.status(format!("{name}: {why}"));
+                self.begin_shutdown(Outcome::ProcessFailed { process: name, why });
+            }
+        }
+    }
+}
+
+pub(super) fn signal_group(pid: u32, sig: i32) {
+    if pid == 0 {
+        return;
+    }
+    // The child leads its own process group (process_group(0)), so -pid is the
+    // group: reaches `sh -c` children too. Fall back to the pid alone.
+    unsafe {
+        if libc::kill(-(pid as libc::pid_t), sig) != 0 {
+            libc::kill(pid as libc::pid_t, sig);
+        }
+    }
+}
+
+fn pipe_reader(
+    pipe: impl Read + Send + 'static,
+    idx: usize,
+    gen: u32,
+    stream: Stream,
+    tx: Sender<Event>,
+) {
+    std::thread::spawn(move || {
+        let mut r = BufReader::new(pipe);
+        let mut buf = Vec::new();
+        loop {
+            buf.clear();
+            match r.read_until(b'\n', &mut buf) {
+                Ok(0) | Err(_) => break,
+                Ok(_) => {
+                    while buf.last().is_some_and(|b| *b == b'\n' || *b == b'\r') {
+                        buf.pop();
+                    }
+                    let text = String::from_utf8_lossy(&buf).into_owned();
+                    if tx
+                        .send(Event::Line {
+                            idx,
+                            gen,
+                            stream,
+                            text,
+                        })
+                        .is_err()
+                    {
+                        return;
+                    }
+                }
+            }
+        }
+        let _ = tx.send(Event::Eof { idx, gen });
+    });
+}

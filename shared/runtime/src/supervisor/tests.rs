@@ -1,0 +1,384 @@
+use super::*;
+use crate::manifest::{BinSearch, Manifest};
+
+fn plan(text: &str) -> Plan {
+    let m = Manifest::parse(text, Path::new("test.toml")).unwrap();
+    m.resolve(Some(Path::new("/tmp")), &BinSearch::default())
+        .unwrap()
+}
+
+fn run_plan(p: &Plan) -> (Report, Vec<String>) {
+    let sink = MemSink::default();
+    let opts = Options::new(Arc::new(AtomicBool::new(false)), Box::new(sink.clone()));
+    let r = run(p, opts).unwrap();
+    (r, sink.lines())
+}
+
+fn pos(lines: &[String], needle: &str) -> usize {
+    lines
+        .iter()
+        .position(|l| l.contains(needle))
+        .unwrap_or_else(|| panic!("no line with {needle:?} in {lines:#?}"))
+}
+
+#[test]
+fn starts_in_order_after_readiness_and_ends_with_main() {
+    let p = plan(
+        r#"
+main = "c"
+grace_ms = 2000
+[process.a]
+binary = "sh"
+args = ["-c", "echo a-up; sleep 0.2; echo READY; exec sleep 30"]
+ready = { kind = "line", pattern = "READY", stream = "stdout" }
+[process.b]
+binary = "sh"
+args = ["-c", "echo b-up; exec sleep 30"]
+after = ["a"]
+# Ready on its line: with `none`, c could start (and print) before b's echo arrives.
+ready = { kind = "line", pattern = "b-up" }
+[process.c]
+binary = "sh"
+args = ["-c", "echo c-up $HIPPONAV_PROCESS $HIPPONAV_ROBOT; exit 0"]
+after = ["b"]
+"#,
+    );
+    let (r, lines) = run_plan(&p);
+    assert!(r.success, "{lines:#?}");
+    assert_eq!(
+        r.outcome,
+        Some(Outcome::MainExited {
+            code: Some(0),
+            signal: None
+        })
+    );
+    assert!(pos(&lines, "[a] READY") < pos(&lines, "started b pid"));
+    assert!(pos(&lines, "[b] b-up") < pos(&lines, "[c] c-up c r1"));
+    // b and a were stopped by SIGTERM (sleep dies of it), dependents first.
+    assert!(pos(&lines, "b (pid") < pos(&lines, "a (pid"), "{lines:#?}");
+    for name in ["a", "b"] {
+        let e = &r.process(name).unwrap().exits[0];
+        assert_eq!(
+            (e.signal, e.requested),
+            (Some(libc::SIGTERM), true),
+            "{name}"
+        );
+    }
+    let pids: std::collections::BTreeSet<u32> = r.processes.iter().map(|p| p.pids[0]).collect();
+    assert_eq!(pids.len(), 3);
+}
+
+#[test]
+fn crashed_process_is_restarted_and_sigkill_counts() {
+    let dir = tempfile::tempdir().unwrap();
+    let marker = dir.path().join("crashed-once");
+    let second = dir.path().join("second-up");
+    let text = format!(
+        r#"
+main = "m"
+[process.flaky]
+binary = "sh"
+# First run: kill itself with SIGKILL; second run: stay up.
+args = ["-c", "if [ -e {m} ]; then echo second; touch {s}; exec sleep 30; else touch {m}; kill -9 $$; fi"]
+restart = {{ policy = "on-failure", max = 2, backoff_ms = 50 }}
+[process.m]
+binary = "sh"
+args = ["-c", "while [ ! -e {s} ]; do sleep 0.02; done; exit 0"]
+"#,
+        m = marker.display(),
+        s = second.display()
+    );
+    let (r, lines) = run_plan(&plan(&text));
+    assert!(r.success, "{lines:#?}");
+    let f = r.process("flaky").unwrap();
+    assert_eq!(f.restarts, 1, "{lines:#?}");
+    assert_eq!(f.pids.len(), 2);
+    assert_eq!(f.exits[0].signal, Some(libc::SIGKILL));
+    assert!(!f.exits[0].requested);
+    assert!(lines.iter().any(|l| l == "[flaky] second"), "{lines:#?}");
+    assert!(lines
+        .iter()
+        .any(|l| l.contains("restarting flaky in 50 ms (restart 1 of at most 2)")));
+}
+
+#[test]
+fn failure_without_restarts_fails_the_run() {
+    let (r, lines) = run_plan(&plan(
+        r#"
+main = "m"
+grace_ms = 500
+[process.bad]
+binary = "sh"
+args = ["-c", "echo oops >&2; exit 3"]
+restart = { policy = "on-failure", max = 1, backoff_ms = 10 }
+[process.m]
+binary = "sh"
+args = ["-c", "exec sleep 30"]
+"#,
+    ));
+    assert!(!r.success);
+    assert_eq!(
+        r.outcome,
+        Some(Outcome::ProcessFailed {
+            process: "bad".into(),
+            why: "exited with code 3 (no restarts left after 1)".into()
+        })
+    );
+    assert_eq!(r.exit_code(), 1);
+    assert_eq!(lines.iter().filter(|l| *l == "[bad] oops").count(), 2);
+    assert_eq!(r.process("m").unwrap().exits[0].signal, Some(libc::SIGTERM));
+}
+
+#[test]
+fn optional_failure_does_not_end_the_run() {
+    let (r, lines) = run_plan(&plan(
+        r#"
+main = "m"
+[process.bridge]
+binary = "sh"
+args = ["-c", "exit 2"]
+optional = true
+[process.m]
+binary = "sh"
+args = ["-c", "sleep 0.3; echo done"]
+"#,
+    ));
+    assert!(r.success, "{lines:#?}");
+    assert_eq!(r.process("bridge").unwrap().state, "failed");
+    assert!(lines
+        .iter()
+        .any(|l| l.contains("bridge failed for good; it is optional")));
+    assert!(lines.iter().any(|l| l == "[m] done"));
+}
+
+#[test]
+fn main_exit_code_decides_and_sigkill_after_grace() {
+    let (r, lines) = run_plan(&plan(
+        r#"
+main = "m"
+grace_ms = 300
+[process.stubborn]
+binary = "sh"
+args = ["-c", "trap '' TERM; echo READY; while true; do sleep 0.05; done"]
+ready = { kind = "line", pattern = "READY" }
+[process.m]
+binary = "sh"
+args = ["-c", "exit 7"]
+after = ["stubborn"]
+"#,
+    ));
+    assert_eq!(
+        r.outcome,
+        Some(Outcome::MainExited {
+            code: Some(7),
+            signal: None
+        })
+    );
+    assert_eq!(r.exit_code(), 7);
+    let s = r.process("stubborn").unwrap();
+    assert!(s.killed_after_grace, "{lines:#?}");
+    assert_eq!(s.exits[0].signal, Some(libc::SIGKILL));
+}
+
+#[test]
+fn readiness_timeout_kills_and_fails() {
+    let (r, lines) = run_plan(&plan(
+        r#"
+main = "m"
+[process.silent]
+binary = "sh"
+args = ["-c", "exec sleep 30"]
+ready = { kind = "line", pattern = "READY", timeout_ms = 200 }
+[process.m]
+binary = "sh"
+args = ["-c", "exit 0"]
+after = ["silent"]
+"#,
+    ));
+    assert!(!r.success);
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.contains("silent not ready after 0.2 s")),
+        "{lines:#?}"
+    );
+    assert_eq!(r.process("m").unwrap().state, "not-started");
+    assert!(r.process("m").unwrap().pids.is_empty());
+}
+
+#[test]
+fn status_message_makes_ready() {
+    let dir = tempfile::tempdir().unwrap();
+    let pidfile = dir.path().join("pid");
+    let text = format!(
+        r#"
+main = "m"
+[process.svc]
+binary = "sh"
+args = ["-c", "echo $$ > {p}.tmp; mv {p}.tmp {p}; exec sleep 30"]
+ready = {{ kind = "status", timeout_ms = 20000 }}
+[process.m]
+binary = "sh"
+args = ["-c", "echo main-up"]
+after = ["svc"]
+"#,
+        p = pidfile.display()
+    );
+    let p = plan(&text);
+    let sink = MemSink::default();
+    let mut opts = Options::new(Arc::new(AtomicBool::new(false)), Box::new(sink.clone()));
+    assert!(run(
+        &p,
+        Options::new(
+            Arc::new(AtomicBool::new(false)),
+            Box::new(MemSink::default())
+        )
+    )
+    .is_err());
+    let mut polls = 0;
+    opts.status = Some(Box::new(move || {
+        let Some(pid) = std::fs::read_to_string(&pidfile)
+            .ok()
+            .and_then(|t| t.trim().parse().ok())
+        else {
+            return vec![];
+        };
+        // A stranger's status and a "starting" first: neither makes it ready.
+        let mut v = vec![StatusNote {
+            service: "x".into(),
+            pid: 1,
+            state: "ready".into(),
+            detail: String::new(),
+        }];
+        polls += 1;
+        let state = if polls > 1 { "ready" } else { "starting" };
+        v.push(StatusNote {
+            service: "svc".into(),
+            pid,
+            state: state.into(),
+            detail: "topics open".into(),
+        });
+        v
+    }));
+    let r = run(&p, opts).unwrap();
+    let lines = sink.lines();
+    assert!(r.success, "{lines:#?}");
+    assert!(pos(&lines, "svc status starting: topics open") < pos(&lines, "svc ready"));
+    assert!(pos(&lines, "svc ready") < pos(&lines, "[m] main-up"));
+}
+
+#[test]
+fn fatal_exit_is_not_restarted() {
+    let (r, lines) = run_plan(&plan(&format!(
+        r#"
+main = "m"
+[process.bad]
+binary = "sh"
+args = ["-c", "exit {}"]
+restart = {{ policy = "on-failure", max = 3, backoff_ms = 10 }}
+[process.m]
+binary = "sh"
+args = ["-c", "exec sleep 30"]
+"#,
+        crate::EXIT_FATAL
+    )));
+    assert!(!r.success, "{lines:#?}");
+    assert_eq!(r.process("bad").unwrap().restarts, 0, "{lines:#?}");
+}
+
+/// A process that sent heartbeats and then stops (SIGSTOP) is killed by the
+/// watchdog and restarted by its policy.
+#[test]
+fn watchdog_kills_a_silent_process_and_the_restart_policy_applies() {
+    let dir = tempfile::tempdir().unwrap();
+    let pidfile = dir.path().join("pid");
+    let second = dir.path().join("second");
+    let text = format!(
+        r#"
+main = "m"
+watchdog_ms = 300
+[process.svc]
+binary = "sh"
+# First life: stop itself after a while (a hang); second life: stay up.
+args = ["-c", "echo $$ > {p}.tmp; mv {p}.tmp {p}; if [ -e {p}.once ]; then touch {s}; exec sleep 30; else touch {p}.once; sleep 0.5; kill -STOP $$; fi"]
+restart = {{ policy = "on-failure", max = 2, backoff_ms = 20 }}
+[process.m]
+binary = "sh"
+args = ["-c", "while [ ! -e {s} ]; do sleep 0.02; done; exit 0"]
+"#,
+        p = pidfile.display(),
+        s = second.display()
+    );
+    let p = plan(&text);
+    let sink = MemSink::default();
+    let mut opts = Options::new(Arc::new(AtomicBool::new(false)), Box::new(sink.clone()));
+    opts.status = Some(Box::new(move || {
+        // Heartbeats from whatever pid the process has, unless it is stopped.
+        let Some(pid) = std::fs::read_to_string(&pidfile)
+            .ok()
+            .and_then(|t| t.trim().parse::<u32>().ok())
+        else {
+            return vec![];
+        };
+        let stopped = std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .ok()
+            .and_then(|s| s.rsplit_once(") ").map(|(_, r)| r.starts_with('T')))
+            .unwrap_or(true);
+        if stopped {
+            return vec![];
+        }
+        vec![StatusNote {
+            service: "svc".into(),
+            pid,
+            state: "running".into(),
+            detail: HEARTBEAT.into(),
+        }]
+    }));
+    let r = run(&p, opts).unwrap();
+    let lines = sink.lines();
+    assert!(r.success, "{lines:#?}");
+    let f = r.process("svc").unwrap();
+    assert_eq!(f.hangs, 1, "{lines:#?}");
+    assert_eq!(f.restarts, 1, "{lines:#?}");
+    assert_eq!(f.exits[0].signal, Some(libc::SIGKILL));
+    assert!(
+        lines.iter().any(|l| l.contains("hung, killing it")),
+        "{lines:#?}"
+    );
+    assert!(
+        !lines.iter().any(|l| l.contains("heartbeat")),
+        "heartbeats are not printed: {lines:#?}"
+    );
+}
+
+#[test]
+fn stop_flag_shuts_everything_down() {
+    let p = plan(
+        r#"
+main = "m"
+[process.a]
+binary = "sh"
+args = ["-c", "exec sleep 30"]
+[process.m]
+binary = "sh"
+args = ["-c", "echo READY; exec sleep 30"]
+"#,
+    );
+    let stop = Arc::new(AtomicBool::new(false));
+    let s2 = stop.clone();
+    let sink = MemSink::default();
+    let watcher = sink.clone();
+    std::thread::spawn(move || {
+        while !watcher.lines().iter().any(|l| l == "[m] READY") {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        s2.store(true, Ordering::Relaxed);
+    });
+    let r = run(&p, Options::new(stop, Box::new(sink))).unwrap();
+    assert_eq!(r.outcome, Some(Outcome::Interrupted));
+    assert_eq!(r.exit_code(), 130);
+    assert!(r
+        .processes
+        .iter()
+        .all(|p| p.exits.len() == 1 && p.exits[0].requested));
+}
