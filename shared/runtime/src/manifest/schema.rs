@@ -176,7 +176,6 @@ pub enum ReadyDef {
     Delay { delay_ms: u64 },
 }
 
-
 /// Which output stream a `line` readiness watches.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
