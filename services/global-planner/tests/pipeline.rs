@@ -150,8 +150,8 @@ fn six_by_six_matches_in_process_run_and_reference() {
     assert_eq!(outcome.summary.ticks, r.summary.ticks);
     // Every learn reached the store exactly once.
     assert_eq!(ms.store.update_count().unwrap(), r.summary.counts.learns);
-    assert_eq!(outcome.map_resends, 0);
-    assert_eq!(outcome.robot_resends, 0);
+    // Resends (map_resends, robot_resends) are not asserted: they depend on how
+    // loaded the machine is (500 ms ack timeout), and are harmless by design.
     // The robot's body was turned after the dead-end reversal (see BusRobot::realign).
     assert!(outcome.robot_realigns >= 1);
 }
