@@ -36,6 +36,10 @@ pub struct BoardArgs {
     /// Grid height (cells).
     #[arg(long, default_value_t = 4)]
     pub height: u32,
+    /// Take the grid size from this world file (what the host navigates), instead
+    /// of --width/--height.
+    #[arg(long, conflicts_with_all = ["width", "height"])]
+    pub world: Option<PathBuf>,
     #[arg(long, value_enum, default_value = "gate")]
     pub decoder: brain::Decoder,
     #[arg(long, value_enum, default_value_t = NetArg::Brain)]
@@ -91,6 +95,8 @@ pub enum BoardCliError {
     Build(String),
     #[error("temporary directory: {0}")]
     Io(#[from] std::io::Error),
+    #[error(transparent)]
+    World(#[from] vocab::WorldError),
 }
 
 /// Run the board side until its run time ends or `stop` is set; `on_started` is
@@ -100,6 +106,13 @@ pub fn run(
     stop: &AtomicBool,
     on_started: &mut dyn FnMut(),
 ) -> Result<BoardStats, BoardCliError> {
+    let (width, height) = match &args.world {
+        Some(p) => {
+            let w = vocab::World::load(p)?;
+            (w.width, w.height)
+        }
+        None => (args.width, args.height),
+    };
     let (tmp, db) = match &args.db {
         Some(p) => (None, p.clone()),
         None => {
@@ -123,15 +136,15 @@ pub fn run(
     tracing::info!(board = %args.board_ip, notify = %args.notify, db = %cfg.db_path.display(), "board side starting");
     let stats = match args.network {
         NetArg::Echo => crate::run_with(
-            &mut EchoNetwork::new(args.width * args.height + 9, 3),
+            &mut EchoNetwork::new(width * height + 9, 3),
             &cfg,
             stop,
             on_started,
         )?,
         NetArg::Brain => {
             let b = brain::Brain::new(&brain::BrainConfig {
-                width: args.width,
-                height: args.height,
+                width,
+                height,
                 decoder: args.decoder,
             })
             .map_err(|e| BoardCliError::Build(e.to_string()))?;
