@@ -152,10 +152,11 @@ pub struct ProcessDef {
 
 /// `ready = { kind = ..., ... }`: when the process counts as ready (its dependents
 /// may start). A bad `kind` or a field the kind does not take is an error naming it.
-#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Default, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum ReadyDef {
     /// Ready once started.
+    #[default]
     None,
     /// Ready when it publishes a Status ready/running from its own pid (the one
     /// readiness protocol the hipponav services speak).
@@ -173,12 +174,6 @@ pub enum ReadyDef {
     },
     /// Ready after a fixed delay (for programs that say nothing).
     Delay { delay_ms: u64 },
-}
-
-impl Default for ReadyDef {
-    fn default() -> Self {
-        ReadyDef::None
-    }
 }
 
 /// Which output stream a `line` readiness watches.
