@@ -100,7 +100,7 @@ fn main() {
 
 fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
     let world = nav::World::load(&a.world).map_err(runtime::exit::permanent)?;
-    let first_start = std::env::var("HIPPONAV_RESTART").is_ok_and(|r| r.trim() == "0");
+    let first_start = runtime::service::Start::of_env() == runtime::service::Start::First;
     if a.existing == Existing::New || (a.existing == Existing::Auto && first_start) {
         move_aside(&a.db)?;
     }

@@ -61,6 +61,48 @@ pub struct Journal {
 }
 
 /// The header line for a network.
+/// The journal of a run: after a restart (or outside the launcher) an existing
+/// journal is opened and replayed into `brain` — it comes back to the last
+/// checkpoint, and what was dropped after it is reported; on the first start
+/// under the launcher a new journal replaces any earlier one.
+pub fn open_for_run(
+    path: &Path,
+    header: &str,
+    sync: bool,
+    start: runtime::service::Start,
+    brain: &mut brain::Brain,
+) -> anyhow::Result<Journal> {
+    let resume = start != runtime::service::Start::First;
+    if !(resume && path.exists()) {
+        if matches!(start, runtime::service::Start::Restart(_)) {
+            tracing::warn!(journal = %path.display(), "restarted but no journal: the network starts fresh (a rewind to a later checkpoint will fail)");
+        }
+        return Journal::create(path, header, sync);
+    }
+    let t = std::time::Instant::now();
+    let (j, rec) = Journal::open(path, header, sync)?;
+    j.replay_all(brain)?;
+    tracing::info!(
+        journal = %path.display(),
+        tick = rec.last_mark,
+        checkpoints = rec.marks,
+        dropped_records = rec.dropped_records,
+        torn_bytes = rec.torn_bytes,
+        replay_ms = t.elapsed().as_millis() as u64,
+        "restored from the journal's last checkpoint"
+    );
+    if rec.torn_bytes > 0 || rec.dropped_records > 0 {
+        eprintln!(
+            "spiking-core: {}: recovered from the last good checkpoint (next tick {}); dropped {} record(s) after it and {} byte(s) of a torn last line",
+            path.display(),
+            rec.last_mark,
+            rec.dropped_records,
+            rec.torn_bytes
+        );
+    }
+    Ok(j)
+}
+
 pub fn header(width: u32, height: u32, decoder: &str) -> String {
     format!("{MAGIC} width={width} height={height} decoder={decoder}")
 }

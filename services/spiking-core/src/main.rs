@@ -4,7 +4,7 @@ use brain::{Brain, BrainConfig, Decoder};
 use clap::Parser;
 use runtime::cli::Clock as ClockArg;
 use runtime::service::{CommonArgs, Service};
-use spiking_core::{journal, restore_from_db, restore_from_file, Clock, Core, Journal, Options};
+use spiking_core::{journal, restore_from_db, restore_from_file, Clock, Core, Options};
 use std::path::PathBuf;
 
 /// The spiking core: the hippocampal memory + PPC network behind the core/* topics.
@@ -109,36 +109,14 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
         None => None,
         Some(path) => {
             let header = journal::header(width, height, decoder.name());
-            let first_start = std::env::var("HIPPONAV_RESTART").is_ok_and(|r| r.trim() == "0");
-            if path.exists() && !first_start {
-                let t = std::time::Instant::now();
-                let (j, rec) = Journal::open(path, &header, args.journal_sync)?;
-                j.replay_all(&mut brain)?;
-                tracing::info!(
-                    journal = %path.display(),
-                    tick = rec.last_mark,
-                    checkpoints = rec.marks,
-                    dropped_records = rec.dropped_records,
-                    torn_bytes = rec.torn_bytes,
-                    replay_ms = t.elapsed().as_millis() as u64,
-                    "restored from the journal's last checkpoint"
-                );
-                if rec.torn_bytes > 0 || rec.dropped_records > 0 {
-                    eprintln!(
-                        "spiking-core: {}: recovered from the last good checkpoint (next tick {}); dropped {} record(s) after it and {} byte(s) of a torn last line",
-                        path.display(),
-                        rec.last_mark,
-                        rec.dropped_records,
-                        rec.torn_bytes
-                    );
-                }
-                Some(j)
-            } else {
-                if !first_start && std::env::var("HIPPONAV_RESTART").is_ok() {
-                    tracing::warn!(journal = %path.display(), "restarted but no journal: the network starts fresh (a rewind to a later checkpoint will fail)");
-                }
-                Some(Journal::create(path, &header, args.journal_sync)?)
-            }
+            let start = runtime::service::Start::of_env();
+            Some(journal::open_for_run(
+                path,
+                &header,
+                args.journal_sync,
+                start,
+                &mut brain,
+            )?)
         }
     };
     let bus = svc.bus()?;

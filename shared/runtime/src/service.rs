@@ -198,6 +198,31 @@ pub fn main(
     }
 }
 
+/// How this process was started (`HIPPONAV_RESTART`, set by `hipponav launch`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Start {
+    /// The first start of this process in a launch: earlier state on disk belongs
+    /// to an earlier run.
+    First,
+    /// Restart `n` (≥ 1) by the launcher: come back from the state on disk.
+    Restart(u32),
+    /// Not under the launcher (or an unreadable value): state on disk is resumed.
+    Standalone,
+}
+
+impl Start {
+    pub fn of_env() -> Start {
+        match std::env::var("HIPPONAV_RESTART")
+            .ok()
+            .and_then(|r| r.trim().parse::<u32>().ok())
+        {
+            Some(0) => Start::First,
+            Some(n) => Start::Restart(n),
+            None => Start::Standalone,
+        }
+    }
+}
+
 /// The exit code for a body result, as [`main`] exits (for tests and for
 /// commands that cannot exit the process).
 pub fn code_of(res: &anyhow::Result<i32>) -> i32 {
