@@ -207,6 +207,40 @@ after = ["silent"]
 }
 
 #[test]
+fn status_readiness_times_out_too() {
+    // A service that never announces Status ready is killed after timeout_ms, as
+    // a silent `line` one (the timeout used to be parsed but not enforced).
+    let p = plan(
+        r#"
+main = "m"
+[process.mute]
+binary = "sh"
+args = ["-c", "exec sleep 30"]
+ready = { kind = "status", timeout_ms = 200 }
+[process.m]
+binary = "sh"
+args = ["-c", "exit 0"]
+after = ["mute"]
+"#,
+    );
+    let sink = MemSink::default();
+    let mut opts = Options::new(Arc::new(AtomicBool::new(false)), Box::new(sink.clone()));
+    // Nothing ever arrives on the status topic.
+    opts.status = Some(Box::new(Vec::new));
+    let r = run(&p, opts).unwrap();
+    let lines = sink.lines();
+    assert!(!r.success);
+    assert!(
+        lines
+            .iter()
+            .any(|l| l
+                .contains("mute not ready after 0.2 s (no Status ready from its pid): killing it")),
+        "{lines:#?}"
+    );
+    assert!(r.process("m").unwrap().pids.is_empty());
+}
+
+#[test]
 fn status_message_makes_ready() {
     let dir = tempfile::tempdir().unwrap();
     let pidfile = dir.path().join("pid");
