@@ -152,7 +152,7 @@ pub struct ProcessDef {
 
 /// `ready = { kind = ..., ... }`: when the process counts as ready (its dependents
 /// may start). A bad `kind` or a field the kind does not take is an error naming it.
-#[derive(Debug, Clone, PartialEq, Eq, Default, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum ReadyDef {
     /// Ready once started.
