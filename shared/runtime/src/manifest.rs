@@ -71,6 +71,10 @@ pub struct Manifest {
     pub vars: BTreeMap<String, String>,
     #[serde(default)]
     pub zenoh: Zenoh,
+    /// ROS 2 mode (docs/ros2.md): processes with `enabled_by = "ros2.enabled"` run
+    /// only when it is on.
+    #[serde(default)]
+    pub ros2: Ros2,
     /// role → the process that fills it.
     #[serde(default)]
     pub roles: BTreeMap<String, String>,
@@ -126,6 +130,93 @@ impl Default for Zenoh {
     }
 }
 
+/// `[ros2]`: the ROS 2 view of the run (docs/ros2.md), handed to the ROS bridge as
+/// `{ros2_domain_id}`, `{ros2_router}`, `{ros2_prefix}`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2 {
+    #[serde(default)]
+    pub enabled: bool,
+    /// ROS_DOMAIN_ID, 0..=232.
+    #[serde(default)]
+    pub domain_id: u32,
+    /// Zenoh endpoint of the ROS 2 router (`rmw_zenohd`), connected to, never listened on.
+    #[serde(default = "default_ros2_router")]
+    pub router: String,
+    /// Topic prefix: `/<prefix>/<robot>/map` ...
+    #[serde(default = "default_ros2_prefix")]
+    pub prefix: String,
+}
+
+impl Default for Ros2 {
+    fn default() -> Self {
+        Ros2 {
+            enabled: false,
+            domain_id: 0,
+            router: default_ros2_router(),
+            prefix: default_ros2_prefix(),
+        }
+    }
+}
+
+fn default_ros2_router() -> String {
+    "tcp/localhost:7447".into()
+}
+fn default_ros2_prefix() -> String {
+    "hipponav".into()
+}
+
+/// The ROS name rules (docs/ros2.md), checked before anything starts.
+fn check_ros2(m: &Manifest) -> Result<(), ManifestError> {
+    let r = &m.ros2;
+    if !r.enabled {
+        return Ok(());
+    }
+    if r.domain_id > 232 {
+        return Err(m.err(
+            "ros2.domain_id",
+            format!(
+                "{}: expected 0..=232 (the ROS_DOMAIN_ID range)",
+                r.domain_id
+            ),
+        ));
+    }
+    let token_ok = |t: &str| {
+        t.chars().next().is_some_and(|c| !c.is_ascii_digit())
+            && t.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+    };
+    let p = r.prefix.trim().trim_matches('/');
+    if p.is_empty() || !p.split('/').all(token_ok) {
+        return Err(m.err(
+            "ros2.prefix",
+            format!("{:?}: expected ROS name parts of a-z, A-Z, 0-9, '_' (not starting with a digit), e.g. \"hipponav\"", r.prefix),
+        ));
+    }
+    if !token_ok(&m.robot_id) {
+        return Err(m.err(
+            "robot_id",
+            format!("{:?}: ROS 2 topics are /<prefix>/<robot_id>/...: use a-z, A-Z, 0-9, '_' (no '-') with ros2.enabled", m.robot_id),
+        ));
+    }
+    let ep = r.router.trim();
+    let ok = ep.split_once('/').is_some_and(|(proto, addr)| {
+        !proto.is_empty()
+            && addr
+                .rsplit_once(':')
+                .is_some_and(|(h, port)| !h.is_empty() && port.parse::<u16>().is_ok())
+    });
+    if !ok {
+        return Err(m.err(
+            "ros2.router",
+            format!(
+                "{:?}: expected a Zenoh endpoint PROTO/HOST:PORT, e.g. tcp/localhost:7447",
+                r.router
+            ),
+        ));
+    }
+    Ok(())
+}
+
 fn default_listen() -> Vec<String> {
     vec!["tcp/127.0.0.1:7447".into()]
 }
@@ -155,6 +246,13 @@ pub struct ProcessDef {
     /// Do not start this process at all (handy for `--set process.X.disabled=true`).
     #[serde(default)]
     pub disabled: bool,
+    /// Run only when this manifest switch is on; the one switch is `"ros2.enabled"`.
+    pub enabled_by: Option<String>,
+    /// Processes or roles that start only after this one is ready, if both are
+    /// active (the reverse of their `after`; lets an optional add-on such as the
+    /// ROS bridge see a run from its first message).
+    #[serde(default)]
+    pub before: Vec<String>,
     /// Its failure (after restarts) is reported but does not end the run (e.g. a
     /// monitoring bridge).
     #[serde(default)]
@@ -547,6 +645,14 @@ impl Manifest {
             "zenoh.allow_remote_commands" => {
                 self.zenoh.allow_remote_commands = bool_of(self, &value)?
             }
+            "ros2.enabled" => self.ros2.enabled = bool_of(self, &value)?,
+            "ros2.domain_id" => {
+                self.ros2.domain_id = value.parse().map_err(|_| {
+                    bad(self, format!("expected a domain id 0..=232, got {value:?}"))
+                })?
+            }
+            "ros2.router" => self.ros2.router = value,
+            "ros2.prefix" => self.ros2.prefix = value,
             _ => {
                 if let Some(role) = key.strip_prefix("roles.") {
                     self.roles.insert(role.to_string(), value);
@@ -675,8 +781,19 @@ impl Manifest {
                 None => true,
             }
         };
+        check_ros2(self)?;
+        let switched_on = |name: &str, p: &ProcessDef| -> Result<bool, ManifestError> {
+            match p.enabled_by.as_deref() {
+                None => Ok(true),
+                Some("ros2.enabled") => Ok(self.ros2.enabled),
+                Some(other) => Err(self.err(
+                    format!("process.{name}.enabled_by"),
+                    format!("unknown switch {other:?} (expected \"ros2.enabled\")"),
+                )),
+            }
+        };
         for (name, p) in &self.processes {
-            if !p.disabled && role_filled_by(name, p) {
+            if !p.disabled && switched_on(name, p)? && role_filled_by(name, p) {
                 active.insert(name);
             }
         }
@@ -718,6 +835,9 @@ impl Manifest {
             "allow_remote_commands".into(),
             self.zenoh.allow_remote_commands.to_string(),
         );
+        vars.insert("ros2_domain_id".into(), self.ros2.domain_id.to_string());
+        vars.insert("ros2_router".into(), self.ros2.router.trim().to_string());
+        vars.insert("ros2_prefix".into(), self.ros2.prefix.trim().to_string());
         // Variables provided by active processes (`process.X.vars`).
         let mut eff = self.clone();
         let mut provided: BTreeMap<&str, &str> = BTreeMap::new();
@@ -896,6 +1016,23 @@ impl Manifest {
         }
         crate::topology::check(&self.topics, specs.values(), |k, m| self.err(k, m))?;
 
+        // `before` edges: the target waits for this process (when both are active).
+        for name in &active {
+            for (i, b) in self.processes[*name].before.iter().enumerate() {
+                let target = self.roles.get(b).cloned().unwrap_or_else(|| b.clone());
+                if !self.processes.contains_key(&target) {
+                    return Err(self.err(
+                        format!("process.{name}.before[{i}]"),
+                        format!("unknown process or role {b:?}"),
+                    ));
+                }
+                if let Some(t) = specs.get_mut(&target) {
+                    if !t.after.iter().any(|a| a == name) {
+                        t.after.push(name.to_string());
+                    }
+                }
+            }
+        }
         let order = self.start_order(&specs)?;
         let processes = order
             .into_iter()
