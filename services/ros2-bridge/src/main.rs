@@ -38,6 +38,10 @@ struct Args {
     /// Topic prefix: topics are /<prefix>/<robot>/...
     #[arg(long, default_value = "hipponav")]
     prefix: String,
+    /// After the stop request, keep publishing and serving the map cache this many
+    /// ms (within the launcher's grace period), so viewers catch the final state.
+    #[arg(long, default_value_t = 0)]
+    linger_ms: u64,
     /// Log counters every N seconds (0: only at exit).
     #[arg(long, default_value_t = 10)]
     stats_interval: u64,
@@ -117,7 +121,14 @@ fn real_main() -> anyhow::Result<()> {
     let (mut n_map, mut n_pose, mut n_status, mut errors) = (0u64, 0u64, 0u64, 0u64);
     let mut last_log = Instant::now();
     let waitables: [&dyn Waitable; 3] = [&updates, &poses, &statuses];
-    while !stop.load(Ordering::Relaxed) {
+    let mut stop_at: Option<Instant> = None;
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            let at = *stop_at.get_or_insert_with(Instant::now);
+            if at.elapsed() >= Duration::from_millis(a.linger_ms) {
+                break;
+            }
+        }
         wait_any(&waitables, Duration::from_millis(100))?;
         // The stamp is when the update left iceoryx2 (the latency measured in
         // docs/ros2.md starts here).
