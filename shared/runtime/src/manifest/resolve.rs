@@ -27,6 +27,7 @@ impl Manifest {
             );
         }
         crate::topology::check(&self.topics, specs.values(), |k, m| self.err(k, m))?;
+        self.add_before_edges(&active, &mut specs)?;
         let order = self.start_order(&specs)?;
         let processes = order
             .into_iter()
@@ -104,8 +105,19 @@ impl Manifest {
                 None => true,
             }
         };
+        self.check_ros2()?;
+        let switched_on = |name: &str, p: &ProcessDef| -> Result<bool, ManifestError> {
+            match p.enabled_by.as_deref() {
+                None => Ok(true),
+                Some("ros2.enabled") => Ok(self.ros2.enabled),
+                Some(other) => Err(self.err(
+                    format!("process.{name}.enabled_by"),
+                    format!("unknown switch {other:?} (expected \"ros2.enabled\")"),
+                )),
+            }
+        };
         for (name, p) in &self.processes {
-            if !p.disabled && role_filled_by(name, p) {
+            if !p.disabled && switched_on(name, p)? && role_filled_by(name, p) {
                 active.insert(name);
             }
         }
@@ -156,6 +168,9 @@ impl Manifest {
             "allow_remote_commands".into(),
             self.zenoh.allow_remote_commands.to_string(),
         );
+        vars.insert("ros2_domain_id".into(), self.ros2.domain_id.to_string());
+        vars.insert("ros2_router".into(), self.ros2.router.trim().to_string());
+        vars.insert("ros2_prefix".into(), self.ros2.prefix.trim().to_string());
         // Variables provided by active processes (`process.X.vars`).
         let mut eff = self.clone();
         let mut provided: BTreeMap<&str, &str> = BTreeMap::new();
@@ -460,6 +475,82 @@ impl Manifest {
             }
         }
         Ok(order)
+    }
+
+    /// `before` edges: the target waits for this process (when both are active).
+    fn add_before_edges(
+        &self,
+        active: &BTreeSet<&str>,
+        specs: &mut BTreeMap<String, ProcSpec>,
+    ) -> Result<(), ManifestError> {
+        for name in active {
+            for (i, b) in self.processes[*name].before.iter().enumerate() {
+                let target = self.roles.get(b).cloned().unwrap_or_else(|| b.clone());
+                if !self.processes.contains_key(&target) {
+                    return Err(self.err(
+                        format!("process.{name}.before[{i}]"),
+                        format!("unknown process or role {b:?}"),
+                    ));
+                }
+                if let Some(t) = specs.get_mut(&target) {
+                    if !t.after.iter().any(|a| a == name) {
+                        t.after.push(name.to_string());
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The ROS name rules (docs/ros2.md), checked before anything starts.
+    fn check_ros2(&self) -> Result<(), ManifestError> {
+        let r = &self.ros2;
+        if !r.enabled {
+            return Ok(());
+        }
+        if r.domain_id > 232 {
+            return Err(self.err(
+                "ros2.domain_id",
+                format!(
+                    "{}: expected 0..=232 (the ROS_DOMAIN_ID range)",
+                    r.domain_id
+                ),
+            ));
+        }
+        let token_ok = |t: &str| {
+            t.chars().next().is_some_and(|c| !c.is_ascii_digit())
+                && t.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+        };
+        let p = r.prefix.trim().trim_matches('/');
+        if p.is_empty() || !p.split('/').all(token_ok) {
+            return Err(self.err(
+                "ros2.prefix",
+                format!("{:?}: expected ROS name parts of a-z, A-Z, 0-9, '_' (not starting with a digit), e.g. \"hipponav\"", r.prefix),
+            ));
+        }
+        if !token_ok(&self.robot_id) {
+            return Err(self.err(
+                "robot_id",
+                format!("{:?}: ROS 2 topics are /<prefix>/<robot_id>/...: use a-z, A-Z, 0-9, '_' (no '-') with ros2.enabled", self.robot_id),
+            ));
+        }
+        let ep = r.router.trim();
+        let ok = ep.split_once('/').is_some_and(|(proto, addr)| {
+            !proto.is_empty()
+                && addr
+                    .rsplit_once(':')
+                    .is_some_and(|(h, port)| !h.is_empty() && port.parse::<u16>().is_ok())
+        });
+        if !ok {
+            return Err(self.err(
+                "ros2.router",
+                format!(
+                    "{:?}: expected a Zenoh endpoint PROTO/HOST:PORT, e.g. tcp/localhost:7447",
+                    r.router
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 

@@ -38,6 +38,10 @@ pub struct Manifest {
     pub vars: BTreeMap<String, String>,
     #[serde(default)]
     pub zenoh: Zenoh,
+    /// ROS 2 mode (docs/ros2.md): processes with `enabled_by = "ros2.enabled"` run
+    /// only when it is on.
+    #[serde(default)]
+    pub ros2: Ros2,
     /// role → the process that fills it.
     #[serde(default)]
     pub roles: BTreeMap<String, String>,
@@ -93,6 +97,42 @@ impl Default for Zenoh {
     }
 }
 
+/// `[ros2]`: the ROS 2 view of the run (docs/ros2.md), handed to the ROS bridge as
+/// `{ros2_domain_id}`, `{ros2_router}`, `{ros2_prefix}`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2 {
+    #[serde(default)]
+    pub enabled: bool,
+    /// ROS_DOMAIN_ID, 0..=232.
+    #[serde(default)]
+    pub domain_id: u32,
+    /// Zenoh endpoint of the ROS 2 router (`rmw_zenohd`), connected to, never listened on.
+    #[serde(default = "default_ros2_router")]
+    pub router: String,
+    /// Topic prefix: `/<prefix>/<robot>/map` ...
+    #[serde(default = "default_ros2_prefix")]
+    pub prefix: String,
+}
+
+impl Default for Ros2 {
+    fn default() -> Self {
+        Ros2 {
+            enabled: false,
+            domain_id: 0,
+            router: default_ros2_router(),
+            prefix: default_ros2_prefix(),
+        }
+    }
+}
+
+fn default_ros2_router() -> String {
+    "tcp/localhost:7447".into()
+}
+fn default_ros2_prefix() -> String {
+    "hipponav".into()
+}
+
 fn default_listen() -> Vec<String> {
     vec!["tcp/127.0.0.1:7447".into()]
 }
@@ -122,6 +162,13 @@ pub struct ProcessDef {
     /// Do not start this process at all (handy for `--set process.X.disabled=true`).
     #[serde(default)]
     pub disabled: bool,
+    /// Run only when this manifest switch is on; the one switch is `"ros2.enabled"`.
+    pub enabled_by: Option<String>,
+    /// Processes or roles that start only after this one is ready, if both are
+    /// active (the reverse of their `after`; lets an optional add-on such as the
+    /// ROS bridge see a run from its first message).
+    #[serde(default)]
+    pub before: Vec<String>,
     /// Its failure (after restarts) is reported but does not end the run (e.g. a
     /// monitoring bridge).
     #[serde(default)]

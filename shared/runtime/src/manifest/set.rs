@@ -60,6 +60,14 @@ impl Manifest {
             "zenoh.allow_remote_commands" => {
                 self.zenoh.allow_remote_commands = bool_of(self, &value)?
             }
+            "ros2.enabled" => self.ros2.enabled = bool_of(self, &value)?,
+            "ros2.domain_id" => {
+                self.ros2.domain_id = value.parse().map_err(|_| {
+                    bad(self, format!("expected a domain id 0..=232, got {value:?}"))
+                })?
+            }
+            "ros2.router" => self.ros2.router = value,
+            "ros2.prefix" => self.ros2.prefix = value,
             _ => {
                 if let Some(role) = key.strip_prefix("roles.") {
                     self.roles.insert(role.to_string(), value);
