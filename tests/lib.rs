@@ -134,6 +134,31 @@ pub fn free_udp_addr() -> SocketAddr {
         .unwrap()
 }
 
+/// A free TCP port on 127.0.0.1 (bound and released), e.g. for a Zenoh endpoint.
+pub fn free_tcp_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// The Python interpreter (`$PYTHON`, default python3) with `modules` importable
+/// (comma-separated, as in `import zenoh, rosbags`); fails naming `pip` otherwise.
+pub fn python_with(modules: &str, pip: &str) -> String {
+    let py = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+    let o = Command::new(&py)
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {py}: {e} (set PYTHON=... to the interpreter)"));
+    assert!(
+        o.status.success(),
+        "Python modules {modules} missing for {py}: run `{pip}`\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    py
+}
+
 /// A peer a test needs (python3, a Python package, a sibling binary) is missing. In CI
 /// (environment variable `CI` set) that fails the test with the install line; outside
 /// CI it prints one `SKIP:` line naming what is missing, and the caller returns.

@@ -64,11 +64,7 @@ fn spawn_manifest(manifest: &str, out: &Path, tag: &str, sets: &[&str]) -> Child
     // -v: the kill triggers and checks below read the children's log lines.
     cmd.args(["launch", "-v", manifest, "--out"]).arg(out);
     // The Zenoh bridge runs too, on a port of its own (tests run concurrently).
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = system_tests::free_tcp_port();
     let listen = format!("zenoh.listen=tcp/127.0.0.1:{port}");
     for s in [listen.as_str()].iter().chain(sets) {
         cmd.args(["--set", s]);

@@ -12,33 +12,18 @@ use system_tests::*;
 
 const LIMIT: Duration = Duration::from_secs(240);
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 fn python_with_rosbags() -> String {
-    let py = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
-    let o = Command::new(&py)
-        .args(["-c", "import zenoh, rosbags"])
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {py}: {e} (set PYTHON=...)"));
-    assert!(
-        o.status.success(),
-        "eclipse-zenoh or rosbags missing for {py}: pip install eclipse-zenoh==1.10.2 rosbags==0.11.9\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    py
+    system_tests::python_with(
+        "zenoh, rosbags",
+        "pip install eclipse-zenoh==1.10.2 rosbags==0.11.9",
+    )
 }
 
 #[test]
 fn python_ros2_viewer_sees_map_pose_path_tf_and_a_late_joiner_gets_the_map() {
     let py = python_with_rosbags();
-    let router = format!("tcp/127.0.0.1:{}", free_port());
-    let zenoh_listen = format!("tcp/127.0.0.1:{}", free_port());
+    let router = format!("tcp/127.0.0.1:{}", system_tests::free_tcp_port());
+    let zenoh_listen = format!("tcp/127.0.0.1:{}", system_tests::free_tcp_port());
     let out = tempfile::tempdir().unwrap();
     let done = out.path().join("viewer-done");
     // The viewer plays rmw_zenohd: it listens, the bridge connects.
@@ -123,14 +108,17 @@ fn bad_ros2_config_is_refused_at_start() {
         c.args(["--set", "ros2.enabled=true"]);
         c.args([
             "--set",
-            &format!("zenoh.listen=tcp/127.0.0.1:{}", free_port()),
+            &format!(
+                "zenoh.listen=tcp/127.0.0.1:{}",
+                system_tests::free_tcp_port()
+            ),
         ]);
         for s in sets {
             c.args(["--set", s]);
         }
         c.env(
             "HIPPONAV_BUS_PREFIX",
-            format!("hnb{}{}", std::process::id(), free_port()),
+            format!("hnb{}{}", std::process::id(), system_tests::free_tcp_port()),
         )
         .env("NO_COLOR", "1")
         .current_dir(repo())
@@ -155,7 +143,10 @@ fn bad_ros2_config_is_refused_at_start() {
     assert_ne!(code, Some(0));
     assert!(msg.contains("ros2.prefix"), "{msg}");
     // Nobody listens on this port: the bridge fails at start, permanently.
-    let (code, msg) = run(&[&format!("ros2.router=tcp/127.0.0.1:{}", free_port())]);
+    let (code, msg) = run(&[&format!(
+        "ros2.router=tcp/127.0.0.1:{}",
+        system_tests::free_tcp_port()
+    )]);
     assert_eq!(code, Some(78), "{msg}");
     assert!(msg.contains("cannot reach the ROS 2 router"), "{msg}");
 }

@@ -150,11 +150,7 @@ fn overlapping_launches_differing_only_in_out_both_give_the_reference_map() {
 /// run is not disturbed.
 #[test]
 fn clashing_launch_is_refused_with_holder_and_flag() {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = system_tests::free_tcp_port();
     let listen = format!("zenoh.listen=tcp/127.0.0.1:{port}");
     let (a, b) = (tmp("clash-a"), tmp("clash-b"));
     // 100 ms moves: A runs for a few seconds while B, C and D are refused.

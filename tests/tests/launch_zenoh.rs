@@ -11,30 +11,13 @@ const LIMIT: Duration = Duration::from_secs(180);
 const PIP_LINE: &str = "pip install eclipse-zenoh==1.10.2";
 
 fn python_with_zenoh() -> String {
-    let py = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
-    let o = Command::new(&py)
-        .args([
-            "-c",
-            "import zenoh; print(zenoh.__version__ if hasattr(zenoh, '__version__') else '?')",
-        ])
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {py}: {e} (set PYTHON=... to the interpreter)"));
-    assert!(
-        o.status.success(),
-        "the Python package eclipse-zenoh is missing for {py}: run `{PIP_LINE}`\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    py
+    system_tests::python_with("zenoh", PIP_LINE)
 }
 
 #[test]
 fn python_subscriber_sees_spikes_pose_and_map_updates() {
     let py = python_with_zenoh();
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = system_tests::free_tcp_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let out = tempfile::tempdir().unwrap();
     let launch = Command::new(bin("hipponav"))
