@@ -379,7 +379,9 @@ impl<T: Message> IpcSub<T> {
             if now >= deadline {
                 return Ok(None);
             }
-            wait_readable(&[self.listener()], deadline - now)?;
+            // Waits in slices: should a notification ever be lost (a publisher that
+            // was blocked on a full buffer), the queue is checked again soon.
+            wait_readable(&[self.listener()], (deadline - now).min(RECHECK))?;
         }
     }
 
@@ -396,6 +398,9 @@ impl<T: Message> IpcSub<T> {
         &self.listener
     }
 }
+
+/// Longest a blocked receive sleeps before it looks at its queue again.
+const RECHECK: Duration = Duration::from_millis(50);
 
 /// Object-safe view of an [`IpcSub`] for [`wait_any`].
 pub(crate) trait IpcPending {
