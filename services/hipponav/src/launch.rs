@@ -57,6 +57,11 @@ pub struct Args {
     /// same prefix and robot id are refused.
     #[arg(long, env = "HIPPONAV_BUS_PREFIX", value_name = "NAME")]
     pub bus_prefix: Option<String>,
+    /// Record every topic of the run into this MCAP file (the manifest's `recorder`
+    /// process; docs/recording.md). Inspect with `hipponav record info`, re-run with
+    /// `hipponav replay FILE --check`.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 pub fn main(args: Args) -> anyhow::Result<i32> {
@@ -67,6 +72,9 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
             console::error(&format!("hipponav launch: error: {e}"));
             return Ok(exit::USAGE);
         }
+    }
+    if let Some(f) = &args.record {
+        crate::record::enable_in_manifest(&mut manifest, f).map_err(exit::permanent)?;
     }
     let mut bins = BinSearch::next_to_current_exe();
     bins.allow_missing = args.dry_run;
@@ -112,6 +120,9 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
     claims::lock_out(&plan.out, &mut held, &note).map_err(exit::permanent)?;
     claims::take(&claims, &mut held, &note).map_err(exit::permanent)?;
 
+    if args.record.is_some() {
+        crate::record::write_launch_meta(&plan).map_err(exit::permanent)?;
+    }
     let report_path = plan.out.join("launch.json");
     let log_dir = plan.out.join("logs");
     console::info(&format!(

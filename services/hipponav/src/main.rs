@@ -10,8 +10,11 @@ mod export;
 mod launch;
 mod outcome;
 mod poc;
+mod record;
 mod replay;
+mod replay_run;
 mod run;
+mod run_record;
 
 /// hipponav — spike-based hippocampus + PPC navigation runtime.
 #[derive(Parser)]
@@ -35,6 +38,8 @@ enum Cmd {
     Poc(poc::Args),
     /// Replay recorded spike trains through the engine (e.g. the STDP fidelity check).
     Replay(replay::Args),
+    /// Inspect an MCAP recording of a run (`record info FILE.mcap`).
+    Record(record::Args),
     /// Run one navigation experiment in a single process.
     Run(run::Args),
     /// Start the multi-process runtime from a launch manifest.
@@ -62,6 +67,7 @@ fn main() -> std::process::ExitCode {
     let res = match cli.cmd {
         Cmd::Poc(a) => poc::main(a).map(|()| 0),
         Cmd::Replay(a) => replay::main(a).map(|()| 0),
+        Cmd::Record(a) => record::main(a).map(|()| 0),
         Cmd::Run(a) => run::main(a),
         Cmd::Launch(a) => launch::main(a),
         Cmd::Bench(a) => bench::main(a).map(|()| 0),

@@ -1,4 +1,5 @@
-//! `hipponav replay stdp`: the STDP fidelity check of docs/experiments.md#reference-data-formats — rebuild the
+//! `hipponav replay FILE.mcap [--check]`: re-run a recorded run (see
+//! `replay_run`). `hipponav replay stdp`: the STDP fidelity check of docs/experiments.md#reference-data-formats — rebuild the
 //! CA3cue / CA3cont trains behind a recorded out_mem_spikes.txt, drive the CA3
 //! plastic projection with them and print the final weights (final_w.txt format).
 use anyhow::Context;
@@ -7,9 +8,20 @@ use clap::Subcommand;
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
+#[command(
+    args_conflicts_with_subcommands = true,
+    after_help = "Examples:
+  hipponav launch launch/sim-6x6.toml --record /tmp/six.mcap
+  hipponav replay /tmp/six.mcap --check
+  hipponav replay /tmp/six.mcap --set decoder=compact"
+)]
 pub struct Args {
     #[command(subcommand)]
-    which: Which,
+    which: Option<Which>,
+    /// An MCAP recording (`hipponav launch --record`, `hipponav run --record`) to re-run.
+    file: Option<PathBuf>,
+    #[command(flatten)]
+    run: crate::replay_run::ReplayArgs,
 }
 
 #[derive(Subcommand)]
@@ -33,13 +45,21 @@ enum Which {
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
+    let Some(which) = args.which else {
+        let Some(file) = args.file else {
+            anyhow::bail!(
+                "replay: give a recording (FILE.mcap) or a subcommand (stdp); see --help"
+            );
+        };
+        return crate::replay_run::main(&file, args.run);
+    };
     let Which::Stdp {
         width,
         height,
         ol_spikes,
         out,
         compare,
-    } = args.which;
+    } = which;
     let l = brain::layout(width, height)?;
     let what = ol_spikes.display().to_string();
     let text = std::fs::read_to_string(&ol_spikes).with_context(|| format!("reading {what}"))?;

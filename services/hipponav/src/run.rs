@@ -48,6 +48,10 @@ pub struct Args {
     /// Do not write spikes.csv / spike lists / PNGs (large grids).
     #[arg(long)]
     pub no_spikes: bool,
+    /// Record every message of the run (the topics of the multi-process run) into
+    /// this MCAP file (docs/recording.md); lockstep only.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 pub fn options(a: &Args) -> RunOptions {
@@ -174,8 +178,18 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
         },
         a.out.display()
     );
-    let r =
-        run_world(&world, &opts, rec).with_context(|| format!("running {}", a.world.display()))?;
+    let (r, recording) = match &a.record {
+        None => (
+            run_world(&world, &opts, rec)
+                .with_context(|| format!("running {}", a.world.display()))?,
+            None,
+        ),
+        Some(f) => {
+            let (r, w) = crate::run_record::run(&world, &a.world, &opts, rec, f)
+                .with_context(|| format!("running {}", a.world.display()))?;
+            (r, Some((w, f)))
+        }
+    };
     let s = &r.summary;
     say!("\nfinal map (memory sweep):");
     say!(
@@ -200,6 +214,10 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
     let verdict = crate::outcome::from_summary(s);
     let files = write_outputs(&world, &r, &a.out, &opts, !a.no_spikes)?;
     say!("outputs in {}: {}", a.out.display(), files.join(" "));
+    if let Some((w, f)) = recording {
+        let n = w.finish(&a.out)?;
+        say!("recorded {n} messages to {}", f.display());
+    }
     for l in verdict.lines() {
         crate::console::result(&l);
     }

@@ -1,0 +1,758 @@
+//! `hipponav replay FILE.mcap [--check] [--set KEY=VALUE]` (docs/recording.md#replay):
+//! re-run a recorded run in this process — a fresh spiking core and the navigation
+//! controller in lockstep, the recorded robot replies standing in for the robot —
+//! and compare every regenerated message with the recording: injected and output
+//! spikes, robot commands, map updates, weight snapshots, the final map and weights.
+//!
+//! The in-process controller and core give the same messages as the multi-process
+//! run (tests/tests/launch_e2e.rs checks the files; this checks every message), so
+//! one replay serves recordings of `hipponav launch` and of `hipponav run`.
+use anyhow::{anyhow, bail, Context};
+use brain::Decoder;
+use experiment::core::{sweep, BrainCore};
+use nav::{Config, Controller, CoreIo, Heading, NavError, Observer, Reading, RobotIo, Spike, Task};
+use protocol::{
+    CmdKind, MapUpdate, Population, Reached, ReplyKind, RobotCmd, RobotReply, SpikeBatch,
+    WeightChunk,
+};
+use record::Recording;
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+/// The first difference between the replay and the recording.
+#[derive(Debug, Clone)]
+pub struct Divergence {
+    pub topic: &'static str,
+    /// The message's own seq, or its MCAP sequence number for messages without one.
+    pub seq: u64,
+    pub tick: u64,
+    pub field: String,
+    pub recorded: String,
+    pub replayed: String,
+}
+
+impl std::fmt::Display for Divergence {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "topic {}, seq {}, tick {}: field {}: recorded {}, replay {}",
+            self.topic, self.seq, self.tick, self.field, self.recorded, self.replayed
+        )
+    }
+}
+
+/// The recorded streams, in order, without the duplicates a resend adds.
+struct Streams {
+    /// (tick, population code, neuron, MCAP sequence of the batch)
+    spikes: Vec<(u64, u32, u32, u32)>,
+    spike_batches: usize,
+    /// (tick, neuron, MCAP sequence)
+    inject: Vec<(u64, u32, u32)>,
+    inject_batches: usize,
+    cmds: Vec<RobotCmd>,
+    replies: HashMap<u64, RobotReply>,
+    updates: Vec<MapUpdate>,
+    /// (tick, row-major [cue][content] weights)
+    snapshots: Vec<(u64, Vec<f32>, u32)>,
+    last_reached: u64,
+}
+
+fn streams(r: &Recording) -> anyhow::Result<Streams> {
+    let batches: Vec<(u32, SpikeBatch)> = r.decode_seq("core/spikes")?;
+    let mut spikes = Vec::new();
+    for (seq, b) in &batches {
+        for &n in b.neurons.as_slice() {
+            spikes.push((b.tick, b.population, n, *seq));
+        }
+    }
+    let inj: Vec<(u32, SpikeBatch)> = r.decode_seq("core/inject")?;
+    let mut inject = Vec::new();
+    for (seq, b) in &inj {
+        for &n in b.neurons.as_slice() {
+            inject.push((b.tick, n, *seq));
+        }
+    }
+    let mut seen = std::collections::HashSet::new();
+    let cmds: Vec<RobotCmd> = r
+        .decode::<RobotCmd>("robot/cmd")?
+        .into_iter()
+        .filter(|c| seen.insert(c.seq))
+        .collect();
+    if let Some(c) = cmds.iter().find(|c| c.kind == CmdKind::Reset.code()) {
+        bail!(
+            "{}: robot/cmd seq {} is a Reset: the run was rewound after a restart, and a replay follows one unbroken run only",
+            r.path,
+            c.seq
+        );
+    }
+    let mut replies = HashMap::new();
+    for x in r.decode::<RobotReply>("robot/reply")? {
+        replies.entry(x.seq).or_insert(x);
+    }
+    let mut seen = std::collections::HashSet::new();
+    let updates: Vec<MapUpdate> = r
+        .decode::<MapUpdate>("map/update")?
+        .into_iter()
+        .filter(|u| seen.insert(u.seq))
+        .collect();
+    // Snapshots: chunks grouped by snapshot id, complete ones only, once each.
+    let mut snaps: BTreeMap<u64, (Vec<f32>, u32, u32, u32)> = BTreeMap::new();
+    for (seq, c) in r.decode_seq::<WeightChunk>("core/weights")? {
+        let e = snaps.entry(c.snapshot).or_insert_with(|| {
+            (
+                vec![f32::NAN; (c.cues * c.contents) as usize],
+                0,
+                c.chunks,
+                seq,
+            )
+        });
+        let o = c.offset as usize;
+        let w = c.weights.as_slice();
+        if o + w.len() <= e.0.len() && e.0[o].is_nan() {
+            e.0[o..o + w.len()].copy_from_slice(w);
+            e.1 += 1;
+        }
+    }
+    let snapshots = snaps
+        .into_iter()
+        .filter(|(_, (_, got, n, _))| got == n)
+        .map(|(t, (w, _, _, seq))| (t, w, seq))
+        .collect();
+    let last_reached = r
+        .decode::<Reached>("core/reached")?
+        .iter()
+        .map(|x| x.tick)
+        .max()
+        .unwrap_or(0);
+    Ok(Streams {
+        spikes,
+        spike_batches: batches.len(),
+        inject,
+        inject_batches: inj.len(),
+        cmds,
+        replies,
+        updates,
+        snapshots,
+        last_reached,
+    })
+}
+
+/// Shared between the core, the robot and the observer of the replay.
+struct Check {
+    s: Streams,
+    spike_pos: usize,
+    inject_pos: usize,
+    cmd_pos: usize,
+    update_pos: usize,
+    snap_pos: usize,
+    first: Option<Divergence>,
+}
+
+impl Check {
+    fn diverge(&mut self, d: Divergence) {
+        if self.first.is_none() {
+            self.first = Some(d);
+        }
+    }
+    fn stop_err(&self) -> NavError {
+        NavError::Core(format!(
+            "replay diverged: {}",
+            self.first
+                .as_ref()
+                .map(|d| d.to_string())
+                .unwrap_or_default()
+        ))
+    }
+}
+
+type Shared = std::rc::Rc<std::cell::RefCell<Check>>;
+
+fn pop_name(code: u32) -> String {
+    Population::from_code(code)
+        .map(|p| format!("{p:?}"))
+        .unwrap_or_else(|| code.to_string())
+}
+
+/// The core: a fresh brain whose injections, output spikes and weights are
+/// compared with the recording as they happen.
+struct ReplayCore {
+    brain: BrainCore,
+    chk: Shared,
+    cues: u32,
+}
+
+impl ReplayCore {
+    fn compare_spikes(&mut self, out: &[Spike]) {
+        // The core service publishes one batch per (tick, population) in the order
+        // Il, Ol, PpcOut (services/spiking-core publish_spikes): the same order here.
+        let mut i = 0;
+        let mut ordered: Vec<&Spike> = Vec::with_capacity(out.len());
+        while i < out.len() {
+            let t = out[i].tick;
+            let mut j = i;
+            while j < out.len() && out[j].tick == t {
+                j += 1;
+            }
+            for pop in [Population::Il, Population::Ol, Population::PpcOut] {
+                ordered.extend(out[i..j].iter().filter(|s| s.pop == pop));
+            }
+            i = j;
+        }
+        let mut c = self.chk.borrow_mut();
+        for s in ordered {
+            let k = c.spike_pos;
+            match c.s.spikes.get(k).copied() {
+                None => {
+                    c.diverge(Divergence {
+                        topic: "core/spikes",
+                        seq: 0,
+                        tick: s.tick,
+                        field: "(message)".into(),
+                        recorded: "no more spikes".into(),
+                        replayed: format!("{:?} neuron {} at tick {}", s.pop, s.neuron, s.tick),
+                    });
+                    return;
+                }
+                Some((tick, pop, n, seq)) => {
+                    let (field, rec, rep) = if tick != s.tick {
+                        ("tick", tick.to_string(), s.tick.to_string())
+                    } else if pop != s.pop.code() {
+                        ("population", pop_name(pop), format!("{:?}", s.pop))
+                    } else if n != s.neuron {
+                        ("neurons[]", n.to_string(), s.neuron.to_string())
+                    } else {
+                        c.spike_pos += 1;
+                        continue;
+                    };
+                    c.diverge(Divergence {
+                        topic: "core/spikes",
+                        seq: seq as u64,
+                        tick,
+                        field: field.into(),
+                        recorded: rec,
+                        replayed: rep,
+                    });
+                    return;
+                }
+            }
+        }
+    }
+
+    /// Recorded snapshots taken at `tick`.
+    fn compare_snapshots(&mut self, now: u64) {
+        let w = self.brain.ca3_weights();
+        let mut c = self.chk.borrow_mut();
+        while c.snap_pos < c.s.snapshots.len() && c.s.snapshots[c.snap_pos].0 <= now {
+            let (tick, rec, seq) = c.s.snapshots[c.snap_pos].clone();
+            c.snap_pos += 1;
+            if tick != now {
+                c.diverge(Divergence {
+                    topic: "core/weights",
+                    seq: seq as u64,
+                    tick,
+                    field: "snapshot".into(),
+                    recorded: format!("a snapshot at tick {tick}"),
+                    replayed: format!("no stop at that tick (ran to {now})"),
+                });
+                return;
+            }
+            let mut flat = vec![0f32; rec.len()];
+            for &(cue, k, x) in &w {
+                if cue < self.cues && k < 8 {
+                    flat[(cue * 8 + k) as usize] = x as f32;
+                }
+            }
+            if let Some(i) = (0..rec.len()).find(|&i| rec[i].to_bits() != flat[i].to_bits()) {
+                c.diverge(Divergence {
+                    topic: "core/weights",
+                    seq: seq as u64,
+                    tick,
+                    field: format!("weights[{i}] (cue {}, content {})", i / 8, i % 8),
+                    recorded: rec[i].to_string(),
+                    replayed: flat[i].to_string(),
+                });
+                return;
+            }
+        }
+    }
+}
+
+impl CoreIo for ReplayCore {
+    fn inject(&mut self, spikes: &[(u64, u32)]) -> Result<(), NavError> {
+        {
+            let mut c = self.chk.borrow_mut();
+            for &(t, n) in spikes {
+                let k = c.inject_pos;
+                match c.s.inject.get(k).copied() {
+                    Some((rt, rn, _)) if rt == t && rn == n => c.inject_pos += 1,
+                    other => {
+                        let (seq, rec) = match other {
+                            Some((rt, rn, seq)) => {
+                                (seq as u64, format!("neuron {rn} at tick {rt}"))
+                            }
+                            None => (0, "no more injections".into()),
+                        };
+                        c.diverge(Divergence {
+                            topic: "core/inject",
+                            seq,
+                            tick: t,
+                            field: "tick/neurons[]".into(),
+                            recorded: rec,
+                            replayed: format!("neuron {n} at tick {t}"),
+                        });
+                        return Err(c.stop_err());
+                    }
+                }
+            }
+        }
+        self.brain.inject(spikes)
+    }
+
+    fn run_until(&mut self, tick: u64, sink: &mut dyn FnMut(Spike)) -> Result<(), NavError> {
+        let mut out = Vec::new();
+        self.brain.run_until(tick, &mut |s| out.push(s))?;
+        self.compare_spikes(&out);
+        self.compare_snapshots(tick);
+        if self.chk.borrow().first.is_some() {
+            return Err(self.chk.borrow().stop_err());
+        }
+        for s in out {
+            sink(s);
+        }
+        Ok(())
+    }
+}
+
+/// The robot: the recorded replies, handed out for the commands the replay sends
+/// (which must be the recorded ones).
+struct RecordedRobot {
+    chk: Shared,
+    /// The tick the controller is at (for messages; the robot has no clock).
+    tick: std::rc::Rc<std::cell::Cell<u64>>,
+}
+
+impl RecordedRobot {
+    fn next(&mut self, kind: CmdKind, dir: Option<Heading>) -> Result<RobotReply, NavError> {
+        let mut c = self.chk.borrow_mut();
+        let tick = self.tick.get();
+        let want = match dir {
+            Some(d) => format!("{kind:?} {}", d.name()),
+            None => format!("{kind:?}"),
+        };
+        let Some(cmd) = c.s.cmds.get(c.cmd_pos).copied() else {
+            c.diverge(Divergence {
+                topic: "robot/cmd",
+                seq: 0,
+                tick,
+                field: "(message)".into(),
+                recorded: "no more commands".into(),
+                replayed: want,
+            });
+            return Err(c.stop_err());
+        };
+        c.cmd_pos += 1;
+        let rec_dir = Heading::from_code(cmd.direction as u32);
+        let same_kind = cmd.kind == kind.code();
+        let same_dir = dir.is_none() || rec_dir == dir;
+        if !same_kind || !same_dir {
+            let rec = match CmdKind::try_from(cmd.kind) {
+                Ok(CmdKind::Move) => format!("Move {}", rec_dir.map(|h| h.name()).unwrap_or("?")),
+                Ok(k) => format!("{k:?}"),
+                Err(e) => e.to_string(),
+            };
+            c.diverge(Divergence {
+                topic: "robot/cmd",
+                seq: cmd.seq,
+                tick,
+                field: if same_kind { "direction" } else { "kind" }.into(),
+                recorded: rec,
+                replayed: want,
+            });
+            return Err(c.stop_err());
+        }
+        match c.s.replies.get(&cmd.seq) {
+            Some(r) => Ok(*r),
+            None => Err(NavError::Robot(format!(
+                "the recording has no robot/reply for robot/cmd seq {} (the run ended there?)",
+                cmd.seq
+            ))),
+        }
+    }
+}
+
+fn reply_error(r: &RobotReply) -> NavError {
+    NavError::Robot(format!(
+        "recorded reply seq {}: {}",
+        r.seq,
+        r.detail.as_str()
+    ))
+}
+
+impl RobotIo for RecordedRobot {
+    fn scan(&mut self) -> Result<[Reading; 3], NavError> {
+        let r = self.next(CmdKind::Scan, None)?;
+        if r.kind != ReplyKind::Scan.code() {
+            return Err(reply_error(&r));
+        }
+        let readings = r
+            .readings()
+            .map_err(|e| NavError::Robot(format!("recorded reply seq {}: {e}", r.seq)))?;
+        // As the planner's BusRobot: a lost reading counts as an obstacle.
+        Ok(readings.map(|x| match x {
+            Reading::Missing => Reading::Obstacle,
+            x => x,
+        }))
+    }
+    fn step(&mut self, dir: Heading) -> Result<(), NavError> {
+        let r = self.next(CmdKind::Move, Some(dir))?;
+        if r.kind != ReplyKind::MoveDone.code() {
+            return Err(reply_error(&r));
+        }
+        Ok(())
+    }
+}
+
+/// Map updates compared as the controller learns.
+struct Obs {
+    chk: Shared,
+    tick: std::rc::Rc<std::cell::Cell<u64>>,
+}
+
+impl Observer for Obs {
+    fn learn(&mut self, p: u32, k: u8, tick: u64) {
+        self.tick.set(tick);
+        let mut c = self.chk.borrow_mut();
+        match c.s.updates.get(c.update_pos).copied() {
+            Some(u) if u.position == p && u.state == k && u.tick == tick => c.update_pos += 1,
+            Some(u) => {
+                let (field, rec, rep) = if u.tick != tick {
+                    ("tick", u.tick.to_string(), tick.to_string())
+                } else if u.position != p {
+                    ("position", u.position.to_string(), p.to_string())
+                } else {
+                    ("state", u.state.to_string(), k.to_string())
+                };
+                c.diverge(Divergence {
+                    topic: "map/update",
+                    seq: u.seq,
+                    tick: u.tick,
+                    field: field.into(),
+                    recorded: rec,
+                    replayed: rep,
+                })
+            }
+            None => c.diverge(Divergence {
+                topic: "map/update",
+                seq: 0,
+                tick,
+                field: "(message)".into(),
+                recorded: "no more map updates".into(),
+                replayed: format!("state {k} at position {p}"),
+            }),
+        }
+    }
+    fn moved(&mut self, _from: u32, _to: u32, _dir: Heading, tick: u64) {
+        self.tick.set(tick);
+    }
+    fn iteration(&mut self, r: &nav::controller::IterationReport, _cp: &nav::Checkpoint) {
+        self.tick.set(r.tick_end);
+    }
+}
+
+/// What the replay found.
+pub struct Outcome {
+    pub divergence: Option<Divergence>,
+    /// Messages compared per topic.
+    pub compared: BTreeMap<&'static str, usize>,
+    /// Result files compared with the recording's attachments.
+    pub files: Vec<String>,
+    pub summary: Option<nav::Summary>,
+    /// Why the replay stopped early, when not at a divergence.
+    pub error: Option<String>,
+}
+
+/// Options of the recorded run, with `--set` overrides applied.
+pub struct RunSetup {
+    pub world: nav::World,
+    pub config: Config,
+    pub decoder: Decoder,
+}
+
+fn value_enum<T: clap::ValueEnum>(key: &str, v: &str) -> anyhow::Result<T> {
+    T::from_str(v, true).map_err(|e| anyhow!("run metadata / --set {key}={v}: {e}"))
+}
+
+pub fn setup(r: &Recording, sets: &[String]) -> anyhow::Result<RunSetup> {
+    let mut run = r
+        .meta(record::meta::RUN)
+        .cloned()
+        .ok_or_else(|| anyhow!("{}: metadata record `run` missing: not a recording of a hipponav run (or of an older hipponav)", r.path))?;
+    for s in sets {
+        let (k, v) = s
+            .split_once('=')
+            .ok_or_else(|| anyhow!("--set {s}: expected KEY=VALUE"))?;
+        const KEYS: &[&str] = &["decoder", "sensing", "timing", "quirks", "max-iterations"];
+        let k = k.trim().replace('_', "-");
+        if !KEYS.contains(&k.as_str()) {
+            bail!(
+                "--set {s}: unknown key {k:?}; expected one of {}",
+                KEYS.join(", ")
+            );
+        }
+        run.insert(k, v.trim().to_string());
+    }
+    let w = r.meta(record::meta::WORLD).ok_or_else(|| {
+        anyhow!(
+            "{}: metadata record `world` missing: the replay cannot build the world",
+            r.path
+        )
+    })?;
+    let text = w
+        .get("toml")
+        .ok_or_else(|| anyhow!("{}: metadata world.toml missing", r.path))?;
+    let wpath = w.get("path").cloned().unwrap_or_else(|| "world".into());
+    let stem = Path::new(&wpath)
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "world".into());
+    let world = nav::World::parse(
+        text,
+        &format!("{} (metadata world.toml, recorded from {wpath})", r.path),
+        &stem,
+    )
+    .map_err(|e| anyhow!("the recorded world cannot be built: {e}"))?;
+    let get = |k: &str| run.get(k).map(String::as_str);
+    let sensing: runtime::cli::SensingArg =
+        value_enum("sensing", get("sensing").unwrap_or("world"))?;
+    let timing: runtime::cli::TimingArg =
+        value_enum("timing", get("timing").unwrap_or("simulator"))?;
+    let quirks: runtime::cli::QuirksArg = value_enum("quirks", get("quirks").unwrap_or("paper"))?;
+    let decoder: Decoder = value_enum("decoder", get("decoder").unwrap_or("gate"))?;
+    let max_iterations = match get("max-iterations") {
+        Some(v) => Some(
+            v.parse()
+                .map_err(|e| anyhow!("run metadata max-iterations={v}: {e}"))?,
+        ),
+        None => None,
+    };
+    if get("clock").is_some_and(|c| c != "lockstep") {
+        bail!(
+            "{}: metadata run.clock = {:?}: only lockstep runs repeat exactly; a real-time run cannot be replayed bit for bit",
+            r.path,
+            get("clock").unwrap_or_default()
+        );
+    }
+    Ok(RunSetup {
+        world,
+        config: Config {
+            sensing: sensing.into(),
+            quirks: quirks.into(),
+            timing: timing.into(),
+            max_iterations,
+            ..Config::default()
+        },
+        decoder,
+    })
+}
+
+pub fn replay(r: &Recording, setup: &RunSetup) -> anyhow::Result<Outcome> {
+    let s = streams(r)?;
+    let counts = (
+        s.spike_batches,
+        s.inject_batches,
+        s.cmds.len(),
+        s.updates.len(),
+        s.snapshots.len(),
+    );
+    let last_reached = s.last_reached;
+    let chk: Shared = std::rc::Rc::new(std::cell::RefCell::new(Check {
+        s,
+        spike_pos: 0,
+        inject_pos: 0,
+        cmd_pos: 0,
+        update_pos: 0,
+        snap_pos: 0,
+        first: None,
+    }));
+    let w = &setup.world;
+    let tick = std::rc::Rc::new(std::cell::Cell::new(0u64));
+    let mut core = ReplayCore {
+        brain: BrainCore::new(w.width, w.height, setup.decoder)?,
+        chk: chk.clone(),
+        cues: w.positions(),
+    };
+    let mut robot = RecordedRobot {
+        chk: chk.clone(),
+        tick: tick.clone(),
+    };
+    let mut obs = Obs {
+        chk: chk.clone(),
+        tick: tick.clone(),
+    };
+    let mut ctl = Controller::new(Task::from_world(w), setup.config.clone());
+    let res = ctl.run(&mut core, &mut robot, &mut obs);
+    let mut out = Outcome {
+        divergence: None,
+        compared: BTreeMap::new(),
+        files: Vec::new(),
+        summary: None,
+        error: None,
+    };
+    match res {
+        Ok(sm) => out.summary = Some(sm),
+        Err(e) if chk.borrow().first.is_some() => drop(e),
+        Err(e) => out.error = Some(e.to_string()),
+    }
+    if out.error.is_none() && chk.borrow().first.is_none() {
+        // The planner's final grant may go past the controller's last tick.
+        if last_reached > core.brain.0.now().saturating_sub(1) {
+            let _ = core.run_until(last_reached, &mut |_| {});
+        }
+        core.compare_snapshots(u64::MAX);
+        finish(&mut core, r, setup, &mut out)?;
+    }
+    let c = chk.borrow();
+    if out.error.is_none() && c.first.is_none() {
+        // Everything recorded must have been regenerated.
+        let left = [
+            ("core/spikes", c.s.spikes.len() - c.spike_pos),
+            ("core/inject", c.s.inject.len() - c.inject_pos),
+            ("robot/cmd", c.s.cmds.len() - c.cmd_pos),
+            ("map/update", c.s.updates.len() - c.update_pos),
+        ];
+        for (topic, n) in left {
+            if n > 0 {
+                out.divergence = Some(Divergence {
+                    topic,
+                    seq: 0,
+                    tick: ctl.checkpoint().tick,
+                    field: "(message)".into(),
+                    recorded: format!("{n} more (spikes / commands / updates)"),
+                    replayed: "the run ended".into(),
+                });
+                break;
+            }
+        }
+    }
+    if out.divergence.is_none() {
+        out.divergence = c.first.clone();
+    }
+    out.compared.insert("core/spikes", counts.0);
+    out.compared.insert("core/inject", counts.1);
+    out.compared.insert("robot/cmd", counts.2);
+    out.compared.insert("robot/reply", counts.2);
+    out.compared.insert("map/update", counts.3);
+    out.compared.insert("core/weights", counts.4);
+    Ok(out)
+}
+
+/// The final map and weights against the recorded result files.
+fn finish(
+    core: &mut ReplayCore,
+    r: &Recording,
+    setup: &RunSetup,
+    out: &mut Outcome,
+) -> anyhow::Result<()> {
+    let w = &setup.world;
+    let weights = core.brain.ca3_weights();
+    let (map, _) = sweep(w.width, w.height, setup.decoder, &weights).context("memory sweep")?;
+    let files = [
+        (
+            "final_map.txt",
+            nav::output::format_map(&map, w.width, w.height),
+        ),
+        ("final_w.txt", nav::output::format_weights(&weights)),
+    ];
+    for (name, mine) in files {
+        let Some(rec) = r.attachments.get(name) else {
+            continue;
+        };
+        let rec = String::from_utf8_lossy(rec);
+        if rec.trim_end() != mine.trim_end() {
+            let at = rec
+                .bytes()
+                .zip(mine.bytes())
+                .position(|(a, b)| a != b)
+                .unwrap_or(rec.len().min(mine.len()));
+            let show = |s: &str| {
+                s.get(at.saturating_sub(10)..(at + 20).min(s.len()))
+                    .unwrap_or("")
+                    .to_string()
+            };
+            out.divergence.get_or_insert(Divergence {
+                topic: "attachment",
+                seq: 0,
+                tick: core.brain.0.now(),
+                field: format!("{name} byte {at}"),
+                recorded: format!("{:?}", show(&rec)),
+                replayed: format!("{:?}", show(&mine)),
+            });
+            return Ok(());
+        }
+        out.files.push(name.to_string());
+    }
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub struct ReplayArgs {
+    /// Compare every regenerated message with the recording; exit 1 at the first difference.
+    #[arg(long)]
+    pub check: bool,
+    /// Change the model before replaying (decoder, sensing, timing, quirks,
+    /// max-iterations); the replay runs while the recorded robot answers still apply
+    /// and says where the paths part.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+pub fn main(file: &Path, a: ReplayArgs) -> anyhow::Result<()> {
+    let r = Recording::open(file).map_err(runtime::exit::permanent)?;
+    if let Some((off, why)) = &r.truncated {
+        return Err(runtime::exit::permanent(anyhow!(
+            "{}: truncated at byte {off} ({why}): a replay needs the whole run (`hipponav record info` shows what is there)",
+            r.path
+        )));
+    }
+    r.check_schemas().map_err(runtime::exit::permanent)?;
+    let setup = setup(&r, &a.set).map_err(runtime::exit::permanent)?;
+    let t0 = std::time::Instant::now();
+    let out = replay(&r, &setup)?;
+    let wall = t0.elapsed().as_secs_f64();
+    let total: usize = out.compared.values().sum::<usize>() + out.files.len();
+    let list: Vec<String> = out
+        .compared
+        .iter()
+        .map(|(t, n)| format!("{t} {n}"))
+        .collect();
+    if let Some(e) = &out.error {
+        bail!("replay stopped: {e}");
+    }
+    if !a.set.is_empty() {
+        match &out.divergence {
+            Some(d) => println!("with {}: the paths part at {d}", a.set.join(" ")),
+            None => println!(
+                "with {}: the replay follows the recording to its end ({total} messages)",
+                a.set.join(" ")
+            ),
+        }
+        return Ok(());
+    }
+    match &out.divergence {
+        Some(d) if a.check => bail!("replay differs from the recording: first divergence: {d}"),
+        Some(d) => println!("replay differs from the recording: first divergence: {d}"),
+        None => {
+            let s = out.summary.as_ref();
+            println!(
+                "replay matches the recording: {total} messages compared ({}{}{}), 0 differences; {} iterations, {} ticks, goal {} ({wall:.2} s)",
+                list.join(", "),
+                if out.files.is_empty() { "" } else { ", " },
+                out.files.join(", "),
+                s.map(|s| s.iterations).unwrap_or(0),
+                s.map(|s| s.ticks).unwrap_or(0),
+                if s.is_some_and(|s| s.goal_reached) { "reached" } else { "not reached" },
+            );
+        }
+    }
+    Ok(())
+}
