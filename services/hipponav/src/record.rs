@@ -61,6 +61,7 @@ fn info_json(r: &Recording) -> serde_json::Value {
         "file": r.path,
         "size": r.size,
         "messages": r.messages.len(),
+        "payload_bytes": r.messages.iter().map(|m| m.data.len()).sum::<usize>(),
         "chunks": r.chunks,
         "complete": r.complete,
         "truncated_at": r.truncated.as_ref().map(|t| t.0),
@@ -104,7 +105,11 @@ fn print_info(r: &Recording, full: bool) {
             r.size as f64 / (t.max(1) as f64 / 1000.0)
         );
     }
-    println!("messages : {}", r.messages.len());
+    let payload: usize = r.messages.iter().map(|m| m.data.len()).sum();
+    println!(
+        "messages : {} ({payload} bytes of JSON payload before compression)",
+        r.messages.len()
+    );
     let counts = r.counts();
     let w = r
         .channels

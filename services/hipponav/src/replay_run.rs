@@ -715,6 +715,12 @@ pub fn main(file: &Path, a: ReplayArgs) -> anyhow::Result<()> {
         )));
     }
     r.check_schemas().map_err(runtime::exit::permanent)?;
+    if r.decode::<protocol::Grant>("core/grant")?.is_empty() {
+        return Err(runtime::exit::permanent(anyhow!(
+            "{}: no core/grant message: the recording holds no run (it failed before the planner started, or the recorder started late)",
+            r.path
+        )));
+    }
     let setup = setup(&r, &a.set).map_err(runtime::exit::permanent)?;
     let t0 = std::time::Instant::now();
     let out = replay(&r, &setup)?;

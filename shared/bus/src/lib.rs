@@ -207,7 +207,9 @@ impl Default for BusConfig {
             // heartbeat publishers, the bridge's, and watchers (planner, launcher,
             // bridge): 8 was too few for a launch with the Zenoh bridge.
             max_subscribers: 16,
-            max_publishers: 16,
+            // Every service has a status and a heartbeat publisher: 16 was too few
+            // for robot-link + emulator + bridge + the recorder (docs/recording.md).
+            max_publishers: 24,
             max_nodes: 32,
             send_timeout: Duration::from_secs(2),
             linger: Duration::from_millis(50),
