@@ -22,8 +22,21 @@ fn tmp(tag: &str) -> PathBuf {
 
 /// `hipponav launch MANIFEST --out OUT [--record FILE]`, own bus prefix and Zenoh port.
 fn spawn(manifest: &str, out: &Path, tag: &str, record: Option<&Path>) -> std::process::Child {
+    spawn_with(manifest, out, tag, record, &[])
+}
+
+fn spawn_with(
+    manifest: &str,
+    out: &Path,
+    tag: &str,
+    record: Option<&Path>,
+    sets: &[&str],
+) -> std::process::Child {
     let mut cmd = Command::new(bin("hipponav"));
     cmd.args(["launch", manifest, "--out"]).arg(out);
+    for s in sets {
+        cmd.args(["--set", s]);
+    }
     let port = free_tcp_port();
     cmd.args(["--set", &format!("zenoh.listen=tcp/127.0.0.1:{port}")]);
     if let Some(f) = record {
@@ -152,6 +165,53 @@ fn robot_emu_recording_replays_without_the_emulator() {
     record_and_replay("launch/robot-emu-4x4.toml", "emu");
 }
 
+#[test]
+fn spinnaker_4x4_recording_replays_without_the_board() {
+    record_and_replay("launch/spinnaker-4x4.toml", "spin");
+}
+
+/// `hipponav run --record`: the in-process run records the same topics; its
+/// replay checks out, and its result files equal the run's.
+#[test]
+fn in_process_run_recording_replays() {
+    let d = tmp("inproc");
+    let out = d.join("out");
+    let file = d.join("run.mcap");
+    let o = hipponav(
+        &[
+            "run".as_ref(),
+            "--world".as_ref(),
+            repo().join("launch/worlds/test4x4simple.toml").as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--record".as_ref(),
+            file.as_os_str(),
+            "-q".as_ref(),
+        ],
+        &d,
+    );
+    assert!(o.status.success(), "{:?}", text(&o));
+    let (info_path, js) = info(&file, &d);
+    assert_eq!(js["complete"], true, "{js}");
+    assert_eq!(js["attachments"][0], "final_map.txt", "{js}");
+    run_peer_check(
+        "mcap_reader.py",
+        [file.as_os_str(), info_path.as_os_str()],
+        INSTALL,
+    );
+    let o = hipponav(
+        &["replay".as_ref(), file.as_os_str(), "--check".as_ref()],
+        &d,
+    );
+    let (so, se) = text(&o);
+    assert!(o.status.success(), "{so}{se}");
+    assert!(
+        so.contains("0 differences") && so.contains("final_map.txt, final_w.txt"),
+        "{so}"
+    );
+    std::fs::remove_dir_all(&d).ok();
+}
+
 /// A changed model against the recorded robot: the replay says where the paths part.
 #[test]
 fn replay_check_reports_the_first_divergence() {
@@ -185,11 +245,18 @@ fn replay_check_reports_the_first_divergence() {
 
 #[test]
 fn killed_recorder_leaves_a_readable_file_and_the_run_unaffected() {
+    // Slow moves (wall clock only: lockstep outputs do not change) and frequent
+    // chunks, so the recorder is killed mid-run with chunks already on disk.
+    let sets = ["sim_move_delay_ms=150", "record_flush_ms=100"];
     let base = tmp("killbase");
-    launch_ok("launch/sim-6x6.toml", &base, "kb", None);
+    let o = wait_output(
+        spawn_with("launch/sim-6x6.toml", &base, "kb", None, &sets),
+        LIMIT,
+    );
+    assert!(o.status.success(), "{:?}", text(&o));
     let out = tmp("kill");
     let file = out.join("run.mcap");
-    let child = spawn("launch/sim-6x6.toml", &out, "kill", Some(&file));
+    let child = spawn_with("launch/sim-6x6.toml", &out, "kill", Some(&file), &sets);
     // The recorder is the child process whose command line names this file.
     let needle = file.display().to_string();
     let mut pid = None;
@@ -197,10 +264,10 @@ fn killed_recorder_leaves_a_readable_file_and_the_run_unaffected() {
         pid = recorder_pid(&needle);
         pid.is_some()
     });
-    // Let it write a few chunks (it finishes one at least every second).
+    // Let it write a few chunks.
     wait_for("the recording to grow", Duration::from_secs(60), || {
         std::fs::metadata(&file)
-            .map(|m| m.len() > 100_000)
+            .map(|m| m.len() > 30_000)
             .unwrap_or(false)
     });
     unsafe { libc::kill(pid.unwrap() as i32, libc::SIGKILL) };

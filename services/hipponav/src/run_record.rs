@@ -379,7 +379,11 @@ pub fn run(
     let final_map = sweep(world.width, world.height, opts.decoder, &weights)?.0;
     drop(core);
     drop(robot);
-    let recorder = o.inner;
+    let RecObs {
+        inner: recorder,
+        rec: obs_rec,
+    } = o;
+    drop(obs_rec);
     let r = Rc::try_unwrap(rec)
         .map_err(|_| anyhow::anyhow!("recording still shared"))?
         .into_inner();
