@@ -104,6 +104,20 @@ pub struct Outcome {
     /// What the map-store reported when it finished.
     pub map_store: Option<String>,
     pub recovery: Recovery,
+    /// Where the wall time went (`wall_s` is their sum).
+    pub phases: Phases,
+}
+
+/// The planner's wall time in three parts, so the navigation loop can be compared
+/// with the in-process run's (`hipponav bench run`).
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Phases {
+    /// Start → all peers connected, controller built (state `running`).
+    pub startup_s: f64,
+    /// `running` → the controller's last step (goal reached or unachievable).
+    pub loop_s: f64,
+    /// Last step → outputs written by the map-store and the core finished.
+    pub finish_s: f64,
 }
 
 /// Robot services answer a repeated seq from a cache, so a restarted planner must not
@@ -410,6 +424,9 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
     );
     const MAX_REWINDS: u64 = 50;
     let mut snapshots_requested = false;
+    let loop_t0 = Instant::now();
+    let startup_s = (loop_t0 - t0).as_secs_f64();
+    let mut loop_s = None;
     loop {
         // Restarts noticed anywhere (status), or a store that lost spikes: rewind.
         sink.pump();
@@ -502,6 +519,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         }
         // The end: a final durable point and weight snapshot; the core stays up until
         // the map-store wrote the outputs (a store restart may need the snapshot again).
+        loop_s.get_or_insert_with(|| loop_t0.elapsed().as_secs_f64());
         let last = ctl.checkpoint().tick.saturating_sub(1);
         if !snapshots_requested {
             let flags = protocol::grant_flags::SNAPSHOT | protocol::grant_flags::CHECKPOINT;
@@ -537,6 +555,12 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
     }
     let mut summary = ctl.summary();
     summary.wall_s = t0.elapsed().as_secs_f64();
+    let loop_s = loop_s.unwrap_or_default();
+    let phases = Phases {
+        startup_s,
+        loop_s,
+        finish_s: summary.wall_s - startup_s - loop_s,
+    };
     let out = Outcome {
         summary,
         resumed_from,
@@ -548,6 +572,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         robot_resends: robot.resends(),
         map_store: sink.store_done.clone(),
         recovery,
+        phases,
     };
     let detail = format!(
         "{} after {} iterations, {} ticks, path {:?}",

@@ -314,6 +314,7 @@ impl<T: Message> IpcPub<T> {
 pub(crate) struct IpcSub<T: Message> {
     subscriber: Subscriber<Svc, T, ()>,
     listener: Listener<Svc>,
+    spin: Duration,
     _service: ps::PortFactory<Svc, T, ()>,
     _event: ev::PortFactory<Svc>,
     topic: String,
@@ -341,6 +342,7 @@ impl<T: Message> IpcSub<T> {
         Ok(Self {
             subscriber,
             listener,
+            spin: cfg.spin,
             _service: service,
             _event: event,
             topic: topic.to_string(),
@@ -363,8 +365,10 @@ impl<T: Message> IpcSub<T> {
         d: Duration,
         f: impl FnOnce(&T) -> R,
     ) -> Result<Option<R>, BusError> {
-        let deadline = Instant::now() + d;
+        let start = Instant::now();
+        let deadline = start + d;
         let mut f = Some(f);
+        let mut spun = false;
         loop {
             // Check, then wait: a sample sent after the check is notified after the
             // check too, so the wait below cannot miss it.
@@ -378,6 +382,12 @@ impl<T: Message> IpcSub<T> {
             let now = Instant::now();
             if now >= deadline {
                 return Ok(None);
+            }
+            if !spun {
+                spun = true;
+                if spin_for(&[self as &dyn IpcPending], start, self.spin.min(d))? {
+                    continue;
+                }
             }
             // Waits in slices: should a notification ever be lost (a publisher that
             // was blocked on a full buffer), the queue is checked again soon.
@@ -406,11 +416,15 @@ const RECHECK: Duration = Duration::from_millis(50);
 pub(crate) trait IpcPending {
     fn has_data(&self) -> Result<bool, BusError>;
     fn listener(&self) -> &Listener<Svc>;
+    fn spin(&self) -> Duration;
 }
 
 impl<T: Message> IpcPending for IpcSub<T> {
     fn has_data(&self) -> Result<bool, BusError> {
         IpcSub::has_data(self)
+    }
+    fn spin(&self) -> Duration {
+        self.spin
     }
     fn listener(&self) -> &Listener<Svc> {
         IpcSub::listener(self)
@@ -418,8 +432,13 @@ impl<T: Message> IpcPending for IpcSub<T> {
 }
 
 pub(crate) fn wait_any(subs: &[&dyn IpcPending], timeout: Duration) -> Result<bool, BusError> {
-    let deadline = Instant::now() + timeout;
+    let start = Instant::now();
+    let deadline = start + timeout;
     let listeners: Vec<&Listener<Svc>> = subs.iter().map(|s| s.listener()).collect();
+    let spin = subs.iter().map(|s| s.spin()).max().unwrap_or_default();
+    if spin_for(subs, start, spin.min(timeout))? {
+        return Ok(true);
+    }
     loop {
         for s in subs {
             if s.has_data()? {
@@ -430,9 +449,40 @@ pub(crate) fn wait_any(subs: &[&dyn IpcPending], timeout: Duration) -> Result<bo
         if now >= deadline {
             return Ok(false);
         }
-        wait_readable(&listeners, deadline - now)?;
+        wait_readable(&listeners, (deadline - now).min(RECHECK))?;
     }
 }
+
+/// The spinning half of a hybrid wait: polls the queues until one has data
+/// (true) or `budget` since `start` is used up (false). The notification of a
+/// message found this way stays in the listener's socket; the next blocking
+/// wait consumes it (one spurious wake-up, no lost one).
+fn spin_for(subs: &[&dyn IpcPending], start: Instant, budget: Duration) -> Result<bool, BusError> {
+    if budget.is_zero() {
+        return Ok(false);
+    }
+    loop {
+        for s in subs {
+            if s.has_data()? {
+                return Ok(true);
+            }
+        }
+        let spent = start.elapsed();
+        if spent >= budget {
+            return Ok(false);
+        }
+        if spent < PURE_SPIN {
+            std::hint::spin_loop();
+        } else {
+            // Past the first µs: give the core to any runnable process (on a small
+            // machine that may be the very peer this wait is for).
+            std::thread::yield_now();
+        }
+    }
+}
+
+/// How long a hybrid wait polls without yielding the CPU.
+const PURE_SPIN: Duration = Duration::from_micros(5);
 
 /// Blocks until one of the listeners has a notification or `timeout` passes,
 /// then consumes the notifications (so the next wait blocks again).

@@ -195,6 +195,32 @@ pub struct BusConfig {
     /// iceoryx2 resource prefix (isolates test runs on one host). Default: the
     /// `HIPPONAV_BUS_PREFIX` environment variable, else iceoryx2's default.
     pub prefix: Option<String>,
+    /// Hybrid wait: how long a blocking receive (`recv_timeout`, [`wait_any`])
+    /// spins on its queue before it sleeps in the kernel. A spinning receiver
+    /// sees a message in well under a µs, a sleeping one only after the kernel
+    /// wakes it (tens of µs on a virtual machine with idle cores); the price is a
+    /// core kept busy for up to this long per wait. Default: the
+    /// `HIPPONAV_BUS_SPIN_US` environment variable, else [`DEFAULT_SPIN`].
+    pub spin: Duration,
+}
+
+/// Spin budget of a blocking receive unless configured: covers the reply time
+/// of a peer that answers at once (a lockstep grant over a few ticks, a robot
+/// simulator), not the ms-long waits of the real-time clock. See docs/NOTES.md
+/// ("bus latency") for the measurements behind it.
+pub const DEFAULT_SPIN: Duration = Duration::from_micros(DEFAULT_SPIN_US);
+const DEFAULT_SPIN_US: u64 = 100;
+
+/// The spin budget from `HIPPONAV_BUS_SPIN_US` (µs), else [`DEFAULT_SPIN`].
+pub fn spin_from_env() -> Result<Duration, String> {
+    match std::env::var("HIPPONAV_BUS_SPIN_US") {
+        Ok(v) if !v.trim().is_empty() => v
+            .trim()
+            .parse::<u64>()
+            .map(Duration::from_micros)
+            .map_err(|e| format!("HIPPONAV_BUS_SPIN_US={v:?}: expected whole microseconds ({e})")),
+        _ => Ok(DEFAULT_SPIN),
+    }
 }
 
 impl Default for BusConfig {
@@ -214,6 +240,9 @@ impl Default for BusConfig {
             prefix: std::env::var("HIPPONAV_BUS_PREFIX")
                 .ok()
                 .filter(|s| !s.is_empty()),
+            // A malformed value is reported by the services' CLI (CommonArgs), which
+            // parses the same variable; here it must not stop a test or a tool.
+            spin: spin_from_env().unwrap_or(DEFAULT_SPIN),
         }
     }
 }

@@ -360,3 +360,69 @@ fn big_message_built_in_place_and_read_in_place() {
         .unwrap();
     assert_eq!((seq, len), (3, protocol::CHECKPOINT_BYTES));
 }
+
+/// Hybrid wait: a message that arrives while the receiver spins, one that arrives
+/// after it went to sleep in the kernel, and a timeout shorter than the spin
+/// budget all behave as with a blocking receiver; wait_any spins on every queue.
+#[test]
+fn hybrid_wait_delivers_in_both_phases_and_honours_timeouts() {
+    let robot = unique_robot("hy");
+    let cfg = BusConfig {
+        spin: Duration::from_millis(20),
+        ..config()
+    };
+    let bus = Bus::iceoryx2_with(&robot, "hybrid", cfg).unwrap();
+    let tx = bus.publisher(topics::CORE_GRANT).unwrap();
+    let rx = bus.subscriber(topics::CORE_GRANT).unwrap();
+    let other = bus.subscriber(topics::CORE_REACHED).unwrap();
+    let other_tx = bus.publisher(topics::CORE_REACHED).unwrap();
+    let grant = |seq| Grant {
+        seq,
+        until: seq,
+        ..Default::default()
+    };
+    std::thread::scope(|s| {
+        // 1. Sent 5 ms into a 20 ms spin.
+        s.spawn(|| {
+            std::thread::sleep(Duration::from_millis(5));
+            tx.send(&grant(1)).unwrap();
+        });
+        let t = std::time::Instant::now();
+        assert_eq!(rx.recv_timeout(LONG).unwrap().map(|g| g.seq), Some(1));
+        assert!(t.elapsed() < LONG);
+    });
+    std::thread::scope(|s| {
+        // 2. Sent 100 ms in: long after the spin ended, the kernel wake-up delivers it.
+        s.spawn(|| {
+            std::thread::sleep(Duration::from_millis(100));
+            tx.send(&grant(2)).unwrap();
+        });
+        assert_eq!(rx.recv_timeout(LONG).unwrap().map(|g| g.seq), Some(2));
+    });
+    // 3. A timeout inside the spin budget ends the wait on time, with nothing.
+    let t = std::time::Instant::now();
+    assert_eq!(rx.recv_timeout(Duration::from_millis(2)).unwrap(), None);
+    let waited = t.elapsed();
+    assert!(
+        waited >= Duration::from_millis(2) && waited < Duration::from_secs(1),
+        "{waited:?}"
+    );
+    // 4. wait_any spins on both queues: the second one's message wakes it.
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            std::thread::sleep(Duration::from_millis(5));
+            other_tx
+                .send(&Reached {
+                    seq: 7,
+                    ..Default::default()
+                })
+                .unwrap();
+        });
+        assert!(bus::wait_any(&[&rx, &other], LONG).unwrap());
+        assert_eq!(other.try_recv().unwrap().map(|r| r.seq), Some(7));
+        assert_eq!(rx.try_recv().unwrap(), None);
+    });
+    // The notifications of messages found while spinning are still queued: the next
+    // blocking wait must not report data that is not there.
+    assert!(!bus::wait_any(&[&rx, &other], Duration::from_millis(30)).unwrap());
+}

@@ -44,6 +44,13 @@ pub struct CommonArgs {
     /// (`hipponav launch` gives every launch its own).
     #[arg(long, env = "HIPPONAV_BUS_PREFIX", value_name = "PREFIX")]
     pub bus_prefix: Option<String>,
+    /// Hybrid wait: µs a blocking receive spins on its queue before it sleeps in
+    /// the kernel (0 = always sleep). Spinning answers a peer that replies at once
+    /// in about a µs instead of a kernel wake-up (tens of µs); it keeps a core busy
+    /// for up to this long per wait. Per process in a manifest:
+    /// `env = { HIPPONAV_BUS_SPIN_US = "0" }`.
+    #[arg(long, env = "HIPPONAV_BUS_SPIN_US", value_name = "US", default_value_t = bus::DEFAULT_SPIN.as_micros() as u64)]
+    pub bus_spin_us: u64,
     /// Log filter in `RUST_LOG` syntax (e.g. `warn`, `info,spiking_core=debug`);
     /// logs go to stderr.
     #[arg(
@@ -64,6 +71,7 @@ impl CommonArgs {
     pub fn bus_config(&self) -> BusConfig {
         BusConfig {
             prefix: self.bus_prefix.clone(),
+            spin: std::time::Duration::from_micros(self.bus_spin_us),
             ..BusConfig::default()
         }
     }

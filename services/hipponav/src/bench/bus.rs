@@ -7,6 +7,7 @@
 //! * iceoryx2: `Grant`-sized messages through `bus::Bus` (loan, send, event
 //!   notify; the receiver blocks in `recv_timeout`), exactly the lockstep path.
 //! * Zenoh: the bridge's JSON envelope over TCP loopback, peer ↔ client.
+use super::floor;
 use anyhow::{bail, Context};
 use bus::zenoh::{self as bz, Wait, ZenohConfig};
 use bus::{Bus, BusConfig};
@@ -28,10 +29,20 @@ pub struct Args {
     /// Also write the figures as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
-    /// Only these transports: iceoryx2 (ping-pong), lockstep (iceoryx2 grant →
-    /// 4 spike batches + reached, planner side waiting with `bus::wait_any`), zenoh.
-    #[arg(long, value_delimiter = ',', default_value = "iceoryx2,lockstep,zenoh")]
+    /// Only these transports: pipe and spin (the floors: a blocking pipe ping-pong
+    /// and a shared-memory ping-pong with both sides spinning), iceoryx2 (bus
+    /// ping-pong, blocking), iceoryx2-hybrid (spin up to --spin-us, then block),
+    /// lockstep and lockstep-hybrid (grant → 4 spike batches + reached, the planner
+    /// waiting with `bus::wait_any`), zenoh.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "pipe,spin,iceoryx2,iceoryx2-hybrid,lockstep,lockstep-hybrid,zenoh"
+    )]
     transports: Vec<String>,
+    /// Spin budget of the hybrid modes, µs (both processes).
+    #[arg(long, default_value_t = 50)]
+    spin_us: u64,
     /// Internal: run as the echo child (echo-ipc, echo-zenoh).
     #[arg(long, hide = true)]
     role: Option<String>,
@@ -46,6 +57,9 @@ const STOP: u64 = u64::MAX;
 #[derive(Debug, Serialize)]
 struct Figures {
     transport: String,
+    /// What this row is held against (`floor × factor`), when a floor was measured.
+    target: Option<String>,
+    target_p50_us: Option<f64>,
     samples: usize,
     rtt_p50_us: f64,
     rtt_p99_us: f64,
@@ -62,6 +76,8 @@ fn figures(transport: &str, mut rtt: Vec<Duration>) -> Figures {
     };
     Figures {
         transport: transport.into(),
+        target: None,
+        target_p50_us: None,
         samples: rtt.len(),
         rtt_p50_us: q(0.50),
         rtt_p99_us: q(0.99),
@@ -81,61 +97,114 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             "echo-ipc" => echo_ipc(peer),
             "echo-lockstep" => echo_lockstep(peer),
             "echo-zenoh" => echo_zenoh(peer),
-            r => bail!("--role {r}: expected echo-ipc, echo-lockstep or echo-zenoh"),
+            "echo-pipe" => floor::echo_pipe(),
+            "echo-spin" => floor::echo_spin(peer),
+            r => bail!(
+                "--role {r}: expected echo-ipc, echo-lockstep, echo-zenoh, echo-pipe or echo-spin"
+            ),
         };
     }
     if args.samples == 0 {
         bail!("--samples must be at least 1");
     }
+    let hybrid = Duration::from_micros(args.spin_us);
     let mut all = Vec::new();
     for t in &args.transports {
         let f = match t.as_str() {
-            "iceoryx2" => bench_ipc(&args)?,
-            "lockstep" => bench_lockstep(&args)?,
+            "pipe" => figures(
+                "floor: pipe ping-pong (blocking)",
+                floor::pipe(args.warmup, args.samples)?,
+            ),
+            "spin" => figures(
+                "floor: shared memory, both spinning",
+                floor::spin(args.warmup, args.samples)?,
+            ),
+            "iceoryx2" => bench_ipc(&args, Duration::ZERO)?,
+            "iceoryx2-hybrid" => bench_ipc(&args, hybrid)?,
+            "lockstep" => bench_lockstep(&args, Duration::ZERO)?,
+            "lockstep-hybrid" => bench_lockstep(&args, hybrid)?,
             "zenoh" => bench_zenoh(&args)?,
             other => bail!(
-                "--transports: unknown transport {other:?} (expected iceoryx2, lockstep, zenoh)"
+                "--transports: unknown transport {other:?} (expected pipe, spin, iceoryx2, \
+                 iceoryx2-hybrid, lockstep, lockstep-hybrid, zenoh)"
             ),
         };
         all.push(f);
     }
-    println!(
-        "{:<34} {:>8} {:>12} {:>12} {:>12} {:>14} {:>14}",
-        "transport (2 processes)",
-        "samples",
-        "rtt p50 µs",
-        "rtt p99 µs",
-        "rtt max µs",
-        "1-way p50 µs",
-        "1-way p99 µs"
-    );
-    for f in &all {
-        println!(
-            "{:<34} {:>8} {:>12.1} {:>12.1} {:>12.1} {:>14.1} {:>14.1}",
-            f.transport,
-            f.samples,
-            f.rtt_p50_us,
-            f.rtt_p99_us,
-            f.rtt_max_us,
-            f.one_way_p50_us,
-            f.one_way_p99_us
-        );
-    }
+    print_table(&mut all);
     if let Some(path) = &args.json {
-        let doc = serde_json::json!({ "bench": "bus", "results": all });
+        let doc = serde_json::json!({ "bench": "bus", "spin_us": args.spin_us, "results": all });
         std::fs::write(path, serde_json::to_string_pretty(&doc)? + "\n")
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }
 
+/// The goals of the bus work, against the floors measured in the same run:
+/// blocking receive within 2× the pipe wake-up, hybrid within 3× the spin floor.
+fn print_table(all: &mut [Figures]) {
+    let floor = |name: &str| {
+        all.iter()
+            .find(|f| f.transport.starts_with(name))
+            .map(|f| f.rtt_p50_us)
+    };
+    let (pipe, spin) = (floor("floor: pipe"), floor("floor: shared"));
+    for f in all.iter_mut() {
+        let (label, floor, factor) = if f.transport.starts_with("iceoryx2 (blocking") {
+            ("2× pipe", pipe, 2.0)
+        } else if f.transport.starts_with("iceoryx2 (hybrid") {
+            ("3× spin", spin, 3.0)
+        } else {
+            continue;
+        };
+        if let Some(fl) = floor {
+            f.target = Some(label.into());
+            f.target_p50_us = Some(fl * factor);
+        }
+    }
+    println!(
+        "{:<40} {:>8} {:>11} {:>11} {:>11} {:>12} {:>9} {:>16}",
+        "transport (2 processes)",
+        "samples",
+        "rtt p50 µs",
+        "rtt p99 µs",
+        "rtt max µs",
+        "1-way p50 µs",
+        "target",
+        "target p50 µs"
+    );
+    for f in all.iter() {
+        let (t, tp) = match (&f.target, f.target_p50_us) {
+            (Some(t), Some(v)) => {
+                let verdict = if f.rtt_p50_us <= v { "met" } else { "MISSED" };
+                (t.clone(), format!("{v:.2} {verdict}"))
+            }
+            _ => ("-".into(), "-".into()),
+        };
+        println!(
+            "{:<40} {:>8} {:>11.2} {:>11.2} {:>11.1} {:>12.2} {:>9} {:>16}",
+            f.transport,
+            f.samples,
+            f.rtt_p50_us,
+            f.rtt_p99_us,
+            f.rtt_max_us,
+            f.one_way_p50_us,
+            t,
+            tp
+        );
+    }
+}
+
 fn spawn_echo(
     role: &str,
     peer: &str,
+    spin: Duration,
 ) -> anyhow::Result<(Child, BufReader<std::process::ChildStdout>)> {
     let exe = std::env::current_exe().context("locating the hipponav executable")?;
     let mut child = Command::new(exe)
         .args(["bench", "bus", "--role", role, "--peer", peer])
+        // The echo side waits the same way as this side.
+        .env("HIPPONAV_BUS_SPIN_US", spin.as_micros().to_string())
         .stdout(Stdio::piped())
         .spawn()
         .context("spawning the echo process")?;
@@ -161,12 +230,27 @@ fn ping(seq: u64) -> Grant {
     }
 }
 
-fn bench_ipc(args: &Args) -> anyhow::Result<Figures> {
+fn config(spin: Duration) -> BusConfig {
+    BusConfig {
+        spin,
+        ..BusConfig::default()
+    }
+}
+
+fn mode(spin: Duration) -> String {
+    if spin.is_zero() {
+        "blocking".into()
+    } else {
+        format!("hybrid {} µs", spin.as_micros())
+    }
+}
+
+fn bench_ipc(args: &Args, spin: Duration) -> anyhow::Result<Figures> {
     let robot = format!("bench{}", std::process::id());
-    let bus = Bus::iceoryx2_with(&robot, "bench-bus", BusConfig::default())?;
+    let bus = Bus::iceoryx2_with(&robot, "bench-bus", config(spin))?;
     let tx = bus.publisher_named::<Grant>(&format!("hipponav/{robot}/bench/ping"))?;
     let rx = bus.subscriber_named::<Grant>(&format!("hipponav/{robot}/bench/pong"))?;
-    let (mut child, _out) = spawn_echo("echo-ipc", &robot)?;
+    let (mut child, _out) = spawn_echo("echo-ipc", &robot, spin)?;
     if !tx.wait_for_subscribers(1, TIMEOUT) {
         bail!("the echo process did not subscribe");
     }
@@ -185,7 +269,10 @@ fn bench_ipc(args: &Args) -> anyhow::Result<Figures> {
     }
     tx.send(&ping(STOP))?;
     child.wait()?;
-    Ok(figures("iceoryx2 (bus, Grant 24 B)", rtt))
+    Ok(figures(
+        &format!("iceoryx2 ({}, Grant 24 B)", mode(spin)),
+        rtt,
+    ))
 }
 
 fn echo_ipc(robot: &str) -> anyhow::Result<()> {
@@ -206,14 +293,14 @@ fn echo_ipc(robot: &str) -> anyhow::Result<()> {
 
 const LOCKSTEP_BATCHES: u32 = 4;
 
-fn bench_lockstep(args: &Args) -> anyhow::Result<Figures> {
+fn bench_lockstep(args: &Args, spin: Duration) -> anyhow::Result<Figures> {
     use protocol::topics;
     let robot = format!("benchls{}", std::process::id());
-    let bus = Bus::iceoryx2_with(&robot, "bench-lockstep", BusConfig::default())?;
+    let bus = Bus::iceoryx2_with(&robot, "bench-lockstep", config(spin))?;
     let grant = bus.publisher(topics::CORE_GRANT)?;
     let spikes = bus.subscriber(topics::CORE_SPIKES)?;
     let reached = bus.subscriber(topics::CORE_REACHED)?;
-    let (mut child, _out) = spawn_echo("echo-lockstep", &robot)?;
+    let (mut child, _out) = spawn_echo("echo-lockstep", &robot, spin)?;
     if !grant.wait_for_subscribers(1, TIMEOUT) {
         bail!("the lockstep echo process did not subscribe");
     }
@@ -258,7 +345,10 @@ fn bench_lockstep(args: &Args) -> anyhow::Result<Figures> {
         ..Default::default()
     })?;
     child.wait()?;
-    Ok(figures("lockstep grant→4 spikes+reached", rtt))
+    Ok(figures(
+        &format!("lockstep grant→4 spikes+reached ({})", mode(spin)),
+        rtt,
+    ))
 }
 
 fn echo_lockstep(robot: &str) -> anyhow::Result<()> {
@@ -312,7 +402,7 @@ fn bench_zenoh(args: &Args) -> anyhow::Result<Figures> {
         .declare_subscriber("hipponav/bench/pong")
         .wait()
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let (mut child, _out) = spawn_echo("echo-zenoh", &ep)?;
+    let (mut child, _out) = spawn_echo("echo-zenoh", &ep, Duration::ZERO)?;
     let put = |seq: u64| -> anyhow::Result<()> {
         tx.put(bz::encode("bench/ping", &ping(seq))?)
             .wait()

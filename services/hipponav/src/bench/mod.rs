@@ -5,6 +5,7 @@ use clap::Subcommand;
 mod bus;
 mod core;
 mod crash;
+mod floor;
 mod run;
 
 #[derive(clap::Args)]

@@ -102,7 +102,7 @@ pub fn in_process(a: &Args) -> anyhow::Result<Vec<Row>> {
 
 pub fn print_table(rows: &[Row]) {
     println!(
-        "{:<18} {:<22} {:>6} {:>8} {:>9} {:>11} {:>10} {:>10} {:>12}",
+        "{:<18} {:<26} {:>6} {:>8} {:>9} {:>11} {:>10} {:>10} {:>12}",
         "world",
         "mode",
         "iters",
@@ -115,7 +115,7 @@ pub fn print_table(rows: &[Row]) {
     );
     for r in rows {
         println!(
-            "{:<18} {:<22} {:>6} {:>8} {:>9.3} {:>11.2} {:>10.2} {:>10.5} {:>12.0}",
+            "{:<18} {:<26} {:>6} {:>8} {:>9.3} {:>11.2} {:>10.2} {:>10.5} {:>12.0}",
             r.world,
             r.mode,
             r.iterations,
@@ -144,7 +144,7 @@ pub fn multi_process(a: &Args) -> anyhow::Result<Vec<Row>> {
     let exe = std::env::current_exe().context("locating the hipponav executable")?;
     let mut rows = Vec::new();
     for m in &manifests {
-        let mut walls = Vec::new();
+        let (mut walls, mut loops, mut commands) = (Vec::new(), Vec::new(), Vec::new());
         let mut last: Option<serde_json::Value> = None;
         let name = m
             .file_stem()
@@ -154,6 +154,7 @@ pub fn multi_process(a: &Args) -> anyhow::Result<Vec<Row>> {
             let out =
                 std::env::temp_dir().join(format!("hipponav-bench-run-{}-{i}", std::process::id()));
             let _ = std::fs::remove_dir_all(&out);
+            let t0 = std::time::Instant::now();
             let st = std::process::Command::new(&exe)
                 .arg("launch")
                 .arg(m)
@@ -169,6 +170,7 @@ pub fn multi_process(a: &Args) -> anyhow::Result<Vec<Row>> {
                 .stderr(std::process::Stdio::null())
                 .status()
                 .with_context(|| format!("running {} launch {}", exe.display(), m.display()))?;
+            commands.push(t0.elapsed().as_secs_f64());
             anyhow::ensure!(
                 st.success(),
                 "launch {} failed ({st}); run it by hand to see why",
@@ -182,26 +184,67 @@ pub fn multi_process(a: &Args) -> anyhow::Result<Vec<Row>> {
             };
             let launch = read("launch.json")?;
             walls.push(launch["wall_s"].as_f64().unwrap_or(f64::NAN));
+            let planner = read("planner_summary.json")?;
+            loops.push(planner["phases"]["loop_s"].as_f64().unwrap_or(f64::NAN));
             last = Some(read("summary.json")?);
             let _ = std::fs::remove_dir_all(&out);
         }
         let s = last.context("repeat >= 1")?;
         let ticks = s["ticks"].as_u64().unwrap_or(0);
-        let wall_min = walls.iter().cloned().fold(f64::INFINITY, f64::min);
-        let wall = median(&mut walls);
-        rows.push(Row {
-            world: name,
-            mode: "multi-process launch",
-            iterations: s["iterations"].as_u64().unwrap_or(0),
-            ticks,
-            goal_reached: s["goal_reached"].as_bool().unwrap_or(false),
-            wall_s_median: wall,
-            wall_s_min: wall_min,
-            sweep_s_median: f64::NAN,
-            ratio: wall / (ticks.max(1) as f64 / 1000.0),
-        });
+        let mut row = |mode: &'static str, v: &mut Vec<f64>| {
+            let min = v.iter().cloned().fold(f64::INFINITY, f64::min);
+            let med = median(v);
+            rows.push(Row {
+                world: name.clone(),
+                mode,
+                iterations: s["iterations"].as_u64().unwrap_or(0),
+                ticks,
+                goal_reached: s["goal_reached"].as_bool().unwrap_or(false),
+                wall_s_median: med,
+                wall_s_min: min,
+                sweep_s_median: f64::NAN,
+                ratio: med / (ticks.max(1) as f64 / 1000.0),
+            });
+        };
+        row("multi-process loop", &mut loops);
+        row("launcher (1st spawn→exit)", &mut walls);
+        row("command (spawn→exit)", &mut commands);
     }
     Ok(rows)
+}
+
+/// The goals of the runtime work: the multi-process navigation loop within 1.5×
+/// the in-process one, the whole launch command under 100 ms.
+fn print_targets(rows: &[Row]) {
+    for r in rows.iter().filter(|r| r.mode == "in-process lockstep") {
+        let find = |mode: &str| {
+            rows.iter()
+                .find(|x| x.mode == mode && x.ticks == r.ticks && x.iterations == r.iterations)
+        };
+        if let Some(l) = find("multi-process loop") {
+            let target = 1.5 * r.wall_s_median;
+            println!(
+                "target {}: multi-process loop {:.2} ms vs 1.5 × in-process {:.2} ms = {:.2} ms: {}",
+                r.world,
+                l.wall_s_median * 1e3,
+                r.wall_s_median * 1e3,
+                target * 1e3,
+                if l.wall_s_median <= target { "met" } else { "MISSED" }
+            );
+        }
+        if let Some(c) = find("command (spawn→exit)") {
+            println!(
+                "target {}: launch command {:.1} ms vs 100 ms: {}",
+                r.world,
+                c.wall_s_median * 1e3,
+                if c.wall_s_median <= 0.1 {
+                    "met"
+                } else {
+                    "MISSED"
+                }
+            );
+        }
+    }
 }
 
 pub fn main(a: Args) -> anyhow::Result<()> {
@@ -210,6 +253,7 @@ pub fn main(a: Args) -> anyhow::Result<()> {
         rows.extend(multi_process(&a)?);
     }
     print_table(&rows);
+    print_targets(&rows);
     if let Some(p) = &a.json {
         std::fs::write(p, serde_json::to_string_pretty(&rows)? + "\n")?;
     }

@@ -1,0 +1,209 @@
+//! The two floors `bench bus` compares the bus with, measured between the same
+//! two kinds of processes (this binary and a child of it):
+//!
+//! * **pipe**: 8 bytes each way over a pair of pipes, both sides blocked in
+//!   `read`: the cheapest kernel wake-up of a sleeping process.
+//! * **spin**: two 64-bit counters on separate cache lines of a shared-memory
+//!   mapping, both sides spinning: the cost of moving a cache line between cores.
+use anyhow::{bail, Context};
+use std::io::{Read, Write};
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+pub const STOP: u64 = u64::MAX;
+
+fn exe() -> anyhow::Result<std::path::PathBuf> {
+    std::env::current_exe().context("locating the hipponav executable")
+}
+
+/// Pipe ping-pong: parent → child stdin, child stdout → parent.
+pub fn pipe(warmup: usize, samples: usize) -> anyhow::Result<Vec<Duration>> {
+    let mut child = Command::new(exe()?)
+        .args(["bench", "bus", "--role", "echo-pipe", "--peer", "-"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .context("spawning the pipe echo process")?;
+    let mut tx = child.stdin.take().context("child stdin")?;
+    let mut rx = child.stdout.take().context("child stdout")?;
+    let mut rtt = Vec::with_capacity(samples);
+    let mut buf = [0u8; 8];
+    for i in 0..(warmup + samples) as u64 {
+        let t0 = Instant::now();
+        tx.write_all(&i.to_le_bytes())?;
+        rx.read_exact(&mut buf)
+            .context("pipe echo process stopped answering")?;
+        if u64::from_le_bytes(buf) != i {
+            bail!("pipe: pong {} for ping {i}", u64::from_le_bytes(buf));
+        }
+        if i as usize >= warmup {
+            rtt.push(t0.elapsed());
+        }
+    }
+    tx.write_all(&STOP.to_le_bytes())?;
+    drop(tx);
+    child.wait()?;
+    Ok(rtt)
+}
+
+pub fn echo_pipe() -> anyhow::Result<()> {
+    let mut rx = std::io::stdin().lock();
+    let mut tx = std::io::stdout().lock();
+    let mut buf = [0u8; 8];
+    loop {
+        if rx.read_exact(&mut buf).is_err() {
+            return Ok(()); // parent gone
+        }
+        if u64::from_le_bytes(buf) == STOP {
+            return Ok(());
+        }
+        tx.write_all(&buf)?;
+        tx.flush()?;
+    }
+}
+
+/// Two counters 128 bytes apart (no false sharing, even with adjacent-line prefetch).
+const PING: usize = 0;
+const PONG: usize = 16;
+const MAP_LEN: usize = 4096;
+
+/// A shared-memory file in /dev/shm, mapped read-write.
+struct Shm {
+    ptr: *mut AtomicU64,
+    path: std::path::PathBuf,
+    owner: bool,
+}
+
+impl Shm {
+    fn open(path: &std::path::Path, create: bool) -> anyhow::Result<Self> {
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(create)
+            .truncate(create)
+            .open(path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        if create {
+            f.set_len(MAP_LEN as u64)?;
+        }
+        use std::os::fd::AsRawFd;
+        // SAFETY: maps a regular file of MAP_LEN bytes shared; the mapping outlives
+        // the file descriptor (POSIX) and is unmapped in Drop.
+        let p = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                MAP_LEN,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                f.as_raw_fd(),
+                0,
+            )
+        };
+        if p == libc::MAP_FAILED {
+            bail!(
+                "mmap {}: {}",
+                path.display(),
+                std::io::Error::last_os_error()
+            );
+        }
+        Ok(Self {
+            ptr: p.cast(),
+            path: path.to_path_buf(),
+            owner: create,
+        })
+    }
+
+    fn at(&self, i: usize) -> &AtomicU64 {
+        // SAFETY: i < MAP_LEN / 8, the mapping is page-aligned and lives as long as self;
+        // AtomicU64 has the layout of u64 and the file starts zeroed.
+        unsafe { &*self.ptr.add(i) }
+    }
+}
+
+impl Drop for Shm {
+    fn drop(&mut self) {
+        // SAFETY: unmaps exactly the mapping created in open.
+        unsafe { libc::munmap(self.ptr.cast(), MAP_LEN) };
+        if self.owner {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+}
+
+fn spin_until(a: &AtomicU64, want: u64, give_up: Instant) -> bool {
+    let mut n = 0u32;
+    loop {
+        if a.load(Ordering::Acquire) == want {
+            return true;
+        }
+        n = n.wrapping_add(1);
+        if n % 4096 == 0 && Instant::now() > give_up {
+            return false;
+        }
+        std::hint::spin_loop();
+    }
+}
+
+/// Shared-memory ping-pong with both sides spinning.
+pub fn spin(warmup: usize, samples: usize) -> anyhow::Result<Vec<Duration>> {
+    let path = std::path::PathBuf::from(format!(
+        "/dev/shm/hipponav-bench-spin-{}",
+        std::process::id()
+    ));
+    let shm = Shm::open(&path, true)?;
+    let mut child = Command::new(exe()?)
+        .args(["bench", "bus", "--role", "echo-spin", "--peer"])
+        .arg(&path)
+        .spawn()
+        .context("spawning the spin echo process")?;
+    let (ping, pong) = (shm.at(PING), shm.at(PONG));
+    // Value 0 is the initial content: start at 1; the child answers each with the same value.
+    let give_up = |d| Instant::now() + d;
+    if !spin_until(pong, STOP - 1, give_up(Duration::from_secs(10))) {
+        let _ = child.kill();
+        bail!("spin echo process did not start");
+    }
+    let mut rtt = Vec::with_capacity(samples);
+    for i in 1..=(warmup + samples) as u64 {
+        let t0 = Instant::now();
+        ping.store(i, Ordering::Release);
+        if !spin_until(pong, i, give_up(Duration::from_secs(10))) {
+            let _ = child.kill();
+            bail!("spin: no pong for ping {i}");
+        }
+        if i as usize > warmup {
+            rtt.push(t0.elapsed());
+        }
+    }
+    ping.store(STOP, Ordering::Release);
+    child.wait()?;
+    Ok(rtt)
+}
+
+pub fn echo_spin(path: &str) -> anyhow::Result<()> {
+    let shm = Shm::open(std::path::Path::new(path), false)?;
+    let (ping, pong) = (shm.at(PING), shm.at(PONG));
+    pong.store(STOP - 1, Ordering::Release); // ready
+                                             // SAFETY: getppid has no preconditions.
+    let parent = unsafe { libc::getppid() };
+    let mut last = 0;
+    let mut n = 0u32;
+    loop {
+        let v = ping.load(Ordering::Acquire);
+        if v == STOP {
+            return Ok(());
+        }
+        if v != last {
+            last = v;
+            pong.store(v, Ordering::Release);
+            continue;
+        }
+        n = n.wrapping_add(1);
+        // SAFETY: as above. A parent that died without STOP must not leave us spinning.
+        if n % (1 << 20) == 0 && unsafe { libc::getppid() } != parent {
+            bail!("spin echo: the benchmark process is gone");
+        }
+        std::hint::spin_loop();
+    }
+}
