@@ -6,7 +6,7 @@ use crate::peers::Shared;
 use bus::{Bus, Publisher, Subscriber};
 use nav::controller::IterationReport;
 use nav::{Heading, Observer};
-use protocol::{topics, Checkpoint, FixedStr, MapAck, MapUpdate};
+use protocol::{topics, Checkpoint, MapAck, MapUpdate};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
@@ -42,7 +42,7 @@ pub struct MapSink {
     pub next_checkpoint: u64,
     unacked: BTreeMap<u64, MapUpdate>,
     /// Only the newest checkpoint matters; boxed: 60 KiB.
-    pending_cp: Option<Box<Checkpoint>>,
+    pending_cp: Option<PendingCp>,
     last_send: Instant,
     pub resend_every: Duration,
     pub resent: u64,
@@ -165,26 +165,41 @@ impl MapSink {
                 return;
             }
         };
-        let json = match FixedStr::try_from_str(&json) {
-            Ok(s) => s,
-            Err(_) => {
-                tracing::warn!(bytes = json.len(), max = protocol::CHECKPOINT_BYTES, "checkpoint too large for one message; skipped (resume falls back to an older one)");
-                return;
-            }
-        };
-        let msg = Box::new(Checkpoint {
+        if json.len() > protocol::CHECKPOINT_BYTES {
+            tracing::warn!(
+                bytes = json.len(),
+                max = protocol::CHECKPOINT_BYTES,
+                "checkpoint too large for one message; skipped (resume falls back to an older one)"
+            );
+            return;
+        }
+        let msg = PendingCp {
             seq: self.next_checkpoint,
             iteration: cp.iteration,
             tick: cp.tick,
             last_update: self.next_update - 1,
             json,
-        });
+        };
         self.next_checkpoint += 1;
-        if let Err(e) = self.cp.send(&msg) {
+        if let Err(e) = self.send_cp(&msg) {
             tracing::warn!(error = %e, seq = msg.seq, "map/checkpoint send failed; will resend");
         }
         self.pending_cp = Some(msg);
         self.pump();
+    }
+
+    /// Writes the checkpoint straight into the loaned sample: its JSON, not the
+    /// message's whole 60 KiB.
+    fn send_cp(&self, c: &PendingCp) -> anyhow::Result<()> {
+        self.cp
+            .send_in_place(|m: &mut Checkpoint| {
+                m.seq = c.seq;
+                m.iteration = c.iteration;
+                m.tick = c.tick;
+                m.last_update = c.last_update;
+                m.json.set(&c.json)
+            })?
+            .map_err(|e| anyhow::anyhow!("checkpoint of {} bytes: {e:?}", c.json.len()))
     }
 
     fn resend_all(&mut self) {
@@ -194,7 +209,7 @@ impl MapSink {
             }
         }
         if let Some(c) = &self.pending_cp {
-            if self.cp.send(c).is_ok() {
+            if self.send_cp(c).is_ok() {
                 self.resent += 1;
             }
         }
@@ -318,4 +333,13 @@ impl Observer for MapSink {
         );
         self.iterations.push(r.clone());
     }
+}
+
+/// The newest checkpoint until the map-store acknowledges it (resent on request).
+struct PendingCp {
+    seq: u64,
+    iteration: u64,
+    tick: u64,
+    last_update: u64,
+    json: String,
 }

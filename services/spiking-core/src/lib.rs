@@ -16,8 +16,8 @@
 use brain::{Brain, OutSpike};
 use bus::{Bus, BusError, Publisher, Subscriber};
 use protocol::{
-    grant_flags, topics, FixedVec, Grant, Population, Reached, ServiceState, SpikeBatch, Status,
-    WeightChunk, MAX_SPIKES, WEIGHT_CHUNK,
+    grant_flags, topics, Grant, Population, Reached, ServiceState, SpikeBatch, Status, WeightChunk,
+    MAX_SPIKES, WEIGHT_CHUNK,
 };
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -281,18 +281,25 @@ impl Core {
                 if pop == Population::Il && !self.opts.echo_il {
                     continue;
                 }
-                let mut b = SpikeBatch::new(tick, pop);
-                for s in seg.iter().filter(|s| s.pop == pop) {
-                    if b.neurons.len() == MAX_SPIKES {
-                        self.spikes.send(&b).map_err(bus_err)?;
-                        self.stats.batches += 1;
-                        b.neurons.clear();
-                    }
-                    // Capacity checked just above.
-                    let _ = b.neurons.push(s.neuron);
-                }
-                if !b.neurons.is_empty() {
-                    self.spikes.send(&b).map_err(bus_err)?;
+                // Written straight into the loaned samples, 64 neurons at most each.
+                let mut it = seg
+                    .iter()
+                    .filter(|s| s.pop == pop)
+                    .map(|s| s.neuron)
+                    .peekable();
+                while it.peek().is_some() {
+                    let built = self
+                        .spikes
+                        .send_in_place(|b: &mut SpikeBatch| {
+                            b.fill(tick, pop.code(), &[])?;
+                            while !b.neurons.is_full() {
+                                let Some(n) = it.next() else { break };
+                                b.neurons.push(n)?;
+                            }
+                            Ok::<(), protocol::CapacityError>(())
+                        })
+                        .map_err(bus_err)?;
+                    built.map_err(|e| anyhow::anyhow!("core/spikes batch: {e:?}"))?;
                     self.stats.batches += 1;
                 }
             }
@@ -315,16 +322,12 @@ impl Core {
         }
         let chunks = flat.len().div_ceil(WEIGHT_CHUNK) as u32;
         for (j, w) in flat.chunks(WEIGHT_CHUNK).enumerate() {
-            let msg = WeightChunk {
-                snapshot: tick,
-                tick,
-                cues,
-                contents,
-                offset: (j * WEIGHT_CHUNK) as u32,
-                chunks,
-                weights: FixedVec::from_slice(w).map_err(|e| anyhow::anyhow!("{e:?}"))?,
-            };
-            self.weights.send(&msg).map_err(bus_err)?;
+            self.weights
+                .send_in_place(|c: &mut WeightChunk| {
+                    c.fill(tick, cues, contents, (j * WEIGHT_CHUNK) as u32, chunks, w)
+                })
+                .map_err(bus_err)?
+                .map_err(|e| anyhow::anyhow!("core/weights chunk: {e:?}"))?;
         }
         self.stats.snapshots += 1;
         Ok(())

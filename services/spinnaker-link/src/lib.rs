@@ -67,20 +67,16 @@ impl LinkIo for BusIo {
     }
 
     fn spikes(&mut self, tick: u64, population: u32, neurons: &[u32]) {
-        let mut b = SpikeBatch {
-            tick,
-            population,
-            ..Default::default()
-        };
-        if b.neurons.extend_from_slice(neurons).is_err() {
-            tracing::error!(
+        match self
+            .spikes
+            .send_in_place(|b: &mut SpikeBatch| b.fill(tick, population, neurons))
+        {
+            Ok(Ok(())) => {}
+            Ok(Err(_)) => tracing::error!(
                 n = neurons.len(),
                 "spike batch over capacity (link splits at 64)"
-            );
-            return;
-        }
-        if let Err(e) = self.spikes.send(&b) {
-            tracing::warn!("core/spikes: {e}");
+            ),
+            Err(e) => tracing::warn!("core/spikes: {e}"),
         }
     }
 
@@ -104,21 +100,12 @@ impl LinkIo for BusIo {
         chunks: u32,
         w: &[f32],
     ) {
-        let mut c = WeightChunk {
-            snapshot,
-            tick: snapshot,
-            cues,
-            contents,
-            offset,
-            chunks,
-            ..Default::default()
-        };
-        if c.weights.extend_from_slice(w).is_err() {
-            tracing::error!(n = w.len(), "weight chunk over capacity");
-            return;
-        }
-        if let Err(e) = self.weights.send(&c) {
-            tracing::warn!("core/weights: {e}");
+        match self.weights.send_in_place(|c: &mut WeightChunk| {
+            c.fill(snapshot, cues, contents, offset, chunks, w)
+        }) {
+            Ok(Ok(())) => {}
+            Ok(Err(_)) => tracing::error!(n = w.len(), "weight chunk over capacity"),
+            Err(e) => tracing::warn!("core/weights: {e}"),
         }
     }
 

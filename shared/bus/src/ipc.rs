@@ -172,6 +172,9 @@ pub(crate) struct IpcPub<T: Message> {
     timeout: Duration,
     linger: Duration,
     last_send: Mutex<Option<Instant>>,
+    /// Subscriber count at the last send and when it last changed (or this
+    /// publisher was created).
+    subs_seen: Mutex<(usize, Instant)>,
 }
 
 impl<T: Message> Drop for IpcPub<T> {
@@ -179,9 +182,14 @@ impl<T: Message> Drop for IpcPub<T> {
         // iceoryx2 reclaims a dropped publisher's samples from subscribers that have
         // not connected to it yet (they connect on their next receive, i.e. µs after
         // the wake-up): give them that moment instead of losing the last messages.
+        // A subscriber connects at its first receive after this publisher (or it)
+        // appeared; every receive loop here polls at least every RECHECK, so
+        // subscribers older than `linger` are connected already and the drop need
+        // not wait for them: only a recent send to a recent subscriber does.
         let last = *self.last_send.lock().unwrap_or_else(|e| e.into_inner());
+        let (_, changed) = *self.subs_seen.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(t) = last {
-            let until = t + self.linger;
+            let until = (t + self.linger).min(changed + self.linger);
             let now = Instant::now();
             if until > now {
                 std::thread::sleep(until - now);
@@ -228,6 +236,7 @@ impl<T: Message> IpcPub<T> {
             timeout,
             linger: cfg.linger,
             last_send: Mutex::new(None),
+            subs_seen: Mutex::new((usize::MAX, Instant::now())),
         })
     }
 
@@ -238,16 +247,6 @@ impl<T: Message> IpcPub<T> {
     fn send_once(&self, msg: &T) -> Result<(), SendError> {
         let s = self.publisher.loan_uninit()?;
         s.write_payload(*msg).send()?;
-        Ok(())
-    }
-
-    fn send_with_once<F: FnOnce(&mut T)>(&self, f: F) -> Result<(), SendError>
-    where
-        T: Default,
-    {
-        let mut s = self.publisher.loan_uninit()?.write_payload(T::default());
-        f(s.payload_mut());
-        s.send()?;
         Ok(())
     }
 
@@ -269,7 +268,15 @@ impl<T: Message> IpcPub<T> {
             }
             r => r,
         };
-        *self.last_send.lock().unwrap_or_else(|e| e.into_inner()) = Some(Instant::now());
+        let now = Instant::now();
+        *self.last_send.lock().unwrap_or_else(|e| e.into_inner()) = Some(now);
+        {
+            let n = self.subscribers();
+            let mut seen = self.subs_seen.lock().unwrap_or_else(|e| e.into_inner());
+            if seen.0 != n {
+                *seen = (n, now);
+            }
+        }
         // Notify even after a partial delivery: the others did get the message.
         let notified = self.notifier.notify();
         match r {
@@ -294,20 +301,32 @@ impl<T: Message> IpcPub<T> {
         })
     }
 
+    pub(crate) fn send_in_place<R, E>(
+        &self,
+        f: impl FnOnce(&mut T) -> Result<R, E>,
+    ) -> Result<Result<R, E>, BusError> {
+        let s = self.publisher.loan_uninit().map_err(|e| BusError::Send {
+            topic: self.topic.clone(),
+            detail: format!("loan: {e:?}"),
+        })?;
+        // SAFETY: the sample lies in an iceoryx2 data segment, memory mapped from a
+        // shared-memory file that the kernel zero-fills and that only ever holds
+        // whole messages of this type afterwards, so every byte is initialized;
+        // `Message` types are valid for any bit pattern (crate docs).
+        let mut s = unsafe { s.assume_init() };
+        let r = match f(s.payload_mut()) {
+            Ok(r) => r,
+            // Dropping an unsent sample returns it to the publisher.
+            Err(e) => return Ok(Err(e)),
+        };
+        let sent = s.send().map(|_| ());
+        self.finish(sent, || Err(SendError::UnableToDeliver))
+            .map(|()| Ok(r))
+    }
+
     pub(crate) fn send(&self, msg: &T) -> Result<(), BusError> {
         let r = self.send_once(msg);
         self.finish(r, || self.send_once(msg))
-    }
-
-    pub(crate) fn send_with<F: FnOnce(&mut T)>(&self, f: F) -> Result<(), BusError>
-    where
-        T: Default,
-    {
-        // The closure builds the message in shared memory; a retry after a dead-node
-        // cleanup cannot rerun it, so in that rare case the partially delivered
-        // sample stands and the error is reported.
-        let r = self.send_with_once(f);
-        self.finish(r, || Err(SendError::UnableToDeliver))
     }
 }
 

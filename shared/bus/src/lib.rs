@@ -429,18 +429,29 @@ impl<T: Message> Publisher<T> {
         }
     }
 
-    /// Builds the message in place (true zero copy for big messages such as
-    /// checkpoints): `f` gets a `T::default()` living in shared memory.
-    pub fn send_with<F: FnOnce(&mut T)>(&self, f: F) -> Result<(), BusError>
+    /// Builds the message where the subscribers will read it, writing only what
+    /// `f` writes: on iceoryx2 `f` gets the loaned shared-memory sample as it is
+    /// (bytes of an earlier message, or zeros), not a default. So `f` must set
+    /// every field the receivers read, and the length of every `FixedVec` /
+    /// `FixedStr` (`clear` then `push`/`extend_from_slice`, or `set`); items past
+    /// a length are never read. A spike batch of 3 neurons writes 28 of its 272
+    /// bytes, a checkpoint its JSON, not 60 KiB. When `f` fails, nothing is sent
+    /// and its error is returned inside `Ok`.
+    pub fn send_in_place<R, E>(
+        &self,
+        f: impl FnOnce(&mut T) -> Result<R, E>,
+    ) -> Result<Result<R, E>, BusError>
     where
         T: Default,
     {
         match &self.inner {
-            PubInner::Ipc(p) => p.send_with(f),
+            PubInner::Ipc(p) => p.send_in_place(f),
             PubInner::Mem(p) => {
                 let mut m = T::default();
-                f(&mut m);
-                p.send(&m)
+                match f(&mut m) {
+                    Ok(r) => p.send(&m).map(|()| Ok(r)),
+                    Err(e) => Ok(Err(e)),
+                }
             }
         }
     }

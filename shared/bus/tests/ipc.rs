@@ -293,13 +293,16 @@ fn corrupt_fixed_vec_length_does_not_crash_receiver() {
     let sub = bus.subscriber(topics::CORE_SPIKES).unwrap();
     let p = bus.publisher(topics::CORE_SPIKES).unwrap();
     // A misbehaving peer writes length 1_000_000 and population 99 into shared memory.
-    p.send_with(|b: &mut SpikeBatch| {
+    p.send_in_place(|b: &mut SpikeBatch| {
         b.tick = 7;
         b.population = 99;
+        b.neurons.clear();
         b.neurons.push(3).unwrap();
         // SAFETY: test-only: overwrite FixedVec's leading u32 length.
         unsafe { *(&mut b.neurons as *mut _ as *mut u32) = 1_000_000 };
+        Ok::<(), ()>(())
     })
+    .unwrap()
     .unwrap();
     let got = sub.recv_timeout(LONG).unwrap().unwrap();
     assert_eq!(got.tick, 7);
@@ -349,16 +352,33 @@ fn big_message_built_in_place_and_read_in_place() {
     let sub = bus.subscriber(topics::MAP_CHECKPOINT).unwrap();
     let p = bus.publisher(topics::MAP_CHECKPOINT).unwrap();
     let text = "x".repeat(protocol::CHECKPOINT_BYTES);
-    p.send_with(|c| {
-        c.seq = 3;
-        c.json = protocol::FixedStr::try_from_str(&text).unwrap();
-    })
-    .unwrap();
+    let fill = |seq: u64, t: &str| {
+        p.send_in_place(|c: &mut protocol::Checkpoint| {
+            c.seq = seq;
+            c.json.set(t).map(|()| c.json.len())
+        })
+        .unwrap()
+    };
+    assert_eq!(fill(3, &text), Ok(protocol::CHECKPOINT_BYTES));
     let (seq, len) = sub
         .recv_timeout_with(LONG, |c| (c.seq, c.json.as_str().len()))
         .unwrap()
         .unwrap();
     assert_eq!((seq, len), (3, protocol::CHECKPOINT_BYTES));
+    // Samples are reused: a shorter text written in place over the old bytes reads
+    // back exactly (nothing past its length), several times round the pool.
+    for seq in 4..12 {
+        assert_eq!(fill(seq, "{\"short\":1}"), Ok(11));
+        let got = sub
+            .recv_timeout_with(LONG, |c| (c.seq, c.json.as_str().into_owned()))
+            .unwrap()
+            .unwrap();
+        assert_eq!(got, (seq, "{\"short\":1}".to_string()));
+    }
+    // A builder that fails sends nothing.
+    let too_long = "y".repeat(protocol::CHECKPOINT_BYTES + 1);
+    assert!(fill(99, &too_long).is_err());
+    assert_eq!(sub.recv_timeout(Duration::from_millis(50)).unwrap(), None);
 }
 
 /// Hybrid wait: a message that arrives while the receiver spins, one that arrives

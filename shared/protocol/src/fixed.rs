@@ -176,6 +176,22 @@ impl<const N: usize> FixedStr<N> {
         })
     }
 
+    /// Replaces the text with `s`, or fails (unchanged length 0) if it does not fit.
+    /// Writes only `s.len()` bytes: for building a message in place.
+    pub fn set(&mut self, s: &str) -> Result<(), CapacityError> {
+        self.bytes.clear();
+        self.bytes.extend_from_slice(s.as_bytes())
+    }
+
+    /// Bytes in use (the text's length).
+    pub fn len(&self) -> usize {
+        self.bytes.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.bytes.is_empty()
+    }
+
     /// The text; invalid UTF-8 written by a foreign peer shows as U+FFFD instead of failing.
     pub fn as_str(&self) -> std::borrow::Cow<'_, str> {
         String::from_utf8_lossy(self.bytes.as_slice())

@@ -116,6 +116,19 @@ impl SpikeBatch {
             neurons: FixedVec::new(),
         }
     }
+    /// Sets every field (a batch built in place in a loaned sample, see
+    /// `bus::Publisher::send_in_place`): writes 16 + 4 × n bytes, not the whole batch.
+    pub fn fill(
+        &mut self,
+        tick: u64,
+        population: u32,
+        neurons: &[u32],
+    ) -> Result<(), CapacityError> {
+        self.tick = tick;
+        self.population = population;
+        self.neurons.clear();
+        self.neurons.extend_from_slice(neurons)
+    }
     pub fn population(&self) -> Result<Population, DecodeError> {
         Population::from_code(self.population).ok_or(DecodeError {
             message: "SpikeBatch",
@@ -190,6 +203,29 @@ pub struct WeightChunk {
     /// Number of chunks in the snapshot (the receiver knows when it has them all).
     pub chunks: u32,
     pub weights: FixedVec<f32, WEIGHT_CHUNK>,
+}
+
+impl WeightChunk {
+    /// Sets every field of chunk `offset / WEIGHT_CHUNK` of snapshot `tick` (built
+    /// in place in a loaned sample: writes 32 + 4 × n bytes).
+    pub fn fill(
+        &mut self,
+        tick: u64,
+        cues: u32,
+        contents: u32,
+        offset: u32,
+        chunks: u32,
+        weights: &[f32],
+    ) -> Result<(), CapacityError> {
+        self.snapshot = tick;
+        self.tick = tick;
+        self.cues = cues;
+        self.contents = contents;
+        self.offset = offset;
+        self.chunks = chunks;
+        self.weights.clear();
+        self.weights.extend_from_slice(weights)
+    }
 }
 
 /// A command to the robot (robot-link, robot-sim).

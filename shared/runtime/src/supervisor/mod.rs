@@ -252,8 +252,16 @@ impl Sup<'_> {
 
     fn main_loop(&mut self, rx: &Receiver<Event>, stop: &AtomicBool) {
         loop {
-            // 1. Output and pipe closures.
-            match rx.recv_timeout(Duration::from_millis(10)) {
+            // 1. Output and pipe closures. Readiness (Status) and exits are polled:
+            // every ms while something starts or stops, so dependents start and the
+            // launch ends without waiting out a poll period; 10 ms while running.
+            let busy = self.outcome.is_some()
+                || self
+                    .procs
+                    .iter()
+                    .any(|p| matches!(p.state, State::Waiting | State::Starting));
+            let period = Duration::from_millis(if busy { 1 } else { 10 });
+            match rx.recv_timeout(period) {
                 Ok(ev) => self.event(ev),
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => {}
