@@ -68,14 +68,15 @@
 //! * A publisher should outlive the reception of its messages: iceoryx2 takes
 //!   back the samples of a dropped publisher from subscribers that have not yet
 //!   connected to it (they connect on their next receive). Dropping a publisher
-//!   therefore waits [`BusConfig::linger`] (50 ms) after its last send; a
-//!   subscriber that polls less often than that can miss the last messages of a
-//!   publisher that goes away.
-//! * `recv_timeout` / [`wait_any`] block (ppoll) on the iceoryx2 event listener
-//!   paired with each topic: a message wakes the receiver within µs (round trip
-//!   between processes ≈ 9 µs p50), no polling. Timeouts have µs resolution,
-//!   ending ~70 µs late by default (timer slack), ~25 µs after
-//!   [`precise_timeouts`].
+//!   therefore waits [`BusConfig::linger`] (50 ms) after its last send if a
+//!   subscriber appeared less than that before it; a subscriber that polls less
+//!   often than that can miss the last messages of a publisher that goes away.
+//! * `recv_timeout` / [`wait_any`] spin on the queue for [`BusConfig::spin`]
+//!   (hybrid wait), then block (ppoll) on the iceoryx2 event listener paired
+//!   with each topic: a message wakes the receiver without a polling period.
+//!   Timeouts have µs resolution, ending ~70 µs late by default (timer slack),
+//!   ~25 µs after [`precise_timeouts`]. `hipponav bench bus` measures both modes
+//!   against a pipe and a spinning shared-memory ping-pong.
 //! * Every process of one system must use the same [`BusConfig`] limits:
 //!   iceoryx2 fixes buffer sizes and port counts when the first process creates a
 //!   topic, and a later process asking for more gets a clear [`BusError::Open`].
