@@ -122,6 +122,9 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
         plan.out.display(),
         plan.bus_prefix.as_deref().unwrap_or("-"),
     ));
+    if let Some(url) = viewer_url(&plan) {
+        console::info(&format!("live view: {url} (docs/viewer.md)"));
+    }
     let mut opts = Options::new(runtime::shutdown::flag(), Box::<ConsoleSink>::default());
     opts.report_path = Some(report_path.clone());
     opts.log_dir = Some(log_dir);
@@ -144,6 +147,17 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
     let verdict = verdict(&plan, &report);
     print_summary(&plan, &report, &report_path, &verdict);
     Ok(verdict.exit_code())
+}
+
+/// The page of the run's `viewer` process (its `--listen`), if one runs.
+fn viewer_url(plan: &Plan) -> Option<String> {
+    let p = plan.processes.iter().find(|p| p.binary == "viewer")?;
+    let listen = p
+        .args
+        .windows(2)
+        .find(|w| w[0] == "--listen")
+        .map_or(webview::DEFAULT_LISTEN.to_string(), |w| w[1].clone());
+    Some(format!("http://{listen}/"))
 }
 
 /// A bus namespace of this launch alone (pid + a little of the clock, so a

@@ -12,6 +12,7 @@ mod outcome;
 mod poc;
 mod replay;
 mod run;
+mod view;
 
 /// hipponav — spike-based hippocampus + PPC navigation runtime.
 #[derive(Parser)]
@@ -46,6 +47,8 @@ enum Cmd {
     /// Kill matrix: SIGKILL / SIGSTOP every process of a manifest at several points
     /// and compare the outputs with the undisturbed run.
     Chaos(chaos::Args),
+    /// Watch a run from another machine in the browser, through its Zenoh bridge.
+    View(view::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -67,6 +70,7 @@ fn main() -> std::process::ExitCode {
         Cmd::Bench(a) => bench::main(a).map(|()| 0),
         Cmd::Export(a) => export::main(a).map(|()| 0),
         Cmd::Chaos(a) => chaos::main(a).map(|()| 0),
+        Cmd::View(a) => view::main(a),
     };
     let code = match res {
         Ok(code) => code,

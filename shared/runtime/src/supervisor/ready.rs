@@ -94,7 +94,11 @@ impl Sup<'_> {
                 .iter()
                 .find(|p| &p.spec.name == dep)
                 .is_some_and(|p| {
-                    p.state == State::Ready || (p.state == State::Exited && p.ever_ready)
+                    p.state == State::Ready
+                        || (p.state == State::Exited && p.ever_ready)
+                        // An optional process that failed for good (a viewer whose
+                        // port is busy) must not hold up what starts after it.
+                        || (p.state == State::Failed && p.spec.optional)
                 })
         })
     }

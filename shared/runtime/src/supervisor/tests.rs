@@ -152,6 +152,27 @@ args = ["-c", "sleep 0.3; echo done"]
 }
 
 #[test]
+fn a_failed_optional_dependency_does_not_hold_up_its_dependents() {
+    let (r, lines) = run_plan(&plan(
+        r#"
+main = "m"
+[process.viewer]
+binary = "sh"
+args = ["-c", "exit 78"]
+optional = true
+before = ["m"]
+ready = { kind = "line", pattern = "READY", timeout_ms = 5000 }
+[process.m]
+binary = "sh"
+args = ["-c", "echo done"]
+"#,
+    ));
+    assert!(r.success, "{lines:#?}");
+    assert_eq!(r.process("viewer").unwrap().state, "failed");
+    assert!(lines.iter().any(|l| l == "[m] done"), "{lines:#?}");
+}
+
+#[test]
 fn main_exit_code_decides_and_sigkill_after_grace() {
     let (r, lines) = run_plan(&plan(
         r#"

@@ -1,0 +1,95 @@
+//! `hipponav view --connect tcp/HOST:PORT`: the live web view of a run on
+//! another machine, fed from the run's Zenoh bridge (JSON envelopes under
+//! `hipponav/<robot>/...`) instead of the local bus. Same page as the `viewer`
+//! service (the `webview` crate); read-only: nothing is published to Zenoh.
+use anyhow::Context;
+use bus::zenoh::ZenohConfig;
+use std::path::PathBuf;
+use std::time::Duration;
+use webview::{sources::ZenohSource, GridInfo, Hub, Server, View};
+
+/// Watch a run from another machine in the browser (through its zenoh-bridge).
+#[derive(clap::Args)]
+#[command(
+    after_help = "Example (the run's bridge must listen beyond loopback, e.g.
+--set zenoh.listen=tcp/0.0.0.0:7447; iteration and decision need map/checkpoint bridged):
+  hipponav view --connect tcp/nuc.local:7447 --world launch/worlds/test6x6simple.toml
+  then open http://127.0.0.1:8080/ (Ctrl-C ends it)."
+)]
+pub struct Args {
+    /// Zenoh endpoint of the run's bridge, e.g. tcp/192.168.1.20:7447.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: String,
+    /// The run's world file (grid size, start, goal, obstacles).
+    #[arg(long)]
+    pub world: PathBuf,
+    /// Robot id of the run.
+    #[arg(long, default_value = "r1")]
+    pub robot: String,
+    /// HOST:PORT to serve the page on.
+    #[arg(long, default_value = webview::DEFAULT_LISTEN)]
+    pub listen: String,
+    /// Give up if the endpoint does not answer within this many seconds.
+    #[arg(long, default_value_t = 10.0)]
+    pub connect_timeout_s: f64,
+    /// Interval of the spike batches sent to the pages, ms.
+    #[arg(long, default_value_t = webview::DEFAULT_BATCH_MS)]
+    pub batch_ms: u64,
+}
+
+pub fn main(a: Args) -> anyhow::Result<i32> {
+    vocab::validate_robot_id(&a.robot)
+        .map_err(|e| runtime::exit::permanent(anyhow::anyhow!("--robot {:?}: {e}", a.robot)))?;
+    let world = vocab::World::load(&a.world).map_err(runtime::exit::permanent)?;
+    let server = Server::bind(&a.listen).map_err(runtime::exit::permanent)?;
+    let session = open(
+        &a.connect,
+        Duration::from_secs_f64(a.connect_timeout_s.max(0.1)),
+    )
+    .map_err(runtime::exit::permanent)?;
+    let hub = Hub::new(View::new(
+        &a.robot,
+        &format!("zenoh {}", a.connect),
+        GridInfo::of_world(&world),
+    ));
+    let _src = ZenohSource::start(session, &a.robot, hub.clone())
+        .context("subscribing the run's topics")?;
+    hub.spawn_batcher(Duration::from_millis(a.batch_ms.max(10)))?;
+    let url = server.url();
+    server.spawn(hub.clone())?;
+    println!(
+        "live view of robot {} via {}: {url} (Ctrl-C ends it)",
+        a.robot, a.connect
+    );
+    let stop = runtime::shutdown::flag();
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        runtime::shutdown::sleep(Duration::from_millis(200));
+    }
+    hub.stop();
+    Ok(runtime::exit::OK)
+}
+
+/// A Zenoh client of `endpoint`; a clear error when nothing answers there.
+fn open(endpoint: &str, timeout: Duration) -> anyhow::Result<bus::zenoh::Session> {
+    if !endpoint.contains('/') {
+        anyhow::bail!("--connect {endpoint:?}: expected a Zenoh endpoint like tcp/HOST:PORT");
+    }
+    // Zenoh's client mode retries forever in the background; bound the wait here.
+    let (tx, rx) = std::sync::mpsc::channel();
+    let ep = endpoint.to_string();
+    std::thread::spawn(move || {
+        let _ = tx.send(ZenohConfig::client_of(&ep).open());
+    });
+    match rx.recv_timeout(timeout) {
+        Ok(Ok(s)) => Ok(s),
+        Ok(Err(e)) => Err(anyhow::anyhow!(
+            "cannot reach the run's Zenoh bridge at {endpoint}: {e} \
+             (is the run up, and does its bridge listen there? e.g. --set zenoh.listen=tcp/0.0.0.0:7447)"
+        )),
+        Err(_) => Err(anyhow::anyhow!(
+            "cannot reach the run's Zenoh bridge at {endpoint}: no answer within {:.0} s \
+             (is the run up, and does its bridge listen there?)",
+            timeout.as_secs_f64()
+        )),
+    }
+}

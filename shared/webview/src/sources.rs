@@ -1,0 +1,176 @@
+//! Where the view's inputs come from: the local bus (the `viewer` service) or
+//! Zenoh (`hipponav view --connect`, through the zenoh-bridge's JSON envelopes).
+//! Both only read; neither can publish anything but the viewer's own status.
+use crate::hub::Hub;
+use crate::model::Input;
+use bus::zenoh::{api as z, decode, Session, Wait};
+use bus::{wait_any, Bus, BusError, Subscriber, Waitable};
+use protocol::{topics, Checkpoint, MapUpdate, Pose, Reached, RobotCmd, SpikeBatch, Status};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+/// The topics the page is made of, subscribed on the local bus.
+pub struct BusSource {
+    map: Subscriber<MapUpdate>,
+    pose: Subscriber<Pose>,
+    cmd: Subscriber<RobotCmd>,
+    spikes: Subscriber<SpikeBatch>,
+    reached: Subscriber<Reached>,
+    checkpoints: Subscriber<Checkpoint>,
+    status: Subscriber<Status>,
+}
+
+impl BusSource {
+    /// Subscribes every topic (before the run starts: the bus has no history).
+    pub fn open(bus: &Bus) -> Result<BusSource, BusError> {
+        Ok(BusSource {
+            map: bus.subscriber(topics::MAP_UPDATE)?,
+            pose: bus.subscriber(topics::ROBOT_POSE)?,
+            cmd: bus.subscriber(topics::ROBOT_CMD)?,
+            spikes: bus.subscriber(topics::CORE_SPIKES)?,
+            reached: bus.subscriber(topics::CORE_REACHED)?,
+            checkpoints: bus.subscriber(topics::MAP_CHECKPOINT)?,
+            status: bus.subscriber(topics::STATUS)?,
+        })
+    }
+
+    /// Moves everything waiting into the hub. The bus publishers block on a full
+    /// queue (docs/architecture.md), so this must be called often: it never waits
+    /// on a page.
+    pub fn pump(&self, hub: &Hub) -> Result<usize, BusError> {
+        let mut n = 0;
+        fn each<T: bus::Message>(
+            s: &Subscriber<T>,
+            hub: &Hub,
+            n: &mut usize,
+            f: impl Fn(T) -> Input,
+        ) -> Result<(), BusError> {
+            while let Some(m) = s.try_recv()? {
+                *n += 1;
+                hub.apply(f(m));
+            }
+            Ok(())
+        }
+        each(&self.map, hub, &mut n, Input::Map)?;
+        each(&self.pose, hub, &mut n, Input::Pose)?;
+        each(&self.cmd, hub, &mut n, Input::Cmd)?;
+        each(&self.spikes, hub, &mut n, Input::Spikes)?;
+        each(&self.reached, hub, &mut n, Input::Reached)?;
+        while let Some(j) = self
+            .checkpoints
+            .try_recv_with(|c| c.json.as_str().into_owned())?
+        {
+            n += 1;
+            hub.apply(Input::Checkpoint(j));
+        }
+        each(&self.status, hub, &mut n, Input::Status)?;
+        Ok(n)
+    }
+
+    /// Pumps until `stop` (wakes on data, and every 100 ms for the flag).
+    pub fn run(&self, hub: &Hub, stop: &AtomicBool) -> Result<(), BusError> {
+        let w: [&dyn Waitable; 7] = [
+            &self.map,
+            &self.pose,
+            &self.cmd,
+            &self.spikes,
+            &self.reached,
+            &self.checkpoints,
+            &self.status,
+        ];
+        while !stop.load(Ordering::Relaxed) {
+            wait_any(&w, Duration::from_millis(100))?;
+            self.pump(hub)?;
+        }
+        Ok(())
+    }
+}
+
+/// Parses one Zenoh sample of `hipponav/<robot>/<suffix>` into an input;
+/// anything malformed becomes [`Input::Bad`] naming the topic and the problem.
+pub fn decode_sample(suffix: &str, payload: &[u8]) -> Option<Input> {
+    fn d<T: for<'de> serde::Deserialize<'de>>(
+        suffix: &str,
+        payload: &[u8],
+        f: impl FnOnce(T) -> Input,
+    ) -> Input {
+        match decode::<T>(suffix, payload) {
+            Ok(m) => f(m),
+            Err(e) => Input::Bad {
+                topic: suffix.to_string(),
+                error: e.to_string(),
+            },
+        }
+    }
+    Some(match suffix {
+        s if s == topics::MAP_UPDATE.suffix => d(s, payload, Input::Map),
+        s if s == topics::ROBOT_POSE.suffix => d(s, payload, Input::Pose),
+        s if s == topics::ROBOT_CMD.suffix => d(s, payload, Input::Cmd),
+        s if s == topics::CORE_SPIKES.suffix => d(s, payload, Input::Spikes),
+        s if s == topics::CORE_REACHED.suffix => d(s, payload, Input::Reached),
+        s if s == topics::STATUS.suffix => d(s, payload, Input::Status),
+        s if s == topics::MAP_CHECKPOINT.suffix => d(s, payload, |c: Checkpoint| {
+            Input::Checkpoint(c.json.as_str().into_owned())
+        }),
+        _ => return None,
+    })
+}
+
+/// A Zenoh subscription feeding the hub; keep it alive while viewing.
+pub struct ZenohSource {
+    pub session: Session,
+    _sub: z::pubsub::Subscriber<()>,
+}
+
+impl ZenohSource {
+    /// Subscribes `hipponav/<robot>/**` on `session`.
+    pub fn start(session: Session, robot: &str, hub: Hub) -> Result<ZenohSource, BusError> {
+        let prefix = format!("hipponav/{robot}/");
+        let sub = session
+            .declare_subscriber(format!("hipponav/{robot}/**"))
+            .callback(move |sample| {
+                let key = sample.key_expr().as_str();
+                let suffix = key.strip_prefix(&prefix).unwrap_or(key);
+                if let Some(input) = decode_sample(suffix, &sample.payload().to_bytes()) {
+                    hub.apply(input);
+                }
+            })
+            .wait()
+            .map_err(|e| BusError::Zenoh(format!("subscribing hipponav/{robot}/**: {e}")))?;
+        Ok(ZenohSource { session, _sub: sub })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn malformed_samples_name_the_topic() {
+        match decode_sample("map/update", b"{not json") {
+            Some(Input::Bad { topic, error }) => {
+                assert_eq!(topic, "map/update");
+                assert!(error.contains("not a hipponav envelope"), "{error}");
+            }
+            other => panic!("{other:?}"),
+        }
+        let wrong = br#"{"v":1,"topic":"map/update","msg":{"seq":"x"}}"#;
+        assert!(matches!(
+            decode_sample("map/update", wrong),
+            Some(Input::Bad { .. })
+        ));
+        let ok = bus::zenoh::encode(
+            "map/update",
+            &MapUpdate {
+                seq: 3,
+                tick: 9,
+                position: 2,
+                state: 5,
+                _pad: [0; 3],
+            },
+        )
+        .unwrap();
+        assert!(matches!(decode_sample("map/update", &ok), Some(Input::Map(u)) if u.seq == 3));
+        assert!(decode_sample("core/weights", b"{}").is_none());
+    }
+}
