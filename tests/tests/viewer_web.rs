@@ -1,0 +1,249 @@
+//! The live web view (docs/viewer.md) in a real headless browser: Debian's
+//! Chromium driven by Python Playwright (`tests/python/web_viewer.py`).
+//!
+//! Needs `apt-get install chromium` and
+//! `PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 pip install playwright==1.65.2` (.ci/run does both).
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+use system_tests::*;
+
+const LIMIT: Duration = Duration::from_secs(240);
+const INSTALL: &str =
+    "apt-get install chromium && PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 pip install playwright==1.65.2";
+const CHROMIUM: &str = "/usr/bin/chromium";
+
+/// python3 with playwright and the system Chromium, or None (skipped outside CI).
+fn browser_peer() -> Option<String> {
+    let py = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+    let ok = Command::new(&py)
+        .args(["-c", "import playwright.sync_api"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        skip_missing("python playwright", INSTALL);
+        return None;
+    }
+    if !Path::new(CHROMIUM).exists() {
+        skip_missing("chromium", INSTALL);
+        return None;
+    }
+    Some(py)
+}
+
+/// Starts the browser script; returns it with a channel of its stdout lines once it
+/// printed READY (the browser runs).
+fn spawn_browser(py: &str, args: &[String]) -> (Proc, mpsc::Receiver<String>) {
+    let mut child = Command::new(py)
+        .arg(repo().join("tests/python/web_viewer.py"))
+        .args(args)
+        .env("PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD", "1")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("spawning web_viewer.py");
+    let out = child.stdout.take().unwrap();
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for l in BufReader::new(out).lines().map_while(Result::ok) {
+            println!("[browser] {l}");
+            if tx.send(l).is_err() {
+                break;
+            }
+        }
+    });
+    let t0 = Instant::now();
+    loop {
+        match rx.recv_timeout(Duration::from_secs(1)) {
+            Ok(l) if l == "READY" => break,
+            Ok(l) if l.starts_with("SKIP") => panic!("{l}: {INSTALL}"),
+            Ok(_) => {}
+            Err(mpsc::RecvTimeoutError::Timeout) if t0.elapsed() < Duration::from_secs(90) => {}
+            Err(e) => panic!("the browser did not start ({e})"),
+        }
+    }
+    (Proc(child), rx)
+}
+
+/// Waits for the script to end: its exit code and its lines after READY.
+fn finish_browser(mut p: Proc, rx: mpsc::Receiver<String>) -> (Option<i32>, Vec<String>) {
+    let code = p.wait(LIMIT);
+    let lines: Vec<String> = rx.try_iter().collect();
+    (code, lines)
+}
+
+fn result_of(lines: &[String]) -> serde_json::Value {
+    let l = lines
+        .iter()
+        .find_map(|l| l.strip_prefix("RESULT "))
+        .unwrap_or_else(|| panic!("no RESULT line: {lines:#?}"));
+    serde_json::from_str(l).unwrap()
+}
+
+fn spawn_run(out: &Path, extra: &[String]) -> Child {
+    Command::new(bin("hipponav"))
+        .args(["launch", "launch/sim-6x6.toml", "--out"])
+        .arg(out)
+        .args(extra)
+        .env("HIPPONAV_BUS_PREFIX", unique("hnv"))
+        .env("NO_COLOR", "1")
+        .current_dir(repo())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawning hipponav launch")
+}
+
+fn set(kv: String) -> [String; 2] {
+    ["--set".into(), kv]
+}
+
+/// The process entry of `name` in `<out>/launch.json`, once it has exited.
+fn exited(out: &Path, name: &str) -> Option<serde_json::Value> {
+    let text = std::fs::read_to_string(out.join("launch.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    v["processes"]
+        .as_array()?
+        .iter()
+        .find(|p| p["name"] == name)
+        .filter(|p| p["exits"].as_array().is_some_and(|e| !e.is_empty()))
+        .cloned()
+}
+
+fn print_figures(r: &serde_json::Value, how: &str) {
+    println!(
+        "viewer figures ({how}): map update -> page painted p50 {} ms, p99 {} ms, max {} ms over {} updates; \
+         {} intermediate map states seen; page data {} bytes in {} s ({} B/s); server {}",
+        r["delay_ms_p50"], r["delay_ms_p99"], r["delay_ms_max"], r["delays"],
+        r["states_seen"], r["page_bytes"], r["seconds_open"], r["page_rate_bytes_per_s"], r["server"]
+    );
+}
+
+#[test]
+fn page_follows_a_live_run_and_a_late_browser_sees_the_final_map() {
+    let Some(py) = browser_peer() else { return };
+    let out = tempfile::tempdir().unwrap();
+    let out = out.path();
+    let port = free_tcp_port();
+    let url = format!("http://127.0.0.1:{port}/");
+    let final_map = out.join("final_map.txt").display().to_string();
+    let (live, rx) = spawn_browser(
+        &py,
+        &[
+            "--url".into(),
+            url.clone(),
+            "--final-map".into(),
+            final_map.clone(),
+            "--screenshot".into(),
+            out.join("viewer.png").display().to_string(),
+            "--mode".into(),
+            "live".into(),
+        ],
+    );
+    let mut args = Vec::new();
+    args.extend(set(format!("viewer_listen=127.0.0.1:{port}")));
+    args.extend(set(format!(
+        "zenoh.listen=tcp/127.0.0.1:{}",
+        free_tcp_port()
+    )));
+    // Slow moves: the run lasts several seconds, the page sees it happen.
+    args.extend(set("sim_move_delay_ms=300".into()));
+    // The page stays up after the run's end until this test stops the viewer.
+    args.extend(set("viewer_linger_s=120".into()));
+    args.extend(set("grace_ms=130000".into()));
+    let run = spawn_run(out, &args);
+    let (code, lines) = finish_browser(live, rx);
+    assert_eq!(code, Some(0), "live browser checks failed: {lines:#?}");
+    let r = result_of(&lines);
+    print_figures(&r, "local bus, sim-6x6, sim_move_delay_ms=300");
+
+    // The run is over (the planner exited); the viewer lingers.
+    let t0 = Instant::now();
+    while exited(out, "global-planner").is_none() {
+        assert!(t0.elapsed() < LIMIT, "the planner did not exit");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(
+        exited(out, "viewer").is_none(),
+        "the viewer must still serve"
+    );
+    let (late, rx) = spawn_browser(
+        &py,
+        &[
+            "--url".into(),
+            url,
+            "--final-map".into(),
+            final_map,
+            "--screenshot".into(),
+            out.join("viewer_late.png").display().to_string(),
+            "--mode".into(),
+            "late".into(),
+        ],
+    );
+    let (code, lines) = finish_browser(late, rx);
+    assert_eq!(code, Some(0), "late browser checks failed: {lines:#?}");
+
+    // End the linger: the viewer is already stopping, a second SIGTERM ends it.
+    let report = read_json(&out.join("launch.json"));
+    let pid = report["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "viewer")
+        .and_then(|p| p["pids"].as_array()?.last()?.as_i64())
+        .expect("viewer pid");
+    unsafe { libc::kill(pid as i32, libc::SIGTERM) };
+    let o = wait_output(run, LIMIT);
+    let (lout, lerr) = text(&o);
+    assert!(o.status.success(), "launch failed:\n{lout}\n{lerr}");
+    assert!(
+        lout.contains(&format!("live view: http://127.0.0.1:{port}/")),
+        "{lout}"
+    );
+    assert!(lout.contains("goal reached"), "{lout}");
+    for f in ["viewer.png", "viewer_late.png"] {
+        let png = std::fs::read(out.join(f)).unwrap();
+        assert_eq!(&png[1..4], b"PNG", "{f}");
+    }
+}
+
+#[test]
+fn a_busy_port_is_reported_and_the_run_goes_on() {
+    let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = busy.local_addr().unwrap().port();
+    let out = tempfile::tempdir().unwrap();
+    let mut args = Vec::new();
+    args.extend(set(format!("viewer_listen=127.0.0.1:{port}")));
+    args.extend(set(format!(
+        "zenoh.listen=tcp/127.0.0.1:{}",
+        free_tcp_port()
+    )));
+    let o = wait_output(spawn_run(out.path(), &args), LIMIT);
+    let (lout, lerr) = text(&o);
+    assert!(o.status.success(), "the run must go on:\n{lout}\n{lerr}");
+    assert!(lout.contains("goal reached"), "{lout}");
+    let all = format!("{lout}\n{lerr}");
+    assert!(
+        all.contains(&format!(
+            "cannot serve the page on 127.0.0.1:{port}: the port is in use"
+        )),
+        "{all}"
+    );
+    let report = read_json(&out.path().join("launch.json"));
+    let v = report["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "viewer")
+        .unwrap()
+        .clone();
+    assert_eq!(v["state"], "failed", "{v}");
+    // Permanent (78): not restarted.
+    assert_eq!(v["restarts"], 0, "{v}");
+    assert!(out.path().join("final_map.txt").is_file());
+    drop(busy);
+}
