@@ -331,14 +331,16 @@ fn exit_codes_tell_reached_unachievable_and_failed_apart() {
 #[test]
 fn quiet_default_and_verbose_output_on_the_6x6_launch() {
     let dir = tmp("quiet");
-    let q = run(&launch_args(SIX, &dir.join("q"), &[NO_BRIDGE])
+    // The page on a port of this test's own (concurrent launches would share 8080).
+    let viewer = format!("viewer_listen=127.0.0.1:{}", system_tests::free_tcp_port());
+    let q = run(&launch_args(SIX, &dir.join("q"), &[NO_BRIDGE, &viewer])
         .into_iter()
         .chain(["-q"])
         .collect::<Vec<_>>());
     assert_eq!(q.code, Some(0), "{}", q.stderr);
-    let d = run(&launch_args(SIX, &dir.join("d"), &[NO_BRIDGE]));
+    let d = run(&launch_args(SIX, &dir.join("d"), &[NO_BRIDGE, &viewer]));
     assert_eq!(d.code, Some(0), "{}", d.stderr);
-    let v = run(&launch_args(SIX, &dir.join("v"), &[NO_BRIDGE])
+    let v = run(&launch_args(SIX, &dir.join("v"), &[NO_BRIDGE, &viewer])
         .into_iter()
         .chain(["-v"])
         .collect::<Vec<_>>());
@@ -364,7 +366,13 @@ fn quiet_default_and_verbose_output_on_the_6x6_launch() {
         "{progress} progress lines for {iters} iterations:\n{}",
         d.stdout
     );
-    assert!(lines.len() <= progress + 16, "too chatty:\n{}", d.stdout);
+    // + 1: the live view's URL.
+    assert!(lines.len() <= progress + 17, "too chatty:\n{}", d.stdout);
+    assert!(
+        d.stdout.contains("live view: http://127.0.0.1:"),
+        "{}",
+        d.stdout
+    );
     assert!(
         d.stderr.is_empty(),
         "a clean run warns about nothing:\n{}",

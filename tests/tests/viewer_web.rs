@@ -247,3 +247,217 @@ fn a_busy_port_is_reported_and_the_run_goes_on() {
     assert!(out.path().join("final_map.txt").is_file());
     drop(busy);
 }
+
+fn log_file(p: &Path) -> Stdio {
+    Stdio::from(std::fs::File::create(p).unwrap())
+}
+
+/// `hipponav view --connect ENDPOINT` serving on `127.0.0.1:port`, output in `log`.
+fn spawn_view(endpoint: &str, port: u16, log: &Path) -> Proc {
+    Proc(
+        Command::new(bin("hipponav"))
+            .args(["view", "--connect", endpoint, "--world"])
+            .arg(repo().join("launch/worlds/test6x6simple.toml"))
+            .args(["--listen", &format!("127.0.0.1:{port}")])
+            .args(["--connect-timeout-s", "120"])
+            .env("NO_COLOR", "1")
+            .stdin(Stdio::null())
+            .stdout(log_file(log))
+            .stderr(log_file(&log.with_extension("err")))
+            .spawn()
+            .expect("spawning hipponav view"),
+    )
+}
+
+/// GET `path` from the page server; the body, or None if it does not answer.
+fn http_get(port: u16, path: &str) -> Option<String> {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).ok()?;
+    s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
+    write!(s, "GET {path} HTTP/1.1\r\nHost: localhost\r\n\r\n").ok()?;
+    let mut b = String::new();
+    s.read_to_string(&mut b).ok()?;
+    Some(b.split_once("\r\n\r\n")?.1.to_string())
+}
+
+fn state(port: u16) -> Option<serde_json::Value> {
+    serde_json::from_str(&http_get(port, "/state")?).ok()
+}
+
+#[test]
+fn remote_view_follows_a_run_through_zenoh() {
+    let Some(py) = browser_peer() else { return };
+    let out = tempfile::tempdir().unwrap();
+    let out = out.path();
+    let (zport, vport) = (free_tcp_port(), free_tcp_port());
+    let endpoint = format!("tcp/127.0.0.1:{zport}");
+    // The view first: it retries until the run's bridge listens, and the bridge is
+    // ready before the planner starts, so no map update is missed.
+    let mut view = spawn_view(&endpoint, vport, &out.join("view.log"));
+    let (live, rx) = spawn_browser(
+        &py,
+        &[
+            "--url".into(),
+            format!("http://127.0.0.1:{vport}/"),
+            "--final-map".into(),
+            out.join("final_map.txt").display().to_string(),
+            "--screenshot".into(),
+            out.join("viewer_remote.png").display().to_string(),
+        ],
+    );
+    let mut args = Vec::new();
+    args.extend(set(format!("zenoh.listen={endpoint}")));
+    args.extend(set(format!("viewer_listen=127.0.0.1:{}", free_tcp_port())));
+    args.extend(set("sim_move_delay_ms=300".into()));
+    let run = spawn_run(out, &args);
+    let (code, lines) = finish_browser(live, rx);
+    let o = wait_output(run, LIMIT);
+    let (lout, lerr) = text(&o);
+    let vlog = std::fs::read_to_string(out.join("view.log")).unwrap_or_default();
+    let verr = std::fs::read_to_string(out.join("view.err")).unwrap_or_default();
+    assert_eq!(
+        code,
+        Some(0),
+        "remote browser checks failed: {lines:#?}\nview:\n{vlog}\n{verr}\nlaunch:\n{lout}\n{lerr}"
+    );
+    print_figures(
+        &result_of(&lines),
+        "hipponav view --connect, Zenoh, sim-6x6",
+    );
+    assert!(o.status.success(), "launch failed:\n{lout}\n{lerr}");
+    assert!(vlog.contains("live view of robot r1 via"), "{vlog}");
+    assert_eq!(view.terminate(Duration::from_secs(10)), Some(0), "{verr}");
+}
+
+#[test]
+fn remote_view_bad_input_is_a_clear_message_not_a_crash() {
+    let world = repo().join("launch/worlds/test6x6simple.toml");
+    let view = |args: &[&str]| {
+        let o = Command::new(bin("hipponav"))
+            .arg("view")
+            .args(args)
+            .arg("--world")
+            .arg(&world)
+            .env("NO_COLOR", "1")
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    // Nothing listens there.
+    let dead = format!("tcp/127.0.0.1:{}", free_tcp_port());
+    let (code, err) = view(&[
+        "--connect",
+        &dead,
+        "--listen",
+        "127.0.0.1:0",
+        "--connect-timeout-s",
+        "1",
+    ]);
+    assert_eq!(code, Some(78), "{err}");
+    assert!(
+        err.contains(&format!(
+            "cannot reach the run's Zenoh bridge at {dead} within 1 s"
+        )),
+        "{err}"
+    );
+    // Not an endpoint.
+    let (code, err) = view(&["--connect", "127.0.0.1:7447", "--listen", "127.0.0.1:0"]);
+    assert_eq!(code, Some(78), "{err}");
+    assert!(
+        err.contains("expected a Zenoh endpoint like tcp/HOST:PORT"),
+        "{err}"
+    );
+    // The page's port is taken.
+    let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let bport = busy.local_addr().unwrap().port();
+    let (code, err) = view(&[
+        "--connect",
+        &dead,
+        "--listen",
+        &format!("127.0.0.1:{bport}"),
+    ]);
+    assert_eq!(code, Some(78), "{err}");
+    assert!(err.contains("the port is in use"), "{err}");
+
+    // Malformed messages from a (fake) bridge: reported on the page, the view goes on.
+    use bus::zenoh::{encode, Wait, ZenohConfig};
+    let zport = free_tcp_port();
+    let ep = format!("tcp/127.0.0.1:{zport}");
+    let bridge = ZenohConfig {
+        mode: "peer".into(),
+        listen: vec![ep.clone()],
+        connect: vec![],
+        multicast_scouting: false,
+    }
+    .open()
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let vport = free_tcp_port();
+    let mut v = spawn_view(&ep, vport, &dir.path().join("view.log"));
+    let put = |b: Vec<u8>| bridge.put("hipponav/r1/map/update", b).wait().unwrap();
+    let update = |seq: u64, position: u32, state: u8| {
+        encode(
+            "map/update",
+            &protocol::MapUpdate {
+                seq,
+                tick: 0,
+                position,
+                state,
+                _pad: [0; 3],
+            },
+        )
+        .unwrap()
+    };
+    // Wait until the view is connected: a valid update shows.
+    let t0 = Instant::now();
+    loop {
+        put(update(1, 2, 5));
+        if state(vport).is_some_and(|s| s["states"][1] == 5) {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "the view never got an update"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    put(b"{not json".to_vec());
+    put(br#"{"v":9,"topic":"map/update","msg":{}}"#.to_vec());
+    put(update(2, 99, 5));
+    let t0 = Instant::now();
+    let s = loop {
+        let s = state(vport).expect("the view must keep serving");
+        if s["bad_messages"].as_u64().unwrap_or(0) >= 3 {
+            break s;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "problems not reported: {s}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let problems = s["problems"].to_string();
+    for want in [
+        "not a hipponav envelope",
+        "protocol version 9",
+        "expected 1..=36",
+    ] {
+        assert!(problems.contains(want), "{want}: {problems}");
+    }
+    put(update(3, 3, 6));
+    let t0 = Instant::now();
+    while !state(vport).is_some_and(|s| s["states"][2] == 6) {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "no update after the bad ones"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(v.0.try_wait().unwrap().is_none(), "the view must not exit");
+    assert_eq!(v.terminate(Duration::from_secs(10)), Some(0));
+    drop(busy);
+}

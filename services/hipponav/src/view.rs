@@ -69,27 +69,33 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
     Ok(runtime::exit::OK)
 }
 
-/// A Zenoh client of `endpoint`; a clear error when nothing answers there.
+/// A Zenoh client of `endpoint`, retried until `timeout` (the run may start after
+/// the view); a clear error when nothing answers there.
 fn open(endpoint: &str, timeout: Duration) -> anyhow::Result<bus::zenoh::Session> {
     if !endpoint.contains('/') {
         anyhow::bail!("--connect {endpoint:?}: expected a Zenoh endpoint like tcp/HOST:PORT");
     }
-    // Zenoh's client mode retries forever in the background; bound the wait here.
-    let (tx, rx) = std::sync::mpsc::channel();
-    let ep = endpoint.to_string();
-    std::thread::spawn(move || {
-        let _ = tx.send(ZenohConfig::client_of(&ep).open());
-    });
-    match rx.recv_timeout(timeout) {
-        Ok(Ok(s)) => Ok(s),
-        Ok(Err(e)) => Err(anyhow::anyhow!(
-            "cannot reach the run's Zenoh bridge at {endpoint}: {e} \
-             (is the run up, and does its bridge listen there? e.g. --set zenoh.listen=tcp/0.0.0.0:7447)"
-        )),
-        Err(_) => Err(anyhow::anyhow!(
-            "cannot reach the run's Zenoh bridge at {endpoint}: no answer within {:.0} s \
-             (is the run up, and does its bridge listen there?)",
-            timeout.as_secs_f64()
-        )),
+    let deadline = std::time::Instant::now() + timeout;
+    loop {
+        // A refused connection fails at once; a silent host could hang: bound each try.
+        let (tx, rx) = std::sync::mpsc::channel();
+        let ep = endpoint.to_string();
+        std::thread::spawn(move || {
+            let _ = tx.send(ZenohConfig::client_of(&ep).open());
+        });
+        let left = deadline.saturating_duration_since(std::time::Instant::now());
+        let last = match rx.recv_timeout(left.max(Duration::from_millis(100))) {
+            Ok(Ok(s)) => return Ok(s),
+            Ok(Err(e)) => e.to_string(),
+            Err(_) => "no answer".to_string(),
+        };
+        if std::time::Instant::now() >= deadline || runtime::shutdown::requested() {
+            anyhow::bail!(
+                "cannot reach the run's Zenoh bridge at {endpoint} within {:.0} s ({last}); \
+                 is the run up, and does its bridge listen there? (e.g. --set zenoh.listen=tcp/0.0.0.0:7447)",
+                timeout.as_secs_f64()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(200));
     }
 }
