@@ -216,3 +216,52 @@ impl Hub {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{GridInfo, Input, View};
+    use protocol::MapUpdate;
+
+    fn hub() -> Hub {
+        let w = vocab::World::parse_grid("S..\n..G\n", "t.toml").unwrap();
+        Hub::new(View::new("r1", "test", GridInfo::of_world(&w)))
+    }
+
+    fn up(seq: u64, position: u32, state: u8) -> Input {
+        Input::Map(MapUpdate {
+            seq,
+            tick: 0,
+            position,
+            state,
+            _pad: [0; 3],
+        })
+    }
+
+    #[test]
+    fn a_page_that_never_reads_costs_the_input_side_nothing_and_is_resynced() {
+        let h = hub();
+        let (_snap, stalled) = h.subscribe();
+        let (_snap, live) = h.subscribe();
+        let t = std::time::Instant::now();
+        for i in 0..(CLIENT_QUEUE as u64 * 4) {
+            h.apply(up(i + 1, 2 + (i % 3) as u32, 5));
+            // The live page keeps up.
+            assert!(matches!(live.next(Duration::ZERO), Next::Event(_)));
+        }
+        // Never blocked on the stalled page (generous bound: no waiting at all happens).
+        assert!(t.elapsed() < Duration::from_secs(5));
+        assert!(matches!(stalled.next(Duration::ZERO), Next::Resync));
+        assert_eq!(h.stats.resyncs.load(Ordering::Relaxed), 1);
+        // After the resync snapshot it gets the new events again.
+        h.apply(up(10_000, 3, 6));
+        match stalled.next(Duration::ZERO) {
+            Next::Event(e) => assert!(e.contains("\"s\":6"), "{e}"),
+            _ => panic!("expected the event after the resync"),
+        }
+        // The snapshot carries the current map.
+        assert_eq!(h.snapshot()["states"][2], 6);
+        h.stop();
+        assert!(matches!(stalled.next(Duration::ZERO), Next::Closed));
+    }
+}
