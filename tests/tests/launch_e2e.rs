@@ -263,13 +263,14 @@ fn multi_process_run_equals_in_process_run() {
             "map-store",
             "robot-sim",
             "spiking-core",
+            "viewer",
             "zenoh-bridge"
         ])
     );
     let p = pids(r);
     assert_eq!(
         p.iter().collect::<BTreeSet<_>>().len(),
-        5,
+        6,
         "distinct pids: {p:?}"
     );
     assert!(!p.contains(&std::process::id()));

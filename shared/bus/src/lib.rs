@@ -231,9 +231,10 @@ impl Default for BusConfig {
             max_buffer: 4096,
             // The status topic has the most ports: every service's status and
             // heartbeat publishers, the bridge's, and watchers (planner, launcher,
-            // bridge): 8 was too few for a launch with the Zenoh bridge.
+            // bridge): 8 was too few for a launch with the Zenoh bridge, 16 for one
+            // with the viewer and spinnaker-link + board-emu.
             max_subscribers: 16,
-            max_publishers: 16,
+            max_publishers: 32,
             max_nodes: 32,
             send_timeout: Duration::from_secs(2),
             linger: Duration::from_millis(50),
