@@ -138,7 +138,7 @@ fn spin_until(a: &AtomicU64, want: u64, give_up: Instant) -> bool {
             return true;
         }
         n = n.wrapping_add(1);
-        if n % 4096 == 0 && Instant::now() > give_up {
+        if n.is_multiple_of(4096) && Instant::now() > give_up {
             return false;
         }
         std::hint::spin_loop();
@@ -201,7 +201,7 @@ pub fn echo_spin(path: &str) -> anyhow::Result<()> {
         }
         n = n.wrapping_add(1);
         // SAFETY: as above. A parent that died without STOP must not leave us spinning.
-        if n % (1 << 20) == 0 && unsafe { libc::getppid() } != parent {
+        if n.is_multiple_of(1 << 20) && unsafe { libc::getppid() } != parent {
             bail!("spin echo: the benchmark process is gone");
         }
         std::hint::spin_loop();
