@@ -382,11 +382,13 @@ impl View {
                     None => (rest.to_string(), vec![]),
                 };
                 self.outputs = Some((dir.clone(), files.clone()));
+                // Without checkpoints (a remote view: the bridge does not forward
+                // them by default) the result is unknown here, not a failure.
                 let text = self.progress["result"]
                     .as_str()
-                    .unwrap_or("run finished")
+                    .unwrap_or("run finished (the result is in summary.json)")
                     .to_string();
-                let ok = self.progress["finish"].as_bool().unwrap_or(false);
+                let ok = self.progress["finish"].as_bool();
                 self.set_outcome(
                     json!({"ok": ok, "text": text, "dir": dir, "files": files}),
                     &mut out,

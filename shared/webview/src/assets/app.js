@@ -143,7 +143,7 @@
     hn.outcome = o;
     if (!o) { box.dataset.done = "false"; box.textContent = (S.progress && S.progress.result) || "running…"; return; }
     box.dataset.done = "true";
-    box.dataset.ok = String(!!o.ok);
+    box.dataset.ok = (o.ok === null || o.ok === undefined) ? "unknown" : String(o.ok);
     box.replaceChildren(document.createTextNode(o.text));
     if (o.files && o.files.length) {
       const p = document.createElement("div");
