@@ -150,8 +150,9 @@ fn page_follows_a_live_run_and_a_late_browser_sees_the_final_map() {
         "zenoh.listen=tcp/127.0.0.1:{}",
         free_tcp_port()
     )));
-    // Slow moves: the run lasts several seconds, the page sees it happen.
-    args.extend(set("sim_move_delay_ms=300".into()));
+    // Slow moves: the run lasts ~15 s, so the page (slow to load while the other
+    // tests of this file run) sees it happen; 300 ms was too short under load.
+    args.extend(set("sim_move_delay_ms=800".into()));
     // The page stays up after the run's end until this test stops the viewer.
     args.extend(set("viewer_linger_s=120".into()));
     args.extend(set("grace_ms=130000".into()));
@@ -159,7 +160,7 @@ fn page_follows_a_live_run_and_a_late_browser_sees_the_final_map() {
     let (code, lines) = finish_browser(live, rx);
     assert_eq!(code, Some(0), "live browser checks failed: {lines:#?}");
     let r = result_of(&lines);
-    print_figures(&r, "local bus, sim-6x6, sim_move_delay_ms=300");
+    print_figures(&r, "local bus, sim-6x6, sim_move_delay_ms=800");
 
     // The run is over (the planner exited); the viewer lingers.
     let t0 = Instant::now();
@@ -308,7 +309,7 @@ fn remote_view_follows_a_run_through_zenoh() {
     let mut args = Vec::new();
     args.extend(set(format!("zenoh.listen={endpoint}")));
     args.extend(set(format!("viewer_listen=127.0.0.1:{}", free_tcp_port())));
-    args.extend(set("sim_move_delay_ms=300".into()));
+    args.extend(set("sim_move_delay_ms=800".into()));
     let run = spawn_run(out, &args);
     let (code, lines) = finish_browser(live, rx);
     let o = wait_output(run, LIMIT);
