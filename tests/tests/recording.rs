@@ -39,6 +39,8 @@ fn spawn_with(
     }
     let port = free_tcp_port();
     cmd.args(["--set", &format!("zenoh.listen=tcp/127.0.0.1:{port}")]);
+    // Concurrent tests: no web viewer on the one default port.
+    cmd.args(["--set", "process.viewer.disabled=true"]);
     if let Some(f) = record {
         cmd.arg("--record").arg(f);
     }

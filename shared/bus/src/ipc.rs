@@ -172,6 +172,9 @@ pub(crate) struct IpcPub<T: Message> {
     timeout: Duration,
     linger: Duration,
     last_send: Mutex<Option<Instant>>,
+    /// Subscriber count at the last send and when it last changed (or this
+    /// publisher was created).
+    subs_seen: Mutex<(usize, Instant)>,
 }
 
 impl<T: Message> Drop for IpcPub<T> {
@@ -179,9 +182,14 @@ impl<T: Message> Drop for IpcPub<T> {
         // iceoryx2 reclaims a dropped publisher's samples from subscribers that have
         // not connected to it yet (they connect on their next receive, i.e. µs after
         // the wake-up): give them that moment instead of losing the last messages.
+        // A subscriber connects at its first receive after this publisher (or it)
+        // appeared; every receive loop here polls at least every RECHECK, so
+        // subscribers older than `linger` are connected already and the drop need
+        // not wait for them: only a recent send to a recent subscriber does.
         let last = *self.last_send.lock().unwrap_or_else(|e| e.into_inner());
+        let (_, changed) = *self.subs_seen.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(t) = last {
-            let until = t + self.linger;
+            let until = (t + self.linger).min(changed + self.linger);
             let now = Instant::now();
             if until > now {
                 std::thread::sleep(until - now);
@@ -228,6 +236,7 @@ impl<T: Message> IpcPub<T> {
             timeout,
             linger: cfg.linger,
             last_send: Mutex::new(None),
+            subs_seen: Mutex::new((usize::MAX, Instant::now())),
         })
     }
 
@@ -238,16 +247,6 @@ impl<T: Message> IpcPub<T> {
     fn send_once(&self, msg: &T) -> Result<(), SendError> {
         let s = self.publisher.loan_uninit()?;
         s.write_payload(*msg).send()?;
-        Ok(())
-    }
-
-    fn send_with_once<F: FnOnce(&mut T)>(&self, f: F) -> Result<(), SendError>
-    where
-        T: Default,
-    {
-        let mut s = self.publisher.loan_uninit()?.write_payload(T::default());
-        f(s.payload_mut());
-        s.send()?;
         Ok(())
     }
 
@@ -269,7 +268,15 @@ impl<T: Message> IpcPub<T> {
             }
             r => r,
         };
-        *self.last_send.lock().unwrap_or_else(|e| e.into_inner()) = Some(Instant::now());
+        let now = Instant::now();
+        *self.last_send.lock().unwrap_or_else(|e| e.into_inner()) = Some(now);
+        {
+            let n = self.subscribers();
+            let mut seen = self.subs_seen.lock().unwrap_or_else(|e| e.into_inner());
+            if seen.0 != n {
+                *seen = (n, now);
+            }
+        }
         // Notify even after a partial delivery: the others did get the message.
         let notified = self.notifier.notify();
         match r {
@@ -294,26 +301,39 @@ impl<T: Message> IpcPub<T> {
         })
     }
 
+    pub(crate) fn send_in_place<R, E>(
+        &self,
+        f: impl FnOnce(&mut T) -> Result<R, E>,
+    ) -> Result<Result<R, E>, BusError> {
+        let s = self.publisher.loan_uninit().map_err(|e| BusError::Send {
+            topic: self.topic.clone(),
+            detail: format!("loan: {e:?}"),
+        })?;
+        // SAFETY: the sample lies in an iceoryx2 data segment, memory mapped from a
+        // shared-memory file that the kernel zero-fills and that only ever holds
+        // whole messages of this type afterwards, so every byte is initialized;
+        // `Message` types are valid for any bit pattern (crate docs).
+        let mut s = unsafe { s.assume_init() };
+        let r = match f(s.payload_mut()) {
+            Ok(r) => r,
+            // Dropping an unsent sample returns it to the publisher.
+            Err(e) => return Ok(Err(e)),
+        };
+        let sent = s.send().map(|_| ());
+        self.finish(sent, || Err(SendError::UnableToDeliver))
+            .map(|()| Ok(r))
+    }
+
     pub(crate) fn send(&self, msg: &T) -> Result<(), BusError> {
         let r = self.send_once(msg);
         self.finish(r, || self.send_once(msg))
-    }
-
-    pub(crate) fn send_with<F: FnOnce(&mut T)>(&self, f: F) -> Result<(), BusError>
-    where
-        T: Default,
-    {
-        // The closure builds the message in shared memory; a retry after a dead-node
-        // cleanup cannot rerun it, so in that rare case the partially delivered
-        // sample stands and the error is reported.
-        let r = self.send_with_once(f);
-        self.finish(r, || Err(SendError::UnableToDeliver))
     }
 }
 
 pub(crate) struct IpcSub<T: Message> {
     subscriber: Subscriber<Svc, T, ()>,
     listener: Listener<Svc>,
+    spin: Duration,
     _service: ps::PortFactory<Svc, T, ()>,
     _event: ev::PortFactory<Svc>,
     topic: String,
@@ -341,6 +361,7 @@ impl<T: Message> IpcSub<T> {
         Ok(Self {
             subscriber,
             listener,
+            spin: cfg.spin,
             _service: service,
             _event: event,
             topic: topic.to_string(),
@@ -363,8 +384,10 @@ impl<T: Message> IpcSub<T> {
         d: Duration,
         f: impl FnOnce(&T) -> R,
     ) -> Result<Option<R>, BusError> {
-        let deadline = Instant::now() + d;
+        let start = Instant::now();
+        let deadline = start + d;
         let mut f = Some(f);
+        let mut spun = false;
         loop {
             // Check, then wait: a sample sent after the check is notified after the
             // check too, so the wait below cannot miss it.
@@ -378,6 +401,12 @@ impl<T: Message> IpcSub<T> {
             let now = Instant::now();
             if now >= deadline {
                 return Ok(None);
+            }
+            if !spun {
+                spun = true;
+                if spin_for(&[self as &dyn IpcPending], start, self.spin.min(d))? {
+                    continue;
+                }
             }
             // Waits in slices: should a notification ever be lost (a publisher that
             // was blocked on a full buffer), the queue is checked again soon.
@@ -406,11 +435,15 @@ const RECHECK: Duration = Duration::from_millis(50);
 pub(crate) trait IpcPending {
     fn has_data(&self) -> Result<bool, BusError>;
     fn listener(&self) -> &Listener<Svc>;
+    fn spin(&self) -> Duration;
 }
 
 impl<T: Message> IpcPending for IpcSub<T> {
     fn has_data(&self) -> Result<bool, BusError> {
         IpcSub::has_data(self)
+    }
+    fn spin(&self) -> Duration {
+        self.spin
     }
     fn listener(&self) -> &Listener<Svc> {
         IpcSub::listener(self)
@@ -418,8 +451,13 @@ impl<T: Message> IpcPending for IpcSub<T> {
 }
 
 pub(crate) fn wait_any(subs: &[&dyn IpcPending], timeout: Duration) -> Result<bool, BusError> {
-    let deadline = Instant::now() + timeout;
+    let start = Instant::now();
+    let deadline = start + timeout;
     let listeners: Vec<&Listener<Svc>> = subs.iter().map(|s| s.listener()).collect();
+    let spin = subs.iter().map(|s| s.spin()).max().unwrap_or_default();
+    if spin_for(subs, start, spin.min(timeout))? {
+        return Ok(true);
+    }
     loop {
         for s in subs {
             if s.has_data()? {
@@ -430,9 +468,40 @@ pub(crate) fn wait_any(subs: &[&dyn IpcPending], timeout: Duration) -> Result<bo
         if now >= deadline {
             return Ok(false);
         }
-        wait_readable(&listeners, deadline - now)?;
+        wait_readable(&listeners, (deadline - now).min(RECHECK))?;
     }
 }
+
+/// The spinning half of a hybrid wait: polls the queues until one has data
+/// (true) or `budget` since `start` is used up (false). The notification of a
+/// message found this way stays in the listener's socket; the next blocking
+/// wait consumes it (one spurious wake-up, no lost one).
+fn spin_for(subs: &[&dyn IpcPending], start: Instant, budget: Duration) -> Result<bool, BusError> {
+    if budget.is_zero() {
+        return Ok(false);
+    }
+    loop {
+        for s in subs {
+            if s.has_data()? {
+                return Ok(true);
+            }
+        }
+        let spent = start.elapsed();
+        if spent >= budget {
+            return Ok(false);
+        }
+        if spent < PURE_SPIN {
+            std::hint::spin_loop();
+        } else {
+            // Past the first µs: give the core to any runnable process (on a small
+            // machine that may be the very peer this wait is for).
+            std::thread::yield_now();
+        }
+    }
+}
+
+/// How long a hybrid wait polls without yielding the CPU.
+const PURE_SPIN: Duration = Duration::from_micros(5);
 
 /// Blocks until one of the listeners has a notification or `timeout` passes,
 /// then consumes the notifications (so the next wait blocks again).

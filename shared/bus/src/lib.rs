@@ -68,14 +68,15 @@
 //! * A publisher should outlive the reception of its messages: iceoryx2 takes
 //!   back the samples of a dropped publisher from subscribers that have not yet
 //!   connected to it (they connect on their next receive). Dropping a publisher
-//!   therefore waits [`BusConfig::linger`] (50 ms) after its last send; a
-//!   subscriber that polls less often than that can miss the last messages of a
-//!   publisher that goes away.
-//! * `recv_timeout` / [`wait_any`] block (ppoll) on the iceoryx2 event listener
-//!   paired with each topic: a message wakes the receiver within µs (round trip
-//!   between processes ≈ 9 µs p50), no polling. Timeouts have µs resolution,
-//!   ending ~70 µs late by default (timer slack), ~25 µs after
-//!   [`precise_timeouts`].
+//!   therefore waits [`BusConfig::linger`] (50 ms) after its last send if a
+//!   subscriber appeared less than that before it; a subscriber that polls less
+//!   often than that can miss the last messages of a publisher that goes away.
+//! * `recv_timeout` / [`wait_any`] spin on the queue for [`BusConfig::spin`]
+//!   (hybrid wait), then block (ppoll) on the iceoryx2 event listener paired
+//!   with each topic: a message wakes the receiver without a polling period.
+//!   Timeouts have µs resolution, ending ~70 µs late by default (timer slack),
+//!   ~25 µs after [`precise_timeouts`]. `hipponav bench bus` measures both modes
+//!   against a pipe and a spinning shared-memory ping-pong.
 //! * Every process of one system must use the same [`BusConfig`] limits:
 //!   iceoryx2 fixes buffer sizes and port counts when the first process creates a
 //!   topic, and a later process asking for more gets a clear [`BusError::Open`].
@@ -195,6 +196,32 @@ pub struct BusConfig {
     /// iceoryx2 resource prefix (isolates test runs on one host). Default: the
     /// `HIPPONAV_BUS_PREFIX` environment variable, else iceoryx2's default.
     pub prefix: Option<String>,
+    /// Hybrid wait: how long a blocking receive (`recv_timeout`, [`wait_any`])
+    /// spins on its queue before it sleeps in the kernel. A spinning receiver
+    /// sees a message in well under a µs, a sleeping one only after the kernel
+    /// wakes it (tens of µs on a virtual machine with idle cores); the price is a
+    /// core kept busy for up to this long per wait. Default: the
+    /// `HIPPONAV_BUS_SPIN_US` environment variable, else [`DEFAULT_SPIN`].
+    pub spin: Duration,
+}
+
+/// Spin budget of a blocking receive unless configured: covers the reply time
+/// of a peer that answers at once (a lockstep grant over a few ticks, a robot
+/// simulator), not the ms-long waits of the real-time clock. See docs/NOTES.md
+/// ("bus latency") for the measurements behind it.
+pub const DEFAULT_SPIN: Duration = Duration::from_micros(DEFAULT_SPIN_US);
+const DEFAULT_SPIN_US: u64 = 100;
+
+/// The spin budget from `HIPPONAV_BUS_SPIN_US` (µs), else [`DEFAULT_SPIN`].
+pub fn spin_from_env() -> Result<Duration, String> {
+    match std::env::var("HIPPONAV_BUS_SPIN_US") {
+        Ok(v) if !v.trim().is_empty() => v
+            .trim()
+            .parse::<u64>()
+            .map(Duration::from_micros)
+            .map_err(|e| format!("HIPPONAV_BUS_SPIN_US={v:?}: expected whole microseconds ({e})")),
+        _ => Ok(DEFAULT_SPIN),
+    }
 }
 
 impl Default for BusConfig {
@@ -205,17 +232,19 @@ impl Default for BusConfig {
             max_buffer: 4096,
             // The status topic has the most ports: every service's status and
             // heartbeat publishers, the bridge's, and watchers (planner, launcher,
-            // bridge): 8 was too few for a launch with the Zenoh bridge.
+            // bridge): 8 was too few for a launch with the Zenoh bridge, 16 for one
+            // with the viewer and spinnaker-link + board-emu.
             max_subscribers: 16,
-            // Every service has a status and a heartbeat publisher: 16 was too few
-            // for robot-link + emulator + bridge + the recorder (docs/recording.md).
-            max_publishers: 24,
+            max_publishers: 32,
             max_nodes: 32,
             send_timeout: Duration::from_secs(2),
             linger: Duration::from_millis(50),
             prefix: std::env::var("HIPPONAV_BUS_PREFIX")
                 .ok()
                 .filter(|s| !s.is_empty()),
+            // A malformed value is reported by the services' CLI (CommonArgs), which
+            // parses the same variable; here it must not stop a test or a tool.
+            spin: spin_from_env().unwrap_or(DEFAULT_SPIN),
         }
     }
 }
@@ -402,18 +431,29 @@ impl<T: Message> Publisher<T> {
         }
     }
 
-    /// Builds the message in place (true zero copy for big messages such as
-    /// checkpoints): `f` gets a `T::default()` living in shared memory.
-    pub fn send_with<F: FnOnce(&mut T)>(&self, f: F) -> Result<(), BusError>
+    /// Builds the message where the subscribers will read it, writing only what
+    /// `f` writes: on iceoryx2 `f` gets the loaned shared-memory sample as it is
+    /// (bytes of an earlier message, or zeros), not a default. So `f` must set
+    /// every field the receivers read, and the length of every `FixedVec` /
+    /// `FixedStr` (`clear` then `push`/`extend_from_slice`, or `set`); items past
+    /// a length are never read. A spike batch of 3 neurons writes 28 of its 272
+    /// bytes, a checkpoint its JSON, not 60 KiB. When `f` fails, nothing is sent
+    /// and its error is returned inside `Ok`.
+    pub fn send_in_place<R, E>(
+        &self,
+        f: impl FnOnce(&mut T) -> Result<R, E>,
+    ) -> Result<Result<R, E>, BusError>
     where
         T: Default,
     {
         match &self.inner {
-            PubInner::Ipc(p) => p.send_with(f),
+            PubInner::Ipc(p) => p.send_in_place(f),
             PubInner::Mem(p) => {
                 let mut m = T::default();
-                f(&mut m);
-                p.send(&m)
+                match f(&mut m) {
+                    Ok(r) => p.send(&m).map(|()| Ok(r)),
+                    Err(e) => Ok(Err(e)),
+                }
             }
         }
     }
