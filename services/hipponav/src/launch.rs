@@ -36,7 +36,8 @@ pub struct Args {
     pub file: PathBuf,
     /// Override a manifest value. KEY is a role (`robot=robot-link`, `core=spinnaker-link`),
     /// a variable (`world=FILE`), `robot_id`, `clock`, `main`, `grace_ms`, `zenoh.listen`
-    /// (comma-separated endpoints), `zenoh.allow_remote_commands`, `process.NAME.disabled`,
+    /// (comma-separated endpoints), `zenoh.allow_remote_commands`, `zenoh.tls.cert|key|ca|mutual`,
+    /// `zenoh.users`, `zenoh.roles.viewer|operator` (docs/remote.md), `process.NAME.disabled`,
     /// `process.NAME.optional`, `process.NAME.binary`, or `vars.NAME` / `roles.NAME`. Repeatable.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
@@ -81,6 +82,7 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
 
     if args.dry_run {
         print_plan(&plan, &bins);
+        print_exposure(&plan);
         let problems = preflight(&plan, &claims, true);
         if problems.is_empty() {
             println!("pre-flight: ok (inputs parse, --out usable, ports and devices free)");
@@ -426,25 +428,96 @@ fn progress_line(cp: &nav::Checkpoint) -> String {
 /// The bridge listening beyond loopback, or accepting commands, is a deliberate
 /// choice: say so loudly.
 fn warn_if_exposed(plan: &Plan) {
+    for w in exposure_warnings(plan) {
+        console::warn(&w);
+    }
+}
+
+/// Is the zenoh bridge of this plan using `ep` (an active process has it in its args)?
+fn bridged(plan: &Plan, ep: &str) -> bool {
+    plan.processes
+        .iter()
+        .any(|p| p.args.iter().any(|a| a.contains(ep)))
+}
+
+/// Warnings about the remote door (docs/remote.md): listening beyond loopback
+/// without TLS and authentication, and remote commands.
+fn exposure_warnings(plan: &Plan) -> Vec<String> {
+    let sec = &plan.security;
+    let mut out = Vec::new();
     for ep in &plan.zenoh.listen {
-        let host = ep.split_once('/').map(|(_, a)| a).unwrap_or(ep);
-        let loopback =
-            host.starts_with("127.") || host.starts_with("[::1]") || host.starts_with("localhost");
-        if !loopback
-            && plan
-                .processes
-                .iter()
-                .any(|p| p.args.iter().any(|a| a.contains(ep.as_str())))
-        {
-            console::warn(&format!(
-                "warning: zenoh listens on {ep}, beyond loopback: other hosts can see this robot's topics"
+        if bus::zenoh::secure::is_loopback_endpoint(ep) || !bridged(plan, ep) {
+            continue;
+        }
+        let tls = ep.starts_with("tls/") && sec.tls.is_some();
+        let auth = sec.users_file.is_some();
+        if !(tls && auth) {
+            let missing = match (tls, auth) {
+                (false, false) => "without TLS and authentication",
+                (false, true) => "without TLS",
+                _ => "without authentication",
+            };
+            out.push(format!(
+                "warning: zenoh listens on {ep}, beyond loopback {missing}: other hosts can see this robot's topics (docs/remote.md)"
             ));
         }
     }
-    if plan.zenoh.allow_remote_commands {
-        console::warn(
-            "warning: zenoh.allow_remote_commands = true: remote peers can command the robot and the core",
-        );
+    if plan.zenoh.remote_commands() {
+        out.push(if sec.operators().is_empty() {
+            "warning: zenoh.allow_remote_commands = true: remote peers can command the robot and the core".to_string()
+        } else {
+            format!(
+                "warning: remote commands accepted from the operator role ({})",
+                sec.operators().join(", ")
+            )
+        });
+    }
+    out
+}
+
+/// The remote exposure table of `--dry-run`: endpoints, TLS, auth, who may do what.
+fn print_exposure(plan: &Plan) {
+    let sec = &plan.security;
+    println!("remote exposure (zenoh-bridge):");
+    let active = plan.zenoh.listen.iter().any(|ep| bridged(plan, ep));
+    if !active {
+        println!("  (no active process listens on Zenoh)");
+        return;
+    }
+    let tls = sec.tls.clone().unwrap_or_default();
+    println!("  {:<28} {:<9} {:<14} auth", "endpoint", "reach", "TLS");
+    for ep in &plan.zenoh.listen {
+        let reach = if bus::zenoh::secure::is_loopback_endpoint(ep) {
+            "loopback"
+        } else {
+            "network"
+        };
+        let t = match (ep.starts_with("tls/"), tls.mutual) {
+            (true, true) => "on (mutual)",
+            (true, false) => "on",
+            _ => "off",
+        };
+        let auth = sec
+            .users_file
+            .as_ref()
+            .map(|f| format!("on (users {})", f.display()))
+            .unwrap_or_else(|| "off".into());
+        println!("  {ep:<28} {reach:<9} {t:<14} {auth}");
+    }
+    println!("  {:<28} may", "who");
+    for (who, what) in sec.role_lines() {
+        println!("  {who:<28} {what}");
+    }
+    println!(
+        "  remote commands (robot/cmd): {}",
+        match (plan.zenoh.remote_commands(), sec.operators().is_empty()) {
+            (false, _) => "refused".to_string(),
+            (true, true) => "accepted from anyone who can connect".to_string(),
+            (true, false) => format!("accepted from operators ({})", sec.operators().join(", ")),
+        }
+    );
+    for w in exposure_warnings(plan) {
+        println!("  {w}");
     }
 }
 
@@ -535,7 +608,7 @@ fn print_plan(plan: &Plan, bins: &BinSearch) {
         "zenoh    : listen {} connect [{}] remote commands {}",
         plan.zenoh.listen.join(","),
         plan.zenoh.connect.join(","),
-        if plan.zenoh.allow_remote_commands {
+        if plan.zenoh.remote_commands() {
             "allowed"
         } else {
             "refused"

@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 mod bench;
+mod certs;
 mod chaos;
 #[macro_use]
 mod console;
@@ -43,6 +44,8 @@ enum Cmd {
     Bench(bench::Args),
     /// Export the network for other simulators (PyNN / sPyNNaker).
     Export(export::Args),
+    /// A lab CA, server and client certificates for TLS on the Zenoh bridge.
+    Certs(certs::Args),
     /// Kill matrix: SIGKILL / SIGSTOP every process of a manifest at several points
     /// and compare the outputs with the undisturbed run.
     Chaos(chaos::Args),
@@ -66,6 +69,7 @@ fn main() -> std::process::ExitCode {
         Cmd::Launch(a) => launch::main(a),
         Cmd::Bench(a) => bench::main(a).map(|()| 0),
         Cmd::Export(a) => export::main(a).map(|()| 0),
+        Cmd::Certs(a) => certs::main(a).map(|()| 0),
         Cmd::Chaos(a) => chaos::main(a).map(|()| 0),
     };
     let code = match res {

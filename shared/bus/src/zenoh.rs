@@ -6,6 +6,8 @@
 //!   carrying the protocol version: `{"v":1,"topic":"core/spikes","msg":{...}}`.
 //! * Default session: peer mode, listens on `tcp/127.0.0.1:7447` only, multicast
 //!   scouting off. Other endpoints must be asked for explicitly.
+//! * TLS, user/password authentication and per-role access: [`secure`]
+//!   ([`ZenohConfig::security`], docs/remote.md).
 //! * Local → Zenoh for the chosen topics; Zenoh → local only for an explicit
 //!   allow-list, and `robot/cmd` only if [`BridgeConfig::allow_robot_cmd`] is set.
 //!   Anything else arriving under `hipponav/<robot>/**` is refused (counted and
@@ -43,6 +45,9 @@ pub use ::zenoh as api;
 pub use zenoh::query::Queryable;
 pub use zenoh::{Session, Wait};
 
+pub mod secure;
+pub use secure::{Security, Tls};
+
 /// Default endpoint of the bridge.
 pub const DEFAULT_ENDPOINT: &str = "tcp/127.0.0.1:7447";
 
@@ -61,6 +66,8 @@ pub struct ZenohConfig {
     pub connect: Vec<String>,
     /// UDP multicast scouting (finds peers on the LAN). Off by default.
     pub multicast_scouting: bool,
+    /// TLS, authentication, access rules (default: none, for loopback).
+    pub security: Security,
 }
 
 impl Default for ZenohConfig {
@@ -71,6 +78,7 @@ impl Default for ZenohConfig {
             listen: vec![DEFAULT_ENDPOINT.into()],
             connect: vec![],
             multicast_scouting: false,
+            security: Security::default(),
         }
     }
 }
@@ -84,6 +92,34 @@ impl ZenohConfig {
             listen: vec![],
             connect: vec![endpoint.into()],
             multicast_scouting: false,
+            security: Security::default(),
+        }
+    }
+
+    /// A client of a secured bridge (`tls/HOST:PORT`): verifies the server with
+    /// `ca`, presents `cert`/`key` for mutual TLS, and authenticates with the
+    /// `user:password` line of `credentials` (docs/remote.md). The remote viewer
+    /// (`hipponav view --connect`) and the tests connect this way.
+    pub fn secure_client_of(
+        endpoint: &str,
+        ca: Option<&std::path::Path>,
+        cert_and_key: Option<(&std::path::Path, &std::path::Path)>,
+        credentials: Option<&std::path::Path>,
+    ) -> Self {
+        let tls = (ca.is_some() || cert_and_key.is_some()).then(|| Tls {
+            ca: ca.map(Into::into),
+            cert: cert_and_key.map(|(c, _)| c.into()),
+            key: cert_and_key.map(|(_, k)| k.into()),
+            // zenoh presents a client certificate only with mTLS on.
+            mutual: cert_and_key.is_some(),
+        });
+        Self {
+            security: Security {
+                tls,
+                credentials_file: credentials.map(Into::into),
+                ..Security::default()
+            },
+            ..Self::client_of(endpoint)
         }
     }
 
@@ -108,6 +144,7 @@ impl ZenohConfig {
             "scouting/multicast/enabled",
             self.multicast_scouting.to_string(),
         )?;
+        self.security.apply(&mut c, &self.listen, &self.connect)?;
         Ok(c)
     }
 

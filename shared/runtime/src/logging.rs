@@ -22,11 +22,17 @@ pub fn init_with(service: &str, filter: &str) {
         Ok(_) => (EnvFilter::new("info"), None),
         Err(e) => (EnvFilter::new("info"), Some(e)),
     };
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
+    use tracing_subscriber::prelude::*;
+    let fmt = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
         .with_ansi(colour(std::io::stderr().is_terminal()))
         .with_target(false)
+        .with_filter(filter);
+    // Counts Zenoh access-control refusals (docs/remote.md); listens to one zenoh
+    // module only, whatever the filter.
+    let _ = tracing_subscriber::registry()
+        .with(fmt)
+        .with(bus::zenoh::secure::acl_refusal_layer())
         .try_init();
     if let Some(e) = bad {
         tracing::warn!("log filter: {e}; using `info`");

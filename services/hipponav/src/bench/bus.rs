@@ -7,13 +7,17 @@
 //! * iceoryx2: `Grant`-sized messages through `bus::Bus` (loan, send, event
 //!   notify; the receiver blocks in `recv_timeout`), exactly the lockstep path.
 //! * Zenoh: the bridge's JSON envelope over TCP loopback, peer ↔ client.
+//! * zenoh-tls: the same over `tls/` with mutual TLS, user/password and the role
+//!   access rules of docs/remote.md (certificates made on the fly).
+//! * zenoh-spikes: throughput of spike-batch envelopes (the `core/spikes` topic),
+//!   TCP and TLS, publisher → client subscriber, congestion control Block.
 use anyhow::{bail, Context};
 use bus::zenoh::{self as bz, Wait, ZenohConfig};
 use bus::{Bus, BusConfig};
 use protocol::Grant;
 use serde::Serialize;
 use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -29,9 +33,13 @@ pub struct Args {
     #[arg(long)]
     json: Option<PathBuf>,
     /// Only these transports: iceoryx2 (ping-pong), lockstep (iceoryx2 grant →
-    /// 4 spike batches + reached, planner side waiting with `bus::wait_any`), zenoh.
+    /// 4 spike batches + reached, planner side waiting with `bus::wait_any`), zenoh,
+    /// zenoh-tls (TLS + auth + access rules), zenoh-spikes (spike throughput, TCP vs TLS).
     #[arg(long, value_delimiter = ',', default_value = "iceoryx2,lockstep,zenoh")]
     transports: Vec<String>,
+    /// Spike batches sent per zenoh-spikes run.
+    #[arg(long, default_value_t = 50_000)]
+    spikes: usize,
     /// Internal: run as the echo child (echo-ipc, echo-zenoh).
     #[arg(long, hide = true)]
     role: Option<String>,
@@ -81,20 +89,32 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             "echo-ipc" => echo_ipc(peer),
             "echo-lockstep" => echo_lockstep(peer),
             "echo-zenoh" => echo_zenoh(peer),
-            r => bail!("--role {r}: expected echo-ipc, echo-lockstep or echo-zenoh"),
+            "sink-spikes" => sink_spikes(peer),
+            r => bail!("--role {r}: expected echo-ipc, echo-lockstep, echo-zenoh or sink-spikes"),
         };
     }
     if args.samples == 0 {
         bail!("--samples must be at least 1");
     }
     let mut all = Vec::new();
+    let mut rates = Vec::new();
     for t in &args.transports {
         let f = match t.as_str() {
             "iceoryx2" => bench_ipc(&args)?,
             "lockstep" => bench_lockstep(&args)?,
-            "zenoh" => bench_zenoh(&args)?,
+            "zenoh" => bench_zenoh(&args, None)?,
+            "zenoh-tls" => {
+                let lab = Lab::new()?;
+                bench_zenoh(&args, Some(&lab))?
+            }
+            "zenoh-spikes" => {
+                rates.push(bench_spikes(&args, None)?);
+                let lab = Lab::new()?;
+                rates.push(bench_spikes(&args, Some(&lab))?);
+                continue;
+            }
             other => bail!(
-                "--transports: unknown transport {other:?} (expected iceoryx2, lockstep, zenoh)"
+                "--transports: unknown transport {other:?} (expected iceoryx2, lockstep, zenoh, zenoh-tls, zenoh-spikes)"
             ),
         };
         all.push(f);
@@ -121,8 +141,20 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             f.one_way_p99_us
         );
     }
+    if !rates.is_empty() {
+        println!(
+            "\n{:<34} {:>8} {:>12} {:>12} {:>10}",
+            "spike throughput (2 processes)", "batches", "msgs/s", "MB/s", "received"
+        );
+        for r in &rates {
+            println!(
+                "{:<34} {:>8} {:>12.0} {:>12.2} {:>10}",
+                r.transport, r.sent, r.msgs_per_s, r.mb_per_s, r.received
+            );
+        }
+    }
     if let Some(path) = &args.json {
-        let doc = serde_json::json!({ "bench": "bus", "results": all });
+        let doc = serde_json::json!({ "bench": "bus", "results": all, "throughput": rates });
         std::fs::write(path, serde_json::to_string_pretty(&doc)? + "\n")
             .with_context(|| format!("writing {}", path.display()))?;
     }
@@ -296,23 +328,119 @@ fn free_endpoint() -> anyhow::Result<String> {
     Ok(format!("tcp/127.0.0.1:{}", l.local_addr()?.port()))
 }
 
-fn bench_zenoh(args: &Args) -> anyhow::Result<Figures> {
-    let ep = free_endpoint()?;
-    let session = ZenohConfig {
-        listen: vec![ep.clone()],
-        ..ZenohConfig::default()
+/// Certificates and users for the zenoh-tls runs, in a fresh temporary directory
+/// (removed on drop).
+struct Lab {
+    dir: PathBuf,
+}
+
+impl Lab {
+    fn new() -> anyhow::Result<Lab> {
+        let dir = std::env::temp_dir().join(format!(
+            "hipponav-bench-tls-{}-{}",
+            std::process::id(),
+            Instant::now().elapsed().as_nanos()
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+        bz::secure::write_lab_certs(&dir, &["localhost".into(), "127.0.0.1".into()], "bench")?;
+        std::fs::write(dir.join("users.txt"), "bench:bench-pw\n")?;
+        std::fs::write(dir.join("bench.cred"), "bench:bench-pw\n")?;
+        Ok(Lab { dir })
     }
-    .open()?;
+
+    /// The listening side: TLS with client certificates, users, and the role
+    /// rules for robot `bench` (the client is an operator: its pongs are puts
+    /// on `hipponav/bench/robot/cmd`, the one key a remote may put).
+    fn server(&self, ep: &str) -> ZenohConfig {
+        let d = &self.dir;
+        let mut roles = std::collections::BTreeMap::new();
+        roles.insert("operator".to_string(), vec!["bench".to_string()]);
+        ZenohConfig {
+            listen: vec![ep.to_string()],
+            security: bz::Security {
+                tls: Some(bz::Tls {
+                    cert: Some(d.join("server.pem")),
+                    key: Some(d.join("server.key")),
+                    ca: Some(d.join("ca.pem")),
+                    mutual: true,
+                }),
+                users_file: Some(d.join("users.txt")),
+                roles,
+                robot: "bench".into(),
+                ..Default::default()
+            },
+            ..ZenohConfig::default()
+        }
+    }
+}
+
+impl Drop for Lab {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// The child's client session: `ENDPOINT` or `ENDPOINT,CERTDIR` (TLS).
+fn client_session(peer: &str) -> anyhow::Result<bz::Session> {
+    let cfg = match peer.split_once(',') {
+        None => ZenohConfig::client_of(peer),
+        Some((ep, dir)) => {
+            let d = Path::new(dir);
+            ZenohConfig::secure_client_of(
+                ep,
+                Some(&d.join("ca.pem")),
+                Some((&d.join("client.pem"), &d.join("client.key"))),
+                Some(&d.join("bench.cred")),
+            )
+        }
+    };
+    Ok(cfg.open()?)
+}
+
+fn endpoint_for(lab: Option<&Lab>) -> anyhow::Result<(String, String, ZenohConfig)> {
+    let ep = free_endpoint()?;
+    Ok(match lab {
+        None => (
+            ep.clone(),
+            ep.clone(),
+            ZenohConfig {
+                listen: vec![ep],
+                ..ZenohConfig::default()
+            },
+        ),
+        Some(l) => {
+            let ep = ep.replacen("tcp/", "tls/", 1);
+            (
+                ep.clone(),
+                format!("{ep},{}", l.dir.display()),
+                l.server(&ep),
+            )
+        }
+    })
+}
+
+/// Pong key: in the TLS run the operator's one permitted put (see [`Lab::server`]).
+fn pong_key(tls: bool) -> &'static str {
+    if tls {
+        "hipponav/bench/robot/cmd"
+    } else {
+        "hipponav/bench/pong"
+    }
+}
+
+fn bench_zenoh(args: &Args, lab: Option<&Lab>) -> anyhow::Result<Figures> {
+    let (_ep, peer, cfg) = endpoint_for(lab)?;
+    let session = cfg.open()?;
     let tx = session
         .declare_publisher("hipponav/bench/ping")
         .encoding(bz::api::bytes::Encoding::APPLICATION_JSON)
         .wait()
         .map_err(|e| anyhow::anyhow!("zenoh publisher: {e}"))?;
     let rx = session
-        .declare_subscriber("hipponav/bench/pong")
+        .declare_subscriber(pong_key(lab.is_some()))
         .wait()
         .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let (mut child, _out) = spawn_echo("echo-zenoh", &ep)?;
+    let (mut child, _out) = spawn_echo("echo-zenoh", &peer)?;
     let put = |seq: u64| -> anyhow::Result<()> {
         tx.put(bz::encode("bench/ping", &ping(seq))?)
             .wait()
@@ -359,13 +487,18 @@ fn bench_zenoh(args: &Args) -> anyhow::Result<Figures> {
     }
     put(STOP)?;
     child.wait()?;
-    Ok(figures("zenoh tcp loopback (JSON)", rtt))
+    let name = if lab.is_some() {
+        "zenoh tls+mtls+auth+acl (JSON)"
+    } else {
+        "zenoh tcp loopback (JSON)"
+    };
+    Ok(figures(name, rtt))
 }
 
-fn echo_zenoh(ep: &str) -> anyhow::Result<()> {
-    let session = ZenohConfig::client_of(ep).open()?;
+fn echo_zenoh(peer: &str) -> anyhow::Result<()> {
+    let session = client_session(peer)?;
     let tx = session
-        .declare_publisher("hipponav/bench/pong")
+        .declare_publisher(pong_key(peer.contains(',')))
         .encoding(bz::api::bytes::Encoding::APPLICATION_JSON)
         .wait()
         .map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -388,5 +521,125 @@ fn echo_zenoh(ep: &str) -> anyhow::Result<()> {
         tx.put(bz::encode("bench/pong", &p)?)
             .wait()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct Rate {
+    transport: String,
+    sent: usize,
+    received: u64,
+    msgs_per_s: f64,
+    mb_per_s: f64,
+}
+
+const SPIKES_KEY: &str = "hipponav/bench/core/spikes";
+
+/// Spike batches (8 neurons, the bridge's JSON envelope) as fast as congestion
+/// control Block lets them go; the child counts them and reports count and time
+/// between its first and last sample.
+fn bench_spikes(args: &Args, lab: Option<&Lab>) -> anyhow::Result<Rate> {
+    use protocol::{Population, SpikeBatch};
+    let (_ep, peer, cfg) = endpoint_for(lab)?;
+    let session = cfg.open()?;
+    let tx = session
+        .declare_publisher(SPIKES_KEY)
+        .encoding(bz::api::bytes::Encoding::APPLICATION_JSON)
+        .congestion_control(bz::api::qos::CongestionControl::Block)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("zenoh publisher: {e}"))?;
+    let (mut child, mut out) = spawn_echo("sink-spikes", &peer)?;
+    let batch = |tick: u64| -> anyhow::Result<Vec<u8>> {
+        let mut b = SpikeBatch::new(tick, Population::PpcOut);
+        b.neurons.extend_from_slice(&[3, 17, 42, 77, 101, 250, 311, 500])?;
+        Ok(bz::encode("core/spikes", &b)?)
+    };
+    // Until the child's subscription is known here (it prints SEEN on its first sample).
+    let t0 = Instant::now();
+    let mut line = String::new();
+    let (lines_tx, lines_rx) = std::sync::mpsc::channel::<String>();
+    std::thread::spawn(move || {
+        while out.read_line(&mut line).is_ok_and(|n| n > 0) {
+            let _ = lines_tx.send(line.trim().to_string());
+            line.clear();
+        }
+    });
+    loop {
+        tx.put(batch(u64::MAX - 1)?)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        if let Ok(l) = lines_rx.recv_timeout(Duration::from_millis(50)) {
+            if l == "SEEN" {
+                break;
+            }
+        }
+        if t0.elapsed() > TIMEOUT {
+            bail!("zenoh-spikes: the sink never received a sample");
+        }
+    }
+    let bytes = batch(0)?.len();
+    for i in 0..args.spikes as u64 {
+        tx.put(batch(i)?).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    tx.put(batch(STOP)?).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let done = loop {
+        let l = lines_rx
+            .recv_timeout(Duration::from_secs(30))
+            .context("zenoh-spikes: no result from the sink")?;
+        if let Some(r) = l.strip_prefix("DONE ") {
+            break r.to_string();
+        }
+    };
+    child.wait()?;
+    let mut it = done.split_whitespace().map(|x| x.parse::<f64>().unwrap_or(0.0));
+    let (n, us) = (it.next().unwrap_or(0.0), it.next().unwrap_or(0.0).max(1.0));
+    Ok(Rate {
+        transport: if lab.is_some() {
+            "spikes zenoh tls+mtls+auth+acl".into()
+        } else {
+            "spikes zenoh tcp".into()
+        },
+        sent: args.spikes,
+        received: n as u64,
+        msgs_per_s: n / (us / 1e6),
+        mb_per_s: n * bytes as f64 / us,
+    })
+}
+
+fn sink_spikes(peer: &str) -> anyhow::Result<()> {
+    use protocol::SpikeBatch;
+    use std::io::Write;
+    let session = client_session(peer)?;
+    let rx = session
+        .declare_subscriber(SPIKES_KEY)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    println!("READY");
+    let mut seen = false;
+    let mut first = None;
+    let mut n = 0u64;
+    loop {
+        let Some(s) = rx
+            .recv_timeout(Duration::from_secs(60))
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+        else {
+            bail!("no spikes for 60 s")
+        };
+        let b: SpikeBatch = bz::decode("core/spikes", &s.payload().to_bytes())?;
+        if !seen {
+            seen = true;
+            println!("SEEN");
+            std::io::stdout().flush()?;
+        }
+        if b.tick == STOP {
+            let us = first.map_or(0, |t: Instant| t.elapsed().as_micros());
+            println!("DONE {n} {us}");
+            return Ok(());
+        }
+        if b.tick == u64::MAX - 1 {
+            continue;
+        }
+        first.get_or_insert_with(Instant::now);
+        n += 1;
     }
 }

@@ -103,6 +103,8 @@ pub struct Plan {
     pub watchdog: Option<Duration>,
     pub roles: BTreeMap<String, String>,
     pub zenoh: Zenoh,
+    /// The bridge's TLS, users and roles (checked), paths resolved.
+    pub security: bus::zenoh::Security,
     /// All variables after substitution (builtins included), for `--dry-run`.
     pub vars: BTreeMap<String, String>,
     /// iceoryx2 namespace of this run, handed to every child as

@@ -17,6 +17,7 @@ impl Manifest {
         );
         self.check_roles()?;
         let active = self.active_processes()?;
+        let security = self.zenoh_security(&manifest_dir)?;
         let vars = self.variables(&active, &out_dir, &manifest_dir)?;
         let main = self.main_process(&active)?;
         let mut specs: BTreeMap<String, ProcSpec> = BTreeMap::new();
@@ -44,9 +45,27 @@ impl Manifest {
             watchdog: (self.watchdog_ms > 0).then(|| Duration::from_millis(self.watchdog_ms)),
             roles: self.roles.clone(),
             zenoh: self.zenoh.clone(),
+            security,
             vars,
             bus_prefix: None,
         })
+    }
+
+    /// `[zenoh]`'s TLS, users and roles, every file checked (docs/remote.md): a
+    /// bad certificate or role entry stops the launch before anything starts.
+    fn zenoh_security(&self, manifest_dir: &Path) -> Result<bus::zenoh::Security, ManifestError> {
+        let z = &self.zenoh;
+        let sec = z.security(&self.robot_id, manifest_dir);
+        if z.allow_remote_commands && !z.roles.is_empty() && sec.operators().is_empty() {
+            return Err(self.err(
+                "zenoh.allow_remote_commands",
+                "true but [zenoh.roles] names no operator: with roles, remote commands are \
+                 accepted from operators only (add operator = [\"USER\"], drop this flag)",
+            ));
+        }
+        sec.check(&z.listen, &z.connect)
+            .map_err(|e| self.err("zenoh", e.to_string().trim_start_matches("zenoh: ").to_string()))?;
+        Ok(sec)
     }
 
     /// Every role names a declared process that may fill it; every process's
@@ -166,8 +185,20 @@ impl Manifest {
         vars.insert("zenoh_connect".into(), self.zenoh.connect.join(","));
         vars.insert(
             "allow_remote_commands".into(),
-            self.zenoh.allow_remote_commands.to_string(),
+            self.zenoh.remote_commands().to_string(),
         );
+        // The remote door (docs/remote.md): file paths and user names, never passwords.
+        let sec = self.zenoh.security(&self.robot_id, manifest_dir);
+        let tls = sec.tls.clone().unwrap_or_default();
+        let path = |p: &Option<PathBuf>| p.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
+        vars.insert("zenoh_tls_cert".into(), path(&tls.cert));
+        vars.insert("zenoh_tls_key".into(), path(&tls.key));
+        vars.insert("zenoh_tls_ca".into(), path(&tls.ca));
+        vars.insert("zenoh_mutual_tls".into(), tls.mutual.to_string());
+        vars.insert("zenoh_users".into(), path(&sec.users_file));
+        let role = |r: &str| sec.roles.get(r).map(|u| u.join(",")).unwrap_or_default();
+        vars.insert("zenoh_viewers".into(), role("viewer"));
+        vars.insert("zenoh_operators".into(), role("operator"));
         vars.insert("ros2_domain_id".into(), self.ros2.domain_id.to_string());
         vars.insert("ros2_router".into(), self.ros2.router.trim().to_string());
         vars.insert("ros2_prefix".into(), self.ros2.prefix.trim().to_string());
@@ -575,7 +606,7 @@ fn find_cycle(left: &[&ProcSpec]) -> Vec<String> {
     }
 }
 
-fn absolute(p: &Path) -> PathBuf {
+pub(super) fn absolute(p: &Path) -> PathBuf {
     if p.is_absolute() {
         p.to_path_buf()
     } else {

@@ -82,9 +82,39 @@ pub struct Zenoh {
     #[serde(default)]
     pub connect: Vec<String>,
     /// Whether commands (robot/cmd, core/inject, ...) arriving from Zenoh are
-    /// forwarded into the local bus. Off: remote peers can only watch.
+    /// forwarded into the local bus. Off: remote peers can only watch. With
+    /// `roles`, commands are accepted exactly when an `operator` role exists
+    /// (setting this without one is an error).
     #[serde(default)]
     pub allow_remote_commands: bool,
+    /// TLS of the bridge's endpoints (docs/remote.md), for `tls/HOST:PORT`.
+    #[serde(default)]
+    pub tls: Option<ZenohTls>,
+    /// Zenoh user/password file (`user:password` lines): every remote peer must
+    /// authenticate. Relative paths: to the manifest's directory.
+    #[serde(default)]
+    pub users: Option<String>,
+    /// Access per role: `viewer = ["alice"]` may subscribe and query the map,
+    /// `operator = ["bob"]` may also command the robot; everyone else is denied.
+    #[serde(default)]
+    pub roles: BTreeMap<String, Vec<String>>,
+}
+
+/// `[zenoh.tls]`: PEM files (relative paths: to the manifest's directory).
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ZenohTls {
+    /// The bridge's certificate (chain) and its private key.
+    #[serde(default)]
+    pub cert: Option<String>,
+    #[serde(default)]
+    pub key: Option<String>,
+    /// The CA that signs client certificates (mutual TLS) and remote servers.
+    #[serde(default)]
+    pub ca: Option<String>,
+    /// Mutual TLS: clients must present a certificate signed by `ca`.
+    #[serde(default)]
+    pub mutual: bool,
 }
 
 impl Default for Zenoh {
@@ -93,7 +123,44 @@ impl Default for Zenoh {
             listen: default_listen(),
             connect: Vec::new(),
             allow_remote_commands: false,
+            tls: None,
+            users: None,
+            roles: BTreeMap::new(),
         }
+    }
+}
+
+impl Zenoh {
+    /// The bridge's [`bus::zenoh::Security`], relative paths resolved against `dir`.
+    pub fn security(&self, robot: &str, dir: &Path) -> bus::zenoh::Security {
+        let path = |p: &Option<String>| {
+            p.as_deref()
+                .map(str::trim)
+                .filter(|s| !s.is_empty())
+                .map(|s| dir.join(s))
+        };
+        bus::zenoh::Security {
+            tls: self.tls.as_ref().map(|t| bus::zenoh::Tls {
+                cert: path(&t.cert),
+                key: path(&t.key),
+                ca: path(&t.ca),
+                mutual: t.mutual,
+            }),
+            users_file: path(&self.users),
+            credentials_file: None,
+            roles: self
+                .roles
+                .iter()
+                .filter(|(_, u)| !u.is_empty())
+                .map(|(r, u)| (r.clone(), u.clone()))
+                .collect(),
+            robot: robot.to_string(),
+        }
+    }
+
+    /// Are remote commands accepted: an operator role, or (without roles) the flag.
+    pub fn remote_commands(&self) -> bool {
+        self.allow_remote_commands || self.roles.get("operator").is_some_and(|u| !u.is_empty())
     }
 }
 

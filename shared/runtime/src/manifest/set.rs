@@ -1,4 +1,5 @@
 //! `--set KEY=VALUE` overrides of a loaded manifest.
+use super::resolve::absolute;
 use super::*;
 
 impl Manifest {
@@ -6,8 +7,10 @@ impl Manifest {
     /// a role name or `roles.ROLE` (which process fills it), a variable name or
     /// `vars.NAME` (the qualified form may add a new one), `robot_id`, `clock`, `out`,
     /// `main`, `grace_ms`, `zenoh.listen` / `zenoh.connect` (comma-separated),
-    /// `zenoh.allow_remote_commands`, `process.NAME.disabled`, `process.NAME.optional`,
-    /// `process.NAME.binary`.
+    /// `zenoh.allow_remote_commands`, `zenoh.tls.cert` / `.key` / `.ca` (paths relative
+    /// to the current directory), `zenoh.tls.mutual`, `zenoh.users`,
+    /// `zenoh.roles.viewer` / `zenoh.roles.operator` (comma-separated users),
+    /// `process.NAME.disabled`, `process.NAME.optional`, `process.NAME.binary`.
     /// A bare name is looked up as a role first, then as a variable.
     pub fn set(&mut self, assignment: &str) -> Result<(), ManifestError> {
         let bad = |m: &Manifest, msg: String| m.err(format!("--set {assignment}"), msg);
@@ -59,6 +62,29 @@ impl Manifest {
             "zenoh.connect" => self.zenoh.connect = list(&value),
             "zenoh.allow_remote_commands" => {
                 self.zenoh.allow_remote_commands = bool_of(self, &value)?
+            }
+            // Paths given here are relative to the current directory.
+            "zenoh.tls.cert" | "zenoh.tls.key" | "zenoh.tls.ca" => {
+                let p = Some(absolute(Path::new(&value)).display().to_string())
+                    .filter(|_| !value.is_empty());
+                let t = self.zenoh.tls.get_or_insert_with(Default::default);
+                match key {
+                    "zenoh.tls.cert" => t.cert = p,
+                    "zenoh.tls.key" => t.key = p,
+                    _ => t.ca = p,
+                }
+            }
+            "zenoh.tls.mutual" => {
+                let m = bool_of(self, &value)?;
+                self.zenoh.tls.get_or_insert_with(Default::default).mutual = m;
+            }
+            "zenoh.users" => {
+                self.zenoh.users = Some(absolute(Path::new(&value)).display().to_string())
+                    .filter(|_| !value.is_empty())
+            }
+            "zenoh.roles.viewer" | "zenoh.roles.operator" => {
+                let role = key.trim_start_matches("zenoh.roles.").to_string();
+                self.zenoh.roles.insert(role, list(&value));
             }
             "ros2.enabled" => self.ros2.enabled = bool_of(self, &value)?,
             "ros2.domain_id" => {
