@@ -48,7 +48,7 @@ def config(args):
         conf.insert_json5("transport/link/tls/connect_private_key", json.dumps(args.key))
     if args.credentials:
         with open(args.credentials, encoding="utf-8") as f:
-            line = next(l.strip() for l in f if l.strip() and not l.startswith("#"))
+            line = next(l.strip() for l in f if l.strip())
         user, _, password = line.partition(":")
         conf.insert_json5("transport/auth/usrpwd/user", json.dumps(user.strip()))
         conf.insert_json5("transport/auth/usrpwd/password", json.dumps(password.strip()))

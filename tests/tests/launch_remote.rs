@@ -35,7 +35,14 @@ fn certs(out: &Path) {
         .unwrap();
     let (so, se) = text(&o);
     assert!(o.status.success(), "hipponav certs failed\n{so}\n{se}");
-    for f in ["ca.pem", "ca.key", "server.pem", "server.key", "client.pem", "client.key"] {
+    for f in [
+        "ca.pem",
+        "ca.key",
+        "server.pem",
+        "server.key",
+        "client.pem",
+        "client.key",
+    ] {
         assert!(out.join(f).is_file(), "{f} missing\n{so}");
     }
 }
@@ -113,21 +120,28 @@ fn door(lab: &Lab, roles: &[&str]) -> Door {
     let log = lab.root.join(format!("{robot}.log"));
     let c = &lab.certs;
     let mut cmd = Command::new(bin("zenoh-bridge"));
-    cmd.args(["--robot", &robot, "--listen", &endpoint, "--stats-interval", "1"])
-        .arg("--tls-cert")
-        .arg(c.join("server.pem"))
-        .arg("--tls-key")
-        .arg(c.join("server.key"))
-        .arg("--tls-ca")
-        .arg(c.join("ca.pem"))
-        .args(["--mutual-tls", "true", "--users"])
-        .arg(&lab.users)
-        .args(roles)
-        .env("HIPPONAV_BUS_PREFIX", &prefix)
-        .env("NO_COLOR", "1")
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&log).unwrap());
+    cmd.args([
+        "--robot",
+        &robot,
+        "--listen",
+        &endpoint,
+        "--stats-interval",
+        "1",
+    ])
+    .arg("--tls-cert")
+    .arg(c.join("server.pem"))
+    .arg("--tls-key")
+    .arg(c.join("server.key"))
+    .arg("--tls-ca")
+    .arg(c.join("ca.pem"))
+    .args(["--mutual-tls", "true", "--users"])
+    .arg(&lab.users)
+    .args(roles)
+    .env("HIPPONAV_BUS_PREFIX", &prefix)
+    .env("NO_COLOR", "1")
+    .stdin(Stdio::null())
+    .stdout(Stdio::null())
+    .stderr(std::fs::File::create(&log).unwrap());
     let bridge = Proc(cmd.spawn().unwrap());
     wait_for("the bridge to run", Duration::from_secs(30), || {
         std::fs::read_to_string(&log).is_ok_and(|l| l.contains("zenoh bridge running"))
@@ -186,7 +200,12 @@ fn peer(d: &Door, args: &[String], action: &str, extra: &[&str]) -> (i32, serde_
 }
 
 fn watch(d: &Door, args: &[String], timeout: &str) -> (i32, serde_json::Value) {
-    peer(d, args, "watch", &["--need", "core/spikes", "--timeout", timeout])
+    peer(
+        d,
+        args,
+        "watch",
+        &["--need", "core/spikes", "--timeout", timeout],
+    )
 }
 
 /// The right client sees live spikes on this door (so "nothing" below is the
@@ -360,7 +379,7 @@ fn launch_with(sets: &[String], extra: &[&str], out: &Path) -> std::process::Chi
     let mut c = Command::new(bin("hipponav"));
     c.args(["launch", "launch/sim-6x6.toml", "--out"]).arg(out);
     for s in sets {
-        c.args(["--set", s]);
+        c.arg("--set").arg(s);
     }
     c.args(extra)
         .env("HIPPONAV_BUS_PREFIX", unique("rdl"))
@@ -387,13 +406,21 @@ fn dry_run_prints_the_exposure_table() {
     assert!(o.status.success(), "{so}\n{se}");
     assert!(so.contains("remote exposure (zenoh-bridge):"), "{so}");
     assert!(
-        so.lines()
-            .any(|l| l.contains("tls/0.0.0.0:17447") && l.contains("network") && l.contains("on (mutual)") && l.contains("on (users")),
+        so.lines().any(|l| l.contains("tls/0.0.0.0:17447")
+            && l.contains("network")
+            && l.contains("on (mutual)")
+            && l.contains("on (users")),
         "{so}"
     );
     assert!(so.contains("viewer (alice)"), "{so}");
-    assert!(so.contains("operator (bob)") && so.contains("put hipponav/r1/robot/cmd"), "{so}");
-    assert!(so.contains("everyone else") && so.contains("denied"), "{so}");
+    assert!(
+        so.contains("operator (bob)") && so.contains("put hipponav/r1/robot/cmd"),
+        "{so}"
+    );
+    assert!(
+        so.contains("everyone else") && so.contains("denied"),
+        "{so}"
+    );
     assert!(so.contains("accepted from operators (bob)"), "{so}");
     assert!(!so.contains("without TLS"), "{so}");
 
@@ -418,7 +445,10 @@ fn dry_run_prints_the_exposure_table() {
     );
     let (so, _) = text(&o);
     assert!(o.status.success(), "{so}");
-    assert!(so.contains("tcp/127.0.0.1:7447") && so.contains("loopback"), "{so}");
+    assert!(
+        so.contains("tcp/127.0.0.1:7447") && so.contains("loopback"),
+        "{so}"
+    );
     assert!(!so.contains("warning: zenoh"), "{so}");
 }
 
@@ -436,17 +466,26 @@ fn bad_certificates_keys_and_rules_stop_the_launch_naming_them() {
             format!("zenoh.tls.key={}", c.join("client.key").display()),
             "does not match the key".into(),
         ),
-        ("zenoh.roles.viewer=dave".into(), "user \"dave\" is not in the users file".into()),
+        (
+            "zenoh.roles.viewer=dave".into(),
+            "user \"dave\" is not in the users file".into(),
+        ),
         ("zenoh.roles.viewer=al ice".into(), "is malformed".into()),
     ];
     for (set, want) in cases {
         let mut sets = secure_sets(&lab, "tls/127.0.0.1:17449");
         sets.push(set.clone());
         for extra in [&["--dry-run"][..], &[][..]] {
-            let o = wait_output(launch_with(&sets, extra, out.path()), Duration::from_secs(60));
+            let o = wait_output(
+                launch_with(&sets, extra, out.path()),
+                Duration::from_secs(60),
+            );
             let (so, se) = text(&o);
             assert_eq!(o.status.code(), Some(78), "{set} {extra:?}\n{so}\n{se}");
-            assert!(se.contains(&want), "{set} {extra:?}: want {want:?}\n{so}\n{se}");
+            assert!(
+                se.contains(&want),
+                "{set} {extra:?}: want {want:?}\n{so}\n{se}"
+            );
         }
     }
     // A tls/ endpoint without certificates is refused, not served in plaintext.
@@ -476,15 +515,27 @@ fn a_launched_run_serves_a_tls_viewer_with_credentials() {
         .arg(repo().join("tests/python/zenoh_secure_peer.py"))
         .args(["--connect", &endpoint, "--robot", "r1"])
         .args(lab.good("alice"))
-        .args(["--need", "core/spikes,robot/pose,map/update", "--timeout", "90", "watch"])
+        .args([
+            "--need",
+            "core/spikes,robot/pose,map/update",
+            "--timeout",
+            "90",
+            "watch",
+        ])
         .stdin(Stdio::null())
         .output()
         .unwrap();
     let l = wait_output(launch, Duration::from_secs(240));
     let (vo, ve) = text(&o);
     let (lo, le) = text(&l);
-    assert!(o.status.success(), "viewer failed\n{vo}\n{ve}\nlaunch:\n{lo}\n{le}");
+    assert!(
+        o.status.success(),
+        "viewer failed\n{vo}\n{ve}\nlaunch:\n{lo}\n{le}"
+    );
     assert!(l.status.success(), "launch failed\n{lo}\n{le}");
     let report = read_json(&out.path().join("launch.json"));
-    assert!(proc(&report, "zenoh-bridge")["state"] != "failed", "{report:#}");
+    assert!(
+        proc(&report, "zenoh-bridge")["state"] != "failed",
+        "{report:#}"
+    );
 }

@@ -7,8 +7,8 @@ use bus::zenoh::{known_topics, Bridge, BridgeConfig, Security, Tls, ZenohConfig}
 use clap::Parser;
 use protocol::{topics, ServiceState};
 use runtime::service::{CommonArgs, Service};
-use std::sync::atomic::Ordering;
 use std::path::PathBuf;
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 /// Bridge hipponav topics to Zenoh for remote viewers.
@@ -103,7 +103,11 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
     }
     let stop = svc.stop();
     let file = |s: &str| Some(PathBuf::from(s.trim())).filter(|_| !s.trim().is_empty());
-    let (cert, key, ca) = (file(&args.tls_cert), file(&args.tls_key), file(&args.tls_ca));
+    let (cert, key, ca) = (
+        file(&args.tls_cert),
+        file(&args.tls_key),
+        file(&args.tls_ca),
+    );
     let tls = (cert.is_some() || key.is_some() || ca.is_some() || args.mutual_tls).then(|| Tls {
         cert,
         key,

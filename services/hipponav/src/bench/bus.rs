@@ -339,7 +339,9 @@ impl Lab {
         let dir = std::env::temp_dir().join(format!(
             "hipponav-bench-tls-{}-{}",
             std::process::id(),
-            Instant::now().elapsed().as_nanos()
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.subsec_nanos())
         ));
         let _ = std::fs::remove_dir_all(&dir);
         bz::secure::write_lab_certs(&dir, &["localhost".into(), "127.0.0.1".into()], "bench")?;
@@ -551,7 +553,8 @@ fn bench_spikes(args: &Args, lab: Option<&Lab>) -> anyhow::Result<Rate> {
     let (mut child, mut out) = spawn_echo("sink-spikes", &peer)?;
     let batch = |tick: u64| -> anyhow::Result<Vec<u8>> {
         let mut b = SpikeBatch::new(tick, Population::PpcOut);
-        b.neurons.extend_from_slice(&[3, 17, 42, 77, 101, 250, 311, 500])?;
+        b.neurons
+            .extend_from_slice(&[3, 17, 42, 77, 101, 250, 311, 500])?;
         Ok(bz::encode("core/spikes", &b)?)
     };
     // Until the child's subscription is known here (it prints SEEN on its first sample).
@@ -579,9 +582,13 @@ fn bench_spikes(args: &Args, lab: Option<&Lab>) -> anyhow::Result<Rate> {
     }
     let bytes = batch(0)?.len();
     for i in 0..args.spikes as u64 {
-        tx.put(batch(i)?).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+        tx.put(batch(i)?)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
     }
-    tx.put(batch(STOP)?).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    tx.put(batch(STOP)?)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let done = loop {
         let l = lines_rx
             .recv_timeout(Duration::from_secs(30))
@@ -591,7 +598,9 @@ fn bench_spikes(args: &Args, lab: Option<&Lab>) -> anyhow::Result<Rate> {
         }
     };
     child.wait()?;
-    let mut it = done.split_whitespace().map(|x| x.parse::<f64>().unwrap_or(0.0));
+    let mut it = done
+        .split_whitespace()
+        .map(|x| x.parse::<f64>().unwrap_or(0.0));
     let (n, us) = (it.next().unwrap_or(0.0), it.next().unwrap_or(0.0).max(1.0));
     Ok(Rate {
         transport: if lab.is_some() {

@@ -82,15 +82,15 @@ fn users_of(p: &Path) -> Result<Vec<(String, String)>, BusError> {
     let text = read("users file", p)?;
     let mut out = Vec::new();
     for (i, l) in text.lines().enumerate() {
+        // No comments: zenoh's own parser would reject (or misread) them.
         let l = l.trim();
-        if l.is_empty() || l.starts_with('#') {
+        if l.is_empty() {
             continue;
         }
         let bad = |why: &str| err(format!("users file {} line {}: {why}", p.display(), i + 1));
-        if l.starts_with('#') {
-            continue;
-        }
-        let (u, pw) = l.split_once(':').ok_or_else(|| bad("expected user:password"))?;
+        let (u, pw) = l
+            .split_once(':')
+            .ok_or_else(|| bad("expected user:password"))?;
         let (u, pw) = (u.trim(), pw.trim());
         if u.is_empty() {
             return Err(bad("empty user name"));
@@ -313,7 +313,11 @@ impl Security {
             set(c, "transport/link/tls/enable_mtls", json!(t.mutual))?;
         }
         if let Some(f) = &self.users_file {
-            set(c, "transport/auth/usrpwd/dictionary_file", json!(path_str(f)?))?;
+            set(
+                c,
+                "transport/auth/usrpwd/dictionary_file",
+                json!(path_str(f)?),
+            )?;
         }
         if let Some(f) = &self.credentials_file {
             let (u, p) = users_of(f)?.remove(0);
@@ -338,7 +342,9 @@ impl Security {
             };
             out.push((
                 who.to_string(),
-                format!("subscribe hipponav/{r}/**, query, put (the bridge's own allow-list decides)"),
+                format!(
+                    "subscribe hipponav/{r}/**, query, put (the bridge's own allow-list decides)"
+                ),
             ));
             return out;
         }
@@ -397,7 +403,9 @@ pub fn acl(robot: &str, roles: &BTreeMap<String, Vec<String>>) -> Value {
     if !ops.is_empty() {
         subjects.push(json!({"id": "operator", "usernames": ops}));
         policies.push(json!({"id": "operator-watch", "rules": watch, "subjects": ["operator"]}));
-        policies.push(json!({"id": "operator-command", "rules": ["command"], "subjects": ["operator"]}));
+        policies.push(
+            json!({"id": "operator-command", "rules": ["command"], "subjects": ["operator"]}),
+        );
     }
     json!({
         "enabled": true,
@@ -434,8 +442,8 @@ where
     S: tracing::Subscriber + for<'a> tracing_subscriber::registry::LookupSpan<'a>,
 {
     use tracing_subscriber::Layer;
-    let only = tracing_subscriber::filter::Targets::new()
-        .with_target(ACL_TARGET, tracing::Level::TRACE);
+    let only =
+        tracing_subscriber::filter::Targets::new().with_target(ACL_TARGET, tracing::Level::TRACE);
     AclCounter.with_filter(only)
 }
 
@@ -482,7 +490,11 @@ pub const LAB_FILES: &[&str] = &[
 /// names clients connect to) and a client certificate named `client`, as PEM
 /// files in `dir` (see [`LAB_FILES`]). For a lab network, not for the internet:
 /// keep `ca.key` private. Existing files are not overwritten.
-pub fn write_lab_certs(dir: &Path, hosts: &[String], client: &str) -> Result<Vec<PathBuf>, BusError> {
+pub fn write_lab_certs(
+    dir: &Path,
+    hosts: &[String],
+    client: &str,
+) -> Result<Vec<PathBuf>, BusError> {
     use rcgen::{
         BasicConstraints, CertificateParams, CertifiedIssuer, DnType, ExtendedKeyUsagePurpose,
         IsCa, KeyPair, KeyUsagePurpose,
@@ -499,7 +511,8 @@ pub fn write_lab_certs(dir: &Path, hosts: &[String], client: &str) -> Result<Vec
         }
     }
     let mut ca = CertificateParams::new(Vec::<String>::new()).map_err(|x| e("CA", x))?;
-    ca.distinguished_name.push(DnType::CommonName, "hipponav lab CA");
+    ca.distinguished_name
+        .push(DnType::CommonName, "hipponav lab CA");
     ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
     ca.key_usages = vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign];
     let ca_key = KeyPair::generate().map_err(|x| e("CA key", x))?;
@@ -595,7 +608,10 @@ mod tests {
         let mut s = server(&dir);
         s.tls.as_mut().unwrap().cert = Some(dir.join("nope.pem"));
         let e = s.check(&listen(), &[]).unwrap_err().to_string();
-        assert!(e.contains("TLS certificate") && e.contains("nope.pem"), "{e}");
+        assert!(
+            e.contains("TLS certificate") && e.contains("nope.pem"),
+            "{e}"
+        );
 
         let mut s = server(&dir);
         s.tls.as_mut().unwrap().key = Some(dir.join("client.key"));
@@ -639,7 +655,10 @@ mod tests {
         assert!(e.contains("use tls/0.0.0.0:7447"), "{e}");
         // loopback plaintext next to TLS is fine (local services)
         server(&dir)
-            .check(&["tls/0.0.0.0:7447".into(), "tcp/127.0.0.1:7448".into()], &[])
+            .check(
+                &["tls/0.0.0.0:7447".into(), "tcp/127.0.0.1:7448".into()],
+                &[],
+            )
             .unwrap();
         // connecting over TLS without a CA
         let e = Security::default()
@@ -677,7 +696,10 @@ mod tests {
 
         std::fs::write(&users, "alice:secret-a\nbob\n").unwrap();
         let e = s.check(&listen(), &[]).unwrap_err().to_string();
-        assert!(e.contains("users.txt line 2: expected user:password"), "{e}");
+        assert!(
+            e.contains("users.txt line 2: expected user:password"),
+            "{e}"
+        );
         assert!(!e.contains("secret"), "a password in an error: {e}");
 
         let mut bad = server(&dir);
@@ -689,7 +711,10 @@ mod tests {
     #[test]
     fn acl_denies_by_default_and_gives_commands_to_operators_only() {
         let mut roles = BTreeMap::new();
-        roles.insert("viewer".to_string(), vec!["alice".to_string(), "bob".to_string()]);
+        roles.insert(
+            "viewer".to_string(),
+            vec!["alice".to_string(), "bob".to_string()],
+        );
         roles.insert("operator".to_string(), vec!["bob".to_string()]);
         let a = acl("r1", &roles);
         assert_eq!(a["default_permission"], "deny");
@@ -719,7 +744,8 @@ mod tests {
             ..Default::default()
         };
         let mut c = zenoh::Config::default();
-        s.apply(&mut c, &[], &["tcp/127.0.0.1:7447".into()]).unwrap();
+        s.apply(&mut c, &[], &["tcp/127.0.0.1:7447".into()])
+            .unwrap();
         assert!(!format!("{s:?}").contains("hunter2"));
         let user = c.get_json("transport/auth/usrpwd/user").unwrap();
         assert_eq!(user, "\"alice\"");

@@ -30,7 +30,9 @@ mod vars;
 pub use bins::BinSearch;
 use extends::{load_value, syntax_error};
 pub use plan::{Input, Plan, ProcSpec, Readiness, Restart, RestartPolicy, Stream};
-pub use schema::{Clock, Manifest, ProcessDef, ReadyDef, RestartDef, Ros2, StreamDef, Zenoh, ZenohTls};
+pub use schema::{
+    Clock, Manifest, ProcessDef, ReadyDef, RestartDef, Ros2, StreamDef, Zenoh, ZenohTls,
+};
 pub use vars::substitute;
 
 /// A manifest error: which file, which key, what is wrong / expected.

@@ -63,8 +63,12 @@ impl Manifest {
                  accepted from operators only (add operator = [\"USER\"], drop this flag)",
             ));
         }
-        sec.check(&z.listen, &z.connect)
-            .map_err(|e| self.err("zenoh", e.to_string().trim_start_matches("zenoh: ").to_string()))?;
+        sec.check(&z.listen, &z.connect).map_err(|e| {
+            self.err(
+                "zenoh",
+                e.to_string().trim_start_matches("zenoh: ").to_string(),
+            )
+        })?;
         Ok(sec)
     }
 
@@ -190,7 +194,11 @@ impl Manifest {
         // The remote door (docs/remote.md): file paths and user names, never passwords.
         let sec = self.zenoh.security(&self.robot_id, manifest_dir);
         let tls = sec.tls.clone().unwrap_or_default();
-        let path = |p: &Option<PathBuf>| p.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
+        let path = |p: &Option<PathBuf>| {
+            p.as_ref()
+                .map(|p| p.display().to_string())
+                .unwrap_or_default()
+        };
         vars.insert("zenoh_tls_cert".into(), path(&tls.cert));
         vars.insert("zenoh_tls_key".into(), path(&tls.key));
         vars.insert("zenoh_tls_ca".into(), path(&tls.ca));
