@@ -335,7 +335,14 @@ fn an_operators_commands_are_accepted_only_with_an_operator_role() {
     let n = commands_in(&d, Duration::from_secs(2));
     // Remote puts use congestion control Drop: most, not necessarily all, arrive.
     assert!(n >= 10, "operator commands accepted: {n} of 20");
-    assert_eq!(acl_refused(&d.log), 0);
+    // The Python publisher also declares a liveliness subscriber, which the rules
+    // refuse (counted); no put of the operator may be.
+    let log = std::fs::read_to_string(&d.log).unwrap();
+    assert!(
+        !log.lines()
+            .any(|l| l.contains("refused by the access rules") && l.contains("Put (ingress)")),
+        "{log}"
+    );
     drop(d);
 
     // Without an operator role (bob only a viewer) the same commands are refused.
