@@ -108,7 +108,8 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
         file(&args.tls_key),
         file(&args.tls_ca),
     );
-    let tls = (cert.is_some() || key.is_some() || ca.is_some() || args.mutual_tls).then(|| Tls {
+    let any_tls = cert.is_some() || key.is_some() || ca.is_some() || args.mutual_tls;
+    let tls = any_tls.then_some(Tls {
         cert,
         key,
         ca,
