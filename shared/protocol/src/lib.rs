@@ -207,7 +207,7 @@ pub struct WeightChunk {
 
 impl WeightChunk {
     /// Sets every field of chunk `offset / WEIGHT_CHUNK` of snapshot `tick` (built
-    /// in place in a loaned sample: writes 32 + 4 × n bytes).
+    /// in place in a loaned sample: writes 36 + 4 × n bytes).
     pub fn fill(
         &mut self,
         tick: u64,
