@@ -393,6 +393,7 @@ fn remote_view_bad_input_is_a_clear_message_not_a_crash() {
         listen: vec![ep.clone()],
         connect: vec![],
         multicast_scouting: false,
+        ..ZenohConfig::default()
     }
     .open()
     .unwrap();
