@@ -183,21 +183,16 @@ struct ReplayCore {
 
 impl ReplayCore {
     fn compare_spikes(&mut self, out: &[Spike]) {
-        // The core service publishes one batch per (tick, population) in the order
-        // Il, Ol, PpcOut (services/spiking-core publish_spikes): the same order here.
-        let mut i = 0;
-        let mut ordered: Vec<&Spike> = Vec::with_capacity(out.len());
-        while i < out.len() {
-            let t = out[i].tick;
-            let mut j = i;
-            while j < out.len() && out[j].tick == t {
-                j += 1;
-            }
-            for pop in [Population::Il, Population::Ol, Population::PpcOut] {
-                ordered.extend(out[i..j].iter().filter(|s| s.pop == pop));
-            }
-            i = j;
-        }
+        // In the order the core service publishes them (protocol::output_batches).
+        let mut ordered: Vec<Spike> = Vec::with_capacity(out.len());
+        let _ = protocol::output_batches(
+            out,
+            |s| (s.tick, s.pop, s.neuron),
+            |tick, pop, neurons| {
+                ordered.extend(neurons.iter().map(|&neuron| Spike { tick, pop, neuron }));
+                Ok::<(), std::convert::Infallible>(())
+            },
+        );
         let mut c = self.chk.borrow_mut();
         for s in ordered {
             let k = c.spike_pos;

@@ -9,7 +9,7 @@ use nav::record::Recorder;
 use nav::{Controller, CoreIo, Heading, NavError, Observer, Reading, RobotIo, Spike, Task, World};
 use protocol::{
     grant_flags, topics, CmdKind, FixedStr, FixedVec, Grant, MapUpdate, Population, Reached,
-    ReplyKind, RobotCmd, RobotReply, SpikeBatch, WeightChunk, MAX_SPIKES, WEIGHT_CHUNK,
+    ReplyKind, RobotCmd, RobotReply, SpikeBatch, WeightChunk, WEIGHT_CHUNK,
 };
 use std::cell::RefCell;
 use std::collections::BTreeMap;
@@ -74,29 +74,18 @@ impl CoreIo for RecCore {
         );
         let mut out = Vec::new();
         self.inner.run_until(tick, &mut |s| out.push(s))?;
-        // The core service's batches: per tick IL, OL, PPC, split at MAX_SPIKES.
-        let mut i = 0;
-        while i < out.len() {
-            let t = out[i].tick;
-            let mut j = i;
-            while j < out.len() && out[j].tick == t {
-                j += 1;
-            }
-            for pop in [Population::Il, Population::Ol, Population::PpcOut] {
-                let ns: Vec<u32> = out[i..j]
-                    .iter()
-                    .filter(|s| s.pop == pop)
-                    .map(|s| s.neuron)
-                    .collect();
-                for c in ns.chunks(MAX_SPIKES) {
-                    let mut b = SpikeBatch::new(t, pop);
-                    let _ = b.neurons.extend_from_slice(c);
-                    r.put(topics::CORE_SPIKES.suffix, &b);
-                    r.batches += 1;
-                }
-            }
-            i = j;
-        }
+        // The core service's batches, in its order.
+        let _ = protocol::output_batches(
+            &out,
+            |s| (s.tick, s.pop, s.neuron),
+            |t, pop, neurons| {
+                let mut b = SpikeBatch::new(t, pop);
+                b.neurons.extend_from_slice(neurons)?;
+                r.put(topics::CORE_SPIKES.suffix, &b);
+                r.batches += 1;
+                Ok::<(), protocol::CapacityError>(())
+            },
+        );
         r.last_tick = tick;
         let batches = r.batches;
         r.put(

@@ -267,45 +267,26 @@ impl Core {
         r
     }
 
-    /// One batch per (tick, population) in the order Il, Ol, PpcOut, split at 64.
+    /// One batch per (tick, population) in the order Il, Ol, PpcOut, split at 64
+    /// (`protocol::output_batches`), each written straight into its loaned sample.
     fn publish_spikes(&mut self, out: &[OutSpike]) -> anyhow::Result<()> {
-        let mut i = 0;
-        while i < out.len() {
-            let tick = out[i].tick;
-            let mut j = i;
-            while j < out.len() && out[j].tick == tick {
-                j += 1;
-            }
-            let seg = &out[i..j];
-            for pop in [Population::Il, Population::Ol, Population::PpcOut] {
-                if pop == Population::Il && !self.opts.echo_il {
-                    continue;
+        let echo_il = self.opts.echo_il;
+        let (spikes, stats) = (&self.spikes, &mut self.stats);
+        protocol::output_batches(
+            out,
+            |s| (s.tick, s.pop, s.neuron),
+            |tick, pop, neurons| {
+                if pop == Population::Il && !echo_il {
+                    return Ok(());
                 }
-                // Written straight into the loaned samples, 64 neurons at most each.
-                let mut it = seg
-                    .iter()
-                    .filter(|s| s.pop == pop)
-                    .map(|s| s.neuron)
-                    .peekable();
-                while it.peek().is_some() {
-                    let built = self
-                        .spikes
-                        .send_in_place(|b: &mut SpikeBatch| {
-                            b.fill(tick, pop.code(), &[])?;
-                            while !b.neurons.is_full() {
-                                let Some(n) = it.next() else { break };
-                                b.neurons.push(n)?;
-                            }
-                            Ok::<(), protocol::CapacityError>(())
-                        })
-                        .map_err(bus_err)?;
-                    built.map_err(|e| anyhow::anyhow!("core/spikes batch: {e:?}"))?;
-                    self.stats.batches += 1;
-                }
-            }
-            i = j;
-        }
-        Ok(())
+                spikes
+                    .send_in_place(|b: &mut SpikeBatch| b.fill(tick, pop.code(), neurons))
+                    .map_err(bus_err)?
+                    .map_err(|e| anyhow::anyhow!("core/spikes batch: {e:?}"))?;
+                stats.batches += 1;
+                Ok(())
+            },
+        )
     }
 
     /// Publish the CA3cue→CA3cont matrix in chunks; id = the tick it was taken at.

@@ -139,6 +139,50 @@ impl SpikeBatch {
     }
 }
 
+/// The order in which the core publishes output spikes on `core/spikes`
+/// (docs/architecture.md#lockstep): tick by tick and, within a tick, population
+/// by population in this order, each split into batches of at most
+/// [`MAX_SPIKES`]. `spikes` must be in tick order; `key` gives (tick,
+/// population, neuron) of one; `emit` gets every batch (tick, population,
+/// neurons). Recorders and replays use the same function, so their batches
+/// match the service's exactly.
+pub fn output_batches<S, E>(
+    spikes: &[S],
+    key: impl Fn(&S) -> (u64, Population, u32),
+    mut emit: impl FnMut(u64, Population, &[u32]) -> Result<(), E>,
+) -> Result<(), E> {
+    const ORDER: [Population; 3] = [Population::Il, Population::Ol, Population::PpcOut];
+    let mut buf = [0u32; MAX_SPIKES];
+    let mut i = 0;
+    while i < spikes.len() {
+        let tick = key(&spikes[i]).0;
+        let mut j = i;
+        while j < spikes.len() && key(&spikes[j]).0 == tick {
+            j += 1;
+        }
+        for pop in ORDER {
+            let mut n = 0;
+            for s in &spikes[i..j] {
+                let (_, p, neuron) = key(s);
+                if p != pop {
+                    continue;
+                }
+                if n == MAX_SPIKES {
+                    emit(tick, pop, &buf)?;
+                    n = 0;
+                }
+                buf[n] = neuron;
+                n += 1;
+            }
+            if n > 0 {
+                emit(tick, pop, &buf[..n])?;
+            }
+        }
+        i = j;
+    }
+    Ok(())
+}
+
 /// Lockstep clock: "simulate up to and including tick `until`".
 #[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize, ZeroCopySend)]
 #[type_name("hipponav.v1.Grant")]
@@ -463,6 +507,45 @@ pub mod topics {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn output_batches_go_tick_by_tick_in_population_order_split_at_capacity() {
+        use Population::*;
+        // Tick 5: PPC, OL, IL mixed; 70 OL spikes at tick 6 (two batches); tick 7: IL.
+        let mut spikes = vec![(5, PpcOut, 1), (5, Ol, 2), (5, Il, 3), (5, Ol, 4)];
+        spikes.extend((0..70).map(|n| (6, Ol, n)));
+        spikes.push((7, Il, 9));
+        let mut got = Vec::new();
+        output_batches(
+            &spikes,
+            |s| *s,
+            |t, p, n| {
+                got.push((t, p, n.to_vec()));
+                Ok::<(), ()>(())
+            },
+        )
+        .unwrap();
+        let want = vec![
+            (5, Il, vec![3]),
+            (5, Ol, vec![2, 4]),
+            (5, PpcOut, vec![1]),
+            (6, Ol, (0..64).collect()),
+            (6, Ol, (64..70).collect()),
+            (7, Il, vec![9]),
+        ];
+        assert_eq!(got, want);
+        // An error from emit stops at once.
+        let mut calls = 0;
+        let r = output_batches(
+            &spikes,
+            |s| *s,
+            |_, _, _| {
+                calls += 1;
+                Err("stop")
+            },
+        );
+        assert_eq!((r, calls), (Err("stop"), 1));
+    }
 
     #[test]
     fn spike_batch_json_carries_only_used_neurons() {
