@@ -226,6 +226,22 @@ pub fn launch(args: &[&str], limit: Duration) -> Output {
     wait_output(child, limit)
 }
 
+/// `hipponav launch launch/sim-6x6.toml --out OUT` in its own bus namespace
+/// (prefix from `tag`), no colour, stdin closed, stdout and stderr piped; the
+/// caller adds its `--set`s and starts it.
+pub fn sim6x6_launch(out: &Path, tag: &str) -> Command {
+    let mut c = Command::new(bin("hipponav"));
+    c.args(["launch", "launch/sim-6x6.toml", "--out"])
+        .arg(out)
+        .env("HIPPONAV_BUS_PREFIX", unique(tag))
+        .env("NO_COLOR", "1")
+        .current_dir(repo())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    c
+}
+
 /// `hipponav launch -v ARGS` (verbose: the children's lines are streamed, which
 /// the supervisor tests read), stdout and stderr piped.
 pub fn spawn_launch(args: &[&str]) -> Child {

@@ -383,20 +383,11 @@ fn secure_sets(lab: &Lab, endpoint: &str) -> Vec<String> {
 }
 
 fn launch_with(sets: &[String], extra: &[&str], out: &Path) -> std::process::Child {
-    let mut c = Command::new(bin("hipponav"));
-    c.args(["launch", "launch/sim-6x6.toml", "--out"]).arg(out);
+    let mut c = sim6x6_launch(out, "rdl");
     for s in sets {
         c.arg("--set").arg(s);
     }
-    c.args(extra)
-        .env("HIPPONAV_BUS_PREFIX", unique("rdl"))
-        .env("NO_COLOR", "1")
-        .current_dir(repo())
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
+    c.args(extra).spawn().unwrap()
 }
 
 #[test]

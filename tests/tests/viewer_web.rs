@@ -84,16 +84,8 @@ fn result_of(lines: &[String]) -> serde_json::Value {
 }
 
 fn spawn_run(out: &Path, extra: &[String]) -> Child {
-    Command::new(bin("hipponav"))
-        .args(["launch", "launch/sim-6x6.toml", "--out"])
-        .arg(out)
+    sim6x6_launch(out, "hnv")
         .args(extra)
-        .env("HIPPONAV_BUS_PREFIX", unique("hnv"))
-        .env("NO_COLOR", "1")
-        .current_dir(repo())
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
         .spawn()
         .expect("spawning hipponav launch")
 }
