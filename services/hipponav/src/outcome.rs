@@ -81,6 +81,9 @@ pub fn unachievable_words(reason: Option<&Unachievable>) -> String {
             format!("the iteration cap of {n} was reached first (raise it with --max-iterations)")
         }
         Some(Unachievable::Stuck(why)) => format!("stuck: {why}"),
+        Some(Unachievable::NoPath) => {
+            "no path: the wave from the goal does not reach the robot, even through unexplored cells (the known obstacles cut it off)".into()
+        }
         None => "no reason recorded".into(),
     }
 }

@@ -1,5 +1,6 @@
 //! Network models built on `snn`: sPyBlocks-style gates, the hippocampal memory
-//! (DG–CA3–CA1) and the PPC of docs/model.md#the-network, and the combined [`Brain`].
+//! (DG–CA3–CA1) and the PPC of docs/model.md#the-network, and the combined [`Brain`];
+//! [`wavefront`]: the spiking wavefront planner network (docs/wavefront.md).
 //!
 //! The public API of this crate is what the navigation controller, the spiking
 //! core and the SpiNNaker board emulation code against: keep names and signatures
@@ -9,6 +10,7 @@ pub mod gates;
 pub mod memory;
 pub mod ppc;
 pub mod replay;
+pub mod wavefront;
 
 use snn::{Network, PopId, ProjId};
 

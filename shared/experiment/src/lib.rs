@@ -3,6 +3,8 @@
 //! * [`core::BrainCore`]: the spiking core (`brain`) as the controller's `CoreIo`;
 //!   [`core::sweep`]: the memory sweep (docs/model.md#memory-sweep) on a fresh brain.
 //! * [`runner::run_world`]: brain + controller + simulated robot, then the sweep.
+//! * [`wave::BrainWave`]: the spiking wavefront network as the wavefront planner's
+//!   `WaveIo`; [`wave::load_memory`]: a learned memory for `--memory`.
 //! * [`robot::SimRobotIo`]: robot-sim's grid robot (`robot::sim`) as the controller's
 //!   `RobotIo`: the one simulated robot, in process as over the bus.
 //!
@@ -12,6 +14,7 @@ pub mod core;
 pub mod outputs;
 pub mod robot;
 pub mod runner;
+pub mod wave;
 
 pub use brain::Decoder;
 pub use robot::SimRobotIo;

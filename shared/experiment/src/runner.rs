@@ -5,7 +5,7 @@ use crate::robot::SimRobotIo;
 use brain::Decoder;
 use nav::realtime::Realtime;
 use nav::record::Recorder;
-use nav::{Config, Controller, CoreIo, NavError, Summary, Task};
+use nav::{Config, CoreIo, NavError, Summary, Task};
 use vocab::World;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -21,6 +21,9 @@ pub struct RunOptions {
     pub clock: ClockMode,
     /// Skip the final sweep (benchmarks of the loop alone).
     pub sweep: bool,
+    /// A learned memory loaded into the core before the run (`--memory`; CA3
+    /// weights as in final_w.txt, checked with `wave::check_memory`).
+    pub memory: Option<Vec<(u32, u32, f64)>>,
 }
 
 impl Default for RunOptions {
@@ -30,6 +33,7 @@ impl Default for RunOptions {
             decoder: Decoder::GateLevel,
             clock: ClockMode::Lockstep,
             sweep: true,
+            memory: None,
         }
     }
 }
@@ -50,9 +54,15 @@ pub fn run_world(
     opts: &RunOptions,
     mut rec: Recorder,
 ) -> Result<RunResult, NavError> {
-    let brain = BrainCore::new(world.width, world.height, opts.decoder)?;
+    let mut brain = BrainCore::new(world.width, world.height, opts.decoder)?;
+    if let Some(w) = &opts.memory {
+        brain
+            .0
+            .set_ca3_weights(w)
+            .map_err(|e| NavError::Core(format!("loading the memory: {e}")))?;
+    }
     let mut robot = SimRobotIo::new(world);
-    let mut ctl = Controller::new(Task::from_world(world), opts.config.clone());
+    let mut ctl = crate::wave::controller(Task::from_world(world), opts.config.clone())?;
     let (summary, weights) = match opts.clock {
         ClockMode::Lockstep => {
             let mut b = brain;

@@ -26,6 +26,7 @@ pub mod sweep;
 
 pub use controller::{
     scan_by_direction, spikes_of, Checkpoint, Config, Controller, CoreIo, NavError, Observer,
-    Population, Quirks, Reading, RobotIo, Sensing, Spike, Summary, Task, Timing,
+    Planner, Population, Quirks, Reading, RobotIo, Sensing, Spike, Summary, Task, Timing, Wave,
+    WaveIo,
 };
 pub use vocab::{Cell, Heading, World};

@@ -3,6 +3,10 @@
 //! Unlike the physical robot it knows the grid: a reading outside the grid is
 //! `Reading::Wall`, and a move into an obstacle or the wall is refused (the
 //! robot stays; the command gets an error) instead of crashing into it.
+//!
+//! Dynamic worlds (docs/wavefront.md#dynamic-worlds): the world's `[[events]]` are
+//! applied by scan count: an event of iteration N is in effect from the N-th scan on
+//! (the controller scans once per iteration, either planner).
 use crate::geometry;
 use std::time::Duration;
 use vocab::{Cell, Heading, Reading, World};
@@ -22,6 +26,8 @@ pub struct SimRobot {
     cfg: SimConfig,
     pub moves: u64,
     pub scans: u64,
+    /// Index of the next world event not yet applied (events are sorted by iteration).
+    next_event: usize,
 }
 
 impl SimRobot {
@@ -34,6 +40,7 @@ impl SimRobot {
             cfg,
             moves: 0,
             scans: 0,
+            next_event: 0,
         }
     }
     pub fn world(&self) -> &World {
@@ -46,6 +53,14 @@ impl SimRobot {
     /// Right, front, left of the current heading.
     pub fn scan(&mut self) -> [Reading; 3] {
         self.scans += 1;
+        while let Some(e) = self.world.events.get(self.next_event).copied() {
+            if e.iteration > self.scans {
+                break;
+            }
+            tracing::info!(iteration = e.iteration, cell = ?e.cell, becomes = e.becomes.name(), "world event");
+            self.world.apply(&e);
+            self.next_event += 1;
+        }
         if !self.cfg.scan_delay.is_zero() {
             std::thread::sleep(self.cfg.scan_delay);
         }
@@ -122,5 +137,25 @@ mod tests {
         assert!(s.reset((2, 2), Heading::Up).is_err());
         s.reset((0, 0), Heading::Up).unwrap();
         assert_eq!(s.scan(), [Reading::Free, Reading::Wall, Reading::Wall]);
+    }
+
+    #[test]
+    fn events_apply_from_their_scan_on() {
+        let w = World::parse(
+            "grid = \"\"\"\nS..\n...\n..G\n\"\"\"\n[[events]]\niteration = 2\ncell = [0, 1]\nbecomes = \"obstacle\"\n[[events]]\niteration = 3\ncell = [0, 1]\nbecomes = \"free\"\n",
+            "e",
+            "e",
+        )
+        .unwrap();
+        let mut s = SimRobot::new(w, SimConfig::default());
+        // (0,0) facing down: right (−1,0) wall, front (0,1), left (1,0).
+        assert_eq!(s.scan()[1], Reading::Free);
+        assert_eq!(s.scan()[1], Reading::Obstacle);
+        assert!(
+            s.step(Heading::Down).is_err(),
+            "moves see the changed world too"
+        );
+        assert_eq!(s.scan()[1], Reading::Free);
+        s.step(Heading::Down).unwrap();
     }
 }

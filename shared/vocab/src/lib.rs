@@ -8,10 +8,12 @@
 //! * [`Reading`]: one ultrasound reading, with the robot's codes.
 //! * [`Layout`]: the grid → IL/OL neuron layout (cue bits, content and search
 //!   neurons) and the host-side memory operations as spike lists.
-//! * [`world`]: the TOML world-file format and its parser.
+//! * [`world`]: the TOML world-file format and its parser; [`events`]: its
+//!   dynamic-world `[[events]]`.
 //! * [`validate_robot_id`]: which robot ids are allowed.
 //!
 //! No transport, engine or I/O beyond reading a world file: any crate may depend on it.
+pub mod events;
 pub mod heading;
 pub mod layout;
 pub mod population;
@@ -19,6 +21,7 @@ pub mod reading;
 pub mod state;
 pub mod world;
 
+pub use events::{Becomes, Event};
 pub use heading::Heading;
 pub use layout::Layout;
 pub use population::Population;

@@ -11,6 +11,7 @@
 //! ```
 //! `.` free, `#` obstacle, `S` start, `G` goal. Row 0 is y = 0 (top); the position of
 //! cell (x, y) is `p = y·W + x + 1` (docs/model.md#sizes-and-coding), see [`Grid`].
+use crate::events::{events_toml, parse_events, Becomes, Event};
 use crate::{Cell, Heading, Reading};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -34,6 +35,14 @@ pub enum WorldError {
     },
     #[error("{file}: {e}")]
     Io { file: String, e: String },
+    /// A `[[events]]` entry (index 0-based, as `events[i]`).
+    #[error("{file}: events[{index}].{field}: {msg}")]
+    Event {
+        file: String,
+        index: usize,
+        field: String,
+        msg: String,
+    },
 }
 
 /// The geometry of a W×H grid: positions, cells, neighbours.
@@ -86,6 +95,9 @@ pub struct World {
     pub heading: Heading,
     /// Row-major, `obstacles[y*W + x]`.
     pub obstacles: Vec<bool>,
+    /// Dynamic-world events (`[[events]]`), by iteration (docs/wavefront.md#dynamic-worlds).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub events: Vec<Event>,
 }
 
 #[derive(Deserialize)]
@@ -94,6 +106,8 @@ struct WorldFile {
     name: Option<String>,
     heading: Option<String>,
     grid: String,
+    #[serde(default)]
+    events: Vec<toml::Table>,
 }
 
 /// Largest side accepted (the brain supports up to 256×256).
@@ -125,6 +139,7 @@ impl World {
             goal,
             heading,
             obstacles,
+            events: Vec::new(),
         };
         for (what, c) in [("start", start), ("goal", goal)] {
             if !w.grid().contains(c) {
@@ -175,6 +190,7 @@ impl World {
         let mut w = World::parse_grid_at(&wf.grid, file, offset)?;
         w.heading = heading;
         w.name = wf.name.unwrap_or_else(|| default_name.to_string());
+        w.events = parse_events(&wf.events, file, w.grid(), w.start, w.goal)?;
         Ok(w)
     }
 
@@ -272,6 +288,7 @@ impl World {
             goal,
             heading: Heading::Down,
             obstacles,
+            events: Vec::new(),
         })
     }
 
@@ -371,11 +388,31 @@ impl World {
     /// The whole world file.
     pub fn to_toml(&self) -> String {
         format!(
-            "name = \"{}\"\nheading = \"{}\"\ngrid = \"\"\"\n{}\"\"\"\n",
+            "name = \"{}\"\nheading = \"{}\"\ngrid = \"\"\"\n{}\"\"\"\n{}",
             self.name,
             self.heading,
-            self.grid_text()
+            self.grid_text(),
+            events_toml(&self.events)
         )
+    }
+
+    /// Apply one event to the obstacle flags (start and goal are never changed: the
+    /// parser refuses events on them).
+    pub fn apply(&mut self, e: &Event) {
+        if self.grid().contains(e.cell) && e.cell != self.start && e.cell != self.goal {
+            let i = (e.cell.1 * self.width + e.cell.0) as usize;
+            self.obstacles[i] = e.becomes == Becomes::Obstacle;
+        }
+    }
+
+    /// The world as it is from iteration `iteration` on (every event with
+    /// `e.iteration <= iteration` applied), events kept.
+    pub fn at_iteration(&self, iteration: u64) -> World {
+        let mut w = self.clone();
+        for e in self.events.iter().filter(|e| e.iteration <= iteration) {
+            w.apply(e);
+        }
+        w
     }
 
     /// Deterministic random world for large-grid tests and benchmarks: start at the
@@ -409,6 +446,7 @@ impl World {
                 goal,
                 heading: Heading::Down,
                 obstacles,
+                events: Vec::new(),
             };
             if w.goal_reachable() {
                 return w;
@@ -490,5 +528,68 @@ mod tests {
         let b = World::generate(64, 64, 25, 7);
         assert_eq!(a, b);
         assert!(a.goal_reachable());
+    }
+
+    const EV: &str = "grid = \"\"\"\nS..\n...\n..G\n\"\"\"\n";
+
+    fn ev_err(events: &str) -> String {
+        World::parse(&format!("{EV}{events}"), "w.toml", "w")
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn events_parse_round_trip_and_apply() {
+        let t = format!(
+            "{EV}[[events]]\niteration = 4\ncell = [1, 1]\nbecomes = \"obstacle\"\n\n[[events]]\niteration = 2\ncell = [2, 0]\nbecomes = \"obstacle\"\n"
+        );
+        let w = World::parse(&t, "w.toml", "w").unwrap();
+        assert_eq!(w.events.len(), 2);
+        assert_eq!(w.events[0].iteration, 2, "sorted by iteration");
+        let again = World::parse(&w.to_toml(), "x", "x").unwrap();
+        assert_eq!(again.events, w.events);
+        assert!(!w.at_iteration(1).is_obstacle((2, 0)));
+        assert!(w.at_iteration(2).is_obstacle((2, 0)));
+        assert!(!w.at_iteration(3).is_obstacle((1, 1)));
+        assert!(w.at_iteration(4).is_obstacle((1, 1)));
+    }
+
+    #[test]
+    fn event_errors_name_index_and_field() {
+        let ok = "[[events]]\niteration = 1\ncell = [1, 1]\nbecomes = \"free\"\n";
+        assert_eq!(
+            ev_err(&format!(
+                "{ok}[[events]]\niteration = 3\ncell = [3, 1]\nbecomes = \"free\"\n"
+            )),
+            "w.toml: events[1].cell: (3, 1) is outside the 3×3 grid"
+        );
+        assert_eq!(
+            ev_err("[[events]]\niteration = 3\ncell = [0, 0]\nbecomes = \"obstacle\"\n"),
+            "w.toml: events[0].cell: (0, 0) is the start cell; events may not change it"
+        );
+        assert_eq!(
+            ev_err("[[events]]\niteration = 3\ncell = [2, 2]\nbecomes = \"obstacle\"\n"),
+            "w.toml: events[0].cell: (2, 2) is the goal cell; events may not change it"
+        );
+        assert_eq!(
+            ev_err("[[events]]\niteration = 3\ncell = [1, 2]\nbecomes = \"lava\"\n"),
+            "w.toml: events[0].becomes: `\"lava\"` is not a kind of event (expected \"obstacle\" or \"free\")"
+        );
+        assert_eq!(
+            ev_err("[[events]]\ncell = [1, 2]\nbecomes = \"free\"\n"),
+            "w.toml: events[0].iteration: missing"
+        );
+        assert!(
+            ev_err("[[events]]\niteration = 0\ncell = [1, 2]\nbecomes = \"free\"\n")
+                .starts_with("w.toml: events[0].iteration: `0` is not an iteration number")
+        );
+        assert!(
+            ev_err("[[events]]\ntick = 9\niteration = 1\ncell = [1, 2]\nbecomes = \"free\"\n")
+                .starts_with("w.toml: events[0].tick: unknown field")
+        );
+        assert!(
+            ev_err("[[events]]\niteration = 1\ncell = [1]\nbecomes = \"free\"\n")
+                .starts_with("w.toml: events[0].cell: `[1]` is not [x, y]")
+        );
     }
 }

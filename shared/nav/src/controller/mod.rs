@@ -12,6 +12,7 @@
 //! algorithm, one method per step of docs/controller.md.
 mod steps;
 mod types;
+mod wave;
 
 use std::collections::HashSet;
 pub use types::*;
@@ -24,11 +25,13 @@ pub struct Controller {
     st: Checkpoint,
     on_path: HashSet<u32>,
     known_obst: HashSet<u32>,
+    /// The wavefront network (only with [`Planner::Wavefront`]; see [`Controller::with_wave`]).
+    wave: Option<Box<dyn WaveIo>>,
 }
 
 /// Spikes of a neighbour-recall window.
 #[derive(Default)]
-struct Window {
+pub(crate) struct Window {
     ol: Vec<(u64, u32)>,
     ppc: Vec<(u64, u32)>,
 }
@@ -62,6 +65,7 @@ impl Controller {
             known_obstacles: Vec::new(),
             counts: Counts::default(),
             initialised: false,
+            wave: None,
         };
         Controller::resume(cfg, st)
     }
@@ -76,9 +80,20 @@ impl Controller {
             cfg,
             layout,
             st: cp,
+            wave: None,
         }
     }
 
+    /// Give the wavefront planner its network ([`Planner::Wavefront`] needs one; the
+    /// network holds no run state, so a resumed controller may get a fresh one).
+    pub fn with_wave(mut self, wave: Box<dyn WaveIo>) -> Controller {
+        self.wave = Some(wave);
+        self
+    }
+
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
     pub fn checkpoint(&self) -> &Checkpoint {
         &self.st
     }
@@ -134,6 +149,9 @@ impl Controller {
     ) -> Result<(), NavError> {
         if self.done() {
             return Ok(());
+        }
+        if self.cfg.planner == Planner::Wavefront {
+            return self.wave_step(core, robot, obs);
         }
         if !self.st.initialised {
             let task = self.st.task;

@@ -9,7 +9,7 @@ impl Controller {
 
     /// Simulate up to (excluding) `until`, forwarding spikes to the observer and,
     /// if given, into the window.
-    fn simulate_until(
+    pub(super) fn simulate_until(
         &mut self,
         core: &mut dyn CoreIo,
         obs: &mut dyn Observer,
@@ -32,7 +32,7 @@ impl Controller {
         Ok(())
     }
 
-    fn wait(
+    pub(super) fn wait(
         &mut self,
         core: &mut dyn CoreIo,
         obs: &mut dyn Observer,
@@ -44,7 +44,7 @@ impl Controller {
 
     /// Real time: move the schedule to the core's clock plus its lead (see
     /// [`CoreIo::earliest`]); a no-op in lockstep.
-    fn catch_up(&mut self, core: &mut dyn CoreIo) {
+    pub(super) fn catch_up(&mut self, core: &mut dyn CoreIo) {
         if let Some(e) = core.earliest() {
             self.st.tick = self.st.tick.max(e);
         }
@@ -315,7 +315,7 @@ impl Controller {
         }
     }
 
-    fn do_move(
+    pub(super) fn do_move(
         &mut self,
         core: &mut dyn CoreIo,
         robot: &mut dyn RobotIo,
@@ -529,7 +529,7 @@ impl Controller {
 
     /// docs/controller.md#step-5-end-of-the-iteration: count it, apply the iteration
     /// cap, hand the report and the checkpoint to the observer.
-    fn end_iteration(
+    pub(super) fn end_iteration(
         &mut self,
         obs: &mut dyn Observer,
         begin: Begin,
@@ -563,19 +563,19 @@ impl Controller {
 
 /// The state an iteration starts from (for its report).
 #[derive(Clone, Copy)]
-struct Begin {
-    tick: u64,
-    cell: Cell,
-    heading: Heading,
-    backtracking: bool,
+pub(super) struct Begin {
+    pub(super) tick: u64,
+    pub(super) cell: Cell,
+    pub(super) heading: Heading,
+    pub(super) backtracking: bool,
 }
 
 /// What the recall window gave (docs/controller.md#output-decoding).
-struct Recalled {
-    free: Vec<Cell>,
-    obstacles: Vec<Cell>,
+pub(super) struct Recalled {
+    pub(super) free: Vec<Cell>,
+    pub(super) obstacles: Vec<Cell>,
     /// The PPC command (the last PPC output spike).
-    cmd: Option<Heading>,
+    pub(super) cmd: Option<Heading>,
     /// The next cell found in this window (goal / step / crossroad recalled).
-    found: Option<Cell>,
+    pub(super) found: Option<Cell>,
 }

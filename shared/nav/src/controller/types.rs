@@ -81,6 +81,34 @@ pub enum Sensing {
     Scan,
 }
 
+/// Which algorithm decides the moves (docs/wavefront.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum Planner {
+    /// The paper's controller: neighbour recalls + PPC, two iterations per cell.
+    #[default]
+    Paper,
+    /// The spiking wavefront planner over the memory's known map ([`WaveIo`]).
+    Wavefront,
+}
+
+/// One wave of the spiking wavefront network as the wavefront planner sees it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Wave {
+    /// Per cell (position − 1): the first-spike time of its neuron after the goal's,
+    /// in neighbour steps (ticks / synaptic delay); `None`: the wave never got there.
+    pub steps: Vec<Option<u32>>,
+    /// Ticks the wave network simulated for this wave.
+    pub ticks: u64,
+}
+
+/// The spiking wavefront network (docs/wavefront.md#the-network): a wave from the
+/// goal cell through the open cells. The planner decides what is open from the
+/// memory's recall; the network knows nothing of robots.
+pub trait WaveIo {
+    /// `goal` and the indices of `open` are position − 1.
+    fn wave(&mut self, goal: u32, open: &[bool]) -> Result<Wave, NavError>;
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub enum Quirks {
     #[default]
@@ -139,6 +167,9 @@ pub struct Config {
     pub repeats_limit: u32,
     /// Hard cap on iterations (None: 16·W·H + 64); reaching it is "unachievable".
     pub max_iterations: Option<u64>,
+    /// The paper's controller (default) or the wavefront planner.
+    #[serde(default)]
+    pub planner: Planner,
 }
 
 impl Default for Config {
@@ -149,6 +180,7 @@ impl Default for Config {
             timing: Timing::simulator(),
             repeats_limit: 3,
             max_iterations: None,
+            planner: Planner::Paper,
         }
     }
 }
@@ -208,6 +240,20 @@ pub struct Counts {
     pub ppc_fallbacks: u64,
     /// PPC command disagreeing with the geometry of c → n (the PPC command is used).
     pub ppc_geometry_mismatches: u64,
+    /// Wavefront planner: waves run (plans and replans).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub waves: u64,
+    /// Wavefront planner: ticks the wave network simulated, all waves.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub wave_ticks: u64,
+    /// Wavefront planner: moves into a cell no scan had covered that the robot refused
+    /// (learned as obstacle, then replanned).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub bumps: u64,
+}
+
+fn is_zero(x: &u64) -> bool {
+    *x == 0
 }
 
 /// Why the run ended unachievable.
@@ -219,6 +265,9 @@ pub enum Unachievable {
     IterationCap(u64),
     /// A move was needed but neither the PPC nor the geometry gave one.
     Stuck(String),
+    /// Wavefront planner: the wave from the goal does not reach the robot even through
+    /// the unexplored cells: the known obstacles cut it off.
+    NoPath,
 }
 
 /// The controller state at an iteration boundary; enough to resume.
@@ -251,6 +300,21 @@ pub struct Checkpoint {
     pub counts: Counts,
     /// Whether the start/goal learns have been done.
     pub initialised: bool,
+    /// Wavefront planner state (None with the paper's controller).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wave: Option<WaveState>,
+}
+
+/// What the wavefront planner keeps between iterations.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct WaveState {
+    /// The memory's state of every cell (position − 1): read by a recall sweep of the
+    /// memory when the run starts, then updated with every learn the planner makes.
+    pub known: Vec<u8>,
+    /// The remaining plan: positions from the next cell to the goal.
+    pub plan: Vec<u32>,
+    /// Whether the current plan uses known cells only (else it crosses unexplored ones).
+    pub plan_known_only: bool,
 }
 
 /// What an iteration decided.
@@ -266,6 +330,9 @@ pub enum Decision {
     Backtrack { ended: bool },
     /// Nothing moved (unachievable or stuck).
     Stop,
+    /// Wavefront planner: the robot refused to move into cell `cell`, which no scan
+    /// had covered; learned as obstacle.
+    Refused { cell: u32 },
 }
 
 impl Decision {
@@ -277,6 +344,7 @@ impl Decision {
             Decision::Backtrack { ended: false } => "backtrack".into(),
             Decision::Backtrack { ended: true } => "backtrack (crossroad, resume)".into(),
             Decision::Stop => "stop".into(),
+            Decision::Refused { cell } => format!("refused: {cell} is an obstacle"),
         }
     }
 }
