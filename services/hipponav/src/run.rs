@@ -7,13 +7,16 @@ use nav::controller::{IterationReport, Sensing, Timing};
 use nav::output::render_grid;
 use nav::record::Recorder;
 use nav::{Config, World};
-use runtime::cli::{Clock, QuirksArg, SensingArg, TimingArg};
+use runtime::cli::{Clock, PlannerArg, QuirksArg, SensingArg, TimingArg};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
 #[command(after_help = "Examples:
   hipponav run --world launch/worlds/test6x6simple.toml --out /tmp/run6
   hipponav run --world launch/worlds/test4x4simple.toml --out /tmp/rt4 --clock realtime
+  hipponav run --world launch/worlds/deadends8x8.toml --out /tmp/w1 --planner wavefront
+  hipponav run --world launch/worlds/deadends8x8.toml --out /tmp/w2 --planner wavefront \
+      --memory /tmp/w1/final_w.txt
 
 The last line states the outcome. Exit codes: 0 goal reached, 2 goal
 unachievable, 1 failed, 78 bad input (world, --out), 64 usage error.")]
@@ -39,6 +42,15 @@ pub struct Args {
     /// Host waits for scans and moves (default depends on --sensing).
     #[arg(long, value_enum)]
     pub timing: Option<TimingArg>,
+    /// Which planner decides the moves: the paper's controller, or the spiking
+    /// wavefront planner over the memory (docs/wavefront.md).
+    #[arg(long, value_enum, default_value = "paper")]
+    pub planner: PlannerArg,
+    /// Load a learned memory into the core before the run: a final_w.txt of an
+    /// earlier run, or a map-store database (its latest weight snapshot). It must be
+    /// of the same grid size.
+    #[arg(long, value_name = "FILE")]
+    pub memory: Option<PathBuf>,
     /// Iteration cap (default 16·W·H + 64); reaching it ends the run "unachievable".
     #[arg(long)]
     pub max_iterations: Option<u64>,
@@ -67,6 +79,7 @@ pub fn options(a: &Args) -> RunOptions {
             quirks: a.quirks.into(),
             timing,
             max_iterations: a.max_iterations,
+            planner: a.planner.into(),
             ..Config::default()
         },
         decoder: a.decoder,
@@ -75,7 +88,39 @@ pub fn options(a: &Args) -> RunOptions {
             Clock::Realtime => ClockMode::Realtime,
         },
         sweep: true,
+        memory: None,
     }
+}
+
+/// `--memory FILE`: CA3 weights from a final_w.txt or a map-store database, checked
+/// against the world's grid size.
+pub fn load_memory(f: &Path, world: &World) -> anyhow::Result<Vec<(u32, u32, f64)>> {
+    let mut head = [0u8; 16];
+    let is_db = std::fs::File::open(f)
+        .and_then(|mut h| std::io::Read::read_exact(&mut h, &mut head))
+        .is_ok()
+        && &head == b"SQLite format 3\0";
+    if !is_db {
+        return experiment::wave::load_memory(f, world.width, world.height)
+            .map_err(|e| anyhow::anyhow!(e));
+    }
+    let store = store::Store::open_read_only(f)?
+        .ok_or_else(|| anyhow::anyhow!("{}: no map-store database there", f.display()))?;
+    let s = store.latest_snapshot()?.ok_or_else(|| {
+        anyhow::anyhow!(
+            "{}: the map-store database holds no complete weight snapshot",
+            f.display()
+        )
+    })?;
+    let w = s.triples();
+    experiment::wave::check_memory(
+        &format!("{} (snapshot {})", f.display(), s.snapshot),
+        &w,
+        world.width,
+        world.height,
+    )
+    .map_err(|e| anyhow::anyhow!(e))?;
+    Ok(w)
 }
 
 pub fn progress_line(w: &World, r: &IterationReport) -> String {
@@ -151,7 +196,10 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
         ),
     )
     .map_err(runtime::exit::permanent)?;
-    let opts = options(&a);
+    let mut opts = options(&a);
+    if let Some(f) = &a.memory {
+        opts.memory = Some(load_memory(f, &world).map_err(runtime::exit::permanent)?);
+    }
     let mut rec = Recorder {
         skip_il: world.positions() > 4096,
         ..Recorder::default()
@@ -161,7 +209,7 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
         rec.progress = Some(Box::new(move |r| say!("{}", progress_line(&w, r))));
     }
     say!(
-        "hipponav run {}: {}×{}, start {} goal {}, heading {}, {} sensing, {} clock, out {}",
+        "hipponav run {}: {}×{}, start {} goal {}, heading {}, {} sensing, {} clock, {} planner{}, out {}",
         world.name,
         world.width,
         world.height,
@@ -175,6 +223,14 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
         match opts.clock {
             ClockMode::Lockstep => "lockstep",
             ClockMode::Realtime => "realtime",
+        },
+        match opts.config.planner {
+            nav::Planner::Paper => "paper",
+            nav::Planner::Wavefront => "wavefront",
+        },
+        match &a.memory {
+            Some(f) => format!(", memory {}", f.display()),
+            None => String::new(),
         },
         a.out.display()
     );

@@ -6,7 +6,7 @@
 use experiment::core::{sweep, BrainCore};
 use experiment::{RunOptions, RunResult, SimRobotIo};
 use nav::record::Recorder;
-use nav::{Controller, CoreIo, Heading, NavError, Observer, Reading, RobotIo, Spike, Task, World};
+use nav::{CoreIo, Heading, NavError, Observer, Reading, RobotIo, Spike, Task, World};
 use protocol::{
     grant_flags, topics, CmdKind, FixedStr, FixedVec, Grant, MapUpdate, Population, Reached,
     ReplyKind, RobotCmd, RobotReply, SpikeBatch, WeightChunk, WEIGHT_CHUNK,
@@ -317,6 +317,12 @@ pub fn run(
         inner: BrainCore::new(world.width, world.height, opts.decoder)?,
         rec: rec.clone(),
     };
+    if let Some(w) = &opts.memory {
+        core.inner
+            .0
+            .set_ca3_weights(w)
+            .map_err(|e| nav::NavError::Core(format!("loading the memory: {e}")))?;
+    }
     let mut robot = RecRobot {
         inner: SimRobotIo::new(world),
         rec: rec.clone(),
@@ -325,7 +331,7 @@ pub fn run(
         inner: obs,
         rec: rec.clone(),
     };
-    let mut ctl = Controller::new(Task::from_world(world), opts.config.clone());
+    let mut ctl = experiment::wave::controller(Task::from_world(world), opts.config.clone())?;
     let summary = ctl.run(&mut core, &mut robot, &mut o)?;
     let weights = core.inner.ca3_weights();
     // The final snapshot, as the core publishes it (row-major [cue][content], f32).

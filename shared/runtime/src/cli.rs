@@ -60,6 +60,25 @@ impl From<QuirksArg> for nav::Quirks {
     }
 }
 
+/// Which planner decides the moves (`--planner`, `{planner}` in manifests;
+/// docs/wavefront.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlannerArg {
+    /// The paper's controller: neighbour recalls + PPC (default).
+    Paper,
+    /// The spiking wavefront planner over the memory's known map.
+    Wavefront,
+}
+
+impl From<PlannerArg> for nav::Planner {
+    fn from(p: PlannerArg) -> nav::Planner {
+        match p {
+            PlannerArg::Paper => nav::Planner::Paper,
+            PlannerArg::Wavefront => nav::Planner::Wavefront,
+        }
+    }
+}
+
 /// Host waits for scans and moves (`--timing`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum TimingArg {

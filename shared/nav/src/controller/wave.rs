@@ -202,11 +202,13 @@ impl Controller {
                     plan.push(task.pos(q));
                     at = q;
                 }
-                _ => return Err(NavError::Core(format!(
+                _ => {
+                    return Err(NavError::Core(format!(
                     "wave network: no earlier neighbour at cell {} (first-spike steps {here:?}); \
                          the wave is not a distance field",
                     task.pos(at)
-                ))),
+                )))
+                }
             }
         }
         let ws = self.ws();
