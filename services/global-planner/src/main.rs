@@ -2,7 +2,7 @@
 //! summary (JSON) on stdout.
 use clap::{Parser, ValueEnum};
 use global_planner::planner::{self, Options};
-use runtime::cli::{Clock, QuirksArg, SensingArg, TimingArg};
+use runtime::cli::{Clock, PlannerArg, QuirksArg, SensingArg, TimingArg};
 use runtime::service::{CommonArgs, Service};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -40,6 +40,10 @@ struct Args {
     /// Host waits for scans and moves, in ticks.
     #[arg(long, value_enum, default_value = "simulator")]
     timing: TimingArg,
+    /// Which planner decides the moves: the paper's controller, or the spiking
+    /// wavefront planner (its wave network runs in this process; docs/wavefront.md).
+    #[arg(long, value_enum, default_value = "paper")]
+    planner: PlannerArg,
     /// Iteration cap (default 16·W·H + 64).
     #[arg(long)]
     max_iterations: Option<u64>,
@@ -108,6 +112,7 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<bool> {
         quirks: a.quirks.into(),
         timing: a.timing.into(),
         max_iterations: a.max_iterations,
+        planner: a.planner.into(),
         ..nav::Config::default()
     };
     let opts = Options {

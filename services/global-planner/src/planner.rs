@@ -279,7 +279,7 @@ fn rewind(
         Some(c) => Controller::resume(cx.opts.config.clone(), c.cp.clone()),
         None => Controller::new(cx.task, cx.opts.config.clone()),
     };
-    Ok(ctl)
+    Ok(experiment::wave::attach(ctl, cx.task)?)
 }
 
 pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::Result<Outcome> {
@@ -383,7 +383,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             }
             sink.set_acked(c.clone());
             cp.tick = cp.tick.max(core_next + opts.lead);
-            Controller::resume(opts.config.clone(), cp)
+            experiment::wave::attach(Controller::resume(opts.config.clone(), cp), task)?
         }
         None => {
             let mut config = opts.config.clone();
@@ -412,7 +412,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                     "planner restarted before its first checkpoint",
                 )?
             } else {
-                Controller::new(task, config)
+                experiment::wave::attach(Controller::new(task, config), task)?
             }
         }
     };

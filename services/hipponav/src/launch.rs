@@ -63,6 +63,14 @@ pub struct Args {
     /// `hipponav replay FILE --check`.
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// The planner (the manifest variable `planner`): `paper` or `wavefront`
+    /// (docs/wavefront.md).
+    #[arg(long, value_enum)]
+    pub planner: Option<runtime::cli::PlannerArg>,
+    /// Start the core from a learned memory (a final_w.txt of the same grid size; the
+    /// manifest variable `memory`, docs/wavefront.md#a-shared-map).
+    #[arg(long, value_name = "FILE")]
+    pub memory: Option<PathBuf>,
 }
 
 pub fn main(args: Args) -> anyhow::Result<i32> {
@@ -76,6 +84,27 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
     }
     if let Some(f) = &args.record {
         crate::record::enable_in_manifest(&mut manifest, f).map_err(exit::permanent)?;
+    }
+    if let Some(p) = args.planner {
+        let name = match p {
+            runtime::cli::PlannerArg::Paper => "paper",
+            runtime::cli::PlannerArg::Wavefront => "wavefront",
+        };
+        manifest
+            .set(&format!("vars.planner={name}"))
+            .map_err(exit::permanent)?;
+    }
+    if let Some(f) = &args.memory {
+        if !f.is_file() {
+            return Err(exit::permanent(anyhow::anyhow!(
+                "--memory {}: no such file",
+                f.display()
+            )));
+        }
+        let abs = std::fs::canonicalize(f).unwrap_or_else(|_| f.clone());
+        manifest
+            .set(&format!("vars.memory={}", abs.display()))
+            .map_err(exit::permanent)?;
     }
     let mut bins = BinSearch::next_to_current_exe();
     bins.allow_missing = args.dry_run;

@@ -659,6 +659,19 @@ pub fn restore_from_file(brain: &mut Brain, f: &std::path::Path) -> anyhow::Resu
     let text =
         std::fs::read_to_string(f).map_err(|e| anyhow::anyhow!("reading {}: {e}", f.display()))?;
     let w = parse_weights(&text, &f.display().to_string())?;
+    // A whole memory of this grid, not a part of another one (docs/wavefront.md#a-shared-map).
+    let n = brain.layout().positions();
+    let cues = w.iter().map(|x| x.0 + 1).max().unwrap_or(0);
+    if cues != n || w.len() != 8 * n as usize {
+        anyhow::bail!(
+            "{}: the memory holds {} weights for {cues} positions; the {}×{} network needs {} ({n} positions × 8 states): it was learned on another grid size",
+            f.display(),
+            w.len(),
+            brain.layout().width,
+            brain.layout().height,
+            8 * n
+        );
+    }
     brain
         .set_ca3_weights(&w)
         .map_err(|e| anyhow::anyhow!("{}: restoring CA3 weights: {e}", f.display()))?;

@@ -33,7 +33,8 @@ struct Args {
     /// Real-time mode: publish a periodic core/reached every N ticks.
     #[arg(long, default_value_t = 100)]
     report_every: u64,
-    /// Load CA3 weights from a final_w.txt-style file ([[cue, content, w], ...]).
+    /// Load CA3 weights from a final_w.txt-style file ([[cue, content, w], ...]) of
+    /// the same grid size; `none`: no file (a manifest variable set to none).
     #[arg(long, conflicts_with = "restore_db")]
     restore_from: Option<PathBuf>,
     /// Load CA3 weights from the latest complete snapshot in a map-store database
@@ -78,7 +79,7 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
     };
     let decoder = args.decoder;
     let t0 = std::time::Instant::now();
-    let restore_from = args.restore_from.clone();
+    let restore_from = args.restore_from.clone().filter(|p| p.as_os_str() != "none");
     // The network as it is at the start of the run (rebuilt for a RESTORE).
     let factory = move || -> anyhow::Result<Brain> {
         let mut b = Brain::new(&BrainConfig {
