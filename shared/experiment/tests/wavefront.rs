@@ -232,3 +232,30 @@ fn memory_of_another_grid_is_an_error() {
     std::fs::write(&f, "[[0, 9, 6.0]]").unwrap();
     assert!(experiment::wave::load_memory(&f, 6, 6).is_err());
 }
+
+/// What the paper's controller does with events (docs/wavefront.md#dynamic-worlds):
+/// an obstacle appearing off its path is avoided; one appearing on the step it has
+/// already chosen is not re-sensed, the robot refuses the move and the run fails
+/// with a robot error instead of a wrong result.
+#[test]
+fn paper_controller_with_events() {
+    let paper = |w: &World| {
+        run_world(
+            w,
+            &RunOptions {
+                decoder: Decoder::Compact,
+                ..RunOptions::default()
+            },
+            Recorder::default(),
+        )
+    };
+    let grid = "S....\n.....\n.....\n.....\n....G\n";
+    // Iteration 1 at (0,0) picks (1,0) (down and right tie; right is recalled last).
+    let w = with_events(grid, &ev(2, 1, 0, "obstacle"));
+    let e = paper(&w).err().expect("the chosen step turned into an obstacle");
+    assert!(e.to_string().contains("blocked by an obstacle at (1, 0)"), "{e}");
+    // An obstacle far from its path changes nothing.
+    let w = with_events(grid, &ev(2, 0, 4, "obstacle"));
+    let r = paper(&w).unwrap();
+    assert!(r.summary.goal_reached);
+}

@@ -7,6 +7,7 @@ mod core;
 mod crash;
 mod floor;
 mod run;
+mod wave;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -28,6 +29,9 @@ enum Which {
     /// Real-time pacing: tick lateness, late injections, drift (idle and loaded), and
     /// repeated runs against the reference maps.
     Realtime(crash::RealtimeArgs),
+    /// The spiking wavefront planner's cost per plan (ticks, wall time) on 16×16,
+    /// 64×64, 256×256.
+    Wave(wave::Args),
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
@@ -37,5 +41,6 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         Which::Run(a) => run::main(a),
         Which::Crash(a) => crash::crash(a),
         Which::Realtime(a) => crash::realtime(a),
+        Which::Wave(a) => wave::main(a),
     }
 }
