@@ -11,6 +11,7 @@
 //!   is dropped silently.
 //! * Dead nodes (SIGKILLed processes) are cleaned up when a node is created, when
 //!   a service is opened (iceoryx2 defaults), and again before `send` gives up.
+use crate::sleepers::{self, Slot};
 use crate::{BusConfig, BusError, Message};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -34,6 +35,7 @@ pub(crate) type Svc = ipc_threadsafe::Service;
 #[derive(Clone)]
 pub(crate) struct IpcNode {
     node: Arc<Mutex<Node<Svc>>>,
+    sleepers: Arc<sleepers::Board>,
     pub(crate) name: String,
 }
 
@@ -72,6 +74,7 @@ impl IpcNode {
         }
         Ok(Self {
             node: Arc::new(Mutex::new(node)),
+            sleepers: sleepers::Board::open(cfg.prefix.as_deref())?,
             name: node_name.to_string(),
         })
     }
@@ -165,6 +168,8 @@ pub(crate) struct IpcPub<T: Message> {
     // Ports before their factories (fields drop in order).
     publisher: Publisher<Svc, T, ()>,
     notifier: Notifier<Svc>,
+    /// Receivers asleep on this topic: notify only if there are any.
+    asleep: Slot,
     service: ps::PortFactory<Svc, T, ()>,
     _event: ev::PortFactory<Svc>,
     node: IpcNode,
@@ -229,6 +234,7 @@ impl<T: Message> IpcPub<T> {
         Ok(Self {
             publisher,
             notifier,
+            asleep: node.sleepers.slot(topic),
             service,
             _event: event,
             node: node.clone(),
@@ -278,7 +284,12 @@ impl<T: Message> IpcPub<T> {
             }
         }
         // Notify even after a partial delivery: the others did get the message.
-        let notified = self.notifier.notify();
+        // Spinning receivers find the sample without the wake-up (sleepers.rs).
+        let notified = if self.asleep.anyone_asleep() {
+            self.notifier.notify().map(|_| ())
+        } else {
+            Ok(())
+        };
         match r {
             Ok(()) => {}
             Err(SendError::UnableToDeliver) => {
@@ -295,7 +306,7 @@ impl<T: Message> IpcPub<T> {
                 })
             }
         }
-        notified.map(|_| ()).map_err(|e| BusError::Send {
+        notified.map_err(|e| BusError::Send {
             topic: self.topic.clone(),
             detail: format!("notify: {e:?}"),
         })
@@ -333,6 +344,7 @@ impl<T: Message> IpcPub<T> {
 pub(crate) struct IpcSub<T: Message> {
     subscriber: Subscriber<Svc, T, ()>,
     listener: Listener<Svc>,
+    asleep: Slot,
     spin: Duration,
     _service: ps::PortFactory<Svc, T, ()>,
     _event: ev::PortFactory<Svc>,
@@ -361,6 +373,7 @@ impl<T: Message> IpcSub<T> {
         Ok(Self {
             subscriber,
             listener,
+            asleep: node.sleepers.slot(topic),
             spin: cfg.spin,
             _service: service,
             _event: event,
@@ -410,7 +423,7 @@ impl<T: Message> IpcSub<T> {
             }
             // Waits in slices: should a notification ever be lost (a publisher that
             // was blocked on a full buffer), the queue is checked again soon.
-            wait_readable(&[self.listener()], (deadline - now).min(RECHECK))?;
+            sleep_on(&[self as &dyn IpcPending], (deadline - now).min(RECHECK))?;
         }
     }
 
@@ -435,6 +448,7 @@ const RECHECK: Duration = Duration::from_millis(50);
 pub(crate) trait IpcPending {
     fn has_data(&self) -> Result<bool, BusError>;
     fn listener(&self) -> &Listener<Svc>;
+    fn asleep(&self) -> &Slot;
     fn spin(&self) -> Duration;
 }
 
@@ -448,12 +462,14 @@ impl<T: Message> IpcPending for IpcSub<T> {
     fn listener(&self) -> &Listener<Svc> {
         IpcSub::listener(self)
     }
+    fn asleep(&self) -> &Slot {
+        &self.asleep
+    }
 }
 
 pub(crate) fn wait_any(subs: &[&dyn IpcPending], timeout: Duration) -> Result<bool, BusError> {
     let start = Instant::now();
     let deadline = start + timeout;
-    let listeners: Vec<&Listener<Svc>> = subs.iter().map(|s| s.listener()).collect();
     let spin = subs.iter().map(|s| s.spin()).max().unwrap_or_default();
     if spin_for(subs, start, spin.min(timeout))? {
         return Ok(true);
@@ -468,8 +484,30 @@ pub(crate) fn wait_any(subs: &[&dyn IpcPending], timeout: Duration) -> Result<bo
         if now >= deadline {
             return Ok(false);
         }
-        wait_readable(&listeners, (deadline - now).min(RECHECK))?;
+        sleep_on(subs, (deadline - now).min(RECHECK))?;
     }
+}
+
+/// Sleeps on the subscribers' listeners, announced on their topics' sleeper
+/// slots so publishers notify; returns at once if data arrived meanwhile.
+fn sleep_on(subs: &[&dyn IpcPending], timeout: Duration) -> Result<(), BusError> {
+    for s in subs {
+        s.asleep().enter();
+    }
+    let r = (|| {
+        // A sample delivered before `enter` was not notified: look once more.
+        for s in subs {
+            if s.has_data()? {
+                return Ok(());
+            }
+        }
+        let listeners: Vec<&Listener<Svc>> = subs.iter().map(|s| s.listener()).collect();
+        wait_readable(&listeners, timeout)
+    })();
+    for s in subs {
+        s.asleep().leave();
+    }
+    r
 }
 
 /// The spinning half of a hybrid wait: polls the queues until one has data

@@ -102,6 +102,7 @@ use std::time::{Duration, Instant};
 pub mod heartbeat;
 mod ipc;
 mod mem;
+mod sleepers;
 pub mod zenoh;
 
 pub use mem::MemHub;

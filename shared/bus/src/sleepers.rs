@@ -1,0 +1,179 @@
+//! Who is asleep on a topic: one shared counter per topic, so that a publisher
+//! notifies (a `sendto` per listener, ~1.5 µs) only when some receiver is
+//! actually blocked in the kernel. A receiver that spins sees the sample in
+//! shared memory by itself; notifying it anyway was most of the hybrid wait's
+//! round trip (docs/NOTES.md, "Bus latency and launch cost").
+//!
+//! The counters live in one small shared-memory file per bus domain (iceoryx2
+//! prefix), indexed by a hash of the topic: two topics sharing a slot only cost
+//! an unneeded notify, never a missed one.
+//!
+//! Ordering (Dekker): a receiver increments its slot, then checks its queue,
+//! then sleeps; a publisher delivers the sample, then reads the slot. Both with
+//! sequentially consistent operations, so either the publisher sees the
+//! sleeper or the receiver sees the sample. A receiver killed while asleep
+//! leaves its slot raised: publishers then notify as before (slower, never
+//! wrong).
+use crate::BusError;
+use std::os::fd::AsRawFd;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::Arc;
+
+/// Slots per bus domain (16 KiB file).
+const SLOTS: usize = 4096;
+const LEN: usize = SLOTS * std::mem::size_of::<AtomicU32>();
+
+pub(crate) struct Board {
+    ptr: *mut AtomicU32,
+}
+
+// SAFETY: the mapping is only ever accessed through atomics.
+unsafe impl Send for Board {}
+// SAFETY: as above.
+unsafe impl Sync for Board {}
+
+impl Drop for Board {
+    fn drop(&mut self) {
+        // SAFETY: maps exactly LEN bytes at ptr (see open); no slot outlives the board.
+        unsafe { libc::munmap(self.ptr.cast(), LEN) };
+    }
+}
+
+impl Board {
+    /// The file beside iceoryx2's own files: `/dev/shm/<prefix>hipponav_sleepers`.
+    pub(crate) fn path(prefix: Option<&str>) -> PathBuf {
+        PathBuf::from(format!(
+            "/dev/shm/{}hipponav_sleepers",
+            prefix.unwrap_or("iox2_")
+        ))
+    }
+
+    pub(crate) fn open(prefix: Option<&str>) -> Result<Arc<Self>, BusError> {
+        let path = Self::path(prefix);
+        let err = |what: &str, e: std::io::Error| {
+            BusError::Node(format!("{what} {}: {e}", path.display()))
+        };
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(|e| err("opening the sleepers board", e))?;
+        // Racing creators all extend to the same length; new bytes read as zero.
+        if f.metadata().map_err(|e| err("stat", e))?.len() < LEN as u64 {
+            f.set_len(LEN as u64).map_err(|e| err("sizing", e))?;
+        }
+        // SAFETY: maps LEN bytes of a regular file of at least LEN bytes, shared;
+        // the mapping outlives the descriptor (POSIX) and is unmapped in Drop.
+        let p = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                LEN,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                f.as_raw_fd(),
+                0,
+            )
+        };
+        if p == libc::MAP_FAILED {
+            return Err(err("mapping", std::io::Error::last_os_error()));
+        }
+        Ok(Arc::new(Self { ptr: p.cast() }))
+    }
+
+    pub(crate) fn slot(self: &Arc<Self>, topic: &str) -> Slot {
+        // FNV-1a: stable across processes and builds (std's hasher is not).
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in topic.bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+        Slot {
+            board: self.clone(),
+            index: (h % SLOTS as u64) as usize,
+        }
+    }
+}
+
+#[derive(Clone)]
+pub(crate) struct Slot {
+    board: Arc<Board>,
+    index: usize,
+}
+
+impl Slot {
+    fn counter(&self) -> &AtomicU32 {
+        // SAFETY: index < SLOTS; the page-aligned mapping of LEN bytes lives as long
+        // as the board this slot holds; AtomicU32 has u32's layout.
+        unsafe { &*self.board.ptr.add(self.index) }
+    }
+
+    /// A receiver is about to sleep. Check the queue again after this.
+    pub(crate) fn enter(&self) {
+        self.counter().fetch_add(1, Ordering::SeqCst);
+    }
+
+    /// The receiver is awake again.
+    pub(crate) fn leave(&self) {
+        // Saturating: a slot reset by hand (or a wrapped one) must not underflow.
+        let _ = self
+            .counter()
+            .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |v| v.checked_sub(1));
+    }
+
+    /// After a delivery: does anyone need a wake-up?
+    pub(crate) fn anyone_asleep(&self) -> bool {
+        std::sync::atomic::fence(Ordering::SeqCst);
+        self.counter().load(Ordering::SeqCst) > 0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Bus, BusConfig};
+    use protocol::{topics, Grant};
+    use std::time::{Duration, Instant};
+
+    /// A receiver blocked in the kernel is announced on its topic's slot (so a
+    /// send notifies it), a spinning or idle one is not, and the announcement
+    /// ends with the wait.
+    #[test]
+    fn blocked_receiver_is_announced_and_woken() {
+        let robot = format!("sl{}", std::process::id());
+        let cfg = BusConfig {
+            prefix: Some("hnbustest_".into()),
+            spin: Duration::ZERO,
+            ..BusConfig::default()
+        };
+        let bus = Bus::iceoryx2_with(&robot, "sleepers", cfg).unwrap();
+        let tx = bus.publisher(topics::CORE_GRANT).unwrap();
+        let rx = bus.subscriber(topics::CORE_GRANT).unwrap();
+        let slot = Board::open(Some("hnbustest_"))
+            .unwrap()
+            .slot(&bus.topic_name(topics::CORE_GRANT));
+        assert!(!slot.anyone_asleep(), "nobody waits yet");
+        std::thread::scope(|s| {
+            let got = s.spawn(|| rx.recv_timeout(Duration::from_secs(60)).unwrap());
+            let t = Instant::now();
+            while !slot.anyone_asleep() {
+                assert!(t.elapsed() < Duration::from_secs(30), "receiver never slept");
+                std::thread::yield_now();
+            }
+            tx.send(&Grant {
+                seq: 7,
+                ..Default::default()
+            })
+            .unwrap();
+            assert_eq!(got.join().unwrap().map(|g| g.seq), Some(7));
+        });
+        assert!(!slot.anyone_asleep(), "the wait ended");
+        // Leaving more often than entering saturates at zero.
+        slot.leave();
+        assert!(!slot.anyone_asleep());
+        slot.enter();
+        assert!(slot.anyone_asleep());
+        slot.leave();
+    }
+}
