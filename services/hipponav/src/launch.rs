@@ -790,6 +790,23 @@ fn print_summary(plan: &Plan, report: &Report, report_path: &Path, verdict: &Ver
         ));
         console::detail(&format!("launch log: {}", report_path.display()));
         console::info(&format!("wall time {:.2} s", report.wall_s));
+        let usage: Vec<String> = report
+            .processes
+            .iter()
+            .filter_map(|p| {
+                let kb = p.exits.iter().filter_map(|e| e.peak_rss_kb).max()?;
+                let cpu: f64 = p.exits.iter().filter_map(|e| e.cpu_s).sum();
+                Some(format!(
+                    "{} {:.1} MB {:.2} s",
+                    p.name,
+                    kb as f64 / 1024.0,
+                    cpu
+                ))
+            })
+            .collect();
+        if !usage.is_empty() {
+            console::detail(&format!("peak memory, CPU: {}", usage.join(", ")));
+        }
     }
     for l in verdict.lines() {
         console::result(&l);

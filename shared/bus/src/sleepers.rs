@@ -158,7 +158,10 @@ mod tests {
             let got = s.spawn(|| rx.recv_timeout(Duration::from_secs(60)).unwrap());
             let t = Instant::now();
             while !slot.anyone_asleep() {
-                assert!(t.elapsed() < Duration::from_secs(30), "receiver never slept");
+                assert!(
+                    t.elapsed() < Duration::from_secs(30),
+                    "receiver never slept"
+                );
                 std::thread::yield_now();
             }
             tx.send(&Grant {

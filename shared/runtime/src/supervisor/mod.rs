@@ -128,7 +128,7 @@ struct Proc {
     open_pipes: u8,
     /// try_wait saw the exit; finalized once the pipes drain (so the last lines
     /// are printed before "exited") or after a short wait.
-    exit: Option<(ExitStatus, Instant)>,
+    exit: Option<(ExitStatus, Instant, restart::Usage)>,
     /// We asked it to stop (SIGTERM at shutdown, SIGKILL at readiness timeout).
     stop_requested: bool,
     term_sent: Option<Instant>,

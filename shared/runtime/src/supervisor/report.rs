@@ -27,6 +27,9 @@ pub struct ExitRecord {
     pub at_s: f64,
     /// The supervisor had asked it to stop (shutdown, readiness timeout).
     pub requested: bool,
+    /// Peak resident memory (KiB) and user + system CPU seconds of this pid.
+    pub peak_rss_kb: Option<u64>,
+    pub cpu_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize)]

@@ -12,6 +12,52 @@ fn permanent_code(code: Option<i32>) -> bool {
     )
 }
 
+/// What the kernel counted for an exited process (wait4's rusage).
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct Usage {
+    pub peak_rss_kb: Option<u64>,
+    pub cpu_s: Option<f64>,
+}
+
+/// `try_wait` that also collects the child's peak memory and CPU time: wait4
+/// reaps it, so std's `Child` must not be waited on afterwards (it is dropped
+/// in `finalize_exit`).
+fn reap(child: &mut std::process::Child) -> std::io::Result<Option<(ExitStatus, Usage)>> {
+    let mut status: libc::c_int = 0;
+    // SAFETY: zeroed rusage is a valid out-parameter.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: waits only for our own child's pid, without blocking; both
+    // out-pointers are valid for the call.
+    let r = unsafe {
+        libc::wait4(
+            child.id() as libc::pid_t,
+            &mut status,
+            libc::WNOHANG,
+            &mut ru,
+        )
+    };
+    match r {
+        0 => Ok(None),
+        r if r > 0 => {
+            let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+            let usage = Usage {
+                // Linux reports ru_maxrss in KiB.
+                peak_rss_kb: Some(ru.ru_maxrss.max(0) as u64),
+                cpu_s: Some(tv(ru.ru_utime) + tv(ru.ru_stime)),
+            };
+            Ok(Some((ExitStatus::from_raw(status), usage)))
+        }
+        _ => {
+            let e = std::io::Error::last_os_error();
+            if e.raw_os_error() == Some(libc::ECHILD) {
+                // Already reaped elsewhere: fall back to std's bookkeeping.
+                return child.try_wait().map(|o| o.map(|st| (st, Usage::default())));
+            }
+            Err(e)
+        }
+    }
+}
+
 impl Sup<'_> {
     pub(super) fn poll_exit(&mut self, i: usize, now: Instant) {
         let p = &mut self.procs[i];
@@ -19,8 +65,8 @@ impl Sup<'_> {
             return;
         };
         if p.exit.is_none() {
-            match child.try_wait() {
-                Ok(Some(st)) => p.exit = Some((st, now)),
+            match reap(child) {
+                Ok(Some((st, usage))) => p.exit = Some((st, now, usage)),
                 Ok(None) => return,
                 Err(e) => {
                     tracing::warn!(process = %p.spec.name, "wait failed: {e}");
@@ -28,16 +74,18 @@ impl Sup<'_> {
                 }
             }
         }
-        let Some((st, at)) = p.exit else { return };
+        let Some((st, at, usage)) = p.exit else {
+            return;
+        };
         // Let the pipes drain so the last lines come before "exited"; a
         // grandchild holding the pipe open must not hold us up for long.
         if p.open_pipes > 0 && now.duration_since(at) < Duration::from_millis(300) {
             return;
         }
-        self.finalize_exit(i, st);
+        self.finalize_exit(i, st, usage);
     }
 
-    pub(super) fn finalize_exit(&mut self, i: usize, st: ExitStatus) {
+    pub(super) fn finalize_exit(&mut self, i: usize, st: ExitStatus, usage: Usage) {
         let at_s = self.secs();
         let shutting_down = self.outcome.is_some();
         let is_main = self.is_main(i);
@@ -52,6 +100,8 @@ impl Sup<'_> {
             signal,
             at_s,
             requested,
+            peak_rss_kb: usage.peak_rss_kb,
+            cpu_s: usage.cpu_s,
         });
         let name = p.spec.name.clone();
         let pid = p.pid;

@@ -66,6 +66,20 @@ after = ["b"]
     }
     let pids: std::collections::BTreeSet<u32> = r.processes.iter().map(|p| p.pids[0]).collect();
     assert_eq!(pids.len(), 3);
+    // wait4's accounting of each exited process: some memory, no absurd CPU.
+    for p in &r.processes {
+        let e = &p.exits[0];
+        assert!(
+            e.peak_rss_kb.is_some_and(|kb| kb > 100),
+            "{}: {e:?}",
+            p.name
+        );
+        assert!(
+            e.cpu_s.is_some_and(|s| (0.0..5.0).contains(&s)),
+            "{}: {e:?}",
+            p.name
+        );
+    }
 }
 
 #[test]
