@@ -83,6 +83,7 @@ fn start(hub: &MemHub, w: &World, world_file: &Path, db: &Path, out: &Path) -> S
             record_spikes: true,
             exit_when_done: true,
             lockstep: true,
+            initial_map: None,
         },
     )
     .unwrap();

@@ -20,6 +20,7 @@ fn store(hub: &MemHub, db: &Path, out: PathBuf) -> MapStore {
         record_spikes: false,
         exit_when_done: true,
         lockstep: true,
+        initial_map: None,
     };
     MapStore::open(
         &Bus::in_memory("r1", hub),

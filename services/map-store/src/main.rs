@@ -53,6 +53,11 @@ struct Args {
     /// log) fails the run; in real time it is reported in summary.json.
     #[arg(long, value_enum, default_value = "lockstep", env = "HIPPONAV_CLOCK")]
     clock: Clock,
+    /// The learned memory the core started from (its final_w.txt, as given to
+    /// spiking-core --restore-from; `none`: a fresh memory). The self-check expects
+    /// the cells the run never learned to keep their state from it.
+    #[arg(long)]
+    memory: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -104,6 +109,14 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
     if a.existing == Existing::New || (a.existing == Existing::Auto && first_start) {
         move_aside(&a.db)?;
     }
+    let initial_map = match a.memory.as_ref().filter(|p| p.as_os_str() != "none") {
+        None => None,
+        Some(f) => {
+            let w = experiment::wave::load_memory(f, world.width, world.height)
+                .map_err(|e| runtime::exit::permanent(anyhow::anyhow!(e)))?;
+            Some(experiment::core::sweep(world.width, world.height, a.decoder, &w)?.0)
+        }
+    };
     let store = Store::open(&a.db, a.sync)?;
     let bus = svc.bus()?;
     let opts = Options {
@@ -112,6 +125,7 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
         record_spikes: !a.no_spikes,
         exit_when_done: !a.stay,
         lockstep: a.clock == Clock::Lockstep,
+        initial_map,
     };
     // The Zenoh queryable first: MapStore::open announces Status `ready`.
     let world_name = world.clone();

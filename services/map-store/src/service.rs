@@ -26,6 +26,10 @@ pub struct Options {
     pub exit_when_done: bool,
     /// Lockstep: a self-check disagreement fails the run. Real time: it is reported.
     pub lockstep: bool,
+    /// The map the core started from (the sweep of a `--memory` it loaded,
+    /// docs/wavefront.md#a-shared-map): cells the map log never mentions are expected
+    /// to keep it. None: a fresh memory (all unexplored).
+    pub initial_map: Option<Vec<u8>>,
 }
 
 /// End-of-run self-check: the memory sweep against the map log (the last
@@ -367,6 +371,14 @@ impl MapStore {
             Some(r) => self.store.map_at(w.width, w.height, r.last_update)?,
             None => self.store.current_map(w.width, w.height)?,
         };
+        let mut logged = logged;
+        if let Some(init) = &self.opts.initial_map {
+            for (l, &i) in logged.iter_mut().zip(init) {
+                if *l == vocab::state::UNEXPLORED {
+                    *l = i;
+                }
+            }
+        }
         let check = SelfCheck::compare(&final_map, &logged);
         if !check.agree {
             tracing::error!(

@@ -79,7 +79,10 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
     };
     let decoder = args.decoder;
     let t0 = std::time::Instant::now();
-    let restore_from = args.restore_from.clone().filter(|p| p.as_os_str() != "none");
+    let restore_from = args
+        .restore_from
+        .clone()
+        .filter(|p| p.as_os_str() != "none");
     // The network as it is at the start of the run (rebuilt for a RESTORE).
     let factory = move || -> anyhow::Result<Brain> {
         let mut b = Brain::new(&BrainConfig {

@@ -252,8 +252,13 @@ fn paper_controller_with_events() {
     let grid = "S....\n.....\n.....\n.....\n....G\n";
     // Iteration 1 at (0,0) picks (1,0) (down and right tie; right is recalled last).
     let w = with_events(grid, &ev(2, 1, 0, "obstacle"));
-    let e = paper(&w).err().expect("the chosen step turned into an obstacle");
-    assert!(e.to_string().contains("blocked by an obstacle at (1, 0)"), "{e}");
+    let e = paper(&w)
+        .err()
+        .expect("the chosen step turned into an obstacle");
+    assert!(
+        e.to_string().contains("blocked by an obstacle at (1, 0)"),
+        "{e}"
+    );
     // An obstacle far from its path changes nothing.
     let w = with_events(grid, &ev(2, 0, 4, "obstacle"));
     let r = paper(&w).unwrap();

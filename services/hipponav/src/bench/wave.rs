@@ -52,7 +52,10 @@ pub fn main(a: Args) -> anyhow::Result<()> {
         let goal = w.pos(w.goal) - 1;
         let start = (w.pos(w.start) - 1) as usize;
         for (map, open) in [
-            ("known", w.obstacles.iter().map(|&o| !o).collect::<Vec<bool>>()),
+            (
+                "known",
+                w.obstacles.iter().map(|&o| !o).collect::<Vec<bool>>(),
+            ),
             ("empty", vec![true; w.obstacles.len()]),
         ] {
             let t = Instant::now();
@@ -98,7 +101,16 @@ pub fn main(a: Args) -> anyhow::Result<()> {
     );
     println!(
         "{:<9} {:<6} {:>8} {:>9} {:>9} {:>7} {:>8} {:>8} {:>10} {:>10}",
-        "grid", "map", "neurons", "synapses", "build ms", "ticks", "to start", "spikes", "first ms", "median ms"
+        "grid",
+        "map",
+        "neurons",
+        "synapses",
+        "build ms",
+        "ticks",
+        "to start",
+        "spikes",
+        "first ms",
+        "median ms"
     );
     for r in &rows {
         println!(
