@@ -11,18 +11,16 @@ const LIMIT: Duration = Duration::from_secs(180);
 const WORLD: &str = "launch/worlds/deadends8x8.toml";
 
 fn run_inproc(out: &Path, memory: Option<&Path>) {
+    run_world_inproc(&repo().join(WORLD), out, memory)
+}
+
+fn run_world_inproc(world: &Path, out: &Path, memory: Option<&Path>) {
     let mut c = Command::new(bin("hipponav"));
-    c.args([
-        "run",
-        "-q",
-        "--planner",
-        "wavefront",
-        "--world",
-        WORLD,
-        "--out",
-    ])
-    .arg(out)
-    .current_dir(repo());
+    c.args(["run", "-q", "--planner", "wavefront", "--world"])
+        .arg(world)
+        .arg("--out")
+        .arg(out)
+        .current_dir(repo());
     if let Some(m) = memory {
         c.arg("--memory").arg(m);
     }
@@ -35,9 +33,18 @@ fn run_inproc(out: &Path, memory: Option<&Path>) {
 }
 
 fn launch_wave(out: &Path, tag: &str, memory: Option<&Path>) -> std::process::Output {
+    launch_world(&repo().join(WORLD), out, tag, memory)
+}
+
+fn launch_world(
+    world: &Path,
+    out: &Path,
+    tag: &str,
+    memory: Option<&Path>,
+) -> std::process::Output {
     let mut c = sim6x6_launch(out, tag);
     c.args(["--planner", "wavefront", "-q"])
-        .args(["--set", &format!("world={}", repo().join(WORLD).display())])
+        .args(["--set", &format!("world={}", world.display())])
         .args(["--set", "process.zenoh-bridge.disabled=true"])
         .args(["--set", "process.viewer.disabled=true"]);
     if let Some(m) = memory {
@@ -132,5 +139,35 @@ fn launch_with_a_memory_of_another_size_fails_naming_it() {
     assert!(
         all.contains("final_w.txt") && all.contains("another grid size"),
         "{all}"
+    );
+}
+
+/// robot-sim applies the world's events like the in-process robot: an event that
+/// blocks the plan mid-run gives the same replanned run in both.
+#[test]
+fn events_in_the_multi_process_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = dir.path().join("dyn.toml");
+    std::fs::write(
+        &world,
+        "name = \"dyn8\"\nheading = \"down\"\ngrid = \"\"\"\nS.......\n........\n...#....\n........\n........\n....#...\n........\n.......G\n\"\"\"\n\
+         [[events]]\niteration = 3\ncell = [0, 5]\nbecomes = \"obstacle\"\n\
+         [[events]]\niteration = 4\ncell = [1, 7]\nbecomes = \"obstacle\"\n",
+    )
+    .unwrap();
+    let (run, l) = (dir.path().join("run"), dir.path().join("l"));
+    run_world_inproc(&world, &run, None);
+    let o = launch_world(&world, &l, "wavedyn", None);
+    assert!(
+        o.status.success(),
+        "launch failed ({:?}): {:?}",
+        o.status,
+        text(&o)
+    );
+    same_files(&run, &l);
+    let s = read_json(&run.join("summary.json"));
+    assert!(
+        s["waves"].as_u64().unwrap() >= 2,
+        "the events forced a replan: {s}"
     );
 }
