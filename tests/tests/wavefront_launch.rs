@@ -109,6 +109,34 @@ fn launch_matches_run_fresh_and_with_memory() {
     );
     same_files(&run2, &l2);
     assert_eq!(read_json(&l2.join("summary.json"))["waves"], 1);
+
+    // The same memory from the launch's map-store database (its final snapshot).
+    let run3 = dir.path().join("run3");
+    run_inproc(&run3, Some(&l1.join("map.db")));
+    same_files(&run2, &run3);
+
+    // ... and from an MCAP recording of the first run (its attached final_w.txt).
+    let (rec_run, rec) = (dir.path().join("rec"), dir.path().join("rec.mcap"));
+    let o = Command::new(bin("hipponav"))
+        .args([
+            "run",
+            "-q",
+            "--planner",
+            "wavefront",
+            "--world",
+            WORLD,
+            "--out",
+        ])
+        .arg(&rec_run)
+        .arg("--record")
+        .arg(&rec)
+        .current_dir(repo())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let run4 = dir.path().join("run4");
+    run_inproc(&run4, Some(&rec));
+    same_files(&run2, &run4);
 }
 
 #[test]

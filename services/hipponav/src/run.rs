@@ -47,8 +47,8 @@ pub struct Args {
     #[arg(long, value_enum, default_value = "paper")]
     pub planner: PlannerArg,
     /// Load a learned memory into the core before the run: a final_w.txt of an
-    /// earlier run, or a map-store database (its latest weight snapshot). It must be
-    /// of the same grid size.
+    /// earlier run, a map-store database (its latest weight snapshot) or an MCAP
+    /// recording (its attached final_w.txt). It must be of the same grid size.
     #[arg(long, value_name = "FILE")]
     pub memory: Option<PathBuf>,
     /// Iteration cap (default 16·W·H + 64); reaching it ends the run "unachievable".
@@ -92,14 +92,29 @@ pub fn options(a: &Args) -> RunOptions {
     }
 }
 
-/// `--memory FILE`: CA3 weights from a final_w.txt or a map-store database, checked
-/// against the world's grid size.
+/// `--memory FILE`: CA3 weights from a final_w.txt, a map-store database or an MCAP
+/// recording (its attached final_w.txt), checked against the world's grid size.
 pub fn load_memory(f: &Path, world: &World) -> anyhow::Result<Vec<(u32, u32, f64)>> {
     let mut head = [0u8; 16];
-    let is_db = std::fs::File::open(f)
+    let read = std::fs::File::open(f)
         .and_then(|mut h| std::io::Read::read_exact(&mut h, &mut head))
-        .is_ok()
-        && &head == b"SQLite format 3\0";
+        .is_ok();
+    let is_db = read && &head == b"SQLite format 3\0";
+    if read && head.starts_with(b"\x89MCAP") {
+        let rec = record::Recording::open(f)?;
+        let data = rec.attachments.get("final_w.txt").ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}: the recording has no final_w.txt attached (it was not finished, or the run wrote no outputs)",
+                f.display()
+            )
+        })?;
+        let name = format!("{} (attachment final_w.txt)", f.display());
+        let text = String::from_utf8_lossy(data);
+        let w = nav::output::parse_weights(&text, &name)?;
+        experiment::wave::check_memory(&name, &w, world.width, world.height)
+            .map_err(|e| anyhow::anyhow!(e))?;
+        return Ok(w);
+    }
     if !is_db {
         return experiment::wave::load_memory(f, world.width, world.height)
             .map_err(|e| anyhow::anyhow!(e));
