@@ -556,6 +556,29 @@ fn this_runs_summary(plan: &Plan, report: &Report) -> Option<nav::Summary> {
     serde_json::from_str(&std::fs::read_to_string(&p).ok()?).ok()
 }
 
+/// The core's real-time figures (its `core_timing.json`) in one line, for
+/// runs on the real-time clock.
+fn realtime_line(plan: &Plan, report: &Report) -> Option<String> {
+    let p = plan.out.join("core_timing.json");
+    if report.clock != "realtime" || !written_by_this_run(&p, report) {
+        return None;
+    }
+    let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).ok()?).ok()?;
+    let u = |k: &str| t[k].as_u64().unwrap_or(0);
+    let f = |k: &str| t[k].as_f64().unwrap_or(f64::NAN);
+    Some(format!(
+        "real-time clock: {} ticks, lateness p50 {} µs, p99 {} µs (target < 100), max {} µs, \
+         {} late injections, drift {:+.1} ms ({:+.3} % of the ticks)",
+        u("ticks"),
+        u("late_p50_us"),
+        u("late_p99_us"),
+        u("late_max_us"),
+        u("late_injections"),
+        f("drift_ms"),
+        f("drift_pct")
+    ))
+}
+
 /// Was `p` written after this run started (not left by an earlier run)?
 fn written_by_this_run(p: &Path, report: &Report) -> bool {
     let ms = std::fs::metadata(p)
@@ -790,6 +813,9 @@ fn print_summary(plan: &Plan, report: &Report, report_path: &Path, verdict: &Ver
         ));
         console::detail(&format!("launch log: {}", report_path.display()));
         console::info(&format!("wall time {:.2} s", report.wall_s));
+        if let Some(line) = realtime_line(plan, report) {
+            console::info(&line);
+        }
         let usage: Vec<String> = report
             .processes
             .iter()

@@ -595,8 +595,16 @@ impl Core {
                 if now >= due {
                     break;
                 }
-                // Sleeps in the bus's event listener: wakes early for a message.
-                bus::wait_any(&[&self.grants, &self.injects], due - now).map_err(bus_err)?;
+                let left = due - now;
+                if left > DEADLINE_SPIN {
+                    // Sleeps in the bus's event listener: wakes early for a message.
+                    bus::wait_any(&[&self.grants, &self.injects], left - DEADLINE_SPIN)
+                        .map_err(bus_err)?;
+                } else {
+                    // The last stretch before the tick is polled, not slept: a kernel
+                    // wake-up is tens of µs late on a VM, a yield loop a few µs.
+                    std::thread::yield_now();
+                }
                 self.drain_injects()?;
                 while let Some(g) = self.grants.try_recv().map_err(bus_err)? {
                     pending.push(g);
@@ -695,3 +703,8 @@ pub fn restore_from_db(brain: &mut Brain, db: &std::path::Path) -> anyhow::Resul
     tracing::info!(db = %db.display(), tick = s.tick, "CA3 weights restored from snapshot");
     Ok(Some(s.tick))
 }
+
+/// Real-time clock: how long before a tick is due the core stops sleeping and
+/// polls (yielding) instead, so ticks start within µs of their deadline; costs
+/// up to this much CPU per 1 ms tick. docs/NOTES.md ("bus latency").
+const DEADLINE_SPIN: Duration = Duration::from_micros(200);

@@ -329,7 +329,7 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
         "Real-time multi-process runs (`--set clock=realtime`), {} per case and load:\n",
         a.runs
     );
-    let _ = writeln!(t, "| world | load | reference map | self-check ok | late p50 µs | late p99 µs | late max µs | late injections (total) | drift % (median) | ppc fallbacks |");
+    let _ = writeln!(t, "| world | load | reference map | self-check ok | late p50 µs | late p99 µs (target < 100, idle) | late max µs | late injections (total) | drift % (median; target within ±0.1) | ppc fallbacks |");
     let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|---|");
     let loads: &[usize] = if a.idle_only { &[0] } else { &[0, 2] };
     for (m, w) in &cases {
@@ -399,16 +399,18 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
                 let _ = c.kill();
                 let _ = c.wait();
             }
+            let (p99m, driftm) = (median(&mut p99), median(&mut drift));
+            let verdict = |ok: bool| if ok { "met" } else { "MISSED" };
             let _ = writeln!(
                 t,
-                "| {} | {} | {ok_map}/{} | {ok_check}/{} | {:.0} | {:.0} | {mx} | {late} | {:.3} | {fallbacks} |",
+                "| {} | {} | {ok_map}/{} | {ok_check}/{} | {:.0} | {p99m:.0} {} | {mx} | {late} | {driftm:.3} {} | {fallbacks} |",
                 world.file_stem().unwrap_or_default().to_string_lossy(),
                 if load == 0 { "idle".to_string() } else { format!("{load} × yes") },
                 a.runs,
                 a.runs,
                 median(&mut p50),
-                median(&mut p99),
-                median(&mut drift)
+                if load == 0 { verdict(p99m < 100.0) } else { "" },
+                verdict(driftm.abs() <= 0.1),
             );
             eprintln!("bench realtime: {m} load {load} done");
         }
