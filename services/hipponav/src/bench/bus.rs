@@ -38,7 +38,8 @@ pub struct Args {
     /// ping-pong, blocking), iceoryx2-hybrid (spin up to --spin-us, then block),
     /// lockstep and lockstep-hybrid (grant → 4 spike batches + reached, the planner
     /// waiting with `bus::wait_any`), zenoh, zenoh-tls (TLS + auth + access rules),
-    /// zenoh-spikes (spike throughput, TCP vs TLS).
+    /// zenoh-spikes (spike throughput, TCP vs TLS), setup (what a process pays
+    /// before its first message: bus node, topic services, ports).
     #[arg(
         long,
         value_delimiter = ',',
@@ -119,8 +120,13 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let hybrid = Duration::from_micros(args.spin_us);
     let mut all = Vec::new();
     let mut rates = Vec::new();
+    let mut setup = None;
     for t in &args.transports {
         let f = match t.as_str() {
+            "setup" => {
+                setup = Some(bench_setup()?);
+                continue;
+            }
             "pipe" => figures(
                 "floor: pipe ping-pong (blocking)",
                 floor::pipe(args.warmup, args.samples)?,
@@ -146,7 +152,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             }
             other => bail!(
                 "--transports: unknown transport {other:?} (expected pipe, spin, iceoryx2, \
-                 iceoryx2-hybrid, lockstep, lockstep-hybrid, zenoh, zenoh-tls, zenoh-spikes)"
+                 iceoryx2-hybrid, lockstep, lockstep-hybrid, zenoh, zenoh-tls, zenoh-spikes, setup)"
             ),
         };
         all.push(f);
@@ -164,8 +170,22 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             );
         }
     }
+    if let Some(s) = &setup {
+        println!(
+            "\n{:<58} {:>10} {:>10}",
+            "setup cost (one process, 20 times each)", "p50 µs", "max µs"
+        );
+        for (what, p50, max) in s {
+            println!("{what:<58} {p50:>10.0} {max:>10.0}");
+        }
+    }
     if let Some(path) = &args.json {
-        let doc = serde_json::json!({ "bench": "bus", "spin_us": args.spin_us, "results": all, "throughput": rates });
+        let setup: Vec<_> = setup
+            .iter()
+            .flatten()
+            .map(|(w, p50, max)| serde_json::json!({"what": w, "p50_us": p50, "max_us": max}))
+            .collect();
+        let doc = serde_json::json!({ "bench": "bus", "spin_us": args.spin_us, "results": all, "throughput": rates, "setup": setup });
         std::fs::write(path, serde_json::to_string_pretty(&doc)? + "\n")
             .with_context(|| format!("writing {}", path.display()))?;
     }
@@ -175,6 +195,9 @@ pub fn main(args: Args) -> anyhow::Result<()> {
 /// The goals of the bus work, against the floors measured in the same run:
 /// blocking receive within 2× the pipe wake-up, hybrid within 3× the spin floor.
 fn print_table(all: &mut [Figures]) {
+    if all.is_empty() {
+        return;
+    }
     let floor = |name: &str| {
         all.iter()
             .find(|f| f.transport.starts_with(name))
@@ -305,6 +328,57 @@ fn bench_ipc(args: &Args, spin: Duration) -> anyhow::Result<Figures> {
         &format!("iceoryx2 ({}, Grant 24 B)", mode(spin)),
         rtt,
     ))
+}
+
+/// Where a service's start-up goes before its first message: every row is a
+/// step a real service takes (a node, then a publish-subscribe + event service
+/// pair per topic it creates or opens, then its ports), and a process that
+/// only execs and exits for comparison.
+fn bench_setup() -> anyhow::Result<Vec<(String, f64, f64)>> {
+    const N: usize = 20;
+    let mut rows: Vec<(String, Vec<Duration>)> = [
+        "spawn → exit of a process (`true`)",
+        "bus node (iceoryx2 node, dead-node cleanup)",
+        "publisher, new topic (creates both services)",
+        "subscriber, same topic (opens both services)",
+        "publisher, existing topic, second node",
+    ]
+    .iter()
+    .map(|w| (w.to_string(), Vec::new()))
+    .collect();
+    let prefix = format!("hnsetup{}_", std::process::id());
+    let cfg = BusConfig {
+        prefix: Some(prefix.clone()),
+        ..BusConfig::default()
+    };
+    for i in 0..N {
+        let t = Instant::now();
+        Command::new("true").status().context("running `true`")?;
+        rows[0].1.push(t.elapsed());
+        let t = Instant::now();
+        let a = Bus::iceoryx2_with("setup", &format!("setup-a{i}"), cfg.clone())?;
+        rows[1].1.push(t.elapsed());
+        let topic = format!("hipponav/setup/bench/t{i}");
+        let t = Instant::now();
+        let p = a.publisher_named::<Grant>(&topic)?;
+        rows[2].1.push(t.elapsed());
+        let b = Bus::iceoryx2_with("setup", &format!("setup-b{i}"), cfg.clone())?;
+        let t = Instant::now();
+        let s = b.subscriber_named::<Grant>(&topic)?;
+        rows[3].1.push(t.elapsed());
+        let t = Instant::now();
+        let p2 = b.publisher_named::<Grant>(&topic)?;
+        rows[4].1.push(t.elapsed());
+        drop((p2, s, p));
+    }
+    Ok(rows
+        .into_iter()
+        .map(|(w, mut v)| {
+            v.sort();
+            let us = |d: Duration| d.as_secs_f64() * 1e6;
+            (w, us(v[v.len() / 2]), us(v[v.len() - 1]))
+        })
+        .collect())
 }
 
 fn echo_ipc(robot: &str) -> anyhow::Result<()> {
