@@ -39,11 +39,12 @@ pub struct Args {
     /// lockstep and lockstep-hybrid (grant → 4 spike batches + reached, the planner
     /// waiting with `bus::wait_any`), zenoh, zenoh-tls (TLS + auth + access rules),
     /// zenoh-spikes (spike throughput, TCP vs TLS), setup (what a process pays
-    /// before its first message: bus node, topic services, ports).
+    /// before its first message: bus node, topic services, ports), copies (bytes
+    /// written into the shared-memory sample per message, measured).
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "pipe,spin,iceoryx2,iceoryx2-hybrid,lockstep,lockstep-hybrid,zenoh"
+        default_value = "pipe,spin,iceoryx2,iceoryx2-hybrid,lockstep,lockstep-hybrid,zenoh,setup,copies"
     )]
     transports: Vec<String>,
     /// Spin budget of the hybrid modes, µs (both processes).
@@ -121,10 +122,15 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     let mut all = Vec::new();
     let mut rates = Vec::new();
     let mut setup = None;
+    let mut copies = None;
     for t in &args.transports {
         let f = match t.as_str() {
             "setup" => {
                 setup = Some(bench_setup()?);
+                continue;
+            }
+            "copies" => {
+                copies = Some(super::copies::rows());
                 continue;
             }
             "pipe" => figures(
@@ -152,7 +158,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             }
             other => bail!(
                 "--transports: unknown transport {other:?} (expected pipe, spin, iceoryx2, \
-                 iceoryx2-hybrid, lockstep, lockstep-hybrid, zenoh, zenoh-tls, zenoh-spikes, setup)"
+                 iceoryx2-hybrid, lockstep, lockstep-hybrid, zenoh, zenoh-tls, zenoh-spikes, setup, copies)"
             ),
         };
         all.push(f);
@@ -179,13 +185,27 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             println!("{what:<58} {p50:>10.0} {max:>10.0}");
         }
     }
+    if let Some(c) = &copies {
+        println!(
+            "\n{:<34} {:>10} {:>22}",
+            "bytes into the sample per message", "send(&m)", "send_in_place (measured)"
+        );
+        for (what, size, written) in c {
+            println!("{what:<34} {size:>10} {written:>22}");
+        }
+    }
     if let Some(path) = &args.json {
+        let copies: Vec<_> = copies
+            .iter()
+            .flatten()
+            .map(|(w, s, n)| serde_json::json!({"message": w, "size_of": s, "written_in_place": n}))
+            .collect();
         let setup: Vec<_> = setup
             .iter()
             .flatten()
             .map(|(w, p50, max)| serde_json::json!({"what": w, "p50_us": p50, "max_us": max}))
             .collect();
-        let doc = serde_json::json!({ "bench": "bus", "spin_us": args.spin_us, "results": all, "throughput": rates, "setup": setup });
+        let doc = serde_json::json!({ "bench": "bus", "spin_us": args.spin_us, "results": all, "throughput": rates, "setup": setup, "copies": copies });
         std::fs::write(path, serde_json::to_string_pretty(&doc)? + "\n")
             .with_context(|| format!("writing {}", path.display()))?;
     }

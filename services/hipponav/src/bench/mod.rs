@@ -3,6 +3,7 @@
 use clap::Subcommand;
 
 mod bus;
+mod copies;
 mod core;
 mod crash;
 mod floor;
