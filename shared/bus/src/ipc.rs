@@ -25,6 +25,8 @@ use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
 use iceoryx2::service::port_factory::{event as ev, publish_subscribe as ps};
+use std::os::fd::AsRawFd;
+use std::os::unix::net::UnixStream;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -423,7 +425,9 @@ impl<T: Message> IpcSub<T> {
             }
             // Waits in slices: should a notification ever be lost (a publisher that
             // was blocked on a full buffer), the queue is checked again soon.
-            sleep_on(&[self as &dyn IpcPending], (deadline - now).min(RECHECK))?;
+            if sleep_on(&[self as &dyn IpcPending], (deadline - now).min(RECHECK))? == Woke::Stop {
+                return Ok(None);
+            }
         }
     }
 
@@ -484,13 +488,15 @@ pub(crate) fn wait_any(subs: &[&dyn IpcPending], timeout: Duration) -> Result<bo
         if now >= deadline {
             return Ok(false);
         }
-        sleep_on(subs, (deadline - now).min(RECHECK))?;
+        if sleep_on(subs, (deadline - now).min(RECHECK))? == Woke::Stop {
+            return Ok(false);
+        }
     }
 }
 
 /// Sleeps on the subscribers' listeners, announced on their topics' sleeper
 /// slots so publishers notify; returns at once if data arrived meanwhile.
-fn sleep_on(subs: &[&dyn IpcPending], timeout: Duration) -> Result<(), BusError> {
+fn sleep_on(subs: &[&dyn IpcPending], timeout: Duration) -> Result<Woke, BusError> {
     for s in subs {
         s.asleep().enter();
     }
@@ -498,7 +504,7 @@ fn sleep_on(subs: &[&dyn IpcPending], timeout: Duration) -> Result<(), BusError>
         // A sample delivered before `enter` was not notified: look once more.
         for s in subs {
             if s.has_data()? {
-                return Ok(());
+                return Ok(Woke::Data);
             }
         }
         let listeners: Vec<&Listener<Svc>> = subs.iter().map(|s| s.listener()).collect();
@@ -549,7 +555,7 @@ const PURE_SPIN: Duration = Duration::from_micros(5);
 /// WaitSet (epoll, rounds up to whole ms): the real-time core waits sub-ms
 /// slices every tick. Callers check for data before waiting; a sample is
 /// queued before its notification is sent, so nothing can be missed.
-fn wait_readable(listeners: &[&Listener<Svc>], timeout: Duration) -> Result<(), BusError> {
+fn wait_readable(listeners: &[&Listener<Svc>], timeout: Duration) -> Result<Woke, BusError> {
     let mut fds: Vec<libc::pollfd> = listeners
         .iter()
         .map(|l| libc::pollfd {
@@ -559,6 +565,14 @@ fn wait_readable(listeners: &[&Listener<Svc>], timeout: Duration) -> Result<(), 
             revents: 0,
         })
         .collect();
+    let stop = STOP_WAKER.get().map(|(r, _)| r);
+    if let Some(r) = stop {
+        fds.push(libc::pollfd {
+            fd: r.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        });
+    }
     let ts = libc::timespec {
         tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
         tv_nsec: timeout.subsec_nanos() as libc::c_long,
@@ -589,5 +603,46 @@ fn wait_readable(listeners: &[&Listener<Svc>], timeout: Duration) -> Result<(), 
             })?;
         }
     }
-    Ok(())
+    if let (Some(mut r), Some(p)) = (stop, fds.get(listeners.len())) {
+        if p.revents != 0 {
+            // One early return per signal: drain, so later waits block again.
+            let mut buf = [0u8; 64];
+            while matches!(std::io::Read::read(&mut r, &mut buf), Ok(n) if n > 0) {}
+            return Ok(Woke::Stop);
+        }
+    }
+    Ok(Woke::Data)
+}
+
+/// Why a blocking wait returned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Woke {
+    /// A notification, the timeout, or data found before sleeping.
+    Data,
+    /// The process is asked to stop ([`stop_waker`]): give the caller a chance
+    /// to look at its shutdown flag now instead of after its timeout.
+    Stop,
+}
+
+/// Self-pipe that ends blocked waits: (read end, polled by every wait; write end).
+static STOP_WAKER: std::sync::OnceLock<(UnixStream, UnixStream)> = std::sync::OnceLock::new();
+
+/// A write end of the stop pipe, for a signal handler (e.g.
+/// `signal_hook::low_level::pipe::register(SIGTERM, bus::stop_waker()?)`): a
+/// byte written to it makes one blocked `recv_timeout` / `wait_any` of this
+/// process return early (as a timeout), so a service sees its shutdown flag at
+/// once instead of at the end of its wait slice.
+pub fn stop_waker() -> std::io::Result<UnixStream> {
+    let (_, w) = match STOP_WAKER.get() {
+        Some(p) => p,
+        None => {
+            let (r, w) = UnixStream::pair()?;
+            r.set_nonblocking(true)?;
+            w.set_nonblocking(true)?;
+            // Another thread may have won the race: use whichever pair is stored.
+            let _ = STOP_WAKER.set((r, w));
+            STOP_WAKER.get().expect("just set")
+        }
+    };
+    w.try_clone()
 }

@@ -101,6 +101,7 @@ use std::time::{Duration, Instant};
 
 pub mod heartbeat;
 mod ipc;
+pub use ipc::stop_waker;
 mod mem;
 mod sleepers;
 pub mod zenoh;

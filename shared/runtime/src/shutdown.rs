@@ -31,6 +31,13 @@ pub fn flag() -> Arc<AtomicBool> {
             if let Err(e) = r {
                 tracing::warn!(signal = sig, error = %e, "cannot install signal handler; shutdown by signal will be abrupt");
             }
+            // Wake a blocked bus wait, so the flag is seen now, not at the end of
+            // the wait's slice (up to 200 ms in some loops).
+            let woken = bus::stop_waker()
+                .and_then(|w| signal_hook::low_level::pipe::register(sig, w));
+            if let Err(e) = woken {
+                tracing::debug!(signal = sig, error = %e, "no stop wake-up for bus waits");
+            }
         }
         flag
     })
@@ -45,6 +52,9 @@ pub fn requested() -> bool {
 /// Ask for shutdown from inside the process (e.g. a fatal error in one thread).
 pub fn request() {
     flag().store(true, Ordering::Relaxed);
+    if let Ok(mut w) = bus::stop_waker() {
+        let _ = std::io::Write::write(&mut w, &[1]);
+    }
 }
 
 /// Sleep up to `d`, waking early on shutdown. Returns `true` if the full time
