@@ -2,6 +2,7 @@
 //! this file only parses and dispatches.
 use clap::{Parser, Subcommand};
 
+mod batch;
 mod bench;
 mod certs;
 mod chaos;
@@ -46,6 +47,8 @@ enum Cmd {
     Run(run::Args),
     /// Start the multi-process runtime from a launch manifest.
     Launch(launch::Args),
+    /// Many worlds in parallel: one CSV/JSON row per world, summary table, plot.
+    Batch(batch::Args),
     /// Benchmarks that print a table (core speed, bus latency, whole runs).
     Bench(bench::Args),
     /// Export the network for other simulators (PyNN / sPyNNaker).
@@ -76,6 +79,7 @@ fn main() -> std::process::ExitCode {
         Cmd::Record(a) => record::main(a).map(|()| 0),
         Cmd::Run(a) => run::main(a),
         Cmd::Launch(a) => launch::main(a),
+        Cmd::Batch(a) => batch::main(a),
         Cmd::Bench(a) => bench::main(a).map(|()| 0),
         Cmd::Export(a) => export::main(a).map(|()| 0),
         Cmd::Certs(a) => certs::main(a).map(|()| 0),

@@ -5,10 +5,12 @@
 //! * [`runner::run_world`]: brain + controller + simulated robot, then the sweep.
 //! * [`robot::SimRobotIo`]: robot-sim's grid robot (`robot::sim`) as the controller's
 //!   `RobotIo`: the one simulated robot, in process as over the bus.
+//! * [`fleet`]: several robots' memories merged into one joint spiking memory.
 //!
 //! `nav` (the controller) knows only the vocabulary; this crate joins it to `brain`
 //! and `robot`.
 pub mod core;
+pub mod fleet;
 pub mod outputs;
 pub mod robot;
 pub mod runner;

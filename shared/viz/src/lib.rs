@@ -476,6 +476,107 @@ pub fn run_figures(p: &RunPicture) -> Result<Vec<(&'static str, Vec<u8>)>, VizEr
     Ok(files)
 }
 
+/// Colours of the series of a [`scatter_png`] (one per planner), in order.
+pub const SERIES_COLOURS: [Rgb; 6] = [
+    [30, 90, 200],
+    [220, 90, 20],
+    [30, 150, 60],
+    [170, 40, 160],
+    [120, 120, 120],
+    [200, 30, 30],
+];
+
+/// One series of a scatter plot: its name (legend) and its points.
+pub struct Series<'a> {
+    pub name: &'a str,
+    pub points: &'a [(f64, f64)],
+}
+
+/// A scatter plot of points per series, one colour each (legend at the top right),
+/// axes from 0 to the largest value, and the diagonal y = x drawn grey when
+/// `diagonal` (e.g. path length against the shortest path: every point on or above it).
+pub fn scatter_png(
+    series: &[Series],
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    diagonal: bool,
+) -> Result<Vec<u8>, VizError> {
+    if series.len() > SERIES_COLOURS.len() {
+        return Err(VizError::Input(format!(
+            "{} series, at most {} colours",
+            series.len(),
+            SERIES_COLOURS.len()
+        )));
+    }
+    let pts = series.iter().flat_map(|s| s.points.iter());
+    if let Some(p) = pts.clone().find(|p| !p.0.is_finite() || !p.1.is_finite()) {
+        return Err(VizError::Input(format!("point {p:?} is not finite")));
+    }
+    let max = pts.fold(1.0f64, |m, p| m.max(p.0).max(p.1)).max(1.0);
+    let step = nice_step(max.ceil() as u64, 8).max(1);
+    let top = ((max / step as f64).ceil() as u64).max(1) * step;
+    let (mx, my, side) = (80i64, 60i64, 560i64);
+    let mut c = Canvas::new((mx + side + 40) as u32, (my + side + 70) as u32, WHITE);
+    c.text(mx, 20, 2, title, BLACK);
+    let px = |x: f64| mx + (x / top as f64 * side as f64).round() as i64;
+    let py = |y: f64| my + side - (y / top as f64 * side as f64).round() as i64;
+    let mut t = 0;
+    while t <= top {
+        let (x, y) = (px(t as f64), py(t as f64));
+        c.line(x, my + side, x, my + side + 5, 1, BLACK);
+        c.line(mx - 5, y, mx, y, 1, BLACK);
+        if t > 0 {
+            c.line(x, my, x, my + side, 1, [235, 235, 235]);
+            c.line(mx, y, mx + side, y, 1, [235, 235, 235]);
+        }
+        let l = t.to_string();
+        c.text(
+            x - Canvas::text_width(&l, 1) / 2,
+            my + side + 10,
+            1,
+            &l,
+            BLACK,
+        );
+        c.text(mx - 10 - Canvas::text_width(&l, 1), y - 3, 1, &l, BLACK);
+        t += step;
+    }
+    c.outline(mx, my, side + 1, side + 1, 1, BLACK);
+    if diagonal {
+        c.line(px(0.0), py(0.0), px(top as f64), py(top as f64), 1, GREY);
+    }
+    c.text(
+        mx + side / 2 - Canvas::text_width(x_label, 2) / 2,
+        my + side + 30,
+        2,
+        x_label,
+        BLACK,
+    );
+    c.text_up(
+        14,
+        my + side / 2 + Canvas::text_width(y_label, 2) / 2,
+        2,
+        y_label,
+        BLACK,
+    );
+    for (i, s) in series.iter().enumerate() {
+        let col = SERIES_COLOURS[i];
+        for &(x, y) in s.points {
+            c.disc(px(x), py(y), 4, col);
+        }
+        let ly = my + 10 + 22 * i as i64;
+        c.disc(mx + 18, ly + 7, 5, col);
+        c.text(
+            mx + 30,
+            ly,
+            2,
+            &format!("{} ({})", s.name, s.points.len()),
+            col,
+        );
+    }
+    c.encode_png()
+}
+
 /// A round step for about `n` axis ticks over `span` (1, 2 or 5 times a power of 10).
 pub fn nice_step(span: u64, n: u64) -> u64 {
     let raw = (span / n.max(1)).max(1);
@@ -551,6 +652,45 @@ mod tests {
             outcome_title("w", false, 7),
             "w - goal unachievable (7 iterations)"
         );
+    }
+
+    #[test]
+    fn scatter_draws_each_series_in_its_colour() {
+        let a = [(10.0, 12.0), (20.0, 20.0)];
+        let b = [(5.0, 30.0)];
+        let bytes = scatter_png(
+            &[
+                Series {
+                    name: "paper",
+                    points: &a,
+                },
+                Series {
+                    name: "wavefront",
+                    points: &b,
+                },
+            ],
+            "t",
+            "shortest",
+            "path",
+            true,
+        )
+        .unwrap();
+        let (_, _, px) = decode(&bytes);
+        for col in &SERIES_COLOURS[..2] {
+            assert!(px.chunks(3).any(|p| p == col));
+        }
+        assert!(!px.chunks(3).any(|p| p == SERIES_COLOURS[2]));
+        let e = scatter_png(
+            &[Series {
+                name: "x",
+                points: &[(f64::NAN, 1.0)],
+            }],
+            "t",
+            "x",
+            "y",
+            false,
+        );
+        assert!(e.is_err());
     }
 
     #[test]

@@ -9,7 +9,10 @@
 //! .....#
 //! """
 //! ```
-//! `.` free, `#` obstacle, `S` start, `G` goal. Row 0 is y = 0 (top); the position of
+//! `.` free, `#` obstacle, `S` start, `G` goal. Several robots (docs/fleet.md): an
+//! optional `[starts]` table names the start cell of each further robot by its robot
+//! id, `r2 = [15, 0]` (x, y); robot r1 starts on `S` unless the table names it too.
+//! Row 0 is y = 0 (top); the position of
 //! cell (x, y) is `p = y·W + x + 1` (docs/model.md#sizes-and-coding), see [`Grid`].
 use crate::{Cell, Heading, Reading};
 use serde::{Deserialize, Serialize};
@@ -29,7 +32,7 @@ pub enum WorldError {
     #[error("{file}: field `{field}`: {msg}")]
     Field {
         file: String,
-        field: &'static str,
+        field: String,
         msg: String,
     },
     #[error("{file}: {e}")]
@@ -86,6 +89,10 @@ pub struct World {
     pub heading: Heading,
     /// Row-major, `obstacles[y*W + x]`.
     pub obstacles: Vec<bool>,
+    /// Start cells of named robots (`[starts]`, docs/fleet.md), in robot-id order; empty
+    /// for a one-robot world. [`World::for_robot`] picks one.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub starts: Vec<(String, Cell)>,
 }
 
 #[derive(Deserialize)]
@@ -94,6 +101,7 @@ struct WorldFile {
     name: Option<String>,
     heading: Option<String>,
     grid: String,
+    starts: Option<toml::Table>,
 }
 
 /// Largest side accepted (the brain supports up to 256×256).
@@ -125,6 +133,7 @@ impl World {
             goal,
             heading,
             obstacles,
+            starts: Vec::new(),
         };
         for (what, c) in [("start", start), ("goal", goal)] {
             if !w.grid().contains(c) {
@@ -158,7 +167,7 @@ impl World {
             None => Heading::Down, // the paper's experiments start facing down
             Some(h) => Heading::parse(h).ok_or_else(|| WorldError::Field {
                 file: file.into(),
-                field: "heading",
+                field: "heading".into(),
                 msg: format!("`{h}` is not one of up, left, down, right"),
             })?,
         };
@@ -175,6 +184,14 @@ impl World {
         let mut w = World::parse_grid_at(&wf.grid, file, offset)?;
         w.heading = heading;
         w.name = wf.name.unwrap_or_else(|| default_name.to_string());
+        if let Some(t) = &wf.starts {
+            w.starts = parse_starts(t, file)?;
+            w.check_starts().map_err(|(field, msg)| WorldError::Field {
+                file: file.into(),
+                field,
+                msg,
+            })?;
+        }
         Ok(w)
     }
 
@@ -204,7 +221,7 @@ impl World {
         if rows.is_empty() {
             return Err(WorldError::Field {
                 file: file.into(),
-                field: "grid",
+                field: "grid".into(),
                 msg: "the grid is empty".into(),
             });
         }
@@ -213,7 +230,7 @@ impl World {
         if width < 2 || height < 2 || width > MAX_SIDE as usize || height > MAX_SIDE as usize {
             return Err(WorldError::Field {
                 file: file.into(),
-                field: "grid",
+                field: "grid".into(),
                 msg: format!("grid is {width}×{height}; each side must be 2..={MAX_SIDE}"),
             });
         }
@@ -259,7 +276,7 @@ impl World {
         }
         let missing = |what: &str| WorldError::Field {
             file: file.into(),
-            field: "grid",
+            field: "grid".into(),
             msg: format!("no {what} cell in the grid"),
         };
         let start = start.ok_or_else(|| missing("start (`S`)"))?.0;
@@ -272,6 +289,7 @@ impl World {
             goal,
             heading: Heading::Down,
             obstacles,
+            starts: Vec::new(),
         })
     }
 
@@ -370,12 +388,98 @@ impl World {
     }
     /// The whole world file.
     pub fn to_toml(&self) -> String {
-        format!(
+        let mut s = format!(
             "name = \"{}\"\nheading = \"{}\"\ngrid = \"\"\"\n{}\"\"\"\n",
             self.name,
             self.heading,
             self.grid_text()
-        )
+        );
+        if !self.starts.is_empty() {
+            s.push_str("\n[starts]\n");
+            for (id, c) in &self.starts {
+                s.push_str(&format!("{id} = [{}, {}]\n", c.0, c.1));
+            }
+        }
+        s
+    }
+
+    /// The start cell of robot `robot`: its `[starts]` entry, else `S` (the world's
+    /// `start`). Robots not named in a world that names some are refused unless they
+    /// are r1 (which owns `S`), so two robots never share a start by accident.
+    pub fn start_of(&self, robot: &str) -> Result<Cell, String> {
+        if let Some((_, c)) = self.starts.iter().find(|(id, _)| id == robot) {
+            return Ok(*c);
+        }
+        if self.starts.is_empty() || robot == "r1" {
+            return Ok(self.start);
+        }
+        let names: Vec<&str> = std::iter::once("r1")
+            .chain(self.starts.iter().map(|(id, _)| id.as_str()))
+            .collect();
+        Err(format!(
+            "world {}: no start for robot {robot} (field `starts` names {})",
+            self.name,
+            names.join(", ")
+        ))
+    }
+
+    /// The one-robot world robot `robot` runs in: `start` moved to its start cell,
+    /// no `starts` table (what each robot of a fleet is given, docs/fleet.md).
+    pub fn for_robot(&self, robot: &str) -> Result<World, String> {
+        let mut w = self.clone();
+        w.start = self.start_of(robot)?;
+        w.starts.clear();
+        Ok(w)
+    }
+
+    /// The robots a world has starts for, r1 first: r1 (on `S`, unless named) and
+    /// every `[starts]` entry.
+    pub fn robot_ids(&self) -> Vec<String> {
+        let mut ids = Vec::new();
+        if !self.starts.iter().any(|(id, _)| id == "r1") {
+            ids.push("r1".to_string());
+        }
+        ids.extend(self.starts.iter().map(|(id, _)| id.clone()));
+        ids
+    }
+
+    /// Every start must be in the grid, on a free cell, not on the goal and not
+    /// shared with another robot's start; the error names the `starts.<id>` field.
+    pub fn check_starts(&self) -> Result<(), (String, String)> {
+        let (w, h) = (self.width, self.height);
+        let mut taken: Vec<(String, Cell)> = Vec::new();
+        if !self.starts.iter().any(|(id, _)| id == "r1") {
+            taken.push(("r1 (S)".into(), self.start));
+        }
+        for (id, c) in &self.starts {
+            let field = format!("starts.{id}");
+            if let Err(e) = crate::validate_robot_id(id) {
+                return Err((field, e));
+            }
+            if !self.grid().contains(*c) {
+                return Err((
+                    field,
+                    format!("({}, {}) is outside the {w}×{h} grid", c.0, c.1),
+                ));
+            }
+            if self.is_obstacle(*c) {
+                return Err((field, format!("({}, {}) is an obstacle", c.0, c.1)));
+            }
+            if *c == self.goal {
+                return Err((field, format!("({}, {}) is the goal", c.0, c.1)));
+            }
+            if let Some((other, _)) = taken.iter().find(|(_, o)| o == c) {
+                return Err((
+                    field,
+                    format!(
+                        "({}, {}) is also the start of {other}: starts must not overlap",
+                        c.0, c.1
+                    ),
+                ));
+            }
+            taken.push((id.clone(), *c));
+        }
+        Ok(())
     }
 
     /// Deterministic random world for large-grid tests and benchmarks: start at the
@@ -409,6 +513,7 @@ impl World {
                 goal,
                 heading: Heading::Down,
                 obstacles,
+                starts: Vec::new(),
             };
             if w.goal_reachable() {
                 return w;
@@ -416,6 +521,31 @@ impl World {
             seed = seed.wrapping_add(1);
         }
     }
+}
+
+/// `[starts]`: `id = [x, y]` entries, in robot-id order.
+fn parse_starts(t: &toml::Table, file: &str) -> Result<Vec<(String, Cell)>, WorldError> {
+    let mut out = Vec::new();
+    for (id, v) in t {
+        let field = format!("starts.{id}");
+        let xy = v
+            .as_array()
+            .filter(|a| a.len() == 2)
+            .and_then(|a| Some((a[0].as_integer()?, a[1].as_integer()?)));
+        match xy {
+            Some((x, y)) if x >= 0 && y >= 0 && x <= u32::MAX as i64 && y <= u32::MAX as i64 => {
+                out.push((id.clone(), (x as u32, y as u32)))
+            }
+            _ => {
+                return Err(WorldError::Field {
+                    file: file.into(),
+                    field,
+                    msg: format!("`{v}` is not a cell [x, y] of non-negative integers"),
+                })
+            }
+        }
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -482,6 +612,50 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("gird"), "{e}");
+    }
+
+    #[test]
+    fn starts_name_each_robot_and_bad_ones_are_refused() {
+        let t = |starts: &str| format!("grid = \"\"\"\nS..\n.#.\n..G\n\"\"\"\n[starts]\n{starts}");
+        let w = World::parse(&t("r2 = [2, 0]\nr3 = [0, 2]\n"), "w.toml", "w").unwrap();
+        assert_eq!(w.robot_ids(), vec!["r1", "r2", "r3"]);
+        assert_eq!(w.start_of("r1").unwrap(), (0, 0));
+        assert_eq!(w.for_robot("r3").unwrap().start, (0, 2));
+        assert!(w.for_robot("r3").unwrap().starts.is_empty());
+        let e = w.start_of("r4").unwrap_err();
+        assert!(
+            e.contains("no start for robot r4") && e.contains("r1, r2, r3"),
+            "{e}"
+        );
+        let again = World::parse(&w.to_toml(), "x", "x").unwrap();
+        assert_eq!(again.starts, w.starts);
+        let err = |s: &str| World::parse(&t(s), "w.toml", "w").unwrap_err().to_string();
+        assert_eq!(
+            err("r2 = [0, 0]\n"),
+            "w.toml: field `starts.r2`: (0, 0) is also the start of r1 (S): starts must not overlap"
+        );
+        assert_eq!(
+            err("r2 = [2, 0]\nr3 = [2, 0]\n"),
+            "w.toml: field `starts.r3`: (2, 0) is also the start of r2: starts must not overlap"
+        );
+        assert_eq!(
+            err("r2 = [3, 0]\n"),
+            "w.toml: field `starts.r2`: (3, 0) is outside the 3×3 grid"
+        );
+        assert_eq!(
+            err("r2 = [1, 1]\n"),
+            "w.toml: field `starts.r2`: (1, 1) is an obstacle"
+        );
+        assert_eq!(
+            err("r2 = [2, 2]\n"),
+            "w.toml: field `starts.r2`: (2, 2) is the goal"
+        );
+        assert!(err("r2 = [1]\n").contains("field `starts.r2`: `[1]` is not a cell"));
+        assert!(err("r2 = [-1, 0]\n").contains("field `starts.r2`"));
+        // No [starts]: every robot starts on S (one-robot worlds unchanged).
+        let one = World::parse("grid = \"S.\\n.G\"", "w.toml", "w").unwrap();
+        assert_eq!(one.start_of("r7").unwrap(), (0, 0));
+        assert!(!one.to_toml().contains("starts"));
     }
 
     #[test]
