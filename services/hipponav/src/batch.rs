@@ -32,7 +32,7 @@ pub struct Args {
     /// Obstacle density of generated worlds, percent.
     #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(0..=60))]
     pub density: u32,
-    /// Seed of the first generated world (world i uses seed + i).
+    /// Seed of the first generated world (world i uses seed + 1000·i).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Planner (`paper`: the paper's controller, docs/controller.md).
@@ -168,7 +168,9 @@ pub fn generated(
             a + ((b - a) as u64 * i as u64 / (n - 1) as u64) as u32
         }
     };
-    World::generate(lerp(w0, w1), lerp(h0, h1), density, seed + i as u64)
+    // Seeds 1000 apart: the generator re-draws an unsolvable world with seed + 1,
+    // which must not land on the next world's seed.
+    World::generate(lerp(w0, w1), lerp(h0, h1), density, seed + 1000 * i as u64)
 }
 
 fn run_one(world: &World, file: &str, planner: Planner, max_iterations: Option<u64>) -> Row {

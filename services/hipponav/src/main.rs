@@ -9,6 +9,7 @@ mod chaos;
 #[macro_use]
 mod console;
 mod export;
+mod fleet;
 mod launch;
 mod outcome;
 mod poc;
@@ -49,6 +50,10 @@ enum Cmd {
     Launch(launch::Args),
     /// Many worlds in parallel: one CSV/JSON row per world, summary table, plot.
     Batch(batch::Args),
+    /// Several robots in one world (each its own processes), then their joint memory.
+    Fleet(fleet::Args),
+    /// Merge robots' learned memories (run directories) into one joint memory.
+    Merge(fleet::MergeArgs),
     /// Benchmarks that print a table (core speed, bus latency, whole runs).
     Bench(bench::Args),
     /// Export the network for other simulators (PyNN / sPyNNaker).
@@ -65,7 +70,7 @@ enum Cmd {
 fn main() -> std::process::ExitCode {
     let cli = runtime::exit::parse_args::<Cli>();
     runtime::logging::init("hipponav");
-    if !matches!(cli.cmd, Cmd::Run(_) | Cmd::Launch(_)) {
+    if !matches!(cli.cmd, Cmd::Run(_) | Cmd::Launch(_) | Cmd::Fleet(_)) {
         // Plain printing commands: a closed pipe (`| head`) ends them quietly, as
         // for any Unix filter. `run` and `launch` print through `console`, which
         // stops printing but lets the run (and its children) finish properly.
@@ -80,6 +85,8 @@ fn main() -> std::process::ExitCode {
         Cmd::Run(a) => run::main(a),
         Cmd::Launch(a) => launch::main(a),
         Cmd::Batch(a) => batch::main(a),
+        Cmd::Fleet(a) => fleet::main(a),
+        Cmd::Merge(a) => fleet::merge_main(a),
         Cmd::Bench(a) => bench::main(a).map(|()| 0),
         Cmd::Export(a) => export::main(a).map(|()| 0),
         Cmd::Certs(a) => certs::main(a).map(|()| 0),
