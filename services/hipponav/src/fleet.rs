@@ -467,6 +467,15 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
             cmd.arg("--set").arg(s);
         }
         cmd.env_remove("HIPPONAV_BUS_PREFIX");
+        // A robot's launch ends with the fleet (killed or crashed), as the
+        // launcher's own children end with it.
+        unsafe {
+            use std::os::unix::process::CommandExt;
+            cmd.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
         cmd.stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::piped());
         let child = cmd
