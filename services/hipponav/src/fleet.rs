@@ -275,7 +275,7 @@ impl Snapshots {
 
     /// The robot's latest snapshot as final_w.txt triples; an error if it is
     /// incomplete (an older complete one would be a wrong result).
-    fn latest(&self, robot: &str) -> Result<(u64, Vec<(u32, u32, f64)>, u32), String> {
+    fn latest(&self, robot: &str) -> Result<Vec<(u32, u32, f64)>, String> {
         let (id, a) = self
             .by_robot
             .get(robot)
@@ -311,7 +311,7 @@ impl Snapshots {
             .enumerate()
             .map(|(i, &x)| ((i as u32) / a.contents, (i as u32) % a.contents, x as f64))
             .collect();
-        Ok((*id, w, a.cues))
+        Ok(w)
     }
 }
 
@@ -537,7 +537,7 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
                 bail!("a weight chunk from Zenoh did not decode: {b}");
             }
             for r in &robots {
-                let (_, weights, _) = s.latest(r).map_err(|e| anyhow::anyhow!(e))?;
+                let weights = s.latest(r).map_err(|e| anyhow::anyhow!(e))?;
                 let (map, _) =
                     experiment::core::sweep(world.width, world.height, decoder, &weights).map_err(
                         |e| anyhow::anyhow!("{r}: sweeping the weights from Zenoh: {e}"),
