@@ -484,12 +484,22 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
         children.push((r.clone(), child));
     }
     let mut failed = Vec::new();
+    let mut outcomes = serde_json::Map::new();
     for (r, child) in children {
         let o = child
             .wait_with_output()
             .with_context(|| format!("waiting for robot {r}"))?;
         let text = String::from_utf8_lossy(&o.stdout).trim().to_string();
         let code = o.status.code().unwrap_or(1);
+        let outcome = match code {
+            0 => "reached",
+            runtime::exit::UNACHIEVABLE => "unachievable",
+            _ => "failed",
+        };
+        outcomes.insert(
+            r.clone(),
+            serde_json::json!({ "outcome": outcome, "exit": code, "line": text }),
+        );
         say!(
             "{r}: {}",
             if text.is_empty() {
@@ -562,6 +572,7 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
         "robots": robots,
         "domains": format!("{domains:?}").to_lowercase(),
         "wall_s": wall,
+        "outcomes": outcomes,
         "joint_known_cells": known(&joint.map),
         "coverage": known(&joint.map) as f64 / (world.width * world.height) as f64,
         "robot_known_cells": mems.iter().map(|m| (m.name.clone(), serde_json::json!(known(&m.map)))).collect::<serde_json::Map<_, _>>(),
