@@ -7,10 +7,12 @@
 //!   `WaveIo`; [`wave::load_memory`]: a learned memory for `--memory`.
 //! * [`robot::SimRobotIo`]: robot-sim's grid robot (`robot::sim`) as the controller's
 //!   `RobotIo`: the one simulated robot, in process as over the bus.
+//! * [`fleet`]: several robots' memories merged into one joint spiking memory.
 //!
 //! `nav` (the controller) knows only the vocabulary; this crate joins it to `brain`
 //! and `robot`.
 pub mod core;
+pub mod fleet;
 pub mod outputs;
 pub mod robot;
 pub mod runner;
