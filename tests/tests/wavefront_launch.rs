@@ -199,3 +199,60 @@ fn events_in_the_multi_process_run() {
         "the events forced a replan: {s}"
     );
 }
+
+/// `hipponav run` refuses bad input before running: a memory of another size, a
+/// world whose event lies outside the grid (exit 78, the item named).
+#[test]
+fn run_bad_input_names_the_item() {
+    let dir = tempfile::tempdir().unwrap();
+    let small = dir.path().join("small");
+    run_world_inproc(
+        &repo().join("launch/worlds/test4x4simple.toml"),
+        &small,
+        None,
+    );
+    let o = Command::new(bin("hipponav"))
+        .args([
+            "run",
+            "-q",
+            "--planner",
+            "wavefront",
+            "--world",
+            WORLD,
+            "--out",
+        ])
+        .arg(dir.path().join("x"))
+        .arg("--memory")
+        .arg(small.join("final_w.txt"))
+        .current_dir(repo())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(78));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("final_w.txt")
+            && e.contains("128 weights for 16 positions")
+            && e.contains("8×8 world"),
+        "{e}"
+    );
+    let world = dir.path().join("bad.toml");
+    std::fs::write(
+        &world,
+        "grid = \"\"\"\nS..\n...\n..G\n\"\"\"\n[[events]]\niteration = 2\ncell = [5, 0]\nbecomes = \"obstacle\"\n",
+    )
+    .unwrap();
+    let o = Command::new(bin("hipponav"))
+        .args(["run", "-q", "--planner", "wavefront", "--world"])
+        .arg(&world)
+        .arg("--out")
+        .arg(dir.path().join("y"))
+        .current_dir(repo())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(78));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("bad.toml: events[0].cell: (5, 0) is outside the 3×3 grid"),
+        "{e}"
+    );
+}

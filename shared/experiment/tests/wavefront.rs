@@ -264,3 +264,41 @@ fn paper_controller_with_events() {
     let r = paper(&w).unwrap();
     assert!(r.summary.goal_reached);
 }
+
+/// Stop after `k` iterations, serialise the checkpoint (known map and plan
+/// included), resume a new controller with a fresh wave network on the same core and
+/// robot: identical to the uninterrupted run (what a restarted global-planner does).
+#[test]
+fn wavefront_resume_from_checkpoint_is_bit_identical() {
+    use experiment::core::BrainCore;
+    use experiment::SimRobotIo;
+    use nav::controller::Checkpoint;
+    let w = with_events(
+        "S.#.....\n#.#.###.\n..#...#.\n.##.#.#.\n....#...\n.####.#.\n......#.\n#####..G\n",
+        &ev(6, 0, 6, "obstacle"),
+    );
+    let cfg = opts(None).config;
+    let full = run(&w, None);
+    assert!(full.summary.goal_reached);
+    for k in [1u64, 5, 9] {
+        let mut core = BrainCore::new(w.width, w.height, Decoder::Compact).unwrap();
+        let mut robot = SimRobotIo::new(&w);
+        let mut rec = Recorder::default();
+        let mut c = experiment::wave::controller(Task::from_world(&w), cfg.clone()).unwrap();
+        while c.checkpoint().iteration < k || !c.checkpoint().initialised {
+            c.step(&mut core, &mut robot, &mut rec).unwrap();
+        }
+        let json = serde_json::to_string(c.checkpoint()).unwrap();
+        drop(c);
+        let cp: Checkpoint = serde_json::from_str(&json).unwrap();
+        assert!(cp.wave.is_some());
+        let mut c2 =
+            experiment::wave::attach(Controller::resume(cfg.clone(), cp), Task::from_world(&w))
+                .unwrap();
+        let s = c2.run(&mut core, &mut robot, &mut rec).unwrap();
+        assert_eq!(s.path, full.summary.path, "resume after {k}");
+        assert_eq!(s.ticks, full.summary.ticks);
+        assert_eq!(s.counts, full.summary.counts);
+        assert_eq!(core.ca3_weights(), full.weights, "resume after {k}");
+    }
+}
