@@ -35,7 +35,8 @@ pub struct Args {
     /// Seed of the first generated world (world i uses seed + 1000·i).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Planner (`paper`: the paper's controller, docs/controller.md).
+    /// Planner (`paper`: the paper's controller, docs/controller.md; `wavefront`: the
+    /// spiking wavefront planner, docs/wavefront.md).
     #[arg(long, value_enum, default_value = "paper")]
     pub planner: Planner,
     /// Worlds run at once (threads).
@@ -57,12 +58,15 @@ pub struct Args {
 pub enum Planner {
     /// The paper's navigation controller.
     Paper,
+    /// The spiking wavefront planner.
+    Wavefront,
 }
 
 impl Planner {
     pub fn name(self) -> &'static str {
         match self {
             Planner::Paper => "paper",
+            Planner::Wavefront => "wavefront",
         }
     }
 }
@@ -177,6 +181,10 @@ fn run_one(world: &World, file: &str, planner: Planner, max_iterations: Option<u
     let opts = RunOptions {
         config: Config {
             max_iterations,
+            planner: match planner {
+                Planner::Paper => nav::Planner::Paper,
+                Planner::Wavefront => nav::Planner::Wavefront,
+            },
             ..Config::default()
         },
         ..RunOptions::default()
