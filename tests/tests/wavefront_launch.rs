@@ -256,3 +256,31 @@ fn run_bad_input_names_the_item() {
         "{e}"
     );
 }
+
+/// `hipponav batch --planner wavefront`: every generated world reached, one
+/// iteration per move, never shorter than the shortest path.
+#[test]
+fn batch_with_the_wavefront_planner() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("b");
+    let o = Command::new(bin("hipponav"))
+        .args(["batch", "-q", "--generate", "12", "--size", "6x6..12x12"])
+        .args(["--planner", "wavefront", "--jobs", "2", "--out"])
+        .arg(&out)
+        .current_dir(repo())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = std::fs::read_to_string(out.join("batch.jsonl")).unwrap();
+    let rows: Vec<serde_json::Value> = rows
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 12);
+    for r in &rows {
+        assert_eq!(r["planner"], "wavefront");
+        assert_eq!(r["outcome"], "reached", "{r}");
+        assert_eq!(r["iterations"], r["path_length"], "{r}");
+        assert!(r["path_length"].as_u64() >= r["shortest"].as_u64(), "{r}");
+    }
+}
