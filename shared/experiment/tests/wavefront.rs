@@ -302,3 +302,26 @@ fn wavefront_resume_from_checkpoint_is_bit_identical() {
         assert_eq!(core.ca3_weights(), full.weights, "resume after {k}");
     }
 }
+
+/// The one cell no scan covers is the one behind the robot before its first move.
+/// When the optimistic plan leads there and it is an obstacle, the robot refuses the
+/// move: learned as obstacle, replanned, reached round it.
+#[test]
+fn unseen_cell_behind_the_start_is_learned_when_the_move_is_refused() {
+    let w = World::parse(
+        "heading = \"down\"\ngrid = \"\"\"\n.G.\n.#.\n.S.\n...\n\"\"\"\n",
+        "behind.toml",
+        "behind",
+    )
+    .unwrap();
+    let r = run(&w, None);
+    assert_valid_path(&w, &r);
+    assert_learns_true(&w, &r);
+    assert_eq!(r.summary.counts.bumps, 1);
+    assert!(r
+        .recorder
+        .reports
+        .iter()
+        .any(|it| it.decision == nav::controller::Decision::Refused { cell: 5 }));
+    assert_eq!(r.summary.path.len() - 1, 4, "{:?}", r.summary.path);
+}
