@@ -41,6 +41,10 @@ pub struct Args {
     /// bridge listens on PORT + k.
     #[arg(long)]
     pub zenoh_port: Option<u16>,
+    /// Also pass `--set KEY=VALUE` to every robot's launch (after the manifest's
+    /// `set`), e.g. `--set sim_move_delay_ms=20`. Repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
     /// Print the result only.
     #[arg(short, long)]
     pub quiet: bool,
@@ -463,6 +467,7 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
             }
         }
         sets.extend(ff.set.iter().cloned());
+        sets.extend(a.set.iter().cloned());
         for s in sets {
             cmd.arg("--set").arg(s);
         }
