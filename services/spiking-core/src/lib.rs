@@ -595,8 +595,16 @@ impl Core {
                 if now >= due {
                     break;
                 }
-                // Sleeps in the bus's event listener: wakes early for a message.
-                bus::wait_any(&[&self.grants, &self.injects], due - now).map_err(bus_err)?;
+                let left = due - now;
+                if left > DEADLINE_SPIN {
+                    // Sleeps in the bus's event listener: wakes early for a message.
+                    bus::wait_any(&[&self.grants, &self.injects], left - DEADLINE_SPIN)
+                        .map_err(bus_err)?;
+                } else {
+                    // The last stretch before the tick is polled, not slept: a kernel
+                    // wake-up is tens of µs late on a VM, a yield loop a few µs.
+                    std::thread::yield_now();
+                }
                 self.drain_injects()?;
                 while let Some(g) = self.grants.try_recv().map_err(bus_err)? {
                     pending.push(g);
@@ -659,6 +667,19 @@ pub fn restore_from_file(brain: &mut Brain, f: &std::path::Path) -> anyhow::Resu
     let text =
         std::fs::read_to_string(f).map_err(|e| anyhow::anyhow!("reading {}: {e}", f.display()))?;
     let w = parse_weights(&text, &f.display().to_string())?;
+    // A whole memory of this grid, not a part of another one (docs/wavefront.md#a-shared-map).
+    let n = brain.layout().positions();
+    let cues = w.iter().map(|x| x.0 + 1).max().unwrap_or(0);
+    if cues != n || w.len() != 8 * n as usize {
+        anyhow::bail!(
+            "{}: the memory holds {} weights for {cues} positions; the {}×{} network needs {} ({n} positions × 8 states): it was learned on another grid size",
+            f.display(),
+            w.len(),
+            brain.layout().width,
+            brain.layout().height,
+            8 * n
+        );
+    }
     brain
         .set_ca3_weights(&w)
         .map_err(|e| anyhow::anyhow!("{}: restoring CA3 weights: {e}", f.display()))?;
@@ -695,3 +716,8 @@ pub fn restore_from_db(brain: &mut Brain, db: &std::path::Path) -> anyhow::Resul
     tracing::info!(db = %db.display(), tick = s.tick, "CA3 weights restored from snapshot");
     Ok(Some(s.tick))
 }
+
+/// Real-time clock: how long before a tick is due the core stops sleeping and
+/// polls (yielding) instead, so ticks start within µs of their deadline; costs
+/// up to this much CPU per 1 ms tick. docs/NOTES.md ("bus latency").
+const DEADLINE_SPIN: Duration = Duration::from_micros(200);
