@@ -128,6 +128,68 @@ fn four_robots_joint_memory_same_in_shared_and_zenoh_joined_domains() {
     assert_eq!(s, t, "the same joint weights whichever way they travelled");
 }
 
+/// Breadth-first start → goal distance on the true world.
+fn bfs(w: &vocab::World) -> Option<usize> {
+    let mut dist = std::collections::HashMap::from([(w.start, 0usize)]);
+    let mut q = std::collections::VecDeque::from([w.start]);
+    while let Some(c) = q.pop_front() {
+        if c == w.goal {
+            return dist.get(&c).copied();
+        }
+        for h in vocab::Heading::ALL {
+            if let Some(n) = w.neighbour(c, h) {
+                if !w.is_obstacle(n) && !dist.contains_key(&n) {
+                    dist.insert(n, dist[&c] + 1);
+                    q.push_back(n);
+                }
+            }
+        }
+    }
+    None
+}
+
+#[test]
+fn the_joint_memory_guides_a_wavefront_robot_along_a_shortest_path() {
+    // The shared map of the paper's §5: the fleet's joint memory loaded into a
+    // wavefront run (`--memory`, docs/wavefront.md) from r3's start.
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("f");
+    fleet("r1,r2,r3,r4", "shared", &out);
+    let world = out.join("r3/world.toml");
+    let run = |tag: &str, memory: Option<&Path>| {
+        let od = d.path().join(tag);
+        let mut args = vec![
+            "run".to_string(),
+            "--world".into(),
+            world.display().to_string(),
+            "--planner".into(),
+            "wavefront".into(),
+            "--out".into(),
+            od.display().to_string(),
+            "-q".into(),
+            "--no-spikes".into(),
+        ];
+        if let Some(m) = memory {
+            args.extend(["--memory".into(), m.display().to_string()]);
+        }
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = hipponav(&a);
+        assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(od.join("summary.json")).unwrap())
+                .unwrap();
+        s["path"].as_array().unwrap().len() - 1
+    };
+    let alone = run("alone", None);
+    let shared = run("shared", Some(&out.join("joint/final_w.txt")));
+    let shortest = bfs(&vocab::World::load(&world).unwrap()).unwrap();
+    assert_eq!(shared, shortest, "with the joint memory: a shortest path");
+    assert!(
+        alone >= shared,
+        "alone {alone} moves, with the joint memory {shared}"
+    );
+}
+
 fn fails_with(args: &[&str], code: i32, needle: &str) {
     let o = hipponav(args);
     let (so, se) = text(&o);
