@@ -698,6 +698,19 @@ mod tests {
         );
         assert!(err("r2 = [1]\n").contains("field `starts.r2`: `[1]` is not a cell"));
         assert!(err("r2 = [-1, 0]\n").contains("field `starts.r2`"));
+        // With events too: both survive to_toml, and a start an event changes is refused.
+        let ev = "grid = \"\"\"\nS..\n...\n..G\n\"\"\"\n[[events]]\niteration = 3\ncell = [1, 1]\nbecomes = \"obstacle\"\n";
+        let both = World::parse(&format!("{ev}[starts]\nr2 = [2, 0]\n"), "w.toml", "w").unwrap();
+        let again = World::parse(&both.to_toml(), "x", "x").unwrap();
+        assert_eq!((again.events.len(), again.starts.len()), (1, 1));
+        assert_eq!(again.for_robot("r2").unwrap().events, both.events);
+        let e = World::parse(&format!("{ev}[starts]\nr2 = [1, 1]\n"), "w.toml", "w")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "w.toml: field `starts.r2`: (1, 1) is changed by an event in [[events]]"
+        );
         // No [starts]: every robot starts on S (one-robot worlds unchanged).
         let one = World::parse("grid = \"S.\\n.G\"", "w.toml", "w").unwrap();
         assert_eq!(one.start_of("r7").unwrap(), (0, 0));
