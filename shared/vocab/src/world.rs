@@ -98,13 +98,13 @@ pub struct World {
     pub heading: Heading,
     /// Row-major, `obstacles[y*W + x]`.
     pub obstacles: Vec<bool>,
+    /// Dynamic-world events (`[[events]]`), by iteration (docs/wavefront.md#dynamic-worlds).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub events: Vec<Event>,
     /// Start cells of named robots (`[starts]`, docs/fleet.md), in robot-id order; empty
     /// for a one-robot world. [`World::for_robot`] picks one.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub starts: Vec<(String, Cell)>,
-    /// Dynamic-world events (`[[events]]`), by iteration (docs/wavefront.md#dynamic-worlds).
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub events: Vec<Event>,
 }
 
 #[derive(Deserialize)]
@@ -113,9 +113,9 @@ struct WorldFile {
     name: Option<String>,
     heading: Option<String>,
     grid: String,
-    starts: Option<toml::Table>,
     #[serde(default)]
     events: Vec<toml::Table>,
+    starts: Option<toml::Table>,
 }
 
 /// Largest side accepted (the brain supports up to 256×256).
@@ -147,8 +147,8 @@ impl World {
             goal,
             heading,
             obstacles,
-            starts: Vec::new(),
             events: Vec::new(),
+            starts: Vec::new(),
         };
         for (what, c) in [("start", start), ("goal", goal)] {
             if !w.grid().contains(c) {
@@ -305,8 +305,8 @@ impl World {
             goal,
             heading: Heading::Down,
             obstacles,
-            starts: Vec::new(),
             events: Vec::new(),
+            starts: Vec::new(),
         })
     }
 
@@ -406,11 +406,10 @@ impl World {
     /// The whole world file.
     pub fn to_toml(&self) -> String {
         let mut s = format!(
-            "name = \"{}\"\nheading = \"{}\"\ngrid = \"\"\"\n{}\"\"\"\n{}",
+            "name = \"{}\"\nheading = \"{}\"\ngrid = \"\"\"\n{}\"\"\"\n",
             self.name,
             self.heading,
-            self.grid_text(),
-            events_toml(&self.events)
+            self.grid_text()
         );
         if !self.starts.is_empty() {
             s.push_str("\n[starts]\n");
@@ -418,6 +417,7 @@ impl World {
                 s.push_str(&format!("{id} = [{}, {}]\n", c.0, c.1));
             }
         }
+        s.push_str(&events_toml(&self.events));
         s
     }
 
@@ -558,8 +558,8 @@ impl World {
                 goal,
                 heading: Heading::Down,
                 obstacles,
-                starts: Vec::new(),
                 events: Vec::new(),
+                starts: Vec::new(),
             };
             if w.goal_reachable() {
                 return w;
