@@ -12,17 +12,9 @@ const WORLD: &str = "launch/worlds/deadends8x8.toml";
 
 fn run_inproc(out: &Path, memory: Option<&Path>) {
     let mut c = Command::new(bin("hipponav"));
-    c.args([
-        "run",
-        "-q",
-        "--planner",
-        "wavefront",
-        "--world",
-        WORLD,
-        "--out",
-    ])
-    .arg(out)
-    .current_dir(repo());
+    c.args(["run", "-q", "--planner", "wavefront", "--world", WORLD, "--out"])
+        .arg(out)
+        .current_dir(repo());
     if let Some(m) = memory {
         c.arg("--memory").arg(m);
     }
@@ -50,24 +42,11 @@ fn same_files(a: &Path, b: &Path) {
     for f in ["final_map.txt", "final_w.txt"] {
         let x = std::fs::read_to_string(a.join(f)).unwrap();
         let y = std::fs::read_to_string(b.join(f)).unwrap();
-        assert_eq!(
-            x,
-            y,
-            "{f} differs between {} and {}",
-            a.display(),
-            b.display()
-        );
+        assert_eq!(x, y, "{f} differs between {} and {}", a.display(), b.display());
     }
     let pa = read_json(&a.join("summary.json"));
     let pb = read_json(&b.join("summary.json"));
-    for k in [
-        "path",
-        "iterations",
-        "ticks",
-        "waves",
-        "wave_ticks",
-        "learns",
-    ] {
+    for k in ["path", "iterations", "ticks", "waves", "wave_ticks", "learns"] {
         assert_eq!(pa[k], pb[k], "summary `{k}` differs");
     }
 }
@@ -99,23 +78,13 @@ fn launch_with_a_memory_of_another_size_fails_naming_it() {
     let dir = tempfile::tempdir().unwrap();
     let small = dir.path().join("small");
     let o = Command::new(bin("hipponav"))
-        .args([
-            "run",
-            "-q",
-            "--world",
-            "launch/worlds/test4x4simple.toml",
-            "--out",
-        ])
+        .args(["run", "-q", "--world", "launch/worlds/test4x4simple.toml", "--out"])
         .arg(&small)
         .current_dir(repo())
         .output()
         .unwrap();
     assert!(o.status.success());
-    let o = launch_wave(
-        &dir.path().join("l"),
-        "wavebad",
-        Some(&small.join("final_w.txt")),
-    );
+    let o = launch_wave(&dir.path().join("l"), "wavebad", Some(&small.join("final_w.txt")));
     assert!(!o.status.success());
     let (so, se) = text(&o);
     let all = format!("{so}{se}");
