@@ -30,23 +30,30 @@ fn batch_of_generated_worlds_matches_single_runs() {
         "3",
         "--jobs",
         "2",
+        "--planner",
+        "paper,wavefront",
         "--out",
         out.to_str().unwrap(),
     ]);
     let (so, se) = text(&o);
     assert_eq!(o.status.code(), Some(0), "stdout:\n{so}\nstderr:\n{se}");
     // Progress on stderr, one line per finished world; the summary table on stdout.
-    assert_eq!(se.lines().filter(|l| l.contains("/6]")).count(), 6, "{se}");
-    assert!(so.starts_with("planner  worlds reached"), "{so}");
-    assert!(
-        so.lines()
-            .any(|l| l.starts_with("paper ") && l.contains(" 6 ")),
-        "{so}"
+    assert_eq!(
+        se.lines().filter(|l| l.contains("/12]")).count(),
+        12,
+        "{se}"
     );
+    assert!(so.starts_with("planner   worlds reached"), "{so}");
+    for p in ["paper ", "wavefront "] {
+        assert!(
+            so.lines().any(|l| l.starts_with(p) && l.contains(" 6 ")),
+            "{so}"
+        );
+    }
 
     let csv = std::fs::read_to_string(out.join("batch.csv")).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
-    assert_eq!(lines.len(), 7, "{csv}");
+    assert_eq!(lines.len(), 13, "{csv}");
     assert!(lines[0].starts_with(
         "world,file,planner,width,height,outcome,iterations,ticks,path_length,shortest"
     ));
@@ -55,10 +62,12 @@ fn batch_of_generated_worlds_matches_single_runs() {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    assert_eq!(rows.len(), 6);
+    assert_eq!(rows.len(), 12);
     let png = std::fs::read(out.join("path_vs_shortest.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
-    assert!(read_json(&out.join("summary.json"))["planners"]["paper"]["worlds"] == 6);
+    let summary = read_json(&out.join("summary.json"));
+    assert!(summary["planners"]["paper"]["worlds"] == 6);
+    assert!(summary["planners"]["wavefront"]["worlds"] == 6);
 
     let mut sizes = std::collections::BTreeSet::new();
     for (row, line) in rows.iter().zip(&lines[1..]) {
@@ -67,7 +76,7 @@ fn batch_of_generated_worlds_matches_single_runs() {
             line.starts_with(&format!("{name},")),
             "CSV and JSON rows in the same order"
         );
-        assert_eq!(row["planner"], "paper");
+        let planner = row["planner"].as_str().unwrap();
         sizes.insert(row["width"].as_u64().unwrap());
         let shortest = row["shortest"]
             .as_u64()
@@ -77,11 +86,13 @@ fn batch_of_generated_worlds_matches_single_runs() {
         }
         // The same world on its own.
         let file = row["file"].as_str().unwrap();
-        let single = d.path().join(format!("single-{name}"));
+        let single = d.path().join(format!("single-{planner}-{name}"));
         let o = hipponav(&[
             "run",
             "--world",
             file,
+            "--planner",
+            planner,
             "--out",
             single.to_str().unwrap(),
             "-q",
@@ -99,7 +110,13 @@ fn batch_of_generated_worlds_matches_single_runs() {
         assert_eq!(row["iterations"], s["iterations"], "{name}");
         assert_eq!(row["ticks"], s["ticks"], "{name}");
     }
+    assert_eq!(rows.iter().filter(|r| r["planner"] == "paper").count(), 6);
     assert_eq!(sizes.len(), 6, "sizes spread over 6x6..12x12: {sizes:?}");
+    // The wavefront planner reaches the goal on every (solvable) generated world.
+    assert!(rows
+        .iter()
+        .filter(|r| r["planner"] == "wavefront")
+        .all(|r| r["outcome"] == "reached"));
 }
 
 #[test]

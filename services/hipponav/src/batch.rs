@@ -5,6 +5,7 @@ use anyhow::Context;
 use experiment::{run_world, RunOptions};
 use nav::record::Recorder;
 use nav::{Config, World};
+use runtime::cli::PlannerArg;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -35,10 +36,11 @@ pub struct Args {
     /// Seed of the first generated world (world i uses seed + 1000·i).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Planner (`paper`: the paper's controller, docs/controller.md; `wavefront`: the
-    /// spiking wavefront planner, docs/wavefront.md).
-    #[arg(long, value_enum, default_value = "paper")]
-    pub planner: Planner,
+    /// Planners (comma-separated or repeated): `paper` (the paper's controller,
+    /// docs/controller.md), `wavefront` (the spiking wavefront planner,
+    /// docs/wavefront.md). Every world runs once per planner.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "paper")]
+    pub planner: Vec<PlannerArg>,
     /// Worlds run at once (threads).
     #[arg(long, short = 'j', default_value_t = 2)]
     pub jobs: usize,
@@ -53,21 +55,11 @@ pub struct Args {
     pub quiet: bool,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Planner {
-    /// The paper's navigation controller.
-    Paper,
-    /// The spiking wavefront planner.
-    Wavefront,
-}
-
-impl Planner {
-    pub fn name(self) -> &'static str {
-        match self {
-            Planner::Paper => "paper",
-            Planner::Wavefront => "wavefront",
-        }
+/// The name of a planner in rows and the plot legend.
+pub fn planner_name(p: PlannerArg) -> &'static str {
+    match p {
+        PlannerArg::Paper => "paper",
+        PlannerArg::Wavefront => "wavefront",
     }
 }
 
@@ -177,14 +169,11 @@ pub fn generated(
     World::generate(lerp(w0, w1), lerp(h0, h1), density, seed + 1000 * i as u64)
 }
 
-fn run_one(world: &World, file: &str, planner: Planner, max_iterations: Option<u64>) -> Row {
+fn run_one(world: &World, file: &str, planner: PlannerArg, max_iterations: Option<u64>) -> Row {
     let opts = RunOptions {
         config: Config {
             max_iterations,
-            planner: match planner {
-                Planner::Paper => nav::Planner::Paper,
-                Planner::Wavefront => nav::Planner::Wavefront,
-            },
+            planner: planner.into(),
             ..Config::default()
         },
         ..RunOptions::default()
@@ -199,7 +188,7 @@ fn run_one(world: &World, file: &str, planner: Planner, max_iterations: Option<u
     let mut row = Row {
         world: world.name.clone(),
         file: file.to_string(),
-        planner: planner.name(),
+        planner: planner_name(planner),
         width: world.width,
         height: world.height,
         outcome: "failed",
@@ -281,7 +270,7 @@ pub fn summary(rows: &[Row]) -> (String, serde_json::Value) {
     let mut planners: Vec<&str> = rows.iter().map(|r| r.planner).collect();
     planners.dedup();
     let mut table = String::from(
-        "planner  worlds reached unachievable failed | iterations med p90 | ticks med p90 | path/shortest med p90 | wall s med p90\n",
+        "planner   worlds reached unachievable failed | iterations med p90 | ticks med p90 | path/shortest med p90 | wall s med p90\n",
     );
     let mut js = serde_json::Map::new();
     for p in planners {
@@ -295,7 +284,7 @@ pub fn summary(rows: &[Row]) -> (String, serde_json::Value) {
         let ratio = col(&|r| r.path_length as f64 / r.shortest.unwrap_or(1).max(1) as f64);
         let wall = col(&|r| r.wall_s);
         table.push_str(&format!(
-            "{p:<8} {:>6} {:>7} {:>12} {:>6} | {:>10.0} {:>5.0} | {:>9.0} {:>7.0} | {:>17.2} {:>5.2} | {:>8.2} {:>5.2}\n",
+            "{p:<9} {:>6} {:>7} {:>12} {:>6} | {:>10.0} {:>5.0} | {:>9.0} {:>7.0} | {:>17.2} {:>5.2} | {:>8.2} {:>5.2}\n",
             of.len(),
             n("reached"),
             n("unachievable"),
@@ -377,7 +366,13 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
             jobs.push((w, f.display().to_string()));
         }
     }
-    let rows = run_all(&jobs, a.planner, a.jobs, a.max_iterations, !a.quiet);
+    let mut planners: Vec<PlannerArg> = Vec::new();
+    for p in &a.planner {
+        if !planners.contains(p) {
+            planners.push(*p);
+        }
+    }
+    let rows = run_all(&jobs, &planners, a.jobs, a.max_iterations, !a.quiet);
     write_outputs(&a.out, &rows)?;
     let (table, _) = summary(&rows);
     print!("{table}");
@@ -392,18 +387,19 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
     Ok(if failed.is_empty() { 0 } else { 1 })
 }
 
-/// Run every world, `jobs` at a time; rows in the order of `worlds`.
+/// Run every world with every planner, `jobs` at a time; rows planner by planner,
+/// each in the order of `worlds`.
 pub fn run_all(
     worlds: &[(World, String)],
-    planner: Planner,
+    planners: &[PlannerArg],
     jobs: usize,
     max_iterations: Option<u64>,
     progress: bool,
 ) -> Vec<Row> {
     let next = Arc::new(AtomicUsize::new(0));
     let done = Arc::new(AtomicUsize::new(0));
-    let rows: Arc<Mutex<Vec<Option<Row>>>> = Arc::new(Mutex::new(vec![None; worlds.len()]));
-    let n = worlds.len();
+    let n = worlds.len() * planners.len();
+    let rows: Arc<Mutex<Vec<Option<Row>>>> = Arc::new(Mutex::new(vec![None; n]));
     let t0 = std::time::Instant::now();
     std::thread::scope(|s| {
         for _ in 0..jobs.clamp(1, n.max(1)) {
@@ -413,14 +409,15 @@ pub fn run_all(
                 if i >= n {
                     break;
                 }
-                let (w, f) = &worlds[i];
-                let row = run_one(w, f, planner, max_iterations);
+                let (w, f) = &worlds[i % worlds.len()];
+                let row = run_one(w, f, planners[i / worlds.len()], max_iterations);
                 let k = done.fetch_add(1, Ordering::SeqCst) + 1;
                 if progress {
                     eprintln!(
-                        "[{k:>4}/{n}] {:>5.1}% {:>7.1} s  {}: {} in {} iterations, path {} (shortest {})",
+                        "[{k:>4}/{n}] {:>5.1}% {:>7.1} s  {} {}: {} in {} iterations, path {} (shortest {})",
                         100.0 * k as f64 / n as f64,
                         t0.elapsed().as_secs_f64(),
+                        row.planner,
                         row.world,
                         row.outcome,
                         row.iterations,
