@@ -111,6 +111,7 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
     let mut plan = manifest
         .resolve(args.out.as_deref(), &bins)
         .map_err(exit::permanent)?;
+    let fresh_domain = args.bus_prefix.as_deref().is_none_or(|s| s.is_empty());
     plan.bus_prefix = Some(match args.bus_prefix.as_deref().filter(|s| !s.is_empty()) {
         Some(p) => p.to_string(),
         None => fresh_prefix(),
@@ -186,6 +187,16 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
     }
     let report = supervisor::run(&plan, opts)?;
     drop(held);
+    let gone = |s: &str| matches!(s, "exited" | "failed" | "not-started");
+    if fresh_domain && report.processes.iter().all(|p| gone(&p.state)) {
+        // Our own namespace, every process gone: leave nothing behind.
+        if let Some(p) = &plan.bus_prefix {
+            match bus::remove_domain(p) {
+                Ok(n) => tracing::debug!(prefix = %p, removed = n, "bus domain removed"),
+                Err(e) => tracing::debug!(prefix = %p, "removing the bus domain: {e}"),
+            }
+        }
+    }
     let verdict = verdict(&plan, &report);
     print_summary(&plan, &report, &report_path, &verdict);
     Ok(verdict.exit_code())
@@ -209,7 +220,8 @@ fn fresh_prefix() -> String {
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.subsec_nanos())
         .unwrap_or(0);
-    format!("hn{}x{:x}", std::process::id(), nanos & 0xfff)
+    // The `_` ends the prefix: no other launch's prefix starts with this one.
+    format!("hn{}x{:x}_", std::process::id(), nanos & 0xfff)
 }
 
 /// Everything this run takes exclusively: the processes' claims and its bus

@@ -577,6 +577,49 @@ impl<T: Message> Waitable for Subscriber<T> {
     }
 }
 
+/// Removes what a finished bus domain left on disk: iceoryx2's files under
+/// /dev/shm and /tmp/iceoryx2 whose names start with `prefix` (its management
+/// segment, services and nodes of processes that were killed) and the sleepers
+/// board. Call only when no process of the domain runs any more. Leftovers make
+/// every later node creation slower: iceoryx2 lists and stats these directories
+/// (docs/NOTES.md, "bus latency"). Returns the number of entries removed.
+pub fn remove_domain(prefix: &str) -> std::io::Result<usize> {
+    if prefix.is_empty() {
+        return Ok(0);
+    }
+    let mut n = 0;
+    for dir in ["/dev/shm", "/tmp/iceoryx2"] {
+        n += remove_prefixed(std::path::Path::new(dir), prefix)?;
+    }
+    Ok(n)
+}
+
+fn remove_prefixed(dir: &std::path::Path, prefix: &str) -> std::io::Result<usize> {
+    let rd = match std::fs::read_dir(dir) {
+        Ok(rd) => rd,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(e),
+    };
+    let mut n = 0;
+    for e in rd.flatten() {
+        let path = e.path();
+        let is_dir = e.file_type().map(|t| t.is_dir()).unwrap_or(false);
+        if e.file_name().to_string_lossy().starts_with(prefix) {
+            let r = if is_dir {
+                std::fs::remove_dir_all(&path)
+            } else {
+                std::fs::remove_file(&path)
+            };
+            if r.is_ok() {
+                n += 1;
+            }
+        } else if is_dir {
+            n += remove_prefixed(&path, prefix)?;
+        }
+    }
+    Ok(n)
+}
+
 /// Lowers the calling thread's timer slack to 1 µs (Linux), so short timeouts
 /// of `recv_timeout` / [`wait_any`] end within a few tens of µs instead of
 /// ~50-100 µs late. For real-time loops (the core's 1 ms ticks); costs some
