@@ -52,6 +52,28 @@ impl IpcNode {
         // Not Config::global_config(): it looks for a config file and warns on stderr when
         // there is none; hipponav configures iceoryx2 through BusConfig only.
         let mut config = Config::default();
+        // iceoryx2 keeps its static service and node files under /tmp/iceoryx2 by
+        // default; on a disk-backed /tmp every create/open/fsync of them costs tens
+        // of µs and a process start opens ~100 of them. tmpfs makes it cheap
+        // (docs/NOTES.md, "bus latency"). HIPPONAV_BUS_ROOT overrides (e.g. to meet
+        // iceoryx2's own tools at /tmp/iceoryx2/).
+        let root = std::env::var("HIPPONAV_BUS_ROOT")
+            .ok()
+            .filter(|r| !r.trim().is_empty())
+            .unwrap_or_else(|| ROOT.to_string());
+        let root = if root.ends_with('/') {
+            root
+        } else {
+            format!("{root}/")
+        };
+        config
+            .global
+            .set_root_path(
+                &Path::new(root.as_bytes()).map_err(|e| BusError::InvalidName {
+                    name: root.clone(),
+                    detail: format!("HIPPONAV_BUS_ROOT: not a valid path: {e:?}"),
+                })?,
+            );
         if let Some(prefix) = &cfg.prefix {
             config.global.prefix =
                 FileName::new(prefix.as_bytes()).map_err(|e| BusError::InvalidName {
@@ -444,6 +466,9 @@ impl<T: Message> IpcSub<T> {
         &self.listener
     }
 }
+
+/// Where iceoryx2's files go unless `HIPPONAV_BUS_ROOT` says otherwise.
+pub(crate) const ROOT: &str = "/dev/shm/iceoryx2/";
 
 /// Longest a blocked receive sleeps before it looks at its queue again.
 const RECHECK: Duration = Duration::from_millis(50);
