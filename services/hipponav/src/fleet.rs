@@ -361,14 +361,6 @@ impl Station {
     }
 }
 
-fn fresh_prefix() -> String {
-    let t = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_millis() % 1_000_000_000)
-        .unwrap_or(0);
-    format!("fleet{}t{t}", std::process::id())
-}
-
 pub fn main(a: Args) -> anyhow::Result<i32> {
     crate::console::set_level(a.quiet, 0);
     let perm = |e: anyhow::Error| runtime::exit::permanent(e);
@@ -426,7 +418,7 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
         Domains::Separate => Some(Station::open(zport)?),
         Domains::Shared => None,
     };
-    let prefix = fresh_prefix();
+    let prefix = bus::fresh_prefix("fleet");
     say!(
         "hipponav fleet {}: {} robots ({}) on {} {}×{}, {} bus domains, out {}",
         a.file.display(),
@@ -519,6 +511,11 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
         }
     }
     let wall = t0.elapsed().as_secs_f64();
+    // Every robot's launch has ended: remove the fleet's domains (`prefix`, or
+    // `prefix<robot>` each), as a launch does with its own.
+    if let Err(e) = bus::remove_domain(&prefix) {
+        tracing::debug!(%prefix, "removing the bus domains: {e}");
+    }
     if !failed.is_empty() {
         bail!(
             "robots failed (outputs in {}): {}",

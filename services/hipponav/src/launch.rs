@@ -114,7 +114,7 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
     let fresh_domain = args.bus_prefix.as_deref().is_none_or(|s| s.is_empty());
     plan.bus_prefix = Some(match args.bus_prefix.as_deref().filter(|s| !s.is_empty()) {
         Some(p) => p.to_string(),
-        None => fresh_prefix(),
+        None => bus::fresh_prefix("hn"),
     });
     let claims = run_claims(&plan);
 
@@ -211,17 +211,6 @@ fn viewer_url(plan: &Plan) -> Option<String> {
         .find(|w| w[0] == "--listen")
         .map_or(webview::DEFAULT_LISTEN.to_string(), |w| w[1].clone());
     Some(format!("http://{listen}/"))
-}
-
-/// A bus namespace of this launch alone (pid + a little of the clock, so a
-/// reused pid does not meet a crashed run's leftovers).
-fn fresh_prefix() -> String {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.subsec_nanos())
-        .unwrap_or(0);
-    // The `_` ends the prefix: no other launch's prefix starts with this one.
-    format!("hn{}x{:x}_", std::process::id(), nanos & 0xfff)
 }
 
 /// Everything this run takes exclusively: the processes' claims and its bus

@@ -577,6 +577,18 @@ impl<T: Message> Waitable for Subscriber<T> {
     }
 }
 
+/// A bus namespace (iceoryx2 prefix) of this process alone: `tag`, the pid and
+/// a little of the clock (a reused pid does not meet a crashed run's
+/// leftovers), ending in `_` so that no other such prefix starts with it and
+/// [`remove_domain`] removes exactly its files.
+pub fn fresh_prefix(tag: &str) -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    format!("{tag}{}x{:x}_", std::process::id(), nanos & 0xfff)
+}
+
 /// Removes what a finished bus domain left on disk: iceoryx2's files under
 /// /dev/shm and /tmp/iceoryx2 whose names start with `prefix` (its management
 /// segment, services and nodes of processes that were killed) and the sleepers
