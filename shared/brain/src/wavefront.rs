@@ -67,14 +67,8 @@ pub struct Wavefront {
 
 impl Wavefront {
     pub fn new(width: u32, height: u32, params: WaveParams) -> Result<Wavefront, BuildError> {
-        let n = width as u64 * height as u64;
-        if width == 0 || height == 0 || !(2..=(1 << 20)).contains(&n) {
-            return Err(BuildError::Grid {
-                width,
-                height,
-                why: "need 2 <= W*H <= 2^20".into(),
-            });
-        }
+        // The same grid limits as every other brain network.
+        let n = crate::layout(width, height)?.positions();
         if params.delay == 0 || params.delay > 1000 {
             return Err(BuildError::Grid {
                 width,
@@ -82,7 +76,6 @@ impl Wavefront {
                 why: format!("wave delay {} must be 1..=1000 ticks", params.delay),
             });
         }
-        let n = n as u32;
         let mut net = Network::new();
         let stim = net.injector("Wave.Goal", n)?;
         let cell_params = LifParams {

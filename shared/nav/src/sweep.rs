@@ -14,29 +14,42 @@ pub fn sweep_core(
     core: &mut dyn CoreIo,
     layout: Layout,
 ) -> Result<(Vec<u8>, Vec<Spike>), NavError> {
-    let n = layout.positions();
     let mut spikes = Vec::new();
     let mut by_tick: BTreeMap<u64, Vec<u32>> = BTreeMap::new();
-    // inject in chunks so huge grids do not queue everything at once
-    let chunk = 1024u32;
-    let mut p = 1u32;
-    while p <= n {
-        let hi = (p + chunk - 1).min(n);
-        let mut inj = Vec::new();
-        for q in p..=hi {
-            inj.extend(layout.recall(SWEEP_START + SWEEP_SPACING * (q - 1) as u64, q));
-        }
-        core.inject(&inj)?;
+    sweep_chunks(layout, SWEEP_START, |inj, _, hi| {
+        core.inject(inj)?;
         let end = SWEEP_START + SWEEP_SPACING * hi as u64 - 1;
         core.run_until(end, &mut |s: Spike| {
             if s.pop == Population::Ol {
                 by_tick.entry(s.tick).or_default().push(s.neuron);
             }
             spikes.push(s);
-        })?;
+        })
+    })?;
+    Ok((decode_sweep(layout, &by_tick), spikes))
+}
+
+/// The recalls of a sweep whose first recall is at tick `start`, position q at
+/// `start + SWEEP_SPACING·(q−1)`, handed to `f(injections, first, last)` in
+/// chunks of positions so huge grids do not queue everything at once.
+pub fn sweep_chunks(
+    layout: Layout,
+    start: u64,
+    mut f: impl FnMut(&[(u64, u32)], u32, u32) -> Result<(), NavError>,
+) -> Result<(), NavError> {
+    const CHUNK: u32 = 1024;
+    let n = layout.positions();
+    let mut p = 1u32;
+    while p <= n {
+        let hi = (p + CHUNK - 1).min(n);
+        let mut inj = Vec::new();
+        for q in p..=hi {
+            inj.extend(layout.recall(start + SWEEP_SPACING * (q - 1) as u64, q));
+        }
+        f(&inj, p, hi)?;
         p = hi + 1;
     }
-    Ok((decode_sweep(layout, &by_tick), spikes))
+    Ok(())
 }
 
 /// docs/model.md#memory-sweep decoding of OL spikes grouped by tick.

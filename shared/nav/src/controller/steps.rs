@@ -67,7 +67,7 @@ impl Controller {
         self.simulate_until(core, obs, next, None)
     }
 
-    fn learn_cell(
+    pub(super) fn learn_cell(
         &mut self,
         core: &mut dyn CoreIo,
         obs: &mut dyn Observer,

@@ -44,8 +44,8 @@ impl Controller {
         c: Cell,
         k: u8,
     ) -> Result<(), NavError> {
+        self.learn_cell(core, obs, c, k)?;
         let p = self.st.task.pos(c);
-        self.learn(core, obs, p, k)?;
         self.ws().known[p as usize - 1] = k;
         Ok(())
     }
@@ -90,23 +90,14 @@ impl Controller {
         obs: &mut dyn Observer,
     ) -> Result<Vec<u8>, NavError> {
         self.catch_up(core);
-        let n = self.layout.positions();
         let s = self.st.tick;
-        let spacing = crate::sweep::SWEEP_SPACING;
         let mut win = Window::default();
-        let chunk = 1024u32;
-        let mut p = 1u32;
-        while p <= n {
-            let hi = (p + chunk - 1).min(n);
-            let mut inj = Vec::new();
-            for q in p..=hi {
-                inj.extend(self.layout.recall(s + spacing * (q - 1) as u64, q));
-            }
-            core.inject(&inj)?;
+        crate::sweep::sweep_chunks(self.layout, s, |inj, p, hi| {
+            core.inject(inj)?;
             self.st.counts.recalls += (hi - p + 1) as u64;
-            self.simulate_until(core, obs, s + spacing * hi as u64, Some(&mut win))?;
-            p = hi + 1;
-        }
+            let end = s + crate::sweep::SWEEP_SPACING * hi as u64;
+            self.simulate_until(core, obs, end, Some(&mut win))
+        })?;
         let mut by_tick: BTreeMap<u64, Vec<u32>> = BTreeMap::new();
         for (t, id) in win.ol {
             by_tick.entry(t).or_default().push(id);
