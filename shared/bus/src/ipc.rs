@@ -27,6 +27,7 @@ use iceoryx2::service::builder::publish_subscribe::{
 use iceoryx2::service::port_factory::{event as ev, publish_subscribe as ps};
 use std::os::fd::AsRawFd;
 use std::os::unix::net::UnixStream;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -200,10 +201,9 @@ pub(crate) struct IpcPub<T: Message> {
     topic: String,
     timeout: Duration,
     linger: Duration,
-    last_send: Mutex<Option<Instant>>,
-    /// Subscriber count at the last send and when it last changed (or this
-    /// publisher was created).
-    subs_seen: Mutex<(usize, Instant)>,
+    /// [`sleepers::mono_ns`] of the last send (0: none) and of the creation.
+    last_send: AtomicU64,
+    created: u64,
 }
 
 impl<T: Message> Drop for IpcPub<T> {
@@ -211,18 +211,28 @@ impl<T: Message> Drop for IpcPub<T> {
         // iceoryx2 reclaims a dropped publisher's samples from subscribers that have
         // not connected to it yet (they connect on their next receive, i.e. µs after
         // the wake-up): give them that moment instead of losing the last messages.
-        // A subscriber connects at its first receive after this publisher (or it)
-        // appeared; every receive loop here polls at least every RECHECK, so
-        // subscribers older than `linger` are connected already and the drop need
-        // not wait for them: only a recent send to a recent subscriber does.
-        let last = *self.last_send.lock().unwrap_or_else(|e| e.into_inner());
-        let (_, changed) = *self.subs_seen.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some(t) = last {
-            let until = (t + self.linger).min(changed + self.linger);
-            let now = Instant::now();
-            if until > now {
-                std::thread::sleep(until - now);
-            }
+        // Every receive loop here polls at least every RECHECK, so a subscriber is
+        // connected `linger` after it or this publisher appeared; only those newer
+        // than that, and sent to, are waited for. Their creation time comes from the
+        // shared board, since it may be in another process and after the last send.
+        let last = self.last_send.load(Ordering::Relaxed);
+        if last == 0 {
+            return;
+        }
+        let linger = self.linger.as_nanos() as u64;
+        let mut until = self.created + linger;
+        let newest = self.asleep.last_subscribed();
+        if newest <= last {
+            until = until.max(newest + linger);
+        }
+        let now = sleepers::mono_ns();
+        if until > now {
+            tracing::debug!(
+                topic = %self.topic,
+                wait_us = (until - now) / 1000,
+                "dropped publisher lingers for a recent subscriber"
+            );
+            std::thread::sleep(Duration::from_nanos(until - now));
         }
     }
 }
@@ -265,8 +275,8 @@ impl<T: Message> IpcPub<T> {
             topic: topic.to_string(),
             timeout,
             linger: cfg.linger,
-            last_send: Mutex::new(None),
-            subs_seen: Mutex::new((usize::MAX, Instant::now())),
+            last_send: AtomicU64::new(0),
+            created: sleepers::mono_ns(),
         })
     }
 
@@ -298,15 +308,7 @@ impl<T: Message> IpcPub<T> {
             }
             r => r,
         };
-        let now = Instant::now();
-        *self.last_send.lock().unwrap_or_else(|e| e.into_inner()) = Some(now);
-        {
-            let n = self.subscribers();
-            let mut seen = self.subs_seen.lock().unwrap_or_else(|e| e.into_inner());
-            if seen.0 != n {
-                *seen = (n, now);
-            }
-        }
+        self.last_send.store(sleepers::mono_ns(), Ordering::Relaxed);
         // Notify even after a partial delivery: the others did get the message.
         // Spinning receivers find the sample without the wake-up (sleepers.rs).
         let notified = if self.asleep.anyone_asleep() {
@@ -379,6 +381,10 @@ impl<T: Message> IpcSub<T> {
     pub(crate) fn new(node: &IpcNode, topic: &str, cfg: &BusConfig) -> Result<Self, BusError> {
         let service = node.pubsub::<T>(topic, cfg)?;
         let event = node.event(topic, cfg)?;
+        // Stamped before the subscriber exists: a send it can receive comes after
+        // the stamp, so a dropped publisher sees it as recent (see IpcPub's Drop).
+        let asleep = node.sleepers.slot(topic);
+        asleep.subscribed();
         let subscriber = service
             .subscriber_builder()
             .buffer_size(cfg.buffer_for::<T>())
@@ -397,7 +403,7 @@ impl<T: Message> IpcSub<T> {
         Ok(Self {
             subscriber,
             listener,
-            asleep: node.sleepers.slot(topic),
+            asleep,
             spin: cfg.spin,
             _service: service,
             _event: event,

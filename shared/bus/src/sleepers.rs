@@ -1,4 +1,5 @@
-//! Who is asleep on a topic: one shared counter per topic, so that a publisher
+//! Who is asleep on a topic (and when it last gained a subscriber): one shared
+//! counter per topic, so that a publisher
 //! notifies (a `sendto` per listener, ~1.5 µs) only when some receiver is
 //! actually blocked in the kernel. A receiver that spins sees the sample in
 //! shared memory by itself; notifying it anyway was most of the hybrid wait's
@@ -17,15 +18,17 @@
 use crate::BusError;
 use std::os::fd::AsRawFd;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
 
-/// Slots per bus domain (16 KiB file).
+/// Slots per bus domain. The file holds the sleeper counters (16 KiB), then
+/// per slot the CLOCK_MONOTONIC time its newest subscriber was created (32 KiB).
 const SLOTS: usize = 4096;
-const LEN: usize = SLOTS * std::mem::size_of::<AtomicU32>();
+const COUNTERS: usize = SLOTS * std::mem::size_of::<AtomicU32>();
+const LEN: usize = COUNTERS + SLOTS * std::mem::size_of::<AtomicU64>();
 
 pub(crate) struct Board {
-    ptr: *mut AtomicU32,
+    ptr: *mut u8,
 }
 
 // SAFETY: the mapping is only ever accessed through atomics.
@@ -96,6 +99,18 @@ impl Board {
     }
 }
 
+/// CLOCK_MONOTONIC in ns: one clock for every process of the host, unlike
+/// `Instant`, whose value cannot be shared.
+pub(crate) fn mono_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid timespec to write; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 #[derive(Clone)]
 pub(crate) struct Slot {
     board: Arc<Board>,
@@ -104,9 +119,31 @@ pub(crate) struct Slot {
 
 impl Slot {
     fn counter(&self) -> &AtomicU32 {
-        // SAFETY: index < SLOTS; the page-aligned mapping of LEN bytes lives as long
-        // as the board this slot holds; AtomicU32 has u32's layout.
-        unsafe { &*self.board.ptr.add(self.index) }
+        // SAFETY: index < SLOTS, so the 4 bytes lie in the page-aligned mapping of
+        // LEN bytes, which lives as long as the board this slot holds; 4-aligned.
+        unsafe { &*self.board.ptr.add(self.index * 4).cast::<AtomicU32>() }
+    }
+
+    fn stamp(&self) -> &AtomicU64 {
+        // SAFETY: as in `counter`; COUNTERS is a multiple of 8, so 8-aligned.
+        unsafe {
+            &*self
+                .board
+                .ptr
+                .add(COUNTERS + self.index * 8)
+                .cast::<AtomicU64>()
+        }
+    }
+
+    /// A subscriber of this topic was just created (in any process).
+    pub(crate) fn subscribed(&self) {
+        self.stamp().fetch_max(mono_ns(), Ordering::SeqCst);
+    }
+
+    /// When the newest subscriber of this topic (or of one sharing the slot) was
+    /// created, in [`mono_ns`]; 0 if never.
+    pub(crate) fn last_subscribed(&self) -> u64 {
+        self.stamp().load(Ordering::SeqCst)
     }
 
     /// A receiver is about to sleep. Check the queue again after this.

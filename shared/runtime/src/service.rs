@@ -83,7 +83,7 @@ pub struct Service {
     name: &'static str,
     common: CommonArgs,
     stop: Arc<AtomicBool>,
-    status: Option<Publisher<Status>>,
+    status: Option<Arc<Publisher<Status>>>,
     /// The last lifecycle state published (a final state is published once).
     last: Option<ServiceState>,
 }
@@ -125,9 +125,10 @@ impl Service {
     /// lifecycle is published from this node.
     pub fn bus(&mut self) -> anyhow::Result<Bus> {
         let cfg = self.common.bus_config();
-        let bus = Bus::iceoryx2_with(&self.common.robot, self.name, cfg.clone())?;
-        bus::heartbeat::spawn_with(&self.common.robot, self.name, bus::heartbeat::PERIOD, cfg);
-        self.status = Some(bus.publisher(topics::STATUS)?);
+        let bus = Bus::iceoryx2_with(&self.common.robot, self.name, cfg)?;
+        let status = Arc::new(bus.publisher(topics::STATUS)?);
+        bus::heartbeat::spawn_shared(Arc::downgrade(&status), self.name, bus::heartbeat::PERIOD);
+        self.status = Some(status);
         self.publish(ServiceState::Starting, "");
         Ok(bus)
     }
