@@ -23,7 +23,14 @@ pub struct BusCore {
     pub lead: Option<u64>,
     /// The newest core tick heard of (any `reached`) and when.
     heard: Option<(u64, Instant)>,
+    /// Wall time spent in grants: sent → the core's Reached (its simulation plus
+    /// the bus both ways).
+    pub in_grants: Duration,
 }
+
+/// How often a grant's wait drains the spike queue at the latest (the queue
+/// holds thousands of batches; the core publishes at most a few per tick).
+const SPIKE_POLL: Duration = Duration::from_millis(1);
 
 fn core_err(e: impl std::fmt::Display) -> NavError {
     NavError::Core(e.to_string())
@@ -33,7 +40,10 @@ impl BusCore {
     pub fn open(bus: &Bus, timeout: Duration, peers: Shared) -> anyhow::Result<BusCore> {
         Ok(BusCore {
             // Subscribers first: nothing the core answers may be missed.
-            spikes: bus.subscriber(topics::CORE_SPIKES)?,
+            // Read in full when Reached arrives; a wake-up per batch only cost the
+            // core a notify and this process a reschedule. Polled often enough
+            // that the core never waits on a full queue.
+            spikes: bus.subscriber(topics::CORE_SPIKES)?.polled(SPIKE_POLL),
             reached: bus.subscriber(topics::CORE_REACHED)?,
             inject: bus.publisher(topics::CORE_INJECT)?,
             grant: bus.publisher(topics::CORE_GRANT)?,
@@ -46,6 +56,7 @@ impl BusCore {
             restores: 0,
             lead: None,
             heard: None,
+            in_grants: Duration::ZERO,
         })
     }
 
@@ -74,7 +85,19 @@ impl BusCore {
             })
             .map_err(core_err)?;
         self.grants += 1;
-        let deadline = Instant::now() + self.timeout;
+        let sent = Instant::now();
+        let r = self.await_reached(seq, until, sent + self.timeout, sink);
+        self.in_grants += sent.elapsed();
+        r
+    }
+
+    fn await_reached(
+        &mut self,
+        seq: u64,
+        until: u64,
+        deadline: Instant,
+        sink: &mut dyn FnMut(Spike),
+    ) -> Result<Reached, NavError> {
         loop {
             let now = Instant::now();
             if now >= deadline {

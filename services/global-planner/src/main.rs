@@ -117,7 +117,14 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<bool> {
     };
     let opts = Options {
         config,
-        store: a.store.clone(),
+        // A first start in a launch resumes nothing: a database left in the output
+        // directory belongs to an earlier run (the map-store starting beside this
+        // process resets it), so it must not be read even before that reset.
+        store: if runtime::service::Start::of_env() == runtime::service::Start::First {
+            None
+        } else {
+            a.store.clone()
+        },
         use_store: !a.no_map_store,
         startup_timeout: Duration::from_millis(a.startup_timeout_ms),
         core_timeout: Duration::from_millis(a.core_timeout_ms),

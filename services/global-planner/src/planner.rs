@@ -118,6 +118,12 @@ pub struct Phases {
     pub loop_s: f64,
     /// Last step → outputs written by the map-store and the core finished.
     pub finish_s: f64,
+    /// Of the whole run: in grants (sent → the core's Reached: its simulation
+    /// and the bus both ways) and in robot requests (sent → reply).
+    pub in_grants_s: f64,
+    pub in_robot_s: f64,
+    /// This process's blocking receives: found while spinning / slept.
+    pub bus_waits: bus::WaitStats,
 }
 
 /// Robot services answer a repeated seq from a cache, so a restarted planner must not
@@ -560,6 +566,9 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         startup_s,
         loop_s,
         finish_s: summary.wall_s - startup_s - loop_s,
+        in_grants_s: core.in_grants.as_secs_f64(),
+        in_robot_s: robot.in_requests.as_secs_f64(),
+        bus_waits: bus::wait_stats(),
     };
     let out = Outcome {
         summary,

@@ -14,6 +14,8 @@ pub struct BusRobot {
     /// Where the planner believes the robot's body is (cell, heading).
     pub body: Body,
     peers: Shared,
+    /// Wall time spent in scans and moves (request → reply).
+    pub in_requests: std::time::Duration,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -66,6 +68,7 @@ impl BusRobot {
                 heading: Heading::Down,
             },
             peers,
+            in_requests: std::time::Duration::ZERO,
         })
     }
 
@@ -123,18 +126,18 @@ fn reading(r: Reading) -> Reading {
 impl RobotIo for BusRobot {
     fn scan(&mut self) -> Result<[Reading; 3], NavError> {
         let peers = self.peers.clone();
-        let r = self
-            .client
-            .scan_watching(&mut Restarts(&peers))
-            .map_err(robot_err)?;
-        Ok(r.map(reading))
+        let t = std::time::Instant::now();
+        let r = self.client.scan_watching(&mut Restarts(&peers));
+        self.in_requests += t.elapsed();
+        Ok(r.map_err(robot_err)?.map(reading))
     }
 
     fn step(&mut self, dir: Heading) -> Result<(), NavError> {
         let peers = self.peers.clone();
-        self.client
-            .step_watching(dir, &mut Restarts(&peers))
-            .map_err(robot_err)?;
+        let t = std::time::Instant::now();
+        let r = self.client.step_watching(dir, &mut Restarts(&peers));
+        self.in_requests += t.elapsed();
+        r.map_err(robot_err)?;
         // Dead reckoning, as robot-link does; off the top/left edge the cell is kept
         // (the sim refuses such a move, so only a physical robot gets here).
         if let Some(c) = dir.step(self.body.cell) {

@@ -118,7 +118,7 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
         }
     };
     let store = Store::open(&a.db, a.sync)?;
-    let bus = svc.bus()?;
+    let bus = svc.observer_bus()?;
     let opts = Options {
         out: a.out.clone(),
         decoder: a.decoder,

@@ -153,7 +153,7 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
     let meta = metadata(&args, &robot).map_err(runtime::exit::permanent)?;
     let mut writer = record::Writer::create(&args.file, &robot, &meta)
         .map_err(|e| runtime::exit::permanent(anyhow::anyhow!("{e}")))?;
-    let bus = svc.bus().context("opening the local bus")?;
+    let bus = svc.observer_bus().context("opening the local bus")?;
     let mut taps = Vec::new();
     tap(&bus, topics::CORE_INJECT, &mut taps)?;
     tap(&bus, topics::CORE_GRANT, &mut taps)?;

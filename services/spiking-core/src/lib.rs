@@ -82,6 +82,14 @@ pub struct Stats {
     pub failed_restores: u64,
     pub checkpoint_write_us_total: u64,
     pub checkpoint_write_us_max: u64,
+    /// Lockstep: wall time in grants (injections in → Reached out), and the part
+    /// of it the network simulation took (the rest: publishing, checkpoints).
+    pub grant_us_total: u64,
+    pub simulate_us_total: u64,
+    pub publish_us_total: u64,
+    pub flags_us_total: u64,
+    /// This process's blocking receives (filled in when the stats are logged).
+    pub bus_waits: bus::WaitStats,
 }
 
 pub struct Core {
@@ -106,6 +114,9 @@ pub struct Core {
     /// The clock and injection count at the last CHECKPOINT grant: without a journal a
     /// RESTORE to exactly that point (nothing injected since) is still exact.
     last_checkpoint: Option<(u64, u64)>,
+    /// When core_timing.json was last written (checkpoints refresh it at most
+    /// once per TIMING_EVERY; snapshots and the finish always).
+    timing_written: Option<Instant>,
     rt_started: Option<(Instant, u64)>,
     wall_ms_before: f64,
     ticks_before: u64,
@@ -131,6 +142,9 @@ pub struct Timing {
     pub checkpoint_write_us_max: u64,
     pub restores: u64,
 }
+
+/// Longest a checkpoint leaves core_timing.json unrefreshed.
+const TIMING_EVERY: Duration = Duration::from_secs(1);
 
 fn bus_err(e: BusError) -> anyhow::Error {
     anyhow::anyhow!(e)
@@ -163,6 +177,7 @@ impl Core {
             rebase: false,
             late_us: Vec::new(),
             last_checkpoint: None,
+            timing_written: None,
             rt_started: None,
             wall_ms_before: 0.0,
             ticks_before: 0,
@@ -261,8 +276,12 @@ impl Core {
         }
         let mut out = std::mem::take(&mut self.out);
         out.clear();
+        let t = std::time::Instant::now();
         self.brain.run_until(until, &mut |s| out.push(s));
+        self.stats.simulate_us_total += t.elapsed().as_micros() as u64;
+        let t = std::time::Instant::now();
         let r = self.publish_spikes(&out);
+        self.stats.publish_us_total += t.elapsed().as_micros() as u64;
         self.out = out;
         r
     }
@@ -389,8 +408,17 @@ impl Core {
                 self.stats.checkpoint_write_us_max = self.stats.checkpoint_write_us_max.max(us);
             }
         }
-        if g.flags & (grant_flags::CHECKPOINT | grant_flags::SNAPSHOT | grant_flags::FINISH) != 0 {
+        // A write is a file replaced on disk (~0.3 ms): at every checkpoint that
+        // was a third of a 6×6 run's grant time. What a crash can lose of it is
+        // rewritten by the restarted core.
+        let due = self
+            .timing_written
+            .is_none_or(|t| t.elapsed() >= TIMING_EVERY);
+        if g.flags & (grant_flags::SNAPSHOT | grant_flags::FINISH) != 0
+            || (g.flags & grant_flags::CHECKPOINT != 0 && due)
+        {
             self.write_timing();
+            self.timing_written = Some(Instant::now());
         }
         if g.flags & grant_flags::SNAPSHOT != 0 {
             self.publish_snapshot()?;
@@ -518,11 +546,15 @@ impl Core {
         }
         self.mark_running();
         self.stats.grants += 1;
+        let t = std::time::Instant::now();
         // The planner publishes its injections before the grant; they are queued now.
         self.drain_injects()?;
         self.simulate(g.until)?;
+        let tf = std::time::Instant::now();
         self.finish_flags(&g)?;
+        self.stats.flags_us_total += tf.elapsed().as_micros() as u64;
         self.send_reached(g.seq, 0)?;
+        self.stats.grant_us_total += t.elapsed().as_micros() as u64;
         tracing::debug!(
             now = self.brain.now(),
             batches = self.stats.batches,

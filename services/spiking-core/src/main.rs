@@ -140,6 +140,7 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
     }
     // Core::open announced Status `ready` (every topic open): the launcher waits for it.
     core.run(&svc.stop())?;
+    core.stats.bus_waits = bus::wait_stats();
     tracing::info!(?core.stats, "spiking-core exiting");
     Ok(runtime::exit::OK)
 }

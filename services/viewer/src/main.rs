@@ -45,7 +45,7 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
     // A busy port is permanent (exit 78, not restarted); the viewer is optional in
     // the manifests, so the run goes on without it.
     let server = Server::bind(&a.listen).map_err(runtime::exit::permanent)?;
-    let bus = svc.bus().context("opening the local bus")?;
+    let bus = svc.observer_bus().context("opening the local bus")?;
     // Subscribe before `ready`: the launcher starts the planner after it, so the
     // page sees every map update.
     let source = BusSource::open(&bus).context("subscribing the run's topics")?;

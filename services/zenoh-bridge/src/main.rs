@@ -157,7 +157,7 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
     }
     let cfg = cfg.with_in(&ins);
 
-    let bus = svc.bus().context("opening the local bus")?;
+    let bus = svc.observer_bus().context("opening the local bus")?;
     // A start failure is published as Status `failed` by runtime::service::main.
     let bridge = Bridge::start(&bus, cfg.clone()).context("starting the bridge")?;
     let detail = format!(

@@ -372,6 +372,7 @@ pub(crate) struct IpcSub<T: Message> {
     listener: Listener<Svc>,
     asleep: Slot,
     spin: Duration,
+    poll: Option<Duration>,
     _service: ps::PortFactory<Svc, T, ()>,
     _event: ev::PortFactory<Svc>,
     topic: String,
@@ -405,6 +406,7 @@ impl<T: Message> IpcSub<T> {
             listener,
             asleep,
             spin: cfg.spin,
+            poll: cfg.poll,
             _service: service,
             _event: event,
             topic: topic.to_string(),
@@ -459,6 +461,10 @@ impl<T: Message> IpcSub<T> {
         }
     }
 
+    pub(crate) fn set_poll(&mut self, period: Option<Duration>) {
+        self.poll = period;
+    }
+
     pub(crate) fn has_data(&self) -> Result<bool, BusError> {
         self.subscriber
             .has_samples()
@@ -485,6 +491,7 @@ pub(crate) trait IpcPending {
     fn listener(&self) -> &Listener<Svc>;
     fn asleep(&self) -> &Slot;
     fn spin(&self) -> Duration;
+    fn poll(&self) -> Option<Duration>;
 }
 
 impl<T: Message> IpcPending for IpcSub<T> {
@@ -493,6 +500,9 @@ impl<T: Message> IpcPending for IpcSub<T> {
     }
     fn spin(&self) -> Duration {
         self.spin
+    }
+    fn poll(&self) -> Option<Duration> {
+        self.poll
     }
     fn listener(&self) -> &Listener<Svc> {
         IpcSub::listener(self)
@@ -527,9 +537,28 @@ pub(crate) fn wait_any(subs: &[&dyn IpcPending], timeout: Duration) -> Result<bo
 
 /// Sleeps on the subscribers' listeners, announced on their topics' sleeper
 /// slots so publishers notify; returns at once if data arrived meanwhile.
+/// Counts of this process's blocking waits (see [`crate::wait_stats`]).
+pub(crate) static SPIN_HITS: AtomicU64 = AtomicU64::new(0);
+pub(crate) static SLEEPS: AtomicU64 = AtomicU64::new(0);
+pub(crate) static SLEEP_NS: AtomicU64 = AtomicU64::new(0);
+
 fn sleep_on(subs: &[&dyn IpcPending], timeout: Duration) -> Result<Woke, BusError> {
+    let t = Instant::now();
+    let r = sleep_on_inner(subs, timeout);
+    SLEEPS.fetch_add(1, Ordering::Relaxed);
+    SLEEP_NS.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+    r
+}
+
+fn sleep_on_inner(subs: &[&dyn IpcPending], timeout: Duration) -> Result<Woke, BusError> {
+    // Pollers are not announced (no wake-up per message): they sleep at most
+    // their period and look again.
+    let mut timeout = timeout;
     for s in subs {
-        s.asleep().enter();
+        match s.poll() {
+            Some(p) => timeout = timeout.min(p),
+            None => s.asleep().enter(),
+        }
     }
     let r = (|| {
         // A sample delivered before `enter` was not notified: look once more.
@@ -542,7 +571,9 @@ fn sleep_on(subs: &[&dyn IpcPending], timeout: Duration) -> Result<Woke, BusErro
         wait_readable(&listeners, timeout)
     })();
     for s in subs {
-        s.asleep().leave();
+        if s.poll().is_none() {
+            s.asleep().leave();
+        }
     }
     r
 }
@@ -558,6 +589,7 @@ fn spin_for(subs: &[&dyn IpcPending], start: Instant, budget: Duration) -> Resul
     loop {
         for s in subs {
             if s.has_data()? {
+                SPIN_HITS.fetch_add(1, Ordering::Relaxed);
                 return Ok(true);
             }
         }

@@ -99,6 +99,25 @@ use serde::{de::DeserializeOwned, Serialize};
 use std::fmt::Debug;
 use std::time::{Duration, Instant};
 
+/// This process's blocking receives on iceoryx2 so far: how many found their
+/// message while spinning, how many slept in the kernel, and the time slept.
+/// What a hybrid wait's spin budget buys, measured (the planner reports it).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct WaitStats {
+    pub spin_hits: u64,
+    pub sleeps: u64,
+    pub slept_us: u64,
+}
+
+pub fn wait_stats() -> WaitStats {
+    use std::sync::atomic::Ordering::Relaxed;
+    WaitStats {
+        spin_hits: ipc::SPIN_HITS.load(Relaxed),
+        sleeps: ipc::SLEEPS.load(Relaxed),
+        slept_us: ipc::SLEEP_NS.load(Relaxed) / 1000,
+    }
+}
+
 pub mod heartbeat;
 mod ipc;
 pub use ipc::stop_waker;
@@ -205,7 +224,17 @@ pub struct BusConfig {
     /// core kept busy for up to this long per wait. Default: the
     /// `HIPPONAV_BUS_SPIN_US` environment variable, else [`DEFAULT_SPIN`].
     pub spin: Duration,
+    /// Observers: a blocked receive looks at its queues this often instead of
+    /// asking publishers for a wake-up (`None`: woken by every message). A
+    /// publisher then pays no notify syscall for this receiver and its process is
+    /// not scheduled once per message; the price is up to this much latency.
+    /// Set for map-store, viewer, recorder and bridges (`Service::observer_bus`).
+    pub poll: Option<Duration>,
 }
+
+/// [`BusConfig::poll`] of the observer processes: far below anything a viewer
+/// or a store must react to, far above the ~20 µs spacing of spike batches.
+pub const OBSERVER_POLL: Duration = Duration::from_millis(2);
 
 /// Spin budget of a blocking receive unless configured: covers the reply time
 /// of a peer that answers at once (a lockstep grant over a few ticks, a robot
@@ -229,9 +258,9 @@ pub fn spin_from_env() -> Result<Duration, String> {
 impl Default for BusConfig {
     fn default() -> Self {
         Self {
-            buffer_bytes: 1 << 20,
+            buffer_bytes: 1 << 17,
             min_buffer: 16,
-            max_buffer: 4096,
+            max_buffer: 512,
             // The status topic has the most ports: every service's status and
             // heartbeat publishers, the bridge's, and watchers (planner, launcher,
             // bridge): 8 was too few for a launch with the Zenoh bridge, 16 for one
@@ -247,6 +276,7 @@ impl Default for BusConfig {
             // A malformed value is reported by the services' CLI (CommonArgs), which
             // parses the same variable; here it must not stop a test or a tool.
             spin: spin_from_env().unwrap_or(DEFAULT_SPIN),
+            poll: None,
         }
     }
 }
@@ -498,6 +528,19 @@ pub struct Subscriber<T: Message> {
 impl<T: Message> Subscriber<T> {
     pub fn topic(&self) -> &str {
         &self.topic
+    }
+
+    /// Do not wake this receiver per message: a blocked wait on it looks at the
+    /// queue at least every `period` instead ([`BusConfig::poll`] for one
+    /// subscriber). For a topic drained beside another that ends the wait (the
+    /// planner's spike batches, read in full when the core's Reached arrives):
+    /// the publisher then pays no notify syscall per message. The in-memory bus
+    /// ignores it (its wake-ups cost no syscall).
+    pub fn polled(mut self, period: Duration) -> Self {
+        if let SubInner::Ipc(s) = &mut self.inner {
+            s.set_poll(Some(period));
+        }
+        self
     }
 
     /// The next message, if any, without blocking.

@@ -47,10 +47,12 @@ pub struct CommonArgs {
     /// Hybrid wait: µs a blocking receive spins on its queue before it sleeps in
     /// the kernel (0 = always sleep). Spinning answers a peer that replies at once
     /// in about a µs instead of a kernel wake-up (tens of µs); it keeps a core busy
-    /// for up to this long per wait. Per process in a manifest:
-    /// `env = { HIPPONAV_BUS_SPIN_US = "0" }`.
-    #[arg(long, env = "HIPPONAV_BUS_SPIN_US", value_name = "US", default_value_t = bus::DEFAULT_SPIN.as_micros() as u64)]
-    pub bus_spin_us: u64,
+    /// for up to this long per wait. Default: 100 µs for the processes of the
+    /// lockstep loop (core, planner, robot), 0 for observers (map-store, viewer,
+    /// recorder, bridges), whose spinning would take a core from that loop on a
+    /// small machine. Per process in a manifest: `env = { HIPPONAV_BUS_SPIN_US = "0" }`.
+    #[arg(long, env = "HIPPONAV_BUS_SPIN_US", value_name = "US")]
+    pub bus_spin_us: Option<u64>,
     /// Log filter in `RUST_LOG` syntax (e.g. `warn`, `info,spiking_core=debug`);
     /// logs go to stderr.
     #[arg(
@@ -69,9 +71,18 @@ fn robot_id(s: &str) -> Result<String, String> {
 impl CommonArgs {
     /// The bus configuration of this process (its prefix; default limits).
     pub fn bus_config(&self) -> BusConfig {
+        self.bus_config_spinning(bus::DEFAULT_SPIN)
+    }
+
+    /// [`CommonArgs::bus_config`] with the spin budget `default` unless
+    /// `--bus-spin-us` / `HIPPONAV_BUS_SPIN_US` sets one.
+    pub fn bus_config_spinning(&self, default: std::time::Duration) -> BusConfig {
         BusConfig {
             prefix: self.bus_prefix.clone(),
-            spin: std::time::Duration::from_micros(self.bus_spin_us),
+            spin: self
+                .bus_spin_us
+                .map(std::time::Duration::from_micros)
+                .unwrap_or(default),
             ..BusConfig::default()
         }
     }
@@ -124,7 +135,27 @@ impl Service {
     /// launcher's watchdog) and publish `starting`. Call once; the Status
     /// lifecycle is published from this node.
     pub fn bus(&mut self) -> anyhow::Result<Bus> {
-        let cfg = self.common.bus_config();
+        self.bus_spinning(bus::DEFAULT_SPIN)
+    }
+
+    /// [`Service::bus`] for a process outside the lockstep loop (it stores,
+    /// shows or forwards what others publish): its receives block at once unless
+    /// the spin budget is configured. On a 2-core machine an observer spinning
+    /// after each of thousands of spike batches halved the loop's speed
+    /// (docs/NOTES.md, "Bus latency and launch cost"). It is not woken per
+    /// message either: it drains its queues every [`bus::OBSERVER_POLL`].
+    pub fn observer_bus(&mut self) -> anyhow::Result<Bus> {
+        self.bus_with(BusConfig {
+            poll: Some(bus::OBSERVER_POLL),
+            ..self.common.bus_config_spinning(std::time::Duration::ZERO)
+        })
+    }
+
+    fn bus_spinning(&mut self, default_spin: std::time::Duration) -> anyhow::Result<Bus> {
+        self.bus_with(self.common.bus_config_spinning(default_spin))
+    }
+
+    fn bus_with(&mut self, cfg: BusConfig) -> anyhow::Result<Bus> {
         let bus = Bus::iceoryx2_with(&self.common.robot, self.name, cfg)?;
         let status = Arc::new(bus.publisher(topics::STATUS)?);
         bus::heartbeat::spawn_shared(Arc::downgrade(&status), self.name, bus::heartbeat::PERIOD);

@@ -123,8 +123,8 @@ impl Canvas {
             enc.set_color(png::ColorType::Rgb);
             enc.set_depth(png::BitDepth::Eight);
             let mut w = enc.write_header()?;
-            let data: Vec<u8> = self.px.iter().flatten().copied().collect();
-            w.write_image_data(&data)?;
+            // The pixels are RGB already: no copy of a multi-MB image.
+            w.write_image_data(self.px.as_flattened())?;
         }
         Ok(out)
     }
@@ -422,8 +422,7 @@ pub fn run_figures(p: &RunPicture) -> Result<Vec<(&'static str, Vec<u8>)>, VizEr
         }
     }
     let title = outcome_title(p.name, p.goal_reached, p.iterations);
-    let mut files = vec![(
-        "final_map.png",
+    let map = || {
         map_png(
             p.final_map,
             p.width,
@@ -432,10 +431,10 @@ pub fn run_figures(p: &RunPicture) -> Result<Vec<(&'static str, Vec<u8>)>, VizEr
             p.start,
             p.goal,
             &title,
-        )?,
-    )];
+        )
+    };
     let Some((ol, ppc)) = p.spikes else {
-        return Ok(files);
+        return Ok(vec![("final_map.png", map()?)]);
     };
     let b = p.cue_bits;
     let mut rows = Vec::new();
@@ -463,15 +462,24 @@ pub fn run_figures(p: &RunPicture) -> Result<Vec<(&'static str, Vec<u8>)>, VizEr
         .chain(ppc.iter().map(|&(t, n)| (t, b + 8 + n)))
         .collect();
     let end = p.end_tick.max(1);
-    files.push((
-        "spike_raster.png",
-        raster_png(&rows, &pts, 0, end, &format!("{} - output spikes", p.name))?,
-    ));
-    if let Some(t0) = p.iter1_window {
-        files.push((
-            "spike_raster_iter1.png",
-            raster_png(&rows, &pts, t0, t0 + 120, "Iter. 1 - check map")?,
-        ));
+    // The figures are independent and each is ms of drawing and encoding at the
+    // end of a run (the map-store's Done waits for them): draw them side by side.
+    let (rows, pts) = (&rows, &pts);
+    let (map, raster, iter1) = std::thread::scope(|s| {
+        let map = s.spawn(map);
+        let iter1 = p
+            .iter1_window
+            .map(|t0| s.spawn(move || raster_png(rows, pts, t0, t0 + 120, "Iter. 1 - check map")));
+        let raster = raster_png(rows, pts, 0, end, &format!("{} - output spikes", p.name));
+        let join = |h: std::thread::ScopedJoinHandle<'_, Result<Vec<u8>, VizError>>| {
+            h.join()
+                .unwrap_or_else(|_| Err(VizError::Input("figure thread panicked".into())))
+        };
+        (join(map), raster, iter1.map(join))
+    });
+    let mut files = vec![("final_map.png", map?), ("spike_raster.png", raster?)];
+    if let Some(f) = iter1 {
+        files.push(("spike_raster_iter1.png", f?));
     }
     Ok(files)
 }
