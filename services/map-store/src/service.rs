@@ -139,16 +139,23 @@ impl MapStore {
             ServiceState::Starting,
             "opening topics",
         ));
+        // The planner starts beside this process and begins the run once map/update
+        // and map/checkpoint have a subscriber: open everything else before them,
+        // or the first spikes, weights and poses would go by unrecorded.
+        let spikes = if opts.record_spikes {
+            Some(bus.subscriber(topics::CORE_SPIKES).map_err(be)?)
+        } else {
+            None
+        };
+        let weights = bus.subscriber(topics::CORE_WEIGHTS).map_err(be)?;
+        let poses = bus.subscriber(topics::ROBOT_POSE).map_err(be)?;
+        let checkpoints = bus.subscriber(topics::MAP_CHECKPOINT).map_err(be)?;
         let ms = MapStore {
+            spikes,
+            weights,
+            poses,
+            checkpoints,
             updates: bus.subscriber(topics::MAP_UPDATE).map_err(be)?,
-            checkpoints: bus.subscriber(topics::MAP_CHECKPOINT).map_err(be)?,
-            weights: bus.subscriber(topics::CORE_WEIGHTS).map_err(be)?,
-            poses: bus.subscriber(topics::ROBOT_POSE).map_err(be)?,
-            spikes: if opts.record_spikes {
-                Some(bus.subscriber(topics::CORE_SPIKES).map_err(be)?)
-            } else {
-                None
-            },
             ack: bus.publisher(topics::MAP_ACK).map_err(be)?,
             status,
             store,

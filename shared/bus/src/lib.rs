@@ -56,7 +56,7 @@
 //! * Topic names are `protocol::Topic::name(robot)` = `hipponav/<robot>/<suffix>`,
 //!   used as iceoryx2 service name and Zenoh key expression.
 //! * Every subscriber has its own bounded queue, sized by [`BusConfig::buffer_for`]
-//!   (≈ 1 MiB per subscriber, 16..=4096 messages). When a queue is full the
+//!   (≈ 128 KiB per subscriber, 16..=512 messages). When a queue is full the
 //!   publisher **blocks** (up to [`BusConfig::send_timeout`]) instead of dropping:
 //!   the lockstep protocol (all spikes ≤ T, then Reached) must not lose anything.
 //!   After the timeout the message is still delivered to every other subscriber
@@ -68,9 +68,15 @@
 //! * A publisher should outlive the reception of its messages: iceoryx2 takes
 //!   back the samples of a dropped publisher from subscribers that have not yet
 //!   connected to it (they connect on their next receive). Dropping a publisher
-//!   therefore waits [`BusConfig::linger`] (50 ms) after its last send if a
-//!   subscriber appeared less than that before it; a subscriber that polls less
-//!   often than that can miss the last messages of a publisher that goes away.
+//!   therefore waits until [`BusConfig::linger`] (50 ms) after its own creation
+//!   and after the newest subscriber it sent to was created (stamped on the
+//!   shared board, so one in another process counts too); a subscriber that
+//!   polls less often than that can miss the last messages of a publisher that
+//!   goes away. A subscriber that left needs no wait.
+//! * Observers ([`BusConfig::poll`], `Subscriber::polled`) are not woken per
+//!   message: a blocked wait looks at their queues every period instead, so a
+//!   publisher pays no notify for them and their process is not scheduled per
+//!   spike batch.
 //! * `recv_timeout` / [`wait_any`] spin on the queue for [`BusConfig::spin`]
 //!   (hybrid wait), then block (ppoll) on the iceoryx2 event listener paired
 //!   with each topic: a message wakes the receiver without a polling period.

@@ -143,8 +143,16 @@ fn buffer_sizes_follow_message_size() {
     let c = BusConfig::default();
     assert_eq!(
         c.buffer_for::<SpikeBatch>(),
-        (1 << 20) / std::mem::size_of::<SpikeBatch>()
+        (1 << 17) / std::mem::size_of::<SpikeBatch>()
     );
-    assert_eq!(c.buffer_for::<protocol::Grant>(), 4096);
-    assert_eq!(c.buffer_for::<protocol::Checkpoint>(), 17);
+    assert_eq!(
+        c.buffer_for::<protocol::Grant>(),
+        512,
+        "capped at max_buffer"
+    );
+    assert_eq!(
+        c.buffer_for::<protocol::Checkpoint>(),
+        16,
+        "raised to min_buffer"
+    );
 }

@@ -300,7 +300,7 @@ mod tests {
         let bus = Bus::in_memory("r1", &hub);
         let sub = bus.subscriber(topics::STATUS).unwrap();
         let mut svc = Service::new("t", Args::try_parse_from(["x"]).unwrap().common);
-        svc.status = Some(bus.publisher(topics::STATUS).unwrap());
+        svc.status = Some(Arc::new(bus.publisher(topics::STATUS).unwrap()));
         svc.publish(ServiceState::Starting, "");
         svc.ready("up");
         svc.finish(&Err(anyhow::anyhow!("disk full")));
@@ -318,7 +318,7 @@ mod tests {
         );
         assert_eq!(got[2].detail.as_str(), "disk full");
         let mut ok = Service::new("t", Args::try_parse_from(["x"]).unwrap().common);
-        ok.status = Some(bus.publisher(topics::STATUS).unwrap());
+        ok.status = Some(Arc::new(bus.publisher(topics::STATUS).unwrap()));
         ok.finish(&Ok(exit::UNACHIEVABLE));
         let s = sub.try_recv().unwrap().unwrap();
         assert_eq!(s.state().unwrap(), ServiceState::Stopping);
