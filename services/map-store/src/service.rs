@@ -191,6 +191,54 @@ impl MapStore {
     /// Handle everything queued now. Returns the number of messages handled.
     pub fn poll(&mut self) -> anyhow::Result<usize> {
         let mut n = self.drain_spikes()?;
+        n += self.drain_updates()?;
+        let mut check_finish = false;
+        while let Some(c) = self.checkpoints.try_recv().map_err(be)? {
+            n += 1;
+            // Every spike, map update and pose up to the checkpoint was published
+            // before it: commit them first, so a restarted store that has this
+            // checkpoint has them too (and the last checkpoint never finishes the
+            // run ahead of the last update still queued).
+            n += self.drain_spikes()?;
+            n += self.drain_updates()?;
+            n += self.drain_poses()?;
+            if self.store.apply_checkpoint(&c)? {
+                self.stats.checkpoints += 1;
+            }
+            self.send_ack(c.seq, 2)?;
+            check_finish = true;
+        }
+        n += self.drain_poses()?;
+        while let Some(c) = self.weights.try_recv().map_err(be)? {
+            n += 1;
+            self.stats.chunks += 1;
+            match self.store.add_weight_chunk(&c) {
+                Ok(Some(s)) => {
+                    self.stats.snapshots += 1;
+                    tracing::info!(
+                        snapshot = s.snapshot,
+                        tick = s.tick,
+                        "weight snapshot committed"
+                    );
+                    check_finish = true;
+                }
+                Ok(None) => {}
+                Err(e) => {
+                    self.stats.bad += 1;
+                    tracing::warn!(error = %e, "core/weights chunk dropped");
+                }
+            }
+        }
+        if check_finish && self.finished.is_none() {
+            n += self.drain_spikes()? + self.drain_updates()? + self.drain_poses()?;
+            self.try_finish()?;
+        }
+        Ok(n)
+    }
+
+    /// Apply every queued map update and acknowledge it.
+    fn drain_updates(&mut self) -> anyhow::Result<usize> {
+        let mut n = 0;
         while let Some(u) = self.updates.try_recv().map_err(be)? {
             n += 1;
             let np = self.world.positions();
@@ -213,46 +261,17 @@ impl MapStore {
             // Duplicates are acknowledged too: the first ack may have been lost.
             self.send_ack(u.seq, 1)?;
         }
-        let mut check_finish = false;
-        while let Some(c) = self.checkpoints.try_recv().map_err(be)? {
-            n += 1;
-            // Every spike up to the checkpoint was published before it: commit them
-            // first, so a restarted store that has this checkpoint has its spikes too.
-            n += self.drain_spikes()?;
-            if self.store.apply_checkpoint(&c)? {
-                self.stats.checkpoints += 1;
-            }
-            self.send_ack(c.seq, 2)?;
-            check_finish = true;
-        }
+        Ok(n)
+    }
+
+    /// Record every queued robot pose.
+    fn drain_poses(&mut self) -> anyhow::Result<usize> {
+        let mut n = 0;
         while let Some(p) = self.poses.try_recv().map_err(be)? {
             n += 1;
             if self.store.apply_pose(&p)? {
                 self.stats.poses += 1;
             }
-        }
-        while let Some(c) = self.weights.try_recv().map_err(be)? {
-            n += 1;
-            self.stats.chunks += 1;
-            match self.store.add_weight_chunk(&c) {
-                Ok(Some(s)) => {
-                    self.stats.snapshots += 1;
-                    tracing::info!(
-                        snapshot = s.snapshot,
-                        tick = s.tick,
-                        "weight snapshot committed"
-                    );
-                    check_finish = true;
-                }
-                Ok(None) => {}
-                Err(e) => {
-                    self.stats.bad += 1;
-                    tracing::warn!(error = %e, "core/weights chunk dropped");
-                }
-            }
-        }
-        if check_finish && self.finished.is_none() {
-            self.try_finish()?;
         }
         Ok(n)
     }
