@@ -192,7 +192,8 @@ fn map_open_error<T: Message>(topic: &str, e: PublishSubscribeOpenOrCreateError)
 pub(crate) struct IpcPub<T: Message> {
     // Ports before their factories (fields drop in order).
     publisher: Publisher<Svc, T, ()>,
-    notifier: Notifier<Svc>,
+    /// Shared with the publisher's backpressure handler.
+    notifier: Arc<Notifier<Svc>>,
     /// Receivers asleep on this topic: notify only if there are any.
     asleep: Slot,
     service: ps::PortFactory<Svc, T, ()>,
@@ -242,11 +243,26 @@ impl<T: Message> IpcPub<T> {
         let service = node.pubsub::<T>(topic, cfg)?;
         let event = node.event(topic, cfg)?;
         let timeout = cfg.send_timeout;
+        let notifier = Arc::new(
+            event
+                .notifier_builder()
+                .create()
+                .map_err(|e| BusError::Port {
+                    topic: topic.to_string(),
+                    detail: format!("notifier: {e:?}"),
+                })?,
+        );
+        let wake = notifier.clone();
         let publisher = service
             .publisher_builder()
             .max_loaned_samples(2)
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .set_backpressure_handler(move |info: &BackpressureInfo| {
+                if info.retries == 0 {
+                    // A full queue: wake its reader now, even an observer that only
+                    // polls every few ms, instead of waiting out its period.
+                    let _ = wake.notify();
+                }
                 if info.elapsed_time < timeout {
                     BackpressureAction::Retry
                 } else {
@@ -257,13 +273,6 @@ impl<T: Message> IpcPub<T> {
             .map_err(|e| BusError::Port {
                 topic: topic.to_string(),
                 detail: format!("publisher: {e:?}"),
-            })?;
-        let notifier = event
-            .notifier_builder()
-            .create()
-            .map_err(|e| BusError::Port {
-                topic: topic.to_string(),
-                detail: format!("notifier: {e:?}"),
             })?;
         Ok(Self {
             publisher,
