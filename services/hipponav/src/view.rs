@@ -96,6 +96,9 @@ fn open(endpoint: &str, timeout: Duration) -> anyhow::Result<bus::zenoh::Session
                 timeout.as_secs_f64()
             );
         }
-        std::thread::sleep(Duration::from_millis(200));
+        // Short: a refused try costs nothing, and a run's planner starts tens of
+        // ms after its bridge listens; a view that connects later misses the
+        // first map updates (the bridge keeps no history).
+        std::thread::sleep(Duration::from_millis(20));
     }
 }

@@ -78,8 +78,12 @@ fn real_main() -> anyhow::Result<()> {
     let world = vocab::World::load(&a.world).map_err(runtime::exit::permanent)?;
 
     let bus = Bus::iceoryx2(&a.robot, SERVICE).context("opening the local bus")?;
-    bus::heartbeat::spawn(&a.robot, SERVICE, bus::heartbeat::PERIOD);
-    let status = bus.publisher(topics::STATUS).context("status topic")?;
+    let status = std::sync::Arc::new(bus.publisher(topics::STATUS).context("status topic")?);
+    bus::heartbeat::spawn(
+        std::sync::Arc::downgrade(&status),
+        SERVICE,
+        bus::heartbeat::PERIOD,
+    );
     let send_status = |state, detail: &str| {
         if let Err(e) = status.send(&Status::new(SERVICE, state, detail)) {
             tracing::warn!("status: {e}");

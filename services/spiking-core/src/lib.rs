@@ -276,10 +276,10 @@ impl Core {
         }
         let mut out = std::mem::take(&mut self.out);
         out.clear();
-        let t = std::time::Instant::now();
+        let t = Instant::now();
         self.brain.run_until(until, &mut |s| out.push(s));
         self.stats.simulate_us_total += t.elapsed().as_micros() as u64;
-        let t = std::time::Instant::now();
+        let t = Instant::now();
         let r = self.publish_spikes(&out);
         self.stats.publish_us_total += t.elapsed().as_micros() as u64;
         self.out = out;
@@ -546,11 +546,11 @@ impl Core {
         }
         self.mark_running();
         self.stats.grants += 1;
-        let t = std::time::Instant::now();
+        let t = Instant::now();
         // The planner publishes its injections before the grant; they are queued now.
         self.drain_injects()?;
         self.simulate(g.until)?;
-        let tf = std::time::Instant::now();
+        let tf = Instant::now();
         self.finish_flags(&g)?;
         self.stats.flags_us_total += tf.elapsed().as_micros() as u64;
         self.send_reached(g.seq, 0)?;

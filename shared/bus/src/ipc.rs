@@ -544,13 +544,14 @@ pub(crate) fn wait_any(subs: &[&dyn IpcPending], timeout: Duration) -> Result<bo
     }
 }
 
-/// Sleeps on the subscribers' listeners, announced on their topics' sleeper
-/// slots so publishers notify; returns at once if data arrived meanwhile.
 /// Counts of this process's blocking waits (see [`crate::wait_stats`]).
 pub(crate) static SPIN_HITS: AtomicU64 = AtomicU64::new(0);
 pub(crate) static SLEEPS: AtomicU64 = AtomicU64::new(0);
 pub(crate) static SLEEP_NS: AtomicU64 = AtomicU64::new(0);
 
+/// Sleeps on the subscribers' listeners, announced on their topics' sleeper
+/// slots so publishers notify (pollers: not announced, at most their period);
+/// returns at once if data arrived meanwhile.
 fn sleep_on(subs: &[&dyn IpcPending], timeout: Duration) -> Result<Woke, BusError> {
     let t = Instant::now();
     let r = sleep_on_inner(subs, timeout);

@@ -267,8 +267,8 @@ impl Default for BusConfig {
             buffer_bytes: 1 << 17,
             min_buffer: 16,
             max_buffer: 512,
-            // The status topic has the most ports: every service's status and
-            // heartbeat publishers, the bridge's, and watchers (planner, launcher,
+            // The status topic has the most ports: every service's status
+            // publisher (its heartbeats share it), the bridge's, and watchers (planner, launcher,
             // bridge): 8 was too few for a launch with the Zenoh bridge, 16 for one
             // with the viewer and spinnaker-link + board-emu.
             max_subscribers: 16,

@@ -1,7 +1,7 @@
-//! Who is asleep on a topic (and when it last gained a subscriber): one shared
-//! counter per topic, so that a publisher
+//! Who is asleep on a topic: one shared counter per topic, so that a publisher
 //! notifies (a `sendto` per listener, ~1.5 µs) only when some receiver is
-//! actually blocked in the kernel. A receiver that spins sees the sample in
+//! actually blocked in the kernel. Beside it, when the topic last gained a
+//! subscriber, which tells a dropped publisher whether to linger (ipc.rs). A receiver that spins sees the sample in
 //! shared memory by itself; notifying it anyway was most of the hybrid wait's
 //! round trip (docs/NOTES.md, "Bus latency and launch cost").
 //!

@@ -158,7 +158,7 @@ impl Service {
     fn bus_with(&mut self, cfg: BusConfig) -> anyhow::Result<Bus> {
         let bus = Bus::iceoryx2_with(&self.common.robot, self.name, cfg)?;
         let status = Arc::new(bus.publisher(topics::STATUS)?);
-        bus::heartbeat::spawn_shared(Arc::downgrade(&status), self.name, bus::heartbeat::PERIOD);
+        bus::heartbeat::spawn(Arc::downgrade(&status), self.name, bus::heartbeat::PERIOD);
         self.status = Some(status);
         self.publish(ServiceState::Starting, "");
         Ok(bus)
