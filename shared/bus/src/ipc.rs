@@ -1,32 +1,30 @@
-//! iceoryx2 backend: one publish-subscribe service per topic for the data and
-//! one event service of the same name for wake-ups.
+//! iceoryx2 backend: one publish-subscribe service per topic for the data; the
+//! wake-ups go through futex doorbells on hipponav's sleepers board.
 //!
 //! * `send` loans a sample in shared memory, writes the message into it, sends
-//!   the offset, then notifies the topic's event service; receivers block in
-//!   ppoll on the event listeners' unix datagram sockets, so a wake-up costs a
-//!   syscall, not a polling period, and timeouts have µs resolution.
+//!   the offset, then, if a receiver of the topic sleeps, rings the topic's
+//!   doorbell; receivers block in futex_waitv on their topics' doorbells, so a
+//!   wake-up costs one syscall each side, not a polling period, and timeouts
+//!   have µs resolution. (iceoryx2's event service did the same with unix
+//!   datagrams: a second service per topic and twice the wake-up cost.)
 //! * Safe overflow is off: a subscriber's full buffer makes the publisher retry
 //!   (spin, then yield/sleep adaptively) up to `send_timeout`, after which the
 //!   message is delivered to the others and `send` reports `BufferFull`. Nothing
 //!   is dropped silently.
 //! * Dead nodes (SIGKILLed processes) are cleaned up when a node is created, when
 //!   a service is opened (iceoryx2 defaults), and again before `send` gives up.
+use crate::futex::{self, Watch};
 use crate::sleepers::{self, Slot};
 use crate::{BusConfig, BusError, Message};
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::SendError;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
-use iceoryx2::service::builder::event::EventOpenOrCreateError;
 use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
-use iceoryx2::service::port_factory::{event as ev, publish_subscribe as ps};
-use std::os::fd::AsRawFd;
-use std::os::unix::net::UnixStream;
+use iceoryx2::service::port_factory::publish_subscribe as ps;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -140,21 +138,6 @@ impl IpcNode {
             .open_or_create();
         r.map_err(|e| map_open_error::<T>(topic, e))
     }
-
-    fn event(&self, topic: &str, cfg: &BusConfig) -> Result<ev::PortFactory<Svc>, BusError> {
-        let name = Self::service_name(topic)?;
-        let node = self.lock();
-        node.service_builder(&name)
-            .event()
-            .max_listeners(cfg.max_subscribers)
-            .max_notifiers(cfg.max_publishers)
-            .max_nodes(cfg.max_nodes)
-            .open_or_create()
-            .map_err(|e: EventOpenOrCreateError| BusError::Open {
-                topic: topic.to_string(),
-                detail: format!("event service: {e:?}"),
-            })
-    }
 }
 
 fn map_open_error<T: Message>(topic: &str, e: PublishSubscribeOpenOrCreateError) -> BusError {
@@ -192,12 +175,9 @@ fn map_open_error<T: Message>(topic: &str, e: PublishSubscribeOpenOrCreateError)
 pub(crate) struct IpcPub<T: Message> {
     // Ports before their factories (fields drop in order).
     publisher: Publisher<Svc, T, ()>,
-    /// Shared with the publisher's backpressure handler.
-    notifier: Arc<Notifier<Svc>>,
-    /// Receivers asleep on this topic: notify only if there are any.
+    /// Receivers asleep on this topic: ring only if there are any.
     asleep: Slot,
     service: ps::PortFactory<Svc, T, ()>,
-    _event: ev::PortFactory<Svc>,
     node: IpcNode,
     topic: String,
     timeout: Duration,
@@ -241,18 +221,9 @@ impl<T: Message> Drop for IpcPub<T> {
 impl<T: Message> IpcPub<T> {
     pub(crate) fn new(node: &IpcNode, topic: &str, cfg: &BusConfig) -> Result<Self, BusError> {
         let service = node.pubsub::<T>(topic, cfg)?;
-        let event = node.event(topic, cfg)?;
         let timeout = cfg.send_timeout;
-        let notifier = Arc::new(
-            event
-                .notifier_builder()
-                .create()
-                .map_err(|e| BusError::Port {
-                    topic: topic.to_string(),
-                    detail: format!("notifier: {e:?}"),
-                })?,
-        );
-        let wake = notifier.clone();
+        let asleep = node.sleepers.slot(topic);
+        let wake = asleep.clone();
         let publisher = service
             .publisher_builder()
             .max_loaned_samples(2)
@@ -261,7 +232,7 @@ impl<T: Message> IpcPub<T> {
                 if info.retries == 0 {
                     // A full queue: wake its reader now, even an observer that only
                     // polls every few ms, instead of waiting out its period.
-                    let _ = wake.notify();
+                    wake.ring();
                 }
                 if info.elapsed_time < timeout {
                     BackpressureAction::Retry
@@ -276,10 +247,8 @@ impl<T: Message> IpcPub<T> {
             })?;
         Ok(Self {
             publisher,
-            notifier,
-            asleep: node.sleepers.slot(topic),
+            asleep,
             service,
-            _event: event,
             node: node.clone(),
             topic: topic.to_string(),
             timeout,
@@ -318,33 +287,23 @@ impl<T: Message> IpcPub<T> {
             r => r,
         };
         self.last_send.store(sleepers::mono_ns(), Ordering::Relaxed);
-        // Notify even after a partial delivery: the others did get the message.
+        // Ring even after a partial delivery: the others did get the message.
         // Spinning receivers find the sample without the wake-up (sleepers.rs).
-        let notified = if self.asleep.anyone_asleep() {
-            self.notifier.notify().map(|_| ())
-        } else {
-            Ok(())
-        };
-        match r {
-            Ok(()) => {}
-            Err(SendError::UnableToDeliver) => {
-                return Err(BusError::BufferFull {
-                    topic: self.topic.clone(),
-                    waited: self.timeout,
-                    detail: "a subscriber's buffer stayed full (delivered to the others)".into(),
-                })
-            }
-            Err(e) => {
-                return Err(BusError::Send {
-                    topic: self.topic.clone(),
-                    detail: format!("{e:?}"),
-                })
-            }
+        if self.asleep.anyone_asleep() {
+            self.asleep.ring();
         }
-        notified.map_err(|e| BusError::Send {
-            topic: self.topic.clone(),
-            detail: format!("notify: {e:?}"),
-        })
+        match r {
+            Ok(()) => Ok(()),
+            Err(SendError::UnableToDeliver) => Err(BusError::BufferFull {
+                topic: self.topic.clone(),
+                waited: self.timeout,
+                detail: "a subscriber's buffer stayed full (delivered to the others)".into(),
+            }),
+            Err(e) => Err(BusError::Send {
+                topic: self.topic.clone(),
+                detail: format!("{e:?}"),
+            }),
+        }
     }
 
     pub(crate) fn send_in_place<R, E>(
@@ -378,19 +337,16 @@ impl<T: Message> IpcPub<T> {
 
 pub(crate) struct IpcSub<T: Message> {
     subscriber: Subscriber<Svc, T, ()>,
-    listener: Listener<Svc>,
     asleep: Slot,
     spin: Duration,
     poll: Option<Duration>,
     _service: ps::PortFactory<Svc, T, ()>,
-    _event: ev::PortFactory<Svc>,
     topic: String,
 }
 
 impl<T: Message> IpcSub<T> {
     pub(crate) fn new(node: &IpcNode, topic: &str, cfg: &BusConfig) -> Result<Self, BusError> {
         let service = node.pubsub::<T>(topic, cfg)?;
-        let event = node.event(topic, cfg)?;
         // Stamped before the subscriber exists: a send it can receive comes after
         // the stamp, so a dropped publisher sees it as recent (see IpcPub's Drop).
         let asleep = node.sleepers.slot(topic);
@@ -403,21 +359,12 @@ impl<T: Message> IpcSub<T> {
                 topic: topic.to_string(),
                 detail: format!("subscriber: {e:?}"),
             })?;
-        let listener = event
-            .listener_builder()
-            .create()
-            .map_err(|e| BusError::Port {
-                topic: topic.to_string(),
-                detail: format!("listener: {e:?}"),
-            })?;
         Ok(Self {
             subscriber,
-            listener,
             asleep,
             spin: cfg.spin,
             poll: cfg.poll,
             _service: service,
-            _event: event,
             topic: topic.to_string(),
         })
     }
@@ -443,7 +390,7 @@ impl<T: Message> IpcSub<T> {
         let mut f = Some(f);
         let mut spun = false;
         loop {
-            // Check, then wait: a sample sent after the check is notified after the
+            // Check, then wait: a sample sent after the check rings after the
             // check too, so the wait below cannot miss it.
             if let Some(s) = self.subscriber.receive().map_err(|e| BusError::Receive {
                 topic: self.topic.clone(),
@@ -462,8 +409,8 @@ impl<T: Message> IpcSub<T> {
                     continue;
                 }
             }
-            // Waits in slices: should a notification ever be lost (a publisher that
-            // was blocked on a full buffer), the queue is checked again soon.
+            // Waits in slices: should a wake-up ever be lost (a publisher killed
+            // between delivery and ring), the queue is checked again soon.
             if sleep_on(&[self as &dyn IpcPending], (deadline - now).min(RECHECK))? == Woke::Stop {
                 return Ok(None);
             }
@@ -482,10 +429,6 @@ impl<T: Message> IpcSub<T> {
                 detail: format!("{e:?}"),
             })
     }
-
-    pub(crate) fn listener(&self) -> &Listener<Svc> {
-        &self.listener
-    }
 }
 
 /// Where iceoryx2's files go unless `HIPPONAV_BUS_ROOT` says otherwise.
@@ -497,7 +440,6 @@ const RECHECK: Duration = Duration::from_millis(50);
 /// Object-safe view of an [`IpcSub`] for [`wait_any`].
 pub(crate) trait IpcPending {
     fn has_data(&self) -> Result<bool, BusError>;
-    fn listener(&self) -> &Listener<Svc>;
     fn asleep(&self) -> &Slot;
     fn spin(&self) -> Duration;
     fn poll(&self) -> Option<Duration>;
@@ -512,9 +454,6 @@ impl<T: Message> IpcPending for IpcSub<T> {
     }
     fn poll(&self) -> Option<Duration> {
         self.poll
-    }
-    fn listener(&self) -> &Listener<Svc> {
-        IpcSub::listener(self)
     }
     fn asleep(&self) -> &Slot {
         &self.asleep
@@ -549,8 +488,8 @@ pub(crate) static SPIN_HITS: AtomicU64 = AtomicU64::new(0);
 pub(crate) static SLEEPS: AtomicU64 = AtomicU64::new(0);
 pub(crate) static SLEEP_NS: AtomicU64 = AtomicU64::new(0);
 
-/// Sleeps on the subscribers' listeners, announced on their topics' sleeper
-/// slots so publishers notify (pollers: not announced, at most their period);
+/// Sleeps on the subscribers' doorbells, announced on their topics' sleeper
+/// slots so publishers ring (pollers: not announced, at most their period);
 /// returns at once if data arrived meanwhile.
 fn sleep_on(subs: &[&dyn IpcPending], timeout: Duration) -> Result<Woke, BusError> {
     let t = Instant::now();
@@ -571,14 +510,37 @@ fn sleep_on_inner(subs: &[&dyn IpcPending], timeout: Duration) -> Result<Woke, B
         }
     }
     let r = (|| {
-        // A sample delivered before `enter` was not notified: look once more.
+        let Ok(stop) = futex::stop_watch() else {
+            return Ok(Woke::Stop);
+        };
+        // The doorbells are read before the last look at the queues: a ring
+        // after the read ends the sleep at once (futex.rs).
+        let mut watches: Vec<Watch<'_>> = subs
+            .iter()
+            .map(|s| {
+                let bell = s.asleep().bell();
+                Watch {
+                    word: bell,
+                    seen: bell.load(Ordering::SeqCst),
+                    private: false,
+                }
+            })
+            .collect();
+        watches.push(stop);
+        // A sample delivered before `enter` was not rung for: look once more.
         for s in subs {
             if s.has_data()? {
                 return Ok(Woke::Data);
             }
         }
-        let listeners: Vec<&Listener<Svc>> = subs.iter().map(|s| s.listener()).collect();
-        wait_readable(&listeners, timeout)
+        futex::wait_any(&watches, timeout).map_err(|e| BusError::Receive {
+            topic: String::new(),
+            detail: format!("futex wait on the topics' doorbells: {e}"),
+        })?;
+        Ok(match futex::stop_watch() {
+            Ok(_) => Woke::Data,
+            Err(_) => Woke::Stop,
+        })
     })();
     for s in subs {
         if s.poll().is_none() {
@@ -589,9 +551,8 @@ fn sleep_on_inner(subs: &[&dyn IpcPending], timeout: Duration) -> Result<Woke, B
 }
 
 /// The spinning half of a hybrid wait: polls the queues until one has data
-/// (true) or `budget` since `start` is used up (false). The notification of a
-/// message found this way stays in the listener's socket; the next blocking
-/// wait consumes it (one spurious wake-up, no lost one).
+/// (true) or `budget` since `start` is used up (false). A spinner is not
+/// announced, so nobody rings for what it finds this way.
 fn spin_for(subs: &[&dyn IpcPending], start: Instant, budget: Duration) -> Result<bool, BusError> {
     if budget.is_zero() {
         return Ok(false);
@@ -620,102 +581,12 @@ fn spin_for(subs: &[&dyn IpcPending], start: Instant, budget: Duration) -> Resul
 /// How long a hybrid wait polls without yielding the CPU.
 const PURE_SPIN: Duration = Duration::from_micros(5);
 
-/// Blocks until one of the listeners has a notification or `timeout` passes,
-/// then consumes the notifications (so the next wait blocks again).
-///
-/// ppoll on the listeners' sockets instead of `Listener::timed_wait` (socket
-/// receive timeout: jiffy resolution, several ms for a 100 µs timeout) or a
-/// WaitSet (epoll, rounds up to whole ms): the real-time core waits sub-ms
-/// slices every tick. Callers check for data before waiting; a sample is
-/// queued before its notification is sent, so nothing can be missed.
-fn wait_readable(listeners: &[&Listener<Svc>], timeout: Duration) -> Result<Woke, BusError> {
-    let mut fds: Vec<libc::pollfd> = listeners
-        .iter()
-        .map(|l| libc::pollfd {
-            // SAFETY: only polled, never closed here; the listener outlives the call.
-            fd: unsafe { l.file_descriptor().native_handle() },
-            events: libc::POLLIN,
-            revents: 0,
-        })
-        .collect();
-    let stop = STOP_WAKER.get().map(|(r, _)| r);
-    if let Some(r) = stop {
-        fds.push(libc::pollfd {
-            fd: r.as_raw_fd(),
-            events: libc::POLLIN,
-            revents: 0,
-        });
-    }
-    let ts = libc::timespec {
-        tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
-        tv_nsec: timeout.subsec_nanos() as libc::c_long,
-    };
-    // SAFETY: `fds` is a valid array of `fds.len()` pollfd; `ts` lives across the call.
-    let r = unsafe {
-        libc::ppoll(
-            fds.as_mut_ptr(),
-            fds.len() as libc::nfds_t,
-            &ts,
-            std::ptr::null(),
-        )
-    };
-    if r < 0 {
-        let e = std::io::Error::last_os_error();
-        if e.kind() != std::io::ErrorKind::Interrupted {
-            return Err(BusError::Receive {
-                topic: String::new(),
-                detail: format!("ppoll on event listeners: {e}"),
-            });
-        }
-    }
-    for (l, p) in listeners.iter().zip(&fds) {
-        if p.revents != 0 {
-            l.try_wait(|_| {}).map_err(|e| BusError::Receive {
-                topic: String::new(),
-                detail: format!("draining event listener: {e:?}"),
-            })?;
-        }
-    }
-    if let (Some(mut r), Some(p)) = (stop, fds.get(listeners.len())) {
-        if p.revents != 0 {
-            // One early return per signal: drain, so later waits block again.
-            let mut buf = [0u8; 64];
-            while matches!(std::io::Read::read(&mut r, &mut buf), Ok(n) if n > 0) {}
-            return Ok(Woke::Stop);
-        }
-    }
-    Ok(Woke::Data)
-}
-
 /// Why a blocking wait returned.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Woke {
-    /// A notification, the timeout, or data found before sleeping.
+    /// A ring, the timeout, or data found before sleeping.
     Data,
-    /// The process is asked to stop ([`stop_waker`]): give the caller a chance
+    /// The process is asked to stop ([`futex::stop_waits`]): give the caller a chance
     /// to look at its shutdown flag now instead of after its timeout.
     Stop,
-}
-
-/// Self-pipe that ends blocked waits: (read end, polled by every wait; write end).
-static STOP_WAKER: std::sync::OnceLock<(UnixStream, UnixStream)> = std::sync::OnceLock::new();
-
-/// A write end of the stop pipe, for a signal handler (e.g.
-/// `signal_hook::low_level::pipe::register(SIGTERM, bus::stop_waker()?)`): a
-/// byte written to it makes one blocked `recv_timeout` / `wait_any` of this
-/// process return early (as a timeout), so a service sees its shutdown flag at
-/// once instead of at the end of its wait slice.
-pub fn stop_waker() -> std::io::Result<UnixStream> {
-    let (_, w) = match STOP_WAKER.get() {
-        Some(p) => p,
-        None => {
-            let (r, w) = UnixStream::pair()?;
-            r.set_nonblocking(true)?;
-            w.set_nonblocking(true)?;
-            // Another thread may have won the race: use whichever pair is stored.
-            let _ = STOP_WAKER.set((r, w));
-            STOP_WAKER.get().expect("just set")
-        }
-    };
-    w.try_clone()
 }

@@ -75,11 +75,12 @@
 //!   goes away. A subscriber that left needs no wait.
 //! * Observers ([`BusConfig::poll`], `Subscriber::polled`) are not woken per
 //!   message: a blocked wait looks at their queues every period instead, so a
-//!   publisher pays no notify for them and their process is not scheduled per
+//!   publisher pays no wake-up for them and their process is not scheduled per
 //!   spike batch.
 //! * `recv_timeout` / [`wait_any`] spin on the queue for [`BusConfig::spin`]
-//!   (hybrid wait), then block (ppoll) on the iceoryx2 event listener paired
-//!   with each topic: a message wakes the receiver without a polling period.
+//!   (hybrid wait), then block (futex_waitv) on each topic's doorbell, a futex
+//!   word on the shared sleepers board that a publisher rings only when a
+//!   receiver sleeps: a message wakes the receiver without a polling period.
 //!   Timeouts have µs resolution, ending ~70 µs late by default (timer slack),
 //!   ~25 µs after [`precise_timeouts`]. `hipponav bench bus` measures both modes
 //!   against a pipe and a spinning shared-memory ping-pong.
@@ -126,7 +127,8 @@ pub fn wait_stats() -> WaitStats {
 
 pub mod heartbeat;
 mod ipc;
-pub use ipc::stop_waker;
+pub use futex::stop_waits;
+mod futex;
 mod mem;
 mod sleepers;
 pub mod zenoh;
@@ -232,7 +234,7 @@ pub struct BusConfig {
     pub spin: Duration,
     /// Observers: a blocked receive looks at its queues this often instead of
     /// asking publishers for a wake-up (`None`: woken by every message). A
-    /// publisher then pays no notify syscall for this receiver and its process is
+    /// publisher then pays no wake-up syscall for this receiver and its process is
     /// not scheduled once per message; the price is up to this much latency.
     /// Set for map-store, viewer, recorder and bridges (`Service::observer_bus`).
     pub poll: Option<Duration>,
@@ -540,7 +542,7 @@ impl<T: Message> Subscriber<T> {
     /// queue at least every `period` instead ([`BusConfig::poll`] for one
     /// subscriber). For a topic drained beside another that ends the wait (the
     /// planner's spike batches, read in full when the core's Reached arrives):
-    /// the publisher then pays no notify syscall per message. The in-memory bus
+    /// the publisher then pays no wake-up syscall per message. The in-memory bus
     /// ignores it (its wake-ups cost no syscall).
     pub fn polled(mut self, period: Duration) -> Self {
         if let SubInner::Ipc(s) = &mut self.inner {

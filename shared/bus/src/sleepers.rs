@@ -1,9 +1,10 @@
 //! Who is asleep on a topic: one shared counter per topic, so that a publisher
-//! notifies (a `sendto` per listener, ~1.5 µs) only when some receiver is
-//! actually blocked in the kernel. Beside it, when the topic last gained a
-//! subscriber, which tells a dropped publisher whether to linger (ipc.rs). A receiver that spins sees the sample in
-//! shared memory by itself; notifying it anyway was most of the hybrid wait's
-//! round trip (docs/NOTES.md, "Bus latency and launch cost").
+//! rings the topic's doorbell (a futex wake, futex.rs) only when some receiver
+//! is actually blocked in the kernel. Beside it, when the topic last gained a
+//! subscriber, which tells a dropped publisher whether to linger (ipc.rs), and
+//! the doorbell word itself. A receiver that spins sees the sample in shared
+//! memory by itself; waking it anyway was most of the hybrid wait's round trip
+//! (docs/NOTES.md, "Bus latency and launch cost").
 //!
 //! The counters live in one small shared-memory file per bus domain (iceoryx2
 //! prefix), indexed by a hash of the topic: two topics sharing a slot only cost
@@ -13,8 +14,8 @@
 //! then sleeps; a publisher delivers the sample, then reads the slot. Both with
 //! sequentially consistent operations, so either the publisher sees the
 //! sleeper or the receiver sees the sample. A receiver killed while asleep
-//! leaves its slot raised: publishers then notify as before (slower, never
-//! wrong).
+//! leaves its slot raised: publishers then ring on every send (a syscall that
+//! finds nobody: slower, never wrong).
 use crate::BusError;
 use std::os::fd::AsRawFd;
 use std::path::PathBuf;
@@ -22,10 +23,12 @@ use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
 
 /// Slots per bus domain. The file holds the sleeper counters (16 KiB), then
-/// per slot the CLOCK_MONOTONIC time its newest subscriber was created (32 KiB).
+/// per slot the CLOCK_MONOTONIC time its newest subscriber was created (32 KiB),
+/// then the doorbell futex words receivers sleep on (16 KiB, futex.rs).
 const SLOTS: usize = 4096;
 const COUNTERS: usize = SLOTS * std::mem::size_of::<AtomicU32>();
-const LEN: usize = COUNTERS + SLOTS * std::mem::size_of::<AtomicU64>();
+const STAMPS: usize = COUNTERS + SLOTS * std::mem::size_of::<AtomicU64>();
+const LEN: usize = STAMPS + SLOTS * std::mem::size_of::<AtomicU32>();
 
 pub(crate) struct Board {
     ptr: *mut u8,
@@ -133,6 +136,24 @@ impl Slot {
                 .add(COUNTERS + self.index * 8)
                 .cast::<AtomicU64>()
         }
+    }
+
+    /// The topic's doorbell word (futex.rs).
+    pub(crate) fn bell(&self) -> &AtomicU32 {
+        // SAFETY: as in `counter`; STAMPS is a multiple of 4.
+        unsafe {
+            &*self
+                .board
+                .ptr
+                .add(STAMPS + self.index * 4)
+                .cast::<AtomicU32>()
+        }
+    }
+
+    /// Wakes every receiver asleep on this topic (or on one sharing the slot).
+    pub(crate) fn ring(&self) {
+        self.bell().fetch_add(1, Ordering::SeqCst);
+        crate::futex::wake_all(self.bell(), false);
     }
 
     /// A subscriber of this topic was just created (in any process).

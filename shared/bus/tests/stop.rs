@@ -1,13 +1,12 @@
-//! `bus::stop_waker`: a byte on the stop pipe ends one blocked wait early, the
-//! way a SIGTERM does in a service (runtime::shutdown registers the pipe).
-//! Its own test binary: the pipe is process-wide.
+//! `bus::stop_waits`: ends the blocked waits in progress early, the way a
+//! SIGTERM does in a service (runtime::shutdown calls it from the handler).
+//! Its own test binary: the stop word is process-wide.
 use bus::{Bus, BusConfig};
 use protocol::{topics, Grant};
-use std::io::Write;
 use std::time::{Duration, Instant};
 
 #[test]
-fn stop_byte_ends_a_blocked_wait_once() {
+fn stop_ends_a_blocked_wait_once() {
     let robot = format!("stop{}", std::process::id());
     let cfg = BusConfig {
         prefix: Some("hnbustest_".into()),
@@ -17,17 +16,16 @@ fn stop_byte_ends_a_blocked_wait_once() {
     let bus = Bus::iceoryx2_with(&robot, "stop", cfg).unwrap();
     let tx = bus.publisher(topics::CORE_GRANT).unwrap();
     let rx = bus.subscriber(topics::CORE_GRANT).unwrap();
-    let mut waker = bus::stop_waker().unwrap();
     std::thread::scope(|s| {
         let t = Instant::now();
         let h = s.spawn(|| rx.recv_timeout(Duration::from_secs(120)).unwrap());
         std::thread::sleep(Duration::from_millis(200));
-        waker.write_all(&[1]).unwrap();
+        bus::stop_waits();
         // Woken like a timeout: nothing received, long before the 120 s.
         assert_eq!(h.join().unwrap(), None);
         assert!(t.elapsed() < Duration::from_secs(60), "{:?}", t.elapsed());
     });
-    // Only once: the next wait blocks until a message comes.
+    // Only once: a later wait (here of a new thread) blocks until a message comes.
     std::thread::scope(|s| {
         let h = s.spawn(|| rx.recv_timeout(Duration::from_secs(120)).unwrap());
         std::thread::sleep(Duration::from_millis(300));
@@ -42,7 +40,7 @@ fn stop_byte_ends_a_blocked_wait_once() {
     std::thread::scope(|s| {
         let h = s.spawn(|| bus::wait_any(&[&rx], Duration::from_secs(120)).unwrap());
         std::thread::sleep(Duration::from_millis(200));
-        waker.write_all(&[1]).unwrap();
+        bus::stop_waits();
         assert!(!h.join().unwrap());
     });
 }

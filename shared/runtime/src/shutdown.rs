@@ -33,8 +33,9 @@ pub fn flag() -> Arc<AtomicBool> {
             }
             // Wake a blocked bus wait, so the flag is seen now, not at the end of
             // the wait's slice (up to 200 ms in some loops).
-            let woken = bus::stop_waker()
-                .and_then(|w| signal_hook::low_level::pipe::register(sig, w));
+            // SAFETY: bus::stop_waits is async-signal-safe (an atomic add and a
+            // futex wake, no allocation or lock).
+            let woken = unsafe { signal_hook::low_level::register(sig, bus::stop_waits) };
             if let Err(e) = woken {
                 tracing::debug!(signal = sig, error = %e, "no stop wake-up for bus waits");
             }
@@ -52,9 +53,7 @@ pub fn requested() -> bool {
 /// Ask for shutdown from inside the process (e.g. a fatal error in one thread).
 pub fn request() {
     flag().store(true, Ordering::Relaxed);
-    if let Ok(mut w) = bus::stop_waker() {
-        let _ = std::io::Write::write(&mut w, &[1]);
-    }
+    bus::stop_waits();
 }
 
 /// Sleep up to `d`, waking early on shutdown. Returns `true` if the full time

@@ -4,8 +4,8 @@
 //! `--role echo-*`) answers with a pong; the round trip is timed here with one
 //! clock, so no clock sync is needed. One-way latency is reported as RTT / 2.
 //!
-//! * iceoryx2: `Grant`-sized messages through `bus::Bus` (loan, send, event
-//!   notify; the receiver blocks in `recv_timeout`), exactly the lockstep path.
+//! * iceoryx2: `Grant`-sized messages through `bus::Bus` (loan, send, futex
+//!   doorbell; the receiver blocks in `recv_timeout`), exactly the lockstep path.
 //! * Zenoh: the bridge's JSON envelope over TCP loopback, peer ↔ client.
 //! * zenoh-tls: the same over `tls/` with mutual TLS, user/password and the role
 //!   access rules of docs/remote.md (certificates made on the fly).
@@ -351,16 +351,16 @@ fn bench_ipc(args: &Args, spin: Duration) -> anyhow::Result<Figures> {
 }
 
 /// Where a service's start-up goes before its first message: every row is a
-/// step a real service takes (a node, then a publish-subscribe + event service
-/// pair per topic it creates or opens, then its ports), and a process that
+/// step a real service takes (a node, then a publish-subscribe service
+/// per topic it creates or opens, then its ports), and a process that
 /// only execs and exits for comparison.
 fn bench_setup() -> anyhow::Result<Vec<(String, f64, f64)>> {
     const N: usize = 20;
     let mut rows: Vec<(String, Vec<Duration>)> = [
         "spawn → exit of a process (`true`)",
         "bus node (iceoryx2 node, dead-node cleanup)",
-        "publisher, new topic (creates both services)",
-        "subscriber, same topic (opens both services)",
+        "publisher, new topic (creates its service)",
+        "subscriber, same topic (opens its service)",
         "publisher, existing topic, second node",
     ]
     .iter()
