@@ -117,6 +117,8 @@ pub struct Core {
     /// When core_timing.json was last written (checkpoints refresh it at most
     /// once per TIMING_EVERY; snapshots and the finish always).
     timing_written: Option<Instant>,
+    /// core_timing.json is to be rewritten once the current grant is answered.
+    timing_due: bool,
     rt_started: Option<(Instant, u64)>,
     wall_ms_before: f64,
     ticks_before: u64,
@@ -178,6 +180,7 @@ impl Core {
             late_us: Vec::new(),
             last_checkpoint: None,
             timing_written: None,
+            timing_due: false,
             rt_started: None,
             wall_ms_before: 0.0,
             ticks_before: 0,
@@ -414,11 +417,15 @@ impl Core {
         let due = self
             .timing_written
             .is_none_or(|t| t.elapsed() >= TIMING_EVERY);
-        if g.flags & (grant_flags::SNAPSHOT | grant_flags::FINISH) != 0
-            || (g.flags & grant_flags::CHECKPOINT != 0 && due)
-        {
+        if g.flags & grant_flags::FINISH != 0 {
+            // Before the final snapshot: the map-store reads it with that snapshot.
             self.write_timing();
             self.timing_written = Some(Instant::now());
+        } else if g.flags & grant_flags::SNAPSHOT != 0
+            || (g.flags & grant_flags::CHECKPOINT != 0 && due)
+        {
+            // After Reached (after_reached): off the planner's critical path.
+            self.timing_due = true;
         }
         if g.flags & grant_flags::SNAPSHOT != 0 {
             self.publish_snapshot()?;
@@ -508,6 +515,10 @@ impl Core {
     }
 
     fn after_reached(&mut self, g: &Grant) {
+        if std::mem::take(&mut self.timing_due) {
+            self.write_timing();
+            self.timing_written = Some(Instant::now());
+        }
         if g.flags & grant_flags::FINISH != 0 {
             self.finished = true;
             let s = &self.stats;

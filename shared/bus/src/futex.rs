@@ -102,7 +102,10 @@ const FUTEX2_PRIVATE: u32 = 128;
 /// signal arrives, whichever is first. Spurious returns are possible; callers
 /// look at their queues again.
 pub(crate) fn wait_any(watches: &[Watch<'_>], timeout: Duration) -> std::io::Result<()> {
-    if watches.iter().any(|w| w.word.load(Ordering::SeqCst) != w.seen) {
+    if watches
+        .iter()
+        .any(|w| w.word.load(Ordering::SeqCst) != w.seen)
+    {
         return Ok(());
     }
     let v: Vec<WaitV> = watches
@@ -191,7 +194,11 @@ mod tests {
         // The word moved on since it was read: no sleep at all.
         let t = Instant::now();
         wait_any(
-            &[Watch { word: &W, seen: 4, private: true }],
+            &[Watch {
+                word: &W,
+                seen: 4,
+                private: true,
+            }],
             Duration::from_secs(30),
         )
         .unwrap();
@@ -200,7 +207,11 @@ mod tests {
             let h = s.spawn(|| {
                 let t = Instant::now();
                 wait_any(
-                    &[Watch { word: &W, seen: 5, private: true }],
+                    &[Watch {
+                        word: &W,
+                        seen: 5,
+                        private: true,
+                    }],
                     Duration::from_secs(60),
                 )
                 .unwrap();
@@ -214,7 +225,11 @@ mod tests {
         // Nobody rings: the timeout ends it.
         let t = Instant::now();
         wait_any(
-            &[Watch { word: &W, seen: 6, private: true }],
+            &[Watch {
+                word: &W,
+                seen: 6,
+                private: true,
+            }],
             Duration::from_millis(20),
         )
         .unwrap();

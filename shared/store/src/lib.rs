@@ -259,23 +259,25 @@ impl Store {
             path: self.path.display().to_string(),
             source: e,
         })?;
+        // Cached statements: parsing the SQL again on every update, checkpoint and
+        // pose was a good part of the map-store's CPU during a run.
         let n = tx
-            .execute(
+            .prepare_cached(
                 "INSERT OR IGNORE INTO updates(seq, tick, position, state) VALUES(?1, ?2, ?3, ?4)",
-                params![i(u.seq), i(u.tick), u.position, u.state],
             )
+            .and_then(|mut st| st.execute(params![i(u.seq), i(u.tick), u.position, u.state]))
             .map_err(|e| StoreError::Sql {
                 path: self.path.display().to_string(),
                 source: e,
             })?;
         if n == 1 {
             // Last learn wins, by seq (updates can only arrive out of order on resend).
-            tx.execute(
+            tx.prepare_cached(
                 "INSERT INTO cells(position, state, seq, tick) VALUES(?1, ?2, ?3, ?4)
                  ON CONFLICT(position) DO UPDATE SET state=excluded.state, seq=excluded.seq,
                  tick=excluded.tick WHERE excluded.seq > cells.seq",
-                params![u.position, u.state, i(u.seq), i(u.tick)],
             )
+            .and_then(|mut st| st.execute(params![u.position, u.state, i(u.seq), i(u.tick)]))
             .map_err(|e| StoreError::Sql {
                 path: self.path.display().to_string(),
                 source: e,
@@ -295,11 +297,14 @@ impl Store {
         let json = c.json.as_str().into_owned();
         let old: Option<(i64, i64, i64, String)> = self
             .conn
-            .query_row(
+            .prepare_cached(
                 "SELECT iteration, tick, last_update, json FROM checkpoints WHERE seq=?1",
-                [i(c.seq)],
-                |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)),
             )
+            .and_then(|mut st| {
+                st.query_row([i(c.seq)], |r| {
+                    Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?))
+                })
+            })
             .optional()
             .map_err(|e| self.err(e))?;
         if old.as_ref().is_some_and(|o| {
@@ -308,11 +313,19 @@ impl Store {
             return Ok(false);
         }
         self.conn
-            .execute(
+            .prepare_cached(
                 "INSERT OR REPLACE INTO checkpoints(seq, iteration, tick, last_update, json)
                  VALUES(?1, ?2, ?3, ?4, ?5)",
-                params![i(c.seq), i(c.iteration), i(c.tick), i(c.last_update), json],
             )
+            .and_then(|mut st| {
+                st.execute(params![
+                    i(c.seq),
+                    i(c.iteration),
+                    i(c.tick),
+                    i(c.last_update),
+                    json
+                ])
+            })
             .map_err(|e| self.err(e))?;
         Ok(true)
     }
@@ -389,11 +402,21 @@ impl Store {
     pub fn apply_pose(&mut self, p: &Pose) -> Result<bool> {
         let n = self
             .conn
-            .execute(
+            .prepare_cached(
                 "INSERT OR IGNORE INTO poses(seq, cell_x, cell_y, heading, x, y, theta)
                  VALUES(?1, ?2, ?3, ?4, ?5, ?6, ?7)",
-                params![i(p.seq), p.cell_x, p.cell_y, p.heading, p.x, p.y, p.theta],
             )
+            .and_then(|mut st| {
+                st.execute(params![
+                    i(p.seq),
+                    p.cell_x,
+                    p.cell_y,
+                    p.heading,
+                    p.x,
+                    p.y,
+                    p.theta
+                ])
+            })
             .map_err(|e| self.err(e))?;
         Ok(n == 1)
     }

@@ -50,39 +50,49 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
-pub fn in_process(a: &Args) -> anyhow::Result<Vec<Row>> {
-    let worlds = if a.worlds.is_empty() {
+/// The worlds of the in-process runs.
+fn worlds(a: &Args) -> Vec<PathBuf> {
+    if a.worlds.is_empty() {
         vec![PathBuf::from("launch/worlds/test6x6simple.toml")]
     } else {
         a.worlds.clone()
-    };
-    let opts = RunOptions {
-        decoder: if a.compact {
-            Decoder::Compact
-        } else {
-            Decoder::GateLevel
+    }
+}
+
+/// The manifests of the multi-process runs.
+fn manifests(a: &Args) -> Vec<PathBuf> {
+    if !a.manifests.is_empty() {
+        a.manifests.clone()
+    } else if a.worlds.is_empty() {
+        vec![PathBuf::from("launch/sim-6x6.toml")]
+    } else {
+        Vec::new()
+    }
+}
+
+/// One in-process run: wall and sweep time (s) and its summary.
+type InRun = (f64, f64, nav::Summary);
+
+fn in_process_once(world: &World, opts: &RunOptions) -> anyhow::Result<InRun> {
+    let r = run_world(
+        world,
+        opts,
+        Recorder {
+            skip_il: true,
+            ..Recorder::default()
         },
-        ..RunOptions::default()
-    };
+    )?;
+    Ok((r.summary.wall_s, r.sweep_s, r.summary))
+}
+
+fn in_process_rows(worlds: &[World], runs: &[Vec<InRun>]) -> Vec<Row> {
     let mut rows = Vec::new();
-    for wp in &worlds {
-        let world = World::load(wp)?;
-        let (mut walls, mut sweeps) = (Vec::new(), Vec::new());
-        let mut last = None;
-        for _ in 0..a.repeat.max(1) {
-            let r = run_world(
-                &world,
-                &opts,
-                Recorder {
-                    skip_il: true,
-                    ..Recorder::default()
-                },
-            )?;
-            walls.push(r.summary.wall_s);
-            sweeps.push(r.sweep_s);
-            last = Some(r.summary);
-        }
-        let s = last.expect("repeat >= 1");
+    for (j, world) in worlds.iter().enumerate() {
+        let mut walls: Vec<f64> = runs.iter().map(|r| r[j].0).collect();
+        let mut sweeps: Vec<f64> = runs.iter().map(|r| r[j].1).collect();
+        let Some(s) = runs.last().map(|r| &r[j].2) else {
+            continue;
+        };
         let wall_min = walls.iter().cloned().fold(f64::INFINITY, f64::min);
         let wall = median(&mut walls);
         rows.push(Row {
@@ -97,7 +107,7 @@ pub fn in_process(a: &Args) -> anyhow::Result<Vec<Row>> {
             ratio: wall / (s.ticks as f64 / 1000.0),
         });
     }
-    Ok(rows)
+    rows
 }
 
 pub fn print_table(rows: &[Row]) {
@@ -129,71 +139,76 @@ pub fn print_table(rows: &[Row]) {
     }
 }
 
+/// One `hipponav launch` run: launcher wall, planner loop and whole command
+/// time (s), and the map-store's summary.json.
+struct LaunchRun {
+    wall: f64,
+    loop_s: f64,
+    command: f64,
+    summary: serde_json::Value,
+}
+
 /// Times `hipponav launch MANIFEST` as a child process. The wall time is the
 /// launcher's own (first spawn to last exit, from launch.json), i.e. it includes
 /// process start-up, network build in the core and the final sweep in the map-store.
-pub fn multi_process(a: &Args) -> anyhow::Result<Vec<Row>> {
+fn launch_once(m: &std::path::Path, i: u32) -> anyhow::Result<LaunchRun> {
     use anyhow::Context;
-    let manifests = if !a.manifests.is_empty() {
-        a.manifests.clone()
-    } else if a.worlds.is_empty() {
-        vec![PathBuf::from("launch/sim-6x6.toml")]
-    } else {
-        Vec::new()
-    };
     let exe = std::env::current_exe().context("locating the hipponav executable")?;
+    let out = std::env::temp_dir().join(format!("hipponav-bench-run-{}-{i}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let t0 = std::time::Instant::now();
+    let st = std::process::Command::new(&exe)
+        .arg("launch")
+        .arg(m)
+        .arg("--out")
+        .arg(&out)
+        .args(["--set", "process.zenoh-bridge.disabled=true"])
+        .env(
+            "HIPPONAV_BUS_PREFIX",
+            format!("bench{}_{i}_", std::process::id()),
+        )
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .with_context(|| format!("running {} launch {}", exe.display(), m.display()))?;
+    let command = t0.elapsed().as_secs_f64();
+    anyhow::ensure!(
+        st.success(),
+        "launch {} failed ({st}); run it by hand to see why",
+        m.display()
+    );
+    let read = |f: &str| -> anyhow::Result<serde_json::Value> {
+        let p = out.join(f);
+        let t = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+        serde_json::from_str(&t).with_context(|| format!("parsing {}", p.display()))
+    };
+    let launch = read("launch.json")?;
+    let planner = read("planner_summary.json")?;
+    let run = LaunchRun {
+        wall: launch["wall_s"].as_f64().unwrap_or(f64::NAN),
+        loop_s: planner["phases"]["loop_s"].as_f64().unwrap_or(f64::NAN),
+        command,
+        summary: read("summary.json")?,
+    };
+    let _ = std::fs::remove_dir_all(&out);
+    Ok(run)
+}
+
+fn launch_rows(manifests: &[PathBuf], runs: &[Vec<LaunchRun>]) -> Vec<Row> {
     let mut rows = Vec::new();
-    for m in &manifests {
-        let (mut walls, mut loops, mut commands) = (Vec::new(), Vec::new(), Vec::new());
-        let mut last: Option<serde_json::Value> = None;
+    for (k, m) in manifests.iter().enumerate() {
         let name = m
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| m.display().to_string());
-        for i in 0..a.repeat.max(1) {
-            let out =
-                std::env::temp_dir().join(format!("hipponav-bench-run-{}-{i}", std::process::id()));
-            let _ = std::fs::remove_dir_all(&out);
-            let t0 = std::time::Instant::now();
-            let st = std::process::Command::new(&exe)
-                .arg("launch")
-                .arg(m)
-                .arg("--out")
-                .arg(&out)
-                .args(["--set", "process.zenoh-bridge.disabled=true"])
-                .env(
-                    "HIPPONAV_BUS_PREFIX",
-                    format!("bench{}_{i}_", std::process::id()),
-                )
-                .env("RUST_LOG", "warn")
-                .stdout(std::process::Stdio::null())
-                .stderr(std::process::Stdio::null())
-                .status()
-                .with_context(|| format!("running {} launch {}", exe.display(), m.display()))?;
-            commands.push(t0.elapsed().as_secs_f64());
-            anyhow::ensure!(
-                st.success(),
-                "launch {} failed ({st}); run it by hand to see why",
-                m.display()
-            );
-            let read = |f: &str| -> anyhow::Result<serde_json::Value> {
-                let p = out.join(f);
-                let t = std::fs::read_to_string(&p)
-                    .with_context(|| format!("reading {}", p.display()))?;
-                serde_json::from_str(&t).with_context(|| format!("parsing {}", p.display()))
-            };
-            let launch = read("launch.json")?;
-            walls.push(launch["wall_s"].as_f64().unwrap_or(f64::NAN));
-            let planner = read("planner_summary.json")?;
-            loops.push(planner["phases"]["loop_s"].as_f64().unwrap_or(f64::NAN));
-            last = Some(read("summary.json")?);
-            let _ = std::fs::remove_dir_all(&out);
-        }
-        let s = last.context("repeat >= 1")?;
+        let Some(s) = runs.last().map(|r| &r[k].summary) else {
+            continue;
+        };
         let ticks = s["ticks"].as_u64().unwrap_or(0);
-        let mut row = |mode: &'static str, v: &mut Vec<f64>| {
+        let mut row = |mode: &'static str, mut v: Vec<f64>| {
             let min = v.iter().cloned().fold(f64::INFINITY, f64::min);
-            let med = median(v);
+            let med = median(&mut v);
             rows.push(Row {
                 world: name.clone(),
                 mode,
@@ -206,30 +221,48 @@ pub fn multi_process(a: &Args) -> anyhow::Result<Vec<Row>> {
                 ratio: med / (ticks.max(1) as f64 / 1000.0),
             });
         };
-        row("multi-process loop", &mut loops);
-        row("launcher (1st spawn→exit)", &mut walls);
-        row("command (spawn→exit)", &mut commands);
+        row(
+            "multi-process loop",
+            runs.iter().map(|r| r[k].loop_s).collect(),
+        );
+        row(
+            "launcher (1st spawn→exit)",
+            runs.iter().map(|r| r[k].wall).collect(),
+        );
+        row(
+            "command (spawn→exit)",
+            runs.iter().map(|r| r[k].command).collect(),
+        );
     }
-    Ok(rows)
+    rows
 }
 
 /// The goals of the runtime work: the multi-process navigation loop within 1.5×
-/// the in-process one, the whole launch command under 100 ms.
-fn print_targets(rows: &[Row]) {
+/// the in-process one, the whole launch command under 100 ms. The loop ratio is
+/// the median of per-round ratios: each round runs both modes back to back, so a
+/// virtual machine that changes speed between rounds (this one does, by up to 2×)
+/// slows both sides of a ratio alike.
+fn print_targets(rows: &[Row], paired: &[(String, Vec<f64>)]) {
     for r in rows.iter().filter(|r| r.mode == "in-process lockstep") {
         let find = |mode: &str| {
             rows.iter()
                 .find(|x| x.mode == mode && x.ticks == r.ticks && x.iterations == r.iterations)
         };
-        if let Some(l) = find("multi-process loop") {
-            let target = 1.5 * r.wall_s_median;
+        if let (Some(l), Some((_, ratios))) = (
+            find("multi-process loop"),
+            paired.iter().find(|(w, _)| *w == r.world),
+        ) {
+            let mut v = ratios.clone();
+            let ratio = median(&mut v);
             println!(
-                "target {}: multi-process loop {:.2} ms vs 1.5 × in-process {:.2} ms = {:.2} ms: {}",
+                "target {}: multi-process loop {:.2} ms vs in-process {:.2} ms (medians); \
+                 per-round ratio, median of {}: {:.2}× vs 1.5×: {}",
                 r.world,
                 l.wall_s_median * 1e3,
                 r.wall_s_median * 1e3,
-                target * 1e3,
-                if l.wall_s_median <= target { "met" } else { "MISSED" }
+                v.len(),
+                ratio,
+                if ratio <= 1.5 { "met" } else { "MISSED" }
             );
         }
         if let Some(c) = find("command (spawn→exit)") {
@@ -248,14 +281,68 @@ fn print_targets(rows: &[Row]) {
 }
 
 pub fn main(a: Args) -> anyhow::Result<()> {
-    let mut rows = in_process(&a)?;
-    if !a.no_launch {
-        rows.extend(multi_process(&a)?);
+    let world_files = worlds(&a);
+    let worlds = world_files
+        .iter()
+        .map(|w| World::load(w))
+        .collect::<Result<Vec<_>, _>>()?;
+    let manifests = if a.no_launch {
+        Vec::new()
+    } else {
+        manifests(&a)
+    };
+    let opts = RunOptions {
+        decoder: if a.compact {
+            Decoder::Compact
+        } else {
+            Decoder::GateLevel
+        },
+        ..RunOptions::default()
+    };
+    let (mut inr, mut mpr) = (Vec::new(), Vec::new());
+    for i in 0..a.repeat.max(1) {
+        inr.push(
+            worlds
+                .iter()
+                .map(|w| in_process_once(w, &opts))
+                .collect::<anyhow::Result<Vec<_>>>()?,
+        );
+        mpr.push(
+            manifests
+                .iter()
+                .map(|m| launch_once(m, i))
+                .collect::<anyhow::Result<Vec<_>>>()?,
+        );
+        eprint!("\rbench run: round {}/{}", i + 1, a.repeat.max(1));
     }
+    eprintln!();
+    let mut rows = in_process_rows(&worlds, &inr);
+    // A manifest runs the world of the in-process row with the same ticks and
+    // iterations (the same experiment): those two are paired per round.
+    let mut paired = Vec::new();
+    for (j, w) in worlds.iter().enumerate() {
+        let s = &inr[0][j].2;
+        if let Some(k) = mpr[0].iter().position(|l| {
+            l.summary["ticks"].as_u64() == Some(s.ticks)
+                && l.summary["iterations"].as_u64() == Some(s.iterations)
+        }) {
+            let ratios = inr
+                .iter()
+                .zip(&mpr)
+                .map(|(a, b)| b[k].loop_s / a[j].0)
+                .collect();
+            paired.push((w.name.clone(), ratios));
+        }
+    }
+    rows.extend(launch_rows(&manifests, &mpr));
     print_table(&rows);
-    print_targets(&rows);
+    print_targets(&rows, &paired);
     if let Some(p) = &a.json {
-        std::fs::write(p, serde_json::to_string_pretty(&rows)? + "\n")?;
+        let doc = serde_json::json!({
+            "rows": rows,
+            "paired_loop_ratios": paired.iter().map(|(w, r)| serde_json::json!({"world": w, "ratios": r})).collect::<Vec<_>>(),
+        });
+        std::fs::write(p, serde_json::to_string_pretty(&doc)? + "\n")?;
     }
     Ok(())
 }
