@@ -640,7 +640,7 @@ impl Core {
                 }
                 let left = due - now;
                 if left > DEADLINE_SPIN {
-                    // Sleeps in the bus's event listener: wakes early for a message.
+                    // Sleeps on the topic's doorbell (bus futex): wakes early for a message.
                     bus::wait_any(&[&self.grants, &self.injects], left - DEADLINE_SPIN)
                         .map_err(bus_err)?;
                 } else {

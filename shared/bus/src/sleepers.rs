@@ -222,14 +222,21 @@ mod tests {
                 );
                 std::thread::yield_now();
             }
+            let rung = slot.bell().load(Ordering::SeqCst);
             tx.send(&Grant {
                 seq: 7,
                 ..Default::default()
             })
             .unwrap();
+            // The send rang the doorbell the receiver sleeps on.
+            assert_ne!(slot.bell().load(Ordering::SeqCst), rung);
             assert_eq!(got.join().unwrap().map(|g| g.seq), Some(7));
         });
         assert!(!slot.anyone_asleep(), "the wait ended");
+        // Nobody asleep: a send rings nothing (a spinning receiver costs no syscall).
+        let quiet = slot.bell().load(Ordering::SeqCst);
+        tx.send(&Grant::default()).unwrap();
+        assert_eq!(slot.bell().load(Ordering::SeqCst), quiet);
         // Leaving more often than entering saturates at zero.
         slot.leave();
         assert!(!slot.anyone_asleep());

@@ -333,7 +333,18 @@ pub struct Bridge {
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
     _inbound: Option<zenoh::pubsub::Subscriber<()>>,
+    _latest: Option<Queryable<()>>,
     session: Session,
+}
+
+/// The newest map/update envelope per cell that the bridge forwarded, so a
+/// remote view that joins late gets the map so far (`hipponav/<robot>/map/latest`).
+type Latest = Arc<std::sync::Mutex<std::collections::BTreeMap<u64, serde_json::Value>>>;
+
+/// The key of the bridge's late-join answer: `{"topic": "map/update",
+/// "messages": [envelope, ...]}`, one envelope per cell, newest seq.
+pub fn latest_map_key(robot: &str) -> String {
+    format!("hipponav/{robot}/map/latest")
 }
 
 impl Bridge {
@@ -367,10 +378,26 @@ impl Bridge {
         let robot = bus.robot().to_string();
         let stats = Arc::new(BridgeStats::default());
 
+        let latest: Latest = Arc::default();
         let mut outs = Vec::new();
         for s in &cfg.out_topics {
-            outs.push(find(s)?.out(bus, &session)?);
+            let latch = (s == topics::MAP_UPDATE.suffix).then(|| latest.clone());
+            outs.push(find(s)?.out(bus, &session, latch)?);
         }
+        // Zenoh keeps no history: without this a view connecting after the first
+        // map updates would never show those cells.
+        let latest_q = if cfg.out_topics.iter().any(|t| t == topics::MAP_UPDATE.suffix) {
+            let l = latest.clone();
+            Some(declare_json_queryable(&session, &latest_map_key(&robot), move |_| {
+                let m = l.lock().unwrap_or_else(|e| e.into_inner());
+                Ok(serde_json::json!({
+                    "topic": topics::MAP_UPDATE.suffix,
+                    "messages": m.values().cloned().collect::<Vec<_>>(),
+                }))
+            })?)
+        } else {
+            None
+        };
         let mut ins = std::collections::HashMap::new();
         for s in &cfg.in_topics {
             ins.insert(s.clone(), find(s)?.inbound(bus)?);
@@ -436,6 +463,7 @@ impl Bridge {
             stop,
             thread,
             _inbound: Some(inbound),
+            _latest: latest_q,
             session,
         })
     }
@@ -486,7 +514,12 @@ fn pump(outs: Vec<Box<dyn OutRoute>>, stop: Arc<AtomicBool>, stats: Arc<BridgeSt
 
 trait Route: Sync {
     fn suffix(&self) -> &'static str;
-    fn out(&self, bus: &Bus, session: &Session) -> Result<Box<dyn OutRoute>, BusError>;
+    fn out(
+        &self,
+        bus: &Bus,
+        session: &Session,
+        latch: Option<Latest>,
+    ) -> Result<Box<dyn OutRoute>, BusError>;
     fn inbound(&self, bus: &Bus) -> Result<Box<dyn InRoute>, BusError>;
 }
 
@@ -506,6 +539,7 @@ struct Out<T: Message> {
     suffix: &'static str,
     sub: Subscriber<T>,
     publisher: zenoh::pubsub::Publisher<'static>,
+    latch: Option<Latest>,
 }
 
 struct In<T: Message> {
@@ -517,7 +551,12 @@ impl<T: Message> Route for R<T> {
     fn suffix(&self) -> &'static str {
         self.0.suffix
     }
-    fn out(&self, bus: &Bus, session: &Session) -> Result<Box<dyn OutRoute>, BusError> {
+    fn out(
+        &self,
+        bus: &Bus,
+        session: &Session,
+        latch: Option<Latest>,
+    ) -> Result<Box<dyn OutRoute>, BusError> {
         let key = self.0.name(bus.robot());
         let publisher = session
             .declare_publisher(key.clone())
@@ -529,6 +568,7 @@ impl<T: Message> Route for R<T> {
             suffix: self.0.suffix,
             sub: bus.subscriber(self.0)?,
             publisher,
+            latch,
         }))
     }
     fn inbound(&self, bus: &Bus) -> Result<Box<dyn InRoute>, BusError> {
@@ -553,8 +593,12 @@ impl<T: Message> OutRoute for Out<T> {
             };
             // Count before the put: a remote that sees the message sees the count.
             stats.out_msgs.fetch_add(1, Ordering::Relaxed);
-            let r = encode(self.suffix, &m)
-                .and_then(|b| self.publisher.put(b).wait().map_err(|e| zerr("put", e)));
+            let r = encode(self.suffix, &m).and_then(|b| {
+                if let Some(l) = &self.latch {
+                    latch(l, &b);
+                }
+                self.publisher.put(b).wait().map_err(|e| zerr("put", e))
+            });
             if let Err(e) = r {
                 stats.out_msgs.fetch_sub(1, Ordering::Relaxed);
                 stats.errors.fetch_add(1, Ordering::Relaxed);
@@ -564,6 +608,27 @@ impl<T: Message> OutRoute for Out<T> {
     }
     fn waitable(&self) -> &dyn Waitable {
         &self.sub
+    }
+}
+
+/// Keeps `envelope` if it is the newest (by seq) for its cell (`msg.position`).
+fn latch(l: &Latest, envelope: &[u8]) {
+    let Ok(v) = serde_json::from_slice::<serde_json::Value>(envelope) else {
+        return;
+    };
+    let (Some(cell), Some(seq)) = (
+        v["msg"]["position"].as_u64(),
+        v["msg"]["seq"].as_u64(),
+    ) else {
+        return;
+    };
+    let mut m = l.lock().unwrap_or_else(|e| e.into_inner());
+    let newer = m
+        .get(&cell)
+        .and_then(|old| old["msg"]["seq"].as_u64())
+        .is_none_or(|old| seq >= old);
+    if newer {
+        m.insert(cell, v);
     }
 }
 

@@ -264,3 +264,43 @@ fn queryable_served_by_a_client_of_the_bridge() {
     });
     assert_eq!(r, vec![Ok(serde_json::json!("pong"))]);
 }
+
+/// Zenoh keeps no history, so a view that connects after the first map updates
+/// asks the bridge's `map/latest`: every cell forwarded so far, newest seq only.
+#[test]
+fn a_late_client_gets_the_map_so_far_newest_per_cell() {
+    use protocol::MapUpdate;
+    let ep = free_endpoint();
+    let hub = MemHub::new();
+    let bus = Bus::in_memory("rzl", &hub);
+    let bridge = Bridge::start(&bus, bridge_cfg(&ep)).unwrap();
+    let tx = bus.publisher(topics::MAP_UPDATE).unwrap();
+    let up = |seq, position, state| MapUpdate {
+        seq,
+        tick: seq * 10,
+        position,
+        state,
+        _pad: [0; 3],
+    };
+    // Cell 4 learned twice: only seq 3 counts. Sent before anyone listens remotely.
+    for u in [up(1, 4, 1), up(2, 7, 2), up(3, 4, 5)] {
+        tx.send(&u).unwrap();
+    }
+    until("the bridge to forward 3 updates", || {
+        (bridge.stats().out_msgs.load(Ordering::Relaxed) >= 3).then_some(())
+    });
+    let late = ZenohConfig::client_of(&ep).open().unwrap();
+    let key = bz::latest_map_key("rzl");
+    let answer = until("a map/latest answer", || {
+        let r = bz::get_json(&late, &key, Duration::from_secs(2)).unwrap();
+        r.into_iter().next().map(|r| r.unwrap())
+    });
+    assert_eq!(answer["topic"], "map/update");
+    let cells: Vec<MapUpdate> = answer["messages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| bz::decode::<MapUpdate>("map/update", e.to_string().as_bytes()).unwrap())
+        .collect();
+    assert_eq!(cells, vec![up(3, 4, 5), up(2, 7, 2)]);
+}

@@ -137,8 +137,56 @@ impl ZenohSource {
             })
             .wait()
             .map_err(|e| BusError::Zenoh(format!("subscribing hipponav/{robot}/**: {e}")))?;
+        // Zenoh keeps no history: what the bridge forwarded before this view
+        // joined comes from its `map/latest` answer (a few tries: the bridge's
+        // queryable may be declared to this session a moment after it connects).
+        // Live updates already received are newer and win by seq in the model.
+        let (s2, key) = (session.clone(), bus::zenoh::latest_map_key(robot));
+        let spawned = std::thread::Builder::new()
+            .name("view-late-join".into())
+            .spawn(move || {
+                for wait_ms in [0u64, 50, 200, 1000] {
+                    std::thread::sleep(Duration::from_millis(wait_ms));
+                    match bus::zenoh::get_json(&s2, &key, Duration::from_secs(2)) {
+                        Ok(replies) if !replies.is_empty() => {
+                            let n = apply_latest(&hub, &replies);
+                            tracing::info!(cells = n, "map so far from the bridge");
+                            return;
+                        }
+                        Ok(_) => {}
+                        Err(e) => tracing::debug!("{key}: {e}"),
+                    }
+                }
+                tracing::info!("{key}: no answer (a bridge without late-join support?)");
+            });
+        if let Err(e) = spawned {
+            tracing::warn!("no late-join query: {e}");
+        }
         Ok(ZenohSource { session, _sub: sub })
     }
+}
+
+/// Applies the envelopes of `map/latest` answers; returns how many were cells.
+fn apply_latest(hub: &Hub, replies: &[Result<serde_json::Value, String>]) -> usize {
+    let mut n = 0;
+    for r in replies {
+        let v = match r {
+            Ok(v) => v,
+            Err(e) => {
+                tracing::warn!("map/latest: {e}");
+                continue;
+            }
+        };
+        let topic = v["topic"].as_str().unwrap_or_default();
+        for env in v["messages"].as_array().into_iter().flatten() {
+            let bytes = env.to_string();
+            if let Some(input) = decode_sample(topic, bytes.as_bytes()) {
+                n += matches!(input, Input::Map(_)) as usize;
+                hub.apply(input);
+            }
+        }
+    }
+    n
 }
 
 #[cfg(test)]
