@@ -322,6 +322,56 @@ fn remote_view_follows_a_run_through_zenoh() {
     assert_eq!(view.terminate(Duration::from_secs(10)), Some(0), "{verr}");
 }
 
+/// A remote view that connects seconds into a run still shows every cell: the
+/// bridge answers its `map/latest` query with what was forwarded before it
+/// joined (Zenoh itself keeps no history), and the live updates follow.
+#[test]
+fn a_late_remote_view_gets_the_map_so_far() {
+    let Some(py) = browser_peer() else { return };
+    let out = tempfile::tempdir().unwrap();
+    let out = out.path();
+    let (zport, vport) = (free_tcp_port(), free_tcp_port());
+    let endpoint = format!("tcp/127.0.0.1:{zport}");
+    let mut args = Vec::new();
+    args.extend(set(format!("zenoh.listen={endpoint}")));
+    args.extend(set(format!("viewer_listen=127.0.0.1:{}", free_tcp_port())));
+    args.extend(set("sim_move_delay_ms=800".into()));
+    let run = spawn_run(out, &args);
+    // The first scans and map updates happen within the first second; moves take
+    // 0.8 s each, so the run is far from over when the view joins.
+    std::thread::sleep(Duration::from_secs(3));
+    let mut view = spawn_view(&endpoint, vport, &out.join("view.log"));
+    let (live, rx) = spawn_browser(
+        &py,
+        &[
+            "--url".into(),
+            format!("http://127.0.0.1:{vport}/"),
+            "--final-map".into(),
+            out.join("final_map.txt").display().to_string(),
+            "--screenshot".into(),
+            out.join("viewer_late.png").display().to_string(),
+        ],
+    );
+    let (code, lines) = finish_browser(live, rx);
+    let o = wait_output(run, LIMIT);
+    let (lout, lerr) = text(&o);
+    let vlog = std::fs::read_to_string(out.join("view.log")).unwrap_or_default();
+    let verr = std::fs::read_to_string(out.join("view.err")).unwrap_or_default();
+    assert_eq!(
+        code,
+        Some(0),
+        "late remote view: browser checks failed: {lines:#?}\nview:\n{vlog}\n{verr}\nlaunch:\n{lout}\n{lerr}"
+    );
+    assert!(o.status.success(), "launch failed:\n{lout}\n{lerr}");
+    let joined = format!("{vlog}{verr}");
+    let line = joined
+        .lines()
+        .find(|l| l.contains("map so far from the bridge"))
+        .unwrap_or_else(|| panic!("the view never got the map so far:\n{joined}"));
+    assert!(!line.contains("cells=0"), "joined before any update: {line}");
+    assert_eq!(view.terminate(Duration::from_secs(10)), Some(0), "{verr}");
+}
+
 #[test]
 fn remote_view_bad_input_is_a_clear_message_not_a_crash() {
     let world = repo().join("launch/worlds/test6x6simple.toml");

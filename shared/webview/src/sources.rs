@@ -126,6 +126,7 @@ impl ZenohSource {
     /// Subscribes `hipponav/<robot>/**` on `session`.
     pub fn start(session: Session, robot: &str, hub: Hub) -> Result<ZenohSource, BusError> {
         let prefix = format!("hipponav/{robot}/");
+        let late_hub = hub.clone();
         let sub = session
             .declare_subscriber(format!("hipponav/{robot}/**"))
             .callback(move |sample| {
@@ -149,7 +150,7 @@ impl ZenohSource {
                     std::thread::sleep(Duration::from_millis(wait_ms));
                     match bus::zenoh::get_json(&s2, &key, Duration::from_secs(2)) {
                         Ok(replies) if !replies.is_empty() => {
-                            let n = apply_latest(&hub, &replies);
+                            let n = apply_latest(&late_hub, &replies);
                             tracing::info!(cells = n, "map so far from the bridge");
                             return;
                         }
