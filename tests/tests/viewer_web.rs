@@ -368,7 +368,10 @@ fn a_late_remote_view_gets_the_map_so_far() {
         .lines()
         .find(|l| l.contains("map so far from the bridge"))
         .unwrap_or_else(|| panic!("the view never got the map so far:\n{joined}"));
-    assert!(!line.contains("cells=0"), "joined before any update: {line}");
+    assert!(
+        !line.contains("cells=0"),
+        "joined before any update: {line}"
+    );
     assert_eq!(view.terminate(Duration::from_secs(10)), Some(0), "{verr}");
 }
 

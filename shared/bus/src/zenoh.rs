@@ -386,15 +386,23 @@ impl Bridge {
         }
         // Zenoh keeps no history: without this a view connecting after the first
         // map updates would never show those cells.
-        let latest_q = if cfg.out_topics.iter().any(|t| t == topics::MAP_UPDATE.suffix) {
+        let latest_q = if cfg
+            .out_topics
+            .iter()
+            .any(|t| t == topics::MAP_UPDATE.suffix)
+        {
             let l = latest.clone();
-            Some(declare_json_queryable(&session, &latest_map_key(&robot), move |_| {
-                let m = l.lock().unwrap_or_else(|e| e.into_inner());
-                Ok(serde_json::json!({
-                    "topic": topics::MAP_UPDATE.suffix,
-                    "messages": m.values().cloned().collect::<Vec<_>>(),
-                }))
-            })?)
+            Some(declare_json_queryable(
+                &session,
+                &latest_map_key(&robot),
+                move |_| {
+                    let m = l.lock().unwrap_or_else(|e| e.into_inner());
+                    Ok(serde_json::json!({
+                        "topic": topics::MAP_UPDATE.suffix,
+                        "messages": m.values().cloned().collect::<Vec<_>>(),
+                    }))
+                },
+            )?)
         } else {
             None
         };
@@ -616,10 +624,7 @@ fn latch(l: &Latest, envelope: &[u8]) {
     let Ok(v) = serde_json::from_slice::<serde_json::Value>(envelope) else {
         return;
     };
-    let (Some(cell), Some(seq)) = (
-        v["msg"]["position"].as_u64(),
-        v["msg"]["seq"].as_u64(),
-    ) else {
+    let (Some(cell), Some(seq)) = (v["msg"]["position"].as_u64(), v["msg"]["seq"].as_u64()) else {
         return;
     };
     let mut m = l.lock().unwrap_or_else(|e| e.into_inner());
