@@ -277,49 +277,92 @@ fn state(port: u16) -> Option<serde_json::Value> {
     serde_json::from_str(&http_get(port, "/state")?).ok()
 }
 
-#[test]
-fn remote_view_follows_a_run_through_zenoh() {
-    let Some(py) = browser_peer() else { return };
-    let out = tempfile::tempdir().unwrap();
-    let out = out.path();
+/// What a remote-view run leaves to check.
+struct RemoteView {
+    browser: Option<i32>,
+    lines: Vec<String>,
+    launch: std::process::Output,
+    log: String,
+    view: Proc,
+}
+
+impl RemoteView {
+    /// SIGTERM to the view: it must exit cleanly.
+    fn stop_view(&mut self) {
+        let code = self.view.terminate(Duration::from_secs(10));
+        assert_eq!(code, Some(0), "{}", self.log);
+    }
+}
+
+/// A sim-6x6 launch with its bridge on a free port and `hipponav view --connect`
+/// checked in the browser against the run's final map. `join_after`: None starts
+/// the view first (it retries until the bridge listens); Some(d) starts it `d`
+/// into the run.
+fn remote_view_run(py: &str, out: &Path, join_after: Option<Duration>, shot: &str) -> RemoteView {
     let (zport, vport) = (free_tcp_port(), free_tcp_port());
     let endpoint = format!("tcp/127.0.0.1:{zport}");
-    // The view first: it retries until the run's bridge listens, and the bridge is
-    // ready before the planner starts, so no map update is missed.
-    let mut view = spawn_view(&endpoint, vport, &out.join("view.log"));
+    let mut args = Vec::new();
+    args.extend(set(format!("zenoh.listen={endpoint}")));
+    args.extend(set(format!("viewer_listen=127.0.0.1:{}", free_tcp_port())));
+    args.extend(set("sim_move_delay_ms=800".into()));
+    let start_view = || spawn_view(&endpoint, vport, &out.join("view.log"));
+    let (view, run) = match join_after {
+        None => {
+            let view = start_view();
+            (view, spawn_run(out, &args))
+        }
+        Some(d) => {
+            let run = spawn_run(out, &args);
+            std::thread::sleep(d);
+            (start_view(), run)
+        }
+    };
     let (live, rx) = spawn_browser(
-        &py,
+        py,
         &[
             "--url".into(),
             format!("http://127.0.0.1:{vport}/"),
             "--final-map".into(),
             out.join("final_map.txt").display().to_string(),
             "--screenshot".into(),
-            out.join("viewer_remote.png").display().to_string(),
+            out.join(shot).display().to_string(),
         ],
     );
-    let mut args = Vec::new();
-    args.extend(set(format!("zenoh.listen={endpoint}")));
-    args.extend(set(format!("viewer_listen=127.0.0.1:{}", free_tcp_port())));
-    args.extend(set("sim_move_delay_ms=800".into()));
-    let run = spawn_run(out, &args);
-    let (code, lines) = finish_browser(live, rx);
-    let o = wait_output(run, LIMIT);
-    let (lout, lerr) = text(&o);
-    let vlog = std::fs::read_to_string(out.join("view.log")).unwrap_or_default();
-    let verr = std::fs::read_to_string(out.join("view.err")).unwrap_or_default();
+    let (browser, lines) = finish_browser(live, rx);
+    let launch = wait_output(run, LIMIT);
+    let log = std::fs::read_to_string(out.join("view.log")).unwrap_or_default()
+        + &std::fs::read_to_string(out.join("view.err")).unwrap_or_default();
+    let (lout, lerr) = text(&launch);
     assert_eq!(
-        code,
+        browser,
         Some(0),
-        "remote browser checks failed: {lines:#?}\nview:\n{vlog}\n{verr}\nlaunch:\n{lout}\n{lerr}"
+        "remote browser checks failed: {lines:#?}\nview:\n{log}\nlaunch:\n{lout}\n{lerr}"
     );
+    assert!(launch.status.success(), "launch failed:\n{lout}\n{lerr}");
+    RemoteView {
+        browser,
+        lines,
+        launch,
+        log,
+        view,
+    }
+}
+
+#[test]
+fn remote_view_follows_a_run_through_zenoh() {
+    let Some(py) = browser_peer() else { return };
+    let out = tempfile::tempdir().unwrap();
+    // The view first: it retries until the run's bridge listens, and the bridge is
+    // ready before the planner starts, so no map update is missed.
+    let mut r = remote_view_run(&py, out.path(), None, "viewer_remote.png");
+    assert_eq!(r.browser, Some(0));
     print_figures(
-        &result_of(&lines),
+        &result_of(&r.lines),
         "hipponav view --connect, Zenoh, sim-6x6",
     );
-    assert!(o.status.success(), "launch failed:\n{lout}\n{lerr}");
-    assert!(vlog.contains("live view of robot r1 via"), "{vlog}");
-    assert_eq!(view.terminate(Duration::from_secs(10)), Some(0), "{verr}");
+    assert!(r.launch.status.success());
+    assert!(r.log.contains("live view of robot r1 via"), "{}", r.log);
+    r.stop_view();
 }
 
 /// A remote view that connects seconds into a run still shows every cell: the
@@ -329,50 +372,24 @@ fn remote_view_follows_a_run_through_zenoh() {
 fn a_late_remote_view_gets_the_map_so_far() {
     let Some(py) = browser_peer() else { return };
     let out = tempfile::tempdir().unwrap();
-    let out = out.path();
-    let (zport, vport) = (free_tcp_port(), free_tcp_port());
-    let endpoint = format!("tcp/127.0.0.1:{zport}");
-    let mut args = Vec::new();
-    args.extend(set(format!("zenoh.listen={endpoint}")));
-    args.extend(set(format!("viewer_listen=127.0.0.1:{}", free_tcp_port())));
-    args.extend(set("sim_move_delay_ms=800".into()));
-    let run = spawn_run(out, &args);
     // The first scans and map updates happen within the first second; moves take
     // 0.8 s each, so the run is far from over when the view joins.
-    std::thread::sleep(Duration::from_secs(3));
-    let mut view = spawn_view(&endpoint, vport, &out.join("view.log"));
-    let (live, rx) = spawn_browser(
+    let mut r = remote_view_run(
         &py,
-        &[
-            "--url".into(),
-            format!("http://127.0.0.1:{vport}/"),
-            "--final-map".into(),
-            out.join("final_map.txt").display().to_string(),
-            "--screenshot".into(),
-            out.join("viewer_late.png").display().to_string(),
-        ],
+        out.path(),
+        Some(Duration::from_secs(3)),
+        "viewer_late.png",
     );
-    let (code, lines) = finish_browser(live, rx);
-    let o = wait_output(run, LIMIT);
-    let (lout, lerr) = text(&o);
-    let vlog = std::fs::read_to_string(out.join("view.log")).unwrap_or_default();
-    let verr = std::fs::read_to_string(out.join("view.err")).unwrap_or_default();
-    assert_eq!(
-        code,
-        Some(0),
-        "late remote view: browser checks failed: {lines:#?}\nview:\n{vlog}\n{verr}\nlaunch:\n{lout}\n{lerr}"
-    );
-    assert!(o.status.success(), "launch failed:\n{lout}\n{lerr}");
-    let joined = format!("{vlog}{verr}");
-    let line = joined
+    let line = r
+        .log
         .lines()
         .find(|l| l.contains("map so far from the bridge"))
-        .unwrap_or_else(|| panic!("the view never got the map so far:\n{joined}"));
+        .unwrap_or_else(|| panic!("the view never got the map so far:\n{}", r.log));
     assert!(
         !line.contains("cells=0"),
         "joined before any update: {line}"
     );
-    assert_eq!(view.terminate(Duration::from_secs(10)), Some(0), "{verr}");
+    r.stop_view();
 }
 
 #[test]
