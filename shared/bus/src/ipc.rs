@@ -554,11 +554,19 @@ fn sleep_on_inner(subs: &[&dyn IpcPending], timeout: Duration) -> Result<Woke, B
 /// (true) or `budget` since `start` is used up (false). A spinner is not
 /// announced, so nobody rings for what it finds this way.
 fn spin_for(subs: &[&dyn IpcPending], start: Instant, budget: Duration) -> Result<bool, BusError> {
-    if budget.is_zero() {
+    // Polled subscribers are looked at once per period, not per message: a
+    // spike batch arriving mid-grant must not end the planner's wait for
+    // Reached (each early return is a drain and a new wait, ~4 per grant).
+    let woken: Vec<&dyn IpcPending> = subs
+        .iter()
+        .copied()
+        .filter(|s| s.poll().is_none())
+        .collect();
+    if budget.is_zero() || woken.is_empty() {
         return Ok(false);
     }
     loop {
-        for s in subs {
+        for s in &woken {
             if s.has_data()? {
                 SPIN_HITS.fetch_add(1, Ordering::Relaxed);
                 return Ok(true);

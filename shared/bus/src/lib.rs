@@ -542,8 +542,9 @@ impl<T: Message> Subscriber<T> {
     /// queue at least every `period` instead ([`BusConfig::poll`] for one
     /// subscriber). For a topic drained beside another that ends the wait (the
     /// planner's spike batches, read in full when the core's Reached arrives):
-    /// the publisher then pays no wake-up syscall per message. The in-memory bus
-    /// ignores it (its wake-ups cost no syscall).
+    /// the publisher then pays no wake-up syscall per message, and its messages
+    /// do not end the spinning part of a hybrid wait. The in-memory bus ignores
+    /// it (its wake-ups cost no syscall).
     pub fn polled(mut self, period: Duration) -> Self {
         if let SubInner::Ipc(s) = &mut self.inner {
             s.set_poll(Some(period));
