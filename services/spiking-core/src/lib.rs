@@ -384,7 +384,8 @@ impl Core {
         }
     }
 
-    fn write_timing(&self) {
+    fn write_timing(&mut self) {
+        self.timing_written = Some(Instant::now());
         let Some(f) = &self.opts.timing_out else {
             return;
         };
@@ -420,7 +421,6 @@ impl Core {
         if g.flags & grant_flags::FINISH != 0 {
             // Before the final snapshot: the map-store reads it with that snapshot.
             self.write_timing();
-            self.timing_written = Some(Instant::now());
         } else if g.flags & grant_flags::SNAPSHOT != 0
             || (g.flags & grant_flags::CHECKPOINT != 0 && due)
         {
@@ -517,7 +517,6 @@ impl Core {
     fn after_reached(&mut self, g: &Grant) {
         if std::mem::take(&mut self.timing_due) {
             self.write_timing();
-            self.timing_written = Some(Instant::now());
         }
         if g.flags & grant_flags::FINISH != 0 {
             self.finished = true;

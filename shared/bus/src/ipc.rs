@@ -557,16 +557,12 @@ fn spin_for(subs: &[&dyn IpcPending], start: Instant, budget: Duration) -> Resul
     // Polled subscribers are looked at once per period, not per message: a
     // spike batch arriving mid-grant must not end the planner's wait for
     // Reached (each early return is a drain and a new wait, ~4 per grant).
-    let woken: Vec<&dyn IpcPending> = subs
-        .iter()
-        .copied()
-        .filter(|s| s.poll().is_none())
-        .collect();
-    if budget.is_zero() || woken.is_empty() {
+    let woken = |s: &&&dyn IpcPending| s.poll().is_none();
+    if budget.is_zero() || !subs.iter().any(|s| woken(&s)) {
         return Ok(false);
     }
     loop {
-        for s in &woken {
+        for s in subs.iter().filter(woken) {
             if s.has_data()? {
                 SPIN_HITS.fetch_add(1, Ordering::Relaxed);
                 return Ok(true);
