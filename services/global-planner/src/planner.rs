@@ -313,6 +313,15 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         opts.resend_every,
         peers.clone(),
     )?;
+    // Spawned early by the launcher (`early = true`): every topic is open; begin
+    // once the core, robot and map-store are ready.
+    match runtime::service::pass_start_gate(stop) {
+        Ok(()) => {}
+        Err(runtime::service::StartGateError::Stopped) => {
+            return Err(Interrupted { iteration: 0 }.into())
+        }
+        Err(e) => anyhow::bail!(e),
+    }
     if !core.wait_for_core(opts.startup_timeout) {
         anyhow::bail!(
             "no spiking-core subscribed to core/grant within {:?}",

@@ -117,8 +117,12 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
             Some(experiment::core::sweep(world.width, world.height, a.decoder, &w)?.0)
         }
     };
+    let t = std::time::Instant::now();
     let store = Store::open(&a.db, a.sync)?;
+    tracing::debug!(us = t.elapsed().as_micros() as u64, "database opened");
+    let t = std::time::Instant::now();
     let bus = svc.observer_bus()?;
+    tracing::debug!(us = t.elapsed().as_micros() as u64, "bus opened");
     let opts = Options {
         out: a.out.clone(),
         decoder: a.decoder,
@@ -151,7 +155,9 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
         }
         None => None,
     };
+    let t = std::time::Instant::now();
     let mut ms = MapStore::open(&bus, store, world, opts)?;
+    tracing::debug!(us = t.elapsed().as_micros() as u64, "topics opened");
     ms.run(&svc.stop())?;
     Ok(runtime::exit::OK)
 }

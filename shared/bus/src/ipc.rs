@@ -80,6 +80,14 @@ impl IpcNode {
                     detail: format!("not a valid iceoryx2 prefix (a file name): {e:?}"),
                 })?;
         }
+        // iceoryx2 would also look for dead nodes when a node is created or dropped
+        // and whenever a service is opened: each look reads every node's details
+        // file and formats the whole config (most of a port's set-up cost, see
+        // docs/NOTES.md). One look at node creation (below) covers a restarted
+        // process's dead predecessor; a send blocked by a dead reader looks again.
+        config.global.node.cleanup_dead_nodes_on_creation = false;
+        config.global.node.cleanup_dead_nodes_on_destruction = false;
+        config.global.service.cleanup_dead_nodes_on_open = false;
         let node = NodeBuilder::new()
             .name(&name)
             .config(&config)
@@ -177,6 +185,8 @@ pub(crate) struct IpcPub<T: Message> {
     publisher: Publisher<Svc, T, ()>,
     /// Receivers asleep on this topic: ring only if there are any.
     asleep: Slot,
+    /// Its generation on the board (Slot::published).
+    generation: u64,
     service: ps::PortFactory<Svc, T, ()>,
     node: IpcNode,
     topic: String,
@@ -206,15 +216,25 @@ impl<T: Message> Drop for IpcPub<T> {
         if newest <= last {
             until = until.max(newest + linger);
         }
-        let now = sleepers::mono_ns();
-        if until > now {
-            tracing::debug!(
-                topic = %self.topic,
-                wait_us = (until - now) / 1000,
-                "dropped publisher lingers for a recent subscriber"
-            );
-            std::thread::sleep(Duration::from_nanos(until - now));
+        let t = sleepers::mono_ns();
+        if until <= t {
+            return;
         }
+        // Subscribers report the publishers they are connected to (their seats on
+        // the board): once all are connected to this one, nothing is left to lose.
+        // Sleepers connect when woken.
+        self.asleep.ring();
+        let mut now = t;
+        while now < until && !self.asleep.all_connected(self.generation) {
+            std::thread::sleep(Duration::from_micros(100).min(Duration::from_nanos(until - now)));
+            now = sleepers::mono_ns();
+        }
+        tracing::debug!(
+            topic = %self.topic,
+            wait_us = (now - t) / 1000,
+            all_connected = now < until,
+            "dropped publisher waited for its subscribers to connect"
+        );
     }
 }
 
@@ -245,8 +265,10 @@ impl<T: Message> IpcPub<T> {
                 topic: topic.to_string(),
                 detail: format!("publisher: {e:?}"),
             })?;
+        let generation = asleep.published();
         Ok(Self {
             publisher,
+            generation,
             asleep,
             service,
             node: node.clone(),
@@ -338,6 +360,10 @@ impl<T: Message> IpcPub<T> {
 pub(crate) struct IpcSub<T: Message> {
     subscriber: Subscriber<Svc, T, ()>,
     asleep: Slot,
+    /// Its seat on the board and the newest publisher generation it reported
+    /// connected (what a dropped publisher waits for, IpcPub's Drop).
+    seat: Option<usize>,
+    seen: AtomicU64,
     spin: Duration,
     poll: Option<Duration>,
     _service: ps::PortFactory<Svc, T, ()>,
@@ -351,6 +377,8 @@ impl<T: Message> IpcSub<T> {
         // the stamp, so a dropped publisher sees it as recent (see IpcPub's Drop).
         let asleep = node.sleepers.slot(topic);
         asleep.subscribed();
+        // Creating a subscriber connects it to every publisher registered so far.
+        let generation = asleep.generation();
         let subscriber = service
             .subscriber_builder()
             .buffer_size(cfg.buffer_for::<T>())
@@ -359,8 +387,11 @@ impl<T: Message> IpcSub<T> {
                 topic: topic.to_string(),
                 detail: format!("subscriber: {e:?}"),
             })?;
+        let seat = asleep.take_seat(generation);
         Ok(Self {
             subscriber,
+            seat,
+            seen: AtomicU64::new(generation),
             asleep,
             spin: cfg.spin,
             poll: cfg.poll,
@@ -369,8 +400,23 @@ impl<T: Message> IpcSub<T> {
         })
     }
 
+    /// A receive or look at the queue: iceoryx2 connects the subscriber to new
+    /// publishers first, so afterwards it is connected to the generation loaded
+    /// before it; reported on the board when it changed.
+    fn connecting<R, E>(&self, op: impl FnOnce() -> Result<R, E>) -> Result<R, E> {
+        let g = self.asleep.generation();
+        let r = op()?;
+        if g != self.seen.load(Ordering::Relaxed) {
+            self.seen.store(g, Ordering::Relaxed);
+            if let Some(k) = self.seat {
+                self.asleep.connected(k, g);
+            }
+        }
+        Ok(r)
+    }
+
     pub(crate) fn try_recv_with<R>(&self, f: impl FnOnce(&T) -> R) -> Result<Option<R>, BusError> {
-        match self.subscriber.receive() {
+        match self.connecting(|| self.subscriber.receive()) {
             Ok(Some(s)) => Ok(Some(f(s.payload()))),
             Ok(None) => Ok(None),
             Err(e) => Err(BusError::Receive {
@@ -392,10 +438,13 @@ impl<T: Message> IpcSub<T> {
         loop {
             // Check, then wait: a sample sent after the check rings after the
             // check too, so the wait below cannot miss it.
-            if let Some(s) = self.subscriber.receive().map_err(|e| BusError::Receive {
-                topic: self.topic.clone(),
-                detail: format!("{e:?}"),
-            })? {
+            if let Some(s) =
+                self.connecting(|| self.subscriber.receive())
+                    .map_err(|e| BusError::Receive {
+                        topic: self.topic.clone(),
+                        detail: format!("{e:?}"),
+                    })?
+            {
                 let f = f.take().expect("returns right after");
                 return Ok(Some(f(s.payload())));
             }
@@ -422,12 +471,17 @@ impl<T: Message> IpcSub<T> {
     }
 
     pub(crate) fn has_data(&self) -> Result<bool, BusError> {
-        self.subscriber
-            .has_samples()
+        self.connecting(|| self.subscriber.has_samples())
             .map_err(|e| BusError::Receive {
                 topic: self.topic.clone(),
                 detail: format!("{e:?}"),
             })
+    }
+}
+
+impl<T: Message> Drop for IpcSub<T> {
+    fn drop(&mut self) {
+        self.asleep.leave_seat(self.seat);
     }
 }
 

@@ -24,11 +24,27 @@ use std::sync::Arc;
 
 /// Slots per bus domain. The file holds the sleeper counters (16 KiB), then
 /// per slot the CLOCK_MONOTONIC time its newest subscriber was created (32 KiB),
-/// then the doorbell futex words receivers sleep on (16 KiB, futex.rs).
+/// then the doorbell futex words receivers sleep on (16 KiB, futex.rs), then
+/// what a dropped publisher needs to know whether every subscriber is connected
+/// to it: a publisher generation per slot (32 KiB), a count of subscribers
+/// without a seat (16 KiB) and [`SEATS`] seats per slot (512 KiB; tmpfs only
+/// allocates the pages that are written).
 const SLOTS: usize = 4096;
+// Each constant is where its region ends (the next one starts).
 const COUNTERS: usize = SLOTS * std::mem::size_of::<AtomicU32>();
 const STAMPS: usize = COUNTERS + SLOTS * std::mem::size_of::<AtomicU64>();
-const LEN: usize = STAMPS + SLOTS * std::mem::size_of::<AtomicU32>();
+const BELLS: usize = STAMPS + SLOTS * std::mem::size_of::<AtomicU32>();
+const GENS: usize = BELLS + SLOTS * std::mem::size_of::<AtomicU64>();
+const UNSEATED: usize = GENS + SLOTS * std::mem::size_of::<AtomicU32>();
+const LEN: usize = UNSEATED + SLOTS * SEATS * std::mem::size_of::<AtomicU64>();
+
+/// Subscribers per slot that report their connections (BusConfig's default
+/// `max_subscribers`); more are counted as unseated, and a publisher of their
+/// slot then lingers its full time.
+const SEATS: usize = 16;
+/// A taken seat; the low bits are the newest publisher generation its
+/// subscriber has connected to.
+const TAKEN: u64 = 1 << 63;
 
 pub(crate) struct Board {
     ptr: *mut u8,
@@ -154,6 +170,97 @@ impl Slot {
     pub(crate) fn ring(&self) {
         self.bell().fetch_add(1, Ordering::SeqCst);
         crate::futex::wake_all(self.bell(), false);
+    }
+
+    fn gen(&self) -> &AtomicU64 {
+        // SAFETY: as in `counter`; BELLS is a multiple of 8.
+        unsafe {
+            &*self
+                .board
+                .ptr
+                .add(BELLS + self.index * 8)
+                .cast::<AtomicU64>()
+        }
+    }
+
+    fn unseated(&self) -> &AtomicU32 {
+        // SAFETY: as in `counter`; GENS is a multiple of 4.
+        unsafe {
+            &*self
+                .board
+                .ptr
+                .add(GENS + self.index * 4)
+                .cast::<AtomicU32>()
+        }
+    }
+
+    fn seat(&self, k: usize) -> &AtomicU64 {
+        debug_assert!(k < SEATS);
+        // SAFETY: as in `counter`; UNSEATED is a multiple of 8, k < SEATS.
+        unsafe {
+            &*self
+                .board
+                .ptr
+                .add(UNSEATED + (self.index * SEATS + k) * 8)
+                .cast::<AtomicU64>()
+        }
+    }
+
+    /// A publisher of this topic now exists (registered with iceoryx2). Returns
+    /// its generation: a subscriber that has seen it and received since is
+    /// connected to the publisher.
+    pub(crate) fn published(&self) -> u64 {
+        self.gen().fetch_add(1, Ordering::SeqCst) + 1
+    }
+
+    /// The newest publisher generation of the slot. Load it before a receive:
+    /// the receive then connects to every publisher up to it.
+    pub(crate) fn generation(&self) -> u64 {
+        self.gen().load(Ordering::SeqCst)
+    }
+
+    /// Seat a new subscriber, connected to the publishers up to generation `g`
+    /// (loaded before it was created: creating a subscriber connects it). `None`:
+    /// all seats are taken; it is counted as unseated.
+    pub(crate) fn take_seat(&self, g: u64) -> Option<usize> {
+        for k in 0..SEATS {
+            if self
+                .seat(k)
+                .compare_exchange(0, TAKEN | g, Ordering::SeqCst, Ordering::SeqCst)
+                .is_ok()
+            {
+                return Some(k);
+            }
+        }
+        self.unseated().fetch_add(1, Ordering::SeqCst);
+        None
+    }
+
+    /// The subscriber in seat `k` has received after seeing generation `g`.
+    pub(crate) fn connected(&self, k: usize, g: u64) {
+        self.seat(k).fetch_max(TAKEN | g, Ordering::SeqCst);
+    }
+
+    /// The subscriber leaves (dropped).
+    pub(crate) fn leave_seat(&self, seat: Option<usize>) {
+        match seat {
+            Some(k) => self.seat(k).store(0, Ordering::SeqCst),
+            None => {
+                let _ = self
+                    .unseated()
+                    .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |v| v.checked_sub(1));
+            }
+        }
+    }
+
+    /// Is every subscriber of the slot connected to the publisher of generation
+    /// `g`? False while one has no seat (it cannot tell).
+    pub(crate) fn all_connected(&self, g: u64) -> bool {
+        self.unseated().load(Ordering::SeqCst) == 0
+            && (0..SEATS).all(|k| {
+                let v = self.seat(k).load(Ordering::SeqCst);
+                v == 0 || v & !TAKEN >= g
+            })
     }
 
     /// A subscriber of this topic was just created (in any process).

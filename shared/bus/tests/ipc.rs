@@ -126,6 +126,68 @@ fn ports_are_send_and_sync() {
     check::<bus::Subscriber<SpikeBatch>>();
 }
 
+/// A dropped publisher waits for subscribers that are not yet connected to it
+/// (iceoryx2 would reclaim its last samples from them), and only for those:
+/// subscribers report on the sleepers board whom they are connected to.
+#[test]
+fn a_dropped_publisher_waits_only_for_unconnected_subscribers() {
+    let robot = unique_robot("lg");
+    // Its own board, so that no other test's subscriber shares a slot.
+    let prefix = format!("hnlinger{}_", std::process::id());
+    let cfg = |linger| BusConfig {
+        prefix: Some(prefix.clone()),
+        linger,
+        ..BusConfig::default()
+    };
+    let a = Bus::iceoryx2_with(&robot, "test-linger-a", cfg(Duration::from_secs(60))).unwrap();
+    let b = Bus::iceoryx2_with(&robot, "test-linger-b", cfg(Duration::from_secs(60))).unwrap();
+    let sub = b.subscriber(topics::CORE_GRANT).unwrap();
+    let grant = |seq| Grant {
+        seq,
+        ..Default::default()
+    };
+    // Connected: the subscriber received from the publisher.
+    let p = a.publisher(topics::CORE_GRANT).unwrap();
+    p.send(&grant(1)).unwrap();
+    assert_eq!(sub.try_recv().unwrap().map(|g| g.seq), Some(1));
+    p.send(&grant(2)).unwrap();
+    let t = std::time::Instant::now();
+    drop(p);
+    assert!(
+        t.elapsed() < Duration::from_secs(30),
+        "waited out its 60 s linger for a connected subscriber"
+    );
+    assert_eq!(
+        sub.try_recv().unwrap().map(|g| g.seq),
+        Some(2),
+        "lost in the drop"
+    );
+    // Not connected: the subscriber has not looked since this publisher appeared.
+    let c = Bus::iceoryx2_with(&robot, "test-linger-c", cfg(Duration::from_secs(60))).unwrap();
+    let p = c.publisher(topics::CORE_GRANT).unwrap();
+    p.send(&grant(3)).unwrap();
+    std::thread::scope(|s| {
+        let late = s.spawn(|| {
+            std::thread::sleep(Duration::from_millis(200));
+            sub.try_recv().unwrap().map(|g| g.seq)
+        });
+        let t = std::time::Instant::now();
+        drop(p);
+        let waited = t.elapsed();
+        assert!(
+            waited >= Duration::from_millis(100),
+            "did not wait for the unconnected subscriber ({waited:?})"
+        );
+        assert!(
+            waited < Duration::from_secs(30),
+            "waited out its linger: {waited:?}"
+        );
+        assert_eq!(late.join().unwrap(), Some(3));
+    });
+    drop((sub, a, b, c));
+    let _ = std::fs::remove_file(format!("/dev/shm/{prefix}hipponav_sleepers"));
+}
+
 #[test]
 fn pub_sub_between_threads() {
     let robot = unique_robot("th");

@@ -263,6 +263,69 @@ impl Start {
     }
 }
 
+/// Set by the launcher for a process it spawns early (`early = true`): the
+/// process waits at its start gate on stdin ([`pass_start_gate`]).
+pub const START_GATE_ENV: &str = "HIPPONAV_START_GATE";
+
+/// Why a start gate did not open.
+#[derive(Debug, thiserror::Error)]
+pub enum StartGateError {
+    #[error("stopped at the start gate")]
+    Stopped,
+    #[error(
+        "the launcher closed the start gate (stdin) without releasing this process: it is stopping"
+    )]
+    Closed,
+    #[error("start gate: expected the line \"go\" on stdin, got {0:?}")]
+    Unexpected(String),
+    #[error("start gate: reading stdin: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// Under a launcher that spawned this process early, wait until it says that
+/// the processes this one runs `after` are ready (the line `go` on stdin). A
+/// no-op otherwise, and after the first call. Call it once the ports are open
+/// and before the first message that needs those processes.
+pub fn pass_start_gate(stop: &AtomicBool) -> Result<(), StartGateError> {
+    static PASSED: AtomicBool = AtomicBool::new(false);
+    if std::env::var_os(START_GATE_ENV).is_none_or(|v| v != "stdin")
+        || PASSED.load(Ordering::Relaxed)
+    {
+        return Ok(());
+    }
+    let t = std::time::Instant::now();
+    // A thread reads, so that a stop request (SIGTERM) ends the wait too.
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::Builder::new()
+        .name("start-gate".into())
+        .spawn(move || {
+            let mut line = String::new();
+            let r = std::io::stdin().read_line(&mut line).map(|n| (n, line));
+            let _ = tx.send(r);
+        })?;
+    loop {
+        use std::sync::mpsc::RecvTimeoutError;
+        match rx.recv_timeout(std::time::Duration::from_millis(20)) {
+            Ok(Ok((0, _))) | Err(RecvTimeoutError::Disconnected) => {
+                return Err(StartGateError::Closed)
+            }
+            Ok(Ok((_, line))) if line.trim() == "go" => break,
+            Ok(Ok((_, line))) => return Err(StartGateError::Unexpected(line)),
+            Ok(Err(e)) => return Err(e.into()),
+            Err(RecvTimeoutError::Timeout) if stop.load(Ordering::Relaxed) => {
+                return Err(StartGateError::Stopped)
+            }
+            Err(RecvTimeoutError::Timeout) => {}
+        }
+    }
+    PASSED.store(true, Ordering::Relaxed);
+    tracing::debug!(
+        waited_us = t.elapsed().as_micros() as u64,
+        "start gate open"
+    );
+    Ok(())
+}
+
 /// The exit code for a body result, as [`main`] exits (for tests and for
 /// commands that cannot exit the process).
 pub fn code_of(res: &anyhow::Result<i32>) -> i32 {

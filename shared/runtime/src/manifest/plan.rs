@@ -64,6 +64,9 @@ pub struct ProcSpec {
     pub env: Vec<(String, String)>,
     /// Names of processes (resolved from roles) that must be ready first.
     pub after: Vec<String>,
+    /// Spawned at once, released from its start gate when `after` is ready
+    /// ([`crate::manifest::schema::ProcessDef::early`]).
+    pub early: bool,
     pub ready: Readiness,
     pub restart: Restart,
     pub optional: bool,

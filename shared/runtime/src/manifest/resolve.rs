@@ -309,6 +309,7 @@ impl Manifest {
             args,
             env,
             after,
+            early: p.early,
             ready,
             restart,
             optional: p.optional,

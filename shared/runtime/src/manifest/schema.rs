@@ -217,6 +217,14 @@ pub struct ProcessDef {
     /// Processes or roles that must be ready before this one starts.
     #[serde(default)]
     pub after: Vec<String>,
+    /// Start at once, beside what it runs `after`, behind a start gate: the
+    /// process opens its bus ports, then waits for the line `go` on stdin, which
+    /// the launcher writes when every `after` process is ready. Its own start-up
+    /// (exec, bus node, topics) then overlaps theirs. Only for programs that call
+    /// the gate (`runtime::service::pass_start_gate`; the planner does); its
+    /// readiness counts from the release.
+    #[serde(default)]
+    pub early: bool,
     /// This process is a candidate for the role: it runs only if `roles.ROLE` names it.
     pub role: Option<String>,
     /// Variables this process sets while it is active, over `[vars]` (not over

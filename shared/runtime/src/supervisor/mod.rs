@@ -84,12 +84,17 @@ enum Event {
         idx: usize,
         gen: u32,
     },
+    /// SIGCHLD: some child changed state; its exit is reaped at once instead of
+    /// at the next poll (up to 10 ms later while the run is under way).
+    Child,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum State {
     /// Not started yet (dependencies not ready).
     Waiting,
+    /// Spawned early (`early = true`), waiting at its start gate for `after`.
+    Gated,
     /// Running, not ready yet.
     Starting,
     Ready,
@@ -107,6 +112,7 @@ impl State {
     fn label(self) -> &'static str {
         match self {
             State::Waiting => "waiting",
+            State::Gated => "gated",
             State::Starting => "starting",
             State::Ready => "ready",
             State::Backoff(_) => "restarting",
@@ -147,6 +153,8 @@ struct Proc {
     /// Last status message (heartbeat or other) from the current instance.
     last_beat: Option<Instant>,
     hangs: u32,
+    /// The write end of a gated process's stdin (State::Gated).
+    gate: Option<std::process::ChildStdin>,
 }
 
 struct Sup<'a> {
@@ -207,6 +215,7 @@ pub fn run(plan: &Plan, opts: Options) -> anyhow::Result<Report> {
             log: None,
             last_beat: None,
             hangs: 0,
+            gate: None,
         })
         .collect();
     let mut sup = Sup {
@@ -231,10 +240,45 @@ pub fn run(plan: &Plan, opts: Options) -> anyhow::Result<Report> {
         std::fs::create_dir_all(d)
             .with_context(|| format!("creating log directory {}", d.display()))?;
     }
+    let sigchld = child_signals(&sup.tx);
     sup.main_loop(&rx, &opts.stop);
+    if let Some(h) = sigchld {
+        h.close();
+    }
     let report = sup.report(true);
     sup.write_report(&report)?;
     Ok(report)
+}
+
+/// Forward SIGCHLD into the event channel (a thread: a handler must not touch
+/// the channel). Without it, exits are only seen by polling.
+fn child_signals(tx: &Sender<Event>) -> Option<signal_hook::iterator::Handle> {
+    let mut signals = match signal_hook::iterator::Signals::new([libc::SIGCHLD]) {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::warn!("SIGCHLD not watched, exits are polled: {e}");
+            return None;
+        }
+    };
+    let handle = signals.handle();
+    let tx = tx.clone();
+    let spawned = std::thread::Builder::new()
+        .name("sigchld".into())
+        .spawn(move || {
+            for _ in signals.forever() {
+                if tx.send(Event::Child).is_err() {
+                    break;
+                }
+            }
+        });
+    match spawned {
+        Ok(_) => Some(handle),
+        Err(e) => {
+            tracing::warn!("SIGCHLD not watched, exits are polled: {e}");
+            handle.close();
+            None
+        }
+    }
 }
 
 impl Sup<'_> {
@@ -259,7 +303,7 @@ impl Sup<'_> {
                 || self
                     .procs
                     .iter()
-                    .any(|p| matches!(p.state, State::Waiting | State::Starting));
+                    .any(|p| matches!(p.state, State::Waiting | State::Gated | State::Starting));
             let period = Duration::from_millis(if busy { 1 } else { 10 });
             match rx.recv_timeout(period) {
                 Ok(ev) => self.event(ev),
@@ -294,10 +338,14 @@ impl Sup<'_> {
                         }
                     }
                 }
-                // 6. Start what can start.
+                // 6. Start what can start; release gated processes whose
+                // dependencies are ready.
                 for i in 0..self.procs.len() {
-                    if self.procs[i].state == State::Waiting && self.deps_ready(i) {
-                        self.spawn(i);
+                    let early = self.procs[i].spec.early;
+                    match self.procs[i].state {
+                        State::Waiting if early || self.deps_ready(i) => self.spawn(i),
+                        State::Gated if self.deps_ready(i) => self.release(i),
+                        _ => {}
                     }
                 }
                 if self.plan.main.is_none()

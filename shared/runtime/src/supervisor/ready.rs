@@ -39,6 +39,8 @@ impl Sup<'_> {
                     p.open_pipes = p.open_pipes.saturating_sub(1);
                 }
             }
+            // The main loop polls exits right after its events.
+            Event::Child => {}
         }
     }
 

@@ -91,6 +91,7 @@ impl Sup<'_> {
         let is_main = self.is_main(i);
         let p = &mut self.procs[i];
         p.child = None;
+        p.gate = None;
         p.exit = None;
         let (code, signal) = (st.code(), st.signal());
         let requested = p.stop_requested;

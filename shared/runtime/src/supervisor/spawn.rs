@@ -28,7 +28,11 @@ impl Sup<'_> {
                     .iter()
                     .map(|b| ("HIPPONAV_BUS_PREFIX", b.as_str())),
             )
-            .stdin(Stdio::null())
+            .stdin(if spec.early {
+                Stdio::piped()
+            } else {
+                Stdio::null()
+            })
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             // Own process group: a terminal Ctrl-C reaches only the launcher,
@@ -49,6 +53,9 @@ impl Sup<'_> {
                 );
                 Ok(())
             });
+        }
+        if spec.early {
+            cmd.env(crate::service::START_GATE_ENV, "stdin");
         }
         // Output goes through pipes into log files: never colour codes.
         cmd.env("NO_COLOR", "1");
@@ -96,8 +103,13 @@ impl Sup<'_> {
                     p.open_pipes += 1;
                     pipe_reader(err, i, gen, Stream::Stderr, self.tx.clone());
                 }
+                p.gate = child.stdin.take();
                 p.child = Some(child);
-                p.state = State::Starting;
+                p.state = if p.gate.is_some() {
+                    State::Gated
+                } else {
+                    State::Starting
+                };
                 let restarts = p.restarts;
                 let ready = p.spec.ready.clone();
                 self.dirty = true;
@@ -106,8 +118,12 @@ impl Sup<'_> {
                 } else {
                     format!("restarted (restart {restarts})")
                 };
-                self.status(format!("{what} {name} pid {pid}"));
-                if ready == Readiness::Started {
+                let gated = self.procs[i].state == State::Gated;
+                self.status(format!(
+                    "{what} {name} pid {pid}{}",
+                    if gated { " (at its start gate)" } else { "" }
+                ));
+                if ready == Readiness::Started && !gated {
                     self.mark_ready(i);
                 }
             }
@@ -118,6 +134,28 @@ impl Sup<'_> {
                 self.status(format!("{name}: {why}"));
                 self.begin_shutdown(Outcome::ProcessFailed { process: name, why });
             }
+        }
+    }
+}
+
+impl Sup<'_> {
+    /// Open the start gate of a process spawned early: its `after` is ready.
+    pub(super) fn release(&mut self, i: usize) {
+        let p = &mut self.procs[i];
+        if let Some(mut gate) = p.gate.take() {
+            // A child that died at the gate fails the write; its exit is handled as
+            // any other.
+            let _ = gate.write_all(b"go\n");
+        }
+        p.state = State::Starting;
+        // Readiness timeouts count from here.
+        p.started = Instant::now();
+        self.dirty = true;
+        let name = p.spec.name.clone();
+        let ready = p.spec.ready.clone();
+        self.status(format!("released {name} from its start gate"));
+        if ready == Readiness::Started {
+            self.mark_ready(i);
         }
     }
 }

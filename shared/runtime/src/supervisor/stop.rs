@@ -12,6 +12,8 @@ impl Sup<'_> {
             if matches!(p.state, State::Waiting | State::Backoff(_)) {
                 p.state = State::NotStarted;
             }
+            // EOF at the gate: a gated process stops without starting its work.
+            p.gate = None;
         }
         let running: Vec<String> = self
             .procs

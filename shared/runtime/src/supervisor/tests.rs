@@ -451,3 +451,63 @@ args = ["-c", "echo READY; exec sleep 30"]
         .iter()
         .all(|p| p.exits.len() == 1 && p.exits[0].requested));
 }
+
+/// `early = true`: spawned at once, beside what it runs after, and held at its
+/// start gate (stdin) until that is ready; then it gets the line `go`.
+#[test]
+fn an_early_process_starts_at_once_and_is_released_when_its_dependencies_are_ready() {
+    let p = plan(
+        r#"
+main = "c"
+grace_ms = 2000
+[process.a]
+binary = "sh"
+args = ["-c", "sleep 0.3; echo READY; exec sleep 30"]
+ready = { kind = "line", pattern = "READY", stream = "stdout" }
+[process.c]
+binary = "sh"
+args = ["-c", "echo c-up gate=$HIPPONAV_START_GATE; read line; echo c-got $line; exit 0"]
+after = ["a"]
+early = true
+"#,
+    );
+    let (r, lines) = run_plan(&p);
+    assert!(r.success, "{lines:#?}");
+    // c runs (and prints) before a is ready, and gets `go` only after.
+    assert!(
+        pos(&lines, "[c] c-up gate=stdin") < pos(&lines, "[a] READY"),
+        "{lines:#?}"
+    );
+    assert!(pos(&lines, "[a] READY") < pos(&lines, "released c from its start gate"));
+    assert!(pos(&lines, "released c") < pos(&lines, "[c] c-got go"));
+    assert!(pos(&lines, "(at its start gate)") < pos(&lines, "[a] READY"));
+}
+
+/// A run that ends while a process waits at its gate closes the gate: the
+/// process reads EOF and exits; nothing waits out the grace period.
+#[test]
+fn a_gated_process_sees_eof_when_the_run_ends_first() {
+    let p = plan(
+        r#"
+main = "m"
+grace_ms = 5000
+[process.a]
+binary = "sh"
+args = ["-c", "exec sleep 30"]
+ready = { kind = "line", pattern = "never", timeout_ms = 30000 }
+[process.g]
+binary = "sh"
+args = ["-c", "trap '' TERM; if read line; then echo g-got $line; else echo g-eof; fi"]
+after = ["a"]
+early = true
+[process.m]
+binary = "sh"
+args = ["-c", "sleep 0.2; exit 0"]
+"#,
+    );
+    let (r, lines) = run_plan(&p);
+    assert!(r.success, "{lines:#?}");
+    assert!(lines.iter().any(|l| l.contains("[g] g-eof")), "{lines:#?}");
+    assert!(!lines.iter().any(|l| l.contains("g-got")), "{lines:#?}");
+    assert!(!r.process("g").unwrap().killed_after_grace, "{lines:#?}");
+}
