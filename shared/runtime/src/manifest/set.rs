@@ -10,7 +10,8 @@ impl Manifest {
     /// `zenoh.allow_remote_commands`, `zenoh.tls.cert` / `.key` / `.ca` (paths relative
     /// to the current directory), `zenoh.tls.mutual`, `zenoh.users`,
     /// `zenoh.roles.viewer` / `zenoh.roles.operator` (comma-separated users),
-    /// `process.NAME.disabled`, `process.NAME.optional`, `process.NAME.binary`.
+    /// `process.NAME.disabled`, `process.NAME.optional`, `process.NAME.early`,
+    /// `process.NAME.binary`.
     /// A bare name is looked up as a role first, then as a variable.
     pub fn set(&mut self, assignment: &str) -> Result<(), ManifestError> {
         let bad = |m: &Manifest, msg: String| m.err(format!("--set {assignment}"), msg);
@@ -104,11 +105,11 @@ impl Manifest {
                     let Some((name, field)) = rest.rsplit_once('.') else {
                         return Err(bad(
                             self,
-                            "expected process.NAME.disabled, process.NAME.optional or process.NAME.binary".into(),
+                            "expected process.NAME.disabled, process.NAME.optional, process.NAME.early or process.NAME.binary".into(),
                         ));
                     };
                     let flag = match field {
-                        "disabled" | "optional" => Some(bool_of(self, &value)?),
+                        "disabled" | "optional" | "early" => Some(bool_of(self, &value)?),
                         _ => None,
                     };
                     let Some(p) = self.processes.get_mut(name) else {
@@ -126,12 +127,13 @@ impl Manifest {
                     match (field, flag) {
                         ("disabled", Some(d)) => p.disabled = d,
                         ("optional", Some(o)) => p.optional = o,
+                        ("early", Some(e)) => p.early = e,
                         ("binary", _) => p.binary = Some(value),
                         _ => {
                             return Err(bad(
                                 self,
                                 format!(
-                                    "process field {field:?} cannot be set here (use disabled, optional or binary)"
+                                    "process field {field:?} cannot be set here (use disabled, optional, early or binary)"
                                 ),
                             ))
                         }

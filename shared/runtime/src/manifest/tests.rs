@@ -339,3 +339,30 @@ fn inactive_dependency_and_main_are_errors() {
         "{e}"
     );
 }
+
+#[test]
+fn early_start_is_read_from_the_manifest_and_settable() {
+    let mut m = parse(SIM);
+    let planner = |m: &Manifest| {
+        m.resolve(None, &bins())
+            .unwrap()
+            .processes
+            .into_iter()
+            .find(|p| p.name == "planner")
+            .unwrap()
+    };
+    assert!(!planner(&m).early);
+    m.set("process.planner.early=true").unwrap();
+    let p = planner(&m);
+    assert!(p.early);
+    assert!(
+        !p.after.is_empty(),
+        "an early process still has its dependencies"
+    );
+    let e = m.set("process.planner.early=soon").unwrap_err().to_string();
+    assert!(e.contains("process.planner.early"), "{e}");
+    let e = Manifest::parse("[process.a]\nearly = \"yes\"\n", Path::new("t.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("process.a.early"), "{e}");
+}
