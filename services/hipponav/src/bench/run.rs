@@ -85,7 +85,45 @@ fn in_process_once(world: &World, opts: &RunOptions) -> anyhow::Result<InRun> {
     Ok((r.summary.wall_s, r.sweep_s, r.summary))
 }
 
-fn in_process_rows(worlds: &[World], runs: &[Vec<InRun>]) -> Vec<Row> {
+/// The in-process run as its own fresh process (`hipponav run --no-spikes`): its
+/// loop time from summary.json. It starts cold, as every process of a launch does,
+/// while the runs of [`in_process_once`] after the first find this process's
+/// caches, page tables and allocator warm (a fresh 6×6 loop takes about twice as
+/// long as a warm one on this machine).
+fn in_process_fresh(world: &std::path::Path, compact: bool, i: u32) -> anyhow::Result<f64> {
+    use anyhow::Context;
+    let exe = std::env::current_exe().context("locating the hipponav executable")?;
+    let out = std::env::temp_dir().join(format!("hipponav-bench-fresh-{}-{i}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let st = std::process::Command::new(&exe)
+        .arg("run")
+        .arg("--world")
+        .arg(world)
+        .arg("--out")
+        .arg(&out)
+        .args(["--decoder", if compact { "compact" } else { "gate" }])
+        .args(["--no-spikes", "-q"])
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .with_context(|| format!("running {} run --world {}", exe.display(), world.display()))?;
+    anyhow::ensure!(
+        st.success(),
+        "hipponav run --world {} failed ({st})",
+        world.display()
+    );
+    let p = out.join("summary.json");
+    let t = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&t).with_context(|| format!("parsing {}", p.display()))?;
+    let _ = std::fs::remove_dir_all(&out);
+    v["wall_s"]
+        .as_f64()
+        .with_context(|| format!("{}: no wall_s", p.display()))
+}
+
+fn in_process_rows(worlds: &[World], runs: &[Vec<InRun>], fresh: &[Vec<f64>]) -> Vec<Row> {
     let mut rows = Vec::new();
     for (j, world) in worlds.iter().enumerate() {
         let mut walls: Vec<f64> = runs.iter().map(|r| r[j].0).collect();
@@ -106,6 +144,22 @@ fn in_process_rows(worlds: &[World], runs: &[Vec<InRun>]) -> Vec<Row> {
             sweep_s_median: median(&mut sweeps),
             ratio: wall / (s.ticks as f64 / 1000.0),
         });
+        let mut f: Vec<f64> = fresh.iter().map(|r| r[j]).collect();
+        if !f.is_empty() {
+            let min = f.iter().cloned().fold(f64::INFINITY, f64::min);
+            let med = median(&mut f);
+            rows.push(Row {
+                world: world.name.clone(),
+                mode: "in-process, fresh process",
+                iterations: s.iterations,
+                ticks: s.ticks,
+                goal_reached: s.goal_reached,
+                wall_s_median: med,
+                wall_s_min: min,
+                sweep_s_median: f64::NAN,
+                ratio: med / (s.ticks as f64 / 1000.0),
+            });
+        }
     }
     rows
 }
@@ -237,33 +291,55 @@ fn launch_rows(manifests: &[PathBuf], runs: &[Vec<LaunchRun>]) -> Vec<Row> {
     rows
 }
 
+/// Per-round ratios of the multi-process loop to each in-process baseline.
+struct Paired {
+    world: String,
+    warm: Vec<f64>,
+    fresh: Vec<f64>,
+}
+
 /// The goals of the runtime work: the multi-process navigation loop within 1.5×
 /// the in-process one, the whole launch command under 100 ms. The loop ratio is
 /// the median of per-round ratios: each round runs both modes back to back, so a
 /// virtual machine that changes speed between rounds (this one does, by up to 2×)
 /// slows both sides of a ratio alike.
-fn print_targets(rows: &[Row], paired: &[(String, Vec<f64>)]) {
+/// Both baselines are judged: the warm in-process loop (this process, after its
+/// first run) and the fresh one (a new process, cold like the launch's).
+fn print_targets(rows: &[Row], paired: &[Paired]) {
     for r in rows.iter().filter(|r| r.mode == "in-process lockstep") {
         let find = |mode: &str| {
             rows.iter()
                 .find(|x| x.mode == mode && x.ticks == r.ticks && x.iterations == r.iterations)
         };
-        if let (Some(l), Some((_, ratios))) = (
+        if let (Some(l), Some(p)) = (
             find("multi-process loop"),
-            paired.iter().find(|(w, _)| *w == r.world),
+            paired.iter().find(|p| p.world == r.world),
         ) {
-            let mut v = ratios.clone();
-            let ratio = median(&mut v);
-            println!(
-                "target {}: multi-process loop {:.2} ms vs in-process {:.2} ms (medians); \
-                 per-round ratio, median of {}: {:.2}× vs 1.5×: {}",
-                r.world,
-                l.wall_s_median * 1e3,
-                r.wall_s_median * 1e3,
-                v.len(),
-                ratio,
-                if ratio <= 1.5 { "met" } else { "MISSED" }
-            );
+            let fresh = find("in-process, fresh process");
+            for (what, base, ratios) in [
+                ("in-process (warm, in this process)", Some(r), &p.warm),
+                (
+                    "in-process (fresh process, cold like a launch)",
+                    fresh,
+                    &p.fresh,
+                ),
+            ] {
+                let (Some(base), false) = (base, ratios.is_empty()) else {
+                    continue;
+                };
+                let mut v = ratios.clone();
+                let ratio = median(&mut v);
+                println!(
+                    "target {}: multi-process loop {:.2} ms vs {what} {:.2} ms (medians); \
+                     per-round ratio, median of {}: {:.2}× vs 1.5×: {}",
+                    r.world,
+                    l.wall_s_median * 1e3,
+                    base.wall_s_median * 1e3,
+                    v.len(),
+                    ratio,
+                    if ratio <= 1.5 { "met" } else { "MISSED" }
+                );
+            }
         }
         if let Some(c) = find("command (spawn→exit)") {
             println!(
@@ -299,7 +375,7 @@ pub fn main(a: Args) -> anyhow::Result<()> {
         },
         ..RunOptions::default()
     };
-    let (mut inr, mut mpr) = (Vec::new(), Vec::new());
+    let (mut inr, mut fresh, mut mpr) = (Vec::new(), Vec::new(), Vec::new());
     for i in 0..a.repeat.max(1) {
         inr.push(
             worlds
@@ -307,6 +383,14 @@ pub fn main(a: Args) -> anyhow::Result<()> {
                 .map(|w| in_process_once(w, &opts))
                 .collect::<anyhow::Result<Vec<_>>>()?,
         );
+        if !manifests.is_empty() {
+            fresh.push(
+                world_files
+                    .iter()
+                    .map(|w| in_process_fresh(w, a.compact, i))
+                    .collect::<anyhow::Result<Vec<_>>>()?,
+            );
+        }
         mpr.push(
             manifests
                 .iter()
@@ -316,7 +400,7 @@ pub fn main(a: Args) -> anyhow::Result<()> {
         eprint!("\rbench run: round {}/{}", i + 1, a.repeat.max(1));
     }
     eprintln!();
-    let mut rows = in_process_rows(&worlds, &inr);
+    let mut rows = in_process_rows(&worlds, &inr, &fresh);
     // A manifest runs the world of the in-process row with the same ticks and
     // iterations (the same experiment): those two are paired per round.
     let mut paired = Vec::new();
@@ -326,12 +410,21 @@ pub fn main(a: Args) -> anyhow::Result<()> {
             l.summary["ticks"].as_u64() == Some(s.ticks)
                 && l.summary["iterations"].as_u64() == Some(s.iterations)
         }) {
-            let ratios = inr
+            let warm = inr
                 .iter()
                 .zip(&mpr)
                 .map(|(a, b)| b[k].loop_s / a[j].0)
                 .collect();
-            paired.push((w.name.clone(), ratios));
+            let fresh = fresh
+                .iter()
+                .zip(&mpr)
+                .map(|(a, b)| b[k].loop_s / a[j])
+                .collect();
+            paired.push(Paired {
+                world: w.name.clone(),
+                warm,
+                fresh,
+            });
         }
     }
     rows.extend(launch_rows(&manifests, &mpr));
@@ -340,7 +433,7 @@ pub fn main(a: Args) -> anyhow::Result<()> {
     if let Some(p) = &a.json {
         let doc = serde_json::json!({
             "rows": rows,
-            "paired_loop_ratios": paired.iter().map(|(w, r)| serde_json::json!({"world": w, "ratios": r})).collect::<Vec<_>>(),
+            "paired_loop_ratios": paired.iter().map(|p| serde_json::json!({"world": p.world, "ratios": p.warm, "ratios_fresh": p.fresh})).collect::<Vec<_>>(),
         });
         std::fs::write(p, serde_json::to_string_pretty(&doc)? + "\n")?;
     }
