@@ -137,33 +137,29 @@ pub(crate) struct Slot {
 }
 
 impl Slot {
+    /// The atomic of type `A` at byte `offset` of the board.
+    fn at<A>(&self, offset: usize) -> &A {
+        debug_assert!(offset + std::mem::size_of::<A>() <= LEN);
+        debug_assert!(offset % std::mem::align_of::<A>() == 0);
+        // SAFETY: every caller passes a region start (each a multiple of 8) plus
+        // an index < SLOTS (and seat < SEATS) times the element size, so the
+        // element lies in the page-aligned mapping of LEN bytes, aligned; the
+        // mapping lives as long as the board this slot holds, and is only ever
+        // accessed through atomics.
+        unsafe { &*self.board.ptr.add(offset).cast::<A>() }
+    }
+
     fn counter(&self) -> &AtomicU32 {
-        // SAFETY: index < SLOTS, so the 4 bytes lie in the page-aligned mapping of
-        // LEN bytes, which lives as long as the board this slot holds; 4-aligned.
-        unsafe { &*self.board.ptr.add(self.index * 4).cast::<AtomicU32>() }
+        self.at(self.index * 4)
     }
 
     fn stamp(&self) -> &AtomicU64 {
-        // SAFETY: as in `counter`; COUNTERS is a multiple of 8, so 8-aligned.
-        unsafe {
-            &*self
-                .board
-                .ptr
-                .add(COUNTERS + self.index * 8)
-                .cast::<AtomicU64>()
-        }
+        self.at(COUNTERS + self.index * 8)
     }
 
     /// The topic's doorbell word (futex.rs).
     pub(crate) fn bell(&self) -> &AtomicU32 {
-        // SAFETY: as in `counter`; STAMPS is a multiple of 4.
-        unsafe {
-            &*self
-                .board
-                .ptr
-                .add(STAMPS + self.index * 4)
-                .cast::<AtomicU32>()
-        }
+        self.at(STAMPS + self.index * 4)
     }
 
     /// Wakes every receiver asleep on this topic (or on one sharing the slot).
@@ -173,37 +169,16 @@ impl Slot {
     }
 
     fn gen(&self) -> &AtomicU64 {
-        // SAFETY: as in `counter`; BELLS is a multiple of 8.
-        unsafe {
-            &*self
-                .board
-                .ptr
-                .add(BELLS + self.index * 8)
-                .cast::<AtomicU64>()
-        }
+        self.at(BELLS + self.index * 8)
     }
 
     fn unseated(&self) -> &AtomicU32 {
-        // SAFETY: as in `counter`; GENS is a multiple of 4.
-        unsafe {
-            &*self
-                .board
-                .ptr
-                .add(GENS + self.index * 4)
-                .cast::<AtomicU32>()
-        }
+        self.at(GENS + self.index * 4)
     }
 
     fn seat(&self, k: usize) -> &AtomicU64 {
-        debug_assert!(k < SEATS);
-        // SAFETY: as in `counter`; UNSEATED is a multiple of 8, k < SEATS.
-        unsafe {
-            &*self
-                .board
-                .ptr
-                .add(UNSEATED + (self.index * SEATS + k) * 8)
-                .cast::<AtomicU64>()
-        }
+        assert!(k < SEATS);
+        self.at(UNSEATED + (self.index * SEATS + k) * 8)
     }
 
     /// A publisher of this topic now exists (registered with iceoryx2). Returns

@@ -123,42 +123,52 @@ fn in_process_fresh(world: &std::path::Path, compact: bool, i: u32) -> anyhow::R
         .with_context(|| format!("{}: no wall_s", p.display()))
 }
 
+/// A row from the runs' times `v` (s): their median and minimum.
+fn row(
+    world: &str,
+    mode: &'static str,
+    (iterations, ticks, goal_reached): (u64, u64, bool),
+    mut v: Vec<f64>,
+    sweep_s_median: f64,
+) -> Row {
+    let wall_s_min = v.iter().cloned().fold(f64::INFINITY, f64::min);
+    let wall_s_median = median(&mut v);
+    Row {
+        world: world.to_string(),
+        mode,
+        iterations,
+        ticks,
+        goal_reached,
+        wall_s_median,
+        wall_s_min,
+        sweep_s_median,
+        ratio: wall_s_median / (ticks.max(1) as f64 / 1000.0),
+    }
+}
+
 fn in_process_rows(worlds: &[World], runs: &[Vec<InRun>], fresh: &[Vec<f64>]) -> Vec<Row> {
     let mut rows = Vec::new();
     for (j, world) in worlds.iter().enumerate() {
-        let mut walls: Vec<f64> = runs.iter().map(|r| r[j].0).collect();
-        let mut sweeps: Vec<f64> = runs.iter().map(|r| r[j].1).collect();
         let Some(s) = runs.last().map(|r| &r[j].2) else {
             continue;
         };
-        let wall_min = walls.iter().cloned().fold(f64::INFINITY, f64::min);
-        let wall = median(&mut walls);
-        rows.push(Row {
-            world: world.name.clone(),
-            mode: "in-process lockstep",
-            iterations: s.iterations,
-            ticks: s.ticks,
-            goal_reached: s.goal_reached,
-            wall_s_median: wall,
-            wall_s_min: wall_min,
-            sweep_s_median: median(&mut sweeps),
-            ratio: wall / (s.ticks as f64 / 1000.0),
-        });
-        let mut f: Vec<f64> = fresh.iter().map(|r| r[j]).collect();
-        if !f.is_empty() {
-            let min = f.iter().cloned().fold(f64::INFINITY, f64::min);
-            let med = median(&mut f);
-            rows.push(Row {
-                world: world.name.clone(),
-                mode: "in-process, fresh process",
-                iterations: s.iterations,
-                ticks: s.ticks,
-                goal_reached: s.goal_reached,
-                wall_s_median: med,
-                wall_s_min: min,
-                sweep_s_median: f64::NAN,
-                ratio: med / (s.ticks as f64 / 1000.0),
-            });
+        let what = (s.iterations, s.ticks, s.goal_reached);
+        let mut sweeps: Vec<f64> = runs.iter().map(|r| r[j].1).collect();
+        rows.push(row(
+            &world.name,
+            "in-process lockstep",
+            what,
+            runs.iter().map(|r| r[j].0).collect(),
+            median(&mut sweeps),
+        ));
+        if !fresh.is_empty() {
+            rows.push(row(
+                &world.name,
+                "in-process, fresh process",
+                what,
+                fresh.iter().map(|r| r[j]).collect(),
+                f64::NAN,
+            ));
         }
     }
     rows
@@ -259,34 +269,27 @@ fn launch_rows(manifests: &[PathBuf], runs: &[Vec<LaunchRun>]) -> Vec<Row> {
         let Some(s) = runs.last().map(|r| &r[k].summary) else {
             continue;
         };
-        let ticks = s["ticks"].as_u64().unwrap_or(0);
-        let mut row = |mode: &'static str, mut v: Vec<f64>| {
-            let min = v.iter().cloned().fold(f64::INFINITY, f64::min);
-            let med = median(&mut v);
-            rows.push(Row {
-                world: name.clone(),
-                mode,
-                iterations: s["iterations"].as_u64().unwrap_or(0),
-                ticks,
-                goal_reached: s["goal_reached"].as_bool().unwrap_or(false),
-                wall_s_median: med,
-                wall_s_min: min,
-                sweep_s_median: f64::NAN,
-                ratio: med / (ticks.max(1) as f64 / 1000.0),
-            });
-        };
-        row(
-            "multi-process loop",
-            runs.iter().map(|r| r[k].loop_s).collect(),
+        let what = (
+            s["iterations"].as_u64().unwrap_or(0),
+            s["ticks"].as_u64().unwrap_or(0),
+            s["goal_reached"].as_bool().unwrap_or(false),
         );
-        row(
-            "launcher (1st spawn→exit)",
-            runs.iter().map(|r| r[k].wall).collect(),
-        );
-        row(
-            "command (spawn→exit)",
-            runs.iter().map(|r| r[k].command).collect(),
-        );
+        for (mode, v) in [
+            (
+                "multi-process loop",
+                runs.iter().map(|r| r[k].loop_s).collect(),
+            ),
+            (
+                "launcher (1st spawn→exit)",
+                runs.iter().map(|r| r[k].wall).collect(),
+            ),
+            (
+                "command (spawn→exit)",
+                runs.iter().map(|r| r[k].command).collect(),
+            ),
+        ] {
+            rows.push(row(&name, mode, what, v, f64::NAN));
+        }
     }
     rows
 }
