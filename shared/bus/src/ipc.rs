@@ -284,10 +284,19 @@ impl<T: Message> IpcPub<T> {
         self.service.dynamic_config().number_of_subscribers()
     }
 
-    fn send_once(&self, msg: &T) -> Result<(), SendError> {
+    /// Returns how many subscribers got it.
+    fn send_once(&self, msg: &T) -> Result<usize, SendError> {
         let s = self.publisher.loan_uninit()?;
-        s.write_payload(*msg).send()?;
-        Ok(())
+        s.write_payload(*msg).send()
+    }
+
+    /// Did iceoryx2 drop the sample for every subscriber? It reports success with
+    /// no recipient when a subscriber's queue is full and that subscriber has not
+    /// connected to this publisher yet (it does on its next receive): the guard
+    /// of a blocking send against a reader that may never come. Nobody got the
+    /// message, so sending it again duplicates nothing.
+    fn nobody_took(&self, delivered: usize) -> bool {
+        delivered == 0 && self.subscribers() > 0
     }
 
     fn finish(
@@ -346,14 +355,33 @@ impl<T: Message> IpcPub<T> {
             // Dropping an unsent sample returns it to the publisher.
             Err(e) => return Ok(Err(e)),
         };
-        let sent = s.send().map(|_| ());
+        // Built in place, it cannot be sent again: a drop for every subscriber
+        // (see nobody_took) is reported as a full buffer.
+        let sent = match s.send() {
+            Ok(n) if self.nobody_took(n) => Err(SendError::UnableToDeliver),
+            r => r.map(|_| ()),
+        };
         self.finish(sent, || Err(SendError::UnableToDeliver))
             .map(|()| Ok(r))
     }
 
     pub(crate) fn send(&self, msg: &T) -> Result<(), BusError> {
-        let r = self.send_once(msg);
-        self.finish(r, || self.send_once(msg))
+        let t = Instant::now();
+        let r = loop {
+            match self.send_once(msg) {
+                // Wake the readers (one that connects can take it) and retry, up to
+                // the send timeout; then it is a full buffer like any other.
+                Ok(n) if self.nobody_took(n) => {
+                    if t.elapsed() >= self.timeout {
+                        break Err(SendError::UnableToDeliver);
+                    }
+                    self.asleep.ring();
+                    std::thread::sleep(Duration::from_micros(50));
+                }
+                r => break r.map(|_| ()),
+            }
+        };
+        self.finish(r, || self.send_once(msg).map(|_| ()))
     }
 }
 

@@ -396,6 +396,10 @@ fn full_buffer_of_a_live_reader_loses_nothing() {
             p.send(&SpikeBatch::new(tick, Population::Ol)).unwrap();
         }
     });
+    // The reader has not received yet, so it is not connected to the publisher:
+    // iceoryx2 then drops a sample for its full queue instead of blocking, and
+    // reports no recipient; the bus sends it again until the reader connects.
+    std::thread::sleep(Duration::from_millis(100));
     for tick in 0..1000u64 {
         let b = sub
             .recv_timeout(LONG)
