@@ -140,7 +140,7 @@ impl Slot {
     /// The atomic of type `A` at byte `offset` of the board.
     fn at<A>(&self, offset: usize) -> &A {
         debug_assert!(offset + std::mem::size_of::<A>() <= LEN);
-        debug_assert!(offset % std::mem::align_of::<A>() == 0);
+        debug_assert!(offset.is_multiple_of(std::mem::align_of::<A>()));
         // SAFETY: every caller passes a region start (each a multiple of 8) plus
         // an index < SLOTS (and seat < SEATS) times the element size, so the
         // element lies in the page-aligned mapping of LEN bytes, aligned; the
