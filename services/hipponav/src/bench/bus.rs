@@ -391,6 +391,8 @@ fn bench_setup() -> anyhow::Result<Vec<(String, f64, f64)>> {
         rows[4].1.push(t.elapsed());
         drop((p2, s, p));
     }
+    // Its own domain: leave nothing behind (leftovers slow every later node).
+    let _ = bus::remove_domain(&prefix);
     Ok(rows
         .into_iter()
         .map(|(w, mut v)| {

@@ -220,6 +220,9 @@ fn launch_once(m: &std::path::Path, i: u32) -> anyhow::Result<LaunchRun> {
     let exe = std::env::current_exe().context("locating the hipponav executable")?;
     let out = std::env::temp_dir().join(format!("hipponav-bench-run-{}-{i}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
+    // A bus domain per launch, removed afterwards (a launch leaves a domain it
+    // was given alone).
+    let prefix = format!("bench{}_{i}_", std::process::id());
     let t0 = std::time::Instant::now();
     let st = std::process::Command::new(&exe)
         .arg("launch")
@@ -227,16 +230,14 @@ fn launch_once(m: &std::path::Path, i: u32) -> anyhow::Result<LaunchRun> {
         .arg("--out")
         .arg(&out)
         .args(["--set", "process.zenoh-bridge.disabled=true"])
-        .env(
-            "HIPPONAV_BUS_PREFIX",
-            format!("bench{}_{i}_", std::process::id()),
-        )
+        .env("HIPPONAV_BUS_PREFIX", &prefix)
         .env("RUST_LOG", "warn")
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .status()
         .with_context(|| format!("running {} launch {}", exe.display(), m.display()))?;
     let command = t0.elapsed().as_secs_f64();
+    let _ = bus::remove_domain(&prefix);
     anyhow::ensure!(
         st.success(),
         "launch {} failed ({st}); run it by hand to see why",
