@@ -217,11 +217,11 @@ impl<T: Message> Drop for IpcPub<T> {
             until = until.max(newest + linger);
         }
         let t = sleepers::mono_ns();
-        if until <= t {
-            return;
-        }
         // Subscribers report the publishers they are connected to (their seats on
         // the board): once all are connected to this one, nothing is left to lose.
+        if until <= t || self.asleep.all_connected(self.generation) {
+            return;
+        }
         // Sleepers connect when woken.
         self.asleep.ring();
         let mut now = t;

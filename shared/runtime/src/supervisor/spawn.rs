@@ -136,9 +136,7 @@ impl Sup<'_> {
             }
         }
     }
-}
 
-impl Sup<'_> {
     /// Open the start gate of a process spawned early: its `after` is ready.
     pub(super) fn release(&mut self, i: usize) {
         let p = &mut self.procs[i];
