@@ -239,6 +239,10 @@ impl BusCore {
 }
 
 impl CoreIo for BusCore {
+    /// Real time (a lead is set): the core's clock runs by itself.
+    fn lockstep(&self) -> bool {
+        self.lead.is_none()
+    }
     fn inject(&mut self, spikes: &[(u64, u32)]) -> Result<(), NavError> {
         // Sorted copy: one batch per tick (operations list ticks in order already).
         let mut v = spikes.to_vec();

@@ -6,7 +6,7 @@ use crate::peers::Peers;
 use crate::robotio::BusRobot;
 use anyhow::Context;
 use bus::Bus;
-use nav::{Controller, Task};
+use nav::{Controller, Observer, Task};
 use protocol::{topics, ServiceState, Status};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -497,7 +497,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                 }
                 return Err(Interrupted { iteration: it }.into());
             }
-            if let Err(e) = ctl.step(&mut core, &mut robot, &mut sink) {
+            if let Err(e) = ctl.step_deferred(&mut core, &mut robot, &mut sink) {
                 if peers.borrow().pending() || sink.rewind_needed {
                     tracing::warn!(error = %e, "step abandoned for a rewind");
                     continue;
@@ -520,14 +520,17 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             {
                 flags |= protocol::grant_flags::SNAPSHOT;
             }
-            // A grant for a past tick: answered at once, nothing simulated.
-            if flags != 0 {
-                if let Err(e) = core.grant(cp.tick.saturating_sub(1), flags, &mut |_| {}) {
+            // One grant for the step's last ticks (lockstep leaves them to this one)
+            // and the checkpoint; with nothing left to simulate it is answered at once.
+            if flags != 0 || ctl.ungranted().is_some() {
+                let r = core.grant(cp.tick.saturating_sub(1), flags, &mut |s| sink.spike(&s));
+                if let Err(e) = r {
                     if peers.borrow().pending() || sink.rewind_needed {
                         continue;
                     }
                     return Err(anyhow::anyhow!(e).context("checkpoint"));
                 }
+                ctl.granted();
             }
             sink.publish_checkpoint(&cp);
             continue;

@@ -273,6 +273,9 @@ impl ReplayCore {
 }
 
 impl CoreIo for ReplayCore {
+    fn lockstep(&self) -> bool {
+        true
+    }
     fn inject(&mut self, spikes: &[(u64, u32)]) -> Result<(), NavError> {
         {
             let mut c = self.chk.borrow_mut();

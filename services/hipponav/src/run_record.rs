@@ -44,6 +44,9 @@ struct RecCore {
 }
 
 impl CoreIo for RecCore {
+    fn lockstep(&self) -> bool {
+        self.inner.lockstep()
+    }
     fn inject(&mut self, spikes: &[(u64, u32)]) -> Result<(), NavError> {
         let mut r = self.rec.borrow_mut();
         let mut i = 0;

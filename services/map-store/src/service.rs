@@ -119,6 +119,8 @@ pub struct MapStore {
     pub stats: Stats,
     pub finished: Option<Finished>,
     pub self_check: Option<SelfCheck>,
+    /// Acknowledgements of the open group commit (see [`MapStore::poll`]).
+    group_acks: Option<Vec<(u64, u8)>>,
 }
 
 fn be(e: BusError) -> anyhow::Error {
@@ -165,6 +167,7 @@ impl MapStore {
             stats: Stats::default(),
             finished: None,
             self_check: None,
+            group_acks: None,
         };
         // Ready tells a running planner to resend whatever we have not acknowledged.
         let detail = format!(
@@ -189,7 +192,51 @@ impl MapStore {
     }
 
     /// Handle everything queued now. Returns the number of messages handled.
+    ///
+    /// What is queued is committed in one transaction and acknowledged after it:
+    /// one WAL commit per poll, where one per message made the store the busiest
+    /// process of a run (its bursts delayed the robot and the core on a small
+    /// machine).
     pub fn poll(&mut self) -> anyhow::Result<usize> {
+        self.store.begin_group()?;
+        self.group_acks = Some(Vec::new());
+        let r = self.poll_queued().and_then(|x| {
+            self.store.commit_group()?;
+            Ok(x)
+        });
+        let acks = self.group_acks.take().unwrap_or_default();
+        let (mut n, check_finish) = match r {
+            Ok(x) => x,
+            Err(e) => {
+                // Nothing of this poll is durable: unacknowledged, so the planner resends.
+                self.store.rollback_group();
+                return Err(e);
+            }
+        };
+        for (seq, kind) in acks {
+            self.send_ack(seq, kind)?;
+        }
+        if check_finish && self.finished.is_none() {
+            n += self.drain_spikes()? + self.drain_updates()? + self.drain_poses()?;
+            self.try_finish()?;
+        }
+        Ok(n)
+    }
+
+    /// Acknowledge a commit: now, or after the poll's group commits.
+    fn ack(&mut self, seq: u64, kind: u8) -> anyhow::Result<()> {
+        match self.group_acks.as_mut() {
+            Some(v) => {
+                v.push((seq, kind));
+                Ok(())
+            }
+            None => self.send_ack(seq, kind),
+        }
+    }
+
+    /// [`MapStore::poll`]'s work inside its group: (messages handled, whether the
+    /// run may be finished).
+    fn poll_queued(&mut self) -> anyhow::Result<(usize, bool)> {
         let mut n = self.drain_spikes()?;
         n += self.drain_updates()?;
         let mut check_finish = false;
@@ -205,7 +252,7 @@ impl MapStore {
             if self.store.apply_checkpoint(&c)? {
                 self.stats.checkpoints += 1;
             }
-            self.send_ack(c.seq, 2)?;
+            self.ack(c.seq, 2)?;
             check_finish = true;
         }
         n += self.drain_poses()?;
@@ -229,11 +276,7 @@ impl MapStore {
                 }
             }
         }
-        if check_finish && self.finished.is_none() {
-            n += self.drain_spikes()? + self.drain_updates()? + self.drain_poses()?;
-            self.try_finish()?;
-        }
-        Ok(n)
+        Ok((n, check_finish))
     }
 
     /// Apply every queued map update and acknowledge it.
@@ -259,7 +302,7 @@ impl MapStore {
                 self.stats.duplicate_updates += 1;
             }
             // Duplicates are acknowledged too: the first ack may have been lost.
-            self.send_ack(u.seq, 1)?;
+            self.ack(u.seq, 1)?;
         }
         Ok(n)
     }

@@ -82,12 +82,16 @@ pub struct Stats {
     pub failed_restores: u64,
     pub checkpoint_write_us_total: u64,
     pub checkpoint_write_us_max: u64,
-    /// Lockstep: wall time in grants (injections in → Reached out), and the part
-    /// of it the network simulation took (the rest: publishing, checkpoints).
+    /// Lockstep: wall time in grants (injections in → Reached out), and its
+    /// parts: applying queued injections, the network simulation, publishing the
+    /// spikes, the flags (checkpoint, snapshot, finish) and sending Reached
+    /// (a wake-up of the planner if it sleeps).
     pub grant_us_total: u64,
+    pub drain_us_total: u64,
     pub simulate_us_total: u64,
     pub publish_us_total: u64,
     pub flags_us_total: u64,
+    pub reached_us_total: u64,
     /// This process's blocking receives (filled in when the stats are logged).
     pub bus_waits: bus::WaitStats,
 }
@@ -559,11 +563,14 @@ impl Core {
         let t = Instant::now();
         // The planner publishes its injections before the grant; they are queued now.
         self.drain_injects()?;
+        self.stats.drain_us_total += t.elapsed().as_micros() as u64;
         self.simulate(g.until)?;
         let tf = Instant::now();
         self.finish_flags(&g)?;
         self.stats.flags_us_total += tf.elapsed().as_micros() as u64;
+        let tr = Instant::now();
         self.send_reached(g.seq, 0)?;
+        self.stats.reached_us_total += tr.elapsed().as_micros() as u64;
         self.stats.grant_us_total += t.elapsed().as_micros() as u64;
         tracing::debug!(
             now = self.brain.now(),

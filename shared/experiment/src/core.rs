@@ -28,6 +28,9 @@ impl BrainCore {
 }
 
 impl CoreIo for BrainCore {
+    fn lockstep(&self) -> bool {
+        true
+    }
     fn inject(&mut self, spikes: &[(u64, u32)]) -> Result<(), NavError> {
         for &(t, n) in spikes {
             self.0.inject(t, n).map_err(core_err)?;

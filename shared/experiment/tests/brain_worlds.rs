@@ -170,6 +170,92 @@ fn resume_from_checkpoint_is_bit_identical() {
     }
 }
 
+/// A core that logs what the controller asks of it; `lockstep: false` makes the
+/// controller grant every operation on its own (as for a paced core).
+struct Counted {
+    core: BrainCore,
+    lockstep: bool,
+    injects: Vec<(u64, u32)>,
+    grants: Vec<u64>,
+}
+
+impl CoreIo for Counted {
+    fn inject(&mut self, s: &[(u64, u32)]) -> Result<(), NavError> {
+        self.injects.extend_from_slice(s);
+        self.core.inject(s)
+    }
+    fn run_until(&mut self, t: u64, sink: &mut dyn FnMut(Spike)) -> Result<(), NavError> {
+        self.grants.push(t);
+        self.core.run_until(t, sink)
+    }
+    fn lockstep(&self) -> bool {
+        self.lockstep
+    }
+}
+
+/// Lockstep grants only when spikes are needed (a recall window, the end of a
+/// step): a quarter of the round trips, and the same injections, spikes, learns,
+/// decisions and weights as one grant per operation.
+#[test]
+fn coalesced_grants_change_nothing_but_their_number() {
+    for name in ["test6x6simple", "deadends8x8"] {
+        let w = world(name);
+        let run = |lockstep: bool| {
+            let mut core = Counted {
+                core: BrainCore::new(w.width, w.height, Decoder::GateLevel).unwrap(),
+                lockstep,
+                injects: vec![],
+                grants: vec![],
+            };
+            let mut rec = Recorder::default();
+            let mut robot = SimRobotIo::new(&w);
+            let mut c = Controller::new(Task::from_world(&w), Config::default());
+            let mut ends = vec![];
+            while !c.done() {
+                c.step(&mut core, &mut robot, &mut rec).unwrap();
+                // After every step the core is exactly at the controller's clock.
+                assert_eq!(c.ungranted(), None);
+                ends.push(c.checkpoint().tick);
+            }
+            (c.summary(), rec, core, ends)
+        };
+        let (sa, ra, ca, ea) = run(false);
+        let (sb, rb, cb, eb) = run(true);
+        assert!(sa.goal_reached == w.goal_reachable(), "{name}");
+        assert_eq!(sa.path, sb.path, "{name}");
+        assert_eq!(sa.counts, sb.counts, "{name}");
+        assert_eq!(ea, eb, "{name}: step boundaries");
+        assert_eq!(ca.injects, cb.injects, "{name}: injections");
+        assert_eq!(ra.spikes, rb.spikes, "{name}: spikes");
+        assert_eq!(ra.learns, rb.learns, "{name}: learns");
+        assert_eq!(ra.moves, rb.moves, "{name}: moves");
+        assert_eq!(
+            ca.core.ca3_weights(),
+            cb.core.ca3_weights(),
+            "{name}: weights"
+        );
+        // Every step ends on a grant in both; within a step lockstep grants once
+        // per recall window and once at its end.
+        let steps = ea.len();
+        assert!(
+            cb.grants.len() <= 2 * steps,
+            "{name}: {} grants in {steps} steps",
+            cb.grants.len()
+        );
+        assert!(
+            ca.grants.len() > 3 * cb.grants.len(),
+            "{name}: {} grants per operation, {} coalesced",
+            ca.grants.len(),
+            cb.grants.len()
+        );
+        eprintln!(
+            "{name}: {} grants per operation, {} coalesced, {steps} steps",
+            ca.grants.len(),
+            cb.grants.len()
+        );
+    }
+}
+
 #[test]
 fn realtime_pacing_gives_the_same_spikes() {
     // a short mock run paced in real time (≈0.2 s) equals the lockstep one

@@ -78,6 +78,9 @@ impl MockCore {
 }
 
 impl CoreIo for MockCore {
+    fn lockstep(&self) -> bool {
+        true
+    }
     fn inject(&mut self, spikes: &[(u64, u32)]) -> Result<(), NavError> {
         for &(t, n) in spikes {
             if t < self.now {

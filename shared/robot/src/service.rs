@@ -195,6 +195,25 @@ pub struct Handled {
     pub executed: bool,
     /// The new pose if it changed.
     pub pose: Option<Pose>,
+    /// The command executed, to log once the reply is out ([`Executed::log`]).
+    pub log: Option<Executed>,
+}
+
+/// A command a backend executed, for the log. Logged after the reply is sent: a
+/// line is a write that wakes the launcher's log reader, and the planner's round
+/// trip must not wait for either.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Executed {
+    pub seq: u64,
+    pub cmd: Command,
+    pub outcome: Result<Outcome, String>,
+    pub ms: u64,
+}
+
+impl Executed {
+    pub fn log(&self) {
+        tracing::info!(seq = self.seq, cmd = ?self.cmd, outcome = ?self.outcome, ms = self.ms, "command");
+    }
 }
 
 /// Seq-idempotent command handling over a backend.
@@ -274,6 +293,7 @@ impl<B: Backend> Core<B> {
                     reply: *r,
                     executed: false,
                     pose: None,
+                    log: None,
                 };
             }
             let msg = format!(
@@ -285,6 +305,7 @@ impl<B: Backend> Core<B> {
                 reply: error_reply(seq, &msg),
                 executed: false,
                 pose: None,
+                log: None,
             };
         }
         if self.evicted.is_some_and(|e| seq <= e) {
@@ -297,9 +318,11 @@ impl<B: Backend> Core<B> {
                 reply: error_reply(seq, &msg),
                 executed: false,
                 pose: None,
+                log: None,
             };
         }
         let before = self.backend.pose();
+        let mut log = None;
         let r = match Command::decode(cmd) {
             Err(e) => {
                 tracing::warn!(seq, error = %e, "bad command");
@@ -308,7 +331,12 @@ impl<B: Backend> Core<B> {
             Ok(c) => {
                 let t0 = Instant::now();
                 let out = self.backend.execute(c);
-                tracing::info!(seq, cmd = ?c, outcome = ?out, ms = t0.elapsed().as_millis() as u64, "command");
+                log = Some(Executed {
+                    seq,
+                    cmd: c,
+                    outcome: out.clone(),
+                    ms: t0.elapsed().as_millis() as u64,
+                });
                 match out {
                     Ok(Outcome::MoveDone) => {
                         reply(seq, ReplyKind::MoveDone, [Reading::Missing; 3], "")
@@ -335,6 +363,7 @@ impl<B: Backend> Core<B> {
             reply: r,
             executed: true,
             pose,
+            log,
         }
     }
 
@@ -418,6 +447,9 @@ pub fn serve<B: Backend>(
                 warn_send("pose", poses.send(&p));
             }
             publish_health(core);
+            if let Some(e) = &h.log {
+                e.log();
+            }
         }
         if last_beat.elapsed() >= opts.heartbeat {
             last_beat = Instant::now();

@@ -1,4 +1,5 @@
-//! The durable map: one SQLite database (WAL journal), every write one transaction.
+//! The durable map: one SQLite database (WAL journal); every write is one
+//! transaction, or a savepoint in a group ([`Store::begin_group`]).
 //!
 //! Tables: `meta` (world identity), `updates` (every MapUpdate, keyed by seq — a
 //! resent update is a no-op), `cells` (decoded current map: last learned state per
@@ -253,9 +254,32 @@ impl Store {
             .map_err(|e| self.err(e))
     }
 
+    /// Group every write until [`Store::commit_group`] into one transaction: one WAL
+    /// commit for everything a poll received instead of one per message (each write
+    /// is a savepoint inside it, so a failed one is undone alone). Nothing is
+    /// durable before the commit, so acknowledge only after it.
+    pub fn begin_group(&mut self) -> Result<()> {
+        self.conn.execute_batch("BEGIN").map_err(|e| self.err(e))
+    }
+
+    /// Commit the group [`Store::begin_group`] opened (a no-op outside one).
+    pub fn commit_group(&mut self) -> Result<()> {
+        if self.conn.is_autocommit() {
+            return Ok(());
+        }
+        self.conn.execute_batch("COMMIT").map_err(|e| self.err(e))
+    }
+
+    /// Undo the open group, if any.
+    pub fn rollback_group(&mut self) {
+        if !self.conn.is_autocommit() {
+            let _ = self.conn.execute_batch("ROLLBACK");
+        }
+    }
+
     /// Commit a map update. Returns false if this seq was already stored (a resend).
     pub fn apply_update(&mut self, u: &MapUpdate) -> Result<bool> {
-        let tx = self.conn.transaction().map_err(|e| StoreError::Sql {
+        let tx = self.conn.savepoint().map_err(|e| StoreError::Sql {
             path: self.path.display().to_string(),
             source: e,
         })?;
@@ -342,7 +366,7 @@ impl Store {
             path: path.clone(),
             source,
         };
-        let tx = self.conn.transaction().map_err(sql)?;
+        let tx = self.conn.savepoint().map_err(sql)?;
         let mut n = 0u64;
         {
             let mut st = tx
@@ -445,7 +469,7 @@ impl Store {
             path: path.clone(),
             source,
         };
-        let tx = self.conn.transaction().map_err(sql)?;
+        let tx = self.conn.savepoint().map_err(sql)?;
         tx.execute(
             "INSERT OR IGNORE INTO snapshots(snapshot, tick, cues, contents, chunks) VALUES(?1, ?2, ?3, ?4, ?5)",
             params![i(c.snapshot), i(c.tick), c.cues, c.contents, c.chunks],

@@ -205,3 +205,47 @@ fn damaged_databases_are_errors_naming_the_file() {
         .expect("not a map-store file");
     assert!(e.to_string().contains("other.db"), "{e}");
 }
+
+/// A group (what the map-store does per poll) is one transaction: nothing of it
+/// is visible to another connection before the commit, a rollback undoes all of
+/// it, and a write that fails inside it is undone alone.
+#[test]
+fn a_group_commits_everything_at_once_or_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("m.db");
+    let mut s = Store::open(&db, Sync::Normal).unwrap();
+    s.bind_world("w", 6, 6).unwrap();
+    let reader = Store::open_read_only(&db).unwrap().expect("the file exists");
+
+    s.begin_group().unwrap();
+    assert!(s.apply_update(&upd(1, 3, 1)).unwrap());
+    assert!(s.apply_update(&upd(2, 4, 5)).unwrap());
+    assert_eq!(s.add_spikes(&[(10, 1, 7), (11, 2, 0)]).unwrap(), 2);
+    // A malformed chunk fails inside the group without undoing the rest.
+    let bad = WeightChunk {
+        snapshot: 1,
+        tick: 5,
+        cues: 2,
+        contents: 8,
+        offset: 15,
+        chunks: 1,
+        weights: FixedVec::from_slice(&[1.0, 2.0]).unwrap(),
+    };
+    assert!(s.add_weight_chunk(&bad).is_err());
+    assert_eq!(s.update_count().unwrap(), 2, "the writer sees its group");
+    assert_eq!(reader.update_count().unwrap(), 0, "not durable before the commit");
+    s.commit_group().unwrap();
+    assert_eq!(reader.update_count().unwrap(), 2);
+    assert_eq!(reader.spikes().unwrap(), vec![(10, 1, 7), (11, 2, 0)]);
+    // Committing outside a group is a no-op.
+    s.commit_group().unwrap();
+
+    s.begin_group().unwrap();
+    assert!(s.apply_update(&upd(3, 5, 3)).unwrap());
+    s.rollback_group();
+    assert_eq!(s.update_count().unwrap(), 2);
+    drop(s);
+    let s = Store::open(&db, Sync::Normal).unwrap();
+    assert_eq!(s.update_count().unwrap(), 2);
+    assert_eq!(s.current_map(6, 6).unwrap()[3], 5);
+}

@@ -27,13 +27,41 @@ pub struct Controller {
     known_obst: HashSet<u32>,
     /// The wavefront network (only with [`Planner::Wavefront`]; see [`Controller::with_wave`]).
     wave: Option<Box<dyn WaveIo>>,
+    /// The core has been asked to simulate every tick before this one; `st.tick`
+    /// may be ahead in lockstep (see `simulate_until`).
+    granted: u64,
+    /// The open recall window: spikes from its first tick on are collected.
+    window: Option<Window>,
 }
 
 /// Spikes of a neighbour-recall window.
 #[derive(Default)]
 pub(crate) struct Window {
+    /// First tick of the window; spikes before it belong to earlier steps granted
+    /// in the same round trip.
+    from: u64,
     ol: Vec<(u64, u32)>,
     ppc: Vec<(u64, u32)>,
+}
+
+impl Window {
+    fn from(tick: u64) -> Window {
+        Window {
+            from: tick,
+            ..Window::default()
+        }
+    }
+
+    fn take(&mut self, s: &Spike) {
+        if s.tick < self.from {
+            return;
+        }
+        match s.pop {
+            Population::Ol => self.ol.push((s.tick, s.neuron)),
+            Population::PpcOut => self.ppc.push((s.tick, s.neuron)),
+            _ => {}
+        }
+    }
 }
 
 impl Controller {
@@ -79,8 +107,10 @@ impl Controller {
             known_obst: cp.known_obstacles.iter().copied().collect(),
             cfg,
             layout,
+            granted: cp.tick,
             st: cp,
             wave: None,
+            window: None,
         }
     }
 
@@ -141,7 +171,21 @@ impl Controller {
     }
 
     /// One unit of work: the start/goal learns first, then one docs/controller.md#navigation-controller iteration.
+    /// On return the core has simulated up to the checkpoint's tick.
     pub fn step(
+        &mut self,
+        core: &mut dyn CoreIo,
+        robot: &mut dyn RobotIo,
+        obs: &mut dyn Observer,
+    ) -> Result<(), NavError> {
+        self.step_deferred(core, robot, obs)?;
+        self.flush(core, obs)
+    }
+
+    /// [`Controller::step`], except that in lockstep the step's last ticks may be
+    /// left to grant ([`Controller::ungranted`]): a caller that grants them itself,
+    /// in the same round trip as its checkpoint, saves one.
+    pub fn step_deferred(
         &mut self,
         core: &mut dyn CoreIo,
         robot: &mut dyn RobotIo,
@@ -161,6 +205,34 @@ impl Controller {
             return Ok(());
         }
         self.iteration(core, robot, obs)
+    }
+
+    /// The last tick the core still has to simulate for the controller's clock to
+    /// hold, if any (lockstep, after [`Controller::step_deferred`]).
+    pub fn ungranted(&self) -> Option<u64> {
+        (self.st.tick > self.granted).then(|| self.st.tick - 1)
+    }
+
+    /// The caller had the core simulate through [`Controller::ungranted`] and gave
+    /// the spikes to the observer.
+    pub fn granted(&mut self) {
+        self.granted = self.granted.max(self.st.tick);
+    }
+
+    /// Grant what the clock is ahead of the core by, in one `run_until`: every spike
+    /// goes to the observer, and those of an open recall window into it too.
+    pub fn flush(&mut self, core: &mut dyn CoreIo, obs: &mut dyn Observer) -> Result<(), NavError> {
+        if let Some(last) = self.ungranted() {
+            let win = &mut self.window;
+            core.run_until(last, &mut |s: Spike| {
+                obs.spike(&s);
+                if let Some(w) = win.as_mut() {
+                    w.take(&s);
+                }
+            })?;
+            self.granted = self.st.tick;
+        }
+        Ok(())
     }
 }
 

@@ -7,29 +7,22 @@ use vocab::{Cell, Heading};
 impl Controller {
     // ---- core plumbing ----------------------------------------------------------
 
-    /// Simulate up to (excluding) `until`, forwarding spikes to the observer and,
-    /// if given, into the window.
+    /// Move the controller's clock to `until` (excluding): at once, or in lockstep
+    /// ([`CoreIo::lockstep`]) with the next [`Controller::flush`], the first moment
+    /// a step needs spikes. Either way the core gets the same injections for the
+    /// same ticks and produces the same spikes; lockstep just grants several steps
+    /// in one round trip (a learn or a wait needs no spike back).
     pub(super) fn simulate_until(
         &mut self,
         core: &mut dyn CoreIo,
         obs: &mut dyn Observer,
         until: u64,
-        mut win: Option<&mut Window>,
     ) -> Result<(), NavError> {
-        if until > self.st.tick {
-            core.run_until(until - 1, &mut |s: Spike| {
-                obs.spike(&s);
-                if let Some(w) = win.as_deref_mut() {
-                    match s.pop {
-                        Population::Ol => w.ol.push((s.tick, s.neuron)),
-                        Population::PpcOut => w.ppc.push((s.tick, s.neuron)),
-                        _ => {}
-                    }
-                }
-            })?;
-            self.st.tick = until;
+        self.st.tick = self.st.tick.max(until);
+        if core.lockstep() {
+            return Ok(());
         }
-        Ok(())
+        self.flush(core, obs)
     }
 
     pub(super) fn wait(
@@ -39,7 +32,7 @@ impl Controller {
         ticks: u64,
     ) -> Result<(), NavError> {
         let until = self.st.tick + ticks;
-        self.simulate_until(core, obs, until, None)
+        self.simulate_until(core, obs, until)
     }
 
     /// Real time: move the schedule to the core's clock plus its lead (see
@@ -64,7 +57,7 @@ impl Controller {
         core.inject(&inj)?;
         obs.learn(p, k, t);
         self.st.counts.learns += 1;
-        self.simulate_until(core, obs, next, None)
+        self.simulate_until(core, obs, next)
     }
 
     pub(super) fn learn_cell(
@@ -207,7 +200,6 @@ impl Controller {
         self.catch_up(core);
         let s = self.st.tick;
         let slot = self.cfg.timing.slot;
-        let mut win = Window::default();
         // The whole window is injected up front (the same spikes as slot by slot, and
         // in real time the recalls keep their exact spacing to the search spike).
         let mut inj = vec![(s, self.layout.search())];
@@ -221,10 +213,12 @@ impl Controller {
             }
         }
         core.inject(&inj)?;
+        self.window = Some(Window::from(s));
         for k in 0..4u64 {
-            self.simulate_until(core, obs, s + slot * (k + 1), Some(&mut win))?;
+            self.simulate_until(core, obs, s + slot * (k + 1))?;
         }
-        Ok(win)
+        self.flush(core, obs)?;
+        Ok(self.window.take().unwrap_or_default())
     }
 
     /// Decode a window (docs/controller.md#navigation-controller "Output decoding"): returns (free, obstacles, PPC command).

@@ -46,6 +46,13 @@ pub trait CoreIo {
     fn earliest(&mut self) -> Option<u64> {
         None
     }
+    /// Lockstep: the core's time moves only when granted, so the controller may
+    /// grant several steps at once (the same injections, ticks and spikes, fewer
+    /// round trips). False for a paced core: there the robot must not run ahead of
+    /// the brain.
+    fn lockstep(&self) -> bool {
+        false
+    }
 }
 
 /// The robot as the controller sees it, the firmware's contract

@@ -91,13 +91,15 @@ impl Controller {
     ) -> Result<Vec<u8>, NavError> {
         self.catch_up(core);
         let s = self.st.tick;
-        let mut win = Window::default();
+        self.window = Some(Window::from(s));
         crate::sweep::sweep_chunks(self.layout, s, |inj, p, hi| {
             core.inject(inj)?;
             self.st.counts.recalls += (hi - p + 1) as u64;
             let end = s + crate::sweep::SWEEP_SPACING * hi as u64;
-            self.simulate_until(core, obs, end, Some(&mut win))
+            self.simulate_until(core, obs, end)
         })?;
+        self.flush(core, obs)?;
+        let win = self.window.take().unwrap_or_default();
         let mut by_tick: BTreeMap<u64, Vec<u32>> = BTreeMap::new();
         for (t, id) in win.ol {
             by_tick.entry(t).or_default().push(id);
