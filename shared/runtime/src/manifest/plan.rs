@@ -67,6 +67,8 @@ pub struct ProcSpec {
     /// Spawned at once, released from its start gate when `after` is ready
     /// ([`crate::manifest::schema::ProcessDef::early`]).
     pub early: bool,
+    /// SCHED_IDLE once ready ([`crate::manifest::schema::ProcessDef::background`]).
+    pub background: bool,
     pub ready: Readiness,
     pub restart: Restart,
     pub optional: bool,

@@ -310,6 +310,7 @@ impl Manifest {
             env,
             after,
             early: p.early,
+            background: p.background,
             ready,
             restart,
             optional: p.optional,

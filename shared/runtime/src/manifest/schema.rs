@@ -225,6 +225,15 @@ pub struct ProcessDef {
     /// readiness counts from the release.
     #[serde(default)]
     pub early: bool,
+    /// Once ready, run under SCHED_IDLE (every thread): the process gets a CPU
+    /// whenever the others leave one free and never preempts them. For observers
+    /// (map-store, viewer, recorder, bridges), whose bursts otherwise land in the
+    /// middle of the core's, the planner's or the robot's work on a small machine;
+    /// a backlog only fills their queues (the publishers block on a full one, so
+    /// nothing is lost). Start-up keeps the normal policy, so readiness is not
+    /// delayed.
+    #[serde(default)]
+    pub background: bool,
     /// This process is a candidate for the role: it runs only if `roles.ROLE` names it.
     pub role: Option<String>,
     /// Variables this process sets while it is active, over `[vars]` (not over

@@ -11,6 +11,7 @@ impl Manifest {
     /// to the current directory), `zenoh.tls.mutual`, `zenoh.users`,
     /// `zenoh.roles.viewer` / `zenoh.roles.operator` (comma-separated users),
     /// `process.NAME.disabled`, `process.NAME.optional`, `process.NAME.early`,
+    /// `process.NAME.background`,
     /// `process.NAME.binary`.
     /// A bare name is looked up as a role first, then as a variable.
     pub fn set(&mut self, assignment: &str) -> Result<(), ManifestError> {
@@ -105,11 +106,13 @@ impl Manifest {
                     let Some((name, field)) = rest.rsplit_once('.') else {
                         return Err(bad(
                             self,
-                            "expected process.NAME.disabled, process.NAME.optional, process.NAME.early or process.NAME.binary".into(),
+                            "expected process.NAME.disabled, process.NAME.optional, process.NAME.early, process.NAME.background or process.NAME.binary".into(),
                         ));
                     };
                     let flag = match field {
-                        "disabled" | "optional" | "early" => Some(bool_of(self, &value)?),
+                        "disabled" | "optional" | "early" | "background" => {
+                            Some(bool_of(self, &value)?)
+                        }
                         _ => None,
                     };
                     let Some(p) = self.processes.get_mut(name) else {
@@ -128,12 +131,13 @@ impl Manifest {
                         ("disabled", Some(d)) => p.disabled = d,
                         ("optional", Some(o)) => p.optional = o,
                         ("early", Some(e)) => p.early = e,
+                        ("background", Some(b)) => p.background = b,
                         ("binary", _) => p.binary = Some(value),
                         _ => {
                             return Err(bad(
                                 self,
                                 format!(
-                                    "process field {field:?} cannot be set here (use disabled, optional, early or binary)"
+                                    "process field {field:?} cannot be set here (use disabled, optional, early, background or binary)"
                                 ),
                             ))
                         }

@@ -341,6 +341,28 @@ fn inactive_dependency_and_main_are_errors() {
 }
 
 #[test]
+fn background_is_read_from_the_manifest_and_settable() {
+    let mut m = parse(SIM);
+    let planner = |m: &Manifest| {
+        m.resolve(None, &bins())
+            .unwrap()
+            .processes
+            .into_iter()
+            .find(|p| p.name == "planner")
+            .unwrap()
+    };
+    assert!(!planner(&m).background);
+    m.set("process.planner.background=true").unwrap();
+    assert!(planner(&m).background);
+    let e = m.set("process.planner.background=low").unwrap_err().to_string();
+    assert!(e.contains("process.planner.background"), "{e}");
+    let e = Manifest::parse("[process.a]\nbackground = 1\n", Path::new("t.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("process.a.background"), "{e}");
+}
+
+#[test]
 fn early_start_is_read_from_the_manifest_and_settable() {
     let mut m = parse(SIM);
     let planner = |m: &Manifest| {

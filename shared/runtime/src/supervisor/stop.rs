@@ -49,6 +49,11 @@ impl Sup<'_> {
                     let p = &mut self.procs[i];
                     p.stop_requested = true;
                     p.term_sent = Some(now);
+                    if p.spec.background {
+                        // Its exit (closing the database, dropping ports) must not
+                        // wait for a free CPU behind everyone else's.
+                        let _ = super::ready::set_policy(p.pid, libc::SCHED_OTHER);
+                    }
                     signal_group(p.pid, libc::SIGTERM);
                 }
             } else if let Some(t) = p.term_sent {

@@ -511,3 +511,48 @@ args = ["-c", "sleep 0.2; exit 0"]
     assert!(!lines.iter().any(|l| l.contains("g-got")), "{lines:#?}");
     assert!(!r.process("g").unwrap().killed_after_grace, "{lines:#?}");
 }
+
+/// `background = true`: normal policy while starting, SCHED_IDLE (policy 5 in
+/// /proc/PID/stat) once ready, normal again when it is asked to stop, so its
+/// shutdown is not starved.
+#[test]
+fn a_background_process_runs_idle_once_ready_and_stops_at_normal_policy() {
+    let dir = tempfile::tempdir().unwrap();
+    let script = dir.path().join("bg.sh");
+    std::fs::write(
+        &script,
+        r#"pol() { echo "$1 $(cut -d' ' -f41 /proc/$$/stat)"; }
+trap 'pol stopping; exit 0' TERM
+pol starting
+echo READY
+sleep 0.3
+pol running
+while :; do sleep 0.02; done
+"#,
+    )
+    .unwrap();
+    let p = plan(&format!(
+        r#"
+main = "m"
+grace_ms = 3000
+[process.bg]
+binary = "sh"
+args = ["{}"]
+ready = {{ kind = "line", pattern = "READY", stream = "stdout" }}
+background = true
+[process.m]
+binary = "sh"
+args = ["-c", "sleep 0.6; exit 0"]
+after = ["bg"]
+"#,
+        script.display()
+    ));
+    let (r, lines) = run_plan(&p);
+    assert!(r.success, "{lines:#?}");
+    let idle = libc::SCHED_IDLE.to_string();
+    let other = libc::SCHED_OTHER.to_string();
+    pos(&lines, &format!("[bg] starting {other}"));
+    pos(&lines, &format!("[bg] running {idle}"));
+    pos(&lines, &format!("[bg] stopping {other}"));
+    assert!(!r.process("bg").unwrap().killed_after_grace, "{lines:#?}");
+}
