@@ -215,7 +215,9 @@ fn a_group_commits_everything_at_once_or_nothing() {
     let db = dir.path().join("m.db");
     let mut s = Store::open(&db, Sync::Normal).unwrap();
     s.bind_world("w", 6, 6).unwrap();
-    let reader = Store::open_read_only(&db).unwrap().expect("the file exists");
+    let reader = Store::open_read_only(&db)
+        .unwrap()
+        .expect("the file exists");
 
     s.begin_group().unwrap();
     assert!(s.apply_update(&upd(1, 3, 1)).unwrap());
@@ -233,7 +235,11 @@ fn a_group_commits_everything_at_once_or_nothing() {
     };
     assert!(s.add_weight_chunk(&bad).is_err());
     assert_eq!(s.update_count().unwrap(), 2, "the writer sees its group");
-    assert_eq!(reader.update_count().unwrap(), 0, "not durable before the commit");
+    assert_eq!(
+        reader.update_count().unwrap(),
+        0,
+        "not durable before the commit"
+    );
     s.commit_group().unwrap();
     assert_eq!(reader.update_count().unwrap(), 2);
     assert_eq!(reader.spikes().unwrap(), vec![(10, 1, 7), (11, 2, 0)]);

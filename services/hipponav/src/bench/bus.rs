@@ -34,7 +34,10 @@ pub struct Args {
     #[arg(long)]
     json: Option<PathBuf>,
     /// Only these transports: pipe and spin (the floors: a blocking pipe ping-pong
-    /// and a shared-memory ping-pong with both sides spinning), iceoryx2 (bus
+    /// and a shared-memory ping-pong with both sides spinning), iceoryx2-raw and
+    /// iceoryx2-raw-local (iceoryx2 used directly, no bus, both sides spinning: the
+    /// floor of iceoryx2's own per-sample path, thread-safe and single-threaded
+    /// flavours), iceoryx2 (bus
     /// ping-pong, blocking), iceoryx2-hybrid (spin up to --spin-us, then block),
     /// lockstep and lockstep-hybrid (grant → 4 spike batches + reached, the planner
     /// waiting with `bus::wait_any`), zenoh, zenoh-tls (TLS + auth + access rules),
@@ -44,7 +47,7 @@ pub struct Args {
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "pipe,spin,iceoryx2,iceoryx2-hybrid,lockstep,lockstep-hybrid,zenoh,setup,copies"
+        default_value = "pipe,spin,iceoryx2-raw,iceoryx2-raw-local,iceoryx2,iceoryx2-hybrid,lockstep,lockstep-hybrid,zenoh,setup,copies"
     )]
     transports: Vec<String>,
     /// Spin budget of the hybrid modes, µs (both processes).
@@ -109,9 +112,10 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             "echo-zenoh" => echo_zenoh(peer),
             "echo-pipe" => floor::echo_pipe(),
             "echo-spin" => floor::echo_spin(peer),
+            "echo-raw" => floor::echo_iceoryx2_raw(peer),
             "sink-spikes" => sink_spikes(peer),
             r => bail!(
-                "--role {r}: expected echo-ipc, echo-lockstep, echo-zenoh, echo-pipe, echo-spin or sink-spikes"
+                "--role {r}: expected echo-ipc, echo-lockstep, echo-zenoh, echo-pipe, echo-spin, echo-raw or sink-spikes"
             ),
         };
     }
@@ -141,6 +145,14 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                 "floor: shared memory, both spinning",
                 floor::spin(args.warmup, args.samples)?,
             ),
+            "iceoryx2-raw" => figures(
+                "iceoryx2 itself, no bus (both spinning)",
+                floor::iceoryx2_raw(args.warmup, args.samples, false)?,
+            ),
+            "iceoryx2-raw-local" => figures(
+                "iceoryx2 itself, single-threaded flavour",
+                floor::iceoryx2_raw(args.warmup, args.samples, true)?,
+            ),
             "iceoryx2" => bench_ipc(&args, Duration::ZERO)?,
             "iceoryx2-hybrid" => bench_ipc(&args, hybrid)?,
             "lockstep" => bench_lockstep(&args, Duration::ZERO)?,
@@ -157,8 +169,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                 continue;
             }
             other => bail!(
-                "--transports: unknown transport {other:?} (expected pipe, spin, iceoryx2, \
-                 iceoryx2-hybrid, lockstep, lockstep-hybrid, zenoh, zenoh-tls, zenoh-spikes, setup, copies)"
+                "--transports: unknown transport {other:?} (expected pipe, spin, iceoryx2-raw, \
+                 iceoryx2-raw-local, iceoryx2, iceoryx2-hybrid, lockstep, lockstep-hybrid, zenoh, zenoh-tls, zenoh-spikes, setup, copies)"
             ),
         };
         all.push(f);

@@ -5,6 +5,11 @@
 //!   `read`: the cheapest kernel wake-up of a sleeping process.
 //! * **spin**: two 64-bit counters on separate cache lines of a shared-memory
 //!   mapping, both sides spinning: the cost of moving a cache line between cores.
+//! * **iceoryx2, used directly** (`iceoryx2-raw`, `iceoryx2-raw-local`): two
+//!   publish-subscribe services, both sides spinning on `receive`, without
+//!   hipponav's bus around it (no sleepers board, no seats, no send retries):
+//!   what iceoryx2's own per-sample path costs (loan, send, receive, release),
+//!   for its thread-safe flavour (the bus's) and its single-threaded one.
 use anyhow::{bail, Context};
 use std::io::{Read, Write};
 use std::process::{Command, Stdio};
@@ -205,5 +210,165 @@ pub fn echo_spin(path: &str) -> anyhow::Result<()> {
             bail!("spin echo: the benchmark process is gone");
         }
         std::hint::spin_loop();
+    }
+}
+
+/// The message of the raw iceoryx2 ping-pong: 24 bytes, the size of a Grant.
+type Raw = [u64; 3];
+
+fn raw_node<S: iceoryx2::service::Service>(
+    prefix: &str,
+) -> anyhow::Result<iceoryx2::node::Node<S>> {
+    use iceoryx2::prelude::*;
+    set_log_level_from_env_or(LogLevel::Warn);
+    let mut config = Config::default();
+    // The bus's own root (tmpfs) and a namespace of this benchmark alone.
+    config.global.set_root_path(
+        &Path::new(b"/dev/shm/iceoryx2/").map_err(|e| anyhow::anyhow!("root path: {e:?}"))?,
+    );
+    config.global.prefix =
+        FileName::new(prefix.as_bytes()).map_err(|e| anyhow::anyhow!("prefix {prefix}: {e:?}"))?;
+    NodeBuilder::new()
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<S>()
+        .map_err(|e| anyhow::anyhow!("iceoryx2 node: {e:?}"))
+}
+
+type RawPorts<S> = (
+    iceoryx2::port::publisher::Publisher<S, Raw, ()>,
+    iceoryx2::port::subscriber::Subscriber<S, Raw, ()>,
+);
+
+/// Publisher on `tx`, subscriber on `rx` (services "bench/raw/ping|pong").
+fn raw_ports<S: iceoryx2::service::Service>(
+    node: &iceoryx2::node::Node<S>,
+    tx: &str,
+    rx: &str,
+) -> anyhow::Result<RawPorts<S>> {
+    use iceoryx2::prelude::*;
+    let open = |name: &str| {
+        let n = ServiceName::new(&format!("bench/raw/{name}"))
+            .map_err(|e| anyhow::anyhow!("service name: {e:?}"))?;
+        node.service_builder(&n)
+            .publish_subscribe::<Raw>()
+            .open_or_create()
+            .map_err(|e| anyhow::anyhow!("service bench/raw/{name}: {e:?}"))
+    };
+    let p = open(tx)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("publisher: {e:?}"))?;
+    let s = open(rx)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("subscriber: {e:?}"))?;
+    Ok((p, s))
+}
+
+/// Spins on `receive` until a message arrives or `give_up`.
+fn raw_recv<S: iceoryx2::service::Service>(
+    sub: &iceoryx2::port::subscriber::Subscriber<S, Raw, ()>,
+    give_up: Instant,
+) -> anyhow::Result<Option<Raw>> {
+    let mut n = 0u32;
+    loop {
+        if let Some(s) = sub
+            .receive()
+            .map_err(|e| anyhow::anyhow!("receive: {e:?}"))?
+        {
+            return Ok(Some(*s));
+        }
+        n = n.wrapping_add(1);
+        if n.is_multiple_of(1024) && Instant::now() > give_up {
+            return Ok(None);
+        }
+        std::hint::spin_loop();
+    }
+}
+
+/// iceoryx2 ping-pong without the bus, both sides spinning; `local`: the
+/// single-threaded flavour (`ipc::Service`) instead of the bus's thread-safe one.
+pub fn iceoryx2_raw(warmup: usize, samples: usize, local: bool) -> anyhow::Result<Vec<Duration>> {
+    let prefix = format!("hnraw{}_", std::process::id());
+    let r = if local {
+        raw_pingpong::<iceoryx2::service::ipc::Service>(&prefix, warmup, samples, "local")
+    } else {
+        raw_pingpong::<iceoryx2::service::ipc_threadsafe::Service>(
+            &prefix,
+            warmup,
+            samples,
+            "threadsafe",
+        )
+    };
+    let _ = bus::remove_domain(&prefix);
+    r
+}
+
+fn raw_pingpong<S: iceoryx2::service::Service>(
+    prefix: &str,
+    warmup: usize,
+    samples: usize,
+    flavour: &str,
+) -> anyhow::Result<Vec<Duration>> {
+    let node = raw_node::<S>(prefix)?;
+    let (ping, pong) = raw_ports(&node, "ping", "pong")?;
+    let mut child = Command::new(exe()?)
+        .args(["bench", "bus", "--role", "echo-raw", "--peer"])
+        .arg(format!("{prefix}:{flavour}"))
+        .spawn()
+        .context("spawning the raw iceoryx2 echo process")?;
+    let give_up = || Instant::now() + Duration::from_secs(10);
+    // The child says it is there with one pong (its subscriber exists by then).
+    if raw_recv(&pong, give_up())?.is_none() {
+        let _ = child.kill();
+        bail!("raw iceoryx2 echo process did not start");
+    }
+    let mut rtt = Vec::with_capacity(samples);
+    for i in 0..(warmup + samples) as u64 {
+        let t0 = Instant::now();
+        ping.send_copy([i, 0, 0])
+            .map_err(|e| anyhow::anyhow!("send: {e:?}"))?;
+        match raw_recv(&pong, give_up())? {
+            Some(m) if m[0] == i => {}
+            other => {
+                let _ = child.kill();
+                bail!("raw iceoryx2: pong {other:?} for ping {i}");
+            }
+        }
+        if i as usize >= warmup {
+            rtt.push(t0.elapsed());
+        }
+    }
+    let _ = ping.send_copy([STOP, 0, 0]);
+    child.wait()?;
+    Ok(rtt)
+}
+
+/// The echo side of [`iceoryx2_raw`]; `peer` is `PREFIX:FLAVOUR`.
+pub fn echo_iceoryx2_raw(peer: &str) -> anyhow::Result<()> {
+    let (prefix, flavour) = peer
+        .rsplit_once(':')
+        .context("--peer PREFIX:threadsafe|local")?;
+    match flavour {
+        "local" => raw_echo::<iceoryx2::service::ipc::Service>(prefix),
+        _ => raw_echo::<iceoryx2::service::ipc_threadsafe::Service>(prefix),
+    }
+}
+
+fn raw_echo<S: iceoryx2::service::Service>(prefix: &str) -> anyhow::Result<()> {
+    let node = raw_node::<S>(prefix)?;
+    let (pong, ping) = raw_ports(&node, "pong", "ping")?;
+    pong.send_copy([STOP - 1, 0, 0])
+        .map_err(|e| anyhow::anyhow!("send: {e:?}"))?;
+    loop {
+        let Some(m) = raw_recv(&ping, Instant::now() + Duration::from_secs(30))? else {
+            bail!("raw iceoryx2 echo: no ping for 30 s");
+        };
+        if m[0] == STOP {
+            return Ok(());
+        }
+        pong.send_copy(m)
+            .map_err(|e| anyhow::anyhow!("send: {e:?}"))?;
     }
 }

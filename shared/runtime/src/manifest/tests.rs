@@ -354,7 +354,10 @@ fn background_is_read_from_the_manifest_and_settable() {
     assert!(!planner(&m).background);
     m.set("process.planner.background=true").unwrap();
     assert!(planner(&m).background);
-    let e = m.set("process.planner.background=low").unwrap_err().to_string();
+    let e = m
+        .set("process.planner.background=low")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("process.planner.background"), "{e}");
     let e = Manifest::parse("[process.a]\nbackground = 1\n", Path::new("t.toml"))
         .unwrap_err()
