@@ -6,7 +6,7 @@ use crate::peers::Peers;
 use crate::robotio::BusRobot;
 use anyhow::Context;
 use bus::Bus;
-use nav::{Controller, Observer, Task};
+use nav::{Controller, Observer, RobotIo, Task};
 use protocol::{topics, ServiceState, Status};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -302,6 +302,9 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         opts.robot_first_seq,
         peers.clone(),
     )?;
+    // Lockstep with the simulator: a move is confirmed while the core simulates
+    // the rest of the step (RobotIo::settle before the checkpoint is published).
+    robot.defer_moves = !opts.realtime && opts.config.sensing != nav::Sensing::Scan;
     let (first_update, first_cp) = match &resume.at {
         Some(c) => (c.last_update + 1, c.seq + 1),
         None => (1, 1),
@@ -531,6 +534,14 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                     return Err(anyhow::anyhow!(e).context("checkpoint"));
                 }
                 ctl.granted();
+            }
+            // The checkpoint has the robot where the last move took it: confirmed first.
+            if let Err(e) = robot.settle() {
+                if peers.borrow().pending() || sink.rewind_needed {
+                    continue;
+                }
+                status(&st, ServiceState::Failed, &e.to_string());
+                return Err(anyhow::anyhow!(e));
             }
             sink.publish_checkpoint(&cp);
             continue;

@@ -5,7 +5,7 @@ use crate::peers::Shared;
 use bus::{BusError, Subscriber};
 use nav::{Heading, NavError, Reading, RobotIo};
 use protocol::RobotReply;
-use robot::client::{RobotClient, Watch};
+use robot::client::{RobotClient, Sent, Watch};
 use std::time::Duration;
 use vocab::Cell;
 
@@ -16,6 +16,11 @@ pub struct BusRobot {
     peers: Shared,
     /// Wall time spent in scans and moves (request → reply).
     pub in_requests: std::time::Duration,
+    /// Moves return once sent ([`RobotIo::step`]); the simulator's, not a
+    /// physical robot's (a rewind must know where that one is).
+    pub defer_moves: bool,
+    /// The move sent and not confirmed yet, and its direction.
+    pending: Option<(Sent, Heading)>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -69,6 +74,8 @@ impl BusRobot {
             },
             peers,
             in_requests: std::time::Duration::ZERO,
+            defer_moves: false,
+            pending: None,
         })
     }
 
@@ -99,6 +106,9 @@ impl BusRobot {
             self.body.heading = heading;
             return Ok(());
         }
+        // The reset puts the simulator where it belongs whatever a pending move
+        // did; that move's reply, if any, is ignored (another seq).
+        self.pending = None;
         let peers = self.peers.clone();
         self.client
             .reset_watching(cell, heading, &mut Restarts(&peers))
@@ -123,8 +133,20 @@ fn reading(r: Reading) -> Reading {
     }
 }
 
+impl BusRobot {
+    /// Dead reckoning, as robot-link does; off the top/left edge the cell is kept
+    /// (the sim refuses such a move, so only a physical robot gets here).
+    fn moved(&mut self, dir: Heading) {
+        if let Some(c) = dir.step(self.body.cell) {
+            self.body.cell = c;
+        }
+        self.body.heading = dir;
+    }
+}
+
 impl RobotIo for BusRobot {
     fn scan(&mut self) -> Result<[Reading; 3], NavError> {
+        self.settle()?;
         let peers = self.peers.clone();
         let t = std::time::Instant::now();
         let r = self.client.scan_watching(&mut Restarts(&peers));
@@ -133,17 +155,32 @@ impl RobotIo for BusRobot {
     }
 
     fn step(&mut self, dir: Heading) -> Result<(), NavError> {
+        self.settle()?;
         let peers = self.peers.clone();
         let t = std::time::Instant::now();
+        if self.defer_moves {
+            let sent = self.client.send(robot::service::Command::Move(dir));
+            self.in_requests += t.elapsed();
+            self.pending = Some((sent.map_err(robot_err)?, dir));
+            return Ok(());
+        }
         let r = self.client.step_watching(dir, &mut Restarts(&peers));
         self.in_requests += t.elapsed();
         r.map_err(robot_err)?;
-        // Dead reckoning, as robot-link does; off the top/left edge the cell is kept
-        // (the sim refuses such a move, so only a physical robot gets here).
-        if let Some(c) = dir.step(self.body.cell) {
-            self.body.cell = c;
-        }
-        self.body.heading = dir;
+        self.moved(dir);
+        Ok(())
+    }
+
+    fn settle(&mut self) -> Result<(), NavError> {
+        let Some((sent, dir)) = self.pending.take() else {
+            return Ok(());
+        };
+        let peers = self.peers.clone();
+        let t = std::time::Instant::now();
+        let r = self.client.finish_step(&sent, &mut Restarts(&peers));
+        self.in_requests += t.elapsed();
+        r.map_err(robot_err)?;
+        self.moved(dir);
         Ok(())
     }
 }

@@ -62,6 +62,13 @@ impl Watch for NoWatch {
     }
 }
 
+/// A command sent and not answered yet ([`RobotClient::send`]).
+pub struct Sent {
+    pub seq: u64,
+    what: String,
+    msg: RobotCmd,
+}
+
 pub struct RobotClient {
     cmds: Publisher<RobotCmd>,
     replies: Subscriber<RobotReply>,
@@ -109,18 +116,41 @@ impl RobotClient {
         cmd: Command,
         watch: &mut dyn Watch,
     ) -> Result<RobotReply, ClientError> {
+        let sent = self.send(cmd)?;
+        self.finish(&sent, watch)
+    }
+
+    /// Send `cmd` (a new seq) without waiting for its reply: [`finish`](Self::finish)
+    /// waits (and re-sends). Meanwhile the robot executes while the caller works.
+    pub fn send(&mut self, cmd: Command) -> Result<Sent, ClientError> {
         let seq = self.next_seq;
         self.next_seq += 1;
         self.requests += 1;
-        let what = crate::service::describe(cmd);
-        let msg = cmd.encode(seq);
+        let sent = Sent {
+            seq,
+            what: crate::service::describe(cmd),
+            msg: cmd.encode(seq),
+        };
+        self.cmds.send(&sent.msg)?;
+        Ok(sent)
+    }
+
+    /// Wait for the reply to a [`send`](Self::send); re-sent with the same seq after
+    /// each `timeout`, up to `attempts` sends in all. Error replies become
+    /// [`ClientError::Robot`].
+    pub fn finish(
+        &mut self,
+        sent: &Sent,
+        watch: &mut dyn Watch,
+    ) -> Result<RobotReply, ClientError> {
+        let (seq, what) = (sent.seq, &sent.what);
         let attempts = self.attempts.max(1);
         for attempt in 1..=attempts {
             if attempt > 1 {
                 self.resends += 1;
                 tracing::warn!(seq, attempt, %what, "no robot/reply; re-sending the same seq");
+                self.cmds.send(&sent.msg)?;
             }
-            self.cmds.send(&msg)?;
             let end = Instant::now() + self.timeout;
             while let Some(left) = end.checked_duration_since(Instant::now()) {
                 if left.is_zero() {
@@ -128,7 +158,11 @@ impl RobotClient {
                 }
                 watch.wait(&self.replies, left)?;
                 if let Some(why) = watch.abandon() {
-                    return Err(ClientError::Abandoned { seq, what, why });
+                    return Err(ClientError::Abandoned {
+                        seq,
+                        what: what.clone(),
+                        why,
+                    });
                 }
                 while let Some(r) = self.replies.try_recv()? {
                     if r.seq != seq {
@@ -142,7 +176,7 @@ impl RobotClient {
                     return match r.kind() {
                         Ok(ReplyKind::Error) => Err(ClientError::Robot {
                             seq,
-                            what,
+                            what: what.clone(),
                             detail: r.detail.as_str().into_owned(),
                         }),
                         Ok(_) => Ok(r),
@@ -156,7 +190,7 @@ impl RobotClient {
         }
         Err(ClientError::NoReply {
             seq,
-            what,
+            what: what.clone(),
             attempts,
             timeout: self.timeout,
         })
@@ -186,7 +220,13 @@ impl RobotClient {
         d: protocol::Heading,
         watch: &mut dyn Watch,
     ) -> Result<(), ClientError> {
-        let r = self.call_watching(Command::Move(d), watch)?;
+        let sent = self.send(Command::Move(d))?;
+        self.finish_step(&sent, watch)
+    }
+
+    /// [`finish`](Self::finish) for a move: its reply must be MoveDone.
+    pub fn finish_step(&mut self, sent: &Sent, watch: &mut dyn Watch) -> Result<(), ClientError> {
+        let r = self.finish(sent, watch)?;
         expect_kind(&r, ReplyKind::MoveDone, "move")
     }
 

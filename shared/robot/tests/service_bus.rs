@@ -136,3 +136,49 @@ fn robot_link_service_against_the_emulator() {
     let st = emu.stats();
     assert_eq!((st.moves, st.scans, st.bumps), (2, 2, 1));
 }
+
+/// `send` returns at once (the robot executes while the caller works); `finish`
+/// gets the outcome, a refused move being an error there, and a reply to an
+/// older command is no answer to a newer one.
+#[test]
+fn a_sent_move_is_confirmed_or_refused_when_finished() {
+    use robot::client::{ClientError, NoWatch, RobotClient};
+    let w = World::parse(DEMO, "demo", "demo").unwrap();
+    let hub = MemHub::new();
+    let planner = Bus::in_memory("r1", &hub);
+    let stop = Arc::new(AtomicBool::new(false));
+    let svc_bus = Bus::in_memory("r1", &hub);
+    let s2 = stop.clone();
+    let th = std::thread::spawn(move || {
+        let mut core = Core::new(SimBackend(SimRobot::new(w, SimConfig::default())));
+        let opts = ServeOptions {
+            service: "robot-sim".into(),
+            detail: "test".into(),
+            heartbeat: Duration::from_millis(50),
+        };
+        serve(&svc_bus, &mut core, &opts, &s2).unwrap();
+    });
+    let mut c = RobotClient::new(&planner, 1).unwrap();
+    c.timeout = T;
+    assert!(c.wait_for_robot(T));
+    // From (2,0) facing down: (2,1) is free, (2,2) an obstacle.
+    let ok = c.send(Command::Move(Heading::Down)).unwrap();
+    let refused = c.send(Command::Move(Heading::Down)).unwrap();
+    // Both are out; the second's reply must not be taken for the first's.
+    c.finish_step(&ok, &mut NoWatch).unwrap();
+    match c.finish_step(&refused, &mut NoWatch) {
+        Err(ClientError::Robot { seq, detail, .. }) => {
+            assert_eq!(seq, refused.seq);
+            assert!(detail.contains("blocked by an obstacle"), "{detail}");
+        }
+        other => panic!("expected the refused move, got {other:?}"),
+    }
+    // The robot stands where the confirmed move took it.
+    assert_eq!(
+        c.scan().unwrap(),
+        [Reading::Free, Reading::Obstacle, Reading::Free]
+    );
+    assert_eq!((c.requests, c.resends), (3, 0));
+    stop.store(true, Ordering::SeqCst);
+    th.join().unwrap();
+}

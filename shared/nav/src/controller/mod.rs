@@ -179,12 +179,14 @@ impl Controller {
         obs: &mut dyn Observer,
     ) -> Result<(), NavError> {
         self.step_deferred(core, robot, obs)?;
-        self.flush(core, obs)
+        self.flush(core, obs)?;
+        robot.settle()
     }
 
     /// [`Controller::step`], except that in lockstep the step's last ticks may be
-    /// left to grant ([`Controller::ungranted`]): a caller that grants them itself,
-    /// in the same round trip as its checkpoint, saves one.
+    /// left to grant ([`Controller::ungranted`]) and the last move to confirm
+    /// ([`RobotIo::settle`]): a caller that grants them itself, in the same round
+    /// trip as its checkpoint, saves one, and the robot moves meanwhile.
     pub fn step_deferred(
         &mut self,
         core: &mut dyn CoreIo,

@@ -63,8 +63,16 @@ pub trait RobotIo {
     /// its last move (the world's heading before the first move or after a reset). The
     /// controller tracks that heading itself ([`Checkpoint::body`]).
     fn scan(&mut self) -> Result<[Reading; 3], NavError>;
-    /// Turn to the allocentric direction `dir` and move one cell.
+    /// Turn to the allocentric direction `dir` and move one cell. May return once
+    /// the move is sent: its outcome is then known by [`RobotIo::settle`] (or the
+    /// next command), so the robot moves while the controller goes on.
     fn step(&mut self, dir: Heading) -> Result<(), NavError>;
+    /// Wait until every command sent is confirmed; a failed move is reported here
+    /// at the latest. [`Controller::step`] ends with it; a caller of
+    /// [`Controller::step_deferred`] calls it before publishing the checkpoint.
+    fn settle(&mut self) -> Result<(), NavError> {
+        Ok(())
+    }
 }
 
 /// A scan by allocentric direction (indexed by [`Heading::code`]): right, front, left
