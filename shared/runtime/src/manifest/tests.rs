@@ -340,17 +340,19 @@ fn inactive_dependency_and_main_are_errors() {
     );
 }
 
+/// The resolved `planner` of a manifest.
+fn planner(m: &Manifest) -> ProcSpec {
+    m.resolve(None, &bins())
+        .unwrap()
+        .processes
+        .into_iter()
+        .find(|p| p.name == "planner")
+        .unwrap()
+}
+
 #[test]
 fn background_is_read_from_the_manifest_and_settable() {
     let mut m = parse(SIM);
-    let planner = |m: &Manifest| {
-        m.resolve(None, &bins())
-            .unwrap()
-            .processes
-            .into_iter()
-            .find(|p| p.name == "planner")
-            .unwrap()
-    };
     assert!(!planner(&m).background);
     m.set("process.planner.background=true").unwrap();
     assert!(planner(&m).background);
@@ -368,14 +370,6 @@ fn background_is_read_from_the_manifest_and_settable() {
 #[test]
 fn early_start_is_read_from_the_manifest_and_settable() {
     let mut m = parse(SIM);
-    let planner = |m: &Manifest| {
-        m.resolve(None, &bins())
-            .unwrap()
-            .processes
-            .into_iter()
-            .find(|p| p.name == "planner")
-            .unwrap()
-    };
     assert!(!planner(&m).early);
     m.set("process.planner.early=true").unwrap();
     let p = planner(&m);
