@@ -197,6 +197,16 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
             }
         }
     }
+    // Domains of launches (and fleets) killed before they could remove theirs.
+    for tag in ["hn", "fleet"] {
+        match bus::sweep_dead_domains(tag, std::time::Duration::from_secs(60)) {
+            Ok(v) if !v.is_empty() => {
+                tracing::debug!(domains = ?v, "dead launches' bus domains removed")
+            }
+            Ok(_) => {}
+            Err(e) => tracing::debug!("sweeping dead launches' bus domains: {e}"),
+        }
+    }
     let verdict = verdict(&plan, &report);
     print_summary(&plan, &report, &report_path, &verdict);
     Ok(verdict.exit_code())

@@ -658,6 +658,75 @@ pub fn remove_domain(prefix: &str) -> std::io::Result<usize> {
     Ok(n)
 }
 
+/// Removes the bus domains of [`fresh_prefix`]`(tag)` runs whose process is gone
+/// and whose files directly in /dev/shm are all older than `min_age`: a launcher killed by SIGKILL
+/// cannot remove its domain, and its leftovers slow every later node creation on
+/// the host (see [`remove_domain`]). Its children die with it (the launcher sets
+/// PR_SET_PDEATHSIG), and `min_age` leaves a domain whose owner just died alone
+/// while they finish. Returns the prefixes removed.
+pub fn sweep_dead_domains(tag: &str, min_age: Duration) -> std::io::Result<Vec<String>> {
+    let rd = match std::fs::read_dir("/dev/shm") {
+        Ok(rd) => rd,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(vec![]),
+        Err(e) => return Err(e),
+    };
+    // prefix → (owner pid, newest file time)
+    let mut domains: std::collections::BTreeMap<String, (u32, std::time::SystemTime)> =
+        Default::default();
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some((prefix, pid)) = fresh_prefix_of(&name, tag) else {
+            continue;
+        };
+        let Ok(t) = e.metadata().and_then(|m| m.modified()) else {
+            continue;
+        };
+        let d = domains
+            .entry(prefix.to_string())
+            .or_insert((pid, std::time::UNIX_EPOCH));
+        d.1 = d.1.max(t);
+    }
+    let now = std::time::SystemTime::now();
+    let mut removed = Vec::new();
+    for (prefix, (pid, newest)) in domains {
+        let old = now.duration_since(newest).is_ok_and(|a| a >= min_age);
+        if old && !process_alive(pid) {
+            remove_domain(&prefix)?;
+            removed.push(prefix);
+        }
+    }
+    Ok(removed)
+}
+
+/// `TAG<pid>x<hex>_` at the start of `name` ([`fresh_prefix`]'s form): the
+/// prefix and the pid.
+fn fresh_prefix_of<'a>(name: &'a str, tag: &str) -> Option<(&'a str, u32)> {
+    let rest = name.strip_prefix(tag)?;
+    let digits = rest.bytes().take_while(u8::is_ascii_digit).count();
+    let pid: u32 = rest[..digits].parse().ok()?;
+    let after = rest[digits..].strip_prefix('x')?;
+    let hex = after.bytes().take_while(u8::is_ascii_hexdigit).count();
+    if hex == 0 || after.as_bytes().get(hex) != Some(&b'_') {
+        return None;
+    }
+    let len = tag.len() + digits + 1 + hex + 1;
+    Some((&name[..len], pid))
+}
+
+fn process_alive(pid: u32) -> bool {
+    let Ok(p) = libc::pid_t::try_from(pid) else {
+        return false;
+    };
+    if p <= 0 {
+        return true; // not a process id: never treat as dead
+    }
+    // SAFETY: signal 0 only checks that the process exists and may be signalled.
+    if unsafe { libc::kill(p, 0) } == 0 {
+        return true;
+    }
+    std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+}
+
 fn remove_prefixed(dir: &std::path::Path, prefix: &str) -> std::io::Result<usize> {
     let rd = match std::fs::read_dir(dir) {
         Ok(rd) => rd,

@@ -156,3 +156,43 @@ fn buffer_sizes_follow_message_size() {
         "raised to min_buffer"
     );
 }
+
+/// A domain is swept when its owner is gone and its files are old; a live
+/// owner's, a fresh one's and names of another form are left alone.
+#[test]
+fn sweep_removes_only_old_domains_of_dead_processes() {
+    use std::time::SystemTime;
+    // Above the kernel's largest pid (2^22): never alive.
+    let dead = 4_194_999u32;
+    let me = std::process::id();
+    let tag = format!("hnsweep{me}t");
+    let file = |name: &str, age_s: u64| {
+        let p = std::path::PathBuf::from("/dev/shm").join(name);
+        let f = std::fs::File::create(&p).unwrap();
+        f.set_modified(SystemTime::now() - Duration::from_secs(age_s))
+            .unwrap();
+        p
+    };
+    let gone = [
+        file(&format!("{tag}{dead}x1a_hipponav_sleepers"), 600),
+        file(&format!("{tag}{dead}x1a_abc.dynamic"), 300),
+    ];
+    let kept = [
+        // Owner alive (this test).
+        file(&format!("{tag}{me}x2b_hipponav_sleepers"), 600),
+        // Dead, but one of its files is recent: maybe still shutting down.
+        file(&format!("{tag}{}x3c_old", dead - 1), 600),
+        file(&format!("{tag}{}x3c_new", dead - 1), 1),
+        // Not fresh_prefix's form.
+        file(&format!("{tag}{dead}_nohex"), 600),
+    ];
+    let removed = crate::sweep_dead_domains(&tag, Duration::from_secs(60)).unwrap();
+    assert_eq!(removed, vec![format!("{tag}{dead}x1a_")]);
+    for p in &gone {
+        assert!(!p.exists(), "{} should be swept", p.display());
+    }
+    for p in &kept {
+        assert!(p.exists(), "{} should be kept", p.display());
+        std::fs::remove_file(p).unwrap();
+    }
+}
