@@ -120,6 +120,15 @@ impl BusRobot {
     pub fn wait_for_robot(&self, timeout: Duration) -> bool {
         self.client.wait_for_robot(timeout)
     }
+
+    /// Dead reckoning, as robot-link does; off the top/left edge the cell is kept
+    /// (the sim refuses such a move, so only a physical robot gets here).
+    fn moved(&mut self, dir: Heading) {
+        if let Some(c) = dir.step(self.body.cell) {
+            self.body.cell = c;
+        }
+        self.body.heading = dir;
+    }
 }
 
 fn reading(r: Reading) -> Reading {
@@ -130,17 +139,6 @@ fn reading(r: Reading) -> Reading {
             Reading::Obstacle
         }
         r => r,
-    }
-}
-
-impl BusRobot {
-    /// Dead reckoning, as robot-link does; off the top/left edge the cell is kept
-    /// (the sim refuses such a move, so only a physical robot gets here).
-    fn moved(&mut self, dir: Heading) {
-        if let Some(c) = dir.step(self.body.cell) {
-            self.body.cell = c;
-        }
-        self.body.heading = dir;
     }
 }
 
@@ -156,7 +154,6 @@ impl RobotIo for BusRobot {
 
     fn step(&mut self, dir: Heading) -> Result<(), NavError> {
         self.settle()?;
-        let peers = self.peers.clone();
         let t = std::time::Instant::now();
         if self.defer_moves {
             let sent = self.client.send(robot::service::Command::Move(dir));
@@ -164,6 +161,7 @@ impl RobotIo for BusRobot {
             self.pending = Some((sent.map_err(robot_err)?, dir));
             return Ok(());
         }
+        let peers = self.peers.clone();
         let r = self.client.step_watching(dir, &mut Restarts(&peers));
         self.in_requests += t.elapsed();
         r.map_err(robot_err)?;

@@ -97,6 +97,9 @@ pub struct MergeArgs {
     pub decoder: brain::Decoder,
 }
 
+/// Tag of a fleet's bus domain ([`bus::fresh_prefix`]).
+pub(crate) const DOMAIN_TAG: &str = "fleet";
+
 /// The name of a run directory in outputs: its last component.
 fn dir_name(p: &Path) -> String {
     p.file_name()
@@ -418,7 +421,7 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
         Domains::Separate => Some(Station::open(zport)?),
         Domains::Shared => None,
     };
-    let prefix = bus::fresh_prefix("fleet");
+    let prefix = bus::fresh_prefix(DOMAIN_TAG);
     say!(
         "hipponav fleet {}: {} robots ({}) on {} {}×{}, {} bus domains, out {}",
         a.file.display(),

@@ -73,6 +73,9 @@ pub struct Args {
     pub memory: Option<PathBuf>,
 }
 
+/// Tag of a launch's own bus domain ([`bus::fresh_prefix`]).
+pub(crate) const DOMAIN_TAG: &str = "hn";
+
 pub fn main(args: Args) -> anyhow::Result<i32> {
     console::set_level(args.quiet, args.verbose as u8);
     let mut manifest = Manifest::load(&args.file).map_err(exit::permanent)?;
@@ -114,7 +117,7 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
     let fresh_domain = args.bus_prefix.as_deref().is_none_or(|s| s.is_empty());
     plan.bus_prefix = Some(match args.bus_prefix.as_deref().filter(|s| !s.is_empty()) {
         Some(p) => p.to_string(),
-        None => bus::fresh_prefix("hn"),
+        None => bus::fresh_prefix(DOMAIN_TAG),
     });
     let claims = run_claims(&plan);
 
@@ -198,14 +201,13 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
         }
     }
     // Domains of launches (and fleets) killed before they could remove theirs.
-    for tag in ["hn", "fleet"] {
-        match bus::sweep_dead_domains(tag, std::time::Duration::from_secs(60)) {
-            Ok(v) if !v.is_empty() => {
-                tracing::debug!(domains = ?v, "dead launches' bus domains removed")
-            }
-            Ok(_) => {}
-            Err(e) => tracing::debug!("sweeping dead launches' bus domains: {e}"),
+    let tags = [DOMAIN_TAG, crate::fleet::DOMAIN_TAG];
+    match bus::sweep_dead_domains(&tags, std::time::Duration::from_secs(60)) {
+        Ok(v) if !v.is_empty() => {
+            tracing::debug!(domains = ?v, "dead launches' bus domains removed")
         }
+        Ok(_) => {}
+        Err(e) => tracing::debug!("sweeping dead launches' bus domains: {e}"),
     }
     let verdict = verdict(&plan, &report);
     print_summary(&plan, &report, &report_path, &verdict);

@@ -119,8 +119,8 @@ pub struct MapStore {
     pub stats: Stats,
     pub finished: Option<Finished>,
     pub self_check: Option<SelfCheck>,
-    /// Acknowledgements of the open group commit (see [`MapStore::poll`]).
-    group_acks: Option<Vec<(u64, u8)>>,
+    /// Acknowledgements (seq, kind) of the poll's group, sent once it is committed.
+    acks: Vec<(u64, u8)>,
 }
 
 fn be(e: BusError) -> anyhow::Error {
@@ -167,7 +167,7 @@ impl MapStore {
             stats: Stats::default(),
             finished: None,
             self_check: None,
-            group_acks: None,
+            acks: Vec::new(),
         };
         // Ready tells a running planner to resend whatever we have not acknowledged.
         let detail = format!(
@@ -199,39 +199,31 @@ impl MapStore {
     /// machine).
     pub fn poll(&mut self) -> anyhow::Result<usize> {
         self.store.begin_group()?;
-        self.group_acks = Some(Vec::new());
         let r = self.poll_queued().and_then(|x| {
             self.store.commit_group()?;
             Ok(x)
         });
-        let acks = self.group_acks.take().unwrap_or_default();
-        let (mut n, check_finish) = match r {
+        let (n, check_finish) = match r {
             Ok(x) => x,
             Err(e) => {
                 // Nothing of this poll is durable: unacknowledged, so the planner resends.
                 self.store.rollback_group();
+                self.acks.clear();
                 return Err(e);
             }
         };
-        for (seq, kind) in acks {
+        for (seq, kind) in std::mem::take(&mut self.acks) {
             self.send_ack(seq, kind)?;
         }
         if check_finish && self.finished.is_none() {
-            n += self.drain_spikes()? + self.drain_updates()? + self.drain_poses()?;
             self.try_finish()?;
         }
         Ok(n)
     }
 
-    /// Acknowledge a commit: now, or after the poll's group commits.
-    fn ack(&mut self, seq: u64, kind: u8) -> anyhow::Result<()> {
-        match self.group_acks.as_mut() {
-            Some(v) => {
-                v.push((seq, kind));
-                Ok(())
-            }
-            None => self.send_ack(seq, kind),
-        }
+    /// Acknowledge a write once the poll's group is committed.
+    fn ack(&mut self, seq: u64, kind: u8) {
+        self.acks.push((seq, kind));
     }
 
     /// [`MapStore::poll`]'s work inside its group: (messages handled, whether the
@@ -252,7 +244,7 @@ impl MapStore {
             if self.store.apply_checkpoint(&c)? {
                 self.stats.checkpoints += 1;
             }
-            self.ack(c.seq, 2)?;
+            self.ack(c.seq, 2);
             check_finish = true;
         }
         n += self.drain_poses()?;
@@ -265,7 +257,7 @@ impl MapStore {
                     tracing::info!(
                         snapshot = s.snapshot,
                         tick = s.tick,
-                        "weight snapshot committed"
+                        "weight snapshot complete"
                     );
                     check_finish = true;
                 }
@@ -275,6 +267,10 @@ impl MapStore {
                     tracing::warn!(error = %e, "core/weights chunk dropped");
                 }
             }
+        }
+        if check_finish && self.finished.is_none() {
+            // What arrived meanwhile, before the run may be finished.
+            n += self.drain_spikes()? + self.drain_updates()? + self.drain_poses()?;
         }
         Ok((n, check_finish))
     }
@@ -302,7 +298,7 @@ impl MapStore {
                 self.stats.duplicate_updates += 1;
             }
             // Duplicates are acknowledged too: the first ack may have been lost.
-            self.ack(u.seq, 1)?;
+            self.ack(u.seq, 1);
         }
         Ok(n)
     }

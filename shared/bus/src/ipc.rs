@@ -514,7 +514,7 @@ impl<T: Message> Drop for IpcSub<T> {
 }
 
 /// Where iceoryx2's files go unless `HIPPONAV_BUS_ROOT` says otherwise.
-pub(crate) const ROOT: &str = "/dev/shm/iceoryx2/";
+pub const ROOT: &str = "/dev/shm/iceoryx2/";
 
 /// Longest a blocked receive sleeps before it looks at its queue again.
 const RECHECK: Duration = Duration::from_millis(50);

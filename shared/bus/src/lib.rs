@@ -128,6 +128,7 @@ pub fn wait_stats() -> WaitStats {
 pub mod heartbeat;
 mod ipc;
 pub use futex::stop_waits;
+pub use ipc::ROOT as IPC_ROOT;
 mod futex;
 mod mem;
 mod sleepers;
@@ -658,13 +659,14 @@ pub fn remove_domain(prefix: &str) -> std::io::Result<usize> {
     Ok(n)
 }
 
-/// Removes the bus domains of [`fresh_prefix`]`(tag)` runs whose process is gone
+/// Removes the bus domains of [`fresh_prefix`]`(tag)` runs, for any of `tags`
+/// (one pass over /dev/shm), whose process is gone
 /// and whose files directly in /dev/shm are all older than `min_age`: a launcher killed by SIGKILL
 /// cannot remove its domain, and its leftovers slow every later node creation on
 /// the host (see [`remove_domain`]). Its children die with it (the launcher sets
 /// PR_SET_PDEATHSIG), and `min_age` leaves a domain whose owner just died alone
 /// while they finish. Returns the prefixes removed.
-pub fn sweep_dead_domains(tag: &str, min_age: Duration) -> std::io::Result<Vec<String>> {
+pub fn sweep_dead_domains(tags: &[&str], min_age: Duration) -> std::io::Result<Vec<String>> {
     let rd = match std::fs::read_dir("/dev/shm") {
         Ok(rd) => rd,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(vec![]),
@@ -675,7 +677,7 @@ pub fn sweep_dead_domains(tag: &str, min_age: Duration) -> std::io::Result<Vec<S
         Default::default();
     for e in rd.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
-        let Some((prefix, pid)) = fresh_prefix_of(&name, tag) else {
+        let Some((prefix, pid)) = tags.iter().find_map(|t| fresh_prefix_of(&name, t)) else {
             continue;
         };
         let Ok(t) = e.metadata().and_then(|m| m.modified()) else {

@@ -186,7 +186,7 @@ fn sweep_removes_only_old_domains_of_dead_processes() {
         // Not fresh_prefix's form.
         file(&format!("{tag}{dead}_nohex"), 600),
     ];
-    let removed = crate::sweep_dead_domains(&tag, Duration::from_secs(60)).unwrap();
+    let removed = crate::sweep_dead_domains(&[&tag], Duration::from_secs(60)).unwrap();
     assert_eq!(removed, vec![format!("{tag}{dead}x1a_")]);
     for p in &gone {
         assert!(!p.exists(), "{} should be swept", p.display());

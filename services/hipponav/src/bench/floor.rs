@@ -224,7 +224,7 @@ fn raw_node<S: iceoryx2::service::Service>(
     let mut config = Config::default();
     // The bus's own root (tmpfs) and a namespace of this benchmark alone.
     config.global.set_root_path(
-        &Path::new(b"/dev/shm/iceoryx2/").map_err(|e| anyhow::anyhow!("root path: {e:?}"))?,
+        &Path::new(bus::IPC_ROOT.as_bytes()).map_err(|e| anyhow::anyhow!("root path: {e:?}"))?,
     );
     config.global.prefix =
         FileName::new(prefix.as_bytes()).map_err(|e| anyhow::anyhow!("prefix {prefix}: {e:?}"))?;

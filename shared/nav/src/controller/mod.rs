@@ -45,7 +45,7 @@ pub(crate) struct Window {
 }
 
 impl Window {
-    fn from(tick: u64) -> Window {
+    fn starting(tick: u64) -> Window {
         Window {
             from: tick,
             ..Window::default()

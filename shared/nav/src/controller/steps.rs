@@ -213,7 +213,7 @@ impl Controller {
             }
         }
         core.inject(&inj)?;
-        self.window = Some(Window::from(s));
+        self.window = Some(Window::starting(s));
         for k in 0..4u64 {
             self.simulate_until(core, obs, s + slot * (k + 1))?;
         }

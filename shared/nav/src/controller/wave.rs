@@ -91,7 +91,7 @@ impl Controller {
     ) -> Result<Vec<u8>, NavError> {
         self.catch_up(core);
         let s = self.st.tick;
-        self.window = Some(Window::from(s));
+        self.window = Some(Window::starting(s));
         crate::sweep::sweep_chunks(self.layout, s, |inj, p, hi| {
             core.inject(inj)?;
             self.st.counts.recalls += (hi - p + 1) as u64;

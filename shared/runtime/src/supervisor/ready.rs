@@ -90,7 +90,7 @@ impl Sup<'_> {
         self.dirty = true;
         self.status(format!("{name} ready ({since:.2} s after start)"));
         if let Some(pid) = background {
-            match set_policy(pid, libc::SCHED_IDLE) {
+            match spawn::set_policy(pid, libc::SCHED_IDLE) {
                 Ok(n) => tracing::debug!(process = %name, pid, threads = n, "SCHED_IDLE"),
                 Err(e) => self.status(format!(
                     "{name}: not put in the background (SCHED_IDLE): {e}"
@@ -145,28 +145,4 @@ impl Sup<'_> {
         p.kill_sent = true;
         signal_group(p.pid, libc::SIGKILL);
     }
-}
-
-/// Scheduling `policy` (SCHED_IDLE for `background` processes once ready,
-/// SCHED_OTHER again when they are stopped) for every thread of `pid`; threads
-/// it starts later inherit it. Returns how many threads were set.
-pub(super) fn set_policy(pid: u32, policy: libc::c_int) -> std::io::Result<usize> {
-    let param = libc::sched_param { sched_priority: 0 };
-    let mut n = 0;
-    for t in std::fs::read_dir(format!("/proc/{pid}/task"))? {
-        let Some(tid) = t?.file_name().to_str().and_then(|s| s.parse::<i32>().ok()) else {
-            continue;
-        };
-        // SAFETY: plain syscall on a thread id; param outlives the call.
-        if unsafe { libc::sched_setscheduler(tid, policy, &param) } == 0 {
-            n += 1;
-        } else {
-            let e = std::io::Error::last_os_error();
-            // A thread that ended meanwhile is fine; anything else is reported.
-            if e.raw_os_error() != Some(libc::ESRCH) {
-                return Err(e);
-            }
-        }
-    }
-    Ok(n)
 }

@@ -171,6 +171,30 @@ pub(super) fn signal_group(pid: u32, sig: i32) {
     }
 }
 
+/// Scheduling `policy` (SCHED_IDLE for `background` processes once ready,
+/// SCHED_OTHER again when they are stopped) for every thread of `pid`; threads
+/// it starts later inherit it. Returns how many threads were set.
+pub(super) fn set_policy(pid: u32, policy: libc::c_int) -> std::io::Result<usize> {
+    let param = libc::sched_param { sched_priority: 0 };
+    let mut n = 0;
+    for t in std::fs::read_dir(format!("/proc/{pid}/task"))? {
+        let Some(tid) = t?.file_name().to_str().and_then(|s| s.parse::<i32>().ok()) else {
+            continue;
+        };
+        // SAFETY: plain syscall on a thread id; param outlives the call.
+        if unsafe { libc::sched_setscheduler(tid, policy, &param) } == 0 {
+            n += 1;
+        } else {
+            let e = std::io::Error::last_os_error();
+            // A thread that ended meanwhile is fine; anything else is reported.
+            if e.raw_os_error() != Some(libc::ESRCH) {
+                return Err(e);
+            }
+        }
+    }
+    Ok(n)
+}
+
 fn pipe_reader(
     pipe: impl Read + Send + 'static,
     idx: usize,

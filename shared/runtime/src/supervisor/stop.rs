@@ -52,7 +52,7 @@ impl Sup<'_> {
                     if p.spec.background {
                         // Its exit (closing the database, dropping ports) must not
                         // wait for a free CPU behind everyone else's.
-                        let _ = super::ready::set_policy(p.pid, libc::SCHED_OTHER);
+                        let _ = super::spawn::set_policy(p.pid, libc::SCHED_OTHER);
                     }
                     signal_group(p.pid, libc::SIGTERM);
                 }
