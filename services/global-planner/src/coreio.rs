@@ -24,8 +24,14 @@ pub struct BusCore {
     /// The newest core tick heard of (any `reached`) and when.
     heard: Option<(u64, Instant)>,
     /// Wall time spent in grants: sent → the core's Reached (its simulation plus
-    /// the bus both ways).
+    /// the bus both ways); for a grant sent ahead ([`BusCore::send_grant`]), the
+    /// wait for its answer.
     pub in_grants: Duration,
+    /// Grants sent ahead and not answered yet (seq, until), oldest first (the
+    /// core serves grants in order).
+    ahead: std::collections::VecDeque<(u64, u64)>,
+    /// Answers to grants sent ahead, not yet taken ([`BusCore::answered`]).
+    answered: Vec<u64>,
 }
 
 /// How often a grant's wait drains the spike queue at the latest (the queue
@@ -57,6 +63,8 @@ impl BusCore {
             lead: None,
             heard: None,
             in_grants: Duration::ZERO,
+            ahead: Default::default(),
+            answered: Vec::new(),
         })
     }
 
@@ -73,9 +81,17 @@ impl BusCore {
         flags: u32,
         sink: &mut dyn FnMut(Spike),
     ) -> Result<Reached, NavError> {
+        let seq = self.send(until, flags)?;
+        let _span = tracing::debug_span!("grant", seq, until, flags).entered();
+        let sent = Instant::now();
+        let r = self.await_reached(seq, until, sent + self.timeout, sink);
+        self.in_grants += sent.elapsed();
+        r
+    }
+
+    fn send(&mut self, until: u64, flags: u32) -> Result<u64, NavError> {
         self.seq += 1;
         let seq = self.seq;
-        let _span = tracing::debug_span!("grant", seq, until, flags).entered();
         self.grant
             .send(&Grant {
                 seq,
@@ -85,10 +101,48 @@ impl BusCore {
             })
             .map_err(core_err)?;
         self.grants += 1;
-        let sent = Instant::now();
-        let r = self.await_reached(seq, until, sent + self.timeout, sink);
-        self.in_grants += sent.elapsed();
-        r
+        Ok(seq)
+    }
+
+    /// Send a grant without waiting for its answer; returns its seq. Its spikes
+    /// go to the sink of whichever wait runs when they arrive (the next grant's,
+    /// or [`BusCore::await_ahead`]'s); [`BusCore::answered`] tells when it was
+    /// answered. The planner overlaps a checkpoint grant with the next step's
+    /// robot requests this way (docs/architecture.md#lockstep).
+    pub fn send_grant(&mut self, until: u64, flags: u32) -> Result<u64, NavError> {
+        let seq = self.send(until, flags)?;
+        self.ahead.push_back((seq, until));
+        Ok(seq)
+    }
+
+    /// Was the grant `seq`, sent ahead, answered? (Taken once.)
+    pub fn answered(&mut self, seq: u64) -> bool {
+        let before = self.answered.len();
+        self.answered.retain(|&s| s != seq);
+        self.answered.len() != before
+    }
+
+    /// Wait until every grant sent ahead is answered, forwarding spikes to `sink`.
+    pub fn await_ahead(&mut self, sink: &mut dyn FnMut(Spike)) -> Result<(), NavError> {
+        while let Some(&(seq, until)) = self.ahead.back() {
+            let t = Instant::now();
+            let r = self.await_reached(seq, until, t + self.timeout, sink);
+            self.in_grants += t.elapsed();
+            r?;
+        }
+        Ok(())
+    }
+
+    /// A Reached for a grant sent ahead: recorded as answered (true).
+    fn take_ahead(&mut self, seq: u64) -> bool {
+        match self.ahead.iter().position(|&(s, _)| s == seq) {
+            Some(i) => {
+                self.ahead.remove(i);
+                self.answered.push(seq);
+                true
+            }
+            None => false,
+        }
     }
 
     fn await_reached(
@@ -125,12 +179,15 @@ impl BusCore {
                 if self.heard.is_none_or(|(t, _)| r.tick >= t) {
                     self.heard = Some((r.tick, Instant::now()));
                 }
+                let ahead = self.take_ahead(r.seq);
                 if r.seq == seq {
                     // Everything ≤ T was published before reached.
                     self.forward(sink)?;
                     return Ok(r);
                 }
-                tracing::debug!(got = r.seq, want = seq, "stale core/reached ignored");
+                if !ahead {
+                    tracing::debug!(got = r.seq, want = seq, "stale core/reached ignored");
+                }
             }
         }
     }
@@ -171,6 +228,9 @@ impl BusCore {
     /// restarted core may subscribe after the first try. Err(Ok(msg)): the core has no
     /// such state (it is lost); Err(Err(e)): no answer.
     pub fn restore(&mut self, next: u64) -> Result<(), Result<String, NavError>> {
+        // Answers to grants sent before the rewind are stale.
+        self.ahead.clear();
+        self.answered.clear();
         let deadline = Instant::now() + self.timeout;
         loop {
             self.seq += 1;

@@ -80,6 +80,11 @@ struct Args {
     /// cost (a core restart can then only fail).
     #[arg(long, value_enum, default_value = "on")]
     checkpoints: OnOff,
+    /// Lockstep: send each checkpoint grant without waiting for its answer, so the
+    /// core simulates the step's last ticks while the next step talks to the robot
+    /// (the checkpoint is published once answered). `off` only to measure it.
+    #[arg(long, value_enum, default_value = "on")]
+    overlap_checkpoints: OnOff,
     /// Also write the summary JSON to this file.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -138,6 +143,7 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<bool> {
         realtime: a.clock == Clock::Realtime,
         lead: a.lead_ticks,
         checkpoints: a.checkpoints == OnOff::On,
+        overlap_checkpoints: a.overlap_checkpoints == OnOff::On,
     };
     let bus = svc.bus()?;
     svc.ready("planning");

@@ -150,11 +150,22 @@ impl MapSink {
 
     /// Publish the controller state (serialized by nav) as the newest checkpoint.
     pub fn publish_checkpoint(&mut self, cp: &nav::Checkpoint) {
+        self.publish_checkpoint_as_of(cp, self.last_update());
+    }
+
+    /// The seq of the last map update issued (0: none).
+    pub fn last_update(&self) -> u64 {
+        self.next_update - 1
+    }
+
+    /// [`MapSink::publish_checkpoint`] for a checkpoint taken when `last_update`
+    /// was the last update issued (updates issued since belong after it).
+    pub fn publish_checkpoint_as_of(&mut self, cp: &nav::Checkpoint, last_update: u64) {
         self.published.insert(
             self.next_checkpoint,
             Consistent {
                 seq: self.next_checkpoint,
-                last_update: self.next_update - 1,
+                last_update,
                 cp: cp.clone(),
             },
         );
@@ -177,7 +188,7 @@ impl MapSink {
             seq: self.next_checkpoint,
             iteration: cp.iteration,
             tick: cp.tick,
-            last_update: self.next_update - 1,
+            last_update,
             json,
         };
         self.next_checkpoint += 1;

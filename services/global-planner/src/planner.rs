@@ -6,7 +6,7 @@ use crate::peers::Peers;
 use crate::robotio::BusRobot;
 use anyhow::Context;
 use bus::Bus;
-use nav::{Controller, Observer, RobotIo, Task};
+use nav::{Controller, NavError, Observer, RobotIo, Task};
 use protocol::{topics, ServiceState, Status};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -65,6 +65,9 @@ pub struct Options {
     /// Ask the core for a durable checkpoint at every iteration boundary (off: a
     /// restart of the core can only go back to the start; for benchmarks).
     pub checkpoints: bool,
+    /// Lockstep: checkpoint grants are sent ahead ([`BusCore::send_grant`]) and
+    /// the checkpoint published once the core answered (see [`Held`]).
+    pub overlap_checkpoints: bool,
 }
 
 impl Default for Options {
@@ -85,8 +88,44 @@ impl Default for Options {
             realtime: false,
             lead: 50,
             checkpoints: true,
+            overlap_checkpoints: true,
         }
     }
+}
+
+/// A checkpoint whose grant was sent ahead: published once the core answered
+/// that grant (the point is durable) and the robot confirmed the moves made
+/// before it, with the map update seq of its iteration boundary.
+struct Held {
+    seq: u64,
+    cp: nav::Checkpoint,
+    last_update: u64,
+    moves: u64,
+}
+
+/// Publish the held checkpoints that are ready, oldest first; `all`: wait for
+/// every grant sent ahead first.
+fn release(
+    held: &mut std::collections::VecDeque<Held>,
+    all: bool,
+    core: &mut BusCore,
+    robot: &mut BusRobot,
+    sink: &mut MapSink,
+) -> Result<(), NavError> {
+    if all {
+        core.await_ahead(&mut |s| sink.spike(&s))?;
+    }
+    while let Some(h) = held.front() {
+        if !core.answered(h.seq) {
+            break;
+        }
+        if robot.moves_confirmed() < h.moves {
+            robot.settle()?;
+        }
+        sink.publish_checkpoint_as_of(&h.cp, h.last_update);
+        held.pop_front();
+    }
+    Ok(())
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -442,6 +481,8 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
     );
     const MAX_REWINDS: u64 = 50;
     let mut snapshots_requested = false;
+    let mut held = std::collections::VecDeque::new();
+    let overlap = opts.overlap_checkpoints && nav::CoreIo::lockstep(&core);
     let loop_t0 = Instant::now();
     let startup_s = (loop_t0 - t0).as_secs_f64();
     let mut loop_s = None;
@@ -473,6 +514,8 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                     "real-time run: the rewind is not bit-exact (the clock keeps running)"
                 );
             }
+            // Not published, so not a rewind target; the core's answers are stale.
+            held.clear();
             ctl = rewind(&cx, target.as_ref(), &mut core, &mut robot, &mut sink, &why)?;
             recovery.rewinds += 1;
             recovery.log.push(format!(
@@ -485,6 +528,12 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         if !ctl.done() {
             let it = ctl.checkpoint().iteration;
             if stop.load(Ordering::Relaxed) || opts.stop_after.is_some_and(|n| it >= n) {
+                if let Err(e) = release(&mut held, true, &mut core, &mut robot, &mut sink) {
+                    if peers.borrow().pending() || sink.rewind_needed {
+                        continue;
+                    }
+                    return Err(anyhow::anyhow!(e).context("checkpoint"));
+                }
                 status(
                     &st,
                     ServiceState::Stopping,
@@ -500,7 +549,12 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                 }
                 return Err(Interrupted { iteration: it }.into());
             }
-            if let Err(e) = ctl.step_deferred(&mut core, &mut robot, &mut sink) {
+            let r = ctl
+                .step_deferred(&mut core, &mut robot, &mut sink)
+                // The last step's checkpoint goes out in today's order: before the
+                // final grants, which the map-store finishes the run on.
+                .and_then(|()| release(&mut held, ctl.done(), &mut core, &mut robot, &mut sink));
+            if let Err(e) = r {
                 if peers.borrow().pending() || sink.rewind_needed {
                     tracing::warn!(error = %e, "step abandoned for a rewind");
                     continue;
@@ -525,6 +579,44 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             }
             // One grant for the step's last ticks (lockstep leaves them to this one)
             // and the checkpoint; with nothing left to simulate it is answered at once.
+            // Sent ahead, it overlaps the next step's robot requests; the last one is
+            // waited for (the map-store finishes on the final checkpoint).
+            if overlap && !ctl.done() && (flags != 0 || ctl.ungranted().is_some()) {
+                let r = core.send_grant(cp.tick.saturating_sub(1), flags);
+                match r {
+                    Ok(seq) => {
+                        ctl.granted();
+                        held.push_back(Held {
+                            seq,
+                            last_update: sink.last_update(),
+                            moves: robot.moves_sent(),
+                            cp,
+                        });
+                        // Every step starts with a scan; the simulator makes the move
+                        // and answers it while the core simulates.
+                        if let Err(e) = robot.prefetch_scan() {
+                            if peers.borrow().pending() || sink.rewind_needed {
+                                continue;
+                            }
+                            return Err(anyhow::anyhow!(e).context("robot"));
+                        }
+                        continue;
+                    }
+                    Err(e) => {
+                        if peers.borrow().pending() || sink.rewind_needed {
+                            continue;
+                        }
+                        return Err(anyhow::anyhow!(e).context("checkpoint"));
+                    }
+                }
+            }
+            // Checkpoints go out in order.
+            if let Err(e) = release(&mut held, true, &mut core, &mut robot, &mut sink) {
+                if peers.borrow().pending() || sink.rewind_needed {
+                    continue;
+                }
+                return Err(anyhow::anyhow!(e).context("checkpoint"));
+            }
             if flags != 0 || ctl.ungranted().is_some() {
                 let r = core.grant(cp.tick.saturating_sub(1), flags, &mut |s| sink.spike(&s));
                 if let Err(e) = r {

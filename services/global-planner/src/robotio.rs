@@ -19,8 +19,16 @@ pub struct BusRobot {
     /// Moves return once sent ([`RobotIo::step`]); the simulator's, not a
     /// physical robot's (a rewind must know where that one is).
     pub defer_moves: bool,
+    /// A move not sent yet ([`BusRobot::prefetch_scan`] or the next command sends
+    /// it: the core's grant goes out first).
+    unsent: Option<Heading>,
     /// The move sent and not confirmed yet, and its direction.
     pending: Option<(Sent, Heading)>,
+    /// Moves sent and confirmed so far.
+    sent_moves: u64,
+    confirmed_moves: u64,
+    /// A scan sent ahead ([`BusRobot::prefetch_scan`]), for the next `scan`.
+    prefetched: Option<Sent>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -75,8 +83,20 @@ impl BusRobot {
             peers,
             in_requests: std::time::Duration::ZERO,
             defer_moves: false,
+            unsent: None,
             pending: None,
+            sent_moves: 0,
+            confirmed_moves: 0,
+            prefetched: None,
         })
+    }
+
+    /// Moves sent so far (a checkpoint needs those before it confirmed).
+    pub fn moves_sent(&self) -> u64 {
+        self.sent_moves
+    }
+    pub fn moves_confirmed(&self) -> u64 {
+        self.confirmed_moves
     }
 
     /// Commands sent (not counting re-sends).
@@ -108,13 +128,49 @@ impl BusRobot {
         }
         // The reset puts the simulator where it belongs whatever a pending move
         // did; that move's reply, if any, is ignored (another seq).
+        self.unsent = None;
         self.pending = None;
+        self.confirmed_moves = self.sent_moves;
+        self.drop_prefetched();
         let peers = self.peers.clone();
         self.client
             .reset_watching(cell, heading, &mut Restarts(&peers))
             .map_err(|e| format!("reset to {cell:?} {heading}: {e}"))?;
         self.body = Body { cell, heading };
         Ok(())
+    }
+
+    /// The next command is a scan (the planner knows: every step starts with
+    /// one): send it now, so that the simulator answers while the core is busy.
+    /// Only where moves are deferred (the simulator in lockstep); a physical
+    /// robot scans when asked.
+    pub fn prefetch_scan(&mut self) -> Result<(), NavError> {
+        if !self.defer_moves || self.prefetched.is_some() {
+            return Ok(());
+        }
+        self.send_unsent()?;
+        let t = std::time::Instant::now();
+        let sent = self.client.send(robot::service::Command::Scan);
+        self.in_requests += t.elapsed();
+        self.prefetched = Some(sent.map_err(robot_err)?);
+        Ok(())
+    }
+
+    fn send_unsent(&mut self) -> Result<(), NavError> {
+        let Some(dir) = self.unsent.take() else {
+            return Ok(());
+        };
+        let t = std::time::Instant::now();
+        let sent = self.client.send(robot::service::Command::Move(dir));
+        self.in_requests += t.elapsed();
+        self.pending = Some((sent.map_err(robot_err)?, dir));
+        Ok(())
+    }
+
+    fn drop_prefetched(&mut self) {
+        if let Some(s) = self.prefetched.take() {
+            self.client.forget(&s);
+        }
     }
 
     pub fn wait_for_robot(&self, timeout: Duration) -> bool {
@@ -124,6 +180,7 @@ impl BusRobot {
     /// Dead reckoning, as robot-link does; off the top/left edge the cell is kept
     /// (the sim refuses such a move, so only a physical robot gets here).
     fn moved(&mut self, dir: Heading) {
+        self.confirmed_moves = self.sent_moves;
         if let Some(c) = dir.step(self.body.cell) {
             self.body.cell = c;
         }
@@ -147,20 +204,24 @@ impl RobotIo for BusRobot {
         self.settle()?;
         let peers = self.peers.clone();
         let t = std::time::Instant::now();
-        let r = self.client.scan_watching(&mut Restarts(&peers));
+        let r = match self.prefetched.take() {
+            Some(s) => self.client.finish_scan(&s, &mut Restarts(&peers)),
+            None => self.client.scan_watching(&mut Restarts(&peers)),
+        };
         self.in_requests += t.elapsed();
         Ok(r.map_err(robot_err)?.map(reading))
     }
 
     fn step(&mut self, dir: Heading) -> Result<(), NavError> {
+        // Not the scan it was sent for: its reading is stale after this move.
+        self.drop_prefetched();
         self.settle()?;
-        let t = std::time::Instant::now();
+        self.sent_moves += 1;
         if self.defer_moves {
-            let sent = self.client.send(robot::service::Command::Move(dir));
-            self.in_requests += t.elapsed();
-            self.pending = Some((sent.map_err(robot_err)?, dir));
+            self.unsent = Some(dir);
             return Ok(());
         }
+        let t = std::time::Instant::now();
         let peers = self.peers.clone();
         let r = self.client.step_watching(dir, &mut Restarts(&peers));
         self.in_requests += t.elapsed();
@@ -170,6 +231,7 @@ impl RobotIo for BusRobot {
     }
 
     fn settle(&mut self) -> Result<(), NavError> {
+        self.send_unsent()?;
         let Some((sent, dir)) = self.pending.take() else {
             return Ok(());
         };

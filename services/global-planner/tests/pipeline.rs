@@ -292,3 +292,73 @@ fn other_worlds_match_the_in_process_run() {
         }
     }
 }
+
+/// Checkpoint grants sent ahead (the default) and waited for give the same
+/// run: the same core journal (every injection on its side of each mark), the
+/// same checkpoints in the store (each with the map updates of its own
+/// iteration boundary, though published later) and the same outputs.
+#[test]
+fn checkpoints_sent_ahead_change_nothing_but_the_timing() {
+    let wf = world_file("test6x6simple");
+    let w = World::load(&wf).unwrap();
+    let run = |overlap: bool| {
+        let dir = tempfile::tempdir().unwrap();
+        let (db, out) = (dir.path().join("map.db"), dir.path().join("out"));
+        let hub = MemHub::new();
+        let sys = start(&hub, &w, &wf, &db, &out);
+        let opts = Options {
+            store: Some(db.clone()),
+            overlap_checkpoints: overlap,
+            ..Options::default()
+        };
+        let outcome = planner::run(
+            &Bus::in_memory("r1", &hub),
+            nav::Task::from_world(&w),
+            &opts,
+            &AtomicBool::new(false),
+        )
+        .unwrap();
+        let ms = sys.store.join().unwrap();
+        sys.stop.store(true, Ordering::Relaxed);
+        for t in sys.threads {
+            t.join().unwrap();
+        }
+        let cps: Vec<_> = (1..=ms.store.max_checkpoint_seq().unwrap())
+            .map(|s| {
+                let c = ms
+                    .store
+                    .checkpoint(s)
+                    .unwrap()
+                    .expect("no gaps in checkpoint seqs");
+                (c.iteration, c.tick, c.last_update, c.json)
+            })
+            .collect();
+        let read = |f: &str| std::fs::read_to_string(out.join(f)).unwrap();
+        let files = [
+            "final_map.txt",
+            "final_w.txt",
+            "out_mem_spikes.txt",
+            "out_ppc_spikes.txt",
+        ]
+        .map(read);
+        let journal = std::fs::read_to_string(db.with_extension("journal")).unwrap();
+        (
+            outcome.summary.path,
+            outcome.robot_requests,
+            cps,
+            files,
+            journal,
+        )
+    };
+    let ahead = run(true);
+    let waited = run(false);
+    assert_eq!(ahead.0, waited.0, "path");
+    assert_eq!(
+        ahead.1, waited.1,
+        "robot requests: no scan sent ahead in vain"
+    );
+    assert!(ahead.2.len() > 20, "a checkpoint per iteration");
+    assert_eq!(ahead.2, waited.2, "checkpoints in the store");
+    assert_eq!(ahead.3, waited.3, "outputs");
+    assert_eq!(ahead.4, waited.4, "core journal");
+}

@@ -126,6 +126,11 @@ pub struct Core {
     rt_started: Option<(Instant, u64)>,
     wall_ms_before: f64,
     ticks_before: u64,
+    /// Lockstep: injections received for ticks after the grant being served, in
+    /// arrival order. A planner that does not wait for a checkpoint grant's answer
+    /// sends the next step's injections meanwhile; they are applied after the
+    /// checkpoint, so that it covers exactly the injections before its tick.
+    early: Vec<SpikeBatch>,
 }
 
 /// Real-time pacing figures (docs/architecture.md#clock-protocol): how late ticks started, how many injections
@@ -188,6 +193,7 @@ impl Core {
             rt_started: None,
             wall_ms_before: 0.0,
             ticks_before: 0,
+            early: Vec::new(),
         };
         let l = core.brain.layout();
         let detail = format!(
@@ -231,49 +237,82 @@ impl Core {
     /// Apply every queued injection. Lockstep: a spike for a past tick is rejected;
     /// real-time: it is applied at the next tick and counted late.
     pub fn drain_injects(&mut self) -> anyhow::Result<usize> {
+        self.drain_injects_until(u64::MAX)
+    }
+
+    /// [`Core::drain_injects`] for the ticks up to `until`; later ones wait in
+    /// `early` for a grant that covers them.
+    fn drain_injects_until(&mut self, until: u64) -> anyhow::Result<usize> {
         let mut n = 0;
-        while let Some(b) = self.injects.try_recv().map_err(bus_err)? {
-            n += 1;
-            match b.population() {
-                Ok(Population::Il) => {}
-                Ok(p) => {
-                    tracing::warn!(tick = b.tick, population = ?p, "core/inject: only IL can be injected; batch dropped");
-                    self.stats.rejected += b.neurons.len() as u64;
-                    continue;
+        if !self.early.is_empty() {
+            for b in std::mem::take(&mut self.early) {
+                if b.tick <= until {
+                    n += 1;
+                    self.apply_inject(&b);
+                } else {
+                    self.early.push(b);
                 }
-                Err(e) => {
-                    tracing::warn!(error = %e, "core/inject: batch dropped");
-                    self.stats.rejected += b.neurons.len() as u64;
-                    continue;
-                }
-            }
-            let mut tick = b.tick;
-            if tick < self.brain.now() && self.opts.clock == Clock::Realtime {
-                self.stats.late += b.neurons.len() as u64;
-                tick = self.brain.now();
-            }
-            let mut accepted: [u32; MAX_SPIKES] = [0; MAX_SPIKES];
-            let mut na = 0;
-            for &neuron in b.neurons.as_slice() {
-                match self.brain.inject(tick, neuron) {
-                    Ok(()) => {
-                        self.stats.injected += 1;
-                        if na < MAX_SPIKES {
-                            accepted[na] = neuron;
-                            na += 1;
-                        }
-                    }
-                    Err(e) => {
-                        self.stats.rejected += 1;
-                        tracing::warn!(error = %e, "core/inject: spike dropped");
-                    }
-                }
-            }
-            if let Some(j) = &mut self.journal {
-                j.inject(tick, &accepted[..na]);
             }
         }
+        while let Some(b) = self.injects.try_recv().map_err(bus_err)? {
+            if b.tick > until {
+                self.early.push(b);
+                continue;
+            }
+            n += 1;
+            self.apply_inject(&b);
+        }
         Ok(n)
+    }
+
+    /// Lockstep, between grants: take what is queued off the bus (its buffer stays
+    /// free) and leave it for the grant that covers it.
+    fn hold_injects(&mut self) -> anyhow::Result<()> {
+        while let Some(b) = self.injects.try_recv().map_err(bus_err)? {
+            self.early.push(b);
+        }
+        Ok(())
+    }
+
+    fn apply_inject(&mut self, b: &SpikeBatch) {
+        match b.population() {
+            Ok(Population::Il) => {}
+            Ok(p) => {
+                tracing::warn!(tick = b.tick, population = ?p, "core/inject: only IL can be injected; batch dropped");
+                self.stats.rejected += b.neurons.len() as u64;
+                return;
+            }
+            Err(e) => {
+                tracing::warn!(error = %e, "core/inject: batch dropped");
+                self.stats.rejected += b.neurons.len() as u64;
+                return;
+            }
+        }
+        let mut tick = b.tick;
+        if tick < self.brain.now() && self.opts.clock == Clock::Realtime {
+            self.stats.late += b.neurons.len() as u64;
+            tick = self.brain.now();
+        }
+        let mut accepted: [u32; MAX_SPIKES] = [0; MAX_SPIKES];
+        let mut na = 0;
+        for &neuron in b.neurons.as_slice() {
+            match self.brain.inject(tick, neuron) {
+                Ok(()) => {
+                    self.stats.injected += 1;
+                    if na < MAX_SPIKES {
+                        accepted[na] = neuron;
+                        na += 1;
+                    }
+                }
+                Err(e) => {
+                    self.stats.rejected += 1;
+                    tracing::warn!(error = %e, "core/inject: spike dropped");
+                }
+            }
+        }
+        if let Some(j) = &mut self.journal {
+            j.inject(tick, &accepted[..na]);
+        }
     }
 
     /// Simulate up to `until` and publish the spikes (no-op if already there).
@@ -442,6 +481,9 @@ impl Core {
     /// Returns false if there is no such state (answered with RESTORE_FAILED).
     fn restore(&mut self, g: &Grant) -> anyhow::Result<bool> {
         let mut dropped = 0u64;
+        for b in std::mem::take(&mut self.early) {
+            dropped += b.neurons.len() as u64;
+        }
         while let Some(b) = self.injects.try_recv().map_err(bus_err)? {
             dropped += b.neurons.len() as u64;
         }
@@ -562,7 +604,7 @@ impl Core {
         self.stats.grants += 1;
         let t = Instant::now();
         // The planner publishes its injections before the grant; they are queued now.
-        self.drain_injects()?;
+        self.drain_injects_until(g.until)?;
         self.stats.drain_us_total += t.elapsed().as_micros() as u64;
         self.simulate(g.until)?;
         let tf = Instant::now();
@@ -598,7 +640,7 @@ impl Core {
             // Bounded wait so a shutdown signal is noticed; wakes at once on a message.
             bus::wait_any(&[&self.grants, &self.injects], Duration::from_millis(200))
                 .map_err(bus_err)?;
-            self.drain_injects()?;
+            self.hold_injects()?;
             while let Some(g) = self.grants.try_recv().map_err(bus_err)? {
                 self.handle_grant(g)?;
                 if self.done(stop) {

@@ -344,3 +344,81 @@ fn restore_from_map_store_snapshot_continues_the_clock() {
     th.join().unwrap();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// One learn, a checkpoint grant, then a recall and a grant over it. `ahead`:
+/// the recall is injected before the checkpoint grant is answered (a planner
+/// that overlaps it with its next step). Returns the spikes and the journal.
+fn checkpoint_then_recall(ahead: bool, journal: &std::path::Path) -> (Vec<SpikeBatch>, String) {
+    let cfg = BrainConfig {
+        width: 6,
+        height: 6,
+        decoder: Decoder::GateLevel,
+    };
+    let j =
+        spiking_core::Journal::create(journal, &spiking_core::journal::header(6, 6, "gate"), false)
+            .unwrap();
+    let hub = MemHub::new();
+    let p = Planner::new(&Bus::in_memory("t1", &hub));
+    let mut core = Core::open(
+        &Bus::in_memory("t1", &hub),
+        Brain::new(&cfg).unwrap(),
+        Options::default(),
+    )
+    .unwrap()
+    .with_journal(j, Box::new(move || Ok(Brain::new(&cfg)?)));
+    let l = Layout::new(6, 6);
+    let (inj, next) = l.reinforced_learn(1, 11, 5);
+    p.inject(&inj);
+    let mark = next + 20;
+    let cp = Grant {
+        seq: 1,
+        until: mark - 1,
+        flags: grant_flags::CHECKPOINT,
+        _pad: 0,
+    };
+    let mut got = Vec::new();
+    p.grant.send(&cp).unwrap();
+    if ahead {
+        // Queued before the core looks at the grant.
+        p.inject(&l.recall(mark + 5, 11));
+    }
+    core.handle_grant(cp).unwrap();
+    assert_eq!(p.reached.try_recv().unwrap().unwrap().seq, 1);
+    if !ahead {
+        p.inject(&l.recall(mark + 5, 11));
+    }
+    core.handle_grant(Grant {
+        seq: 2,
+        until: mark + 40,
+        flags: grant_flags::CHECKPOINT,
+        _pad: 0,
+    })
+    .unwrap();
+    p.spikes.drain_into(&mut got).unwrap();
+    (got, std::fs::read_to_string(journal).unwrap())
+}
+
+#[test]
+fn injections_sent_ahead_of_a_checkpoint_grant_come_after_its_mark() {
+    let dir = tempfile::tempdir().unwrap();
+    let (seq_spikes, seq_journal) = checkpoint_then_recall(false, &dir.path().join("a"));
+    let (ahead_spikes, ahead_journal) = checkpoint_then_recall(true, &dir.path().join("b"));
+    assert_eq!(ahead_spikes, seq_spikes);
+    assert_eq!(ahead_journal, seq_journal);
+    // The recall's injection is journaled after the first mark, not before it.
+    let lines: Vec<&str> = seq_journal.lines().collect();
+    let first_mark = lines.iter().position(|l| l.starts_with("m ")).unwrap();
+    let mark: u64 = lines[first_mark][2..].parse().unwrap();
+    let tick = |l: &str| -> Option<u64> { l.strip_prefix("i ")?.split(' ').next()?.parse().ok() };
+    let after: Vec<usize> = (0..lines.len())
+        .filter(|&i| tick(lines[i]).is_some_and(|t| t >= mark))
+        .collect();
+    assert!(!after.is_empty(), "{seq_journal}");
+    assert!(after.iter().all(|&i| i > first_mark), "{seq_journal}");
+    // And it was recalled: OL cue and content after the recall tick.
+    let l = Layout::new(6, 6);
+    assert!(seq_spikes
+        .iter()
+        .any(|b| b.population == Population::Ol.code()
+            && b.neurons.as_slice().contains(&l.content(5))));
+}

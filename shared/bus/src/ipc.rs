@@ -596,9 +596,12 @@ fn sleep_on_inner(subs: &[&dyn IpcPending], timeout: Duration) -> Result<Woke, B
             return Ok(Woke::Stop);
         };
         // The doorbells are read before the last look at the queues: a ring
-        // after the read ends the sleep at once (futex.rs).
+        // after the read ends the sleep at once (futex.rs). A poller does not
+        // watch its topic's bell either: rung for another receiver asleep on
+        // that topic, it would wake per message all the same.
         let mut watches: Vec<Watch<'_>> = subs
             .iter()
+            .filter(|s| s.poll().is_none())
             .map(|s| {
                 let bell = s.asleep().bell();
                 Watch {

@@ -512,3 +512,50 @@ fn hybrid_wait_delivers_in_both_phases_and_honours_timeouts() {
     // blocking wait must not report data that is not there.
     assert!(!bus::wait_any(&[&rx, &other], Duration::from_millis(30)).unwrap());
 }
+
+/// An observer that polls its queues is not woken by a message sent on a topic
+/// where another receiver sleeps (the publisher rings that topic's doorbell for
+/// the sleeper): it looks at its period, not once per message.
+#[test]
+fn a_poller_is_not_woken_by_a_doorbell_rung_for_another_receiver() {
+    use std::time::Instant;
+    let robot = unique_robot("po");
+    let cfg = BusConfig {
+        spin: Duration::ZERO,
+        ..config()
+    };
+    let bus = Bus::iceoryx2_with(&robot, "poller", cfg).unwrap();
+    let tx = bus.publisher(topics::CORE_REACHED).unwrap();
+    let sleeper = bus.subscriber(topics::CORE_REACHED).unwrap();
+    // Below the bus's 50 ms recheck, which bounds every sleep.
+    let period = Duration::from_millis(40);
+    let poller = bus.subscriber(topics::CORE_REACHED).unwrap().polled(period);
+    // A round counts if the poller was waiting before the send (a loaded machine
+    // may start its thread late); under the old doorbell watch every such round
+    // ended at the send, 15 ms in.
+    for round in 0..5u64 {
+        let (start, end, sent) = std::thread::scope(|s| {
+            let woke = s.spawn(|| sleeper.recv_timeout(LONG).unwrap().map(|r| r.seq));
+            let polled = s.spawn(|| {
+                let t = Instant::now();
+                let r = poller.recv_timeout(LONG).unwrap();
+                assert_eq!(r.map(|r| r.seq), Some(round));
+                (t, Instant::now())
+            });
+            std::thread::sleep(Duration::from_millis(15));
+            let sent = Instant::now();
+            tx.send(&Reached {
+                seq: round,
+                ..Default::default()
+            })
+            .unwrap();
+            assert_eq!(woke.join().unwrap(), Some(round));
+            let (start, end) = polled.join().unwrap();
+            (start, end, sent)
+        });
+        if start < sent && end - start >= period - Duration::from_millis(5) {
+            return;
+        }
+    }
+    panic!("the poller was woken at the send in every round");
+}

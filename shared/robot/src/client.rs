@@ -62,6 +62,22 @@ impl Watch for NoWatch {
     }
 }
 
+/// A reply as the caller sees it: robot errors and undecodable kinds are errors.
+fn reply_result(r: RobotReply, seq: u64, what: &str) -> Result<RobotReply, ClientError> {
+    match r.kind() {
+        Ok(ReplyKind::Error) => Err(ClientError::Robot {
+            seq,
+            what: what.to_string(),
+            detail: r.detail.as_str().into_owned(),
+        }),
+        Ok(_) => Ok(r),
+        Err(e) => Err(ClientError::BadReply {
+            seq,
+            detail: e.to_string(),
+        }),
+    }
+}
+
 /// A command sent and not answered yet ([`RobotClient::send`]).
 pub struct Sent {
     pub seq: u64,
@@ -80,6 +96,11 @@ pub struct RobotClient {
     pub requests: u64,
     /// Re-sends after a timeout.
     pub resends: u64,
+    /// Seqs sent and not finished; a reply to one of them that arrives while
+    /// another is awaited waits in `early` (two commands in flight: a move and
+    /// the scan after it).
+    open: Vec<u64>,
+    early: Vec<RobotReply>,
 }
 
 impl RobotClient {
@@ -95,6 +116,8 @@ impl RobotClient {
             attempts: 3,
             requests: 0,
             resends: 0,
+            open: Vec::new(),
+            early: Vec::new(),
         })
     }
     /// Wait until the robot service subscribes to commands.
@@ -132,7 +155,14 @@ impl RobotClient {
             msg: cmd.encode(seq),
         };
         self.cmds.send(&sent.msg)?;
+        self.open.push(seq);
         Ok(sent)
+    }
+
+    /// Give up on a command sent: its reply, if one comes, is ignored.
+    pub fn forget(&mut self, sent: &Sent) {
+        self.open.retain(|&s| s != sent.seq);
+        self.early.retain(|r| r.seq != sent.seq);
     }
 
     /// Wait for the reply to a [`send`](Self::send); re-sent with the same seq after
@@ -143,7 +173,21 @@ impl RobotClient {
         sent: &Sent,
         watch: &mut dyn Watch,
     ) -> Result<RobotReply, ClientError> {
+        let r = self.await_reply(sent, watch);
+        self.forget(sent);
+        r
+    }
+
+    fn await_reply(
+        &mut self,
+        sent: &Sent,
+        watch: &mut dyn Watch,
+    ) -> Result<RobotReply, ClientError> {
         let (seq, what) = (sent.seq, &sent.what);
+        if let Some(i) = self.early.iter().position(|r| r.seq == seq) {
+            let r = self.early.remove(i);
+            return reply_result(r, seq, what);
+        }
         let attempts = self.attempts.max(1);
         for attempt in 1..=attempts {
             if attempt > 1 {
@@ -165,26 +209,16 @@ impl RobotClient {
                     });
                 }
                 while let Some(r) = self.replies.try_recv()? {
-                    if r.seq != seq {
-                        tracing::debug!(
-                            got = r.seq,
-                            want = seq,
-                            "ignoring reply to another command"
-                        );
+                    if r.seq == seq {
+                        return reply_result(r, seq, what);
+                    }
+                    if self.open.contains(&r.seq) {
+                        if !self.early.iter().any(|e| e.seq == r.seq) {
+                            self.early.push(r);
+                        }
                         continue;
                     }
-                    return match r.kind() {
-                        Ok(ReplyKind::Error) => Err(ClientError::Robot {
-                            seq,
-                            what: what.clone(),
-                            detail: r.detail.as_str().into_owned(),
-                        }),
-                        Ok(_) => Ok(r),
-                        Err(e) => Err(ClientError::BadReply {
-                            seq,
-                            detail: e.to_string(),
-                        }),
-                    };
+                    tracing::debug!(got = r.seq, want = seq, "ignoring reply to another command");
                 }
             }
         }
@@ -202,7 +236,17 @@ impl RobotClient {
     }
 
     pub fn scan_watching(&mut self, watch: &mut dyn Watch) -> Result<[Reading; 3], ClientError> {
-        let r = self.call_watching(Command::Scan, watch)?;
+        let sent = self.send(Command::Scan)?;
+        self.finish_scan(&sent, watch)
+    }
+
+    /// [`finish`](Self::finish) for a scan: its readings.
+    pub fn finish_scan(
+        &mut self,
+        sent: &Sent,
+        watch: &mut dyn Watch,
+    ) -> Result<[Reading; 3], ClientError> {
+        let r = self.finish(sent, watch)?;
         expect_kind(&r, ReplyKind::Scan, "scan")?;
         r.readings().map_err(|e| ClientError::BadReply {
             seq: r.seq,

@@ -441,13 +441,22 @@ pub fn serve<B: Backend>(
             }
         };
         if let Some(cmd) = cmd {
-            let h = core.handle(&cmd);
-            warn_send("reply", replies.send(&h.reply));
-            if let Some(p) = h.pose {
-                warn_send("pose", poses.send(&p));
+            // Every queued command is answered before anything else is done: a
+            // planner sends a move and the scan after it together.
+            let mut logs = Vec::new();
+            let mut next = Some(cmd);
+            while let Some(cmd) = next {
+                let h = core.handle(&cmd);
+                warn_send("reply", replies.send(&h.reply));
+                if let Some(p) = h.pose {
+                    warn_send("pose", poses.send(&p));
+                }
+                logs.extend(h.log);
+                // A receive error shows again at the next wait.
+                next = cmds.try_recv().unwrap_or(None);
             }
             publish_health(core);
-            if let Some(e) = &h.log {
+            for e in &logs {
                 e.log();
             }
         }

@@ -182,3 +182,50 @@ fn a_sent_move_is_confirmed_or_refused_when_finished() {
     stop.store(true, Ordering::SeqCst);
     th.join().unwrap();
 }
+
+/// Two commands in flight (a move and the scan after it, as the planner sends
+/// them): finished in either order, each gets its own reply; one that arrives
+/// while the other is awaited is kept, not dropped.
+#[test]
+fn replies_to_commands_in_flight_are_kept_for_their_finish() {
+    use robot::client::{NoWatch, RobotClient};
+    let w = World::parse(DEMO, "demo", "demo").unwrap();
+    let hub = MemHub::new();
+    let planner = Bus::in_memory("r1", &hub);
+    let stop = Arc::new(AtomicBool::new(false));
+    let svc_bus = Bus::in_memory("r1", &hub);
+    let s2 = stop.clone();
+    let th = std::thread::spawn(move || {
+        let mut core = Core::new(SimBackend(SimRobot::new(w, SimConfig::default())));
+        let opts = ServeOptions {
+            service: "robot-sim".into(),
+            detail: "test".into(),
+            heartbeat: Duration::from_millis(50),
+        };
+        serve(&svc_bus, &mut core, &opts, &s2).unwrap();
+    });
+    let mut c = RobotClient::new(&planner, 1).unwrap();
+    // One attempt: a dropped reply would be a NoReply error, not a re-send.
+    c.timeout = Duration::from_secs(2);
+    c.attempts = 1;
+    assert!(c.wait_for_robot(T));
+    // From (2,0) facing down: the move goes to (2,1), the scan is taken there.
+    let mv = c.send(Command::Move(Heading::Down)).unwrap();
+    let scan = c.send(Command::Scan).unwrap();
+    // The scan is awaited first: the move's reply comes before it.
+    assert_eq!(
+        c.finish_scan(&scan, &mut NoWatch).unwrap(),
+        [Reading::Free, Reading::Obstacle, Reading::Free]
+    );
+    c.finish_step(&mv, &mut NoWatch).unwrap();
+    // A forgotten command's reply is not kept.
+    let gone = c.send(Command::Scan).unwrap();
+    c.forget(&gone);
+    assert_eq!(
+        c.scan().unwrap(),
+        [Reading::Free, Reading::Obstacle, Reading::Free]
+    );
+    assert_eq!((c.requests, c.resends), (4, 0));
+    stop.store(true, Ordering::SeqCst);
+    th.join().unwrap();
+}
