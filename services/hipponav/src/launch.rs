@@ -381,6 +381,9 @@ impl Sink for ConsoleSink {
             console::stream(stream == Stream::Stderr, text);
         }
     }
+    fn wants_every_line(&self) -> bool {
+        console::verbose()
+    }
     fn child_line(&mut self, process: &str, stream: Stream, text: &str) {
         let line = format!("[{process}] {text}");
         if console::verbose() {

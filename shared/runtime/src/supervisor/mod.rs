@@ -31,7 +31,7 @@ mod tests;
 mod watchdog;
 
 pub use report::{describe_exit, write_json_atomic, ExitRecord, Outcome, ProcReport, Report};
-pub use sink::{is_error_line, log_level, MemSink, Sink, StdSink};
+pub use sink::{is_error_line, is_notable_line, log_level, MemSink, Sink, StdSink};
 use spawn::signal_group;
 
 pub struct Options {
@@ -79,6 +79,8 @@ enum Event {
         gen: u32,
         stream: Stream,
         text: String,
+        /// Already in the process's log file (written by its reader thread).
+        logged: bool,
     },
     Eof {
         idx: usize,
@@ -155,6 +157,10 @@ struct Proc {
     hangs: u32,
     /// The write end of a gated process's stdin (State::Gated).
     gate: Option<std::process::ChildStdin>,
+    /// Set once the current instance is ready and the sink does not show
+    /// every line: its reader threads then log by themselves, in the
+    /// background (spawn.rs, `pipe_reader`).
+    quiet: std::sync::Arc<std::sync::atomic::AtomicBool>,
 }
 
 struct Sup<'a> {
@@ -216,6 +222,7 @@ pub fn run(plan: &Plan, opts: Options) -> anyhow::Result<Report> {
             last_beat: None,
             hangs: 0,
             gate: None,
+            quiet: Default::default(),
         })
         .collect();
     let mut sup = Sup {

@@ -10,10 +10,13 @@ impl Sup<'_> {
                 gen,
                 stream,
                 text,
+                logged,
             } => {
                 let p = &mut self.procs[idx];
-                if let Some((_, f)) = p.log.as_mut() {
-                    let _ = writeln!(f, "{text}");
+                if !logged {
+                    if let Some((_, f)) = p.log.as_mut() {
+                        let _ = writeln!(f, "{text}");
+                    }
                 }
                 if stream == Stream::Stderr && is_error_line(&text) {
                     p.last_error = Some(text.clone());
@@ -87,6 +90,9 @@ impl Sup<'_> {
         }
         let name = p.spec.name.clone();
         let background = p.spec.background.then_some(p.pid);
+        if !self.sink.wants_every_line() {
+            p.quiet.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
         self.dirty = true;
         self.status(format!("{name} ready ({since:.2} s after start)"));
         if let Some(pid) = background {

@@ -12,6 +12,18 @@ pub trait Sink: Send {
     fn status_line(&mut self, text: &str) {
         self.line(Stream::Stdout, &format!("[launch] {text}"));
     }
+    /// Does [`Sink::child_line`] show every line? If not, it gets only the
+    /// [notable](is_notable_line) ones of a ready process, the rest going
+    /// straight to its log file.
+    fn wants_every_line(&self) -> bool {
+        true
+    }
+}
+
+/// A warning or an error: what a sink that does not show every line shows.
+pub fn is_notable_line(stream: Stream, text: &str) -> bool {
+    stream == Stream::Stderr
+        && (is_error_line(text) || matches!(log_level(text), Some("WARN") | Some("ERROR")))
 }
 
 /// Child stdout → our stdout, child stderr → our stderr, status → stdout.

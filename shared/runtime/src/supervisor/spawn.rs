@@ -3,6 +3,8 @@ use super::*;
 use std::io::{BufRead, BufReader, Read};
 use std::os::unix::process::CommandExt;
 use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 impl Sup<'_> {
     pub(super) fn spawn(&mut self, i: usize) {
@@ -95,13 +97,26 @@ impl Sup<'_> {
                 p.kill_sent = false;
                 p.open_pipes = 0;
                 let (gen, pid) = (p.gen, p.pid);
+                p.quiet = Default::default();
+                let log = || p.log.as_ref().and_then(|(_, f)| f.try_clone().ok());
+                let mut readers = Vec::new();
                 if let Some(out) = child.stdout.take() {
-                    p.open_pipes += 1;
-                    pipe_reader(out, i, gen, Stream::Stdout, self.tx.clone());
+                    readers.push((Box::new(out) as Reader, Stream::Stdout, log()));
                 }
                 if let Some(err) = child.stderr.take() {
+                    readers.push((Box::new(err) as Reader, Stream::Stderr, log()));
+                }
+                for (pipe, stream, log) in readers {
                     p.open_pipes += 1;
-                    pipe_reader(err, i, gen, Stream::Stderr, self.tx.clone());
+                    let to = Lines {
+                        idx: i,
+                        gen,
+                        stream,
+                        log,
+                        quiet: p.quiet.clone(),
+                        tx: self.tx.clone(),
+                    };
+                    pipe_reader(pipe, to);
                 }
                 p.gate = child.stdin.take();
                 p.child = Some(child);
@@ -195,16 +210,31 @@ pub(super) fn set_policy(pid: u32, policy: libc::c_int) -> std::io::Result<usize
     Ok(n)
 }
 
-fn pipe_reader(
-    pipe: impl Read + Send + 'static,
+/// A child's stdout or stderr.
+type Reader = Box<dyn Read + Send>;
+
+/// Where a pipe reader's lines go.
+struct Lines {
     idx: usize,
     gen: u32,
     stream: Stream,
+    /// The process's log file (a handle of its own, sharing the offset).
+    log: Option<std::fs::File>,
+    quiet: Arc<AtomicBool>,
     tx: Sender<Event>,
-) {
+}
+
+/// One thread per pipe. Until the process is ready (or when the sink shows
+/// every line) each line goes to the supervisor, which logs it and watches
+/// for readiness lines. Once quiet, the thread writes the lines to the log
+/// file itself and passes on only notable ones, under SCHED_IDLE: a child's
+/// log line no longer wakes the supervisor, which then preempted the writer
+/// (the planner logs every iteration; docs/NOTES.md, "Seventh round").
+fn pipe_reader(pipe: Reader, mut to: Lines) {
     std::thread::spawn(move || {
         let mut r = BufReader::new(pipe);
         let mut buf = Vec::new();
+        let mut idle = false;
         loop {
             buf.clear();
             match r.read_until(b'\n', &mut buf) {
@@ -214,20 +244,39 @@ fn pipe_reader(
                         buf.pop();
                     }
                     let text = String::from_utf8_lossy(&buf).into_owned();
-                    if tx
-                        .send(Event::Line {
-                            idx,
-                            gen,
-                            stream,
-                            text,
-                        })
-                        .is_err()
-                    {
+                    let quiet = to.quiet.load(Ordering::Relaxed);
+                    if quiet && !idle {
+                        idle = true;
+                        let param = libc::sched_param { sched_priority: 0 };
+                        // SAFETY: plain syscall on the calling thread (tid 0); param
+                        // outlives it. On failure the thread just keeps its policy.
+                        unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
+                    }
+                    let logged = quiet && to.log.is_some();
+                    if logged {
+                        if let Some(f) = to.log.as_mut() {
+                            let _ = writeln!(f, "{text}");
+                        }
+                        if !is_notable_line(to.stream, &text) {
+                            continue;
+                        }
+                    }
+                    let line = Event::Line {
+                        idx: to.idx,
+                        gen: to.gen,
+                        stream: to.stream,
+                        text,
+                        logged,
+                    };
+                    if to.tx.send(line).is_err() {
                         return;
                     }
                 }
             }
         }
-        let _ = tx.send(Event::Eof { idx, gen });
+        let _ = to.tx.send(Event::Eof {
+            idx: to.idx,
+            gen: to.gen,
+        });
     });
 }

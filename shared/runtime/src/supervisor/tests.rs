@@ -556,3 +556,66 @@ after = ["bg"]
     pos(&lines, &format!("[bg] stopping {other}"));
     assert!(!r.process("bg").unwrap().killed_after_grace, "{lines:#?}");
 }
+
+/// A sink that shows only notable lines (the launcher's console without -v).
+struct Notable(MemSink);
+
+impl Sink for Notable {
+    fn line(&mut self, stream: Stream, text: &str) {
+        self.0.line(stream, text)
+    }
+    fn wants_every_line(&self) -> bool {
+        false
+    }
+}
+
+/// Once a process is ready and the sink does not show every line, its pipe
+/// readers write the log file themselves and pass on only warnings and errors:
+/// the log is complete and in order, the supervisor sees the notable lines.
+#[test]
+fn a_ready_process_logs_through_its_readers_and_passes_on_only_notable_lines() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = plan(
+        r#"
+main = "p"
+[process.p]
+binary = "sh"
+args = ["-c", "echo before; echo READY; sleep 1; i=0; while [ $i -lt 200 ]; do echo line $i >&2; if [ $((i % 50)) -eq 7 ]; then echo \"2026-01-01T00:00:00.000000Z  WARN careful $i\" >&2; fi; i=$((i+1)); done"]
+ready = { kind = "line", pattern = "READY", stream = "stdout" }
+"#,
+    );
+    let sink = MemSink::default();
+    let mut opts = Options::new(
+        Arc::new(AtomicBool::new(false)),
+        Box::new(Notable(sink.clone())),
+    );
+    opts.log_dir = Some(dir.path().to_path_buf());
+    let r = run(&p, opts).unwrap();
+    let lines = sink.lines();
+    assert!(r.success, "{lines:#?}");
+    let log = std::fs::read_to_string(dir.path().join("p.log")).unwrap();
+    let logged: Vec<&str> = log.lines().filter(|l| !l.starts_with("---")).collect();
+    let mut want = vec!["before".to_string(), "READY".to_string()];
+    for i in 0..200 {
+        want.push(format!("line {i}"));
+        if i % 50 == 7 {
+            want.push(format!("2026-01-01T00:00:00.000000Z  WARN careful {i}"));
+        }
+    }
+    assert_eq!(logged, want, "{log}");
+    // Before readiness every line reached the sink; after it only the warnings.
+    let from_p: Vec<&String> = lines.iter().filter(|l| l.starts_with("[p] ")).collect();
+    assert!(
+        from_p.iter().any(|l| l.as_str() == "[p] READY"),
+        "{lines:#?}"
+    );
+    assert!(
+        !from_p.iter().any(|l| l.starts_with("[p] line")),
+        "{lines:#?}"
+    );
+    assert_eq!(
+        from_p.iter().filter(|l| l.contains("WARN careful")).count(),
+        4,
+        "{lines:#?}"
+    );
+}
