@@ -582,9 +582,9 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             // Sent ahead, it overlaps the next step's robot requests; the last one is
             // waited for (the map-store finishes on the final checkpoint).
             if overlap && !ctl.done() && (flags != 0 || ctl.ungranted().is_some()) {
-                let r = core.send_grant(cp.tick.saturating_sub(1), flags);
-                match r {
-                    Ok(seq) => {
+                let r = core
+                    .send_grant(cp.tick.saturating_sub(1), flags)
+                    .and_then(|seq| {
                         ctl.granted();
                         held.push_back(Held {
                             seq,
@@ -592,23 +592,17 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                             moves: robot.moves_sent(),
                             cp,
                         });
-                        // Every step starts with a scan; the simulator makes the move
-                        // and answers it while the core simulates.
-                        if let Err(e) = robot.prefetch_scan() {
-                            if peers.borrow().pending() || sink.rewind_needed {
-                                continue;
-                            }
-                            return Err(anyhow::anyhow!(e).context("robot"));
-                        }
+                        // Every step starts with a scan; the simulator makes the move and
+                        // answers it while the core simulates.
+                        robot.prefetch_scan()
+                    });
+                if let Err(e) = r {
+                    if peers.borrow().pending() || sink.rewind_needed {
                         continue;
                     }
-                    Err(e) => {
-                        if peers.borrow().pending() || sink.rewind_needed {
-                            continue;
-                        }
-                        return Err(anyhow::anyhow!(e).context("checkpoint"));
-                    }
+                    return Err(anyhow::anyhow!(e).context("checkpoint"));
                 }
+                continue;
             }
             // Checkpoints go out in order.
             if let Err(e) = release(&mut held, true, &mut core, &mut robot, &mut sink) {

@@ -129,7 +129,9 @@ impl BusRobot {
         // The reset puts the simulator where it belongs whatever a pending move
         // did; that move's reply, if any, is ignored (another seq).
         self.unsent = None;
-        self.pending = None;
+        if let Some((s, _)) = self.pending.take() {
+            self.client.forget(&s);
+        }
         self.confirmed_moves = self.sent_moves;
         self.drop_prefetched();
         let peers = self.peers.clone();
