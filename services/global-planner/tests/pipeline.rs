@@ -47,6 +47,28 @@ struct System {
     store: JoinHandle<MapStore>,
 }
 
+impl System {
+    /// Wait for the map-store to finish, then stop the rest.
+    fn join(self) -> MapStore {
+        let ms = self.store.join().unwrap();
+        self.stop.store(true, Ordering::Relaxed);
+        for t in self.threads {
+            t.join().unwrap();
+        }
+        ms
+    }
+}
+
+/// The planner on `hub` until the run ends.
+fn plan(hub: &MemHub, w: &World, opts: &Options) -> anyhow::Result<planner::Outcome> {
+    planner::run(
+        &Bus::in_memory("r1", hub),
+        nav::Task::from_world(w),
+        opts,
+        &AtomicBool::new(false),
+    )
+}
+
 fn start(hub: &MemHub, w: &World, world_file: &Path, db: &Path, out: &Path) -> System {
     let stop = Arc::new(AtomicBool::new(false));
     let brain = Brain::new(&BrainConfig {
@@ -112,19 +134,9 @@ fn six_by_six_matches_in_process_run_and_reference() {
         store: Some(db.clone()),
         ..Options::default()
     };
-    let outcome = planner::run(
-        &Bus::in_memory("r1", &hub),
-        nav::Task::from_world(&w),
-        &opts,
-        &AtomicBool::new(false),
-    )
-    .unwrap();
+    let outcome = plan(&hub, &w, &opts).unwrap();
     assert!(outcome.summary.goal_reached);
-    let ms = sys.store.join().unwrap();
-    sys.stop.store(true, Ordering::Relaxed);
-    for t in sys.threads {
-        t.join().unwrap();
-    }
+    let ms = sys.join();
     let fin = ms.finished.clone().expect("map-store wrote outputs");
     let reference =
         std::fs::read_to_string(repo().join("tests/data/reference/test6x6simple/final_map.txt"))
@@ -202,11 +214,7 @@ fn interrupted_planner_resumes_from_the_map_store_checkpoint() {
     .unwrap();
     assert_eq!(outcome.resumed_from, Some(10));
     assert!(outcome.summary.goal_reached);
-    let ms = sys.store.join().unwrap();
-    sys.stop.store(true, Ordering::Relaxed);
-    for t in sys.threads {
-        t.join().unwrap();
-    }
+    let ms = sys.join();
     // The core was exactly at the checkpoint's tick, so the run is bit-identical.
     let r = experiment::run_world(
         &w,
@@ -248,18 +256,8 @@ fn other_worlds_match_the_in_process_run() {
             store: Some(db.clone()),
             ..Options::default()
         };
-        let outcome = planner::run(
-            &Bus::in_memory("r1", &hub),
-            nav::Task::from_world(&w),
-            &opts,
-            &AtomicBool::new(false),
-        )
-        .unwrap_or_else(|e| panic!("{name}: {e:#}"));
-        let _ms = sys.store.join().unwrap();
-        sys.stop.store(true, Ordering::Relaxed);
-        for t in sys.threads {
-            t.join().unwrap();
-        }
+        let outcome = plan(&hub, &w, &opts).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+        let _ms = sys.join();
         let r = experiment::run_world(
             &w,
             &experiment::RunOptions::default(),
@@ -311,18 +309,8 @@ fn checkpoints_sent_ahead_change_nothing_but_the_timing() {
             overlap_checkpoints: overlap,
             ..Options::default()
         };
-        let outcome = planner::run(
-            &Bus::in_memory("r1", &hub),
-            nav::Task::from_world(&w),
-            &opts,
-            &AtomicBool::new(false),
-        )
-        .unwrap();
-        let ms = sys.store.join().unwrap();
-        sys.stop.store(true, Ordering::Relaxed);
-        for t in sys.threads {
-            t.join().unwrap();
-        }
+        let outcome = plan(&hub, &w, &opts).unwrap();
+        let ms = sys.join();
         let cps: Vec<_> = (1..=ms.store.max_checkpoint_seq().unwrap())
             .map(|s| {
                 let c = ms

@@ -137,17 +137,11 @@ fn robot_link_service_against_the_emulator() {
     assert_eq!((st.moves, st.scans, st.bumps), (2, 2, 1));
 }
 
-/// `send` returns at once (the robot executes while the caller works); `finish`
-/// gets the outcome, a refused move being an error there, and a reply to an
-/// older command is no answer to a newer one.
-#[test]
-fn a_sent_move_is_confirmed_or_refused_when_finished() {
-    use robot::client::{ClientError, NoWatch, RobotClient};
+/// robot-sim's service over the DEMO world on a thread, on `hub`.
+fn serve_demo(hub: &MemHub) -> (Arc<AtomicBool>, std::thread::JoinHandle<()>) {
     let w = World::parse(DEMO, "demo", "demo").unwrap();
-    let hub = MemHub::new();
-    let planner = Bus::in_memory("r1", &hub);
     let stop = Arc::new(AtomicBool::new(false));
-    let svc_bus = Bus::in_memory("r1", &hub);
+    let svc_bus = Bus::in_memory("r1", hub);
     let s2 = stop.clone();
     let th = std::thread::spawn(move || {
         let mut core = Core::new(SimBackend(SimRobot::new(w, SimConfig::default())));
@@ -158,6 +152,18 @@ fn a_sent_move_is_confirmed_or_refused_when_finished() {
         };
         serve(&svc_bus, &mut core, &opts, &s2).unwrap();
     });
+    (stop, th)
+}
+
+/// `send` returns at once (the robot executes while the caller works); `finish`
+/// gets the outcome, a refused move being an error there, and a reply to an
+/// older command is no answer to a newer one.
+#[test]
+fn a_sent_move_is_confirmed_or_refused_when_finished() {
+    use robot::client::{ClientError, NoWatch, RobotClient};
+    let hub = MemHub::new();
+    let planner = Bus::in_memory("r1", &hub);
+    let (stop, th) = serve_demo(&hub);
     let mut c = RobotClient::new(&planner, 1).unwrap();
     c.timeout = T;
     assert!(c.wait_for_robot(T));
@@ -189,21 +195,9 @@ fn a_sent_move_is_confirmed_or_refused_when_finished() {
 #[test]
 fn replies_to_commands_in_flight_are_kept_for_their_finish() {
     use robot::client::{NoWatch, RobotClient};
-    let w = World::parse(DEMO, "demo", "demo").unwrap();
     let hub = MemHub::new();
     let planner = Bus::in_memory("r1", &hub);
-    let stop = Arc::new(AtomicBool::new(false));
-    let svc_bus = Bus::in_memory("r1", &hub);
-    let s2 = stop.clone();
-    let th = std::thread::spawn(move || {
-        let mut core = Core::new(SimBackend(SimRobot::new(w, SimConfig::default())));
-        let opts = ServeOptions {
-            service: "robot-sim".into(),
-            detail: "test".into(),
-            heartbeat: Duration::from_millis(50),
-        };
-        serve(&svc_bus, &mut core, &opts, &s2).unwrap();
-    });
+    let (stop, th) = serve_demo(&hub);
     let mut c = RobotClient::new(&planner, 1).unwrap();
     // One attempt: a dropped reply would be a NoReply error, not a re-send.
     c.timeout = Duration::from_secs(2);
