@@ -299,12 +299,28 @@ mod tests {
 
     #[test]
     fn busy_port_is_reported_with_its_pid() {
-        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
-        let port = l.local_addr().unwrap().port();
-        let e = port_free("tcp", &format!("127.0.0.1:{port}")).unwrap_err();
-        assert!(e.contains(&format!("pid {}", std::process::id())), "{e}");
-        drop(l);
-        port_free("tcp", &format!("127.0.0.1:{port}")).unwrap();
+        // Tests run in parallel: another one may take the ephemeral port between
+        // the drop and the second look, so a free port must show in one of a few
+        // tries (a check that never saw a dropped port free fails every one).
+        let mut freed = Vec::new();
+        for _ in 0..5 {
+            let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+            let port = l.local_addr().unwrap().port();
+            let e = port_free("tcp", &format!("127.0.0.1:{port}")).unwrap_err();
+            assert!(e.contains(&format!("pid {}", std::process::id())), "{e}");
+            drop(l);
+            match port_free("tcp", &format!("127.0.0.1:{port}")) {
+                Ok(()) => {
+                    freed.clear();
+                    break;
+                }
+                Err(e) => freed.push(e),
+            }
+        }
+        assert!(
+            freed.is_empty(),
+            "a dropped listener's port never showed free: {freed:?}"
+        );
         assert!(port_free("udp", "nonsense").is_err());
     }
 
