@@ -195,6 +195,9 @@ pub(crate) struct IpcPub<T: Message> {
     /// [`sleepers::mono_ns`] of the last send (0: none) and of the creation.
     last_send: AtomicU64,
     created: u64,
+    /// Every subscriber that existed at its creation has connected to it (or
+    /// the wait for that ended): see [`IpcPub::await_subscribers`].
+    met: std::sync::atomic::AtomicBool,
 }
 
 impl<T: Message> Drop for IpcPub<T> {
@@ -277,7 +280,37 @@ impl<T: Message> IpcPub<T> {
             linger: cfg.linger,
             last_send: AtomicU64::new(0),
             created: sleepers::mono_ns(),
+            met: std::sync::atomic::AtomicBool::new(false),
         })
+    }
+
+    /// Before the first send. A subscriber older than this publisher connects to
+    /// it on its next receive, and until then iceoryx2 applies no backpressure
+    /// for it: once its queue is full, the samples it has not taken are dropped
+    /// for it, silently. A restarted spiking-core replaying hundreds of spike
+    /// batches before a starved map-store looked again lost the map-store all of
+    /// them (docs/NOTES.md, "Seventh round"). So wait, ringing once, until every
+    /// subscriber reports this generation, at most `linger` (every receive loop
+    /// looks at least every RECHECK); not when a subscriber has no seat on the
+    /// board (it cannot tell).
+    fn await_subscribers(&self) {
+        if self.met.load(Ordering::Relaxed) {
+            return;
+        }
+        let g = self.generation;
+        if self.asleep.all_seated() && !self.asleep.all_connected(g) {
+            self.asleep.ring();
+            let until = Instant::now() + self.linger;
+            while Instant::now() < until && !self.asleep.all_connected(g) {
+                std::thread::sleep(Duration::from_micros(100));
+            }
+            tracing::debug!(
+                topic = %self.topic,
+                all_connected = self.asleep.all_connected(g),
+                "first send waited for the subscribers to connect"
+            );
+        }
+        self.met.store(true, Ordering::Relaxed);
     }
 
     pub(crate) fn subscribers(&self) -> usize {
@@ -341,6 +374,7 @@ impl<T: Message> IpcPub<T> {
         &self,
         f: impl FnOnce(&mut T) -> Result<R, E>,
     ) -> Result<Result<R, E>, BusError> {
+        self.await_subscribers();
         let s = self.publisher.loan_uninit().map_err(|e| BusError::Send {
             topic: self.topic.clone(),
             detail: format!("loan: {e:?}"),
@@ -366,6 +400,7 @@ impl<T: Message> IpcPub<T> {
     }
 
     pub(crate) fn send(&self, msg: &T) -> Result<(), BusError> {
+        self.await_subscribers();
         let t = Instant::now();
         let r = loop {
             match self.send_once(msg) {

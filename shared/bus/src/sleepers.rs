@@ -228,6 +228,12 @@ impl Slot {
         }
     }
 
+    /// Does every subscriber of the slot have a seat (so that
+    /// [`Slot::all_connected`] can tell)?
+    pub(crate) fn all_seated(&self) -> bool {
+        self.unseated().load(Ordering::SeqCst) == 0
+    }
+
     /// Is every subscriber of the slot connected to the publisher of generation
     /// `g`? False while one has no seat (it cannot tell).
     pub(crate) fn all_connected(&self, g: u64) -> bool {

@@ -559,3 +559,52 @@ fn a_poller_is_not_woken_by_a_doorbell_rung_for_another_receiver() {
     }
     panic!("the poller was woken at the send in every round");
 }
+
+/// A subscriber older than a publisher connects to it on its next receive;
+/// until then iceoryx2 gives it no backpressure, and a burst longer than its
+/// queue, taken by another subscriber meanwhile, was lost for it (a restarted
+/// core's replay, a map-store looking again later). The publisher's first send
+/// waits for it to connect, so it gets the whole burst.
+#[test]
+fn an_older_subscriber_gets_a_new_publishers_whole_burst() {
+    let robot = unique_robot("ob");
+    let cfg = BusConfig {
+        min_buffer: 16,
+        max_buffer: 16,
+        spin: Duration::ZERO,
+        ..config()
+    };
+    let bus = Bus::iceoryx2_with(&robot, "burst", cfg).unwrap();
+    let old = bus.subscriber(topics::CORE_REACHED).unwrap();
+    let tx = bus.publisher(topics::CORE_REACHED).unwrap();
+    let fresh = bus.subscriber(topics::CORE_REACHED).unwrap();
+    const N: u64 = 200;
+    let take = |s: &bus::Subscriber<Reached>| {
+        let mut got = Vec::new();
+        while (got.len() as u64) < N {
+            match s.recv_timeout(LONG).unwrap() {
+                Some(r) => got.push(r.seq),
+                None => break,
+            }
+        }
+        got
+    };
+    std::thread::scope(|s| {
+        let f = s.spawn(|| take(&fresh));
+        let o = s.spawn(|| {
+            // Busy elsewhere for a while before it looks at the topic again.
+            std::thread::sleep(Duration::from_millis(20));
+            take(&old)
+        });
+        for seq in 0..N {
+            tx.send(&Reached {
+                seq,
+                ..Default::default()
+            })
+            .unwrap();
+        }
+        let want: Vec<u64> = (0..N).collect();
+        assert_eq!(f.join().unwrap(), want);
+        assert_eq!(o.join().unwrap(), want);
+    });
+}
