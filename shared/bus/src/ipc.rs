@@ -192,6 +192,7 @@ pub(crate) struct IpcPub<T: Message> {
     topic: String,
     timeout: Duration,
     linger: Duration,
+    connect_wait: Duration,
     /// [`sleepers::mono_ns`] of the last send (0: none) and of the creation.
     last_send: AtomicU64,
     created: u64,
@@ -278,6 +279,7 @@ impl<T: Message> IpcPub<T> {
             topic: topic.to_string(),
             timeout,
             linger: cfg.linger,
+            connect_wait: cfg.connect_wait,
             last_send: AtomicU64::new(0),
             created: sleepers::mono_ns(),
             met: std::sync::atomic::AtomicBool::new(false),
@@ -290,9 +292,9 @@ impl<T: Message> IpcPub<T> {
     /// for it, silently. A restarted spiking-core replaying hundreds of spike
     /// batches before a starved map-store looked again lost the map-store all of
     /// them (docs/NOTES.md, "Seventh round"). So wait, ringing once, until every
-    /// subscriber reports this generation, at most `linger` (every receive loop
-    /// looks at least every RECHECK); not when a subscriber has no seat on the
-    /// board (it cannot tell).
+    /// subscriber reports this generation, at most `connect_wait` (every receive
+    /// loop looks at least every RECHECK); not when a subscriber has no seat on
+    /// the board (it cannot tell).
     fn await_subscribers(&self) {
         if self.met.load(Ordering::Relaxed) {
             return;
@@ -300,7 +302,7 @@ impl<T: Message> IpcPub<T> {
         let g = self.generation;
         if self.asleep.all_seated() && !self.asleep.all_connected(g) {
             self.asleep.ring();
-            let until = Instant::now() + self.linger;
+            let until = Instant::now() + self.connect_wait;
             while Instant::now() < until && !self.asleep.all_connected(g) {
                 std::thread::sleep(Duration::from_micros(100));
             }

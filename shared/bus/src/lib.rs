@@ -223,6 +223,10 @@ pub struct BusConfig {
     /// subscribers woken by it can still connect and fetch the last messages
     /// (iceoryx2 reclaims a dropped publisher's samples otherwise).
     pub linger: Duration,
+    /// How long a publisher's first send waits for the subscribers older than it
+    /// to connect (they do on their next receive; until then a burst longer than
+    /// a queue would be lost for them).
+    pub connect_wait: Duration,
     /// iceoryx2 resource prefix (isolates test runs on one host). Default: the
     /// `HIPPONAV_BUS_PREFIX` environment variable, else iceoryx2's default.
     pub prefix: Option<String>,
@@ -279,6 +283,7 @@ impl Default for BusConfig {
             max_nodes: 32,
             send_timeout: Duration::from_secs(2),
             linger: Duration::from_millis(50),
+            connect_wait: Duration::from_millis(50),
             prefix: std::env::var("HIPPONAV_BUS_PREFIX")
                 .ok()
                 .filter(|s| !s.is_empty()),
