@@ -173,9 +173,16 @@ impl Core {
         let core = Core {
             injects: bus.subscriber(topics::CORE_INJECT).map_err(bus_err)?,
             grants: bus.subscriber(topics::CORE_GRANT).map_err(bus_err)?,
-            spikes: bus.publisher(topics::CORE_SPIKES).map_err(bus_err)?,
+            // A restarted core replays a journal: its first spikes are a burst.
+            spikes: bus
+                .publisher(topics::CORE_SPIKES)
+                .map_err(bus_err)?
+                .bursting(),
             reached: bus.publisher(topics::CORE_REACHED).map_err(bus_err)?,
-            weights: bus.publisher(topics::CORE_WEIGHTS).map_err(bus_err)?,
+            weights: bus
+                .publisher(topics::CORE_WEIGHTS)
+                .map_err(bus_err)?
+                .bursting(),
             status,
             brain,
             opts,

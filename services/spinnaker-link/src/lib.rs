@@ -23,9 +23,9 @@ impl BusIo {
         Ok(BusIo {
             inject: bus.subscriber(topics::CORE_INJECT)?,
             grant: bus.subscriber(topics::CORE_GRANT)?,
-            spikes: bus.publisher(topics::CORE_SPIKES)?,
+            spikes: bus.publisher(topics::CORE_SPIKES)?.bursting(),
             reached: bus.publisher(topics::CORE_REACHED)?,
-            weights: bus.publisher(topics::CORE_WEIGHTS)?,
+            weights: bus.publisher(topics::CORE_WEIGHTS)?.bursting(),
             status: bus.publisher(topics::STATUS)?,
             wrong_population: 0,
         })

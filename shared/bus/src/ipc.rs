@@ -196,8 +196,8 @@ pub(crate) struct IpcPub<T: Message> {
     /// [`sleepers::mono_ns`] of the last send (0: none) and of the creation.
     last_send: AtomicU64,
     created: u64,
-    /// Every subscriber that existed at its creation has connected to it (or
-    /// the wait for that ended): see [`IpcPub::await_subscribers`].
+    /// False until the first send of a publisher that waits for its older
+    /// subscribers ([`IpcPub::await_subscribers`]).
     met: std::sync::atomic::AtomicBool,
 }
 
@@ -282,11 +282,16 @@ impl<T: Message> IpcPub<T> {
             connect_wait: cfg.connect_wait,
             last_send: AtomicU64::new(0),
             created: sleepers::mono_ns(),
-            met: std::sync::atomic::AtomicBool::new(false),
+            met: std::sync::atomic::AtomicBool::new(true),
         })
     }
 
-    /// Before the first send. A subscriber older than this publisher connects to
+    /// See [`crate::Publisher::bursting`].
+    pub(crate) fn await_older_subscribers(&mut self) {
+        self.met = std::sync::atomic::AtomicBool::new(false);
+    }
+
+    /// Before the first send, if asked for. A subscriber older than this publisher connects to
     /// it on its next receive, and until then iceoryx2 applies no backpressure
     /// for it: once its queue is full, the samples it has not taken are dropped
     /// for it, silently. A restarted spiking-core replaying hundreds of spike
@@ -302,13 +307,14 @@ impl<T: Message> IpcPub<T> {
         let g = self.generation;
         if self.asleep.all_seated() && !self.asleep.all_connected(g) {
             self.asleep.ring();
-            let until = Instant::now() + self.connect_wait;
-            while Instant::now() < until && !self.asleep.all_connected(g) {
+            let t = Instant::now();
+            while t.elapsed() < self.connect_wait && !self.asleep.all_connected(g) {
                 std::thread::sleep(Duration::from_micros(100));
             }
             tracing::debug!(
                 topic = %self.topic,
                 all_connected = self.asleep.all_connected(g),
+                waited_us = t.elapsed().as_micros() as u64,
                 "first send waited for the subscribers to connect"
             );
         }

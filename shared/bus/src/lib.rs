@@ -464,6 +464,19 @@ pub struct Publisher<T: Message> {
 }
 
 impl<T: Message> Publisher<T> {
+    /// Make the first send wait (at most [`BusConfig::connect_wait`]) until every
+    /// subscriber older than this publisher has connected to it. Until a
+    /// subscriber's next receive iceoryx2 applies no backpressure for it, so a
+    /// burst longer than its queue, sent before it looked again, is lost for it:
+    /// for publishers whose first messages may be such a burst (a restarted
+    /// core's spikes and weight chunks). The in-memory bus has no such gap.
+    pub fn bursting(mut self) -> Self {
+        if let PubInner::Ipc(p) = &mut self.inner {
+            p.await_older_subscribers();
+        }
+        self
+    }
+
     pub fn topic(&self) -> &str {
         &self.topic
     }

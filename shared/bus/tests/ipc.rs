@@ -563,8 +563,8 @@ fn a_poller_is_not_woken_by_a_doorbell_rung_for_another_receiver() {
 /// A subscriber older than a publisher connects to it on its next receive;
 /// until then iceoryx2 gives it no backpressure, and a burst longer than its
 /// queue, taken by another subscriber meanwhile, was lost for it (a restarted
-/// core's replay, a map-store looking again later). The publisher's first send
-/// waits for it to connect, so it gets the whole burst.
+/// core's replay, a map-store looking again later). A bursting publisher's
+/// first send waits for it to connect, so it gets the whole burst.
 #[test]
 fn an_older_subscriber_gets_a_new_publishers_whole_burst() {
     let robot = unique_robot("ob");
@@ -576,7 +576,7 @@ fn an_older_subscriber_gets_a_new_publishers_whole_burst() {
     };
     let bus = Bus::iceoryx2_with(&robot, "burst", cfg).unwrap();
     let old = bus.subscriber(topics::CORE_REACHED).unwrap();
-    let tx = bus.publisher(topics::CORE_REACHED).unwrap();
+    let tx = bus.publisher(topics::CORE_REACHED).unwrap().bursting();
     let fresh = bus.subscriber(topics::CORE_REACHED).unwrap();
     const N: u64 = 200;
     let take = |s: &bus::Subscriber<Reached>| {
