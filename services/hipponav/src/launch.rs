@@ -388,10 +388,7 @@ impl Sink for ConsoleSink {
         let line = format!("[{process}] {text}");
         if console::verbose() {
             console::stream(stream == Stream::Stderr, &line);
-        } else if stream == Stream::Stderr
-            && (matches!(log_level(text), Some("WARN") | Some("ERROR"))
-                || supervisor::is_error_line(text))
-        {
+        } else if supervisor::is_notable_line(stream, text) {
             let msg = message_of(text).to_string();
             if supervisor::is_error_line(text) {
                 if self.last_error.get(process) == Some(&msg) {

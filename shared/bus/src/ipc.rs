@@ -226,17 +226,11 @@ impl<T: Message> Drop for IpcPub<T> {
         if until <= t || self.asleep.all_connected(self.generation) {
             return;
         }
-        // Sleepers connect when woken.
-        self.asleep.ring();
-        let mut now = t;
-        while now < until && !self.asleep.all_connected(self.generation) {
-            std::thread::sleep(Duration::from_micros(100).min(Duration::from_nanos(until - now)));
-            now = sleepers::mono_ns();
-        }
+        let all = self.await_connected(until);
         tracing::debug!(
             topic = %self.topic,
-            wait_us = (now - t) / 1000,
-            all_connected = now < until,
+            wait_us = (sleepers::mono_ns() - t) / 1000,
+            all_connected = all,
             "dropped publisher waited for its subscribers to connect"
         );
     }
@@ -286,9 +280,26 @@ impl<T: Message> IpcPub<T> {
         })
     }
 
+    /// Ring (sleepers connect when woken), then wait until every subscriber
+    /// reports this publisher's generation on the board, or [`sleepers::mono_ns`]
+    /// reaches `until`. Whether they all did.
+    fn await_connected(&self, until: u64) -> bool {
+        self.asleep.ring();
+        loop {
+            if self.asleep.all_connected(self.generation) {
+                return true;
+            }
+            let now = sleepers::mono_ns();
+            if now >= until {
+                return false;
+            }
+            std::thread::sleep(Duration::from_micros(100).min(Duration::from_nanos(until - now)));
+        }
+    }
+
     /// See [`crate::Publisher::bursting`].
     pub(crate) fn await_older_subscribers(&mut self) {
-        self.met = std::sync::atomic::AtomicBool::new(false);
+        *self.met.get_mut() = false;
     }
 
     /// Before the first send, if asked for. A subscriber older than this publisher connects to
@@ -304,17 +315,13 @@ impl<T: Message> IpcPub<T> {
         if self.met.load(Ordering::Relaxed) {
             return;
         }
-        let g = self.generation;
-        if self.asleep.all_seated() && !self.asleep.all_connected(g) {
-            self.asleep.ring();
-            let t = Instant::now();
-            while t.elapsed() < self.connect_wait && !self.asleep.all_connected(g) {
-                std::thread::sleep(Duration::from_micros(100));
-            }
+        if self.asleep.all_seated() && !self.asleep.all_connected(self.generation) {
+            let t = sleepers::mono_ns();
+            let all = self.await_connected(t + self.connect_wait.as_nanos() as u64);
             tracing::debug!(
                 topic = %self.topic,
-                all_connected = self.asleep.all_connected(g),
-                waited_us = t.elapsed().as_micros() as u64,
+                all_connected = all,
+                waited_us = (sleepers::mono_ns() - t) / 1000,
                 "first send waited for the subscribers to connect"
             );
         }

@@ -190,14 +190,12 @@ pub(super) fn signal_group(pid: u32, sig: i32) {
 /// SCHED_OTHER again when they are stopped) for every thread of `pid`; threads
 /// it starts later inherit it. Returns how many threads were set.
 pub(super) fn set_policy(pid: u32, policy: libc::c_int) -> std::io::Result<usize> {
-    let param = libc::sched_param { sched_priority: 0 };
     let mut n = 0;
     for t in std::fs::read_dir(format!("/proc/{pid}/task"))? {
         let Some(tid) = t?.file_name().to_str().and_then(|s| s.parse::<i32>().ok()) else {
             continue;
         };
-        // SAFETY: plain syscall on a thread id; param outlives the call.
-        if unsafe { libc::sched_setscheduler(tid, policy, &param) } == 0 {
+        if set_thread_policy(tid, policy) {
             n += 1;
         } else {
             let e = std::io::Error::last_os_error();
@@ -208,6 +206,14 @@ pub(super) fn set_policy(pid: u32, policy: libc::c_int) -> std::io::Result<usize
         }
     }
     Ok(n)
+}
+
+/// One thread's scheduling policy (`tid` 0: the calling thread); false with
+/// errno set.
+fn set_thread_policy(tid: i32, policy: libc::c_int) -> bool {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain syscall on a thread id; param outlives the call.
+    unsafe { libc::sched_setscheduler(tid, policy, &param) == 0 }
 }
 
 /// A child's stdout or stderr.
@@ -247,10 +253,8 @@ fn pipe_reader(pipe: Reader, mut to: Lines) {
                     let quiet = to.quiet.load(Ordering::Relaxed);
                     if quiet && !idle {
                         idle = true;
-                        let param = libc::sched_param { sched_priority: 0 };
-                        // SAFETY: plain syscall on the calling thread (tid 0); param
-                        // outlives it. On failure the thread just keeps its policy.
-                        unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
+                        // On failure the thread just keeps its policy.
+                        set_thread_policy(0, libc::SCHED_IDLE);
                     }
                     let logged = quiet && to.log.is_some();
                     if logged {
