@@ -148,7 +148,11 @@ fn summary(out: &Path) -> serde_json::Value {
 
 /// Every output file and the summary's outcome fields equal the undisturbed run's.
 fn same_as_baseline(l: &Launch) {
-    let base = &baseline().out;
+    same_as(baseline(), l)
+}
+
+fn same_as(base: &Launch, l: &Launch) {
+    let base = &base.out;
     for f in FILES {
         let a = std::fs::read(base.join(f)).unwrap();
         let b =
@@ -168,6 +172,10 @@ fn same_as_baseline(l: &Launch) {
 }
 
 fn assert_restarted_and_same(process: &str, l: &Launch) {
+    assert_restarted_and_same_as(baseline(), process, l)
+}
+
+fn assert_restarted_and_same_as(base: &Launch, process: &str, l: &Launch) {
     assert!(l.fired, "the trigger line was never seen");
     assert!(
         l.ok,
@@ -176,7 +184,7 @@ fn assert_restarted_and_same(process: &str, l: &Launch) {
     );
     let p = proc(&l.report, process);
     assert_eq!(p["restarts"], 1, "{process}: {p:#}");
-    same_as_baseline(l);
+    same_as(base, l);
 }
 
 #[test]
@@ -224,6 +232,40 @@ fn sigkilled_robot_sim_is_reset_to_the_checkpoint_pose_with_the_same_outputs() {
     let l = launch("robot", &[], Some(("robot-sim", 8, kill(libc::SIGKILL))));
     assert_restarted_and_same("robot-sim", &l);
     let _ = std::fs::remove_dir_all(&l.out);
+}
+
+/// launch/worlds/dynamic6x6.toml: cells beside the route change at irregular
+/// iterations (2 … 24). A rewind puts the simulator back to the checkpoint's scan
+/// count, so the replayed iterations see the world as the undisturbed run did.
+/// Without that, a rewound robot-sim (or a restarted one, counting from zero) saw
+/// the events at other iterations: `hipponav chaos` on this world gave 4 WRONG
+/// rows (a successful run with another map) for kills of the core and of the robot.
+#[test]
+fn rewinds_on_a_dynamic_world_replay_its_events_at_the_same_iterations() {
+    const DYNAMIC: &str = "world=launch/worlds/dynamic6x6.toml";
+    let base = launch("dynbase", &[DYNAMIC], None);
+    assert!(base.ok, "{}\n{}", base.stdout, base.stderr);
+    assert!(
+        base.stderr.contains("world event"),
+        "the events are applied"
+    );
+    // The events change the map: a run that ignored them would not pass below.
+    let plain = std::fs::read(baseline().out.join("final_map.txt")).unwrap();
+    let dynamic = std::fs::read(base.out.join("final_map.txt")).unwrap();
+    assert_ne!(plain, dynamic, "the events make a difference");
+    for (tag, process, at) in [
+        ("dyncore", "spiking-core", 13),
+        ("dynrobot", "robot-sim", 13),
+    ] {
+        let l = launch(tag, &[DYNAMIC], Some((process, at, kill(libc::SIGKILL))));
+        assert!(
+            l.stderr.contains("rewinding"),
+            "{process}: the run is rewound"
+        );
+        assert_restarted_and_same_as(&base, process, &l);
+        let _ = std::fs::remove_dir_all(&l.out);
+    }
+    let _ = std::fs::remove_dir_all(&base.out);
 }
 
 #[test]

@@ -311,12 +311,13 @@ fn rewind(
     }
     // The robot's body as it was at the checkpoint (not the controller's heading d,
     // which differs right after a dead end).
-    let (cell, heading) = match target {
-        Some(c) => (c.cp.c, c.cp.body),
-        None => (cx.task.start, cx.task.heading),
+    // With its scan count: a simulator's world events are keyed by it.
+    let (cell, heading, scans) = match target {
+        Some(c) => (c.cp.c, c.cp.body, c.cp.counts.scans),
+        None => (cx.task.start, cx.task.heading, 0),
     };
     let physical = cx.opts.config.sensing == nav::Sensing::Scan;
-    if let Err(lost) = robot.rewind_to(cell, heading, physical) {
+    if let Err(lost) = robot.rewind_to(cell, heading, scans, physical) {
         return Err(Fatal(format!("robot state lost ({why}): {lost}; {manual}")).into());
     }
     sink.rewind();
@@ -435,7 +436,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             };
             // The robot may have moved on after the checkpoint: put it back.
             let physical = opts.config.sensing == nav::Sensing::Scan;
-            if let Err(lost) = robot.rewind_to(cp.c, cp.body, physical) {
+            if let Err(lost) = robot.rewind_to(cp.c, cp.body, cp.counts.scans, physical) {
                 return Err(Fatal(format!("robot state lost (planner restarted): {lost}")).into());
             }
             sink.set_acked(c.clone());

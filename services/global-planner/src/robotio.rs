@@ -108,12 +108,15 @@ impl BusRobot {
         self.client.resends
     }
 
-    /// Put the robot at `cell` with its body facing `heading` (a rewind). Simulator: a
-    /// Reset. The physical robot cannot be carried back: Err unless it is already there.
+    /// Put the robot at `cell` with its body facing `heading`, `scans` scans into the
+    /// run (a rewind). Simulator: a Reset, which also brings its world events back to
+    /// that count. The physical robot cannot be carried back: Err unless it is
+    /// already there.
     pub fn rewind_to(
         &mut self,
         cell: Cell,
         heading: Heading,
+        scans: u64,
         physical: bool,
     ) -> Result<(), String> {
         if physical {
@@ -134,9 +137,11 @@ impl BusRobot {
         }
         self.confirmed_moves = self.sent_moves;
         self.drop_prefetched();
+        let scans = u32::try_from(scans)
+            .map_err(|_| format!("reset after {scans} scans: more than a RobotCmd carries"))?;
         let peers = self.peers.clone();
         self.client
-            .reset_watching(cell, heading, &mut Restarts(&peers))
+            .reset_watching(cell, heading, scans, &mut Restarts(&peers))
             .map_err(|e| format!("reset to {cell:?} {heading}: {e}"))?;
         self.body = Body { cell, heading };
         Ok(())

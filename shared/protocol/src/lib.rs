@@ -287,6 +287,14 @@ pub struct RobotCmd {
     /// Reset only: the cell to put the robot on.
     pub x: i32,
     pub y: i32,
+    /// Reset only: scans made before that pose (the checkpoint's count). A
+    /// simulator's world events are keyed by scan count, so a rewound simulator
+    /// brings its world back to this count; a physical robot ignores it.
+    /// Absent in recordings from before it existed: 0.
+    #[serde(default)]
+    pub scans: u32,
+    #[serde(skip)]
+    pub _pad2: [u8; 4],
 }
 
 impl RobotCmd {

@@ -148,6 +148,7 @@ pub fn topic_schemas() -> Vec<TopicSchema> {
                     ("direction", u8_("0=Up 1=Left 2=Down 3=Right")),
                     ("x", i32_("Reset only")),
                     ("y", i32_("Reset only")),
+                    ("scans", u32_("Reset only: scans made at that pose")),
                 ],
             ),
         ),

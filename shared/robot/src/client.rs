@@ -274,14 +274,23 @@ impl RobotClient {
         expect_kind(&r, ReplyKind::MoveDone, "move")
     }
 
-    /// Put the robot (simulator) / tell robot-link where the robot is (physical).
+    /// Put the robot (simulator) / tell robot-link where the robot is (physical),
+    /// `scans` scans into the run (a simulator's world events follow that count).
     pub fn reset_watching(
         &mut self,
         cell: vocab::Cell,
         heading: protocol::Heading,
+        scans: u32,
         watch: &mut dyn Watch,
     ) -> Result<(), ClientError> {
-        let r = self.call_watching(Command::Reset { cell, heading }, watch)?;
+        let r = self.call_watching(
+            Command::Reset {
+                cell,
+                heading,
+                scans,
+            },
+            watch,
+        )?;
         expect_kind(&r, ReplyKind::MoveDone, "reset")
     }
 }

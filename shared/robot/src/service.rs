@@ -27,9 +27,12 @@ pub enum Command {
     Move(Heading),
     Scan,
     /// Put the robot (simulator) / tell the link where the robot was put (physical).
+    /// `scans`: how many scans the robot has made at that pose (the checkpoint's
+    /// count); a simulator brings its world events back to it.
     Reset {
         cell: Cell,
         heading: Heading,
+        scans: u32,
     },
 }
 
@@ -50,17 +53,20 @@ impl Command {
                 Command::Reset {
                     cell: (coord(c.x, "x")?, coord(c.y, "y")?),
                     heading: c.direction()?,
+                    scans: c.scans,
                 }
             }
         })
     }
     pub fn encode(self, seq: u64) -> RobotCmd {
-        let (kind, direction, x, y) = match self {
-            Command::Move(d) => (CmdKind::Move, d, 0, 0),
-            Command::Scan => (CmdKind::Scan, Heading::Up, 0, 0),
-            Command::Reset { cell, heading } => {
-                (CmdKind::Reset, heading, cell.0 as i32, cell.1 as i32)
-            }
+        let (kind, direction, x, y, scans) = match self {
+            Command::Move(d) => (CmdKind::Move, d, 0, 0, 0),
+            Command::Scan => (CmdKind::Scan, Heading::Up, 0, 0, 0),
+            Command::Reset {
+                cell,
+                heading,
+                scans,
+            } => (CmdKind::Reset, heading, cell.0 as i32, cell.1 as i32, scans),
         };
         RobotCmd {
             seq,
@@ -69,6 +75,8 @@ impl Command {
             _pad: [0; 2],
             x,
             y,
+            scans,
+            _pad2: [0; 4],
         }
     }
 }
@@ -126,7 +134,8 @@ impl LinkBackend {
 
 impl Backend for LinkBackend {
     fn execute(&mut self, cmd: Command) -> Result<Outcome, String> {
-        if let Command::Reset { cell, heading } = cmd {
+        // The physical robot's world is what it is: only the pose is taken.
+        if let Command::Reset { cell, heading, .. } = cmd {
             if let Some(f) = self.faulted.take() {
                 tracing::info!(was = %f, "robot link: fault cleared by reset");
             }
@@ -179,7 +188,14 @@ impl Backend for SimBackend {
         match cmd {
             Command::Move(d) => self.0.step(d).map(|_| Outcome::MoveDone),
             Command::Scan => Ok(Outcome::Scan(self.0.scan())),
-            Command::Reset { cell, heading } => self.0.reset(cell, heading).map(|_| Outcome::Reset),
+            Command::Reset {
+                cell,
+                heading,
+                scans,
+            } => self
+                .0
+                .reset(cell, heading, u64::from(scans))
+                .map(|_| Outcome::Reset),
         }
     }
     fn pose(&self) -> (Cell, Heading) {
@@ -246,7 +262,7 @@ fn error_reply(seq: u64, detail: &str) -> RobotReply {
 }
 
 fn same_command(a: &RobotCmd, b: &RobotCmd) -> bool {
-    (a.kind, a.direction, a.x, a.y) == (b.kind, b.direction, b.x, b.y)
+    (a.kind, a.direction, a.x, a.y, a.scans) == (b.kind, b.direction, b.x, b.y, b.scans)
 }
 
 impl<B: Backend> Core<B> {
@@ -483,8 +499,40 @@ pub fn describe(cmd: Command) -> String {
     match cmd {
         Command::Move(d) => format!("move {}", d.name()),
         Command::Scan => "scan".into(),
-        Command::Reset { cell, heading } => {
-            format!("reset to {cell:?} facing {}", heading.name())
+        Command::Reset {
+            cell,
+            heading,
+            scans,
+        } => {
+            format!(
+                "reset to {cell:?} facing {} after {scans} scans",
+                heading.name()
+            )
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_reset_carries_its_scan_count_and_duplicates_must_match_it() {
+        let reset = |scans| Command::Reset {
+            cell: (2, 3),
+            heading: Heading::Left,
+            scans,
+        };
+        let wire = reset(17).encode(9);
+        assert_eq!((wire.seq, wire.x, wire.y, wire.scans), (9, 2, 3, 17));
+        assert_eq!(Command::decode(&wire).unwrap(), reset(17));
+        // The same seq with another count is another command, not a re-send.
+        assert!(same_command(&wire, &reset(17).encode(9)));
+        assert!(!same_command(&wire, &reset(18).encode(9)));
+        // A Zenoh peer from before the field decodes with 0.
+        let mut json = serde_json::to_value(wire).unwrap();
+        json.as_object_mut().unwrap().remove("scans");
+        let old: RobotCmd = serde_json::from_value(json).unwrap();
+        assert_eq!(Command::decode(&old).unwrap(), reset(0));
     }
 }

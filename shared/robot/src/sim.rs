@@ -21,6 +21,8 @@ pub struct SimConfig {
 
 pub struct SimRobot {
     world: World,
+    /// The world before any event: a rewind rebuilds `world` from it.
+    initial: World,
     cell: Cell,
     heading: Heading,
     cfg: SimConfig,
@@ -36,6 +38,7 @@ impl SimRobot {
         SimRobot {
             cell: world.start,
             heading: world.heading,
+            initial: world.clone(),
             world,
             cfg,
             moves: 0,
@@ -53,14 +56,7 @@ impl SimRobot {
     /// Right, front, left of the current heading.
     pub fn scan(&mut self) -> [Reading; 3] {
         self.scans += 1;
-        while let Some(e) = self.world.events.get(self.next_event).copied() {
-            if e.iteration > self.scans {
-                break;
-            }
-            tracing::info!(iteration = e.iteration, cell = ?e.cell, becomes = e.becomes.name(), "world event");
-            self.world.apply(&e);
-            self.next_event += 1;
-        }
+        self.apply_events();
         if !self.cfg.scan_delay.is_zero() {
             std::thread::sleep(self.cfg.scan_delay);
         }
@@ -98,13 +94,46 @@ impl SimRobot {
         Ok(())
     }
 
-    /// Put the robot on a free cell with a heading.
-    pub fn reset(&mut self, cell: Cell, heading: Heading) -> Result<(), String> {
-        let what = if !self.world.grid().contains(cell) {
+    /// Apply the events due by the scan count (those of iteration ≤ `scans`).
+    fn apply_events(&mut self) {
+        while let Some(e) = self.world.events.get(self.next_event).copied() {
+            if e.iteration > self.scans {
+                break;
+            }
+            tracing::info!(iteration = e.iteration, cell = ?e.cell, becomes = e.becomes.name(), "world event");
+            self.world.apply(&e);
+            self.next_event += 1;
+        }
+    }
+
+    /// Put the robot on a free cell with a heading, `scans` scans into the run: the
+    /// world is brought back (or forward) to that count, as if those scans had
+    /// been made, so a rewound or restarted simulator sees the events again at
+    /// the same iterations. Refused (robot and world unchanged) onto an obstacle
+    /// or outside the grid.
+    pub fn reset(&mut self, cell: Cell, heading: Heading, scans: u64) -> Result<(), String> {
+        let mut world = self.initial.clone();
+        for e in self
+            .initial
+            .events
+            .iter()
+            .take_while(|e| e.iteration <= scans)
+        {
+            world.apply(e);
+        }
+        let what = if !world.grid().contains(cell) {
             "outside"
-        } else if self.world.is_obstacle(cell) {
+        } else if world.is_obstacle(cell) {
             "an obstacle"
         } else {
+            self.next_event = self
+                .initial
+                .events
+                .iter()
+                .take_while(|e| e.iteration <= scans)
+                .count();
+            self.world = world;
+            self.scans = scans;
             self.cell = cell;
             self.heading = heading;
             return Ok(());
@@ -134,8 +163,8 @@ mod tests {
         assert_eq!(s.scan(), [Reading::Free, Reading::Wall, Reading::Free]);
         assert!(s.step(Heading::Right).unwrap_err().contains("the wall"));
         assert_eq!(s.pose(), ((3, 1), Heading::Right));
-        assert!(s.reset((2, 2), Heading::Up).is_err());
-        s.reset((0, 0), Heading::Up).unwrap();
+        assert!(s.reset((2, 2), Heading::Up, 0).is_err());
+        s.reset((0, 0), Heading::Up, 0).unwrap();
         assert_eq!(s.scan(), [Reading::Free, Reading::Wall, Reading::Wall]);
     }
 
@@ -157,5 +186,35 @@ mod tests {
         );
         assert_eq!(s.scan()[1], Reading::Free);
         s.step(Heading::Down).unwrap();
+    }
+
+    #[test]
+    fn a_reset_brings_the_world_events_back_to_its_scan_count() {
+        let w = World::parse(
+            "grid = \"\"\"\nS..\n...\n..G\n\"\"\"\n[[events]]\niteration = 2\ncell = [0, 1]\nbecomes = \"obstacle\"\n[[events]]\niteration = 4\ncell = [0, 1]\nbecomes = \"free\"\n",
+            "e",
+            "e",
+        )
+        .unwrap();
+        let front = |s: &mut SimRobot| s.scan()[1];
+        let mut s = SimRobot::new(w.clone(), SimConfig::default());
+        let undisturbed: Vec<Reading> = (0..5).map(|_| front(&mut s)).collect();
+        use Reading::{Free, Obstacle};
+        assert_eq!(undisturbed, [Free, Obstacle, Obstacle, Free, Free]);
+        // Rewound after 1 scan (the world had changed twice since): scans 2..5 again.
+        s.reset((0, 0), Heading::Down, 1).unwrap();
+        assert_eq!((s.scans, s.world().is_obstacle((0, 1))), (1, false));
+        let again: Vec<Reading> = (0..4).map(|_| front(&mut s)).collect();
+        assert_eq!(again, undisturbed[1..]);
+        // A restarted simulator told it is 2 scans in: the event of scan 2 is in effect.
+        let mut fresh = SimRobot::new(w, SimConfig::default());
+        fresh.reset((0, 0), Heading::Down, 2).unwrap();
+        assert!(fresh.world().is_obstacle((0, 1)));
+        assert_eq!(front(&mut fresh), Obstacle);
+        assert_eq!(front(&mut fresh), Free);
+        // Onto a cell that is an obstacle at that count: refused, nothing changed.
+        let e = fresh.reset((0, 1), Heading::Down, 2).unwrap_err();
+        assert!(e.contains("an obstacle"), "{e}");
+        assert_eq!((fresh.scans, fresh.pose().0), (4, (0, 0)));
     }
 }

@@ -251,6 +251,7 @@ fn restart_mid_run_faults_the_link_until_reset() {
         Command::Reset {
             cell: (2, 1),
             heading: Heading::Down,
+            scans: 0,
         },
     );
     assert_eq!(r.reply.kind().unwrap(), ReplyKind::MoveDone);
