@@ -332,6 +332,34 @@ fn a_core_whose_journal_is_gone_fails_the_run_naming_what_was_lost() {
     let _ = std::fs::remove_dir_all(&l.out);
 }
 
+/// A board keeps no journal: a restarted spinnaker-link fails a lockstep run at
+/// once, saying why. It used to wait out three 10 s rewind timeouts, asking
+/// whether spiking-core was running; and a rewind sent to a running link was run
+/// forward as if it were a grant.
+#[test]
+fn a_restarted_spinnaker_link_fails_the_run_saying_the_board_is_not_journaled() {
+    let l = launch(
+        "board",
+        &["core=spinnaker-link"],
+        Some(("spinnaker-link", 8, kill(libc::SIGKILL))),
+    );
+    assert!(l.fired);
+    assert!(!l.ok, "a run whose board state is lost must not succeed");
+    assert!(
+        l.stderr.contains("spinnaker-link restarted") && l.stderr.contains("not journaled"),
+        "{}",
+        l.stderr
+    );
+    assert!(
+        !l.stderr.contains("no answer to the rewind"),
+        "{}",
+        l.stderr
+    );
+    let p = proc(&l.report, "global-planner");
+    assert_eq!(p["restarts"], 0, "fatal, not retried: {p:#}");
+    let _ = std::fs::remove_dir_all(&l.out);
+}
+
 #[test]
 fn a_garbage_journal_on_restart_is_an_error_naming_the_file() {
     let l = launch(

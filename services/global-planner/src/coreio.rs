@@ -43,6 +43,11 @@ fn core_err(e: impl std::fmt::Display) -> NavError {
 }
 
 impl BusCore {
+    /// The process serving the core role (spiking-core or spinnaker-link).
+    pub fn name(&self) -> &'static str {
+        self.peers.borrow().core_name()
+    }
+
     pub fn open(bus: &Bus, timeout: Duration, peers: Shared) -> anyhow::Result<BusCore> {
         Ok(BusCore {
             // Subscribers first: nothing the core answers may be missed.
@@ -156,8 +161,9 @@ impl BusCore {
             let now = Instant::now();
             if now >= deadline {
                 return Err(NavError::Core(format!(
-                    "no core/reached for grant seq {seq} (until tick {until}) within {:?}: is spiking-core running?",
-                    self.timeout
+                    "no core/reached for grant seq {seq} (until tick {until}) within {:?}: is {} running?",
+                    self.timeout,
+                    self.name()
                 )));
             }
             {
@@ -281,8 +287,9 @@ impl BusCore {
             }
             if Instant::now() >= deadline {
                 return Err(Err(NavError::Core(format!(
-                    "no answer to the rewind to tick {next} within {:?}: is spiking-core running?",
-                    self.timeout
+                    "no answer to the rewind to tick {next} within {:?}: is {} running?",
+                    self.timeout,
+                    self.name()
                 ))));
             }
         }

@@ -20,6 +20,11 @@ pub const WATCHED: [&str; 5] = [
     MAP_STORE,
 ];
 
+/// Processes whose restart loses the network for good in lockstep: a SpiNNaker
+/// board keeps no journal to rewind, and a new link cannot take over a running
+/// board (it waits for a database notification the board sent only once).
+pub const NO_JOURNAL: [&str; 1] = ["spinnaker-link"];
+
 pub type Shared = Rc<RefCell<Peers>>;
 
 pub struct Peers {
@@ -47,6 +52,14 @@ impl Peers {
             store_failed: None,
             armed: false,
         })))
+    }
+
+    /// The process serving the core role, as seen on `status` (for messages).
+    pub fn core_name(&self) -> &'static str {
+        ["spinnaker-link", "spiking-core"]
+            .into_iter()
+            .find(|n| self.seen.contains_key(*n))
+            .unwrap_or("spiking-core")
     }
 
     pub fn subscriber(&self) -> &Subscriber<Status> {

@@ -303,7 +303,8 @@ fn rewind(
         Ok(()) => {}
         Err(Ok(lost)) => {
             return Err(Fatal(format!(
-                "spiking-core lost its state ({why}): {lost}; {manual}"
+                "{} lost its state ({why}): {lost}; {manual}",
+                core.name()
             ))
             .into())
         }
@@ -498,9 +499,18 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             peers
                 .borrow_mut()
                 .wait_restarted_ready(opts.startup_timeout)?;
-            let who: Vec<String> = peers
-                .borrow_mut()
-                .take_restarts()
+            let restarts = peers.borrow_mut().take_restarts();
+            if let Some((n, pid)) = restarts
+                .iter()
+                .find(|(n, _)| !opts.realtime && crate::peers::NO_JOURNAL.contains(&n.as_str()))
+            {
+                return Err(Fatal(format!(
+                    "{n} restarted (pid {pid}): the SpiNNaker board's network, weights and clock \
+                     are not journaled, so a lockstep run cannot go back to a checkpoint: start it again"
+                ))
+                .into());
+            }
+            let who: Vec<String> = restarts
                 .into_iter()
                 .map(|(n, pid)| format!("{n} (pid {pid})"))
                 .collect();

@@ -5,8 +5,10 @@
 //!
 //! Verdicts: `same` (every output file and the outcome fields of summary.json
 //! byte-identical), `failed` (the launch failed, saying why: state was lost), and
-//! `WRONG` (the launch reported success with different outputs — the one outcome a
-//! run must never have).
+//! `WRONG` (the launch reported a result — success, or an unachievable goal — with
+//! different outputs or another exit code: the one outcome a run must never have).
+//! An undisturbed run that ends unachievable (exit code 2) is a result like a
+//! reached goal: the disturbed runs must end the same way.
 use anyhow::Context;
 use serde::Serialize;
 use std::io::{BufRead, BufReader};
@@ -74,7 +76,10 @@ pub struct Row {
     pub point: String,
     pub iteration: u64,
     pub triggered: bool,
+    /// The launch ended with a result: goal reached (0) or unachievable (2).
     pub launch_ok: bool,
+    /// `hipponav launch`'s exit code (None: killed by a signal).
+    pub exit_code: Option<i32>,
     pub restarts: u64,
     pub hangs: u64,
     /// Files (and `summary.json` outcome) that differ from the undisturbed run.
@@ -86,7 +91,7 @@ pub struct Row {
 }
 
 struct Outcome {
-    ok: bool,
+    code: Option<i32>,
     stderr: String,
     triggered: bool,
     wall_s: f64,
@@ -159,7 +164,7 @@ fn launch(
     };
     let (stderr, triggered) = reader.join().unwrap_or_default();
     Ok(Outcome {
-        ok: status.success(),
+        code: status.code(),
         stderr,
         triggered,
         wall_s: t0.elapsed().as_secs_f64(),
@@ -219,7 +224,7 @@ pub fn main(a: Args) -> anyhow::Result<()> {
     let base_dir = a.out.join("base");
     eprintln!("chaos: undisturbed run ...");
     let base = launch(&a, &base_dir, "base", None)?;
-    if !base.ok {
+    if !ended_with_a_result(base.code) {
         anyhow::bail!(
             "the undisturbed run failed (see {}):\n{}",
             base_dir.display(),
@@ -272,24 +277,31 @@ pub fn main(a: Args) -> anyhow::Result<()> {
                 .and_then(|x| x["restarts"].as_u64())
                 .unwrap_or(0);
             let hangs = pr.as_ref().and_then(|x| x["hangs"].as_u64()).unwrap_or(0);
-            let differ = if o.ok {
-                compare(&base_dir, &dir)
-            } else {
-                vec![]
-            };
-            let verdict = match (o.ok, differ.is_empty()) {
+            let ok = ended_with_a_result(o.code);
+            let mut differ = Vec::new();
+            if ok {
+                if o.code != base.code {
+                    differ.push(format!(
+                        "exit code {:?} (undisturbed {:?})",
+                        o.code, base.code
+                    ));
+                }
+                differ.extend(compare(&base_dir, &dir));
+            }
+            let verdict = match (ok, differ.is_empty()) {
                 (true, true) => "same",
                 (true, false) => "WRONG",
                 (false, _) => "failed",
             };
-            let error = (!o.ok).then(|| first_error(&o.stderr));
+            let error = (!ok).then(|| first_error(&o.stderr));
             rows.push(Row {
                 process: p.clone(),
                 action: action.into(),
                 point: point.into(),
                 iteration: it,
                 triggered: o.triggered,
-                launch_ok: o.ok,
+                launch_ok: ok,
+                exit_code: o.code,
                 restarts,
                 hangs,
                 differ,
@@ -319,6 +331,11 @@ pub fn main(a: Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// A launch that ended with a result: the goal reached, or found unachievable.
+fn ended_with_a_result(code: Option<i32>) -> bool {
+    matches!(code, Some(runtime::exit::OK | runtime::exit::UNACHIEVABLE))
 }
 
 fn tail(s: &str, n: usize) -> String {
@@ -364,7 +381,12 @@ fn markdown(a: &Args, rows: &[Row], base_s: f64) -> String {
             r.point,
             r.iteration,
             if r.triggered { "yes" } else { "no" },
-            if r.launch_ok { "ok" } else { "failed" },
+            match (r.launch_ok, r.exit_code) {
+                (true, Some(runtime::exit::UNACHIEVABLE)) => "unachievable".to_string(),
+                (true, _) => "ok".to_string(),
+                (false, Some(c)) => format!("failed ({c})"),
+                (false, None) => "failed (signal)".to_string(),
+            },
             r.restarts,
             r.hangs,
             if r.differ.is_empty() {

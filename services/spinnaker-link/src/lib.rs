@@ -133,6 +133,14 @@ mod tests {
     use std::sync::Arc;
     use std::time::Duration;
 
+    #[test]
+    fn the_links_grant_codes_are_the_protocols() {
+        use protocol::grant_flags as g;
+        assert_eq!(crate::link::GRANT_SNAPSHOT, g::SNAPSHOT);
+        assert_eq!(crate::link::GRANT_RESTORE, g::RESTORE);
+        assert_eq!(crate::link::RESTORE_FAILED, g::RESTORE_FAILED);
+    }
+
     /// The whole path over the in-memory bus: planner-side publishes inject + grant,
     /// reads spikes + reached produced by the link from the emulated board.
     #[test]
@@ -169,6 +177,15 @@ mod tests {
                 ..Default::default()
             })
             .unwrap();
+        // A rewind cannot be served by a board: refused at once, not run forward.
+        grant
+            .send(&Grant {
+                seq: 2,
+                until: 5,
+                flags: protocol::grant_flags::RESTORE,
+                ..Default::default()
+            })
+            .unwrap();
         let l = std::thread::spawn(move || {
             let c = LinkConfig {
                 clock: Clock::Granted,
@@ -178,6 +195,13 @@ mod tests {
             };
             crate::link::run_with(&c, &mut listener, &mut io, &l2)
         });
+        let refused = reached
+            .recv_timeout(Duration::from_secs(30))
+            .unwrap()
+            .expect("the rewind's answer");
+        assert_eq!(refused.seq, 2);
+        assert_eq!(refused.max_late_us, protocol::grant_flags::RESTORE_FAILED);
+        assert!(refused.tick < 49, "{refused:?}");
         let r = reached
             .recv_timeout(Duration::from_secs(30))
             .unwrap()

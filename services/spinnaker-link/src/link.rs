@@ -40,6 +40,10 @@ use std::time::{Duration, Instant};
 
 /// Grant flag: publish a weight snapshot before Reached (`protocol::grant_flags::SNAPSHOT`).
 pub const GRANT_SNAPSHOT: u32 = 1;
+/// Grant flag: rewind to a durable state (`protocol::grant_flags::RESTORE`).
+pub const GRANT_RESTORE: u32 = 8;
+/// `max_late_us` of a refused rewind (`protocol::grant_flags::RESTORE_FAILED`).
+pub const RESTORE_FAILED: u64 = u64::MAX;
 /// Most neurons per published batch (`protocol::MAX_SPIKES`).
 pub const MAX_BATCH: usize = 64;
 
@@ -356,6 +360,21 @@ impl Running<'_> {
         !due.is_empty()
     }
 
+    /// A board keeps no journal, so a rewind is refused at once, with the board's
+    /// tick; run forward instead it would look like a rewind to the planner.
+    fn refuse_restore<I: LinkIo + ?Sized>(&mut self, seq: u64, until: u64, io: &mut I) {
+        let tick = match self.cfg.clock {
+            Clock::RealTime { .. } => self.now_tick(),
+            Clock::Granted => self.board_reached.unwrap_or(0),
+        };
+        tracing::warn!(
+            next = until,
+            tick,
+            "rewind refused: a SpiNNaker board keeps no journal to go back to"
+        );
+        io.reached(seq, tick, self.stats.batches, RESTORE_FAILED);
+    }
+
     fn grant(&mut self, seq: u64, until: u64, flags: u32) {
         // Snapshots need hipponav's board side (granted clock); a real board runs on.
         let snap = flags & GRANT_SNAPSHOT != 0
@@ -649,7 +668,11 @@ pub fn run_with<I: LinkIo + ?Sized>(
                 while let Some((t, ns)) = io.poll_inject() {
                     r.injection(t, ns);
                 }
-                r.grant(seq, until, flags);
+                if flags & GRANT_RESTORE != 0 {
+                    r.refuse_restore(seq, until, io);
+                } else {
+                    r.grant(seq, until, flags);
+                }
                 busy = true;
             }
             loop {
