@@ -293,7 +293,8 @@ pub fn main(a: Args) -> anyhow::Result<()> {
                 (true, false) => "WRONG",
                 (false, _) => "failed",
             };
-            let error = (!ok).then(|| first_error(&o.stderr));
+            let error =
+                (!ok).then(|| launch_failure(r.as_ref()).unwrap_or_else(|| first_error(&o.stderr)));
             rows.push(Row {
                 process: p.clone(),
                 action: action.into(),
@@ -331,6 +332,20 @@ pub fn main(a: Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// Why the launcher stopped a run, when not because the planner exited (a process
+/// it may not restart died): the launch report's outcome.
+fn launch_failure(report: Option<&serde_json::Value>) -> Option<String> {
+    let o = &report?["outcome"];
+    match o["kind"].as_str()? {
+        "main-exited" => None,
+        kind => Some(format!(
+            "launch: {kind}: {} {}",
+            o["process"].as_str().unwrap_or(""),
+            o["why"].as_str().unwrap_or("")
+        )),
+    }
 }
 
 /// A launch that ended with a result: the goal reached, or found unachievable.
