@@ -25,6 +25,11 @@ pub struct Args {
     /// Skip the multi-process runs.
     #[arg(long)]
     pub no_launch: bool,
+    /// Also time every manifest with `hipponav launch --record` (the recorder
+    /// writing every topic into an MCAP file) in the same rounds, and print what
+    /// the recording costs the loop and the command.
+    #[arg(long)]
+    pub record: bool,
     /// Also write the table as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -210,26 +215,37 @@ struct LaunchRun {
     loop_s: f64,
     command: f64,
     summary: serde_json::Value,
+    /// With `--record`: the MCAP file's size.
+    recorded_bytes: Option<u64>,
 }
 
 /// Times `hipponav launch MANIFEST` as a child process. The wall time is the
 /// launcher's own (first spawn to last exit, from launch.json), i.e. it includes
 /// process start-up, network build in the core and the final sweep in the map-store.
-fn launch_once(m: &std::path::Path, i: u32) -> anyhow::Result<LaunchRun> {
+fn launch_once(m: &std::path::Path, i: u32, record: bool) -> anyhow::Result<LaunchRun> {
     use anyhow::Context;
     let exe = std::env::current_exe().context("locating the hipponav executable")?;
     let out = std::env::temp_dir().join(format!("hipponav-bench-run-{}-{i}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     // A bus domain per launch, removed afterwards (a launch leaves a domain it
     // was given alone).
-    let prefix = format!("bench{}_{i}_", std::process::id());
-    let t0 = std::time::Instant::now();
-    let st = std::process::Command::new(&exe)
-        .arg("launch")
+    let prefix = format!(
+        "bench{}_{i}{}_",
+        std::process::id(),
+        if record { "r" } else { "" }
+    );
+    let mcap = out.with_extension("mcap");
+    let mut cmd = std::process::Command::new(&exe);
+    cmd.arg("launch")
         .arg(m)
         .arg("--out")
         .arg(&out)
-        .args(["--set", "process.zenoh-bridge.disabled=true"])
+        .args(["--set", "process.zenoh-bridge.disabled=true"]);
+    if record {
+        cmd.arg("--record").arg(&mcap);
+    }
+    let t0 = std::time::Instant::now();
+    let st = cmd
         .env("HIPPONAV_BUS_PREFIX", &prefix)
         .env("RUST_LOG", "warn")
         .stdout(std::process::Stdio::null())
@@ -255,12 +271,17 @@ fn launch_once(m: &std::path::Path, i: u32) -> anyhow::Result<LaunchRun> {
         loop_s: planner["phases"]["loop_s"].as_f64().unwrap_or(f64::NAN),
         command,
         summary: read("summary.json")?,
+        recorded_bytes: record
+            .then(|| std::fs::metadata(&mcap).map(|m| m.len()))
+            .transpose()
+            .with_context(|| format!("the recording {}", mcap.display()))?,
     };
     let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_file(&mcap);
     Ok(run)
 }
 
-fn launch_rows(manifests: &[PathBuf], runs: &[Vec<LaunchRun>]) -> Vec<Row> {
+fn launch_rows(manifests: &[PathBuf], runs: &[Vec<LaunchRun>], suffix: &str) -> Vec<Row> {
     let mut rows = Vec::new();
     for (k, m) in manifests.iter().enumerate() {
         let name = m
@@ -289,6 +310,12 @@ fn launch_rows(manifests: &[PathBuf], runs: &[Vec<LaunchRun>]) -> Vec<Row> {
                 runs.iter().map(|r| r[k].command).collect(),
             ),
         ] {
+            let mode: &'static str = if suffix.is_empty() {
+                mode
+            } else {
+                // A handful of rows per run: leaking the label is simpler than owning it.
+                Box::leak(format!("{mode}{suffix}").into_boxed_str())
+            };
             rows.push(row(&name, mode, what, v, f64::NAN));
         }
     }
@@ -360,6 +387,33 @@ fn print_targets(rows: &[Row], paired: &[Paired]) {
     }
 }
 
+/// What `--record` costs: per round, the recorded launch against the plain one run
+/// just before it (the same VM phase); medians of those ratios, and the file size.
+fn print_recording_cost(manifests: &[PathBuf], plain: &[Vec<LaunchRun>], rec: &[Vec<LaunchRun>]) {
+    for (k, m) in manifests.iter().enumerate() {
+        let ratio = |f: fn(&LaunchRun) -> f64| {
+            let mut v: Vec<f64> = plain
+                .iter()
+                .zip(rec)
+                .map(|(p, r)| f(&r[k]) / f(&p[k]))
+                .collect();
+            median(&mut v)
+        };
+        let mut bytes: Vec<f64> = rec
+            .iter()
+            .filter_map(|r| r[k].recorded_bytes.map(|b| b as f64))
+            .collect();
+        println!(
+            "recording {}: loop {:.2}× and command {:.2}× the unrecorded launch (per-round medians of {}); MCAP file {:.0} KiB",
+            m.display(),
+            ratio(|r| r.loop_s),
+            ratio(|r| r.command),
+            rec.len(),
+            median(&mut bytes) / 1024.0
+        );
+    }
+}
+
 pub fn main(a: Args) -> anyhow::Result<()> {
     let world_files = worlds(&a);
     let worlds = world_files
@@ -379,7 +433,7 @@ pub fn main(a: Args) -> anyhow::Result<()> {
         },
         ..RunOptions::default()
     };
-    let (mut inr, mut fresh, mut mpr) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut inr, mut fresh, mut mpr, mut rec) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for i in 0..a.repeat.max(1) {
         inr.push(
             worlds
@@ -398,9 +452,17 @@ pub fn main(a: Args) -> anyhow::Result<()> {
         mpr.push(
             manifests
                 .iter()
-                .map(|m| launch_once(m, i))
+                .map(|m| launch_once(m, i, false))
                 .collect::<anyhow::Result<Vec<_>>>()?,
         );
+        if a.record {
+            rec.push(
+                manifests
+                    .iter()
+                    .map(|m| launch_once(m, i, true))
+                    .collect::<anyhow::Result<Vec<_>>>()?,
+            );
+        }
         eprint!("\rbench run: round {}/{}", i + 1, a.repeat.max(1));
     }
     eprintln!();
@@ -431,9 +493,15 @@ pub fn main(a: Args) -> anyhow::Result<()> {
             });
         }
     }
-    rows.extend(launch_rows(&manifests, &mpr));
+    rows.extend(launch_rows(&manifests, &mpr, ""));
+    if a.record {
+        rows.extend(launch_rows(&manifests, &rec, " + record"));
+    }
     print_table(&rows);
     print_targets(&rows, &paired);
+    if a.record {
+        print_recording_cost(&manifests, &mpr, &rec);
+    }
     if let Some(p) = &a.json {
         let doc = serde_json::json!({
             "rows": rows,
