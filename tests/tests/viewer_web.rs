@@ -525,3 +525,100 @@ fn remote_view_bad_input_is_a_clear_message_not_a_crash() {
     assert_eq!(v.terminate(Duration::from_secs(10)), Some(0));
     drop(busy);
 }
+
+/// `hipponav view --file`: a recorded run played back onto the same page. The
+/// page ends on the run's final map, and bad arguments are clear errors.
+#[test]
+fn a_recording_plays_back_to_the_runs_final_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, mcap) = (dir.path().join("run"), dir.path().join("run.mcap"));
+    let o = Command::new(bin("hipponav"))
+        .args([
+            "run",
+            "--world",
+            "launch/worlds/test6x6simple.toml",
+            "--out",
+        ])
+        .arg(&out)
+        .arg("--record")
+        .arg(&mcap)
+        .current_dir(repo())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let want: Vec<u64> = serde_json::from_str::<Vec<Vec<u64>>>(
+        &std::fs::read_to_string(out.join("final_map.txt")).unwrap(),
+    )
+    .unwrap()
+    .concat();
+    let port = free_tcp_port();
+    let log = dir.path().join("view.log");
+    let mut view = Proc(
+        Command::new(bin("hipponav"))
+            .arg("view")
+            .arg("--file")
+            .arg(&mcap)
+            .args(["--speed", "0", "--listen", &format!("127.0.0.1:{port}")])
+            .env("NO_COLOR", "1")
+            .stdin(Stdio::null())
+            .stdout(log_file(&log))
+            .stderr(log_file(&log.with_extension("err")))
+            .spawn()
+            .unwrap(),
+    );
+    let deadline = Instant::now() + LIMIT;
+    let got = loop {
+        if let Some(s) = state(port) {
+            let states: Vec<u64> = s["states"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_u64().unwrap())
+                .collect();
+            if states == want {
+                break s;
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the page never showed the final map; last state: {:?}",
+            state(port)
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(
+        got["source"]
+            .as_str()
+            .is_some_and(|s| s.starts_with("recording ")),
+        "{got:#}"
+    );
+    assert_eq!(view.terminate(Duration::from_secs(10)), Some(0));
+    let printed = std::fs::read_to_string(&log).unwrap();
+    assert!(printed.contains("played "), "{printed}");
+
+    let err = |args: &[&str]| {
+        let o = Command::new(bin("hipponav"))
+            .arg("view")
+            .args(args)
+            .args(["--listen", "127.0.0.1:0"])
+            .output()
+            .unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let missing = dir.path().join("nope.mcap");
+    let (code, e) = err(&["--file", missing.to_str().unwrap()]);
+    assert_eq!(code, Some(78), "{e}");
+    assert!(e.contains("nope.mcap") && e.contains("cannot read"), "{e}");
+    let (code, e) = err(&["--file", mcap.to_str().unwrap(), "--speed=-1"]);
+    assert_eq!(code, Some(78), "{e}");
+    assert!(e.contains("--speed -1"), "{e}");
+    // Not a recording: the file and what was wrong are named.
+    let garbage = dir.path().join("garbage.mcap");
+    std::fs::write(&garbage, b"not an mcap file").unwrap();
+    let (code, e) = err(&["--file", garbage.to_str().unwrap()]);
+    assert_eq!(code, Some(78), "{e}");
+    assert!(e.contains("garbage.mcap"), "{e}");
+}

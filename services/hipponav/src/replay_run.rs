@@ -480,6 +480,30 @@ fn value_enum<T: clap::ValueEnum>(key: &str, v: &str) -> anyhow::Result<T> {
     T::from_str(v, true).map_err(|e| anyhow!("run metadata / --set {key}={v}: {e}"))
 }
 
+/// The world stored in a recording's `world` metadata (the recorder copies the file in).
+pub fn recorded_world(r: &Recording) -> anyhow::Result<nav::World> {
+    let w = r.meta(record::meta::WORLD).ok_or_else(|| {
+        anyhow!(
+            "{}: metadata record `world` missing: the recording has no copy of the run's world",
+            r.path
+        )
+    })?;
+    let text = w
+        .get("toml")
+        .ok_or_else(|| anyhow!("{}: metadata world.toml missing", r.path))?;
+    let wpath = w.get("path").cloned().unwrap_or_else(|| "world".into());
+    let stem = Path::new(&wpath)
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "world".into());
+    nav::World::parse(
+        text,
+        &format!("{} (metadata world.toml, recorded from {wpath})", r.path),
+        &stem,
+    )
+    .map_err(|e| anyhow!("the recorded world cannot be built: {e}"))
+}
+
 pub fn setup(r: &Recording, sets: &[String]) -> anyhow::Result<RunSetup> {
     let mut run = r
         .meta(record::meta::RUN)
@@ -499,26 +523,7 @@ pub fn setup(r: &Recording, sets: &[String]) -> anyhow::Result<RunSetup> {
         }
         run.insert(k, v.trim().to_string());
     }
-    let w = r.meta(record::meta::WORLD).ok_or_else(|| {
-        anyhow!(
-            "{}: metadata record `world` missing: the replay cannot build the world",
-            r.path
-        )
-    })?;
-    let text = w
-        .get("toml")
-        .ok_or_else(|| anyhow!("{}: metadata world.toml missing", r.path))?;
-    let wpath = w.get("path").cloned().unwrap_or_else(|| "world".into());
-    let stem = Path::new(&wpath)
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "world".into());
-    let world = nav::World::parse(
-        text,
-        &format!("{} (metadata world.toml, recorded from {wpath})", r.path),
-        &stem,
-    )
-    .map_err(|e| anyhow!("the recorded world cannot be built: {e}"))?;
+    let world = recorded_world(r)?;
     let get = |k: &str| run.get(k).map(String::as_str);
     let sensing: runtime::cli::SensingArg =
         value_enum("sensing", get("sensing").unwrap_or("world"))?;

@@ -2,27 +2,40 @@
 //! another machine, fed from the run's Zenoh bridge (JSON envelopes under
 //! `hipponav/<robot>/...`) instead of the local bus. Same page as the `viewer`
 //! service (the `webview` crate); read-only: nothing is published to Zenoh.
+//! `hipponav view --file RUN.mcap`: the same page played from a recording.
 use anyhow::Context;
 use bus::zenoh::ZenohConfig;
 use std::path::PathBuf;
 use std::time::Duration;
 use webview::{sources::ZenohSource, GridInfo, Hub, Server, View};
 
-/// Watch a run from another machine in the browser (through its zenoh-bridge).
+/// Watch a run in the browser: live from another machine (through its zenoh-bridge),
+/// or afterwards from a recording.
 #[derive(clap::Args)]
 #[command(
-    after_help = "Example (the run's bridge must listen beyond loopback, e.g.
+    after_help = "Examples (the run's bridge must listen beyond loopback, e.g.
 --set zenoh.listen=tcp/0.0.0.0:7447; iteration and decision need map/checkpoint bridged):
   hipponav view --connect tcp/nuc.local:7447 --world launch/worlds/test6x6simple.toml
-  then open http://127.0.0.1:8080/ (Ctrl-C ends it)."
+  hipponav launch launch/sim-6x6.toml --record /tmp/six.mcap
+  hipponav view --file /tmp/six.mcap --speed 0.01     # 100× slower than it ran
+then open http://127.0.0.1:8080/ (Ctrl-C ends it)."
 )]
 pub struct Args {
     /// Zenoh endpoint of the run's bridge, e.g. tcp/192.168.1.20:7447.
-    #[arg(long, value_name = "ENDPOINT")]
-    pub connect: String,
-    /// The run's world file (grid size, start, goal, obstacles).
-    #[arg(long)]
-    pub world: PathBuf,
+    #[arg(long, value_name = "ENDPOINT", required_unless_present = "file")]
+    pub connect: Option<String>,
+    /// Play a recording (`hipponav launch --record`, `hipponav run --record`)
+    /// instead of following a live run. The page stays up after the end.
+    #[arg(long, value_name = "RUN.mcap", conflicts_with = "connect")]
+    pub file: Option<PathBuf>,
+    /// With --file: playback speed against the recorded wall clock (0.5 = half
+    /// speed; 0 = all at once).
+    #[arg(long, default_value_t = 1.0, requires = "file")]
+    pub speed: f64,
+    /// The run's world file (grid size, start, goal, obstacles); a recording
+    /// carries its own.
+    #[arg(long, required_unless_present = "file")]
+    pub world: Option<PathBuf>,
     /// Robot id of the run.
     #[arg(long, default_value = "r1")]
     pub robot: String,
@@ -40,16 +53,22 @@ pub struct Args {
 pub fn main(a: Args) -> anyhow::Result<i32> {
     vocab::validate_robot_id(&a.robot)
         .map_err(|e| runtime::exit::permanent(anyhow::anyhow!("--robot {:?}: {e}", a.robot)))?;
-    let world = vocab::World::load(&a.world).map_err(runtime::exit::permanent)?;
+    if let Some(f) = &a.file {
+        return play_file(&a, f);
+    }
+    let (Some(connect), Some(world)) = (&a.connect, &a.world) else {
+        unreachable!("clap requires --connect and --world without --file");
+    };
+    let world = vocab::World::load(world).map_err(runtime::exit::permanent)?;
     let server = Server::bind(&a.listen).map_err(runtime::exit::permanent)?;
     let session = open(
-        &a.connect,
+        connect,
         Duration::from_secs_f64(a.connect_timeout_s.max(0.1)),
     )
     .map_err(runtime::exit::permanent)?;
     let hub = Hub::new(View::new(
         &a.robot,
-        &format!("zenoh {}", a.connect),
+        &format!("zenoh {connect}"),
         GridInfo::of_world(&world),
     ));
     let _src = ZenohSource::start(session, &a.robot, hub.clone())
@@ -58,14 +77,72 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
     let url = server.url();
     server.spawn(hub.clone())?;
     println!(
-        "live view of robot {} via {}: {url} (Ctrl-C ends it)",
-        a.robot, a.connect
+        "live view of robot {} via {connect}: {url} (Ctrl-C ends it)",
+        a.robot
     );
+    serve_until_stopped(&hub);
+    Ok(runtime::exit::OK)
+}
+
+fn serve_until_stopped(hub: &Hub) {
     let stop = runtime::shutdown::flag();
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
         runtime::shutdown::sleep(Duration::from_millis(200));
     }
     hub.stop();
+}
+
+/// `--file`: the page fed from a recording, paced by its log times.
+fn play_file(a: &Args, file: &std::path::Path) -> anyhow::Result<i32> {
+    if !(a.speed >= 0.0 && a.speed.is_finite()) {
+        return Err(runtime::exit::permanent(anyhow::anyhow!(
+            "--speed {}: expected a factor ≥ 0 (0 = all at once)",
+            a.speed
+        )));
+    }
+    let rec = record::Recording::open(file).map_err(runtime::exit::permanent)?;
+    if let Some((at, why)) = &rec.truncated {
+        eprintln!(
+            "{}: cut off at byte {at} ({why}); playing the {} messages before it",
+            rec.path,
+            rec.messages.len()
+        );
+    }
+    let world = match &a.world {
+        Some(w) => vocab::World::load(w).map_err(runtime::exit::permanent)?,
+        None => crate::replay_run::recorded_world(&rec).map_err(runtime::exit::permanent)?,
+    };
+    let server = Server::bind(&a.listen).map_err(runtime::exit::permanent)?;
+    let hub = Hub::new(View::new(
+        &a.robot,
+        &format!("recording {}", file.display()),
+        GridInfo::of_world(&world),
+    ));
+    hub.spawn_batcher(Duration::from_millis(a.batch_ms.max(10)))?;
+    let url = server.url();
+    server.spawn(hub.clone())?;
+    let mut order: Vec<&record::Message> = rec.messages.iter().collect();
+    // Log time is the recorder's receive time: the order the run's topics interleaved.
+    order.sort_by_key(|m| m.log_time);
+    let span = rec.span().map_or(0.0, |(lo, hi)| (hi - lo) as f64 / 1e9);
+    println!(
+        "view of {} ({} messages, {span:.2} s recorded, speed {}): {url} (Ctrl-C ends it)",
+        rec.path,
+        order.len(),
+        a.speed
+    );
+    let stop = runtime::shutdown::flag();
+    let n = webview::sources::play(
+        order.iter().filter_map(|m| {
+            let c = rec.channels.get(&m.channel)?;
+            Some((m.log_time, c.suffix(), m.data.as_slice()))
+        }),
+        &hub,
+        a.speed,
+        &stop,
+    );
+    println!("played {n} messages; the page keeps the final state (Ctrl-C ends it)");
+    serve_until_stopped(&hub);
     Ok(runtime::exit::OK)
 }
 

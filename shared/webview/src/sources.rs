@@ -89,31 +89,90 @@ impl BusSource {
 /// Parses one Zenoh sample of `hipponav/<robot>/<suffix>` into an input;
 /// anything malformed becomes [`Input::Bad`] naming the topic and the problem.
 pub fn decode_sample(suffix: &str, payload: &[u8]) -> Option<Input> {
-    fn d<T: for<'de> serde::Deserialize<'de>>(
+    to_input(suffix, payload, false)
+}
+
+/// One message of a recording (`hipponav launch --record`): the message's own
+/// JSON, without the Zenoh envelope.
+pub fn decode_recorded(suffix: &str, payload: &[u8]) -> Option<Input> {
+    to_input(suffix, payload, true)
+}
+
+fn to_input(suffix: &str, payload: &[u8], plain: bool) -> Option<Input> {
+    let d =
+        |suffix: &str, payload: &[u8], f: &dyn Fn(&[u8]) -> Result<Input, String>| match f(payload)
+        {
+            Ok(i) => i,
+            Err(error) => Input::Bad {
+                topic: suffix.to_string(),
+                error,
+            },
+        };
+    fn parse<T: for<'de> serde::Deserialize<'de>>(
         suffix: &str,
         payload: &[u8],
-        f: impl FnOnce(T) -> Input,
-    ) -> Input {
-        match decode::<T>(suffix, payload) {
-            Ok(m) => f(m),
-            Err(e) => Input::Bad {
-                topic: suffix.to_string(),
-                error: e.to_string(),
-            },
+        plain: bool,
+    ) -> Result<T, String> {
+        if plain {
+            serde_json::from_slice(payload).map_err(|e| format!("{suffix}: {e}"))
+        } else {
+            decode::<T>(suffix, payload).map_err(|e| e.to_string())
         }
     }
+    macro_rules! route {
+        ($t:ty, $f:expr) => {
+            d(suffix, payload, &|b| parse::<$t>(suffix, b, plain).map($f))
+        };
+    }
     Some(match suffix {
-        s if s == topics::MAP_UPDATE.suffix => d(s, payload, Input::Map),
-        s if s == topics::ROBOT_POSE.suffix => d(s, payload, Input::Pose),
-        s if s == topics::ROBOT_CMD.suffix => d(s, payload, Input::Cmd),
-        s if s == topics::CORE_SPIKES.suffix => d(s, payload, Input::Spikes),
-        s if s == topics::CORE_REACHED.suffix => d(s, payload, Input::Reached),
-        s if s == topics::STATUS.suffix => d(s, payload, Input::Status),
-        s if s == topics::MAP_CHECKPOINT.suffix => d(s, payload, |c: Checkpoint| {
+        s if s == topics::MAP_UPDATE.suffix => route!(MapUpdate, Input::Map),
+        s if s == topics::ROBOT_POSE.suffix => route!(Pose, Input::Pose),
+        s if s == topics::ROBOT_CMD.suffix => route!(RobotCmd, Input::Cmd),
+        s if s == topics::CORE_SPIKES.suffix => route!(SpikeBatch, Input::Spikes),
+        s if s == topics::CORE_REACHED.suffix => route!(Reached, Input::Reached),
+        s if s == topics::STATUS.suffix => route!(Status, Input::Status),
+        s if s == topics::MAP_CHECKPOINT.suffix => route!(Checkpoint, |c: Checkpoint| {
             Input::Checkpoint(c.json.as_str().into_owned())
         }),
         _ => return None,
     })
+}
+
+/// Feeds a recording's messages (log time ns, topic suffix, message JSON) to the
+/// hub, paced by their log times divided by `speed` (0: as fast as possible),
+/// until the end or `stop`. Returns how many were applied (topics the page does
+/// not draw are skipped).
+pub fn play<'a>(
+    messages: impl IntoIterator<Item = (u64, &'a str, &'a [u8])>,
+    hub: &Hub,
+    speed: f64,
+    stop: &AtomicBool,
+) -> usize {
+    let t0 = std::time::Instant::now();
+    let mut first = None;
+    let mut n = 0;
+    for (at, suffix, payload) in messages {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let Some(input) = decode_recorded(suffix, payload) else {
+            continue;
+        };
+        let first = *first.get_or_insert(at);
+        if speed > 0.0 {
+            let due = Duration::from_secs_f64(at.saturating_sub(first) as f64 / 1e9 / speed);
+            // In slices, so that `stop` is seen during a long gap in the recording.
+            while let Some(left) = due.checked_sub(t0.elapsed()) {
+                if left.is_zero() || stop.load(Ordering::Relaxed) {
+                    break;
+                }
+                std::thread::sleep(left.min(Duration::from_millis(100)));
+            }
+        }
+        hub.apply(input);
+        n += 1;
+    }
+    n
 }
 
 /// A Zenoh subscription feeding the hub; keep it alive while viewing.
@@ -221,5 +280,28 @@ mod tests {
         .unwrap();
         assert!(matches!(decode_sample("map/update", &ok), Some(Input::Map(u)) if u.seq == 3));
         assert!(decode_sample("core/weights", b"{}").is_none());
+    }
+
+    #[test]
+    fn recorded_messages_are_plain_json_and_bad_ones_name_the_topic() {
+        let u = MapUpdate {
+            seq: 4,
+            tick: 9,
+            position: 2,
+            state: 5,
+            _pad: [0; 3],
+        };
+        let plain = serde_json::to_vec(&u).unwrap();
+        assert!(matches!(decode_recorded("map/update", &plain), Some(Input::Map(m)) if m == u));
+        // An envelope is not what a recording holds.
+        let env = bus::zenoh::encode("map/update", &u).unwrap();
+        match decode_recorded("map/update", &env) {
+            Some(Input::Bad { topic, error }) => {
+                assert_eq!(topic, "map/update");
+                assert!(error.starts_with("map/update: "), "{error}");
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(decode_recorded("core/weights", b"{}").is_none());
     }
 }
