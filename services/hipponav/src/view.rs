@@ -36,9 +36,9 @@ pub struct Args {
     /// carries its own.
     #[arg(long, required_unless_present = "file")]
     pub world: Option<PathBuf>,
-    /// Robot id of the run.
-    #[arg(long, default_value = "r1")]
-    pub robot: String,
+    /// Robot id of the run (default: r1; with --file, the recording's robot).
+    #[arg(long)]
+    pub robot: Option<String>,
     /// HOST:PORT to serve the page on.
     #[arg(long, default_value = webview::DEFAULT_LISTEN)]
     pub listen: String,
@@ -51,11 +51,14 @@ pub struct Args {
 }
 
 pub fn main(a: Args) -> anyhow::Result<i32> {
-    vocab::validate_robot_id(&a.robot)
-        .map_err(|e| runtime::exit::permanent(anyhow::anyhow!("--robot {:?}: {e}", a.robot)))?;
+    if let Some(r) = &a.robot {
+        vocab::validate_robot_id(r)
+            .map_err(|e| runtime::exit::permanent(anyhow::anyhow!("--robot {r:?}: {e}")))?;
+    }
     if let Some(f) = &a.file {
         return play_file(&a, f);
     }
+    let robot = a.robot.as_deref().unwrap_or("r1");
     let (Some(connect), Some(world)) = (&a.connect, &a.world) else {
         unreachable!("clap requires --connect and --world without --file");
     };
@@ -67,19 +70,16 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
     )
     .map_err(runtime::exit::permanent)?;
     let hub = Hub::new(View::new(
-        &a.robot,
+        robot,
         &format!("zenoh {connect}"),
         GridInfo::of_world(&world),
     ));
-    let _src = ZenohSource::start(session, &a.robot, hub.clone())
-        .context("subscribing the run's topics")?;
+    let _src =
+        ZenohSource::start(session, robot, hub.clone()).context("subscribing the run's topics")?;
     hub.spawn_batcher(Duration::from_millis(a.batch_ms.max(10)))?;
     let url = server.url();
     server.spawn(hub.clone())?;
-    println!(
-        "live view of robot {} via {connect}: {url} (Ctrl-C ends it)",
-        a.robot
-    );
+    println!("live view of robot {robot} via {connect}: {url} (Ctrl-C ends it)");
     serve_until_stopped(&hub);
     Ok(runtime::exit::OK)
 }
@@ -112,9 +112,15 @@ fn play_file(a: &Args, file: &std::path::Path) -> anyhow::Result<i32> {
         Some(w) => vocab::World::load(w).map_err(runtime::exit::permanent)?,
         None => crate::replay_run::recorded_world(&rec).map_err(runtime::exit::permanent)?,
     };
+    // A recording may hold several robots' topics (hipponav/<robot>/...): one page each.
+    let robot = a
+        .robot
+        .clone()
+        .or_else(|| rec.meta(record::meta::HIPPONAV)?.get("robot").cloned())
+        .unwrap_or_else(|| "r1".into());
     let server = Server::bind(&a.listen).map_err(runtime::exit::permanent)?;
     let hub = Hub::new(View::new(
-        &a.robot,
+        &robot,
         &format!("recording {}", file.display()),
         GridInfo::of_world(&world),
     ));
@@ -135,6 +141,13 @@ fn play_file(a: &Args, file: &std::path::Path) -> anyhow::Result<i32> {
     let n = webview::sources::play(
         order.iter().filter_map(|m| {
             let c = rec.channels.get(&m.channel)?;
+            let of = c
+                .topic
+                .strip_prefix("hipponav/")
+                .and_then(|t| t.split('/').next());
+            if of.is_some_and(|r| r != robot) {
+                return None;
+            }
             Some((m.log_time, c.suffix(), m.data.as_slice()))
         }),
         &hub,
