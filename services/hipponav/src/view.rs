@@ -29,9 +29,9 @@ pub struct Args {
     #[arg(long, value_name = "RUN.mcap", conflicts_with = "connect")]
     pub file: Option<PathBuf>,
     /// With --file: playback speed against the recorded wall clock (0.5 = half
-    /// speed; 0 = all at once).
-    #[arg(long, default_value_t = 1.0, requires = "file")]
-    pub speed: f64,
+    /// speed; 0 = all at once) [default: 1].
+    #[arg(long)]
+    pub speed: Option<f64>,
     /// The run's world file (grid size, start, goal, obstacles); a recording
     /// carries its own.
     #[arg(long, required_unless_present = "file")]
@@ -57,6 +57,11 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
     }
     if let Some(f) = &a.file {
         return play_file(&a, f);
+    }
+    if a.speed.is_some() {
+        return Err(runtime::exit::permanent(anyhow::anyhow!(
+            "--speed paces a recording (--file); a live view follows the run as it goes"
+        )));
     }
     let robot = a.robot.as_deref().unwrap_or("r1");
     let (Some(connect), Some(world)) = (&a.connect, &a.world) else {
@@ -94,10 +99,10 @@ fn serve_until_stopped(hub: &Hub) {
 
 /// `--file`: the page fed from a recording, paced by its log times.
 fn play_file(a: &Args, file: &std::path::Path) -> anyhow::Result<i32> {
-    if !(a.speed >= 0.0 && a.speed.is_finite()) {
+    let speed = a.speed.unwrap_or(1.0);
+    if !(speed >= 0.0 && speed.is_finite()) {
         return Err(runtime::exit::permanent(anyhow::anyhow!(
-            "--speed {}: expected a factor ≥ 0 (0 = all at once)",
-            a.speed
+            "--speed {speed}: expected a factor ≥ 0 (0 = all at once)"
         )));
     }
     let rec = record::Recording::open(file).map_err(runtime::exit::permanent)?;
@@ -135,7 +140,7 @@ fn play_file(a: &Args, file: &std::path::Path) -> anyhow::Result<i32> {
         "view of {} ({} messages, {span:.2} s recorded, speed {}): {url} (Ctrl-C ends it)",
         rec.path,
         order.len(),
-        a.speed
+        speed
     );
     let stop = runtime::shutdown::flag();
     let n = webview::sources::play(
@@ -151,7 +156,7 @@ fn play_file(a: &Args, file: &std::path::Path) -> anyhow::Result<i32> {
             Some((m.log_time, c.suffix(), m.data.as_slice()))
         }),
         &hub,
-        a.speed,
+        speed,
         &stop,
     );
     println!("played {n} messages; the page keeps the final state (Ctrl-C ends it)");
