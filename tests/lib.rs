@@ -242,6 +242,26 @@ pub fn sim6x6_launch(out: &Path, tag: &str) -> Command {
     c
 }
 
+/// `hipponav run --world launch/worlds/WORLD --out OUT EXTRA...` (the in-process
+/// run) in the repository; panics with its stderr if it fails.
+pub fn run_in_process(world: &str, out: &Path, extra: &[&std::ffi::OsStr]) {
+    let o = Command::new(bin("hipponav"))
+        .arg("run")
+        .arg("--world")
+        .arg(format!("launch/worlds/{world}"))
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .current_dir(repo())
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "hipponav run {world}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
 /// `hipponav launch -v ARGS` (verbose: the children's lines are streamed, which
 /// the supervisor tests read), stdout and stderr piped.
 pub fn spawn_launch(args: &[&str]) -> Child {

@@ -196,18 +196,7 @@ fn undisturbed_run_passes_its_self_check_and_matches_the_reference() {
     assert_eq!(s["planner_map"], s["swept_map"]);
     // The in-process run (`hipponav run`) writes the same files.
     let inproc = keep_dir("inproc");
-    let o = Command::new(bin("hipponav"))
-        .args([
-            "run",
-            "--world",
-            "launch/worlds/test6x6simple.toml",
-            "--out",
-        ])
-        .arg(&inproc)
-        .current_dir(repo())
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    run_in_process("test6x6simple.toml", &inproc, &[]);
     for f in FILES {
         let a = std::fs::read(inproc.join(f)).unwrap();
         let b = std::fs::read(l.out.join(f)).unwrap();

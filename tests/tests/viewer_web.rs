@@ -532,20 +532,11 @@ fn remote_view_bad_input_is_a_clear_message_not_a_crash() {
 fn a_recording_plays_back_to_the_runs_final_map() {
     let dir = tempfile::tempdir().unwrap();
     let (out, mcap) = (dir.path().join("run"), dir.path().join("run.mcap"));
-    let o = Command::new(bin("hipponav"))
-        .args([
-            "run",
-            "--world",
-            "launch/worlds/test6x6simple.toml",
-            "--out",
-        ])
-        .arg(&out)
-        .arg("--record")
-        .arg(&mcap)
-        .current_dir(repo())
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    run_in_process(
+        "test6x6simple.toml",
+        &out,
+        &["--record".as_ref(), mcap.as_os_str()],
+    );
     let want: Vec<u64> = serde_json::from_str::<Vec<Vec<u64>>>(
         &std::fs::read_to_string(out.join("final_map.txt")).unwrap(),
     )
