@@ -257,6 +257,32 @@ fn rewinds_on_a_dynamic_world_replay_its_events_at_the_same_iterations() {
     let _ = std::fs::remove_dir_all(&base.out);
 }
 
+/// robot-link + robot-emu, a physical robot: it cannot be carried back to a
+/// checkpoint's cell. After a rewind the planner answers the robot commands of
+/// the replayed iterations from its log of what the robot did since that
+/// checkpoint, instead of sending them again. Without that, a kill in an
+/// iteration whose move was made failed the run ("the robot is at cell (3, 1)
+/// but the checkpoint has it at (3, 0)"), and so did any map-store restart
+/// (`hipponav chaos --set robot=robot-link`: 9 of 18 rows failed, now 4).
+#[test]
+fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
+    // No move delay: acks lag and kills land after a move, as in the chaos matrix.
+    const EMU: [&str; 2] = ["robot=robot-link", "sim_move_delay_ms=0"];
+    let base = launch("emubase", &EMU, None);
+    assert!(base.ok, "{}\n{}", base.stdout, base.stderr);
+    for (tag, process) in [("emucore", "spiking-core"), ("emustore", "map-store")] {
+        let l = launch(tag, &EMU, Some((process, 4, kill(libc::SIGKILL))));
+        assert_restarted_and_same_as(&base, process, &l);
+        assert!(
+            l.stderr.contains("answered from its log"),
+            "{process}: no replay from the robot's log\n{}",
+            l.stderr
+        );
+        let _ = std::fs::remove_dir_all(&l.out);
+    }
+    let _ = std::fs::remove_dir_all(&base.out);
+}
+
 #[test]
 fn sigkilled_map_store_loses_no_spike_and_no_update() {
     let l = launch("store", &[], Some(("map-store", 8, kill(libc::SIGKILL))));

@@ -97,6 +97,11 @@ impl MapSink {
         self.acked_cp.clone()
     }
 
+    /// Scans made before the checkpoint a rewind goes to (0: the start).
+    pub fn rewind_target_scans(&self) -> u64 {
+        self.acked_cp.as_ref().map_or(0, |c| c.cp.counts.scans)
+    }
+
     /// A resumed run: the store's checkpoint counts as acknowledged.
     pub fn set_acked(&mut self, c: Consistent) {
         self.acked_cp = Some(c);

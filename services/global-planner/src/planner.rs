@@ -491,6 +491,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
     loop {
         // Restarts noticed anywhere (status), or a store that lost spikes: rewind.
         sink.pump();
+        robot.forget_before(sink.rewind_target_scans());
         let pending = peers.borrow().pending() || sink.rewind_needed;
         if pending {
             if recovery.rewinds >= MAX_REWINDS {

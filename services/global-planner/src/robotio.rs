@@ -29,6 +29,22 @@ pub struct BusRobot {
     confirmed_moves: u64,
     /// A scan sent ahead ([`BusRobot::prefetch_scan`]), for the next `scan`.
     prefetched: Option<Sent>,
+    /// What the robot did since the newest checkpoint a rewind may go to (every
+    /// iteration starts with a scan), so that a rewound physical robot, which
+    /// cannot be carried back, is not asked to do it twice.
+    done: Vec<Done>,
+    /// Scans dropped from the front of `done`.
+    done_scans_before: u64,
+    /// After a rewind: the commands the replayed iterations will give, answered
+    /// from `done` (the robot already carried them out).
+    replay: std::collections::VecDeque<Done>,
+}
+
+/// A command the robot carried out, with what it answered.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Done {
+    Scan([Reading; 3]),
+    Move(Heading),
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -88,7 +104,56 @@ impl BusRobot {
             sent_moves: 0,
             confirmed_moves: 0,
             prefetched: None,
+            done: Vec::new(),
+            done_scans_before: 0,
+            replay: Default::default(),
         })
+    }
+
+    /// A checkpoint after `scans` scans is the oldest a rewind may go to now:
+    /// forget what the robot did before it.
+    pub fn forget_before(&mut self, scans: u64) {
+        if let Some(i) = self.nth_scan(scans) {
+            self.done.drain(..i);
+            self.done_scans_before = scans;
+        }
+    }
+
+    /// Index in `done` of the scan that followed the first `scans` scans (the end
+    /// of `done` if none followed); None if `done` does not reach back that far.
+    fn nth_scan(&self, scans: u64) -> Option<usize> {
+        let k = scans.checked_sub(self.done_scans_before)?;
+        let mut seen = 0;
+        for (i, d) in self.done.iter().enumerate() {
+            if matches!(d, Done::Scan(_)) {
+                if seen == k {
+                    return Some(i);
+                }
+                seen += 1;
+            }
+        }
+        (seen == k).then_some(self.done.len())
+    }
+
+    /// The next command of a replay after a rewind, if one is under way; Err if
+    /// the replayed run asks for something else than what the robot did.
+    fn replayed(
+        &mut self,
+        want: &str,
+        matches: impl Fn(&Done) -> bool,
+    ) -> Result<Option<Done>, NavError> {
+        let Some(d) = self.replay.pop_front() else {
+            return Ok(None);
+        };
+        if !matches(&d) {
+            self.replay.clear();
+            return Err(NavError::Robot(format!(
+                "after the rewind the run asked for {want} where the robot had done {d:?}: \
+                 the replay left the path the physical robot took"
+            )));
+        }
+        self.done.push(d);
+        Ok(Some(d))
     }
 
     /// Moves sent so far (a checkpoint needs those before it confirmed).
@@ -120,13 +185,48 @@ impl BusRobot {
         physical: bool,
     ) -> Result<(), String> {
         if physical {
-            if self.body.cell != cell {
+            // A replay cut short by this rewind: the robot did the rest too.
+            for d in std::mem::take(&mut self.replay) {
+                if let Done::Move(dir) = d {
+                    self.body.cell = dir.step(self.body.cell).unwrap_or(self.body.cell);
+                    self.body.heading = dir;
+                }
+                self.done.push(d);
+            }
+            // What the robot did since the checkpoint is replayed, not done again:
+            // it must lead from the checkpoint's cell to where the robot is.
+            let Some(from) = self.nth_scan(scans) else {
+                // No log back to there (a restarted planner): only if it never moved.
+                if self.body.cell != cell {
+                    return Err(format!(
+                        "the robot is at cell {:?} but the checkpoint has it at {:?}: a physical robot cannot be moved back automatically",
+                        self.body.cell, cell
+                    ));
+                }
+                self.body.heading = heading;
+                // The log starts again here.
+                self.done.clear();
+                self.done_scans_before = scans;
+                return Ok(());
+            };
+            let mut end = cell;
+            for d in &self.done[from..] {
+                if let Done::Move(dir) = d {
+                    end = dir.step(end).unwrap_or(end);
+                }
+            }
+            if end != self.body.cell {
                 return Err(format!(
-                    "the robot is at cell {:?} but the checkpoint has it at {:?}: a physical robot cannot be moved back automatically",
+                    "the robot is at cell {:?} but the checkpoint has it at {:?} and its moves since lead to {end:?}: a physical robot cannot be moved back automatically",
                     self.body.cell, cell
                 ));
             }
-            self.body.heading = heading;
+            self.replay = self.done.drain(from..).collect();
+            tracing::info!(
+                commands = self.replay.len(),
+                "rewind: the robot's commands since the checkpoint are answered from its log"
+            );
+            self.body = Body { cell, heading };
             return Ok(());
         }
         // The reset puts the simulator where it belongs whatever a pending move
@@ -208,6 +308,9 @@ fn reading(r: Reading) -> Reading {
 
 impl RobotIo for BusRobot {
     fn scan(&mut self) -> Result<[Reading; 3], NavError> {
+        if let Some(Done::Scan(r)) = self.replayed("a scan", |d| matches!(d, Done::Scan(_)))? {
+            return Ok(r.map(reading));
+        }
         self.settle()?;
         let peers = self.peers.clone();
         let t = std::time::Instant::now();
@@ -216,10 +319,20 @@ impl RobotIo for BusRobot {
             None => self.client.scan_watching(&mut Restarts(&peers)),
         };
         self.in_requests += t.elapsed();
-        Ok(r.map_err(robot_err)?.map(reading))
+        let r = r.map_err(robot_err)?;
+        if !self.defer_moves {
+            self.done.push(Done::Scan(r));
+        }
+        Ok(r.map(reading))
     }
 
     fn step(&mut self, dir: Heading) -> Result<(), NavError> {
+        let what = format!("a move {}", dir.name());
+        if self.replayed(&what, |d| *d == Done::Move(dir))?.is_some() {
+            self.sent_moves += 1;
+            self.moved(dir);
+            return Ok(());
+        }
         // Not the scan it was sent for: its reading is stale after this move.
         self.drop_prefetched();
         self.settle()?;
@@ -234,6 +347,7 @@ impl RobotIo for BusRobot {
         self.in_requests += t.elapsed();
         r.map_err(robot_err)?;
         self.moved(dir);
+        self.done.push(Done::Move(dir));
         Ok(())
     }
 
