@@ -96,6 +96,18 @@ impl Peers {
             let state = match (beat, prev) {
                 (true, Some((pid, st))) if pid == s.pid => st,
                 (true, _) => ServiceState::Starting,
+                // A process's status comes from more than one publisher (its
+                // skeleton's and its service's), and iceoryx2 orders messages per
+                // publisher only: a Starting after its Ready is the older one. Kept,
+                // it left a restarted robot-sim "starting" for good, and the planner
+                // waited 10 s for it (chaos on dynamic6x6).
+                (false, Some((pid, st)))
+                    if pid == s.pid
+                        && state == ServiceState::Starting
+                        && st != ServiceState::Starting =>
+                {
+                    st
+                }
                 (false, _) => state,
             };
             if beat && prev.is_none() && self.armed {
@@ -165,5 +177,45 @@ impl Peers {
     /// The rewind handled these restarts.
     pub fn take_restarts(&mut self) -> Vec<(String, u32)> {
         std::mem::take(&mut self.restarts)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bus::MemHub;
+
+    #[test]
+    fn a_restarted_process_whose_starting_arrives_after_its_ready_is_ready() {
+        let hub = MemHub::new();
+        let bus = Bus::in_memory("r1", &hub);
+        let st = bus.publisher(topics::STATUS).unwrap();
+        let peers = Peers::open(&bus).unwrap();
+        let say = |pid: u32, state, detail: &str| {
+            let mut s = Status::new("robot-sim", state, detail);
+            s.pid = pid;
+            st.send(&s).unwrap();
+        };
+        say(10, ServiceState::Ready, "first life");
+        peers.borrow_mut().arm();
+        // The restart's messages, from two publishers, received out of order; then
+        // a heartbeat, which carries no state of its own.
+        say(11, ServiceState::Ready, "listening");
+        say(11, ServiceState::Starting, "opening topics");
+        say(11, ServiceState::Running, bus::heartbeat::DETAIL);
+        let mut p = peers.borrow_mut();
+        assert!(p.poll());
+        assert_eq!(p.restarts, vec![("robot-sim".to_string(), 11)]);
+        p.wait_restarted_ready(Duration::from_millis(200))
+            .expect("ready: its Starting was the older message");
+        // A Starting from a new pid is still a restart.
+        drop(p);
+        say(12, ServiceState::Starting, "opening topics");
+        assert!(peers.borrow_mut().poll());
+        let err = peers
+            .borrow_mut()
+            .wait_restarted_ready(Duration::from_millis(50))
+            .unwrap_err();
+        assert!(err.to_string().contains("robot-sim (pid 12)"), "{err}");
     }
 }

@@ -281,7 +281,11 @@ impl Default for BusConfig {
             max_subscribers: 16,
             max_publishers: 32,
             max_nodes: 32,
-            send_timeout: Duration::from_secs(2),
+            // Longer than the launcher's watchdog (3 s in the shipped manifests): a
+            // subscriber that hangs with a full queue is killed and cleaned up
+            // before its publisher gives up. At 2 s a SIGSTOPped map-store made
+            // spiking-core fail the run (chaos, docs/NOTES.md "Restarts beyond sim-6x6").
+            send_timeout: Duration::from_secs(5),
             linger: Duration::from_millis(50),
             connect_wait: Duration::from_millis(50),
             prefix: std::env::var("HIPPONAV_BUS_PREFIX")
