@@ -175,8 +175,9 @@ impl BusRobot {
 
     /// Put the robot at `cell` with its body facing `heading`, `scans` scans into the
     /// run (a rewind). Simulator: a Reset, which also brings its world events back to
-    /// that count. The physical robot cannot be carried back: Err unless it is
-    /// already there.
+    /// that count. The physical robot cannot be carried back: its commands since
+    /// the checkpoint are answered from the log while the replay repeats them; Err
+    /// unless they lead from `cell` to where it is.
     pub fn rewind_to(
         &mut self,
         cell: Cell,
