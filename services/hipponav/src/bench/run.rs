@@ -39,7 +39,7 @@ pub struct Args {
 #[derive(Debug, serde::Serialize)]
 pub struct Row {
     pub world: String,
-    pub mode: &'static str,
+    pub mode: String,
     pub iterations: u64,
     pub ticks: u64,
     pub goal_reached: bool,
@@ -131,7 +131,7 @@ fn in_process_fresh(world: &std::path::Path, compact: bool, i: u32) -> anyhow::R
 /// A row from the runs' times `v` (s): their median and minimum.
 fn row(
     world: &str,
-    mode: &'static str,
+    mode: &str,
     (iterations, ticks, goal_reached): (u64, u64, bool),
     mut v: Vec<f64>,
     sweep_s_median: f64,
@@ -140,7 +140,7 @@ fn row(
     let wall_s_median = median(&mut v);
     Row {
         world: world.to_string(),
-        mode,
+        mode: mode.to_string(),
         iterations,
         ticks,
         goal_reached,
@@ -310,13 +310,7 @@ fn launch_rows(manifests: &[PathBuf], runs: &[Vec<LaunchRun>], suffix: &str) -> 
                 runs.iter().map(|r| r[k].command).collect(),
             ),
         ] {
-            let mode: &'static str = if suffix.is_empty() {
-                mode
-            } else {
-                // A handful of rows per run: leaking the label is simpler than owning it.
-                Box::leak(format!("{mode}{suffix}").into_boxed_str())
-            };
-            rows.push(row(&name, mode, what, v, f64::NAN));
+            rows.push(row(&name, &format!("{mode}{suffix}"), what, v, f64::NAN));
         }
     }
     rows
