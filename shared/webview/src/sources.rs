@@ -99,39 +99,33 @@ pub fn decode_recorded(suffix: &str, payload: &[u8]) -> Option<Input> {
 }
 
 fn to_input(suffix: &str, payload: &[u8], plain: bool) -> Option<Input> {
-    let d =
-        |suffix: &str, payload: &[u8], f: &dyn Fn(&[u8]) -> Result<Input, String>| match f(payload)
-        {
-            Ok(i) => i,
+    fn d<T: for<'de> serde::Deserialize<'de>>(
+        suffix: &str,
+        payload: &[u8],
+        plain: bool,
+        f: impl FnOnce(T) -> Input,
+    ) -> Input {
+        let m = if plain {
+            serde_json::from_slice(payload).map_err(|e| format!("{suffix}: {e}"))
+        } else {
+            decode::<T>(suffix, payload).map_err(|e| e.to_string())
+        };
+        match m {
+            Ok(m) => f(m),
             Err(error) => Input::Bad {
                 topic: suffix.to_string(),
                 error,
             },
-        };
-    fn parse<T: for<'de> serde::Deserialize<'de>>(
-        suffix: &str,
-        payload: &[u8],
-        plain: bool,
-    ) -> Result<T, String> {
-        if plain {
-            serde_json::from_slice(payload).map_err(|e| format!("{suffix}: {e}"))
-        } else {
-            decode::<T>(suffix, payload).map_err(|e| e.to_string())
         }
     }
-    macro_rules! route {
-        ($t:ty, $f:expr) => {
-            d(suffix, payload, &|b| parse::<$t>(suffix, b, plain).map($f))
-        };
-    }
     Some(match suffix {
-        s if s == topics::MAP_UPDATE.suffix => route!(MapUpdate, Input::Map),
-        s if s == topics::ROBOT_POSE.suffix => route!(Pose, Input::Pose),
-        s if s == topics::ROBOT_CMD.suffix => route!(RobotCmd, Input::Cmd),
-        s if s == topics::CORE_SPIKES.suffix => route!(SpikeBatch, Input::Spikes),
-        s if s == topics::CORE_REACHED.suffix => route!(Reached, Input::Reached),
-        s if s == topics::STATUS.suffix => route!(Status, Input::Status),
-        s if s == topics::MAP_CHECKPOINT.suffix => route!(Checkpoint, |c: Checkpoint| {
+        s if s == topics::MAP_UPDATE.suffix => d(s, payload, plain, Input::Map),
+        s if s == topics::ROBOT_POSE.suffix => d(s, payload, plain, Input::Pose),
+        s if s == topics::ROBOT_CMD.suffix => d(s, payload, plain, Input::Cmd),
+        s if s == topics::CORE_SPIKES.suffix => d(s, payload, plain, Input::Spikes),
+        s if s == topics::CORE_REACHED.suffix => d(s, payload, plain, Input::Reached),
+        s if s == topics::STATUS.suffix => d(s, payload, plain, Input::Status),
+        s if s == topics::MAP_CHECKPOINT.suffix => d(s, payload, plain, |c: Checkpoint| {
             Input::Checkpoint(c.json.as_str().into_owned())
         }),
         _ => return None,
