@@ -56,7 +56,14 @@ impl SimRobot {
     /// Right, front, left of the current heading.
     pub fn scan(&mut self) -> [Reading; 3] {
         self.scans += 1;
-        self.apply_events();
+        while let Some(e) = self.world.events.get(self.next_event).copied() {
+            if e.iteration > self.scans {
+                break;
+            }
+            tracing::info!(iteration = e.iteration, cell = ?e.cell, becomes = e.becomes.name(), "world event");
+            self.world.apply(&e);
+            self.next_event += 1;
+        }
         if !self.cfg.scan_delay.is_zero() {
             std::thread::sleep(self.cfg.scan_delay);
         }
@@ -94,18 +101,6 @@ impl SimRobot {
         Ok(())
     }
 
-    /// Apply the events due by the scan count (those of iteration ≤ `scans`).
-    fn apply_events(&mut self) {
-        while let Some(e) = self.world.events.get(self.next_event).copied() {
-            if e.iteration > self.scans {
-                break;
-            }
-            tracing::info!(iteration = e.iteration, cell = ?e.cell, becomes = e.becomes.name(), "world event");
-            self.world.apply(&e);
-            self.next_event += 1;
-        }
-    }
-
     /// Put the robot on a free cell with a heading, `scans` scans into the run: the
     /// world is brought back (or forward) to that count, as if those scans had
     /// been made, so a rewound or restarted simulator sees the events again at
@@ -113,25 +108,22 @@ impl SimRobot {
     /// or outside the grid.
     pub fn reset(&mut self, cell: Cell, heading: Heading, scans: u64) -> Result<(), String> {
         let mut world = self.initial.clone();
-        for e in self
+        let due = self
             .initial
             .events
             .iter()
-            .take_while(|e| e.iteration <= scans)
-        {
+            .take_while(|e| e.iteration <= scans);
+        let mut next_event = 0;
+        for e in due {
             world.apply(e);
+            next_event += 1;
         }
         let what = if !world.grid().contains(cell) {
             "outside"
         } else if world.is_obstacle(cell) {
             "an obstacle"
         } else {
-            self.next_event = self
-                .initial
-                .events
-                .iter()
-                .take_while(|e| e.iteration <= scans)
-                .count();
+            self.next_event = next_event;
             self.world = world;
             self.scans = scans;
             self.cell = cell;
