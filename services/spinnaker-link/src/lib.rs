@@ -133,14 +133,6 @@ mod tests {
     use std::sync::Arc;
     use std::time::Duration;
 
-    #[test]
-    fn the_links_grant_codes_are_the_protocols() {
-        use protocol::grant_flags as g;
-        assert_eq!(crate::link::GRANT_SNAPSHOT, g::SNAPSHOT);
-        assert_eq!(crate::link::GRANT_RESTORE, g::RESTORE);
-        assert_eq!(crate::link::RESTORE_FAILED, g::RESTORE_FAILED);
-    }
-
     /// The whole path over the in-memory bus: planner-side publishes inject + grant,
     /// reads spikes + reached produced by the link from the emulated board.
     #[test]

@@ -38,12 +38,12 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-/// Grant flag: publish a weight snapshot before Reached (`protocol::grant_flags::SNAPSHOT`).
-pub const GRANT_SNAPSHOT: u32 = 1;
-/// Grant flag: rewind to a durable state (`protocol::grant_flags::RESTORE`).
-pub const GRANT_RESTORE: u32 = 8;
-/// `max_late_us` of a refused rewind (`protocol::grant_flags::RESTORE_FAILED`).
-pub const RESTORE_FAILED: u64 = u64::MAX;
+/// Grant flag: publish a weight snapshot before Reached.
+pub const GRANT_SNAPSHOT: u32 = protocol::grant_flags::SNAPSHOT;
+/// Grant flag: rewind to a durable state.
+pub const GRANT_RESTORE: u32 = protocol::grant_flags::RESTORE;
+/// `max_late_us` of a refused rewind.
+pub const RESTORE_FAILED: u64 = protocol::grant_flags::RESTORE_FAILED;
 /// Most neurons per published batch (`protocol::MAX_SPIKES`).
 pub const MAX_BATCH: usize = 64;
 
