@@ -139,7 +139,7 @@ impl BusRobot {
     /// the replayed run asks for something else than what the robot did.
     fn replayed(
         &mut self,
-        want: &str,
+        want: impl FnOnce() -> String,
         matches: impl Fn(&Done) -> bool,
     ) -> Result<Option<Done>, NavError> {
         let Some(d) = self.replay.pop_front() else {
@@ -148,8 +148,9 @@ impl BusRobot {
         if !matches(&d) {
             self.replay.clear();
             return Err(NavError::Robot(format!(
-                "after the rewind the run asked for {want} where the robot had done {d:?}: \
-                 the replay left the path the physical robot took"
+                "after the rewind the run asked for {} where the robot had done {d:?}: \
+                 the replay left the path the physical robot took",
+                want()
             )));
         }
         self.done.push(d);
@@ -309,7 +310,9 @@ fn reading(r: Reading) -> Reading {
 
 impl RobotIo for BusRobot {
     fn scan(&mut self) -> Result<[Reading; 3], NavError> {
-        if let Some(Done::Scan(r)) = self.replayed("a scan", |d| matches!(d, Done::Scan(_)))? {
+        if let Some(Done::Scan(r)) =
+            self.replayed(|| "a scan".into(), |d| matches!(d, Done::Scan(_)))?
+        {
             return Ok(r.map(reading));
         }
         self.settle()?;
@@ -328,8 +331,8 @@ impl RobotIo for BusRobot {
     }
 
     fn step(&mut self, dir: Heading) -> Result<(), NavError> {
-        let what = format!("a move {}", dir.name());
-        if self.replayed(&what, |d| *d == Done::Move(dir))?.is_some() {
+        let want = || format!("a move {}", dir.name());
+        if self.replayed(want, |d| *d == Done::Move(dir))?.is_some() {
             self.sent_moves += 1;
             self.moved(dir);
             return Ok(());
