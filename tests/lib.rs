@@ -242,13 +242,13 @@ pub fn sim6x6_launch(out: &Path, tag: &str) -> Command {
     c
 }
 
-/// `hipponav run --world launch/worlds/WORLD --out OUT EXTRA...` (the in-process
-/// run) in the repository; panics with its stderr if it fails.
+/// `hipponav run --world WORLD --out OUT EXTRA...` (the in-process run; WORLD
+/// relative to the repository) in the repository; panics with its stderr if it fails.
 pub fn run_in_process(world: &str, out: &Path, extra: &[&std::ffi::OsStr]) {
     let o = Command::new(bin("hipponav"))
         .arg("run")
         .arg("--world")
-        .arg(format!("launch/worlds/{world}"))
+        .arg(world)
         .arg("--out")
         .arg(out)
         .args(extra)

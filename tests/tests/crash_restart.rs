@@ -196,7 +196,7 @@ fn undisturbed_run_passes_its_self_check_and_matches_the_reference() {
     assert_eq!(s["planner_map"], s["swept_map"]);
     // The in-process run (`hipponav run`) writes the same files.
     let inproc = keep_dir("inproc");
-    run_in_process("test6x6simple.toml", &inproc, &[]);
+    run_in_process("launch/worlds/test6x6simple.toml", &inproc, &[]);
     for f in FILES {
         let a = std::fs::read(inproc.join(f)).unwrap();
         let b = std::fs::read(l.out.join(f)).unwrap();

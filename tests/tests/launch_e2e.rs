@@ -34,17 +34,7 @@ fn inproc() -> &'static PathBuf {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
         let out = keep_dir("run");
-        let o = Command::new(bin("hipponav"))
-            .args(["run", "--world", WORLD, "--out"])
-            .arg(&out)
-            .current_dir(repo())
-            .output()
-            .unwrap();
-        assert!(
-            o.status.success(),
-            "hipponav run failed: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
+        run_in_process(WORLD, &out, &[]);
         out
     })
 }

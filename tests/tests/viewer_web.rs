@@ -533,7 +533,7 @@ fn a_recording_plays_back_to_the_runs_final_map() {
     let dir = tempfile::tempdir().unwrap();
     let (out, mcap) = (dir.path().join("run"), dir.path().join("run.mcap"));
     run_in_process(
-        "test6x6simple.toml",
+        "launch/worlds/test6x6simple.toml",
         &out,
         &["--record".as_ref(), mcap.as_os_str()],
     );
