@@ -146,11 +146,7 @@ fn play_file(a: &Args, file: &std::path::Path) -> anyhow::Result<i32> {
     let n = webview::sources::play(
         order.iter().filter_map(|m| {
             let c = rec.channels.get(&m.channel)?;
-            let of = c
-                .topic
-                .strip_prefix("hipponav/")
-                .and_then(|t| t.split('/').next());
-            if of.is_some_and(|r| r != robot) {
+            if c.robot().is_some_and(|r| r != robot) {
                 return None;
             }
             Some((m.log_time, c.suffix(), m.data.as_slice()))

@@ -229,6 +229,15 @@ impl ChannelInfo {
         let (_, _, rest) = (it.next(), it.next(), it.next());
         rest.unwrap_or(&self.topic)
     }
+
+    /// The robot of a `hipponav/<robot>/...` topic (None for other topics).
+    pub fn robot(&self) -> Option<&str> {
+        let mut it = self.topic.splitn(3, '/');
+        match (it.next(), it.next()) {
+            (Some("hipponav"), Some(r)) => Some(r),
+            _ => None,
+        }
+    }
 }
 
 #[derive(Debug, Clone)]
