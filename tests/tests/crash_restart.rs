@@ -216,19 +216,59 @@ fn sigkilled_core_comes_back_from_its_journal_with_the_same_outputs() {
     let _ = std::fs::remove_dir_all(&l.out);
 }
 
+/// The planner's recovery record (planner_summary.json).
+fn recovery(l: &Launch) -> serde_json::Value {
+    read_json(&l.out.join("planner_summary.json"))["recovery"].clone()
+}
+
+/// A restarted robot-sim is reset where the robot was, with its scan count, and
+/// given its commands in flight again: no rewind.
+fn assert_reset_without_rewind(l: &Launch) {
+    let r = recovery(l);
+    assert_eq!(r["rewinds"], 0, "{r:#}");
+    assert_eq!(r["robot_resets"], 1, "{r:#}");
+    let log = r["log"][0].as_str().unwrap_or_default();
+    assert!(
+        log.contains("robot-sim restarted") && log.contains("no rewind"),
+        "{r:#}"
+    );
+    assert!(!l.stderr.contains("rewinding"), "{}", l.stderr);
+}
+
 #[test]
-fn sigkilled_robot_sim_is_reset_to_the_checkpoint_pose_with_the_same_outputs() {
+fn sigkilled_robot_sim_is_reset_where_it_was_without_a_rewind() {
     let l = launch("robot", &[], Some(("robot-sim", 8, kill(libc::SIGKILL))));
     assert_restarted_and_same("robot-sim", &l);
+    assert_reset_without_rewind(&l);
     let _ = std::fs::remove_dir_all(&l.out);
+}
+
+/// A SpiNNaker board cannot be rewound, so before robot-sim's restart needed no
+/// rewind, killing the simulated robot ended a board run ("the core has no
+/// durable state"). Now the run goes on to the board run's own outputs.
+#[test]
+fn a_robot_sim_restart_on_a_spinnaker_board_needs_no_rewind() {
+    let base = launch("board-base", &["core=spinnaker-link"], None);
+    assert!(base.ok, "undisturbed board launch failed:\n{}", base.stderr);
+    let l = launch(
+        "board-robot",
+        &["core=spinnaker-link"],
+        Some(("robot-sim", 8, kill(libc::SIGKILL))),
+    );
+    assert_restarted_and_same_as(&base, "robot-sim", &l);
+    assert_reset_without_rewind(&l);
+    for d in [&base.out, &l.out] {
+        let _ = std::fs::remove_dir_all(d);
+    }
 }
 
 /// launch/worlds/dynamic6x6.toml: cells beside the route change at irregular
 /// iterations (2 … 24). A rewind puts the simulator back to the checkpoint's scan
-/// count, so the replayed iterations see the world as the undisturbed run did.
-/// Without that, a rewound robot-sim (or a restarted one, counting from zero) saw
-/// the events at other iterations: `hipponav chaos` on this world gave 4 WRONG
-/// rows (a successful run with another map) for kills of the core and of the robot.
+/// count, so the replayed iterations see the world as the undisturbed run did; a
+/// restarted robot-sim is reset to the scans answered so far. Without the count,
+/// a rewound robot-sim (or a restarted one, counting from zero) saw the events at
+/// other iterations: `hipponav chaos` on this world gave 4 WRONG rows (a
+/// successful run with another map) for kills of the core and of the robot.
 #[test]
 fn rewinds_on_a_dynamic_world_replay_its_events_at_the_same_iterations() {
     const DYNAMIC: &str = "world=launch/worlds/dynamic6x6.toml";
@@ -247,11 +287,15 @@ fn rewinds_on_a_dynamic_world_replay_its_events_at_the_same_iterations() {
         ("dynrobot", "robot-sim", 13),
     ] {
         let l = launch(tag, &[DYNAMIC], Some((process, at, kill(libc::SIGKILL))));
-        assert!(
-            l.stderr.contains("rewinding"),
-            "{process}: the run is rewound"
-        );
         assert_restarted_and_same_as(&base, process, &l);
+        if process == "robot-sim" {
+            assert_reset_without_rewind(&l);
+        } else {
+            assert!(
+                l.stderr.contains("rewinding"),
+                "{process}: the run is rewound"
+            );
+        }
         let _ = std::fs::remove_dir_all(&l.out);
     }
     let _ = std::fs::remove_dir_all(&base.out);

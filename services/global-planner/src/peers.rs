@@ -1,7 +1,9 @@
 //! Who is alive: the planner watches `status` for the processes it depends on. A new
 //! pid for one of them (a Starting / Ready from a process it has not seen, once the run
 //! is under way) is a restart: the planner rewinds the run to its last consistent
-//! checkpoint (see `planner::rewind`). Also carries the map-store's Done / Failed.
+//! checkpoint (see `planner::rewind`), except for the simulated robot, which the
+//! robot client resets to where the robot is instead (`robotio::BusRobot`). Also
+//! carries the map-store's Done / Failed.
 use bus::{Bus, Subscriber};
 use protocol::{topics, ServiceState, Status};
 use std::cell::RefCell;
@@ -11,11 +13,15 @@ use std::time::{Duration, Instant};
 
 pub const MAP_STORE: &str = "map-store";
 
+/// The simulated robot: its whole state is a pose, a scan count and the world
+/// file, all of which the planner knows, so a restart needs no rewind.
+pub const ROBOT_SIM: &str = "robot-sim";
+
 /// Processes whose restart loses state the run depends on.
 pub const WATCHED: [&str; 5] = [
     "spiking-core",
     "spinnaker-link",
-    "robot-sim",
+    ROBOT_SIM,
     "robot-link",
     MAP_STORE,
 ];
@@ -33,6 +39,9 @@ pub struct Peers {
     seen: HashMap<String, (u32, ServiceState)>,
     /// Restarts noticed and not yet handled by a rewind: (service, new pid).
     pub restarts: Vec<(String, u32)>,
+    /// robot-sim restarted (its new pid) and was not reset yet: handled by the
+    /// robot client without a rewind, or by a rewind that comes first.
+    pub sim_restart: Option<u32>,
     /// The map-store restarted since the planner last resent its pending messages.
     pub store_restarted: bool,
     /// The map-store reported Done (outputs written) / Failed.
@@ -47,6 +56,7 @@ impl Peers {
             status: bus.subscriber(topics::STATUS)?,
             seen: HashMap::new(),
             restarts: Vec::new(),
+            sim_restart: None,
             store_restarted: false,
             store_done: None,
             store_failed: None,
@@ -72,7 +82,8 @@ impl Peers {
         self.armed = true;
     }
 
-    /// Handle every queued status message. Returns true if a restart was noticed.
+    /// Handle every queued status message. Returns true if a restart that needs a
+    /// rewind was noticed (not robot-sim's: see [`Peers::sim_restart`]).
     pub fn poll(&mut self) -> bool {
         let before = self.restarts.len();
         while let Ok(Some(s)) = self.status.try_recv() {
@@ -127,7 +138,9 @@ impl Peers {
                     self.store_done = None;
                     self.store_failed = None;
                 }
-                if !self.restarts.iter().any(|(n, p)| *n == name && *p == s.pid) {
+                if name == ROBOT_SIM {
+                    self.sim_restart = Some(s.pid);
+                } else if !self.restarts.iter().any(|(n, p)| *n == name && *p == s.pid) {
                     self.restarts.push((name, s.pid));
                 }
             }
@@ -139,22 +152,62 @@ impl Peers {
         !self.restarts.is_empty()
     }
 
+    /// Has `name` with `pid` reported Ready or Running (its topics are open)?
+    fn is_ready(&self, name: &str, pid: u32) -> bool {
+        matches!(
+            self.seen.get(name),
+            Some((p, ServiceState::Ready | ServiceState::Running | ServiceState::Done))
+                if *p == pid
+        )
+    }
+
+    /// Wait until robot-sim restarted and its new process is ready, up to
+    /// `timeout`; returns its pid, which stays in [`Peers::sim_restart`] until
+    /// taken. Also ends early, with None, when a restart that needs a rewind is
+    /// noticed meanwhile (the rewind resets the robot too).
+    pub fn wait_sim_ready(&mut self, timeout: Duration) -> anyhow::Result<Option<u32>> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            self.poll();
+            if self.pending() {
+                return Ok(None);
+            }
+            if let Some(pid) = self.sim_restart.filter(|&p| self.is_ready(ROBOT_SIM, p)) {
+                return Ok(Some(pid));
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                anyhow::bail!(
+                    "{}",
+                    match self.sim_restart {
+                        Some(pid) => format!(
+                            "{ROBOT_SIM} restarted (pid {pid}) but was not ready within {timeout:?}"
+                        ),
+                        None => format!(
+                            "{ROBOT_SIM} refused a command as restarted, but no restart was seen on status within {timeout:?}"
+                        ),
+                    }
+                );
+            }
+            let _ = bus::wait_any(
+                &[&self.status],
+                (deadline - now).min(Duration::from_millis(50)),
+            );
+        }
+    }
+
     /// Wait until every restarted process reported Ready or Running (its topics are
     /// open), up to `timeout`. Err names who did not come back.
     pub fn wait_restarted_ready(&mut self, timeout: Duration) -> anyhow::Result<()> {
         let deadline = Instant::now() + timeout;
         loop {
             self.poll();
+            let sim = self.sim_restart.map(|p| (ROBOT_SIM.to_string(), p));
             let missing: Vec<String> = self
                 .restarts
                 .iter()
-                .filter(|(n, pid)| {
-                    !matches!(
-                        self.seen.get(n),
-                        Some((p, ServiceState::Ready | ServiceState::Running | ServiceState::Done))
-                            if p == pid
-                    )
-                })
+                .chain(sim.as_ref())
+                .filter(|(n, pid)| !self.is_ready(n, *pid))
                 .map(|(n, pid)| format!("{n} (pid {pid})"))
                 .collect();
             if missing.is_empty() {
@@ -174,9 +227,11 @@ impl Peers {
         }
     }
 
-    /// The rewind handled these restarts.
+    /// The rewind handled these restarts (robot-sim's too: a rewind resets the robot).
     pub fn take_restarts(&mut self) -> Vec<(String, u32)> {
-        std::mem::take(&mut self.restarts)
+        let mut r = std::mem::take(&mut self.restarts);
+        r.extend(self.sim_restart.take().map(|p| (ROBOT_SIM.to_string(), p)));
+        r
     }
 }
 
@@ -204,18 +259,57 @@ mod tests {
         say(11, ServiceState::Starting, "opening topics");
         say(11, ServiceState::Running, bus::heartbeat::DETAIL);
         let mut p = peers.borrow_mut();
-        assert!(p.poll());
-        assert_eq!(p.restarts, vec![("robot-sim".to_string(), 11)]);
+        // robot-sim's restart is the robot client's to handle, not a rewind.
+        assert!(!p.poll());
+        assert!(!p.pending());
+        assert_eq!(p.sim_restart, Some(11));
+        assert_eq!(
+            p.wait_sim_ready(Duration::from_millis(200))
+                .expect("ready: its Starting was the older message"),
+            Some(11)
+        );
         p.wait_restarted_ready(Duration::from_millis(200))
             .expect("ready: its Starting was the older message");
         // A Starting from a new pid is still a restart.
         drop(p);
         say(12, ServiceState::Starting, "opening topics");
-        assert!(peers.borrow_mut().poll());
+        peers.borrow_mut().poll();
+        assert_eq!(peers.borrow().sim_restart, Some(12));
         let err = peers
             .borrow_mut()
             .wait_restarted_ready(Duration::from_millis(50))
             .unwrap_err();
         assert!(err.to_string().contains("robot-sim (pid 12)"), "{err}");
+        // A rewind takes robot-sim's restart with the others (it resets the robot).
+        let taken = peers.borrow_mut().take_restarts();
+        assert_eq!(taken, vec![("robot-sim".to_string(), 12)]);
+        assert_eq!(peers.borrow().sim_restart, None);
+    }
+
+    #[test]
+    fn a_restarted_core_needs_a_rewind_and_ends_a_wait_for_robot_sim() {
+        let hub = MemHub::new();
+        let bus = Bus::in_memory("r1", &hub);
+        let st = bus.publisher(topics::STATUS).unwrap();
+        let peers = Peers::open(&bus).unwrap();
+        let say = |name: &str, pid: u32, state| {
+            let mut s = Status::new(name, state, "");
+            s.pid = pid;
+            st.send(&s).unwrap();
+        };
+        say("spiking-core", 20, ServiceState::Ready);
+        say("robot-sim", 10, ServiceState::Ready);
+        peers.borrow_mut().arm();
+        say("robot-sim", 11, ServiceState::Starting);
+        say("spiking-core", 21, ServiceState::Starting);
+        let mut p = peers.borrow_mut();
+        assert!(p.poll(), "the core's restart needs a rewind");
+        assert!(p.pending());
+        assert_eq!(p.restarts, vec![("spiking-core".to_string(), 21)]);
+        assert_eq!(
+            p.wait_sim_ready(Duration::from_secs(5)).unwrap(),
+            None,
+            "the rewind comes first and resets the robot"
+        );
     }
 }

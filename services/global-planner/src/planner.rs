@@ -253,7 +253,11 @@ fn find_checkpoint(opts: &Options, task: &Task) -> anyhow::Result<Resume> {
 pub struct Recovery {
     /// Rewinds done (after restarts of other processes, or this planner's own).
     pub rewinds: u64,
-    /// Each rewind: who restarted and where the run went back to.
+    /// Restarts of robot-sim handled without a rewind: the new process was reset
+    /// to the robot's pose and scan count and given its commands in flight again.
+    pub robot_resets: u64,
+    /// Each rewind: who restarted and where the run went back to; then each
+    /// robot reset.
     pub log: Vec<String>,
 }
 
@@ -680,6 +684,8 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         }
         break;
     }
+    recovery.robot_resets = robot.sim_resets.len() as u64;
+    recovery.log.append(&mut robot.sim_resets);
     let mut summary = ctl.summary();
     summary.wall_s = t0.elapsed().as_secs_f64();
     let loop_s = loop_s.unwrap_or_default();

@@ -1,11 +1,13 @@
 //! [`nav::RobotIo`] over the bus: the robot command client ([`robot::client`]: seq,
 //! resend, reply matching), abandoning a command when a process restarts, and where
-//! the planner believes the robot is (for rewinds).
+//! the planner believes the robot is (for rewinds). A restarted simulator is reset
+//! to that pose and scan count and given its commands in flight again, without a
+//! rewind ([`BusRobot::recover_sim`]).
 use crate::peers::Shared;
 use bus::{BusError, Subscriber};
 use nav::{Heading, NavError, Reading, RobotIo};
 use protocol::RobotReply;
-use robot::client::{RobotClient, Sent, Watch};
+use robot::client::{ClientError, RobotClient, Sent, Watch};
 use std::time::Duration;
 use vocab::Cell;
 
@@ -38,7 +40,14 @@ pub struct BusRobot {
     /// After a rewind: the commands the replayed iterations will give, answered
     /// from `done` (the robot already carried them out).
     replay: std::collections::VecDeque<Done>,
+    /// Scans answered so far in the run (a simulator's world events follow it).
+    scans: u64,
+    /// Each reset of a restarted simulator without a rewind, for the outcome.
+    pub sim_resets: Vec<String>,
 }
+
+/// Resets of a restarted simulator in a row, for one command, before giving up.
+const MAX_SIM_RESETS: u32 = 5;
 
 /// A command the robot carried out, with what it answered.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -68,8 +77,14 @@ impl Watch for Restarts<'_> {
         bus::wait_any(&[replies, p.subscriber()], timeout).map(|_| ())
     }
     fn abandon(&mut self) -> Option<String> {
-        let restarted = self.0.borrow_mut().poll() || self.0.borrow().pending();
-        restarted.then(|| "a process restarted".to_string())
+        let mut p = self.0.borrow_mut();
+        p.poll();
+        if p.pending() {
+            return Some("a process restarted".to_string());
+        }
+        // Its reply will never come: BusRobot resets the new process and sends again.
+        p.sim_restart
+            .map(|pid| format!("{} restarted (pid {pid})", crate::peers::ROBOT_SIM))
     }
 }
 
@@ -107,7 +122,141 @@ impl BusRobot {
             done: Vec::new(),
             done_scans_before: 0,
             replay: Default::default(),
+            scans: 0,
+            sim_resets: Vec::new(),
         })
+    }
+
+    /// Did `e` come from a restart of robot-sim that this client handles (no
+    /// rewind pending)? A wait abandoned for it, or the new process refusing a
+    /// command that reached it before its Reset.
+    fn sim_restarted(&self, e: &ClientError) -> bool {
+        let p = self.peers.borrow();
+        !p.pending()
+            && match e {
+                ClientError::Abandoned { .. } => p.sim_restart.is_some(),
+                ClientError::Robot { detail, .. } => {
+                    detail.starts_with(robot::service::AWAITING_RESET)
+                }
+                _ => false,
+            }
+    }
+
+    /// Wait for the restarted robot-sim to be ready and take its restart; Err if a
+    /// restart that needs a rewind came meanwhile (the rewind resets the robot).
+    fn await_sim(&mut self) -> Result<u32, NavError> {
+        let mut p = self.peers.borrow_mut();
+        match p.wait_sim_ready(self.client.timeout).map_err(robot_err)? {
+            Some(pid) => {
+                p.sim_restart = None;
+                Ok(pid)
+            }
+            None => Err(NavError::Robot("a process restarted".into())),
+        }
+    }
+
+    /// Reset the simulator to `body` after `scans` scans; a restart of it
+    /// meanwhile is waited for and reset as well.
+    fn reset_sim(&mut self) -> Result<(), NavError> {
+        let Body { cell, heading } = self.body;
+        let scans = u32::try_from(self.scans).map_err(|_| {
+            robot_err(format!(
+                "reset after {} scans: more than a RobotCmd carries",
+                self.scans
+            ))
+        })?;
+        for _ in 0..MAX_SIM_RESETS {
+            let peers = self.peers.clone();
+            match self
+                .client
+                .reset_watching(cell, heading, scans, &mut Restarts(&peers))
+            {
+                Ok(()) => return Ok(()),
+                Err(e) if self.sim_restarted(&e) => {
+                    self.await_sim()?;
+                }
+                Err(e) => return Err(robot_err(format!("reset to {cell:?} {heading}: {e}"))),
+            }
+        }
+        Err(robot_err(format!(
+            "{} restarted {MAX_SIM_RESETS} times during its reset",
+            crate::peers::ROBOT_SIM
+        )))
+    }
+
+    /// robot-sim restarted: put the new process where the old one was (the body
+    /// the confirmed moves lead to, the scans answered) and send it every command
+    /// in flight again, oldest first, with their seqs. The simulator is a function
+    /// of world, pose and scan count, so its answers are the ones the old process
+    /// gave or would have given: the run goes on as if nothing happened, without a
+    /// rewind (which a SpiNNaker board could not do). `current`: the command whose
+    /// wait found the restart (already taken out of `pending` / `prefetched`).
+    fn recover_sim(&mut self, current: Option<&Sent>) -> Result<(), NavError> {
+        let pid = self.await_sim()?;
+        self.reset_sim()?;
+        let mut inflight: Vec<&Sent> = current
+            .into_iter()
+            .chain(self.pending.as_ref().map(|(s, _)| s))
+            .chain(self.prefetched.as_ref())
+            .collect();
+        inflight.sort_by_key(|s| s.seq);
+        inflight.dedup_by_key(|s| s.seq);
+        for s in &inflight {
+            self.client.resend(s).map_err(robot_err)?;
+        }
+        let msg = format!(
+            "{} restarted (pid {pid}): reset to cell {:?} facing {} after {} scans, {} command(s) in flight sent again; no rewind",
+            crate::peers::ROBOT_SIM,
+            self.body.cell,
+            self.body.heading,
+            self.scans,
+            inflight.len()
+        );
+        tracing::warn!("{msg}");
+        self.sim_resets.push(msg);
+        Ok(())
+    }
+
+    /// Before a new command: reset a restarted simulator first.
+    fn recover_if_restarted(&mut self) -> Result<(), NavError> {
+        let restarted = {
+            let mut p = self.peers.borrow_mut();
+            p.poll();
+            !p.pending() && p.sim_restart.is_some()
+        };
+        if restarted {
+            self.recover_sim(None)?;
+        }
+        Ok(())
+    }
+
+    /// A command's reply by `finish` (one of the client's finish_*), through
+    /// restarts of robot-sim ([`BusRobot::recover_sim`]).
+    fn finish_with<R>(
+        &mut self,
+        sent: &Sent,
+        finish: impl Fn(&mut RobotClient, &Sent, &mut dyn Watch) -> Result<R, ClientError>,
+    ) -> Result<R, NavError> {
+        for _ in 0..MAX_SIM_RESETS {
+            let peers = self.peers.clone();
+            match finish(&mut self.client, sent, &mut Restarts(&peers)) {
+                Err(e) if self.sim_restarted(&e) => self.recover_sim(Some(sent))?,
+                r => return r.map_err(robot_err),
+            }
+        }
+        Err(robot_err(format!(
+            "{} restarted {MAX_SIM_RESETS} times during one command",
+            crate::peers::ROBOT_SIM
+        )))
+    }
+
+    /// Send a new command (a restarted simulator is reset first).
+    fn send(&mut self, cmd: robot::service::Command) -> Result<Sent, NavError> {
+        self.recover_if_restarted()?;
+        let t = std::time::Instant::now();
+        let sent = self.client.send(cmd);
+        self.in_requests += t.elapsed();
+        sent.map_err(robot_err)
     }
 
     /// A checkpoint after `scans` scans is the oldest a rewind may go to now:
@@ -186,6 +335,7 @@ impl BusRobot {
         scans: u64,
         physical: bool,
     ) -> Result<(), String> {
+        self.scans = scans;
         if physical {
             // A replay cut short by this rewind: the robot did the rest too.
             for d in std::mem::take(&mut self.replay) {
@@ -239,14 +389,8 @@ impl BusRobot {
         }
         self.confirmed_moves = self.sent_moves;
         self.drop_prefetched();
-        let scans = u32::try_from(scans)
-            .map_err(|_| format!("reset after {scans} scans: more than a RobotCmd carries"))?;
-        let peers = self.peers.clone();
-        self.client
-            .reset_watching(cell, heading, scans, &mut Restarts(&peers))
-            .map_err(|e| format!("reset to {cell:?} {heading}: {e}"))?;
         self.body = Body { cell, heading };
-        Ok(())
+        self.reset_sim().map_err(|e| e.to_string())
     }
 
     /// The next command is a scan (the planner knows: every step starts with
@@ -258,10 +402,7 @@ impl BusRobot {
             return Ok(());
         }
         self.send_unsent()?;
-        let t = std::time::Instant::now();
-        let sent = self.client.send(robot::service::Command::Scan);
-        self.in_requests += t.elapsed();
-        self.prefetched = Some(sent.map_err(robot_err)?);
+        self.prefetched = Some(self.send(robot::service::Command::Scan)?);
         Ok(())
     }
 
@@ -269,10 +410,7 @@ impl BusRobot {
         let Some(dir) = self.unsent.take() else {
             return Ok(());
         };
-        let t = std::time::Instant::now();
-        let sent = self.client.send(robot::service::Command::Move(dir));
-        self.in_requests += t.elapsed();
-        self.pending = Some((sent.map_err(robot_err)?, dir));
+        self.pending = Some((self.send(robot::service::Command::Move(dir))?, dir));
         Ok(())
     }
 
@@ -313,17 +451,19 @@ impl RobotIo for BusRobot {
         if let Some(Done::Scan(r)) =
             self.replayed(|| "a scan".into(), |d| matches!(d, Done::Scan(_)))?
         {
+            self.scans += 1;
             return Ok(r.map(reading));
         }
         self.settle()?;
-        let peers = self.peers.clone();
-        let t = std::time::Instant::now();
-        let r = match self.prefetched.take() {
-            Some(s) => self.client.finish_scan(&s, &mut Restarts(&peers)),
-            None => self.client.scan_watching(&mut Restarts(&peers)),
+        let sent = match self.prefetched.take() {
+            Some(s) => s,
+            None => self.send(robot::service::Command::Scan)?,
         };
+        let t = std::time::Instant::now();
+        let r = self.finish_with(&sent, RobotClient::finish_scan);
         self.in_requests += t.elapsed();
-        let r = r.map_err(robot_err)?;
+        let r = r?;
+        self.scans += 1;
         if !self.defer_moves {
             self.done.push(Done::Scan(r));
         }
@@ -345,11 +485,11 @@ impl RobotIo for BusRobot {
             self.unsent = Some(dir);
             return Ok(());
         }
+        let sent = self.send(robot::service::Command::Move(dir))?;
         let t = std::time::Instant::now();
-        let peers = self.peers.clone();
-        let r = self.client.step_watching(dir, &mut Restarts(&peers));
+        let r = self.finish_with(&sent, RobotClient::finish_step);
         self.in_requests += t.elapsed();
-        r.map_err(robot_err)?;
+        r?;
         self.moved(dir);
         self.done.push(Done::Move(dir));
         Ok(())
@@ -360,11 +500,10 @@ impl RobotIo for BusRobot {
         let Some((sent, dir)) = self.pending.take() else {
             return Ok(());
         };
-        let peers = self.peers.clone();
         let t = std::time::Instant::now();
-        let r = self.client.finish_step(&sent, &mut Restarts(&peers));
+        let r = self.finish_with(&sent, RobotClient::finish_step);
         self.in_requests += t.elapsed();
-        r.map_err(robot_err)?;
+        r?;
         self.moved(dir);
         Ok(())
     }

@@ -29,7 +29,7 @@ fn robot(bus: Bus, w: &Path, stop: Arc<AtomicBool>) -> JoinHandle<()> {
             move_delay: Duration::ZERO,
             scan_delay: Duration::ZERO,
         };
-        let mut core = robot::service::Core::new(robot::service::SimBackend(
+        let mut core = robot::service::Core::new(robot::service::SimBackend::new(
             robot::sim::SimRobot::new(world, cfg),
         ));
         let opts = robot::service::ServeOptions {

@@ -53,7 +53,13 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
         scan_delay: Duration::from_millis(a.scan_delay_ms),
     };
     let bus = svc.bus()?;
-    let mut core = Core::new(SimBackend(SimRobot::new(world, cfg)));
+    let robot = SimRobot::new(world, cfg);
+    // Restarted within a run: the planner says where the robot is (a Reset).
+    let backend = match runtime::service::Start::of_env() {
+        runtime::service::Start::Restart(_) => SimBackend::restarted(robot),
+        _ => SimBackend::new(robot),
+    };
+    let mut core = Core::new(backend);
     let opts = ServeOptions {
         service: SERVICE.into(),
         detail,

@@ -159,6 +159,17 @@ impl RobotClient {
         Ok(sent)
     }
 
+    /// Send a command again with its seq, as in flight again: to a restarted robot
+    /// service, whose reply cache is empty (not counted as a re-send after a
+    /// timeout).
+    pub fn resend(&mut self, sent: &Sent) -> Result<(), ClientError> {
+        self.cmds.send(&sent.msg)?;
+        if !self.open.contains(&sent.seq) {
+            self.open.push(sent.seq);
+        }
+        Ok(())
+    }
+
     /// Give up on a command sent: its reply, if one comes, is ignored.
     pub fn forget(&mut self, sent: &Sent) {
         self.open.retain(|&s| s != sent.seq);

@@ -94,6 +94,11 @@ pub enum Outcome {
 pub trait Backend {
     fn execute(&mut self, cmd: Command) -> Result<Outcome, String>;
     fn pose(&self) -> (Cell, Heading);
+    /// Why `cmd` cannot be executed now, if so: refused without being executed or
+    /// kept for duplicates, so the same seq runs once the backend is ready.
+    fn not_ready(&self, _cmd: &Command) -> Option<String> {
+        None
+    }
     /// Link health (physical link only).
     fn health(&self) -> Option<&Health> {
         None
@@ -181,25 +186,64 @@ impl Backend for LinkBackend {
 }
 
 /// The simulated grid robot.
-pub struct SimBackend(pub SimRobot);
+pub struct SimBackend {
+    robot: SimRobot,
+    /// Restarted by the launcher: where the robot is and how far the world's
+    /// events are is only known to the planner, so every command but a Reset is
+    /// refused until one comes ([`AWAITING_RESET`]). A command resent to the new
+    /// process before the planner noticed the restart would otherwise run from the
+    /// world's start cell.
+    awaiting_reset: bool,
+}
+
+/// Start of the detail of the error reply of a restarted simulator that has not
+/// been reset yet ([`SimBackend::restarted`]).
+pub const AWAITING_RESET: &str = "robot-sim restarted: pose unknown until a Reset";
+
+impl SimBackend {
+    pub fn new(robot: SimRobot) -> SimBackend {
+        SimBackend {
+            robot,
+            awaiting_reset: false,
+        }
+    }
+    /// A simulator started again within a run: it refuses commands until a Reset.
+    pub fn restarted(robot: SimRobot) -> SimBackend {
+        SimBackend {
+            robot,
+            awaiting_reset: true,
+        }
+    }
+}
 
 impl Backend for SimBackend {
+    fn not_ready(&self, cmd: &Command) -> Option<String> {
+        (self.awaiting_reset && !matches!(cmd, Command::Reset { .. })).then(|| {
+            format!(
+                "{AWAITING_RESET} (sent by the planner); {} refused",
+                describe(*cmd)
+            )
+        })
+    }
     fn execute(&mut self, cmd: Command) -> Result<Outcome, String> {
         match cmd {
-            Command::Move(d) => self.0.step(d).map(|_| Outcome::MoveDone),
-            Command::Scan => Ok(Outcome::Scan(self.0.scan())),
+            Command::Move(d) => self.robot.step(d).map(|_| Outcome::MoveDone),
+            Command::Scan => Ok(Outcome::Scan(self.robot.scan())),
             Command::Reset {
                 cell,
                 heading,
                 scans,
-            } => self
-                .0
-                .reset(cell, heading, u64::from(scans))
-                .map(|_| Outcome::Reset),
+            } => {
+                let r = self.robot.reset(cell, heading, u64::from(scans));
+                if r.is_ok() {
+                    self.awaiting_reset = false;
+                }
+                r.map(|_| Outcome::Reset)
+            }
         }
     }
     fn pose(&self) -> (Cell, Heading) {
-        self.0.pose()
+        self.robot.pose()
     }
 }
 
@@ -332,6 +376,18 @@ impl<B: Backend> Core<B> {
             tracing::warn!("{msg}");
             return Handled {
                 reply: error_reply(seq, &msg),
+                executed: false,
+                pose: None,
+                log: None,
+            };
+        }
+        if let Some(why) = Command::decode(cmd)
+            .ok()
+            .and_then(|c| self.backend.not_ready(&c))
+        {
+            tracing::warn!(seq, "{why}");
+            return Handled {
+                reply: error_reply(seq, &why),
                 executed: false,
                 pose: None,
                 log: None,
@@ -534,5 +590,46 @@ mod tests {
         json.as_object_mut().unwrap().remove("scans");
         let old: RobotCmd = serde_json::from_value(json).unwrap();
         assert_eq!(Command::decode(&old).unwrap(), reset(0));
+    }
+
+    #[test]
+    fn a_restarted_simulator_refuses_commands_until_a_reset_and_keeps_no_refusal() {
+        use crate::sim::{SimConfig, SimRobot};
+        let w =
+            vocab::World::parse("grid = \"\"\"\n..S.\n....\n..#.\nG...\n\"\"\"", "d", "d").unwrap();
+        let mut core = Core::new(SimBackend::restarted(SimRobot::new(
+            w,
+            SimConfig::default(),
+        )));
+        // A move resent to the new process before the planner saw the restart: had
+        // it run, it would have started from the world's S (2, 0).
+        let mv = Command::Move(Heading::Down).encode(5);
+        let h = core.handle(&mv);
+        assert_eq!(h.reply.kind().unwrap(), ReplyKind::Error);
+        assert!(
+            h.reply.detail.as_str().starts_with(AWAITING_RESET),
+            "{:?}",
+            h.reply.detail
+        );
+        assert!(!h.executed && h.pose.is_none());
+        assert_eq!(core.backend().pose(), ((2, 0), Heading::Down));
+        let r = core.handle(
+            &Command::Reset {
+                cell: (1, 1),
+                heading: Heading::Right,
+                scans: 3,
+            }
+            .encode(6),
+        );
+        assert_eq!(r.reply.kind().unwrap(), ReplyKind::MoveDone);
+        // The refusal was not kept: the same seq now runs, from the reset pose.
+        let h = core.handle(&mv);
+        assert_eq!(h.reply.kind().unwrap(), ReplyKind::MoveDone);
+        assert!(h.executed);
+        assert_eq!(core.backend().pose(), ((1, 2), Heading::Down));
+        // A first start needs no reset.
+        let w = vocab::World::parse("grid = \"\"\"\n..S.\n...G\n\"\"\"", "d", "d").unwrap();
+        let mut first = Core::new(SimBackend::new(SimRobot::new(w, SimConfig::default())));
+        assert!(first.handle(&Command::Scan.encode(1)).executed);
     }
 }

@@ -92,7 +92,7 @@ fn run_script<B: Backend + Send + 'static>(
 fn robot_sim_service_is_idempotent_by_seq() {
     let w = World::parse(DEMO, "demo", "demo").unwrap();
     let out = run_script(
-        SimBackend(SimRobot::new(w, SimConfig::default())),
+        SimBackend::new(SimRobot::new(w, SimConfig::default())),
         "robot-sim",
     );
     let free = Reading::Free.code();
@@ -144,7 +144,7 @@ fn serve_demo(hub: &MemHub) -> (Arc<AtomicBool>, std::thread::JoinHandle<()>) {
     let svc_bus = Bus::in_memory("r1", hub);
     let s2 = stop.clone();
     let th = std::thread::spawn(move || {
-        let mut core = Core::new(SimBackend(SimRobot::new(w, SimConfig::default())));
+        let mut core = Core::new(SimBackend::new(SimRobot::new(w, SimConfig::default())));
         let opts = ServeOptions {
             service: "robot-sim".into(),
             detail: "test".into(),
