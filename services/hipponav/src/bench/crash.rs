@@ -76,6 +76,11 @@ fn launch(
     let exe = std::env::current_exe()?;
     let mut cmd = Command::new(exe);
     cmd.arg("launch").arg(manifest).arg("--out").arg(out);
+    if kill.is_some() {
+        // The kill and the cost read the planner's `iteration=` lines, which the
+        // launcher relays from a ready process only with -v.
+        cmd.arg("-v");
+    }
     cmd.args(["--set", "process.zenoh-bridge.disabled=true"]);
     for s in sets {
         cmd.args(["--set", s]);
@@ -258,8 +263,9 @@ pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
     );
     // 3. Restart cost per process.
     let _ = writeln!(t, "\nRestart cost (SIGKILL at iteration 8 → the planner's next iteration; restart backoff 200 ms included), median of 3:\n");
-    let _ = writeln!(t, "| process | restart cost s (median) | runs ok |");
-    let _ = writeln!(t, "|---|---|---|");
+    // "measured": runs whose kill fired and whose planner went on afterwards.
+    let _ = writeln!(t, "| process | restart cost s (median) | runs ok | measured |");
+    let _ = writeln!(t, "|---|---|---|---|");
     for p in ["spiking-core", "robot-sim", "map-store", "global-planner"] {
         let mut v = Vec::new();
         let mut ok = 0;
@@ -275,7 +281,8 @@ pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
                 v.push(c);
             }
         }
-        let _ = writeln!(t, "| {p} | {:.3} | {ok}/3 |", median(&mut v));
+        let n = v.len();
+        let _ = writeln!(t, "| {p} | {:.3} | {ok}/3 | {n}/3 |", median(&mut v));
         eprintln!("bench crash: restart {p} done");
     }
     println!("{t}");
