@@ -264,7 +264,10 @@ pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
     // 3. Restart cost per process.
     let _ = writeln!(t, "\nRestart cost (SIGKILL at iteration 8 → the planner's next iteration; restart backoff 200 ms included), median of 3:\n");
     // "measured": runs whose kill fired and whose planner went on afterwards.
-    let _ = writeln!(t, "| process | restart cost s (median) | runs ok | measured |");
+    let _ = writeln!(
+        t,
+        "| process | restart cost s (median) | runs ok | measured |"
+    );
     let _ = writeln!(t, "|---|---|---|---|");
     for p in ["spiking-core", "robot-sim", "map-store", "global-planner"] {
         let mut v = Vec::new();
