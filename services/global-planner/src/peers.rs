@@ -240,17 +240,23 @@ mod tests {
     use super::*;
     use bus::MemHub;
 
-    #[test]
-    fn a_restarted_process_whose_starting_arrives_after_its_ready_is_ready() {
+    /// Peers on an in-memory bus, and a way to publish a process's status.
+    fn board() -> (Shared, impl Fn(&str, u32, ServiceState, &str), MemHub) {
         let hub = MemHub::new();
         let bus = Bus::in_memory("r1", &hub);
         let st = bus.publisher(topics::STATUS).unwrap();
-        let peers = Peers::open(&bus).unwrap();
-        let say = |pid: u32, state, detail: &str| {
-            let mut s = Status::new("robot-sim", state, detail);
+        let say = move |name: &str, pid: u32, state, detail: &str| {
+            let mut s = Status::new(name, state, detail);
             s.pid = pid;
             st.send(&s).unwrap();
         };
+        (Peers::open(&bus).unwrap(), say, hub)
+    }
+
+    #[test]
+    fn a_restarted_process_whose_starting_arrives_after_its_ready_is_ready() {
+        let (peers, say_as, _hub) = board();
+        let say = |pid, state, detail: &str| say_as("robot-sim", pid, state, detail);
         say(10, ServiceState::Ready, "first life");
         peers.borrow_mut().arm();
         // The restart's messages, from two publishers, received out of order; then
@@ -288,15 +294,8 @@ mod tests {
 
     #[test]
     fn a_restarted_core_needs_a_rewind_and_ends_a_wait_for_robot_sim() {
-        let hub = MemHub::new();
-        let bus = Bus::in_memory("r1", &hub);
-        let st = bus.publisher(topics::STATUS).unwrap();
-        let peers = Peers::open(&bus).unwrap();
-        let say = |name: &str, pid: u32, state| {
-            let mut s = Status::new(name, state, "");
-            s.pid = pid;
-            st.send(&s).unwrap();
-        };
+        let (peers, say_as, _hub) = board();
+        let say = |name, pid, state| say_as(name, pid, state, "");
         say("spiking-core", 20, ServiceState::Ready);
         say("robot-sim", 10, ServiceState::Ready);
         peers.borrow_mut().arm();
