@@ -243,20 +243,29 @@ fn sigkilled_robot_sim_is_reset_where_it_was_without_a_rewind() {
     let _ = std::fs::remove_dir_all(&l.out);
 }
 
-/// A SpiNNaker board cannot be rewound, so before robot-sim's restart needed no
-/// rewind, killing the simulated robot ended a board run ("the core has no
+/// A SpiNNaker board cannot be rewound, so before robot-sim's and the map-store's
+/// restarts needed no rewind, killing either ended a board run ("the core has no
 /// durable state"). Now the run goes on to the board run's own outputs.
 #[test]
-fn a_robot_sim_restart_on_a_spinnaker_board_needs_no_rewind() {
-    let base = launch("board-base", &["core=spinnaker-link"], None);
+fn robot_sim_and_map_store_restarts_on_a_spinnaker_board_need_no_rewind() {
+    const BOARD: &str = "core=spinnaker-link";
+    let base = launch("board-base", &[BOARD], None);
     assert!(base.ok, "undisturbed board launch failed:\n{}", base.stderr);
     let l = launch(
         "board-robot",
-        &["core=spinnaker-link"],
+        &[BOARD],
         Some(("robot-sim", 8, kill(libc::SIGKILL))),
     );
     assert_restarted_and_same_as(&base, "robot-sim", &l);
     assert_reset_without_rewind(&l);
+    let _ = std::fs::remove_dir_all(&l.out);
+    let l = launch(
+        "board-store",
+        &[BOARD],
+        Some(("map-store", 8, kill(libc::SIGKILL))),
+    );
+    assert_restarted_and_same_as(&base, "map-store", &l);
+    assert_replayed_without_rewind(&l);
     for d in [&base.out, &l.out] {
         let _ = std::fs::remove_dir_all(d);
     }
@@ -331,7 +340,21 @@ fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
 fn sigkilled_map_store_loses_no_spike_and_no_update() {
     let l = launch("store", &[], Some(("map-store", 8, kill(libc::SIGKILL))));
     assert_restarted_and_same("map-store", &l);
+    assert_replayed_without_rewind(&l);
     let _ = std::fs::remove_dir_all(&l.out);
+}
+
+/// A restarted map-store is sent the spike batches it missed on map/replay: no rewind.
+fn assert_replayed_without_rewind(l: &Launch) {
+    let r = recovery(l);
+    assert_eq!(r["rewinds"], 0, "{r:#}");
+    assert_eq!(r["store_replays"], 1, "{r:#}");
+    let log = r["log"][0].as_str().unwrap_or_default();
+    assert!(
+        log.contains("map-store restarted") && log.contains("map/replay"),
+        "{r:#}"
+    );
+    assert!(!l.stderr.contains("rewinding"), "{}", l.stderr);
 }
 
 #[test]

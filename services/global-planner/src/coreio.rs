@@ -32,6 +32,10 @@ pub struct BusCore {
     ahead: std::collections::VecDeque<(u64, u64)>,
     /// Answers to grants sent ahead, not yet taken ([`BusCore::answered`]).
     answered: Vec<u64>,
+    /// Every spike batch received since the newest checkpoint the map-store
+    /// acknowledged ([`BusCore::forget_spikes_before`]): what a restarted store
+    /// missed is in here ([`BusCore::replay`]).
+    log: Vec<SpikeBatch>,
 }
 
 /// How often a grant's wait drains the spike queue at the latest (the queue
@@ -70,6 +74,7 @@ impl BusCore {
             in_grants: Duration::ZERO,
             ahead: Default::default(),
             answered: Vec::new(),
+            log: Vec::new(),
         })
     }
 
@@ -198,9 +203,38 @@ impl BusCore {
         }
     }
 
-    fn forward(&mut self, sink: &mut dyn FnMut(Spike)) -> Result<(), NavError> {
-        self.buf.clear();
+    /// Move the queued spike batches to `buf` (the next [`BusCore::forward`] hands
+    /// them on) and to the log.
+    pub fn take_spikes(&mut self) -> Result<(), NavError> {
+        let from = self.buf.len();
         self.spikes.drain_into(&mut self.buf).map_err(core_err)?;
+        self.log.extend_from_slice(&self.buf[from..]);
+        Ok(())
+    }
+
+    /// The map-store acknowledged a checkpoint at `tick`: the spikes before it
+    /// are committed, a replay starts there.
+    pub fn forget_spikes_before(&mut self, tick: u64) {
+        if self.log.first().is_some_and(|b| b.tick < tick) {
+            self.log.retain(|b| b.tick >= tick);
+        }
+    }
+
+    /// Send a restarted map-store every logged spike batch (the queue taken
+    /// first: batches the core published before the store subscribed may still
+    /// wait there), then the end marker with their count; returns the count.
+    pub fn replay(&mut self, to: &Publisher<SpikeBatch>) -> Result<u64, NavError> {
+        self.take_spikes()?;
+        for b in &self.log {
+            to.send(b).map_err(core_err)?;
+        }
+        let n = self.log.len() as u64;
+        to.send(&SpikeBatch::replay_end(n)).map_err(core_err)?;
+        Ok(n)
+    }
+
+    fn forward(&mut self, sink: &mut dyn FnMut(Spike)) -> Result<(), NavError> {
+        self.take_spikes()?;
         self.batches += self.buf.len() as u64;
         for b in &self.buf {
             let pop = match b.population() {
@@ -219,6 +253,7 @@ impl BusCore {
                 });
             }
         }
+        self.buf.clear();
         Ok(())
     }
 
@@ -234,9 +269,12 @@ impl BusCore {
     /// restarted core may subscribe after the first try. Err(Ok(msg)): the core has no
     /// such state (it is lost); Err(Err(e)): no answer.
     pub fn restore(&mut self, next: u64) -> Result<(), Result<String, NavError>> {
-        // Answers to grants sent before the rewind are stale.
+        // Answers to grants sent before the rewind are stale, and so are their spikes:
+        // the core publishes everything from `next` on again.
         self.ahead.clear();
         self.answered.clear();
+        self.buf.clear();
+        self.log.retain(|b| b.tick < next);
         let deadline = Instant::now() + self.timeout;
         loop {
             self.seq += 1;

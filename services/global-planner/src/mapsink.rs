@@ -1,12 +1,13 @@
 //! The planner's side of the durable map: every learn becomes a `map/update`, every
 //! iteration boundary a `map/checkpoint`; both are kept until the map-store's
 //! `map/ack` and resent (after `resend_every`, or at once when the map-store
-//! announces a (re)start on `status`).
+//! announces a (re)start on `status`). A restarted map-store is also given the
+//! core's spike batches it missed, on `map/replay` ([`MapSink::replay_due`]).
 use crate::peers::Shared;
 use bus::{Bus, Publisher, Subscriber};
 use nav::controller::IterationReport;
 use nav::{Heading, Observer};
-use protocol::{topics, Checkpoint, MapAck, MapUpdate};
+use protocol::{topics, Checkpoint, MapAck, MapUpdate, SpikeBatch};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
@@ -21,21 +22,24 @@ pub struct Consistent {
     pub cp: nav::Checkpoint,
 }
 
-/// Waiting was cut short: a process restarted and the run must rewind.
+/// Waiting was cut short: a process restarted, and the run must rewind or give a
+/// restarted map-store what it missed.
 #[derive(Debug)]
-pub struct RewindNeeded;
+pub struct RestartNoticed;
 
-impl std::fmt::Display for RewindNeeded {
+impl std::fmt::Display for RestartNoticed {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("a process restarted: rewinding to the last consistent checkpoint")
+        f.write_str("a process restarted")
     }
 }
 
-impl std::error::Error for RewindNeeded {}
+impl std::error::Error for RestartNoticed {}
 
 pub struct MapSink {
     upd: Publisher<MapUpdate>,
     cp: Publisher<Checkpoint>,
+    /// To a restarted map-store: the spike batches it missed ([`MapSink::replay_due`]).
+    pub replay: Publisher<SpikeBatch>,
     acks: Subscriber<MapAck>,
     peers: Shared,
     pub next_update: u64,
@@ -57,9 +61,11 @@ pub struct MapSink {
     /// The newest checkpoint the map-store acknowledged (its spikes and updates are
     /// committed with it): where a rewind goes.
     acked_cp: Option<Consistent>,
-    /// The map-store restarted: checkpoint acks no longer prove the spikes before them
-    /// are stored (some were published while it was down) until the run rewound.
-    pub rewind_needed: bool,
+    /// The map-store restarted and misses the spikes published while it was down:
+    /// the planner sends them on `map/replay` once it is ready. A restarted store
+    /// acknowledges no checkpoint before the replay's end, so acks stay proof that
+    /// the spikes before a checkpoint are stored.
+    pub replay_due: bool,
 }
 
 impl MapSink {
@@ -75,6 +81,7 @@ impl MapSink {
             peers,
             upd: bus.publisher(topics::MAP_UPDATE)?,
             cp: bus.publisher(topics::MAP_CHECKPOINT)?,
+            replay: bus.publisher(topics::MAP_REPLAY)?,
             next_update: first_update.max(1),
             next_checkpoint: first_checkpoint.max(1),
             unacked: BTreeMap::new(),
@@ -88,7 +95,7 @@ impl MapSink {
             iterations: Vec::new(),
             published: BTreeMap::new(),
             acked_cp: None,
-            rewind_needed: false,
+            replay_due: false,
         })
     }
 
@@ -100,6 +107,28 @@ impl MapSink {
     /// Scans made before the checkpoint a rewind goes to (0: the start).
     pub fn rewind_target_scans(&self) -> u64 {
         self.acked_cp.as_ref().map_or(0, |c| c.cp.counts.scans)
+    }
+
+    /// The tick of the checkpoint a rewind goes to (0: the start): every spike
+    /// before it is committed by the map-store.
+    pub fn rewind_target_tick(&self) -> u64 {
+        self.acked_cp.as_ref().map_or(0, |c| c.cp.tick)
+    }
+
+    /// The end of a replay that sent nothing: after a rewind the core publishes
+    /// everything after the target again, live. A map-store that restarted
+    /// meanwhile waits for this before it acknowledges checkpoints again.
+    pub fn replay_nothing(&mut self) {
+        if let Err(e) = self.replay.send(&SpikeBatch::replay_end(0)) {
+            tracing::warn!(error = %e, "map/replay end not sent");
+        }
+        self.replay_due = false;
+    }
+
+    /// A replay was sent: resend what is unacknowledged after it.
+    pub fn replayed(&mut self) {
+        self.replay_due = false;
+        self.resend_all();
     }
 
     /// A resumed run: the store's checkpoint counts as acknowledged.
@@ -121,9 +150,9 @@ impl MapSink {
         self.published.retain(|&seq, _| seq < next_cp);
         self.next_update = last_update + 1;
         self.next_checkpoint = next_cp;
-        self.rewind_needed = false;
         self.store_done = None;
         self.store_failed = None;
+        self.replay_nothing();
         // The store may have missed what is still unacknowledged.
         self.resend_all();
     }
@@ -249,7 +278,7 @@ impl MapSink {
             r
         };
         if restart {
-            self.rewind_needed = true;
+            self.replay_due = true;
             self.store_done = None;
         }
         while let Ok(Some(a)) = self.acks.try_recv() {
@@ -264,13 +293,11 @@ impl MapSink {
                         self.pending_cp = None;
                         self.acked += 1;
                     }
-                    if !self.rewind_needed {
-                        if let Some(c) = self.published.get(&a.seq).cloned() {
-                            if self.acked_cp.as_ref().is_none_or(|x| x.seq < c.seq) {
-                                self.acked_cp = Some(c);
-                            }
-                            self.published.retain(|&s, _| s > a.seq);
+                    if let Some(c) = self.published.get(&a.seq).cloned() {
+                        if self.acked_cp.as_ref().is_none_or(|x| x.seq < c.seq) {
+                            self.acked_cp = Some(c);
                         }
+                        self.published.retain(|&s, _| s > a.seq);
                     }
                 }
                 k => tracing::warn!(kind = k, seq = a.seq, "map/ack of unknown kind ignored"),
@@ -304,8 +331,8 @@ impl MapSink {
             if let Some(f) = &self.store_failed {
                 anyhow::bail!("map-store failed: {f}");
             }
-            if self.rewind_needed || self.peers.borrow().pending() {
-                return Err(RewindNeeded.into());
+            if self.replay_due || self.peers.borrow().pending() {
+                return Err(RestartNoticed.into());
             }
             if self.unacked() == 0 && (!need_done || self.store_done.is_some()) {
                 return Ok(());

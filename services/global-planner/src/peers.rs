@@ -2,8 +2,9 @@
 //! pid for one of them (a Starting / Ready from a process it has not seen, once the run
 //! is under way) is a restart: the planner rewinds the run to its last consistent
 //! checkpoint (see `planner::rewind`), except for the simulated robot, which the
-//! robot client resets to where the robot is instead (`robotio::BusRobot`). Also
-//! carries the map-store's Done / Failed.
+//! robot client resets to where the robot is instead (`robotio::BusRobot`), and
+//! the map-store, which is given the spikes it missed instead (`planner::run`).
+//! Also carries the map-store's Done / Failed.
 use bus::{Bus, Subscriber};
 use protocol::{topics, ServiceState, Status};
 use std::cell::RefCell;
@@ -42,6 +43,9 @@ pub struct Peers {
     /// robot-sim restarted (its new pid) and was not reset yet: handled by the
     /// robot client without a rewind, or by a rewind that comes first.
     pub sim_restart: Option<u32>,
+    /// The map-store restarted (its new pid) and was not given the spikes it
+    /// missed yet: by a replay on `map/replay`, or by a rewind that comes first.
+    pub store_restart: Option<u32>,
     /// The map-store restarted since the planner last resent its pending messages.
     pub store_restarted: bool,
     /// The map-store reported Done (outputs written) / Failed.
@@ -57,6 +61,7 @@ impl Peers {
             seen: HashMap::new(),
             restarts: Vec::new(),
             sim_restart: None,
+            store_restart: None,
             store_restarted: false,
             store_done: None,
             store_failed: None,
@@ -140,6 +145,8 @@ impl Peers {
                 }
                 if name == ROBOT_SIM {
                     self.sim_restart = Some(s.pid);
+                } else if name == MAP_STORE {
+                    self.store_restart = Some(s.pid);
                 } else if !self.restarts.iter().any(|(n, p)| *n == name && *p == s.pid) {
                     self.restarts.push((name, s.pid));
                 }
@@ -166,25 +173,38 @@ impl Peers {
     /// taken. Also ends early, with None, when a restart that needs a rewind is
     /// noticed meanwhile (the rewind resets the robot too).
     pub fn wait_sim_ready(&mut self, timeout: Duration) -> anyhow::Result<Option<u32>> {
+        self.wait_ready(ROBOT_SIM, |p| p.sim_restart, timeout)
+    }
+
+    /// [`Peers::wait_sim_ready`] for the map-store ([`Peers::store_restart`]).
+    pub fn wait_store_ready(&mut self, timeout: Duration) -> anyhow::Result<Option<u32>> {
+        self.wait_ready(MAP_STORE, |p| p.store_restart, timeout)
+    }
+
+    fn wait_ready(
+        &mut self,
+        name: &str,
+        restart: fn(&Peers) -> Option<u32>,
+        timeout: Duration,
+    ) -> anyhow::Result<Option<u32>> {
         let deadline = Instant::now() + timeout;
         loop {
             self.poll();
             if self.pending() {
                 return Ok(None);
             }
-            if let Some(pid) = self.sim_restart.filter(|&p| self.is_ready(ROBOT_SIM, p)) {
+            if let Some(pid) = restart(self).filter(|&p| self.is_ready(name, p)) {
                 return Ok(Some(pid));
             }
             let now = Instant::now();
             if now >= deadline {
                 anyhow::bail!(
                     "{}",
-                    match self.sim_restart {
-                        Some(pid) => format!(
-                            "{ROBOT_SIM} restarted (pid {pid}) but was not ready within {timeout:?}"
-                        ),
+                    match restart(self) {
+                        Some(pid) =>
+                            format!("{name} restarted (pid {pid}) but was not ready within {timeout:?}"),
                         None => format!(
-                            "{ROBOT_SIM} refused a command as restarted, but no restart was seen on status within {timeout:?}"
+                            "{name} acted as restarted, but no restart was seen on status within {timeout:?}"
                         ),
                     }
                 );
@@ -203,10 +223,12 @@ impl Peers {
         loop {
             self.poll();
             let sim = self.sim_restart.map(|p| (ROBOT_SIM.to_string(), p));
+            let store = self.store_restart.map(|p| (MAP_STORE.to_string(), p));
             let missing: Vec<String> = self
                 .restarts
                 .iter()
                 .chain(sim.as_ref())
+                .chain(store.as_ref())
                 .filter(|(n, pid)| !self.is_ready(n, *pid))
                 .map(|(n, pid)| format!("{n} (pid {pid})"))
                 .collect();
@@ -227,10 +249,16 @@ impl Peers {
         }
     }
 
-    /// The rewind handled these restarts (robot-sim's too: a rewind resets the robot).
+    /// The rewind handled these restarts (robot-sim's and the map-store's too: a
+    /// rewind resets the robot and publishes everything after its target again).
     pub fn take_restarts(&mut self) -> Vec<(String, u32)> {
         let mut r = std::mem::take(&mut self.restarts);
         r.extend(self.sim_restart.take().map(|p| (ROBOT_SIM.to_string(), p)));
+        r.extend(
+            self.store_restart
+                .take()
+                .map(|p| (MAP_STORE.to_string(), p)),
+        );
         r
     }
 }

@@ -1,7 +1,7 @@
 //! The planner process logic: handshake, resume, the controller loop, the final
 //! snapshot, waiting for the map-store's outputs.
 use crate::coreio::BusCore;
-use crate::mapsink::{Consistent, MapSink, RewindNeeded};
+use crate::mapsink::{Consistent, MapSink, RestartNoticed};
 use crate::peers::Peers;
 use crate::robotio::BusRobot;
 use anyhow::Context;
@@ -256,6 +256,9 @@ pub struct Recovery {
     /// Restarts of robot-sim handled without a rewind: the new process was reset
     /// to the robot's pose and scan count and given its commands in flight again.
     pub robot_resets: u64,
+    /// Restarts of the map-store handled without a rewind: the new process was
+    /// sent the core's spike batches since its last acknowledged checkpoint.
+    pub store_replays: u64,
     /// Each rewind: who restarted and where the run went back to; then each
     /// robot reset.
     pub log: Vec<String>,
@@ -493,10 +496,35 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
     let startup_s = (loop_t0 - t0).as_secs_f64();
     let mut loop_s = None;
     loop {
-        // Restarts noticed anywhere (status), or a store that lost spikes: rewind.
+        // Restarts noticed anywhere (status): rewind, except for robot-sim (the robot
+        // client resets it) and the map-store (given what it missed, below).
         sink.pump();
         robot.forget_before(sink.rewind_target_scans());
-        let pending = peers.borrow().pending() || sink.rewind_needed;
+        core.forget_spikes_before(sink.rewind_target_tick());
+        if sink.replay_due && opts.use_store {
+            // The restarted store's subscribers are open once it is ready; spikes the
+            // core published before are in the log or still queued here.
+            let ready = peers.borrow_mut().wait_store_ready(opts.startup_timeout)?;
+            if let Some(pid) = ready {
+                let n = match core.replay(&sink.replay) {
+                    Ok(n) => n,
+                    Err(_) if peers.borrow().pending() => continue,
+                    Err(e) => return Err(anyhow::anyhow!(e).context("replay to the map-store")),
+                };
+                peers.borrow_mut().store_restart = None;
+                sink.replayed();
+                // The final snapshot may have gone by while it was down.
+                snapshots_requested = false;
+                let msg = format!(
+                    "map-store restarted (pid {pid}): sent it the {n} spike batches since tick {} on map/replay; no rewind",
+                    sink.rewind_target_tick()
+                );
+                tracing::warn!("{msg}");
+                recovery.store_replays += 1;
+                recovery.log.push(msg);
+            }
+        }
+        let pending = peers.borrow().pending();
         if pending {
             if recovery.rewinds >= MAX_REWINDS {
                 return Err(Fatal(format!("{MAX_REWINDS} rewinds: giving up")).into());
@@ -545,7 +573,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             let it = ctl.checkpoint().iteration;
             if stop.load(Ordering::Relaxed) || opts.stop_after.is_some_and(|n| it >= n) {
                 if let Err(e) = release(&mut held, true, &mut core, &mut robot, &mut sink) {
-                    if peers.borrow().pending() || sink.rewind_needed {
+                    if peers.borrow().pending() {
                         continue;
                     }
                     return Err(anyhow::anyhow!(e).context("checkpoint"));
@@ -571,7 +599,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                 // final grants, which the map-store finishes the run on.
                 .and_then(|()| release(&mut held, ctl.done(), &mut core, &mut robot, &mut sink));
             if let Err(e) = r {
-                if peers.borrow().pending() || sink.rewind_needed {
+                if peers.borrow().pending() {
                     tracing::warn!(error = %e, "step abandoned for a rewind");
                     continue;
                 }
@@ -613,7 +641,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                         robot.prefetch_scan()
                     });
                 if let Err(e) = r {
-                    if peers.borrow().pending() || sink.rewind_needed {
+                    if peers.borrow().pending() {
                         continue;
                     }
                     return Err(anyhow::anyhow!(e).context("checkpoint"));
@@ -622,7 +650,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             }
             // Checkpoints go out in order.
             if let Err(e) = release(&mut held, true, &mut core, &mut robot, &mut sink) {
-                if peers.borrow().pending() || sink.rewind_needed {
+                if peers.borrow().pending() {
                     continue;
                 }
                 return Err(anyhow::anyhow!(e).context("checkpoint"));
@@ -630,7 +658,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             if flags != 0 || ctl.ungranted().is_some() {
                 let r = core.grant(cp.tick.saturating_sub(1), flags, &mut |s| sink.spike(&s));
                 if let Err(e) = r {
-                    if peers.borrow().pending() || sink.rewind_needed {
+                    if peers.borrow().pending() {
                         continue;
                     }
                     return Err(anyhow::anyhow!(e).context("checkpoint"));
@@ -639,7 +667,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             }
             // The checkpoint has the robot where the last move took it: confirmed first.
             if let Err(e) = robot.settle() {
-                if peers.borrow().pending() || sink.rewind_needed {
+                if peers.borrow().pending() {
                     continue;
                 }
                 status(&st, ServiceState::Failed, &e.to_string());
@@ -655,7 +683,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         if !snapshots_requested {
             let flags = protocol::grant_flags::SNAPSHOT | protocol::grant_flags::CHECKPOINT;
             if let Err(e) = core.grant(last, flags, &mut |_| {}) {
-                if peers.borrow().pending() || sink.rewind_needed {
+                if peers.borrow().pending() {
                     continue;
                 }
                 return Err(anyhow::anyhow!(e).context("final snapshot"));
@@ -665,7 +693,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         if opts.use_store {
             match sink.wait_settled(true, opts.final_timeout) {
                 Ok(()) => {}
-                Err(e) if e.downcast_ref::<RewindNeeded>().is_some() => continue,
+                Err(e) if e.downcast_ref::<RestartNoticed>().is_some() => continue,
                 Err(e) => {
                     if let Some(f) = &sink.store_failed {
                         return Err(Fatal(format!("map-store failed: {f}")).into());

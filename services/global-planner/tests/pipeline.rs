@@ -106,6 +106,7 @@ fn start(hub: &MemHub, w: &World, world_file: &Path, db: &Path, out: &Path) -> S
             exit_when_done: true,
             lockstep: true,
             initial_map: None,
+            awaiting_replay: false,
         },
     )
     .unwrap();

@@ -21,6 +21,7 @@ fn store(hub: &MemHub, db: &Path, out: PathBuf) -> MapStore {
         exit_when_done: true,
         lockstep: true,
         initial_map: None,
+        awaiting_replay: false,
     };
     MapStore::open(
         &Bus::in_memory("r1", hub),
@@ -31,9 +32,10 @@ fn store(hub: &MemHub, db: &Path, out: PathBuf) -> MapStore {
     .unwrap()
 }
 
-/// What a map-store restart must not lose: every update it committed. (The planner's
-/// answer to a restart is a rewind to the last acknowledged checkpoint, which needs a
-/// new pid to notice: tests/tests/crash_restart.rs kills a real map-store.)
+/// What a map-store restart must not lose: every update it committed. (The spikes it
+/// missed are replayed by the planner, which needs a new pid to notice the restart:
+/// tests/tests/crash_restart.rs kills a real map-store; the store's side of the
+/// replay is in services/map-store/tests/replay.rs.)
 #[test]
 fn a_restarted_map_store_keeps_what_it_committed_and_dedups_by_seq() {
     let dir = tempfile::tempdir().unwrap();

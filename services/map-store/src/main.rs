@@ -130,6 +130,11 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
         exit_when_done: !a.stay,
         lockstep: a.clock == Clock::Lockstep,
         initial_map,
+        // Restarted by the launcher: the planner replays what this store missed.
+        awaiting_replay: matches!(
+            runtime::service::Start::of_env(),
+            runtime::service::Start::Restart(_)
+        ),
     };
     // The Zenoh queryable first: MapStore::open announces Status `ready`.
     let world_name = world.clone();

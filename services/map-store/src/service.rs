@@ -30,6 +30,11 @@ pub struct Options {
     /// docs/wavefront.md#a-shared-map): cells the map log never mentions are expected
     /// to keep it. None: a fresh memory (all unexplored).
     pub initial_map: Option<Vec<u8>>,
+    /// Restarted within a run (by the launcher): spike batches the core published
+    /// while this store was down come from the planner on `map/replay`. Until the
+    /// replay's end, checkpoints are held, not committed or acknowledged, and the
+    /// run is not finished: a committed checkpoint must imply its spikes are.
+    pub awaiting_replay: bool,
 }
 
 /// End-of-run self-check: the memory sweep against the map log (the last
@@ -111,6 +116,13 @@ pub struct MapStore {
     weights: Subscriber<WeightChunk>,
     poses: Subscriber<Pose>,
     spikes: Option<Subscriber<SpikeBatch>>,
+    /// `map/replay` (with `spikes`): the planner's copy of what this store missed.
+    replay: Option<Subscriber<SpikeBatch>>,
+    /// Waiting for the end of a replay ([`Options::awaiting_replay`]), with the
+    /// newest checkpoint held meanwhile and the batches replayed so far.
+    awaiting_replay: bool,
+    held: Option<Box<Checkpoint>>,
+    replayed: u64,
     ack: Publisher<MapAck>,
     status: Publisher<Status>,
     /// Spikes received but not committed yet (committed every poll and before every
@@ -144,16 +156,24 @@ impl MapStore {
         // The planner starts beside this process and begins the run once map/update
         // and map/checkpoint have a subscriber: open everything else before them,
         // or the first spikes, weights and poses would go by unrecorded.
-        let spikes = if opts.record_spikes {
-            Some(bus.subscriber(topics::CORE_SPIKES).map_err(be)?)
+        let (spikes, replay) = if opts.record_spikes {
+            (
+                Some(bus.subscriber(topics::CORE_SPIKES).map_err(be)?),
+                Some(bus.subscriber(topics::MAP_REPLAY).map_err(be)?),
+            )
         } else {
-            None
+            (None, None)
         };
+        let awaiting_replay = opts.awaiting_replay && opts.record_spikes;
         let weights = bus.subscriber(topics::CORE_WEIGHTS).map_err(be)?;
         let poses = bus.subscriber(topics::ROBOT_POSE).map_err(be)?;
         let checkpoints = bus.subscriber(topics::MAP_CHECKPOINT).map_err(be)?;
         let ms = MapStore {
             spikes,
+            replay,
+            awaiting_replay,
+            held: None,
+            replayed: 0,
             weights,
             poses,
             checkpoints,
@@ -229,9 +249,10 @@ impl MapStore {
     /// [`MapStore::poll`]'s work inside its group: (messages handled, whether the
     /// run may be finished).
     fn poll_queued(&mut self) -> anyhow::Result<(usize, bool)> {
-        let mut n = self.drain_spikes()?;
-        n += self.drain_updates()?;
         let mut check_finish = false;
+        let mut n = self.drain_replay(&mut check_finish)?;
+        n += self.drain_spikes()?;
+        n += self.drain_updates()?;
         while let Some(c) = self.checkpoints.try_recv().map_err(be)? {
             n += 1;
             // Every spike, map update and pose up to the checkpoint was published
@@ -241,11 +262,17 @@ impl MapStore {
             n += self.drain_spikes()?;
             n += self.drain_updates()?;
             n += self.drain_poses()?;
-            if self.store.apply_checkpoint(&c)? {
-                self.stats.checkpoints += 1;
+            if self.awaiting_replay {
+                // Its spikes may be in the replay still to come.
+                if self.held.as_ref().is_none_or(|h| h.seq <= c.seq) {
+                    self.held = Some(Box::new(c));
+                }
+                continue;
             }
-            self.ack(c.seq, 2);
-            check_finish = true;
+            check_finish |= self.commit_checkpoint(&c)?;
+        }
+        if self.awaiting_replay {
+            n += self.drain_replay(&mut check_finish)?;
         }
         n += self.drain_poses()?;
         while let Some(c) = self.weights.try_recv().map_err(be)? {
@@ -273,6 +300,66 @@ impl MapStore {
             n += self.drain_spikes()? + self.drain_updates()? + self.drain_poses()?;
         }
         Ok((n, check_finish))
+    }
+
+    /// Commit a checkpoint and acknowledge it (after the group's commit).
+    fn commit_checkpoint(&mut self, c: &Checkpoint) -> anyhow::Result<bool> {
+        if self.store.apply_checkpoint(c)? {
+            self.stats.checkpoints += 1;
+        }
+        self.ack(c.seq, 2);
+        Ok(true)
+    }
+
+    /// Record every queued batch of a replay; at its end (with as many batches
+    /// as it says were sent) the store stops waiting for it and commits the
+    /// checkpoint it held (`check_finish` then set). Returns the number of
+    /// messages handled.
+    fn drain_replay(&mut self, check_finish: &mut bool) -> anyhow::Result<usize> {
+        let Some(r) = &self.replay else {
+            return Ok(0);
+        };
+        let mut n = 0;
+        while let Some(b) = r.try_recv().map_err(be)? {
+            n += 1;
+            if b.is_replay_end() {
+                if b.tick != self.replayed {
+                    anyhow::bail!(
+                        "map/replay: the planner sent {} spike batches, {} arrived: spikes published while this store was down are lost",
+                        b.tick,
+                        self.replayed
+                    );
+                }
+                if self.awaiting_replay {
+                    tracing::info!(
+                        batches = self.replayed,
+                        "replay of the spikes missed while down complete"
+                    );
+                }
+                self.awaiting_replay = false;
+                self.replayed = 0;
+                continue;
+            }
+            self.replayed += 1;
+            if matches!(
+                b.population(),
+                Ok(Population::Il | Population::Ol | Population::PpcOut)
+            ) {
+                for &neuron in b.neurons.as_slice() {
+                    self.recorded.push((b.tick, b.population, neuron));
+                }
+            }
+        }
+        if !self.recorded.is_empty() {
+            self.stats.spikes += self.store.add_spikes(&self.recorded)?;
+            self.recorded.clear();
+        }
+        if !self.awaiting_replay {
+            if let Some(c) = self.held.take() {
+                *check_finish |= self.commit_checkpoint(&c)?;
+            }
+        }
+        Ok(n)
     }
 
     /// Apply every queued map update and acknowledge it.
@@ -340,6 +427,9 @@ impl MapStore {
     /// The run is over when the newest checkpoint is terminal and a complete snapshot
     /// was taken at or after its tick.
     fn try_finish(&mut self) -> anyhow::Result<()> {
+        if self.awaiting_replay {
+            return Ok(());
+        }
         let Some(row) = self.store.latest_checkpoint()? else {
             return Ok(());
         };

@@ -129,6 +129,18 @@ impl SpikeBatch {
         self.neurons.clear();
         self.neurons.extend_from_slice(neurons)
     }
+    /// The end of a replay on `map/replay`: `tick` holds how many batches the
+    /// replay sent before it ([`REPLAY_END`]).
+    pub fn replay_end(batches: u64) -> Self {
+        Self {
+            tick: batches,
+            population: REPLAY_END,
+            neurons: FixedVec::new(),
+        }
+    }
+    pub fn is_replay_end(&self) -> bool {
+        self.population == REPLAY_END
+    }
     pub fn population(&self) -> Result<Population, DecodeError> {
         Population::from_code(self.population).ok_or(DecodeError {
             message: "SpikeBatch",
@@ -138,6 +150,11 @@ impl SpikeBatch {
         })
     }
 }
+
+/// `SpikeBatch::population` of the batch that ends a replay on `map/replay`
+/// (planner → a restarted map-store: the core's spike batches it missed, then
+/// this marker; docs/architecture.md#durability-and-restarts). Never a population.
+pub const REPLAY_END: u32 = u32::MAX;
 
 /// The order in which the core publishes output spikes on `core/spikes`
 /// (docs/architecture.md#lockstep): tick by tick and, within a tick, population
@@ -509,6 +526,9 @@ pub mod topics {
     pub const MAP_UPDATE: Topic<MapUpdate> = Topic::new("map/update");
     pub const MAP_CHECKPOINT: Topic<Checkpoint> = Topic::new("map/checkpoint");
     pub const MAP_ACK: Topic<MapAck> = Topic::new("map/ack");
+    /// The planner's copy of the core's spike batches a restarted map-store missed,
+    /// ended by [`SpikeBatch::replay_end`].
+    pub const MAP_REPLAY: Topic<SpikeBatch> = Topic::new("map/replay");
     pub const STATUS: Topic<Status> = Topic::new("status");
 }
 

@@ -1,0 +1,124 @@
+//! A map-store restarted within a run holds its checkpoints until the planner has
+//! replayed the core's spike batches it missed (`map/replay`): a committed and
+//! acknowledged checkpoint must imply its spikes are stored, or a rewind or the
+//! end of the run would build on a store with holes.
+use bus::{Bus, MemHub};
+use map_store::service::{MapStore, Options};
+use protocol::{topics, Checkpoint, MapAck, Population, SpikeBatch};
+use std::path::Path;
+use store::{Store, Sync};
+
+fn store(hub: &MemHub, db: &Path, out: &Path, restarted: bool) -> MapStore {
+    let f = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/worlds/test6x6simple.toml");
+    let opts = Options {
+        out: out.to_path_buf(),
+        decoder: brain::Decoder::GateLevel,
+        record_spikes: true,
+        exit_when_done: true,
+        lockstep: true,
+        initial_map: None,
+        awaiting_replay: restarted,
+    };
+    MapStore::open(
+        &Bus::in_memory("r1", hub),
+        Store::open(db, Sync::Normal).unwrap(),
+        nav::World::load(&f).unwrap(),
+        opts,
+    )
+    .unwrap()
+}
+
+fn checkpoint(seq: u64, tick: u64) -> Checkpoint {
+    let mut c = Checkpoint {
+        seq,
+        iteration: seq,
+        tick,
+        last_update: 0,
+        json: Default::default(),
+    };
+    c.json.set("{}").unwrap();
+    c
+}
+
+fn batch(tick: u64, neuron: u32) -> SpikeBatch {
+    let mut b = SpikeBatch::new(tick, Population::Ol);
+    b.neurons.push(neuron).unwrap();
+    b
+}
+
+fn acks(sub: &bus::Subscriber<MapAck>) -> Vec<(u64, u8)> {
+    let mut v = Vec::new();
+    while let Some(a) = sub.try_recv().unwrap() {
+        v.push((a.seq, a.kind));
+    }
+    v
+}
+
+#[test]
+fn a_restarted_store_acknowledges_no_checkpoint_before_the_replay_of_its_spikes() {
+    let dir = tempfile::tempdir().unwrap();
+    let hub = MemHub::new();
+    let bus = Bus::in_memory("r1", &hub);
+    let cps = bus.publisher(topics::MAP_CHECKPOINT).unwrap();
+    let live = bus.publisher(topics::CORE_SPIKES).unwrap();
+    let replay = bus.publisher(topics::MAP_REPLAY).unwrap();
+    let ack = bus.subscriber(topics::MAP_ACK).unwrap();
+    let mut ms = store(&hub, &dir.path().join("map.db"), dir.path(), true);
+
+    // Spikes at ticks 10 and 20 went by while it was down; tick 30 arrives live.
+    live.send(&batch(30, 3)).unwrap();
+    cps.send(&checkpoint(4, 31)).unwrap();
+    ms.poll().unwrap();
+    assert!(
+        acks(&ack).is_empty(),
+        "held: its spikes may still be in the replay"
+    );
+    assert!(ms.store.latest_checkpoint().unwrap().is_none());
+
+    // The replay: what it missed (and a duplicate of what it has), then the end.
+    for b in [batch(10, 1), batch(20, 2), batch(30, 3)] {
+        replay.send(&b).unwrap();
+    }
+    replay.send(&SpikeBatch::replay_end(3)).unwrap();
+    ms.poll().unwrap();
+    assert_eq!(acks(&ack), vec![(4, 2)]);
+    assert_eq!(ms.store.latest_checkpoint().unwrap().unwrap().seq, 4);
+    let ol = Population::Ol.code();
+    assert_eq!(
+        ms.store.spikes().unwrap(),
+        vec![(10, ol, 1), (20, ol, 2), (30, ol, 3)]
+    );
+    // From now on checkpoints are acknowledged as they come.
+    cps.send(&checkpoint(5, 41)).unwrap();
+    ms.poll().unwrap();
+    assert_eq!(acks(&ack), vec![(5, 2)]);
+}
+
+#[test]
+fn a_replay_that_lost_batches_fails_the_store_naming_what_is_lost() {
+    let dir = tempfile::tempdir().unwrap();
+    let hub = MemHub::new();
+    let bus = Bus::in_memory("r1", &hub);
+    let replay = bus.publisher(topics::MAP_REPLAY).unwrap();
+    let mut ms = store(&hub, &dir.path().join("map.db"), dir.path(), true);
+    replay.send(&batch(10, 1)).unwrap();
+    replay.send(&SpikeBatch::replay_end(2)).unwrap();
+    let e = ms.poll().unwrap_err().to_string();
+    assert!(
+        e.contains("map/replay") && e.contains("sent 2") && e.contains("1 arrived"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_store_on_its_first_start_does_not_wait_for_a_replay() {
+    let dir = tempfile::tempdir().unwrap();
+    let hub = MemHub::new();
+    let bus = Bus::in_memory("r1", &hub);
+    let cps = bus.publisher(topics::MAP_CHECKPOINT).unwrap();
+    let ack = bus.subscriber(topics::MAP_ACK).unwrap();
+    let mut ms = store(&hub, &dir.path().join("map.db"), dir.path(), false);
+    cps.send(&checkpoint(1, 5)).unwrap();
+    ms.poll().unwrap();
+    assert_eq!(acks(&ack), vec![(1, 2)]);
+}
