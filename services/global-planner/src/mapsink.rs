@@ -331,7 +331,9 @@ impl MapSink {
             if let Some(f) = &self.store_failed {
                 anyhow::bail!("map-store failed: {f}");
             }
-            if self.replay_due || self.peers.borrow().pending() {
+            // A restarted store is given what it missed once it is ready.
+            let replay = self.replay_due && self.peers.borrow().store_ready().is_some();
+            if replay || self.peers.borrow().pending() {
                 return Err(RestartNoticed.into());
             }
             if self.unacked() == 0 && (!need_done || self.store_done.is_some()) {

@@ -168,17 +168,18 @@ impl Peers {
         )
     }
 
+    /// The restarted map-store's pid once it is ready (its topics are open), until
+    /// taken.
+    pub fn store_ready(&self) -> Option<u32> {
+        self.store_restart.filter(|&p| self.is_ready(MAP_STORE, p))
+    }
+
     /// Wait until robot-sim restarted and its new process is ready, up to
     /// `timeout`; returns its pid, which stays in [`Peers::sim_restart`] until
     /// taken. Also ends early, with None, when a restart that needs a rewind is
     /// noticed meanwhile (the rewind resets the robot too).
     pub fn wait_sim_ready(&mut self, timeout: Duration) -> anyhow::Result<Option<u32>> {
         self.wait_ready(ROBOT_SIM, |p| p.sim_restart, timeout)
-    }
-
-    /// [`Peers::wait_sim_ready`] for the map-store ([`Peers::store_restart`]).
-    pub fn wait_store_ready(&mut self, timeout: Duration) -> anyhow::Result<Option<u32>> {
-        self.wait_ready(MAP_STORE, |p| p.store_restart, timeout)
     }
 
     fn wait_ready(

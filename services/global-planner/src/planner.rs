@@ -503,8 +503,9 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         core.forget_spikes_before(sink.rewind_target_tick());
         if sink.replay_due && opts.use_store {
             // The restarted store's subscribers are open once it is ready; spikes the
-            // core published before are in the log or still queued here.
-            let ready = peers.borrow_mut().wait_store_ready(opts.startup_timeout)?;
+            // core published before are in the log or still queued here. Until then
+            // the run goes on (the log grows).
+            let ready = peers.borrow().store_ready();
             if let Some(pid) = ready {
                 let n = match core.replay(&sink.replay) {
                     Ok(n) => n,
