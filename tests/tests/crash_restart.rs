@@ -326,11 +326,16 @@ fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
     for (tag, process) in [("emucore", "spiking-core"), ("emustore", "map-store")] {
         let l = launch(tag, &EMU, Some((process, 4, kill(libc::SIGKILL))));
         assert_restarted_and_same_as(&base, process, &l);
-        assert!(
-            l.stderr.contains("answered from its log"),
-            "{process}: no replay from the robot's log\n{}",
-            l.stderr
-        );
+        if process == "map-store" {
+            // Since the ninth round a store restart needs no rewind at all.
+            assert_replayed_without_rewind(&l);
+        } else {
+            assert!(
+                l.stderr.contains("answered from its log"),
+                "{process}: no replay from the robot's log\n{}",
+                l.stderr
+            );
+        }
         let _ = std::fs::remove_dir_all(&l.out);
     }
     let _ = std::fs::remove_dir_all(&base.out);

@@ -483,6 +483,12 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         }
     };
     peers.borrow_mut().arm();
+    // A map-store the launcher restarted before this point was not seen restart,
+    // and waits for a replay: it missed nothing (the run starts now, or a rewind
+    // above publishes everything after its target again).
+    if opts.use_store {
+        sink.replay_nothing();
+    }
     status(
         &st,
         ServiceState::Running,
