@@ -221,18 +221,24 @@ fn recovery(l: &Launch) -> serde_json::Value {
     read_json(&l.out.join("planner_summary.json"))["recovery"].clone()
 }
 
-/// A restarted robot-sim is reset where the robot was, with its scan count, and
-/// given its commands in flight again: no rewind.
-fn assert_reset_without_rewind(l: &Launch) {
+/// One restart handled without a rewind: `count` (a recovery counter) is 1 and
+/// the recovery log says `process` restarted and `how` it was handled.
+fn assert_recovered_without_rewind(l: &Launch, count: &str, process: &str, how: &str) {
     let r = recovery(l);
     assert_eq!(r["rewinds"], 0, "{r:#}");
-    assert_eq!(r["robot_resets"], 1, "{r:#}");
+    assert_eq!(r[count], 1, "{r:#}");
     let log = r["log"][0].as_str().unwrap_or_default();
     assert!(
-        log.contains("robot-sim restarted") && log.contains("no rewind"),
+        log.contains(&format!("{process} restarted")) && log.contains(how),
         "{r:#}"
     );
     assert!(!l.stderr.contains("rewinding"), "{}", l.stderr);
+}
+
+/// A restarted robot-sim is reset where the robot was, with its scan count, and
+/// given its commands in flight again: no rewind.
+fn assert_reset_without_rewind(l: &Launch) {
+    assert_recovered_without_rewind(l, "robot_resets", "robot-sim", "no rewind");
 }
 
 #[test]
@@ -351,15 +357,7 @@ fn sigkilled_map_store_loses_no_spike_and_no_update() {
 
 /// A restarted map-store is sent the spike batches it missed on map/replay: no rewind.
 fn assert_replayed_without_rewind(l: &Launch) {
-    let r = recovery(l);
-    assert_eq!(r["rewinds"], 0, "{r:#}");
-    assert_eq!(r["store_replays"], 1, "{r:#}");
-    let log = r["log"][0].as_str().unwrap_or_default();
-    assert!(
-        log.contains("map-store restarted") && log.contains("map/replay"),
-        "{r:#}"
-    );
-    assert!(!l.stderr.contains("rewinding"), "{}", l.stderr);
+    assert_recovered_without_rewind(l, "store_replays", "map-store", "map/replay");
 }
 
 #[test]

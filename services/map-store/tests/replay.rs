@@ -28,6 +28,24 @@ fn store(hub: &MemHub, db: &Path, out: &Path, restarted: bool) -> MapStore {
     .unwrap()
 }
 
+/// A map-store on an in-memory bus, and that bus for the test's own ports.
+struct Rig {
+    bus: Bus,
+    ms: MapStore,
+    _dir: tempfile::TempDir,
+}
+
+fn rig(restarted: bool) -> Rig {
+    let dir = tempfile::tempdir().unwrap();
+    let hub = MemHub::new();
+    let ms = store(&hub, &dir.path().join("map.db"), dir.path(), restarted);
+    Rig {
+        bus: Bus::in_memory("r1", &hub),
+        ms,
+        _dir: dir,
+    }
+}
+
 fn checkpoint(seq: u64, tick: u64) -> Checkpoint {
     let mut c = Checkpoint {
         seq,
@@ -56,14 +74,11 @@ fn acks(sub: &bus::Subscriber<MapAck>) -> Vec<(u64, u8)> {
 
 #[test]
 fn a_restarted_store_acknowledges_no_checkpoint_before_the_replay_of_its_spikes() {
-    let dir = tempfile::tempdir().unwrap();
-    let hub = MemHub::new();
-    let bus = Bus::in_memory("r1", &hub);
+    let Rig { bus, mut ms, _dir } = rig(true);
     let cps = bus.publisher(topics::MAP_CHECKPOINT).unwrap();
     let live = bus.publisher(topics::CORE_SPIKES).unwrap();
     let replay = bus.publisher(topics::MAP_REPLAY).unwrap();
     let ack = bus.subscriber(topics::MAP_ACK).unwrap();
-    let mut ms = store(&hub, &dir.path().join("map.db"), dir.path(), true);
 
     // Spikes at ticks 10 and 20 went by while it was down; tick 30 arrives live.
     live.send(&batch(30, 3)).unwrap();
@@ -96,11 +111,8 @@ fn a_restarted_store_acknowledges_no_checkpoint_before_the_replay_of_its_spikes(
 
 #[test]
 fn a_replay_that_lost_batches_fails_the_store_naming_what_is_lost() {
-    let dir = tempfile::tempdir().unwrap();
-    let hub = MemHub::new();
-    let bus = Bus::in_memory("r1", &hub);
+    let Rig { bus, mut ms, _dir } = rig(true);
     let replay = bus.publisher(topics::MAP_REPLAY).unwrap();
-    let mut ms = store(&hub, &dir.path().join("map.db"), dir.path(), true);
     replay.send(&batch(10, 1)).unwrap();
     replay.send(&SpikeBatch::replay_end(2)).unwrap();
     let e = ms.poll().unwrap_err().to_string();
@@ -112,12 +124,9 @@ fn a_replay_that_lost_batches_fails_the_store_naming_what_is_lost() {
 
 #[test]
 fn a_store_on_its_first_start_does_not_wait_for_a_replay() {
-    let dir = tempfile::tempdir().unwrap();
-    let hub = MemHub::new();
-    let bus = Bus::in_memory("r1", &hub);
+    let Rig { bus, mut ms, _dir } = rig(false);
     let cps = bus.publisher(topics::MAP_CHECKPOINT).unwrap();
     let ack = bus.subscriber(topics::MAP_ACK).unwrap();
-    let mut ms = store(&hub, &dir.path().join("map.db"), dir.path(), false);
     cps.send(&checkpoint(1, 5)).unwrap();
     ms.poll().unwrap();
     assert_eq!(acks(&ack), vec![(1, 2)]);
