@@ -241,11 +241,27 @@ fn assert_reset_without_rewind(l: &Launch) {
     assert_recovered_without_rewind(l, "robot_resets", "robot-sim", "no rewind");
 }
 
+/// The robot poses in the run's map.db: how many, and the newest one's cell.
+fn poses(out: &Path) -> (u64, Option<(i32, i32)>) {
+    let db = store::Store::open_read_only(&out.join("map.db"))
+        .unwrap()
+        .expect("map.db");
+    let last = db.last_pose().unwrap().map(|(_, x, y)| (x, y));
+    (db.pose_count().unwrap(), last)
+}
+
 #[test]
 fn sigkilled_robot_sim_is_reset_where_it_was_without_a_rewind() {
     let l = launch("robot", &[], Some(("robot-sim", 8, kill(libc::SIGKILL))));
     assert_restarted_and_same("robot-sim", &l);
     assert_reset_without_rewind(&l);
+    // The new process's poses are stored too: numbered past the old one's, not
+    // dropped as repeats of its seqs. So the trail has every move (and the reset)
+    // and ends where the robot did.
+    let (n, last) = poses(&l.out);
+    let (n0, last0) = poses(&baseline().out);
+    assert_eq!(last, last0);
+    assert!(n > n0, "{n} poses stored, {n0} in the undisturbed run");
     let _ = std::fs::remove_dir_all(&l.out);
 }
 

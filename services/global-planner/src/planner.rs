@@ -169,11 +169,7 @@ pub struct Phases {
 /// reuse the seqs of its previous life: start from the wall clock in µs (a run sends
 /// far fewer commands than µs pass before a restart).
 pub fn fresh_robot_seq() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_micros() as u64)
-        .unwrap_or(1)
-        .max(1)
+    robot::service::clock_seq()
 }
 
 fn status(p: &bus::Publisher<Status>, s: ServiceState, detail: &str) {

@@ -128,6 +128,10 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
     let local = link.local_addr()?;
     let bus = svc.bus()?;
     let mut core = Core::new(LinkBackend::new(link, start, heading));
+    if let runtime::service::Start::Restart(_) = runtime::service::Start::of_env() {
+        // Poses numbered past the old process's (the map-store drops repeated seqs).
+        core = core.poses_after(robot::service::clock_seq());
+    }
     let opts = ServeOptions {
         service: SERVICE.into(),
         detail: format!(

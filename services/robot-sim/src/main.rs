@@ -2,7 +2,7 @@
 //! (`robot/cmd` → `robot/reply`, `robot/pose`, `status`). The logic lives in
 //! `robot::service` / `robot::sim` (tested in-process); this is wiring.
 use clap::Parser;
-use robot::service::{serve, Core, ServeOptions, SimBackend};
+use robot::service::{clock_seq, serve, Core, ServeOptions, SimBackend};
 use robot::sim::{SimConfig, SimRobot};
 use runtime::service::{CommonArgs, Service};
 use std::path::PathBuf;
@@ -54,12 +54,14 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
     };
     let bus = svc.bus()?;
     let robot = SimRobot::new(world, cfg);
-    // Restarted within a run: the planner says where the robot is (a Reset).
-    let backend = match runtime::service::Start::of_env() {
-        runtime::service::Start::Restart(_) => SimBackend::restarted(robot),
-        _ => SimBackend::new(robot),
+    // Restarted within a run: the planner says where the robot is (a Reset), and
+    // the poses are numbered past the old process's.
+    let mut core = match runtime::service::Start::of_env() {
+        runtime::service::Start::Restart(_) => {
+            Core::new(SimBackend::restarted(robot)).poses_after(clock_seq())
+        }
+        _ => Core::new(SimBackend::new(robot)),
     };
-    let mut core = Core::new(backend);
     let opts = ServeOptions {
         service: SERVICE.into(),
         detail,

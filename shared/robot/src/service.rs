@@ -99,6 +99,11 @@ pub trait Backend {
     fn not_ready(&self, _cmd: &Command) -> Option<String> {
         None
     }
+    /// False while [`Backend::pose`] is a placeholder (a restarted simulator before
+    /// its Reset): no pose is published then.
+    fn pose_known(&self) -> bool {
+        true
+    }
     /// Link health (physical link only).
     fn health(&self) -> Option<&Health> {
         None
@@ -225,6 +230,9 @@ impl Backend for SimBackend {
             )
         })
     }
+    fn pose_known(&self) -> bool {
+        !self.awaiting_reset
+    }
     fn execute(&mut self, cmd: Command) -> Result<Outcome, String> {
         match cmd {
             Command::Move(d) => self.robot.step(d).map(|_| Outcome::MoveDone),
@@ -329,6 +337,17 @@ impl<B: Backend> Core<B> {
     pub fn backend_mut(&mut self) -> &mut B {
         &mut self.backend
     }
+    /// Number this process's poses after `seq`: a service restarted within a run
+    /// must not reuse its predecessor's pose seqs, which receivers (the map-store)
+    /// take as repeats and drop.
+    pub fn poses_after(mut self, seq: u64) -> Self {
+        self.pose_seq = seq;
+        self
+    }
+    /// The current pose as a message, unless the backend does not know it yet.
+    pub fn known_pose_msg(&mut self) -> Option<Pose> {
+        self.backend.pose_known().then(|| self.pose_msg())
+    }
     /// The current pose as a message. Its seq grows by one each time the pose
     /// changes (heartbeat repeats carry the same seq, so receivers can dedupe).
     pub fn pose_msg(&mut self) -> Pose {
@@ -394,6 +413,7 @@ impl<B: Backend> Core<B> {
             };
         }
         let before = self.backend.pose();
+        let was_known = self.backend.pose_known();
         let mut log = None;
         let r = match Command::decode(cmd) {
             Err(e) => {
@@ -430,7 +450,10 @@ impl<B: Backend> Core<B> {
                 self.evicted = Some(self.evicted.map_or(old, |e| e.max(old)));
             }
         }
-        let pose = (self.backend.pose() != before).then(|| self.pose_msg());
+        // A Reset makes a placeholder pose known: published even if unchanged.
+        let pose = (self.backend.pose() != before || !was_known)
+            .then(|| self.known_pose_msg())
+            .flatten();
         Handled {
             reply: r,
             executed: true,
@@ -443,6 +466,17 @@ impl<B: Backend> Core<B> {
     pub fn health_msg(&self, seq: u64) -> Option<LinkHealth> {
         self.backend.health().map(|h| h.message(seq))
     }
+}
+
+/// A seq from the wall clock (µs since the Unix epoch, at least 1): larger than
+/// any seq an earlier process of the same run counted up to, so a restarted
+/// process starts its seqs there (robot commands, poses).
+pub fn clock_seq() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(1)
+        .max(1)
 }
 
 /// Options of [`serve`].
@@ -490,7 +524,9 @@ pub fn serve<B: Backend>(
             &opts.detail,
         )),
     );
-    warn_send("pose", poses.send(&core.pose_msg()));
+    if let Some(p) = core.known_pose_msg() {
+        warn_send("pose", poses.send(&p));
+    }
     tracing::info!(robot = bus.robot(), detail = %opts.detail, "{} ready", opts.service);
     let mut last_beat = Instant::now();
     let mut recv_errors = 0u32;
@@ -536,7 +572,9 @@ pub fn serve<B: Backend>(
             last_beat = Instant::now();
             publish_health(core);
             // Late joiners (viewers) get the pose without waiting for a move.
-            warn_send("pose", poses.send(&core.pose_msg()));
+            if let Some(p) = core.known_pose_msg() {
+                warn_send("pose", poses.send(&p));
+            }
         }
     }
     let detail = format!(
@@ -600,7 +638,10 @@ mod tests {
         let mut core = Core::new(SimBackend::restarted(SimRobot::new(
             w,
             SimConfig::default(),
-        )));
+        )))
+        .poses_after(900);
+        // Before its reset it has no pose to publish (a placeholder: the world's S).
+        assert!(core.known_pose_msg().is_none());
         // A move resent to the new process before the planner saw the restart: had
         // it run, it would have started from the world's S (2, 0).
         let mv = Command::Move(Heading::Down).encode(5);
@@ -622,11 +663,15 @@ mod tests {
             .encode(6),
         );
         assert_eq!(r.reply.kind().unwrap(), ReplyKind::MoveDone);
+        // Its pose is known now, and published.
+        assert_eq!(r.pose.map(|p| (p.cell_x, p.cell_y)), Some((1, 1)));
         // The refusal was not kept: the same seq now runs, from the reset pose.
         let h = core.handle(&mv);
         assert_eq!(h.reply.kind().unwrap(), ReplyKind::MoveDone);
         assert!(h.executed);
         assert_eq!(core.backend().pose(), ((1, 2), Heading::Down));
+        // Its poses are numbered after its predecessor's (900 and before).
+        assert_eq!(h.pose.map(|p| p.seq), Some(902));
         // A first start needs no reset.
         let w = vocab::World::parse("grid = \"\"\"\n..S.\n...G\n\"\"\"", "d", "d").unwrap();
         let mut first = Core::new(SimBackend::new(SimRobot::new(w, SimConfig::default())));

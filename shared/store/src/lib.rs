@@ -445,6 +445,26 @@ impl Store {
         Ok(n == 1)
     }
 
+    /// How many robot poses are stored.
+    pub fn pose_count(&self) -> Result<u64> {
+        self.conn
+            .query_row("SELECT count(*) FROM poses", [], |r| r.get::<_, i64>(0))
+            .map(|n| n as u64)
+            .map_err(|e| self.err(e))
+    }
+
+    /// The robot pose with the highest seq: (seq, cell x, cell y), None if none.
+    pub fn last_pose(&self) -> Result<Option<(u64, i32, i32)>> {
+        self.conn
+            .query_row(
+                "SELECT seq, cell_x, cell_y FROM poses ORDER BY seq DESC LIMIT 1",
+                [],
+                |r| Ok((r.get::<_, i64>(0)? as u64, r.get(1)?, r.get(2)?)),
+            )
+            .optional()
+            .map_err(|e| self.err(e))
+    }
+
     /// Store one chunk; when the snapshot is complete, assemble it (one transaction)
     /// and return it.
     pub fn add_weight_chunk(&mut self, c: &WeightChunk) -> Result<Option<Snapshot>> {
