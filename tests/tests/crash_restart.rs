@@ -360,6 +360,21 @@ fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
         }
         let _ = std::fs::remove_dir_all(&l.out);
     }
+    // A restarted robot-link starts its dead reckoning from the world's start cell:
+    // the rewind tells it where the robot is (until then it refuses commands and
+    // publishes no pose), so its poses go on from there.
+    let l = launch(
+        "emulink",
+        &EMU,
+        Some(("robot-link", 4, kill(libc::SIGKILL))),
+    );
+    assert_restarted_and_same_as(&base, "robot-link", &l);
+    assert_eq!(
+        poses(&l.out).1,
+        poses(&base.out).1,
+        "the pose trail ends where the robot did"
+    );
+    let _ = std::fs::remove_dir_all(&l.out);
     let _ = std::fs::remove_dir_all(&base.out);
 }
 

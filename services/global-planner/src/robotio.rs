@@ -359,7 +359,7 @@ impl BusRobot {
                 // The log starts again here.
                 self.done.clear();
                 self.done_scans_before = scans;
-                return Ok(());
+                return self.tell_link(self.body);
             };
             let mut end = cell;
             for d in &self.done[from..] {
@@ -378,8 +378,9 @@ impl BusRobot {
                 commands = self.replay.len(),
                 "rewind: the robot's commands since the checkpoint are answered from its log"
             );
+            let at = self.body;
             self.body = Body { cell, heading };
-            return Ok(());
+            return self.tell_link(at);
         }
         // The reset puts the simulator where it belongs whatever a pending move
         // did; that move's reply, if any, is ignored (another seq).
@@ -391,6 +392,22 @@ impl BusRobot {
         self.drop_prefetched();
         self.body = Body { cell, heading };
         self.reset_sim().map_err(|e| e.to_string())
+    }
+
+    /// A rewind with a physical robot: tell robot-link where the robot is (its
+    /// dead reckoning). A restarted link starts from the world's start cell and
+    /// refuses commands until told; a running one already knows, and the Reset
+    /// changes nothing.
+    fn tell_link(&mut self, at: Body) -> Result<(), String> {
+        let peers = self.peers.clone();
+        self.client
+            .reset_watching(at.cell, at.heading, 0, &mut Restarts(&peers))
+            .map_err(|e| {
+                format!(
+                    "telling robot-link the robot is at {:?} {}: {e}",
+                    at.cell, at.heading
+                )
+            })
     }
 
     /// The next command is a scan (the planner knows: every step starts with

@@ -4,7 +4,7 @@
 use anyhow::Context;
 use clap::Parser;
 use robot::link::{LinkConfig, RobotLink};
-use robot::service::{serve, Core, LinkBackend, ServeOptions};
+use robot::service::{clock_seq, serve, Core, LinkBackend, ServeOptions};
 use runtime::service::{CommonArgs, Service};
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -127,11 +127,15 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
     let link = RobotLink::open(cfg).with_context(|| format!("cannot bind {}", a.bind))?;
     let local = link.local_addr()?;
     let bus = svc.bus()?;
-    let mut core = Core::new(LinkBackend::new(link, start, heading));
-    if let runtime::service::Start::Restart(_) = runtime::service::Start::of_env() {
-        // Poses numbered past the old process's (the map-store drops repeated seqs).
-        core = core.poses_after(robot::service::clock_seq());
-    }
+    // Restarted within a run: the planner's rewind says where the robot is (a
+    // Reset), and the poses are numbered past the old process's (the map-store
+    // drops repeated seqs).
+    let mut core = match runtime::service::Start::of_env() {
+        runtime::service::Start::Restart(_) => {
+            Core::new(LinkBackend::restarted(link, start, heading)).poses_after(clock_seq())
+        }
+        _ => Core::new(LinkBackend::new(link, start, heading)),
+    };
     let opts = ServeOptions {
         service: SERVICE.into(),
         detail: format!(

@@ -134,6 +134,14 @@ impl LinkBackend {
             faulted: None,
         }
     }
+    /// A link started again within a run: where the robot is comes from the
+    /// planner, so it is faulted (refuses all but a Reset) until then.
+    pub fn restarted(link: RobotLink, cell: Cell, heading: Heading) -> LinkBackend {
+        LinkBackend {
+            faulted: Some("robot-link restarted: pose unknown until a Reset".into()),
+            ..LinkBackend::new(link, cell, heading)
+        }
+    }
     pub fn link(&self) -> &RobotLink {
         &self.link
     }
@@ -184,6 +192,10 @@ impl Backend for LinkBackend {
     }
     fn pose(&self) -> (Cell, Heading) {
         (self.cell, self.heading)
+    }
+    /// A faulted link's dead reckoning is not trusted.
+    fn pose_known(&self) -> bool {
+        self.faulted.is_none()
     }
     fn health(&self) -> Option<&Health> {
         Some(self.link.health())
