@@ -36,6 +36,8 @@ pub struct BusCore {
     /// acknowledged ([`BusCore::forget_spikes_before`]): what a restarted store
     /// missed is in here ([`BusCore::replay`]).
     log: Vec<SpikeBatch>,
+    /// Keep `log` (a map-store is in the run): without one it would only grow.
+    pub keep_log: bool,
 }
 
 /// How often a grant's wait drains the spike queue at the latest (the queue
@@ -75,6 +77,7 @@ impl BusCore {
             ahead: Default::default(),
             answered: Vec::new(),
             log: Vec::new(),
+            keep_log: true,
         })
     }
 
@@ -208,7 +211,9 @@ impl BusCore {
     pub fn take_spikes(&mut self) -> Result<(), NavError> {
         let from = self.buf.len();
         self.spikes.drain_into(&mut self.buf).map_err(core_err)?;
-        self.log.extend_from_slice(&self.buf[from..]);
+        if self.keep_log {
+            self.log.extend_from_slice(&self.buf[from..]);
+        }
         Ok(())
     }
 

@@ -179,33 +179,25 @@ impl Peers {
     /// taken. Also ends early, with None, when a restart that needs a rewind is
     /// noticed meanwhile (the rewind resets the robot too).
     pub fn wait_sim_ready(&mut self, timeout: Duration) -> anyhow::Result<Option<u32>> {
-        self.wait_ready(ROBOT_SIM, |p| p.sim_restart, timeout)
-    }
-
-    fn wait_ready(
-        &mut self,
-        name: &str,
-        restart: fn(&Peers) -> Option<u32>,
-        timeout: Duration,
-    ) -> anyhow::Result<Option<u32>> {
         let deadline = Instant::now() + timeout;
         loop {
             self.poll();
             if self.pending() {
                 return Ok(None);
             }
-            if let Some(pid) = restart(self).filter(|&p| self.is_ready(name, p)) {
+            if let Some(pid) = self.sim_restart.filter(|&p| self.is_ready(ROBOT_SIM, p)) {
                 return Ok(Some(pid));
             }
             let now = Instant::now();
             if now >= deadline {
                 anyhow::bail!(
                     "{}",
-                    match restart(self) {
-                        Some(pid) =>
-                            format!("{name} restarted (pid {pid}) but was not ready within {timeout:?}"),
+                    match self.sim_restart {
+                        Some(pid) => format!(
+                            "{ROBOT_SIM} restarted (pid {pid}) but was not ready within {timeout:?}"
+                        ),
                         None => format!(
-                            "{name} acted as restarted, but no restart was seen on status within {timeout:?}"
+                            "{ROBOT_SIM} refused a command as restarted, but no restart was seen on status within {timeout:?}"
                         ),
                     }
                 );

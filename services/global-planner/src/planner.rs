@@ -339,6 +339,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
     let resume = find_checkpoint(opts, &task)?;
     let peers = Peers::open(bus)?;
     let mut core = BusCore::open(bus, opts.core_timeout, peers.clone())?;
+    core.keep_log = opts.use_store;
     let mut robot = BusRobot::open(
         bus,
         opts.robot_timeout,

@@ -269,7 +269,8 @@ impl MapStore {
                 }
                 continue;
             }
-            check_finish |= self.commit_checkpoint(&c)?;
+            self.commit_checkpoint(&c)?;
+            check_finish = true;
         }
         if self.awaiting_replay {
             n += self.drain_replay(&mut check_finish)?;
@@ -303,12 +304,12 @@ impl MapStore {
     }
 
     /// Commit a checkpoint and acknowledge it (after the group's commit).
-    fn commit_checkpoint(&mut self, c: &Checkpoint) -> anyhow::Result<bool> {
+    fn commit_checkpoint(&mut self, c: &Checkpoint) -> anyhow::Result<()> {
         if self.store.apply_checkpoint(c)? {
             self.stats.checkpoints += 1;
         }
         self.ack(c.seq, 2);
-        Ok(true)
+        Ok(())
     }
 
     /// Record every queued batch of a replay; at its end (with as many batches
@@ -356,7 +357,8 @@ impl MapStore {
         }
         if !self.awaiting_replay {
             if let Some(c) = self.held.take() {
-                *check_finish |= self.commit_checkpoint(&c)?;
+                self.commit_checkpoint(&c)?;
+                *check_finish = true;
             }
         }
         Ok(n)
