@@ -345,12 +345,25 @@ fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
     const EMU: [&str; 2] = ["robot=robot-link", "sim_move_delay_ms=0"];
     let base = launch("emubase", &EMU, None);
     assert!(base.ok, "{}\n{}", base.stdout, base.stderr);
-    for (tag, process) in [("emucore", "spiking-core"), ("emustore", "map-store")] {
+    for (tag, process) in [
+        ("emucore", "spiking-core"),
+        ("emustore", "map-store"),
+        ("emuplan", "global-planner"),
+    ] {
         let l = launch(tag, &EMU, Some((process, 4, kill(libc::SIGKILL))));
         assert_restarted_and_same_as(&base, process, &l);
         if process == "map-store" {
             // Since the ninth round a store restart needs no rewind at all.
             assert_replayed_without_rewind(&l);
+        } else if process == "global-planner" {
+            // The robot log on disk: the new planner knows the moves since the
+            // checkpoint (without it: "a physical robot cannot be moved back").
+            assert!(
+                l.stderr.contains("robot log of the previous planner read")
+                    && l.stderr.contains("answered from its log"),
+                "no replay from the robot log\n{}",
+                l.stderr
+            );
         } else {
             assert!(
                 l.stderr.contains("answered from its log"),
@@ -369,6 +382,36 @@ fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
         Some(("robot-link", 4, kill(libc::SIGKILL))),
     );
     assert_restarted_and_same_as(&base, "robot-link", &l);
+    assert_eq!(
+        poses(&l.out).1,
+        poses(&base.out).1,
+        "the pose trail ends where the robot did"
+    );
+    let _ = std::fs::remove_dir_all(&l.out);
+    // A planner killed while a physical move is under way (in this test: the
+    // robot-link launches of one binary must not run at once, they claim the same
+    // UDP ports). Its log has the move sent and not answered; the next planner
+    // sends it again with its old seq, which robot-link answers from its reply
+    // cache: the robot moves once, and robot-link is told the cell it is in after
+    // it (its poses went on one cell behind when the move was only sent again
+    // after the rewind's Reset).
+    let slow = [EMU[0], EMU[1], "move_time_ms=400"];
+    // Each move takes 400 ms; the kill lands 200 ms into iteration 4, past its
+    // scan and grant (a few ms), inside its move.
+    let mid_move: Action = Box::new(|_, pid| {
+        std::thread::sleep(Duration::from_millis(200));
+        unsafe {
+            libc::kill(pid as i32, libc::SIGKILL);
+        }
+    });
+    let l = launch("emumove", &slow, Some(("global-planner", 4, mid_move)));
+    assert_restarted_and_same_as(&base, "global-planner", &l);
+    assert!(
+        l.stderr
+            .contains("the command the previous planner left in flight"),
+        "the move in flight was not sent again with its seq\n{}",
+        l.stderr
+    );
     assert_eq!(
         poses(&l.out).1,
         poses(&base.out).1,

@@ -5,3 +5,4 @@ pub mod mapsink;
 pub mod peers;
 pub mod planner;
 pub mod robotio;
+pub mod robotlog;

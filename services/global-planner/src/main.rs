@@ -85,6 +85,11 @@ struct Args {
     /// (the checkpoint is published once answered). `off` only to measure it.
     #[arg(long, value_enum, default_value = "on")]
     overlap_checkpoints: OnOff,
+    /// A physical robot (`--sensing scan`): keep what it does in this file, so a
+    /// restarted planner knows the moves it made since the last checkpoint and
+    /// does not ask for them again (docs/architecture.md "Durability and restarts").
+    #[arg(long)]
+    robot_log: Option<PathBuf>,
     /// Also write the summary JSON to this file.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -144,6 +149,8 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<bool> {
         lead: a.lead_ticks,
         checkpoints: a.checkpoints == OnOff::On,
         overlap_checkpoints: a.overlap_checkpoints == OnOff::On,
+        robot_log: a.robot_log.clone(),
+        start: runtime::service::Start::of_env(),
     };
     let bus = svc.bus()?;
     svc.ready("planning");

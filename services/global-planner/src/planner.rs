@@ -68,6 +68,13 @@ pub struct Options {
     /// Lockstep: checkpoint grants are sent ahead ([`BusCore::send_grant`]) and
     /// the checkpoint published once the core answered (see [`Held`]).
     pub overlap_checkpoints: bool,
+    /// A physical robot: what it does is kept in this file ([`crate::robotlog`]),
+    /// so that a restarted planner knows it. Not used with the simulator, which a
+    /// rewind resets.
+    pub robot_log: Option<PathBuf>,
+    /// How this process was started: a restart reads the robot log of its
+    /// previous life; a first start replaces it.
+    pub start: runtime::service::Start,
 }
 
 impl Default for Options {
@@ -89,6 +96,8 @@ impl Default for Options {
             lead: 50,
             checkpoints: true,
             overlap_checkpoints: true,
+            robot_log: None,
+            start: runtime::service::Start::Standalone,
         }
     }
 }
@@ -332,6 +341,48 @@ fn rewind(
     Ok(experiment::wave::attach(ctl, cx.task)?)
 }
 
+/// A physical robot's log ([`crate::robotlog`]): read back when this planner
+/// resumes a run (a restart, or a checkpoint outside the launcher), else a new
+/// one. True if a previous life's log was read (the robot's body comes from it).
+fn open_robot_log(
+    opts: &Options,
+    task: &Task,
+    resuming: bool,
+    robot: &mut BusRobot,
+) -> anyhow::Result<bool> {
+    use crate::robotlog::RobotLog;
+    use runtime::service::Start;
+    let Some(path) = &opts.robot_log else {
+        return Ok(false);
+    };
+    if opts.config.sensing != nav::Sensing::Scan {
+        return Ok(false);
+    }
+    let resume = match opts.start {
+        Start::First => false,
+        Start::Restart(_) => true,
+        Start::Standalone => resuming,
+    };
+    if resume && path.exists() {
+        let (log, loaded) = RobotLog::open(path, task.start, task.heading).map_err(|e| {
+            Fatal(format!(
+                "{e}: the robot's moves since the last checkpoint are not known"
+            ))
+        })?;
+        let start = crate::robotio::Body {
+            cell: task.start,
+            heading: task.heading,
+        };
+        robot.resume_log(log, loaded, start);
+        return Ok(true);
+    }
+    if resume {
+        tracing::warn!(log = %path.display(), "resuming without a robot log: a physical robot that moved since the checkpoint cannot be followed");
+    }
+    robot.keep_log(RobotLog::create(path, task.start, task.heading)?);
+    Ok(false)
+}
+
 pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::Result<Outcome> {
     let t0 = Instant::now();
     let st = bus.publisher(topics::STATUS)?;
@@ -350,6 +401,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
     // Lockstep with the simulator: a move is confirmed while the core simulates
     // the rest of the step (RobotIo::settle before the checkpoint is published).
     robot.defer_moves = !opts.realtime && opts.config.sensing != nav::Sensing::Scan;
+    let logged = open_robot_log(opts, &task, resume.at.is_some(), &mut robot)?;
     let (first_update, first_cp) = match &resume.at {
         Some(c) => (c.last_update + 1, c.seq + 1),
         None => (1, 1),
@@ -393,6 +445,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         ServiceState::Ready,
         "core, robot and map-store connected",
     );
+    robot.finish_in_flight()?;
     let cx = Ctx {
         task,
         opts,
@@ -412,10 +465,12 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                 core_next,
                 "resuming from checkpoint"
             );
-            robot.body = crate::robotio::Body {
-                cell: resume.last_pose.unwrap_or(c.cp.c),
-                heading: c.cp.body,
-            };
+            if !logged {
+                robot.body = crate::robotio::Body {
+                    cell: resume.last_pose.unwrap_or(c.cp.c),
+                    heading: c.cp.body,
+                };
+            }
             sink.set_acked(c.clone());
             recovery.rewinds += 1;
             recovery.log.push(format!(
@@ -435,10 +490,12 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         Some(c) => {
             // Real time: the core's clock cannot go back without a gap; continue from it.
             let mut cp = c.cp.clone();
-            robot.body = crate::robotio::Body {
-                cell: resume.last_pose.unwrap_or(cp.c),
-                heading: cp.body,
-            };
+            if !logged {
+                robot.body = crate::robotio::Body {
+                    cell: resume.last_pose.unwrap_or(cp.c),
+                    heading: cp.body,
+                };
+            }
             // The robot may have moved on after the checkpoint: put it back.
             let physical = opts.config.sensing == nav::Sensing::Scan;
             if let Err(lost) = robot.rewind_to(cp.c, cp.body, cp.counts.scans, physical) {
@@ -456,10 +513,12 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                 config.timing.start_tick = config.timing.start_tick.max(core_next + opts.lead);
             }
             let start = config.timing.start_tick;
-            robot.body = crate::robotio::Body {
-                cell: task.start,
-                heading: task.heading,
-            };
+            if !logged {
+                robot.body = crate::robotio::Body {
+                    cell: task.start,
+                    heading: task.heading,
+                };
+            }
             if core_next > start.max(1) {
                 // A planner restarted before its first checkpoint: back to the start.
                 tracing::info!(
@@ -475,6 +534,17 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                     "planner restarted before its first checkpoint",
                 )?
             } else {
+                if robot.has_history() {
+                    // The robot did something the core has not heard of (a scan
+                    // before the first grant): the new run's commands are
+                    // answered from the log, not carried out again.
+                    let physical = opts.config.sensing == nav::Sensing::Scan;
+                    if let Err(lost) = robot.rewind_to(task.start, task.heading, 0, physical) {
+                        return Err(
+                            Fatal(format!("robot state lost (planner restarted): {lost}")).into(),
+                        );
+                    }
+                }
                 experiment::wave::attach(Controller::new(task, config), task)?
             }
         }

@@ -4,6 +4,7 @@
 //! to that pose and scan count and given its commands in flight again, without a
 //! rewind ([`BusRobot::recover_sim`]).
 use crate::peers::Shared;
+use crate::robotlog::{Done, Loaded, RobotLog};
 use bus::{BusError, Subscriber};
 use nav::{Heading, NavError, Reading, RobotIo};
 use protocol::RobotReply;
@@ -44,17 +45,15 @@ pub struct BusRobot {
     scans: u64,
     /// Each reset of a restarted simulator without a rewind, for the outcome.
     pub sim_resets: Vec<String>,
+    /// `done` on disk as well, for a restarted planner (a physical robot).
+    log: Option<RobotLog>,
+    /// A command a previous planner sent and got no answer to (from the log):
+    /// [`BusRobot::finish_in_flight`] sends it again with its seq.
+    in_flight: Option<(u64, robot::service::Command)>,
 }
 
 /// Resets of a restarted simulator in a row, for one command, before giving up.
 const MAX_SIM_RESETS: u32 = 5;
-
-/// A command the robot carried out, with what it answered.
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Done {
-    Scan([Reading; 3]),
-    Move(Heading),
-}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Body {
@@ -124,7 +123,83 @@ impl BusRobot {
             replay: Default::default(),
             scans: 0,
             sim_resets: Vec::new(),
+            log: None,
+            in_flight: None,
         })
+    }
+
+    /// Keep what the robot does in `log` from now on.
+    pub fn keep_log(&mut self, log: RobotLog) {
+        self.log = Some(log);
+    }
+
+    /// A restarted planner: what a previous life's log says the robot did since
+    /// `start` (the task's start). The body is where its moves lead; a rewind
+    /// answers the replayed commands from it ([`BusRobot::rewind_to`]).
+    pub fn resume_log(&mut self, log: RobotLog, loaded: Loaded, start: Body) {
+        let mut body = start;
+        for d in &loaded.done {
+            if let Done::Move(dir) = d {
+                body.cell = dir.step(body.cell).unwrap_or(body.cell);
+                body.heading = *dir;
+            }
+        }
+        tracing::info!(
+            log = %log.path().display(),
+            commands = loaded.done.len(),
+            in_flight = ?loaded.in_flight,
+            torn_bytes = loaded.torn_bytes,
+            cell = ?body.cell,
+            "robot log of the previous planner read"
+        );
+        self.body = body;
+        self.done = loaded.done;
+        self.done_scans_before = 0;
+        self.in_flight = loaded.in_flight;
+        self.log = Some(log);
+    }
+
+    /// Did a previous life's log say the robot did anything?
+    pub fn has_history(&self) -> bool {
+        !self.done.is_empty() || self.in_flight.is_some()
+    }
+
+    fn log_answer(&mut self, seq: u64, d: Done) -> Result<(), NavError> {
+        match &mut self.log {
+            Some(log) => log.answered(seq, d).map_err(robot_err),
+            None => Ok(()),
+        }
+    }
+
+    /// The command a previous planner left in flight (sent, no answer logged):
+    /// send it again with its old seq and wait for the answer. robot-link answers
+    /// a seq it carried out from its reply cache, so the robot does it once
+    /// either way, and afterwards it is where the log says. Before any rewind:
+    /// the replay answers it from the log like the rest, and robot-link is told
+    /// the cell it is really in, not the one before a move it made.
+    pub fn finish_in_flight(&mut self) -> Result<(), NavError> {
+        let Some((seq, cmd)) = self.in_flight.take() else {
+            return Ok(());
+        };
+        let what = robot::service::describe(cmd);
+        tracing::info!(seq, cmd = %what, "sending again, with its seq, the command the previous planner left in flight");
+        let sent = self.client.send_with_seq(seq, cmd).map_err(robot_err)?;
+        let done = match cmd {
+            robot::service::Command::Scan => {
+                Done::Scan(self.finish_with(&sent, RobotClient::finish_scan)?)
+            }
+            robot::service::Command::Move(dir) => {
+                self.finish_with(&sent, RobotClient::finish_step)?;
+                self.body.cell = dir.step(self.body.cell).unwrap_or(self.body.cell);
+                self.body.heading = dir;
+                Done::Move(dir)
+            }
+            robot::service::Command::Reset { .. } => {
+                return Err(robot_err(format!("{what}: a robot log keeps no Reset")))
+            }
+        };
+        self.done.push(done);
+        self.log_answer(seq, done)
     }
 
     /// Did `e` come from a restart of robot-sim that this client handles (no
@@ -253,6 +328,10 @@ impl BusRobot {
     /// Send a new command (a restarted simulator is reset first).
     fn send(&mut self, cmd: robot::service::Command) -> Result<Sent, NavError> {
         self.recover_if_restarted()?;
+        if let Some(log) = &mut self.log {
+            // Written before it goes: a planner that dies now leaves it in flight.
+            log.sent(self.client.next_seq(), cmd).map_err(robot_err)?;
+        }
         let t = std::time::Instant::now();
         let sent = self.client.send(cmd);
         self.in_requests += t.elapsed();
@@ -348,7 +427,8 @@ impl BusRobot {
             // What the robot did since the checkpoint is replayed, not done again:
             // it must lead from the checkpoint's cell to where the robot is.
             let Some(from) = self.nth_scan(scans) else {
-                // No log back to there (a restarted planner): only if it never moved.
+                // No record back to there (a restarted planner without its robot
+                // log): only if it never moved.
                 if self.body.cell != cell {
                     return Err(format!(
                         "the robot is at cell {:?} but the checkpoint has it at {:?}: a physical robot cannot be moved back automatically",
@@ -483,6 +563,7 @@ impl RobotIo for BusRobot {
         self.scans += 1;
         if !self.defer_moves {
             self.done.push(Done::Scan(r));
+            self.log_answer(sent.seq, Done::Scan(r))?;
         }
         Ok(r.map(reading))
     }
@@ -509,6 +590,7 @@ impl RobotIo for BusRobot {
         r?;
         self.moved(dir);
         self.done.push(Done::Move(dir));
+        self.log_answer(sent.seq, Done::Move(dir))?;
         Ok(())
     }
 

@@ -148,6 +148,13 @@ impl RobotClient {
     pub fn send(&mut self, cmd: Command) -> Result<Sent, ClientError> {
         let seq = self.next_seq;
         self.next_seq += 1;
+        self.send_with_seq(seq, cmd)
+    }
+
+    /// Send `cmd` with a seq of the caller's: a command an earlier client sent and
+    /// got no answer to (the service answers it from its cache if it ran it).
+    /// With a new seq, use [`send`](Self::send).
+    pub fn send_with_seq(&mut self, seq: u64, cmd: Command) -> Result<Sent, ClientError> {
         self.requests += 1;
         let sent = Sent {
             seq,
