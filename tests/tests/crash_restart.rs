@@ -267,9 +267,10 @@ fn sigkilled_robot_sim_is_reset_where_it_was_without_a_rewind() {
 
 /// A SpiNNaker board cannot be rewound, so before robot-sim's and the map-store's
 /// restarts needed no rewind, killing either ended a board run ("the core has no
-/// durable state"). Now the run goes on to the board run's own outputs.
+/// durable state"); so did a planner kill until spinnaker-link answered rewinds
+/// from its history. Now the run goes on to the board run's own outputs.
 #[test]
-fn robot_sim_and_map_store_restarts_on_a_spinnaker_board_need_no_rewind() {
+fn robot_sim_map_store_and_planner_restarts_on_a_spinnaker_board_keep_its_outputs() {
     const BOARD: &str = "core=spinnaker-link";
     let base = launch("board-base", &[BOARD], None);
     assert!(base.ok, "undisturbed board launch failed:\n{}", base.stderr);
@@ -288,6 +289,24 @@ fn robot_sim_and_map_store_restarts_on_a_spinnaker_board_need_no_rewind() {
     );
     assert_restarted_and_same_as(&base, "map-store", &l);
     assert_replayed_without_rewind(&l);
+    let _ = std::fs::remove_dir_all(&l.out);
+    // A restarted planner rewinds to its checkpoint. The board cannot go back, but
+    // spinnaker-link keeps what the board was given and gave since: the replayed
+    // iterations' grants are answered from that (their injections checked
+    // against it), and the board goes on where it was. It used to refuse ("the
+    // core has no durable state") and the run failed.
+    let l = launch(
+        "board-plan",
+        &[BOARD],
+        Some(("global-planner", 8, kill(libc::SIGKILL))),
+    );
+    assert_restarted_and_same_as(&base, "global-planner", &l);
+    assert!(
+        l.stderr.contains("answered from the link's history")
+            && l.stderr.contains("rewind caught up with the board"),
+        "no rewind answered by spinnaker-link\n{}",
+        l.stderr
+    );
     for d in [&base.out, &l.out] {
         let _ = std::fs::remove_dir_all(d);
     }

@@ -133,82 +133,177 @@ mod tests {
     use std::sync::Arc;
     use std::time::Duration;
 
-    /// The whole path over the in-memory bus: planner-side publishes inject + grant,
-    /// reads spikes + reached produced by the link from the emulated board.
-    #[test]
-    fn bus_round_trip_through_emulated_board() {
-        let hub = MemHub::new();
-        let planner = Bus::in_memory("t1", &hub);
-        let linkbus = Bus::in_memory("t1", &hub);
-        let spikes = planner.subscriber(topics::CORE_SPIKES).unwrap();
-        let reached = planner.subscriber(topics::CORE_REACHED).unwrap();
-        let inject = planner.publisher(topics::CORE_INJECT).unwrap();
-        let grant = planner.publisher(topics::CORE_GRANT).unwrap();
-        let mut io = BusIo::new(&linkbus).unwrap();
+    /// The planner's side of the core topics, an emulated board (echo network,
+    /// granted clock, `ticks` ticks) and the link between, on threads.
+    struct Rig {
+        spikes: bus::Subscriber<SpikeBatch>,
+        reached: bus::Subscriber<protocol::Reached>,
+        inject: bus::Publisher<SpikeBatch>,
+        grant: bus::Publisher<Grant>,
+        board: std::thread::JoinHandle<Result<board::BoardStats, board::BoardError>>,
+        link: std::thread::JoinHandle<Result<crate::link::LinkStats, crate::link::LinkError>>,
+        /// Stops the board (one the link gave up on waits for grants).
+        stop: Arc<AtomicBool>,
+        dir: std::path::PathBuf,
+    }
 
-        let dir = std::env::temp_dir().join(format!("spinnaker-link-test-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let mut listener = Listener::bind("127.0.0.1:0".parse().unwrap()).unwrap();
-        let pid = std::process::id();
-        let ip = Ipv4Addr::new(127, 10 + (pid % 200) as u8, (pid / 200 % 250) as u8, 77);
-        let mut cfg = BoardConfig::new(ip, listener.local_addr().unwrap(), dir.join("db.sqlite3"));
-        cfg.pacing = Pacing::Granted;
-        cfg.runtime_ticks = Some(50);
-        let stop = Arc::new(AtomicBool::new(false));
-        let s2 = stop.clone();
-        let b = std::thread::spawn(move || board::run(&mut EchoNetwork::new(13, 3), &cfg, &s2));
-        let lstop = Arc::new(AtomicBool::new(false));
-        let l2 = lstop.clone();
-        let mut batch = SpikeBatch::new(4, Population::Il);
-        batch.neurons.extend_from_slice(&[0, 9]).unwrap();
-        inject.send(&batch).unwrap();
-        grant
+    impl Rig {
+        fn new(tag: &str, last_octet: u8, ticks: u64) -> Rig {
+            let hub = MemHub::new();
+            let planner = Bus::in_memory(tag, &hub);
+            let linkbus = Bus::in_memory(tag, &hub);
+            let spikes = planner.subscriber(topics::CORE_SPIKES).unwrap();
+            let reached = planner.subscriber(topics::CORE_REACHED).unwrap();
+            let inject = planner.publisher(topics::CORE_INJECT).unwrap();
+            let grant = planner.publisher(topics::CORE_GRANT).unwrap();
+            let mut io = BusIo::new(&linkbus).unwrap();
+            let dir =
+                std::env::temp_dir().join(format!("spinnaker-link-{tag}-{}", std::process::id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            let mut listener = Listener::bind("127.0.0.1:0".parse().unwrap()).unwrap();
+            let pid = std::process::id();
+            let ip = Ipv4Addr::new(
+                127,
+                10 + (pid % 200) as u8,
+                (pid / 200 % 250) as u8,
+                last_octet,
+            );
+            let mut cfg =
+                BoardConfig::new(ip, listener.local_addr().unwrap(), dir.join("db.sqlite3"));
+            cfg.pacing = Pacing::Granted;
+            cfg.runtime_ticks = Some(ticks);
+            let stop = Arc::new(AtomicBool::new(false));
+            let s2 = stop.clone();
+            let board =
+                std::thread::spawn(move || board::run(&mut EchoNetwork::new(13, 3), &cfg, &s2));
+            let link = std::thread::spawn(move || {
+                let c = LinkConfig {
+                    clock: Clock::Granted,
+                    once: true,
+                    notify_timeout: Some(Duration::from_secs(30)),
+                    ..Default::default()
+                };
+                crate::link::run_with(&c, &mut listener, &mut io, &AtomicBool::new(false))
+            });
+            Rig {
+                spikes,
+                reached,
+                inject,
+                grant,
+                board,
+                link,
+                stop,
+                dir,
+            }
+        }
+
+        fn inject(&self, tick: u64, neurons: &[u32]) {
+            let mut batch = SpikeBatch::new(tick, Population::Il);
+            batch.neurons.extend_from_slice(neurons).unwrap();
+            self.inject.send(&batch).unwrap();
+        }
+
+        fn grant(&self, seq: u64, until: u64, flags: u32) -> protocol::Reached {
+            self.grant
+                .send(&Grant {
+                    seq,
+                    until,
+                    flags,
+                    ..Default::default()
+                })
+                .unwrap();
+            let r = self
+                .reached
+                .recv_timeout(Duration::from_secs(30))
+                .unwrap()
+                .expect("reached");
+            assert_eq!(r.seq, seq, "{r:?}");
+            r
+        }
+
+        /// (tick, population, neurons) of the spike batches published so far.
+        fn spikes(&self) -> Vec<(u64, u32, Vec<u32>)> {
+            let mut got = Vec::new();
+            while let Ok(Some(s)) = self.spikes.try_recv() {
+                got.push((s.tick, s.population, s.neurons.as_slice().to_vec()));
+            }
+            got
+        }
+    }
+
+    /// The whole path over the in-memory bus: planner-side publishes inject + grant,
+    /// reads spikes + reached produced by the link from the emulated board. Then a
+    /// rewind (a restarted planner resuming from a checkpoint): answered from the
+    /// link's history, with the board's output of those ticks published again, and
+    /// the board going on live after them.
+    #[test]
+    fn bus_round_trip_through_emulated_board_and_a_rewind_answered_from_the_history() {
+        let rig = Rig::new("t1", 77, 100);
+        rig.inject(4, &[0, 9]);
+        let r = rig.grant(1, 49, 0);
+        assert_eq!((r.tick, r.batches), (49, 2));
+        let first = rig.spikes();
+        assert_eq!(first, vec![(4, 0, vec![0, 9]), (7, 1, vec![0, 9])]);
+        // Not forward: the board is at next tick 50.
+        let refused = rig.grant(2, 60, protocol::grant_flags::RESTORE);
+        assert_eq!(refused.max_late_us, protocol::grant_flags::RESTORE_FAILED);
+        assert_eq!(refused.tick, 49);
+        let r = rig.grant(3, 3, protocol::grant_flags::RESTORE);
+        assert_eq!((r.tick, r.max_late_us), (2, 0), "{r:?}");
+        // The replayed run injects the same (in another order) and grants the same
+        // ticks: the board's output comes again, and the board is not run.
+        rig.inject(4, &[9, 0]);
+        assert_eq!(rig.grant(4, 30, 0).tick, 30);
+        assert_eq!(rig.grant(5, 49, 0).tick, 49);
+        assert_eq!(rig.spikes(), first);
+        // Past the board's tick: live again.
+        rig.inject(52, &[1]);
+        let r = rig.grant(6, 99, 0);
+        assert_eq!((r.tick, r.batches), (99, 6));
+        assert_eq!(rig.spikes(), vec![(52, 0, vec![1]), (55, 1, vec![1])]);
+        rig.board.join().unwrap().unwrap();
+        let st = rig.link.join().unwrap().unwrap();
+        assert_eq!((st.runs, st.rewinds, st.replayed_batches), (1, 1, 2));
+        let _ = std::fs::remove_dir_all(&rig.dir);
+    }
+
+    /// A replayed run that injects something else than the board was given cannot
+    /// be made good (the board ran with the old input): the link fails, naming the
+    /// tick and both injections, instead of answering.
+    #[test]
+    fn a_rewound_run_that_injects_otherwise_fails_the_link_naming_the_tick() {
+        let rig = Rig::new("t3", 79, 60);
+        rig.inject(4, &[0, 9]);
+        rig.grant(1, 49, 0);
+        rig.grant(2, 3, protocol::grant_flags::RESTORE);
+        rig.inject(4, &[0, 8]);
+        rig.grant
             .send(&Grant {
-                seq: 1,
+                seq: 3,
                 until: 49,
                 ..Default::default()
             })
             .unwrap();
-        // A rewind cannot be served by a board: refused at once, not run forward.
-        grant
-            .send(&Grant {
-                seq: 2,
-                until: 5,
-                flags: protocol::grant_flags::RESTORE,
-                ..Default::default()
-            })
-            .unwrap();
-        let l = std::thread::spawn(move || {
-            let c = LinkConfig {
-                clock: Clock::Granted,
-                once: true,
-                notify_timeout: Some(Duration::from_secs(30)),
-                ..Default::default()
-            };
-            crate::link::run_with(&c, &mut listener, &mut io, &l2)
-        });
-        let refused = reached
-            .recv_timeout(Duration::from_secs(30))
+        let e = rig
+            .link
+            .join()
             .unwrap()
-            .expect("the rewind's answer");
-        assert_eq!(refused.seq, 2);
-        assert_eq!(refused.max_late_us, protocol::grant_flags::RESTORE_FAILED);
-        assert!(refused.tick < 49, "{refused:?}");
-        let r = reached
-            .recv_timeout(Duration::from_secs(30))
-            .unwrap()
-            .expect("reached");
-        assert_eq!((r.seq, r.tick), (1, 49));
-        let mut got = Vec::new();
-        while let Ok(Some(s)) = spikes.try_recv() {
-            got.push((s.tick, s.population, s.neurons.as_slice().to_vec()));
-        }
-        assert_eq!(got, vec![(4, 0, vec![0, 9]), (7, 1, vec![0, 9])]);
-        assert_eq!(r.batches, 2);
-        b.join().unwrap().unwrap();
-        let st = l.join().unwrap().unwrap();
-        assert_eq!(st.runs, 1);
-        let _ = std::fs::remove_dir_all(&dir);
+            .err()
+            .expect("the link fails")
+            .to_string();
+        assert!(
+            e.contains("rewind to tick 3")
+                && e.contains("[0, 8] at tick 4")
+                && e.contains("[0, 9] at tick 4"),
+            "{e}"
+        );
+        assert!(
+            rig.reached.try_recv().unwrap().is_none(),
+            "grant 3 was answered"
+        );
+        rig.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let _ = rig.board.join();
+        let _ = std::fs::remove_dir_all(&rig.dir);
     }
 
     /// A grant with the SNAPSHOT flag: the board side's weights arrive on core/weights

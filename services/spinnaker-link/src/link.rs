@@ -95,6 +95,10 @@ pub struct LinkConfig {
     /// Real time: the board answers hipponav's weight-snapshot command (the emulated
     /// board does; a real board does not, and its weights are read after the run).
     pub board_snapshots: bool,
+    /// Granted: how many ticks of the board's output (and the injections it was
+    /// given) the link keeps, so that a rewind of the planner within them can be
+    /// answered from them ([`History`]).
+    pub history_ticks: u64,
 }
 
 impl Default for LinkConfig {
@@ -115,6 +119,7 @@ impl Default for LinkConfig {
             scamp_port: eieio::SCAMP_PORT,
             clock: Clock::RealTime { slack_ticks: 2 },
             board_snapshots: false,
+            history_ticks: 1_000_000,
             once: false,
             notify_timeout: None,
         }
@@ -133,6 +138,8 @@ pub enum LinkError {
     Config { db: String, what: String },
     #[error("spinnaker-link: no SCP OK from {0} for IP tag {1} after {2} tries")]
     NoTagOk(SocketAddr, u8, u32),
+    #[error("spinnaker-link: after the rewind to tick {next}: {what}")]
+    Replay { next: u64, what: String },
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -145,6 +152,9 @@ pub struct LinkStats {
     pub unknown_keys: u64,
     pub bad_datagrams: u64,
     pub reached: u64,
+    /// Rewinds answered from the history, and the batches published again.
+    pub rewinds: u64,
+    pub replayed_batches: u64,
 }
 
 /// Resolved from the database.
@@ -249,6 +259,55 @@ struct Running<'a> {
     snapshot: Option<(u64, u32, u32)>,
     /// Granted: injections waiting for their tick.
     pending: BTreeMap<u64, Vec<u32>>,
+    /// Granted: what the board was given and gave, for rewinds.
+    history: History,
+    /// Granted: a rewind being answered from `history`.
+    catch_up: Option<CatchUp>,
+    /// A replay that went wrong: the run cannot go on.
+    failed: Option<LinkError>,
+    /// Catch-up: grants beyond the board's tick, for when it caught up.
+    deferred: Vec<(u64, u64, u32)>,
+}
+
+/// Granted: the board's output and the injections it was given, for the last
+/// `history_ticks` ticks. A board cannot go back, but it is deterministic: after a
+/// rewind to tick N (a restarted planner resuming from a checkpoint) the replayed
+/// run gives the same injections and grants as before, so the link answers its
+/// grants up to the tick the board was run to from here, and the board goes on
+/// from there. The injections are checked against what the board was given.
+#[derive(Default)]
+struct History {
+    /// (tick, population, atoms) in the order they were published.
+    batches: std::collections::VecDeque<(u64, u32, Vec<u32>)>,
+    /// Injections sent to the board, by tick (sorted).
+    injected: BTreeMap<u64, Vec<u32>>,
+    /// Every tick ≥ this is kept.
+    from: u64,
+}
+
+impl History {
+    fn trim(&mut self, keep: u64, now: u64) {
+        let from = now.saturating_sub(keep);
+        if from <= self.from {
+            return;
+        }
+        self.from = from;
+        while self.batches.front().is_some_and(|b| b.0 < from) {
+            self.batches.pop_front();
+        }
+        self.injected = self.injected.split_off(&from);
+    }
+}
+
+/// A rewind to `next` under way: grants up to `end` (the last tick the board was
+/// run to) are answered from the history.
+struct CatchUp {
+    next: u64,
+    end: u64,
+    /// Ticks below this were published again.
+    done: u64,
+    /// The replayed run's injections for ticks ≤ `end`, to check.
+    injected: BTreeMap<u64, Vec<u32>>,
 }
 
 impl Running<'_> {
@@ -329,7 +388,11 @@ impl Running<'_> {
                     self.pending.entry(tick).or_default().extend(neurons);
                 }
             }
-            Clock::Granted => self.pending.entry(tick).or_default().extend(neurons),
+            Clock::Granted => match &mut self.catch_up {
+                // The board had this tick already: checked, not given again.
+                Some(c) if tick <= c.end => c.injected.entry(tick).or_default().extend(neurons),
+                _ => self.pending.entry(tick).or_default().extend(neurons),
+            },
         }
     }
 
@@ -360,22 +423,149 @@ impl Running<'_> {
         !due.is_empty()
     }
 
-    /// A board keeps no journal, so a rewind is refused at once, with the board's
-    /// tick; run forward instead it would look like a rewind to the planner.
-    fn refuse_restore<I: LinkIo + ?Sized>(&mut self, seq: u64, until: u64, io: &mut I) {
+    /// A rewind to next tick `until`. Granted: answered from the history when it
+    /// reaches back that far ([`History`]). Real time, or beyond the history:
+    /// refused at once, with the board's tick (run forward instead it would look
+    /// like a rewind to the planner).
+    fn restore<I: LinkIo + ?Sized>(&mut self, seq: u64, until: u64, io: &mut I) {
         let tick = match self.cfg.clock {
             Clock::RealTime { .. } => self.now_tick(),
             Clock::Granted => self.board_reached.unwrap_or(0),
         };
-        tracing::warn!(
-            next = until,
-            tick,
-            "rewind refused: a SpiNNaker board keeps no journal to go back to"
-        );
+        if self.cfg.clock == Clock::Granted {
+            // The board runs to `end` whatever comes now (it was sent there).
+            let end = self.sent_until;
+            let board_next = end.map_or(0, |e| e + 1);
+            let reason = if until > board_next {
+                Some(format!("the board is only at next tick {board_next}"))
+            } else if until < self.history.from {
+                Some(format!(
+                    "the link keeps the board's output from tick {} only (--history-ticks {})",
+                    self.history.from, self.cfg.history_ticks
+                ))
+            } else {
+                None
+            };
+            if reason.is_none() {
+                // Injections held for ticks the board has not run: the replayed run
+                // sends them again. Grants of before the rewind are stale.
+                self.pending.clear();
+                self.grants.clear();
+                self.deferred.clear();
+                self.catch_up = end.filter(|&e| e >= until).map(|end| CatchUp {
+                    next: until,
+                    end,
+                    done: until,
+                    injected: BTreeMap::new(),
+                });
+                self.stats.rewinds += 1;
+                tracing::info!(
+                    next = until,
+                    board_next,
+                    "rewind: the grants up to the board's tick are answered from the link's history"
+                );
+                io.reached(seq, until.saturating_sub(1), self.stats.batches, 0);
+                return;
+            }
+            tracing::warn!(
+                next = until,
+                tick,
+                reason = reason.as_deref(),
+                "rewind refused"
+            );
+        } else {
+            tracing::warn!(
+                next = until,
+                tick,
+                "rewind refused: a SpiNNaker board in real time cannot be replayed"
+            );
+        }
         io.reached(seq, tick, self.stats.batches, RESTORE_FAILED);
     }
 
+    /// Catch-up: publish the history up to `until` again, after checking the
+    /// replayed run's injections up to there against what the board was given.
+    fn replay_until<I: LinkIo + ?Sized>(&mut self, until: u64, io: &mut I) {
+        let Some(c) = &mut self.catch_up else { return };
+        let until = until.min(c.end);
+        if until < c.done {
+            return;
+        }
+        let range = c.done..=until;
+        let mut given: Vec<(u64, Vec<u32>)> = self
+            .history
+            .injected
+            .range(range.clone())
+            .map(|(t, v)| (*t, v.clone()))
+            .collect();
+        let mut again: Vec<(u64, Vec<u32>)> = c
+            .injected
+            .range(range.clone())
+            .map(|(t, v)| {
+                let mut v = v.clone();
+                v.sort_unstable();
+                (*t, v)
+            })
+            .collect();
+        given.retain(|(_, v)| !v.is_empty());
+        again.retain(|(_, v)| !v.is_empty());
+        if given != again {
+            let first = given
+                .iter()
+                .zip(&again)
+                .find(|(a, b)| a != b)
+                .map(|(a, b)| (a.clone(), b.clone()))
+                .or_else(|| {
+                    let n = given.len().min(again.len());
+                    Some((
+                        given.get(n).cloned().unwrap_or_default(),
+                        again.get(n).cloned().unwrap_or_default(),
+                    ))
+                });
+            let what = match first {
+                Some((a, b)) => format!(
+                    "the replayed run injected {:?} at tick {} where the board was given {:?} at tick {}: it left the run the board made, which cannot be undone",
+                    b.1, b.0, a.1, a.0
+                ),
+                None => "the replayed run's injections differ".into(),
+            };
+            self.failed = Some(LinkError::Replay { next: c.next, what });
+            return;
+        }
+        let mut n = 0;
+        for (tick, pop, atoms) in self.history.batches.iter() {
+            if *tick >= c.done && *tick <= until {
+                io.spikes(*tick, *pop, atoms);
+                n += 1;
+            }
+        }
+        self.stats.batches += n;
+        self.stats.replayed_batches += n;
+        c.done = until + 1;
+        if until >= c.end {
+            tracing::info!(
+                next = c.next,
+                end = c.end,
+                "rewind caught up with the board: live from here"
+            );
+            self.catch_up = None;
+        }
+    }
+
     fn grant(&mut self, seq: u64, until: u64, flags: u32) {
+        if let Some(c) = &self.catch_up {
+            if until <= c.end {
+                // Answered from the history once the board is there (check_grants);
+                // its snapshot, if any, was asked for by the first run.
+                self.grants
+                    .push((seq, until, 0, flags & GRANT_SNAPSHOT != 0));
+                return;
+            }
+            // Beyond the board's tick: the rest of the history first (it is
+            // there once the board reached `end`: check_grants defers this grant).
+            self.deferred.push((seq, until, flags));
+            return;
+        }
         // Snapshots need hipponav's board side (granted clock); a real board runs on.
         let snap = flags & GRANT_SNAPSHOT != 0
             && (self.cfg.clock == Clock::Granted || self.cfg.board_snapshots);
@@ -400,6 +590,9 @@ impl Running<'_> {
                             self.run_until(t - 1);
                         }
                         self.send_spikes(t, &ns);
+                        let mut sorted = ns;
+                        sorted.sort_unstable();
+                        self.history.injected.entry(t).or_default().extend(sorted);
                     }
                 }
                 self.run_until(until);
@@ -421,7 +614,6 @@ impl Running<'_> {
             Clock::Granted => self.board_reached,
         };
         let Some(done) = done else { return };
-        let batches = self.stats.batches;
         let mut i = 0;
         while i < self.grants.len() {
             let (seq, until, late, snap) = self.grants[i];
@@ -430,6 +622,13 @@ impl Running<'_> {
                     .snapshot
                     .is_some_and(|(id, got, want)| id >= until && got >= want);
             if until <= done && snap_ok {
+                if self.catch_up.is_some() {
+                    self.replay_until(until, io);
+                    if self.failed.is_some() {
+                        return;
+                    }
+                }
+                let batches = self.stats.batches;
                 // Real time: everything up to `done` is delivered, and that is the
                 // board's time (a planner asking "where are you?" with a grant for
                 // tick 0 learns the board's tick). Granted: exactly the grant.
@@ -443,6 +642,24 @@ impl Running<'_> {
             } else {
                 i += 1;
             }
+        }
+        if self.deferred.is_empty() || !self.grants.is_empty() {
+            return;
+        }
+        // A grant beyond the board's tick waits: once the board finished what it
+        // was sent and the grants before are answered, the rest of the history
+        // goes out and the board runs on live.
+        if let Some(end) = self.catch_up.as_ref().map(|c| c.end) {
+            if done < end {
+                return;
+            }
+            self.replay_until(end, io);
+            if self.failed.is_some() {
+                return;
+            }
+        }
+        for (seq, until, flags) in std::mem::take(&mut self.deferred) {
+            self.grant(seq, until, flags);
         }
     }
 
@@ -460,6 +677,9 @@ impl Running<'_> {
                 a.copy_from_slice(payload);
                 let t = u64::from_le_bytes(a);
                 self.board_reached = Some(self.board_reached.map_or(t, |r| r.max(t)));
+                // Not past a rewind under way (its start must stay).
+                let keep_from = self.catch_up.as_ref().map_or(t, |c| c.done.min(t));
+                self.history.trim(self.cfg.history_ticks, keep_from);
             }
             Ok(eieio::Message::Command(Command::Other {
                 id: CMD_WEIGHTS,
@@ -517,9 +737,17 @@ impl Running<'_> {
             }
         }
         for ((tick, pop), atoms) in groups {
+            // Catch-up: output of ticks the rewound run has not been answered up to
+            // yet goes out in order with the rest of the history (replay_until).
+            let hold = self.catch_up.as_ref().is_some_and(|c| tick <= c.end);
             for chunk in atoms.chunks(MAX_BATCH) {
-                io.spikes(tick, pop, chunk);
-                self.stats.batches += 1;
+                if self.cfg.clock == Clock::Granted {
+                    self.history.batches.push_back((tick, pop, chunk.to_vec()));
+                }
+                if !hold {
+                    io.spikes(tick, pop, chunk);
+                    self.stats.batches += 1;
+                }
             }
         }
     }
@@ -651,6 +879,10 @@ pub fn run_with<I: LinkIo + ?Sized>(
             grants: Vec::new(),
             snapshot: None,
             pending: BTreeMap::new(),
+            history: History::default(),
+            catch_up: None,
+            failed: None,
+            deferred: Vec::new(),
         };
         let mut buf = vec![0u8; 65536];
         let mut last_notify_poll = Instant::now();
@@ -669,7 +901,7 @@ pub fn run_with<I: LinkIo + ?Sized>(
                     r.injection(t, ns);
                 }
                 if flags & GRANT_RESTORE != 0 {
-                    r.refuse_restore(seq, until, io);
+                    r.restore(seq, until, io);
                 } else {
                     r.grant(seq, until, flags);
                 }
@@ -690,6 +922,9 @@ pub fn run_with<I: LinkIo + ?Sized>(
             }
             busy |= r.send_due();
             r.check_grants(io);
+            if let Some(e) = r.failed.take() {
+                return Err(e);
+            }
             if last_notify_poll.elapsed() >= Duration::from_millis(2) {
                 last_notify_poll = Instant::now();
                 match listener.try_next()? {

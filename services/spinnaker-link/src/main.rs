@@ -46,6 +46,12 @@ struct RunArgs {
     /// board, `board-emu`, does; a real board does not).
     #[arg(long)]
     board_snapshots: bool,
+    /// Granted clock: keep this many ticks of the board's output and of the
+    /// injections it was given, so that a rewind of the planner within them (a
+    /// restarted planner resuming from its checkpoint) is answered from them and
+    /// the board goes on where it was. Older rewinds are refused.
+    #[arg(long, default_value_t = 1_000_000)]
+    history_ticks: u64,
     /// Exit after one run (pause/stop) instead of waiting for a rerun.
     #[arg(long)]
     once: bool,
@@ -124,6 +130,7 @@ fn link(a: RunArgs, svc: &mut Service) -> anyhow::Result<i32> {
         once: a.once,
         notify_timeout: None::<Duration>,
         board_snapshots: a.board_snapshots,
+        history_ticks: a.history_ticks,
     };
     let stats = spinnaker_link::link::run(&cfg, &mut io, &svc.stop())?;
     tracing::info!(?stats, "spinnaker-link stopped");
