@@ -445,6 +445,19 @@ fn sigkilled_map_store_loses_no_spike_and_no_update() {
     let l = launch("store", &[], Some(("map-store", 8, kill(libc::SIGKILL))));
     assert_restarted_and_same("map-store", &l);
     assert_replayed_without_rewind(&l);
+    // Nor a robot pose: robot-sim sends its recent poses again to a new store
+    // (the poses of moves made while it was down were lost before, and so was the
+    // start pose in every run: published before the store subscribed).
+    assert_eq!(
+        poses(&l.out),
+        poses(&baseline().out),
+        "(poses stored, last cell) against the undisturbed run"
+    );
+    assert!(
+        l.stderr.contains("the poses it may have missed sent again"),
+        "{}",
+        l.stderr
+    );
     let _ = std::fs::remove_dir_all(&l.out);
 }
 

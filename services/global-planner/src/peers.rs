@@ -12,7 +12,7 @@ use std::collections::HashMap;
 use std::rc::Rc;
 use std::time::{Duration, Instant};
 
-pub const MAP_STORE: &str = "map-store";
+pub const MAP_STORE: &str = protocol::MAP_STORE;
 
 /// The simulated robot: its whole state is a pose, a scan count and the world
 /// file, all of which the planner knows, so a restart needs no rewind.

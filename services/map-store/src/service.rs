@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 use store::{Snapshot, Store};
 
-pub const SERVICE: &str = "map-store";
+pub const SERVICE: &str = protocol::MAP_STORE;
 
 #[derive(Clone, Debug)]
 pub struct Options {

@@ -442,6 +442,10 @@ pub struct Checkpoint {
     pub json: FixedStr<CHECKPOINT_BYTES>,
 }
 
+/// The map-store's name on `status` (robot services resend it their recent poses
+/// when it restarts).
+pub const MAP_STORE: &str = "map-store";
+
 /// Lifecycle and health of a service.
 #[derive(Clone, Copy, Debug, PartialEq, Default, Serialize, Deserialize, ZeroCopySend)]
 #[type_name("hipponav.v1.Status")]

@@ -491,6 +491,45 @@ pub fn clock_seq() -> u64 {
         .max(1)
 }
 
+/// The poses a robot service published last, for a map-store that restarts: it
+/// stores poses by seq (a repeat is ignored), so those it missed while it was
+/// down, or before it subscribed, are sent again when a new map-store process
+/// shows on `status`.
+#[derive(Default)]
+struct PoseTrail {
+    poses: std::collections::VecDeque<protocol::Pose>,
+    store_pid: Option<u32>,
+}
+
+impl PoseTrail {
+    /// Poses kept: far more than a map-store's restart takes (a few hundred ms).
+    const KEEP: usize = 1024;
+
+    fn record(&mut self, p: &protocol::Pose) {
+        if self.poses.back().is_some_and(|b| b.seq == p.seq) {
+            return; // a heartbeat repeat
+        }
+        self.poses.push_back(*p);
+        if self.poses.len() > Self::KEEP {
+            self.poses.pop_front();
+        }
+    }
+
+    /// A status: Some(poses to send again) if it shows a map-store process other
+    /// than the one seen before, ready (its subscribers exist from Ready on).
+    fn store_seen(&mut self, st: &Status) -> Option<usize> {
+        if st.service.as_str() != protocol::MAP_STORE
+            || st.state().ok() != Some(ServiceState::Ready)
+        {
+            return None;
+        }
+        // The first one too: a pose published before it subscribed (the start
+        // pose, as the map-store and the robot start side by side) was lost to it.
+        let before = self.store_pid.replace(st.pid);
+        (before != Some(st.pid) && !self.poses.is_empty()).then_some(self.poses.len())
+    }
+}
+
 /// Options of [`serve`].
 #[derive(Clone, Debug)]
 pub struct ServeOptions {
@@ -536,8 +575,17 @@ pub fn serve<B: Backend>(
             &opts.detail,
         )),
     );
+    // Looked at once per loop: status is not this service's to wait on.
+    let statuses = bus
+        .subscriber(topics::STATUS)?
+        .polled(Duration::from_millis(100));
+    let mut trail = PoseTrail::default();
+    let send_pose = |p: &protocol::Pose, trail: &mut PoseTrail| {
+        trail.record(p);
+        warn_send("pose", poses.send(p));
+    };
     if let Some(p) = core.known_pose_msg() {
-        warn_send("pose", poses.send(&p));
+        send_pose(&p, &mut trail);
     }
     tracing::info!(robot = bus.robot(), detail = %opts.detail, "{} ready", opts.service);
     let mut last_beat = Instant::now();
@@ -569,7 +617,7 @@ pub fn serve<B: Backend>(
                 let h = core.handle(&cmd);
                 warn_send("reply", replies.send(&h.reply));
                 if let Some(p) = h.pose {
-                    warn_send("pose", poses.send(&p));
+                    send_pose(&p, &mut trail);
                 }
                 logs.extend(h.log);
                 // A receive error shows again at the next wait.
@@ -585,7 +633,19 @@ pub fn serve<B: Backend>(
             publish_health(core);
             // Late joiners (viewers) get the pose without waiting for a move.
             if let Some(p) = core.known_pose_msg() {
-                warn_send("pose", poses.send(&p));
+                send_pose(&p, &mut trail);
+            }
+        }
+        while let Ok(Some(st)) = statuses.try_recv() {
+            if let Some(n) = trail.store_seen(&st) {
+                tracing::info!(
+                    poses = n,
+                    pid = st.pid,
+                    "map-store (re)started: the poses it may have missed sent again"
+                );
+                for p in &trail.poses {
+                    warn_send("pose", poses.send(p));
+                }
             }
         }
     }
@@ -688,5 +748,37 @@ mod tests {
         let w = vocab::World::parse("grid = \"\"\"\n..S.\n...G\n\"\"\"", "d", "d").unwrap();
         let mut first = Core::new(SimBackend::new(SimRobot::new(w, SimConfig::default())));
         assert!(first.handle(&Command::Scan.encode(1)).executed);
+    }
+
+    #[test]
+    fn a_new_map_store_process_gets_the_recent_poses_again_and_a_repeat_is_kept_once() {
+        let mut t = PoseTrail::default();
+        let st = |service: &str, pid: u32| {
+            let mut s = Status::new(service, ServiceState::Ready, "");
+            s.pid = pid;
+            s
+        };
+        t.record(&geometry::pose_msg(1, (0, 0), Heading::Down));
+        t.record(&geometry::pose_msg(1, (0, 0), Heading::Down));
+        t.record(&geometry::pose_msg(2, (0, 1), Heading::Down));
+        assert_eq!(t.poses.len(), 2, "a heartbeat repeat is one pose");
+        // The first map-store seen gets them (the start pose went out before it
+        // subscribed); the same one again does not.
+        assert_eq!(t.store_seen(&st("map-store", 10)), Some(2));
+        assert_eq!(t.store_seen(&st("map-store", 10)), None);
+        assert_eq!(t.store_seen(&st("robot-sim", 11)), None);
+        let mut starting = st("map-store", 12);
+        starting.state = ServiceState::Starting.code();
+        assert_eq!(t.store_seen(&starting), None, "not subscribed yet");
+        // Another process: it missed what came while it was down.
+        assert_eq!(t.store_seen(&st("map-store", 12)), Some(2));
+        for k in 3..(PoseTrail::KEEP as u64 + 10) {
+            t.record(&geometry::pose_msg(k, (0, 1), Heading::Down));
+        }
+        assert_eq!(t.poses.len(), PoseTrail::KEEP);
+        assert_eq!(
+            t.poses.back().map(|p| p.seq),
+            Some(PoseTrail::KEEP as u64 + 9)
+        );
     }
 }

@@ -37,8 +37,9 @@ pub struct Args {
     /// and a shared-memory ping-pong with both sides spinning), iceoryx2-raw and
     /// iceoryx2-raw-local (iceoryx2 used directly, no bus, both sides spinning: the
     /// floor of iceoryx2's own per-sample path, thread-safe and single-threaded
-    /// flavours), iceoryx2 (bus
-    /// ping-pong, blocking), iceoryx2-hybrid (spin up to --spin-us, then block),
+    /// flavours), iceoryx2-blackboard (iceoryx2's blackboard, a value per key
+    /// under a sequence lock, no queue: its cheapest path between processes),
+    /// iceoryx2 (bus ping-pong, blocking), iceoryx2-hybrid (spin up to --spin-us, then block),
     /// lockstep and lockstep-hybrid (grant → 4 spike batches + reached, the planner
     /// waiting with `bus::wait_any`), zenoh, zenoh-tls (TLS + auth + access rules),
     /// zenoh-spikes (spike throughput, TCP vs TLS), setup (what a process pays
@@ -47,7 +48,7 @@ pub struct Args {
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "pipe,spin,iceoryx2-raw,iceoryx2-raw-local,iceoryx2,iceoryx2-hybrid,lockstep,lockstep-hybrid,zenoh,setup,copies"
+        default_value = "pipe,spin,iceoryx2-raw,iceoryx2-raw-local,iceoryx2-blackboard,iceoryx2,iceoryx2-hybrid,lockstep,lockstep-hybrid,zenoh,setup,copies"
     )]
     transports: Vec<String>,
     /// Spin budget of the hybrid modes, µs (both processes).
@@ -113,6 +114,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             "echo-pipe" => floor::echo_pipe(),
             "echo-spin" => floor::echo_spin(peer),
             "echo-raw" => floor::echo_iceoryx2_raw(peer),
+            "echo-board" => floor::echo_iceoryx2_blackboard(peer),
             "sink-spikes" => sink_spikes(peer),
             r => bail!(
                 "--role {r}: expected echo-ipc, echo-lockstep, echo-zenoh, echo-pipe, echo-spin, echo-raw or sink-spikes"
@@ -153,6 +155,10 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                 "iceoryx2 itself, single-threaded flavour",
                 floor::iceoryx2_raw(args.warmup, args.samples, true)?,
             ),
+            "iceoryx2-blackboard" => figures(
+                "iceoryx2 blackboard, no queue (both spinning)",
+                floor::iceoryx2_blackboard(args.warmup, args.samples)?,
+            ),
             "iceoryx2" => bench_ipc(&args, Duration::ZERO)?,
             "iceoryx2-hybrid" => bench_ipc(&args, hybrid)?,
             "lockstep" => bench_lockstep(&args, Duration::ZERO)?,
@@ -170,7 +176,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             }
             other => bail!(
                 "--transports: unknown transport {other:?} (expected pipe, spin, iceoryx2-raw, \
-                 iceoryx2-raw-local, iceoryx2, iceoryx2-hybrid, lockstep, lockstep-hybrid, zenoh, zenoh-tls, zenoh-spikes, setup, copies)"
+                 iceoryx2-raw-local, iceoryx2-blackboard, iceoryx2, iceoryx2-hybrid, lockstep, lockstep-hybrid, zenoh, zenoh-tls, zenoh-spikes, setup, copies)"
             ),
         };
         all.push(f);

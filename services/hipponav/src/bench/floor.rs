@@ -10,6 +10,9 @@
 //!   hipponav's bus around it (no sleepers board, no seats, no send retries):
 //!   what iceoryx2's own per-sample path costs (loan, send, receive, release),
 //!   for its thread-safe flavour (the bus's) and its single-threaded one.
+//! * **iceoryx2's blackboard** (`iceoryx2-blackboard`): two blackboards, one
+//!   written by each side, both sides spinning on the other's entry: a value
+//!   under a sequence lock, no queue, no sample to release.
 use anyhow::{bail, Context};
 use std::io::{Read, Write};
 use std::process::{Command, Stdio};
@@ -370,5 +373,158 @@ fn raw_echo<S: iceoryx2::service::Service>(prefix: &str) -> anyhow::Result<()> {
         }
         pong.send_copy(m)
             .map_err(|e| anyhow::anyhow!("send: {e:?}"))?;
+    }
+}
+
+/// iceoryx2's blackboard (one writer, a value per key read under a sequence
+/// lock): a ping-pong of two blackboards, both sides spinning on the entry. The
+/// cheapest path iceoryx2 offers between processes, for comparison with its
+/// publish-subscribe path (which a bus with queues, several subscribers and
+/// back-pressure needs).
+pub fn iceoryx2_blackboard(warmup: usize, samples: usize) -> anyhow::Result<Vec<Duration>> {
+    let prefix = format!("hnbb{}_", std::process::id());
+    let r = blackboard_pingpong(&prefix, warmup, samples);
+    let _ = bus::remove_domain(&prefix);
+    r
+}
+
+type Board = iceoryx2::service::ipc::Service;
+
+/// This side's writer entry on `tx` and reader entry on `rx` (created by the peer).
+fn board_ports(
+    node: &iceoryx2::node::Node<Board>,
+    tx: &str,
+    rx: &str,
+) -> anyhow::Result<(
+    iceoryx2::port::writer::EntryHandleMut<Board, u64, Raw>,
+    iceoryx2::port::reader::EntryHandle<Board, u64, Raw>,
+    // Keep the services and ports alive.
+    Box<dyn std::any::Any>,
+)> {
+    use iceoryx2::prelude::*;
+    let name = |n: &str| {
+        ServiceName::new(&format!("bench/board/{n}")).map_err(|e| anyhow::anyhow!("{e:?}"))
+    };
+    let mine = node
+        .service_builder(&name(tx)?)
+        .blackboard_creator::<u64>()
+        .add::<Raw>(0, [0, 0, 0])
+        .create()
+        .map_err(|e| anyhow::anyhow!("blackboard bench/board/{tx}: {e:?}"))?;
+    let give_up = Instant::now() + Duration::from_secs(10);
+    let theirs = loop {
+        match node
+            .service_builder(&name(rx)?)
+            .blackboard_opener::<u64>()
+            .open()
+        {
+            Ok(s) => break s,
+            Err(_) if Instant::now() < give_up => std::thread::sleep(Duration::from_millis(1)),
+            Err(e) => bail!("blackboard bench/board/{rx}: {e:?}"),
+        }
+    };
+    let writer = mine
+        .writer_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("writer: {e:?}"))?;
+    let reader = theirs
+        .reader_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("reader: {e:?}"))?;
+    let w = writer
+        .entry::<Raw>(&0)
+        .map_err(|e| anyhow::anyhow!("writer entry: {e:?}"))?;
+    let r = reader
+        .entry::<Raw>(&0)
+        .map_err(|e| anyhow::anyhow!("reader entry: {e:?}"))?;
+    Ok((w, r, Box::new((mine, theirs, writer, reader))))
+}
+
+/// Spin until the entry holds `want` in its first word.
+fn board_wait(
+    e: &iceoryx2::port::reader::EntryHandle<Board, u64, Raw>,
+    want: u64,
+    give_up: Instant,
+) -> anyhow::Result<Raw> {
+    let mut n = 0u32;
+    loop {
+        let v = *e.get();
+        if v[0] == want {
+            return Ok(v);
+        }
+        n = n.wrapping_add(1);
+        if n % 4096 == 0 && Instant::now() > give_up {
+            bail!("blackboard: no value {want} within the time limit");
+        }
+        std::hint::spin_loop();
+    }
+}
+
+fn blackboard_pingpong(
+    prefix: &str,
+    warmup: usize,
+    samples: usize,
+) -> anyhow::Result<Vec<Duration>> {
+    let node = raw_node::<Board>(prefix)?;
+    let mut child = Command::new(exe()?)
+        .args(["bench", "bus", "--role", "echo-board", "--peer", prefix])
+        .spawn()
+        .context("spawning the blackboard echo process")?;
+    let r = (|| {
+        let (ping, pong, _keep) = board_ports(&node, "ping", "pong")?;
+        let give_up = || Instant::now() + Duration::from_secs(10);
+        // The child says it is there.
+        board_wait(&pong, STOP - 1, give_up())?;
+        let mut rtt = Vec::with_capacity(samples);
+        for i in 1..=(warmup + samples) as u64 {
+            let t0 = Instant::now();
+            ping.update_with_copy([i, 0, 0]);
+            board_wait(&pong, i, give_up())?;
+            if i as usize > warmup {
+                rtt.push(t0.elapsed());
+            }
+        }
+        ping.update_with_copy([STOP, 0, 0]);
+        Ok(rtt)
+    })();
+    if r.is_err() {
+        let _ = child.kill();
+    }
+    child.wait()?;
+    r
+}
+
+/// The echo side of [`iceoryx2_blackboard`]; `prefix` is the parent's.
+pub fn echo_iceoryx2_blackboard(prefix: &str) -> anyhow::Result<()> {
+    let node = raw_node::<Board>(prefix)?;
+    let (pong, ping, _keep) = board_ports(&node, "pong", "ping")?;
+    pong.update_with_copy([STOP - 1, 0, 0]);
+    let mut last = 0;
+    loop {
+        let v = board_wait_change(&ping, last, Instant::now() + Duration::from_secs(30))?;
+        if v[0] == STOP {
+            return Ok(());
+        }
+        last = v[0];
+        pong.update_with_copy(v);
+    }
+}
+
+fn board_wait_change(
+    e: &iceoryx2::port::reader::EntryHandle<Board, u64, Raw>,
+    last: u64,
+    give_up: Instant,
+) -> anyhow::Result<Raw> {
+    let mut n = 0u32;
+    loop {
+        let v = *e.get();
+        if v[0] != last && v[0] != 0 {
+            return Ok(v);
+        }
+        n = n.wrapping_add(1);
+        if n % 4096 == 0 && Instant::now() > give_up {
+            bail!("blackboard echo: no ping within the time limit");
+        }
+        std::hint::spin_loop();
     }
 }
