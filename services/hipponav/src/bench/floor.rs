@@ -440,21 +440,21 @@ fn board_ports(
     Ok((w, r, Box::new((mine, theirs, writer, reader))))
 }
 
-/// Spin until the entry holds `want` in its first word.
+/// Spin until the entry's value satisfies `done`.
 fn board_wait(
     e: &iceoryx2::port::reader::EntryHandle<Board, u64, Raw>,
-    want: u64,
+    done: impl Fn(&Raw) -> bool,
     give_up: Instant,
 ) -> anyhow::Result<Raw> {
     let mut n = 0u32;
     loop {
         let v = *e.get();
-        if v[0] == want {
+        if done(&v) {
             return Ok(v);
         }
         n = n.wrapping_add(1);
         if n % 4096 == 0 && Instant::now() > give_up {
-            bail!("blackboard: no value {want} within the time limit");
+            bail!("blackboard: no new value within the time limit");
         }
         std::hint::spin_loop();
     }
@@ -474,12 +474,12 @@ fn blackboard_pingpong(
         let (ping, pong, _keep) = board_ports(&node, "ping", "pong")?;
         let give_up = || Instant::now() + Duration::from_secs(10);
         // The child says it is there.
-        board_wait(&pong, STOP - 1, give_up())?;
+        board_wait(&pong, |v| v[0] == STOP - 1, give_up())?;
         let mut rtt = Vec::with_capacity(samples);
         for i in 1..=(warmup + samples) as u64 {
             let t0 = Instant::now();
             ping.update_with_copy([i, 0, 0]);
-            board_wait(&pong, i, give_up())?;
+            board_wait(&pong, |v| v[0] == i, give_up())?;
             if i as usize > warmup {
                 rtt.push(t0.elapsed());
             }
@@ -501,30 +501,15 @@ pub fn echo_iceoryx2_blackboard(prefix: &str) -> anyhow::Result<()> {
     pong.update_with_copy([STOP - 1, 0, 0]);
     let mut last = 0;
     loop {
-        let v = board_wait_change(&ping, last, Instant::now() + Duration::from_secs(30))?;
+        let v = board_wait(
+            &ping,
+            |v| v[0] != last && v[0] != 0,
+            Instant::now() + Duration::from_secs(30),
+        )?;
         if v[0] == STOP {
             return Ok(());
         }
         last = v[0];
         pong.update_with_copy(v);
-    }
-}
-
-fn board_wait_change(
-    e: &iceoryx2::port::reader::EntryHandle<Board, u64, Raw>,
-    last: u64,
-    give_up: Instant,
-) -> anyhow::Result<Raw> {
-    let mut n = 0u32;
-    loop {
-        let v = *e.get();
-        if v[0] != last && v[0] != 0 {
-            return Ok(v);
-        }
-        n = n.wrapping_add(1);
-        if n % 4096 == 0 && Instant::now() > give_up {
-            bail!("blackboard echo: no ping within the time limit");
-        }
-        std::hint::spin_loop();
     }
 }
