@@ -269,14 +269,26 @@ pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
         "| process | restart cost s (median) | runs ok | measured |"
     );
     let _ = writeln!(t, "|---|---|---|---|");
-    for p in ["spiking-core", "robot-sim", "map-store", "global-planner"] {
+    // The planner also with a physical robot (its robot log is read back) and on a
+    // board (the rewind is answered from spinnaker-link's history).
+    let rows: [(&str, &str, Option<&str>); 6] = [
+        ("spiking-core", "spiking-core", None),
+        ("robot-sim", "robot-sim", None),
+        ("map-store", "map-store", None),
+        ("global-planner", "global-planner", None),
+        ("global-planner, physical robot (robot-link + robot-emu)", "global-planner", Some("robot=robot-link")),
+        ("global-planner, SpiNNaker board (spinnaker-link + board-emu)", "global-planner", Some("core=spinnaker-link")),
+    ];
+    for (i_row, (label, p, set)) in rows.into_iter().enumerate() {
         let mut v = Vec::new();
         let mut ok = 0;
+        let mut sets = vec!["sim_move_delay_ms=50".to_string()];
+        sets.extend(set.map(str::to_string));
         for i in 0..3 {
             let r = launch(
                 &a.manifest,
-                &a.out.join(format!("restart-{p}-{i}")),
-                &["sim_move_delay_ms=50".into()],
+                &a.out.join(format!("restart-{i_row}-{i}")),
+                &sets,
                 Some((p, 8)),
             )?;
             ok += r.ok as usize;
@@ -285,8 +297,8 @@ pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
             }
         }
         let n = v.len();
-        let _ = writeln!(t, "| {p} | {:.3} | {ok}/3 | {n}/3 |", median(&mut v));
-        eprintln!("bench crash: restart {p} done");
+        let _ = writeln!(t, "| {label} | {:.3} | {ok}/3 | {n}/3 |", median(&mut v));
+        eprintln!("bench crash: restart {label} done");
     }
     println!("{t}");
     if let Some(f) = &a.table {
