@@ -313,10 +313,19 @@ impl BusCore {
                     self.buf.clear();
                     let _ = self.spikes.drain_into(&mut self.buf);
                     if r.max_late_us == grant_flags::RESTORE_FAILED {
-                        return Err(Ok(format!(
-                            "the core has no durable state at next tick {next} (it is at tick {})",
-                            r.tick
-                        )));
+                        return Err(Ok(if crate::peers::NO_JOURNAL.contains(&self.name()) {
+                            format!(
+                                "spinnaker-link cannot answer a rewind to next tick {next} (the board is at tick {}): \
+                                 the board runs in real time, or the tick is outside the link's history \
+                                 (--history-ticks); its log says which",
+                                r.tick
+                            )
+                        } else {
+                            format!(
+                                "the core has no durable state at next tick {next} (it is at tick {})",
+                                r.tick
+                            )
+                        }));
                     }
                     if r.tick != next.saturating_sub(1) {
                         return Err(Ok(format!(

@@ -288,8 +288,7 @@ mod tests {
             .link
             .join()
             .unwrap()
-            .err()
-            .expect("the link fails")
+            .expect_err("the link fails")
             .to_string();
         assert!(
             e.contains("rewind to tick 3")

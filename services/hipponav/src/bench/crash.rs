@@ -276,8 +276,16 @@ pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
         ("robot-sim", "robot-sim", None),
         ("map-store", "map-store", None),
         ("global-planner", "global-planner", None),
-        ("global-planner, physical robot (robot-link + robot-emu)", "global-planner", Some("robot=robot-link")),
-        ("global-planner, SpiNNaker board (spinnaker-link + board-emu)", "global-planner", Some("core=spinnaker-link")),
+        (
+            "global-planner, physical robot (robot-link + robot-emu)",
+            "global-planner",
+            Some("robot=robot-link"),
+        ),
+        (
+            "global-planner, SpiNNaker board (spinnaker-link + board-emu)",
+            "global-planner",
+            Some("core=spinnaker-link"),
+        ),
     ];
     for (i_row, (label, p, set)) in rows.into_iter().enumerate() {
         let mut v = Vec::new();

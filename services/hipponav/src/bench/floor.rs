@@ -389,18 +389,19 @@ pub fn iceoryx2_blackboard(warmup: usize, samples: usize) -> anyhow::Result<Vec<
 }
 
 type Board = iceoryx2::service::ipc::Service;
+/// This side's entry to write, the peer's to read, and what keeps them alive.
+type BoardPorts = (
+    iceoryx2::port::writer::EntryHandleMut<Board, u64, Raw>,
+    iceoryx2::port::reader::EntryHandle<Board, u64, Raw>,
+    Box<dyn std::any::Any>,
+);
 
 /// This side's writer entry on `tx` and reader entry on `rx` (created by the peer).
 fn board_ports(
     node: &iceoryx2::node::Node<Board>,
     tx: &str,
     rx: &str,
-) -> anyhow::Result<(
-    iceoryx2::port::writer::EntryHandleMut<Board, u64, Raw>,
-    iceoryx2::port::reader::EntryHandle<Board, u64, Raw>,
-    // Keep the services and ports alive.
-    Box<dyn std::any::Any>,
-)> {
+) -> anyhow::Result<BoardPorts> {
     use iceoryx2::prelude::*;
     let name = |n: &str| {
         ServiceName::new(&format!("bench/board/{n}")).map_err(|e| anyhow::anyhow!("{e:?}"))
@@ -453,7 +454,7 @@ fn board_wait(
             return Ok(v);
         }
         n = n.wrapping_add(1);
-        if n % 4096 == 0 && Instant::now() > give_up {
+        if n.is_multiple_of(4096) && Instant::now() > give_up {
             bail!("blackboard: no new value within the time limit");
         }
         std::hint::spin_loop();
