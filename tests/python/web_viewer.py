@@ -10,6 +10,10 @@ Chromium driven by Playwright (its own browser download disabled).
   and the page's data rate. Saves a screenshot.
 --mode late: a browser connecting after the run ended must see the complete
   final map and the outcome at once (the snapshot).
+--mode playback: a recording played by `hipponav view --file`: waits for the
+  final map, then works the time slider like a user: pause, drag to the start
+  (the map goes back to the run's first state and stays there), drag to the
+  end (the final map again), play. Saves a screenshot of the start.
 
 Prints `READY` once the browser runs (the caller may then start the run), a
 `RESULT {json}` line, and `N passed, 0 failed`; exits 1 on any failed check.
@@ -41,7 +45,7 @@ def main():
     ap.add_argument("--url", required=True)
     ap.add_argument("--final-map", required=True, help="the run's final_map.txt")
     ap.add_argument("--screenshot", required=True)
-    ap.add_argument("--mode", choices=["live", "late"], default="live")
+    ap.add_argument("--mode", choices=["live", "late", "playback"], default="live")
     ap.add_argument("--timeout", type=float, default=120)
     ap.add_argument("--chromium", default="/usr/bin/chromium")
     ap.add_argument("--min-states", type=int, default=3)
@@ -82,6 +86,8 @@ def main():
                     return 1
                 time.sleep(0.2)
         page.wait_for_function("() => window.hn && window.hn.snapshots >= 1", timeout=a.timeout * 1000)
+        if a.mode == "playback":
+            return playback(page, a, browser, check, passed, failed, console_errors)
 
         states_seen = []
         last = None
@@ -141,6 +147,58 @@ def main():
         check(hn["snaps"] >= 1 and hn["cells"] == 0,
               f"late page got the map from its snapshot ({hn['snaps']} snapshot(s), {hn['cells']} cell events)")
     print("RESULT " + json.dumps(res), flush=True)
+    print(f"{len(passed)} passed, {len(failed)} failed")
+    return 1 if failed else 0
+
+
+def explored(grid):
+    return sum(1 for _, _, st in grid if st > 0)
+
+
+def wait_grid(page, pred, timeout):
+    t0 = time.time()
+    while True:
+        g = page.evaluate(GRID_JS)
+        if pred(g):
+            return g, True
+        if time.time() - t0 > timeout:
+            return g, False
+        time.sleep(0.05)
+
+
+def playback(page, a, browser, check, passed, failed, console_errors):
+    final = json.load(open(a.final_map))
+    want = lambda g: all(0 <= y < len(final) and 0 <= x < len(final[0]) and st == final[y][x]
+                         for x, y, st in g) and len(g) == len(final) * len(final[0])
+    g, ok = wait_grid(page, want, a.timeout)
+    check(ok, "the recording plays to the final map")
+    check(page.evaluate("() => !document.getElementById('playback').hidden"), "the player bar is shown")
+    n_final = explored(g)
+    page.click("#pb-toggle")  # pause
+    page.wait_for_function("() => document.getElementById('playback').dataset.paused === 'true'",
+                           timeout=a.timeout * 1000)
+    slide = "v => { const s = document.getElementById('pb-slider'); s.value = v;" \
+            " s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change')); }"
+    page.evaluate(slide, 0)
+    g0, ok = wait_grid(page, lambda g: explored(g) < n_final, a.timeout)
+    check(ok, f"dragged to the start: {explored(g0)} explored cells, {n_final} at the end")
+    time.sleep(0.3)
+    still = page.evaluate(GRID_JS)
+    check(still == g0, "paused at the start: the map stays")
+    os.makedirs(os.path.dirname(os.path.abspath(a.screenshot)), exist_ok=True)
+    page.screenshot(path=a.screenshot, full_page=True)
+    label = page.evaluate("() => document.getElementById('pb-time').textContent")
+    check(label.startswith("0.000 /"), f"the time label says the start ({label!r})")
+    page.evaluate(slide, page.evaluate("() => +document.getElementById('pb-slider').max"))
+    _, ok = wait_grid(page, want, a.timeout)
+    check(ok, "dragged to the end: the final map again")
+    page.click("#pb-toggle")  # play
+    page.wait_for_function("() => document.getElementById('playback').dataset.paused === 'false'",
+                           timeout=a.timeout * 1000)
+    check(not console_errors, f"no JS console errors ({console_errors[:5]})")
+    browser.close()
+    print("RESULT " + json.dumps({"mode": "playback", "explored_at_start": explored(g0),
+                                  "explored_at_end": n_final}), flush=True)
     print(f"{len(passed)} passed, {len(failed)} failed")
     return 1 if failed else 0
 

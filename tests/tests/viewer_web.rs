@@ -264,13 +264,23 @@ fn spawn_view(endpoint: &str, port: u16, log: &Path) -> Proc {
 
 /// GET `path` from the page server; the body, or None if it does not answer.
 fn http_get(port: u16, path: &str) -> Option<String> {
+    http(port, "GET", path).map(|(_, body)| body)
+}
+
+/// (status line, body) of one request.
+fn http(port: u16, method: &str, path: &str) -> Option<(String, String)> {
     use std::io::{Read, Write};
     let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).ok()?;
     s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
-    write!(s, "GET {path} HTTP/1.1\r\nHost: localhost\r\n\r\n").ok()?;
+    write!(
+        s,
+        "{method} {path} HTTP/1.1\r\nHost: localhost\r\nContent-Length: 0\r\n\r\n"
+    )
+    .ok()?;
     let mut b = String::new();
     s.read_to_string(&mut b).ok()?;
-    Some(b.split_once("\r\n\r\n")?.1.to_string())
+    let (head, body) = b.split_once("\r\n\r\n")?;
+    Some((head.lines().next()?.to_string(), body.to_string()))
 }
 
 fn state(port: u16) -> Option<serde_json::Value> {
@@ -489,6 +499,11 @@ fn remote_view_bad_input_is_a_clear_message_not_a_crash() {
         );
         std::thread::sleep(Duration::from_millis(200));
     }
+    // A live view has no player, and takes no orders.
+    for (method, path) in [("GET", "/playback"), ("POST", "/playback/seek?t=0")] {
+        let (status, _) = http(vport, method, path).unwrap();
+        assert!(status.contains("404"), "{method} {path}: {status}");
+    }
     put(b"{not json".to_vec());
     put(br#"{"v":9,"topic":"map/update","msg":{}}"#.to_vec());
     put(update(2, 99, 5));
@@ -583,6 +598,75 @@ fn a_recording_plays_back_to_the_runs_final_map() {
             .is_some_and(|s| s.starts_with("recording ")),
         "{got:#}"
     );
+    // The time slider: paused and back at the start the map is the run's first
+    // state, not its last; at the end it is the final map again.
+    let explored = |s: &serde_json::Value| {
+        s["states"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|v| v.as_u64() != Some(0))
+            .count()
+    };
+    let playback = |method: &str, path: &str| {
+        let (status, body) = http(port, method, path).expect("an answer");
+        assert!(status.contains("200"), "{method} {path}: {status} {body}");
+        serde_json::from_str::<serde_json::Value>(&body).unwrap()
+    };
+    let p = playback("GET", "/playback");
+    let duration = p["duration_ms"].as_f64().unwrap();
+    assert!(duration > 0.0 && p["ended"] == true, "{p}");
+    playback("POST", "/playback/pause");
+    let p = playback("POST", "/playback/seek?t=0");
+    assert_eq!(
+        (p["paused"].clone(), p["at_ms"].as_f64()),
+        (true.into(), Some(0.0)),
+        "{p}"
+    );
+    let wait_for = |what: &str, f: &dyn Fn(&serde_json::Value) -> bool| {
+        let deadline = Instant::now() + LIMIT;
+        loop {
+            let s = state(port).expect("state");
+            if f(&s) {
+                return s;
+            }
+            assert!(Instant::now() < deadline, "{what}: {s:#}");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    };
+    let start = wait_for("the map at the start", &|s| explored(s) < explored(&got));
+    std::thread::sleep(Duration::from_millis(100));
+    assert_eq!(
+        state(port).unwrap()["states"],
+        start["states"],
+        "paused: the map stays"
+    );
+    playback("POST", &format!("/playback/seek?t={duration}"));
+    wait_for("the final map again", &|s| s["states"] == got["states"]);
+    let (status, _) = http(port, "POST", "/playback/seek?t=soon").unwrap();
+    assert!(status.contains("400"), "{status}");
+    let (status, _) = http(port, "POST", "/state").unwrap();
+    assert!(status.contains("405"), "{status}");
+    // The same in a real browser: the slider, dragged and released.
+    playback("POST", "/playback/play");
+    if let Some(py) = browser_peer() {
+        let shot = out.join("playback_start.png");
+        let (b, rx) = spawn_browser(
+            &py,
+            &[
+                "--mode".into(),
+                "playback".into(),
+                "--url".into(),
+                format!("http://127.0.0.1:{port}/"),
+                "--final-map".into(),
+                out.join("final_map.txt").display().to_string(),
+                "--screenshot".into(),
+                shot.display().to_string(),
+            ],
+        );
+        let (code, lines) = finish_browser(b, rx);
+        assert_eq!(code, Some(0), "{lines:#?}");
+    }
     assert_eq!(view.terminate(Duration::from_secs(10)), Some(0));
     let printed = std::fs::read_to_string(&log).unwrap();
     assert!(printed.contains("played "), "{printed}");

@@ -123,39 +123,47 @@ fn play_file(a: &Args, file: &std::path::Path) -> anyhow::Result<i32> {
         .clone()
         .or_else(|| rec.meta(record::meta::HIPPONAV)?.get("robot").cloned())
         .unwrap_or_else(|| "r1".into());
-    let server = Server::bind(&a.listen).map_err(runtime::exit::permanent)?;
-    let hub = Hub::new(View::new(
-        &robot,
-        &format!("recording {}", file.display()),
-        GridInfo::of_world(&world),
-    ));
-    hub.spawn_batcher(Duration::from_millis(a.batch_ms.max(10)))?;
-    let url = server.url();
-    server.spawn(hub.clone())?;
-    let mut order: Vec<&record::Message> = rec.messages.iter().collect();
     // Log time is the recorder's receive time: the order the run's topics interleaved.
+    let mut order: Vec<&record::Message> = rec.messages.iter().collect();
     order.sort_by_key(|m| m.log_time);
-    let span = rec.span().map_or(0.0, |(lo, hi)| (hi - lo) as f64 / 1e9);
-    println!(
-        "view of {} ({} messages, {span:.2} s recorded, speed {}): {url} (Ctrl-C ends it)",
-        rec.path,
-        order.len(),
-        speed
-    );
-    let stop = runtime::shutdown::flag();
-    let n = webview::sources::play(
-        order.iter().filter_map(|m| {
+    let messages: Vec<(u64, String, Vec<u8>)> = order
+        .iter()
+        .filter_map(|m| {
             let c = rec.channels.get(&m.channel)?;
             if c.robot().is_some_and(|r| r != robot) {
                 return None;
             }
-            Some((m.log_time, c.suffix(), m.data.as_slice()))
-        }),
-        &hub,
-        speed,
-        &stop,
+            Some((m.log_time, c.suffix().to_string(), m.data.clone()))
+        })
+        .collect();
+    let duration_ns = match (messages.first(), messages.last()) {
+        (Some(a), Some(b)) => b.0 - a.0,
+        _ => 0,
+    };
+    let source = format!("recording {}", file.display());
+    let fresh = || View::new(&robot, &source, GridInfo::of_world(&world));
+    let ctl = std::sync::Arc::new(webview::playback::Control::new(duration_ns, speed));
+    let server = Server::bind(&a.listen).map_err(runtime::exit::permanent)?;
+    let hub = Hub::new(fresh()).with_playback(ctl.clone());
+    hub.spawn_batcher(Duration::from_millis(a.batch_ms.max(10)))?;
+    let url = server.url();
+    server.spawn(hub.clone())?;
+    println!(
+        "view of {} ({} messages, {:.2} s recorded, speed {}): {url} (Ctrl-C ends it; \
+         the page has a time slider: pause, play, seek)",
+        rec.path,
+        messages.len(),
+        duration_ns as f64 / 1e9,
+        speed
     );
-    println!("played {n} messages; the page keeps the final state (Ctrl-C ends it)");
+    let stop = runtime::shutdown::flag();
+    let mut said = false;
+    webview::playback::play(&messages, &hub, &ctl, fresh, &stop, |n| {
+        if !said {
+            println!("played {n} messages; the page keeps the final state (Ctrl-C ends it)");
+            said = true;
+        }
+    });
     serve_until_stopped(&hub);
     Ok(runtime::exit::OK)
 }

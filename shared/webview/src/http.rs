@@ -149,15 +149,19 @@ fn handle(mut s: TcpStream, hub: &Hub) -> std::io::Result<()> {
     let Some((method, target)) = read_request(&s)? else {
         return respond(&mut s, "400 Bad Request", "text/plain", b"bad request\n");
     };
+    let path = target.split('?').next().unwrap_or("/");
+    // The run is read-only; only a recording's player takes orders (POST).
+    if method == "POST" && path.starts_with("/playback/") {
+        return playback_order(&mut s, hub, &target);
+    }
     if method != "GET" && method != "HEAD" {
         return respond(
             &mut s,
             "405 Method Not Allowed",
             "text/plain",
-            b"read-only: GET only\n",
+            b"read-only: GET only (POST only to /playback/ of a recording)\n",
         );
     }
-    let path = target.split('?').next().unwrap_or("/");
     match path {
         "/" | "/index.html" => respond(
             &mut s,
@@ -203,9 +207,71 @@ fn handle(mut s: TcpStream, hub: &Hub) -> std::io::Result<()> {
             )
         }
         "/events" => events(s, hub),
+        "/playback" => match hub.playback() {
+            Some(c) => respond(
+                &mut s,
+                "200 OK",
+                "application/json",
+                c.status().to_string().as_bytes(),
+            ),
+            None => respond(
+                &mut s,
+                "404 Not Found",
+                "text/plain",
+                b"a live view: no playback\n",
+            ),
+        },
         p if p.starts_with("/out/") => output_file(&mut s, hub, &p["/out/".len()..]),
         _ => respond(&mut s, "404 Not Found", "text/plain", b"not found\n"),
     }
+}
+
+/// `POST /playback/pause`, `/playback/play`, `/playback/seek?t=MS` (ms after the
+/// recording's first message).
+fn playback_order(s: &mut TcpStream, hub: &Hub, target: &str) -> std::io::Result<()> {
+    let Some(c) = hub.playback() else {
+        return respond(
+            s,
+            "404 Not Found",
+            "text/plain",
+            b"a live view: no playback\n",
+        );
+    };
+    let (path, query) = target.split_once('?').unwrap_or((target, ""));
+    match path {
+        "/playback/pause" => c.set_paused(true),
+        "/playback/play" => c.set_paused(false),
+        "/playback/seek" => {
+            let t = query
+                .split('&')
+                .find_map(|kv| kv.strip_prefix("t="))
+                .and_then(|v| v.parse::<f64>().ok())
+                .filter(|t| t.is_finite());
+            let Some(t) = t else {
+                return respond(
+                    s,
+                    "400 Bad Request",
+                    "text/plain",
+                    b"seek: expected ?t=MS, milliseconds after the recording's start\n",
+                );
+            };
+            c.seek(t);
+        }
+        _ => {
+            return respond(
+                s,
+                "404 Not Found",
+                "text/plain",
+                b"expected /playback/pause, /playback/play or /playback/seek?t=MS\n",
+            )
+        }
+    }
+    respond(
+        s,
+        "200 OK",
+        "application/json",
+        c.status().to_string().as_bytes(),
+    )
 }
 
 /// An output file by name, only one the map-store's `done` listed, read from its

@@ -104,6 +104,8 @@ pub struct Hub {
     inner: Arc<Mutex<Inner>>,
     pub stats: Arc<Stats>,
     stop: Arc<AtomicBool>,
+    /// A recording played with a time slider (`/playback`); None for a live view.
+    playback: Option<Arc<crate::playback::Control>>,
 }
 
 /// `data: JSON\n\n`, one server-sent event.
@@ -120,7 +122,27 @@ impl Hub {
             })),
             stats: Arc::default(),
             stop: Arc::default(),
+            playback: None,
         }
+    }
+
+    /// A hub for a recording played under `ctl` (the page gets a time slider).
+    pub fn with_playback(mut self, ctl: Arc<crate::playback::Control>) -> Hub {
+        self.playback = Some(ctl);
+        self
+    }
+
+    pub fn playback(&self) -> Option<&Arc<crate::playback::Control>> {
+        self.playback.as_ref()
+    }
+
+    /// Replaces the view (a seek in a recording) and sends every page its snapshot.
+    pub fn reset(&self, view: View) {
+        let mut g = self.lock();
+        g.view = view;
+        let snap = g.view.snapshot();
+        self.stats.snapshots.fetch_add(1, Ordering::Relaxed);
+        Self::broadcast(&mut g, vec![snap], &self.stats);
     }
 
     fn lock(&self) -> MutexGuard<'_, Inner> {

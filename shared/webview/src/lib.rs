@@ -7,9 +7,12 @@
 //! * [`http`]: the HTTP/1.1 server and the embedded assets (`include_str!`).
 //! * [`sources`]: inputs from the local bus (the `viewer` service) or from Zenoh
 //!   (`hipponav view --connect`).
+//! * [`playback`]: a recording played onto the page with pause and seek
+//!   (`hipponav view --file`).
 pub mod http;
 pub mod hub;
 pub mod model;
+pub mod playback;
 pub mod sources;
 
 pub use http::Server;

@@ -132,43 +132,6 @@ fn to_input(suffix: &str, payload: &[u8], plain: bool) -> Option<Input> {
     })
 }
 
-/// Feeds a recording's messages (log time ns, topic suffix, message JSON) to the
-/// hub, paced by their log times divided by `speed` (0: as fast as possible),
-/// until the end or `stop`. Returns how many were applied (topics the page does
-/// not draw are skipped).
-pub fn play<'a>(
-    messages: impl IntoIterator<Item = (u64, &'a str, &'a [u8])>,
-    hub: &Hub,
-    speed: f64,
-    stop: &AtomicBool,
-) -> usize {
-    let t0 = std::time::Instant::now();
-    let mut first = None;
-    let mut n = 0;
-    for (at, suffix, payload) in messages {
-        if stop.load(Ordering::Relaxed) {
-            break;
-        }
-        let Some(input) = decode_recorded(suffix, payload) else {
-            continue;
-        };
-        let first = *first.get_or_insert(at);
-        if speed > 0.0 {
-            let due = Duration::from_secs_f64(at.saturating_sub(first) as f64 / 1e9 / speed);
-            // In slices, so that `stop` is seen during a long gap in the recording.
-            while let Some(left) = due.checked_sub(t0.elapsed()) {
-                if left.is_zero() || stop.load(Ordering::Relaxed) {
-                    break;
-                }
-                std::thread::sleep(left.min(Duration::from_millis(100)));
-            }
-        }
-        hub.apply(input);
-        n += 1;
-    }
-    n
-}
-
 /// A Zenoh subscription feeding the hub; keep it alive while viewing.
 pub struct ZenohSource {
     pub session: Session,

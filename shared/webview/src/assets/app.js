@@ -314,5 +314,34 @@
   }
   requestAnimationFrame(frame);
   setInterval(showElapsed, 500);
+
+  // A recording (hipponav view --file) has a player: pause, play, seek. A seek
+  // rebuilds the view on the server, which sends every page a new snapshot.
+  // A live view answers 404 and shows no bar.
+  function playback() {
+    const bar = $("playback"), slider = $("pb-slider"), toggle = $("pb-toggle");
+    let dragging = false;
+    const show = (p) => {
+      bar.hidden = false;
+      slider.max = p.duration_ms;
+      if (!dragging) slider.value = p.at_ms;
+      $("pb-time").textContent = (p.at_ms / 1000).toFixed(3) + " / " + (p.duration_ms / 1000).toFixed(3) + " s";
+      toggle.textContent = p.paused ? "play" : "pause";
+      bar.dataset.paused = p.paused;
+      bar.dataset.ended = p.ended;
+    };
+    const order = (what) => fetch("/playback/" + what, { method: "POST" })
+      .then((r) => r.ok ? r.json() : null).then((p) => p && show(p)).catch(() => {});
+    const poll = () => fetch("/playback").then((r) => r.ok ? r.json() : null)
+      .then((p) => { if (p) { show(p); setTimeout(poll, 250); } }).catch(() => {});
+    slider.addEventListener("input", () => { dragging = true; });
+    slider.addEventListener("change", () => {
+      dragging = false;
+      order("seek?t=" + encodeURIComponent(slider.value));
+    });
+    toggle.addEventListener("click", () => order(toggle.textContent === "play" ? "play" : "pause"));
+    poll();
+  }
+  playback();
   connect();
 })();
