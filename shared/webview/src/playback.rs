@@ -101,6 +101,7 @@ pub fn play(
             s.ended = false;
             s.at_ns = to;
             drop(s);
+            let t = Instant::now();
             hub.reset(fresh());
             shown = 0;
             i = 0;
@@ -109,6 +110,12 @@ pub fn play(
                 i += 1;
             }
             hub.flush_spikes();
+            tracing::info!(
+                at_ms = to as f64 / 1e6,
+                messages = shown,
+                rebuild_us = t.elapsed().as_micros() as u64,
+                "seek"
+            );
             (t0, base) = (Instant::now(), to);
             continue;
         }
