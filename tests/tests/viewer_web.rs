@@ -499,10 +499,13 @@ fn remote_view_bad_input_is_a_clear_message_not_a_crash() {
         );
         std::thread::sleep(Duration::from_millis(200));
     }
-    // A live view has no player, and takes no orders.
-    for (method, path) in [("GET", "/playback"), ("POST", "/playback/seek?t=0")] {
+    // A live view has no player (nothing to play), and takes no orders.
+    for (method, path, want) in [
+        ("GET", "/playback", "204"),
+        ("POST", "/playback/seek?t=0", "404"),
+    ] {
         let (status, _) = http(vport, method, path).unwrap();
-        assert!(status.contains("404"), "{method} {path}: {status}");
+        assert!(status.contains(want), "{method} {path}: {status}");
     }
     put(b"{not json".to_vec());
     put(br#"{"v":9,"topic":"map/update","msg":{}}"#.to_vec());

@@ -214,12 +214,8 @@ fn handle(mut s: TcpStream, hub: &Hub) -> std::io::Result<()> {
                 "application/json",
                 c.status().to_string().as_bytes(),
             ),
-            None => respond(
-                &mut s,
-                "404 Not Found",
-                "text/plain",
-                b"a live view: no playback\n",
-            ),
+            // A live view: nothing to play (not a 404, which a browser logs as an error).
+            None => respond(&mut s, "204 No Content", "text/plain", b""),
         },
         p if p.starts_with("/out/") => output_file(&mut s, hub, &p["/out/".len()..]),
         _ => respond(&mut s, "404 Not Found", "text/plain", b"not found\n"),

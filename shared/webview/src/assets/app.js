@@ -317,7 +317,7 @@
 
   // A recording (hipponav view --file) has a player: pause, play, seek. A seek
   // rebuilds the view on the server, which sends every page a new snapshot.
-  // A live view answers 404 and shows no bar.
+  // A live view answers 204 (nothing to play) and shows no bar.
   function playback() {
     const bar = $("playback"), slider = $("pb-slider"), toggle = $("pb-toggle");
     let dragging = false;
@@ -332,7 +332,7 @@
     };
     const order = (what) => fetch("/playback/" + what, { method: "POST" })
       .then((r) => r.ok ? r.json() : null).then((p) => p && show(p)).catch(() => {});
-    const poll = () => fetch("/playback").then((r) => r.ok ? r.json() : null)
+    const poll = () => fetch("/playback").then((r) => r.status === 200 ? r.json() : null)
       .then((p) => { if (p) { show(p); setTimeout(poll, 250); } }).catch(() => {});
     slider.addEventListener("input", () => { dragging = true; });
     slider.addEventListener("change", () => {
