@@ -133,6 +133,16 @@ mod tests {
     use std::sync::Arc;
     use std::time::Duration;
 
+    /// A link for hipponav's board side, one run.
+    fn granted() -> LinkConfig {
+        LinkConfig {
+            clock: Clock::Granted,
+            once: true,
+            notify_timeout: Some(Duration::from_secs(30)),
+            ..Default::default()
+        }
+    }
+
     /// The planner's side of the core topics, an emulated board (echo network,
     /// granted clock, `ticks` ticks) and the link between, on threads.
     struct Rig {
@@ -177,13 +187,7 @@ mod tests {
             let board =
                 std::thread::spawn(move || board::run(&mut EchoNetwork::new(13, 3), &cfg, &s2));
             let link = std::thread::spawn(move || {
-                let c = LinkConfig {
-                    clock: Clock::Granted,
-                    once: true,
-                    notify_timeout: Some(Duration::from_secs(30)),
-                    ..Default::default()
-                };
-                crate::link::run_with(&c, &mut listener, &mut io, &AtomicBool::new(false))
+                crate::link::run_with(&granted(), &mut listener, &mut io, &AtomicBool::new(false))
             });
             Rig {
                 spikes,
@@ -360,13 +364,7 @@ mod tests {
         let l2 = Arc::new(AtomicBool::new(false));
         let l3 = l2.clone();
         let l = std::thread::spawn(move || {
-            let c = LinkConfig {
-                clock: Clock::Granted,
-                once: true,
-                notify_timeout: Some(Duration::from_secs(30)),
-                ..Default::default()
-            };
-            crate::link::run_with(&c, &mut listener, &mut io, &l3)
+            crate::link::run_with(&granted(), &mut listener, &mut io, &l3)
         });
         let r = reached
             .recv_timeout(Duration::from_secs(30))
