@@ -414,16 +414,18 @@ fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
     // cache: the robot moves once, and robot-link is told the cell it is in after
     // it (its poses went on one cell behind when the move was only sent again
     // after the rewind's Reset).
-    let slow = [EMU[0], EMU[1], "move_time_ms=400"];
-    // Each move takes 400 ms; the kill lands 200 ms into iteration 4, past its
+    let slow = [EMU[0], EMU[1], "move_time_ms=600"];
+    // Each move takes 600 ms; the kill lands 300 ms into the iteration, past its
     // scan and grant (a few ms), inside its move.
-    let mid_move: Action = Box::new(|_, pid| {
-        std::thread::sleep(Duration::from_millis(200));
-        unsafe {
-            libc::kill(pid as i32, libc::SIGKILL);
-        }
-    });
-    let l = launch("emumove", &slow, Some(("global-planner", 4, mid_move)));
+    let mid_move = || -> Action {
+        Box::new(|_, pid| {
+            std::thread::sleep(Duration::from_millis(300));
+            unsafe {
+                libc::kill(pid as i32, libc::SIGKILL);
+            }
+        })
+    };
+    let l = launch("emumove", &slow, Some(("global-planner", 4, mid_move())));
     assert_restarted_and_same_as(&base, "global-planner", &l);
     assert!(
         l.stderr
@@ -436,8 +438,57 @@ fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
         poses(&base.out).1,
         "the pose trail ends where the robot did"
     );
+    assert_eq!(
+        emu_moves(&l.out),
+        emu_moves(&base.out),
+        "(moves, bumps) of the robot"
+    );
+    let _ = std::fs::remove_dir_all(&l.out);
+    // The core killed during a move: the robot makes it anyway, so the planner
+    // waits for its answer and keeps it, and the rewind answers it from the log.
+    // It used to give the move up for the rewind and send it again afterwards:
+    // the robot drove it twice (15 moves and a bump into the wall where the
+    // undisturbed run has 14 and none).
+    let l = launch("emucoremove", &slow, Some(("spiking-core", 6, mid_move())));
+    assert_restarted_and_same_as(&base, "spiking-core", &l);
+    assert_eq!(
+        emu_moves(&l.out),
+        emu_moves(&base.out),
+        "(moves, bumps) of the robot"
+    );
+    let _ = std::fs::remove_dir_all(&l.out);
+    // robot-link killed during a move: whether the robot made it is not known
+    // (no acknowledgement on the wire), so the run fails saying so.
+    let l = launch("emulinkmove", &slow, Some(("robot-link", 6, mid_move())));
+    assert!(l.fired && !l.ok, "{}", l.stderr);
+    assert!(
+        l.stderr
+            .contains("was under way: the robot may or may not have made it"),
+        "{}",
+        l.stderr
+    );
     let _ = std::fs::remove_dir_all(&l.out);
     let _ = std::fs::remove_dir_all(&base.out);
+}
+
+/// (moves, bumps) robot-emu counted: a move driven twice shows here.
+fn emu_moves(out: &Path) -> (u64, u64) {
+    let log = std::fs::read_to_string(out.join("logs/robot-emu.log")).unwrap();
+    let stats = log
+        .lines()
+        .rev()
+        .find(|l| l.contains("robot-emu stopped"))
+        .unwrap_or_else(|| panic!("no robot-emu stats in\n{log}"));
+    let field = |name: &str| -> u64 {
+        let i = stats.find(&format!("{name}: ")).unwrap() + name.len() + 2;
+        stats[i..]
+            .split(|c: char| !c.is_ascii_digit())
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    (field("moves"), field("bumps"))
 }
 
 #[test]

@@ -17,13 +17,14 @@ pub const MAP_STORE: &str = protocol::MAP_STORE;
 /// The simulated robot: its whole state is a pose, a scan count and the world
 /// file, all of which the planner knows, so a restart needs no rewind.
 pub const ROBOT_SIM: &str = "robot-sim";
+pub const ROBOT_LINK: &str = "robot-link";
 
 /// Processes whose restart loses state the run depends on.
 pub const WATCHED: [&str; 5] = [
     "spiking-core",
     "spinnaker-link",
     ROBOT_SIM,
-    "robot-link",
+    ROBOT_LINK,
     MAP_STORE,
 ];
 

@@ -401,6 +401,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
     // Lockstep with the simulator: a move is confirmed while the core simulates
     // the rest of the step (RobotIo::settle before the checkpoint is published).
     robot.defer_moves = !opts.realtime && opts.config.sensing != nav::Sensing::Scan;
+    robot.physical = opts.config.sensing == nav::Sensing::Scan;
     let logged = open_robot_log(opts, &task, resume.at.is_some(), &mut robot)?;
     let (first_update, first_cp) = match &resume.at {
         Some(c) => (c.last_update + 1, c.seq + 1),

@@ -3,7 +3,7 @@
 //! the planner believes the robot is (for rewinds). A restarted simulator is reset
 //! to that pose and scan count and given its commands in flight again, without a
 //! rewind ([`BusRobot::recover_sim`]).
-use crate::peers::Shared;
+use crate::peers::{Shared, ROBOT_LINK};
 use crate::robotlog::{Done, Loaded, RobotLog};
 use bus::{BusError, Subscriber};
 use nav::{Heading, NavError, Reading, RobotIo};
@@ -47,6 +47,12 @@ pub struct BusRobot {
     pub sim_resets: Vec<String>,
     /// `done` on disk as well, for a restarted planner (a physical robot).
     log: Option<RobotLog>,
+    /// The robot is physical (robot-link): its commands are never abandoned for
+    /// another process's restart ([`Restarts`]).
+    pub physical: bool,
+    /// A physical move given up because robot-link restarted while it was under
+    /// way: the robot may or may not have made it.
+    uncertain: Option<String>,
     /// A command a previous planner sent and got no answer to (from the log):
     /// [`BusRobot::finish_in_flight`] sends it again with its seq.
     in_flight: Option<(u64, robot::service::Command)>,
@@ -63,8 +69,14 @@ pub struct Body {
 }
 
 /// A wait for a robot reply also wakes on `status`; a restart noticed there
-/// abandons the command (the run rewinds).
-struct Restarts<'a>(&'a Shared);
+/// abandons the command (the run rewinds). Not a physical robot's command
+/// (`physical`): the robot carries it out whatever else restarted, so its
+/// answer is waited for and kept (a rewind then answers it from the log instead
+/// of having the robot do it twice); only robot-link's own restart ends it.
+struct Restarts<'a> {
+    peers: &'a Shared,
+    physical: bool,
+}
 
 impl Watch for Restarts<'_> {
     fn wait(
@@ -72,12 +84,19 @@ impl Watch for Restarts<'_> {
         replies: &Subscriber<RobotReply>,
         timeout: Duration,
     ) -> Result<(), BusError> {
-        let p = self.0.borrow();
+        let p = self.peers.borrow();
         bus::wait_any(&[replies, p.subscriber()], timeout).map(|_| ())
     }
     fn abandon(&mut self) -> Option<String> {
-        let mut p = self.0.borrow_mut();
+        let mut p = self.peers.borrow_mut();
         p.poll();
+        if self.physical {
+            return p
+                .restarts
+                .iter()
+                .find(|(n, _)| n == ROBOT_LINK)
+                .map(|(n, pid)| format!("{n} restarted (pid {pid})"));
+        }
         if p.pending() {
             return Some("a process restarted".to_string());
         }
@@ -125,7 +144,16 @@ impl BusRobot {
             sim_resets: Vec::new(),
             log: None,
             in_flight: None,
+            physical: false,
+            uncertain: None,
         })
+    }
+
+    fn watch<'a>(&self, peers: &'a Shared) -> Restarts<'a> {
+        Restarts {
+            peers,
+            physical: self.physical,
+        }
     }
 
     /// Keep what the robot does in `log` from now on.
@@ -244,7 +272,7 @@ impl BusRobot {
             let peers = self.peers.clone();
             match self
                 .client
-                .reset_watching(cell, heading, scans, &mut Restarts(&peers))
+                .reset_watching(cell, heading, scans, &mut self.watch(&peers))
             {
                 Ok(()) => return Ok(()),
                 Err(e) if self.sim_restarted(&e) => {
@@ -314,7 +342,8 @@ impl BusRobot {
     ) -> Result<R, NavError> {
         for _ in 0..MAX_SIM_RESETS {
             let peers = self.peers.clone();
-            match finish(&mut self.client, sent, &mut Restarts(&peers)) {
+            let mut watch = self.watch(&peers);
+            match finish(&mut self.client, sent, &mut watch) {
                 Err(e) if self.sim_restarted(&e) => self.recover_sim(Some(sent))?,
                 r => return r.map_err(robot_err),
             }
@@ -416,6 +445,12 @@ impl BusRobot {
     ) -> Result<(), String> {
         self.scans = scans;
         if physical {
+            if let Some(m) = self.uncertain.take() {
+                return Err(format!(
+                    "{ROBOT_LINK} restarted while {m} was under way: the robot may or may not \
+                     have made it (the protocol has no acknowledgement), so where it is is not known"
+                ));
+            }
             // A replay cut short by this rewind: the robot did the rest too.
             for d in std::mem::take(&mut self.replay) {
                 if let Done::Move(dir) = d {
@@ -481,7 +516,7 @@ impl BusRobot {
     fn tell_link(&mut self, at: Body) -> Result<(), String> {
         let peers = self.peers.clone();
         self.client
-            .reset_watching(at.cell, at.heading, 0, &mut Restarts(&peers))
+            .reset_watching(at.cell, at.heading, 0, &mut self.watch(&peers))
             .map_err(|e| {
                 format!(
                     "telling robot-link the robot is at {:?} {}: {e}",
@@ -587,6 +622,9 @@ impl RobotIo for BusRobot {
         let t = std::time::Instant::now();
         let r = self.finish_with(&sent, RobotClient::finish_step);
         self.in_requests += t.elapsed();
+        if r.is_err() && self.physical {
+            self.uncertain = Some(format!("the move {} (seq {})", dir.name(), sent.seq));
+        }
         r?;
         self.moved(dir);
         self.done.push(Done::Move(dir));
