@@ -219,13 +219,8 @@ impl RobotClient {
                     break;
                 }
                 watch.wait(&self.replies, left)?;
-                if let Some(why) = watch.abandon() {
-                    return Err(ClientError::Abandoned {
-                        seq,
-                        what: what.clone(),
-                        why,
-                    });
-                }
+                // The answer first: one that came before a restart is the
+                // command's outcome (a physical move it reports was made).
                 while let Some(r) = self.replies.try_recv()? {
                     if r.seq == seq {
                         return reply_result(r, seq, what);
@@ -237,6 +232,13 @@ impl RobotClient {
                         continue;
                     }
                     tracing::debug!(got = r.seq, want = seq, "ignoring reply to another command");
+                }
+                if let Some(why) = watch.abandon() {
+                    return Err(ClientError::Abandoned {
+                        seq,
+                        what: what.clone(),
+                        why,
+                    });
                 }
             }
         }
