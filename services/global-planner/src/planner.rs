@@ -329,8 +329,7 @@ fn rewind(
         Some(c) => (c.cp.c, c.cp.body, c.cp.counts.scans),
         None => (cx.task.start, cx.task.heading, 0),
     };
-    let physical = cx.opts.config.sensing == nav::Sensing::Scan;
-    if let Err(lost) = robot.rewind_to(cell, heading, scans, physical) {
+    if let Err(lost) = robot.rewind_to(cell, heading, scans) {
         return Err(Fatal(format!("robot state lost ({why}): {lost}; {manual}")).into());
     }
     sink.rewind();
@@ -355,7 +354,7 @@ fn open_robot_log(
     let Some(path) = &opts.robot_log else {
         return Ok(false);
     };
-    if opts.config.sensing != nav::Sensing::Scan {
+    if !robot.physical {
         return Ok(false);
     }
     let resume = match opts.start {
@@ -400,8 +399,8 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
     )?;
     // Lockstep with the simulator: a move is confirmed while the core simulates
     // the rest of the step (RobotIo::settle before the checkpoint is published).
-    robot.defer_moves = !opts.realtime && opts.config.sensing != nav::Sensing::Scan;
     robot.physical = opts.config.sensing == nav::Sensing::Scan;
+    robot.defer_moves = !opts.realtime && !robot.physical;
     let logged = open_robot_log(opts, &task, resume.at.is_some(), &mut robot)?;
     let (first_update, first_cp) = match &resume.at {
         Some(c) => (c.last_update + 1, c.seq + 1),
@@ -498,8 +497,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                 };
             }
             // The robot may have moved on after the checkpoint: put it back.
-            let physical = opts.config.sensing == nav::Sensing::Scan;
-            if let Err(lost) = robot.rewind_to(cp.c, cp.body, cp.counts.scans, physical) {
+            if let Err(lost) = robot.rewind_to(cp.c, cp.body, cp.counts.scans) {
                 return Err(Fatal(format!("robot state lost (planner restarted): {lost}")).into());
             }
             sink.set_acked(c.clone());
@@ -539,8 +537,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                     // The robot did something the core has not heard of (a scan
                     // before the first grant): the new run's commands are
                     // answered from the log, not carried out again.
-                    let physical = opts.config.sensing == nav::Sensing::Scan;
-                    if let Err(lost) = robot.rewind_to(task.start, task.heading, 0, physical) {
+                    if let Err(lost) = robot.rewind_to(task.start, task.heading, 0) {
                         return Err(
                             Fatal(format!("robot state lost (planner restarted): {lost}")).into(),
                         );

@@ -68,6 +68,26 @@ pub struct Body {
     pub heading: Heading,
 }
 
+impl Body {
+    /// Where a move `dir` takes it: dead reckoning, as robot-link does; off the
+    /// top/left edge the cell is kept (the sim refuses such a move, so only a
+    /// physical robot gets there).
+    fn after(self, dir: Heading) -> Body {
+        Body {
+            cell: dir.step(self.cell).unwrap_or(self.cell),
+            heading: dir,
+        }
+    }
+
+    /// Where the moves among `done` lead from here.
+    fn after_all<'a>(self, done: impl IntoIterator<Item = &'a Done>) -> Body {
+        done.into_iter().fold(self, |b, d| match d {
+            Done::Move(dir) => b.after(*dir),
+            Done::Scan(_) => b,
+        })
+    }
+}
+
 /// A wait for a robot reply also wakes on `status`; a restart noticed there
 /// abandons the command (the run rewinds). Not a physical robot's command
 /// (`physical`): the robot carries it out whatever else restarted, so its
@@ -165,13 +185,7 @@ impl BusRobot {
     /// `start` (the task's start). The body is where its moves lead; a rewind
     /// answers the replayed commands from it ([`BusRobot::rewind_to`]).
     pub fn resume_log(&mut self, log: RobotLog, loaded: Loaded, start: Body) {
-        let mut body = start;
-        for d in &loaded.done {
-            if let Done::Move(dir) = d {
-                body.cell = dir.step(body.cell).unwrap_or(body.cell);
-                body.heading = *dir;
-            }
-        }
+        let body = start.after_all(&loaded.done);
         tracing::info!(
             log = %log.path().display(),
             commands = loaded.done.len(),
@@ -187,12 +201,15 @@ impl BusRobot {
         self.log = Some(log);
     }
 
-    /// Did a previous life's log say the robot did anything?
+    /// Did a previous life's log say the robot did anything? (After
+    /// [`BusRobot::finish_in_flight`], which adds its command to `done`.)
     pub fn has_history(&self) -> bool {
-        !self.done.is_empty() || self.in_flight.is_some()
+        !self.done.is_empty()
     }
 
-    fn log_answer(&mut self, seq: u64, d: Done) -> Result<(), NavError> {
+    /// The robot carried out `seq`: kept for rewinds, and in the log.
+    fn did(&mut self, seq: u64, d: Done) -> Result<(), NavError> {
+        self.done.push(d);
         match &mut self.log {
             Some(log) => log.answered(seq, d).map_err(robot_err),
             None => Ok(()),
@@ -218,16 +235,14 @@ impl BusRobot {
             }
             robot::service::Command::Move(dir) => {
                 self.finish_with(&sent, RobotClient::finish_step)?;
-                self.body.cell = dir.step(self.body.cell).unwrap_or(self.body.cell);
-                self.body.heading = dir;
+                self.body = self.body.after(dir);
                 Done::Move(dir)
             }
             robot::service::Command::Reset { .. } => {
                 return Err(robot_err(format!("{what}: a robot log keeps no Reset")))
             }
         };
-        self.done.push(done);
-        self.log_answer(seq, done)
+        self.did(seq, done)
     }
 
     /// Did `e` come from a restart of robot-sim that this client handles (no
@@ -436,15 +451,9 @@ impl BusRobot {
     /// that count. The physical robot cannot be carried back: its commands since
     /// the checkpoint are answered from the log while the replay repeats them; Err
     /// unless they lead from `cell` to where it is.
-    pub fn rewind_to(
-        &mut self,
-        cell: Cell,
-        heading: Heading,
-        scans: u64,
-        physical: bool,
-    ) -> Result<(), String> {
+    pub fn rewind_to(&mut self, cell: Cell, heading: Heading, scans: u64) -> Result<(), String> {
         self.scans = scans;
-        if physical {
+        if self.physical {
             if let Some(m) = self.uncertain.take() {
                 return Err(format!(
                     "{ROBOT_LINK} restarted while {m} was under way: the robot may or may not \
@@ -452,13 +461,9 @@ impl BusRobot {
                 ));
             }
             // A replay cut short by this rewind: the robot did the rest too.
-            for d in std::mem::take(&mut self.replay) {
-                if let Done::Move(dir) = d {
-                    self.body.cell = dir.step(self.body.cell).unwrap_or(self.body.cell);
-                    self.body.heading = dir;
-                }
-                self.done.push(d);
-            }
+            let rest = std::mem::take(&mut self.replay);
+            self.body = self.body.after_all(&rest);
+            self.done.extend(rest);
             // What the robot did since the checkpoint is replayed, not done again:
             // it must lead from the checkpoint's cell to where the robot is.
             let Some(from) = self.nth_scan(scans) else {
@@ -476,12 +481,7 @@ impl BusRobot {
                 self.done_scans_before = scans;
                 return self.tell_link(self.body);
             };
-            let mut end = cell;
-            for d in &self.done[from..] {
-                if let Done::Move(dir) = d {
-                    end = dir.step(end).unwrap_or(end);
-                }
-            }
+            let end = Body { cell, heading }.after_all(&self.done[from..]).cell;
             if end != self.body.cell {
                 return Err(format!(
                     "the robot is at cell {:?} but the checkpoint has it at {:?} and its moves since lead to {end:?}: a physical robot cannot be moved back automatically",
@@ -556,14 +556,9 @@ impl BusRobot {
         self.client.wait_for_robot(timeout)
     }
 
-    /// Dead reckoning, as robot-link does; off the top/left edge the cell is kept
-    /// (the sim refuses such a move, so only a physical robot gets here).
     fn moved(&mut self, dir: Heading) {
         self.confirmed_moves = self.sent_moves;
-        if let Some(c) = dir.step(self.body.cell) {
-            self.body.cell = c;
-        }
-        self.body.heading = dir;
+        self.body = self.body.after(dir);
     }
 }
 
@@ -597,8 +592,7 @@ impl RobotIo for BusRobot {
         let r = r?;
         self.scans += 1;
         if !self.defer_moves {
-            self.done.push(Done::Scan(r));
-            self.log_answer(sent.seq, Done::Scan(r))?;
+            self.did(sent.seq, Done::Scan(r))?;
         }
         Ok(r.map(reading))
     }
@@ -627,8 +621,7 @@ impl RobotIo for BusRobot {
         }
         r?;
         self.moved(dir);
-        self.done.push(Done::Move(dir));
-        self.log_answer(sent.seq, Done::Move(dir))?;
+        self.did(sent.seq, Done::Move(dir))?;
         Ok(())
     }
 

@@ -122,12 +122,10 @@ impl RobotLog {
         };
         let bytes = std::fs::read(path).map_err(io)?;
         let (loaded, keep) = parse(&bytes, &file_name, &header(start, heading))?;
-        let file = OpenOptions::new().write(true).open(path).map_err(io)?;
+        let mut file = OpenOptions::new().write(true).open(path).map_err(io)?;
         // Drop a torn last line so that the next record starts on a line of its own.
         file.set_len(keep as u64).map_err(io)?;
-        let mut file = file;
-        use std::io::Seek;
-        file.seek(std::io::SeekFrom::End(0)).map_err(io)?;
+        std::io::Seek::seek(&mut file, std::io::SeekFrom::End(0)).map_err(io)?;
         let open = loaded.in_flight.map(|(seq, _)| seq);
         Ok((
             RobotLog {

@@ -491,44 +491,26 @@ impl Running<'_> {
         if until < c.done {
             return;
         }
-        let range = c.done..=until;
-        let mut given: Vec<(u64, Vec<u32>)> = self
-            .history
-            .injected
-            .range(range.clone())
-            .map(|(t, v)| (*t, v.clone()))
+        // Tick by tick, as sorted sets of neurons (a tick without any is empty).
+        let at = |m: &BTreeMap<u64, Vec<u32>>, t: u64| {
+            let mut v = m.get(&t).cloned().unwrap_or_default();
+            v.sort_unstable();
+            v
+        };
+        let given = &self.history.injected;
+        let ticks: std::collections::BTreeSet<u64> = given
+            .range(c.done..=until)
+            .chain(c.injected.range(c.done..=until))
+            .map(|(t, _)| *t)
             .collect();
-        let mut again: Vec<(u64, Vec<u32>)> = c
-            .injected
-            .range(range.clone())
-            .map(|(t, v)| {
-                let mut v = v.clone();
-                v.sort_unstable();
-                (*t, v)
-            })
-            .collect();
-        given.retain(|(_, v)| !v.is_empty());
-        again.retain(|(_, v)| !v.is_empty());
-        if given != again {
-            let first = given
-                .iter()
-                .zip(&again)
-                .find(|(a, b)| a != b)
-                .map(|(a, b)| (a.clone(), b.clone()))
-                .or_else(|| {
-                    let n = given.len().min(again.len());
-                    Some((
-                        given.get(n).cloned().unwrap_or_default(),
-                        again.get(n).cloned().unwrap_or_default(),
-                    ))
-                });
-            let what = match first {
-                Some((a, b)) => format!(
-                    "the replayed run injected {:?} at tick {} where the board was given {:?} at tick {}: it left the run the board made, which cannot be undone",
-                    b.1, b.0, a.1, a.0
-                ),
-                None => "the replayed run's injections differ".into(),
-            };
+        if let Some((t, a, b)) = ticks
+            .into_iter()
+            .map(|t| (t, at(given, t), at(&c.injected, t)))
+            .find(|(_, a, b)| a != b)
+        {
+            let what = format!(
+                "the replayed run injected {b:?} at tick {t} where the board was given {a:?} at tick {t}: it left the run the board made, which cannot be undone"
+            );
             self.failed = Some(LinkError::Replay { next: c.next, what });
             return;
         }
