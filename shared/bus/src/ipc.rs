@@ -241,28 +241,50 @@ impl<T: Message> IpcPub<T> {
         let service = node.pubsub::<T>(topic, cfg)?;
         let timeout = cfg.send_timeout;
         let asleep = node.sleepers.slot(topic);
-        let wake = asleep.clone();
-        let publisher = service
-            .publisher_builder()
-            .max_loaned_samples(2)
-            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-            .set_backpressure_handler(move |info: &BackpressureInfo| {
-                if info.retries == 0 {
-                    // A full queue: wake its reader now, even an observer that only
-                    // polls every few ms, instead of waiting out its period.
-                    wake.ring();
-                }
-                if info.elapsed_time < timeout {
-                    BackpressureAction::Retry
-                } else {
-                    BackpressureAction::DiscardDataAndFail
-                }
-            })
-            .create()
-            .map_err(|e| BusError::Port {
-                topic: topic.to_string(),
-                detail: format!("publisher: {e:?}"),
-            })?;
+        let create = || {
+            let wake = asleep.clone();
+            service
+                .publisher_builder()
+                .max_loaned_samples(2)
+                .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+                .set_backpressure_handler(move |info: &BackpressureInfo| {
+                    if info.retries == 0 {
+                        // A full queue: wake its reader now, even an observer that only
+                        // polls every few ms, instead of waiting out its period.
+                        wake.ring();
+                    }
+                    if info.elapsed_time < timeout {
+                        BackpressureAction::Retry
+                    } else {
+                        BackpressureAction::DiscardDataAndFail
+                    }
+                })
+                .create()
+        };
+        // The slot may still be a dead process's: the look for dead nodes at this
+        // node's creation can lose a race with another process cleaning them up
+        // (a restart while a peer's send is recovering). Look again, a few times.
+        let mut r = create();
+        for _ in 0..5 {
+            if !matches!(
+                r,
+                Err(iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers)
+            ) {
+                break;
+            }
+            let (cleaned, _) = node.cleanup_dead_nodes();
+            tracing::info!(
+                topic,
+                cleaned,
+                "no publisher slot free; looked for dead nodes again"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+            r = create();
+        }
+        let publisher = r.map_err(|e| BusError::Port {
+            topic: topic.to_string(),
+            detail: format!("publisher: {e:?}"),
+        })?;
         let generation = asleep.published();
         Ok(Self {
             publisher,
