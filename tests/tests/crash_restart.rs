@@ -392,15 +392,21 @@ fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
         }
         let _ = std::fs::remove_dir_all(&l.out);
     }
-    // A restarted robot-link starts its dead reckoning from the world's start cell:
-    // the rewind tells it where the robot is (until then it refuses commands and
-    // publishes no pose), so its poses go on from there.
+    // A restarted robot-link reads its journal: its dead reckoning goes on from
+    // where the old process left it, and the planner needs no rewind (it used to
+    // rewind, to tell the new link where the robot is).
     let l = launch(
         "emulink",
         &EMU,
         Some(("robot-link", 4, kill(libc::SIGKILL))),
     );
     assert_restarted_and_same_as(&base, "robot-link", &l);
+    assert_recovered_without_rewind(&l, "robot_resets", "robot-link", "no rewind");
+    assert!(
+        l.stderr.contains("journal of the previous life read"),
+        "{}",
+        l.stderr
+    );
     assert_eq!(
         poses(&l.out).1,
         poses(&base.out).1,
@@ -457,13 +463,38 @@ fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
         "(moves, bumps) of the robot"
     );
     let _ = std::fs::remove_dir_all(&l.out);
-    // robot-link killed during a move: whether the robot made it is not known
-    // (no acknowledgement on the wire), so the run fails saying so.
+    // robot-link killed during a move, after the byte went out: the new link's
+    // journal has the move marked on the wire, so it waits out the rest of the
+    // move and answers the planner's resend of that seq as done. The robot
+    // drives it once (it used to fail the run: nobody knew whether it had).
     let l = launch("emulinkmove", &slow, Some(("robot-link", 6, mid_move())));
+    assert_restarted_and_same_as(&base, "robot-link", &l);
+    assert_recovered_without_rewind(&l, "robot_resets", "robot-link", "its command in flight sent again");
+    assert!(
+        l.stderr.contains("the previous life's move was on the wire"),
+        "{}",
+        l.stderr
+    );
+    assert_eq!(
+        emu_moves(&l.out),
+        emu_moves(&base.out),
+        "(moves, bumps) of the robot"
+    );
+    assert_eq!(
+        poses(&l.out).1,
+        poses(&base.out).1,
+        "the pose trail ends where the robot did"
+    );
+    let _ = std::fs::remove_dir_all(&l.out);
+    // The same without a journal: whether the robot made the move is not known
+    // (no acknowledgement on the wire), so the run fails saying so.
+    let bare = [slow[0], slow[1], slow[2], "link_journal=none"];
+    let l = launch("emulinkbare", &bare, Some(("robot-link", 6, mid_move())));
     assert!(l.fired && !l.ok, "{}", l.stderr);
     assert!(
-        l.stderr
-            .contains("was under way: the robot may or may not have made it"),
+        l.stderr.contains(
+            "restarted without a journal while the move"
+        ) && l.stderr.contains("the robot may or may not have made it"),
         "{}",
         l.stderr
     );

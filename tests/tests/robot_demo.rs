@@ -36,7 +36,7 @@ impl RobotIo for UdpRobot {
     fn step(&mut self, d: Heading) -> Result<(), NavError> {
         self.moves += 1;
         self.link
-            .send_move(d)
+            .send_move(d, &mut || {})
             .map_err(|e| NavError::Robot(e.to_string()))
     }
 }

@@ -81,7 +81,7 @@ fn link_client_against_the_emulator_process_with_faults() {
     })
     .unwrap();
     assert_eq!(link.scan().unwrap(), [Free, Free, Free]); // scans 1 (dropped) + 2
-    link.send_move(Heading::Down).unwrap();
+    link.send_move(Heading::Down, &mut || {}).unwrap();
     assert_eq!(link.scan().unwrap(), [Free, Obstacle, Free]); // scans 3 (garbage) + 4
     let h = link.health();
     assert_eq!(

@@ -1,9 +1,10 @@
 //! Who is alive: the planner watches `status` for the processes it depends on. A new
 //! pid for one of them (a Starting / Ready from a process it has not seen, once the run
 //! is under way) is a restart: the planner rewinds the run to its last consistent
-//! checkpoint (see `planner::rewind`), except for the simulated robot, which the
-//! robot client resets to where the robot is instead (`robotio::BusRobot`), and
-//! the map-store, which is given the spikes it missed instead (`planner::run`).
+//! checkpoint (see `planner::rewind`), except for the robot's process, which the
+//! robot client brings up to date instead (`robotio::BusRobot`: a simulator is
+//! reset to where the robot is, robot-link has its journal), and the map-store,
+//! which is given the spikes it missed instead (`planner::run`).
 //! Also carries the map-store's Done / Failed.
 use bus::{Bus, Subscriber};
 use protocol::{topics, ServiceState, Status};
@@ -17,6 +18,8 @@ pub const MAP_STORE: &str = protocol::MAP_STORE;
 /// The simulated robot: its whole state is a pose, a scan count and the world
 /// file, all of which the planner knows, so a restart needs no rewind.
 pub const ROBOT_SIM: &str = "robot-sim";
+/// The physical robot's link: its state is the dead-reckoned pose and its reply
+/// cache, both in its journal (or told by a Reset), so neither needs a rewind.
 pub const ROBOT_LINK: &str = "robot-link";
 
 /// Processes whose restart loses state the run depends on.
@@ -41,9 +44,12 @@ pub struct Peers {
     seen: HashMap<String, (u32, ServiceState)>,
     /// Restarts noticed and not yet handled by a rewind: (service, new pid).
     pub restarts: Vec<(String, u32)>,
-    /// robot-sim restarted (its new pid) and was not reset yet: handled by the
-    /// robot client without a rewind, or by a rewind that comes first.
-    pub sim_restart: Option<u32>,
+    /// The robot's process (robot-sim or robot-link: [`Peers::robot`]) restarted
+    /// (its new pid) and was not brought up to date yet: handled by the robot
+    /// client without a rewind, or by a rewind that comes first.
+    pub robot_restart: Option<u32>,
+    /// Which process serves the robot, as seen on `status`.
+    pub robot: &'static str,
     /// The map-store restarted (its new pid) and was not given the spikes it
     /// missed yet: by a replay on `map/replay`, or by a rewind that comes first.
     pub store_restart: Option<u32>,
@@ -61,7 +67,8 @@ impl Peers {
             status: bus.subscriber(topics::STATUS)?,
             seen: HashMap::new(),
             restarts: Vec::new(),
-            sim_restart: None,
+            robot_restart: None,
+            robot: ROBOT_SIM,
             store_restart: None,
             store_restarted: false,
             store_done: None,
@@ -89,7 +96,7 @@ impl Peers {
     }
 
     /// Handle every queued status message. Returns true if a restart that needs a
-    /// rewind was noticed (not robot-sim's: see [`Peers::sim_restart`]).
+    /// rewind was noticed (not the robot's: see [`Peers::robot_restart`]).
     pub fn poll(&mut self) -> bool {
         let before = self.restarts.len();
         while let Ok(Some(s)) = self.status.try_recv() {
@@ -144,8 +151,9 @@ impl Peers {
                     self.store_done = None;
                     self.store_failed = None;
                 }
-                if name == ROBOT_SIM {
-                    self.sim_restart = Some(s.pid);
+                if name == ROBOT_SIM || name == ROBOT_LINK {
+                    self.robot = if name == ROBOT_SIM { ROBOT_SIM } else { ROBOT_LINK };
+                    self.robot_restart = Some(s.pid);
                 } else if name == MAP_STORE {
                     self.store_restart = Some(s.pid);
                 } else if !self.restarts.iter().any(|(n, p)| *n == name && *p == s.pid) {
@@ -175,30 +183,34 @@ impl Peers {
         self.store_restart.filter(|&p| self.is_ready(MAP_STORE, p))
     }
 
-    /// Wait until robot-sim restarted and its new process is ready, up to
-    /// `timeout`; returns its pid, which stays in [`Peers::sim_restart`] until
+    /// Wait until the robot's process restarted and its new one is ready, up to
+    /// `timeout`; returns its pid, which stays in [`Peers::robot_restart`] until
     /// taken. Also ends early, with None, when a restart that needs a rewind is
-    /// noticed meanwhile (the rewind resets the robot too).
-    pub fn wait_sim_ready(&mut self, timeout: Duration) -> anyhow::Result<Option<u32>> {
+    /// noticed meanwhile and the robot is simulated (the rewind resets it too).
+    pub fn wait_robot_ready(&mut self, timeout: Duration) -> anyhow::Result<Option<u32>> {
         let deadline = Instant::now() + timeout;
         loop {
             self.poll();
-            if self.pending() {
+            // A rewind resets a simulator; robot-link's command in flight is still
+            // the robot client's to settle.
+            if self.pending() && self.robot == ROBOT_SIM {
                 return Ok(None);
             }
-            if let Some(pid) = self.sim_restart.filter(|&p| self.is_ready(ROBOT_SIM, p)) {
+            if let Some(pid) = self.robot_restart.filter(|&p| self.is_ready(self.robot, p)) {
                 return Ok(Some(pid));
             }
             let now = Instant::now();
             if now >= deadline {
                 anyhow::bail!(
                     "{}",
-                    match self.sim_restart {
+                    match self.robot_restart {
                         Some(pid) => format!(
-                            "{ROBOT_SIM} restarted (pid {pid}) but was not ready within {timeout:?}"
+                            "{} restarted (pid {pid}) but was not ready within {timeout:?}",
+                            self.robot
                         ),
                         None => format!(
-                            "{ROBOT_SIM} refused a command as restarted, but no restart was seen on status within {timeout:?}"
+                            "{} refused a command as restarted, but no restart was seen on status within {timeout:?}",
+                            self.robot
                         ),
                     }
                 );
@@ -216,7 +228,7 @@ impl Peers {
         let deadline = Instant::now() + timeout;
         loop {
             self.poll();
-            let sim = self.sim_restart.map(|p| (ROBOT_SIM.to_string(), p));
+            let sim = self.robot_restart.map(|p| (self.robot.to_string(), p));
             let store = self.store_restart.map(|p| (MAP_STORE.to_string(), p));
             let missing: Vec<String> = self
                 .restarts
@@ -247,7 +259,7 @@ impl Peers {
     /// rewind resets the robot and publishes everything after its target again).
     pub fn take_restarts(&mut self) -> Vec<(String, u32)> {
         let mut r = std::mem::take(&mut self.restarts);
-        r.extend(self.sim_restart.take().map(|p| (ROBOT_SIM.to_string(), p)));
+        r.extend(self.robot_restart.take().map(|p| (self.robot.to_string(), p)));
         r.extend(
             self.store_restart
                 .take()
@@ -290,9 +302,9 @@ mod tests {
         // robot-sim's restart is the robot client's to handle, not a rewind.
         assert!(!p.poll());
         assert!(!p.pending());
-        assert_eq!(p.sim_restart, Some(11));
+        assert_eq!(p.robot_restart, Some(11));
         assert_eq!(
-            p.wait_sim_ready(Duration::from_millis(200))
+            p.wait_robot_ready(Duration::from_millis(200))
                 .expect("ready: its Starting was the older message"),
             Some(11)
         );
@@ -302,7 +314,7 @@ mod tests {
         drop(p);
         say(12, ServiceState::Starting, "opening topics");
         peers.borrow_mut().poll();
-        assert_eq!(peers.borrow().sim_restart, Some(12));
+        assert_eq!(peers.borrow().robot_restart, Some(12));
         let err = peers
             .borrow_mut()
             .wait_restarted_ready(Duration::from_millis(50))
@@ -311,7 +323,7 @@ mod tests {
         // A rewind takes robot-sim's restart with the others (it resets the robot).
         let taken = peers.borrow_mut().take_restarts();
         assert_eq!(taken, vec![("robot-sim".to_string(), 12)]);
-        assert_eq!(peers.borrow().sim_restart, None);
+        assert_eq!(peers.borrow().robot_restart, None);
     }
 
     #[test]
@@ -328,7 +340,7 @@ mod tests {
         assert!(p.pending());
         assert_eq!(p.restarts, vec![("spiking-core".to_string(), 21)]);
         assert_eq!(
-            p.wait_sim_ready(Duration::from_secs(5)).unwrap(),
+            p.wait_robot_ready(Duration::from_secs(5)).unwrap(),
             None,
             "the rewind comes first and resets the robot"
         );

@@ -110,20 +110,20 @@ impl Watch for Restarts<'_> {
     fn abandon(&mut self) -> Option<String> {
         let mut p = self.peers.borrow_mut();
         p.poll();
-        if self.physical {
-            return p
-                .restarts
-                .iter()
-                .find(|(n, _)| n == ROBOT_LINK)
-                .map(|(n, pid)| format!("{n} restarted (pid {pid})"));
-        }
-        if p.pending() {
+        if p.pending() && !self.physical {
             return Some("a process restarted".to_string());
         }
-        // Its reply will never come: BusRobot resets the new process and sends again.
-        p.sim_restart
-            .map(|pid| format!("{} restarted (pid {pid})", crate::peers::ROBOT_SIM))
+        // Its reply will never come: BusRobot brings the new process up to date
+        // and sends the command again.
+        p.robot_restart
+            .map(|pid| format!("{} restarted (pid {pid})", p.robot))
     }
+}
+
+/// A refusal of a robot process that restarted and waits to be told the pose.
+fn refused_as_restarted(detail: &str) -> bool {
+    detail.starts_with(robot::service::AWAITING_RESET)
+        || detail.starts_with(robot::service::LINK_AWAITING_RESET)
 }
 
 fn robot_err(e: impl std::fmt::Display) -> NavError {
@@ -245,28 +245,28 @@ impl BusRobot {
         self.did(seq, done)
     }
 
-    /// Did `e` come from a restart of robot-sim that this client handles (no
-    /// rewind pending)? A wait abandoned for it, or the new process refusing a
-    /// command that reached it before its Reset.
-    fn sim_restarted(&self, e: &ClientError) -> bool {
+    /// Did `e` come from a restart of the robot's process that this client
+    /// handles (no rewind pending, or a physical robot's, which no rewind
+    /// waits for)? A wait abandoned for it, or the new process refusing a command
+    /// that reached it before its Reset.
+    fn robot_restarted(&self, e: &ClientError) -> bool {
         let p = self.peers.borrow();
-        !p.pending()
+        (self.physical || !p.pending())
             && match e {
-                ClientError::Abandoned { .. } => p.sim_restart.is_some(),
-                ClientError::Robot { detail, .. } => {
-                    detail.starts_with(robot::service::AWAITING_RESET)
-                }
+                ClientError::Abandoned { .. } => p.robot_restart.is_some(),
+                ClientError::Robot { detail, .. } => refused_as_restarted(detail),
                 _ => false,
             }
     }
 
-    /// Wait for the restarted robot-sim to be ready and take its restart; Err if a
-    /// restart that needs a rewind came meanwhile (the rewind resets the robot).
-    fn await_sim(&mut self) -> Result<u32, NavError> {
+    /// Wait for the restarted robot process to be ready and take its restart;
+    /// Err if a restart that needs a rewind came meanwhile (the rewind resets a
+    /// simulator).
+    fn await_robot(&mut self) -> Result<u32, NavError> {
         let mut p = self.peers.borrow_mut();
-        match p.wait_sim_ready(self.client.timeout).map_err(robot_err)? {
+        match p.wait_robot_ready(self.client.timeout).map_err(robot_err)? {
             Some(pid) => {
-                p.sim_restart = None;
+                p.robot_restart = None;
                 Ok(pid)
             }
             None => Err(NavError::Robot("a process restarted".into())),
@@ -290,8 +290,8 @@ impl BusRobot {
                 .reset_watching(cell, heading, scans, &mut self.watch(&peers))
             {
                 Ok(()) => return Ok(()),
-                Err(e) if self.sim_restarted(&e) => {
-                    self.await_sim()?;
+                Err(e) if self.robot_restarted(&e) => {
+                    self.await_robot()?;
                 }
                 Err(e) => return Err(robot_err(format!("reset to {cell:?} {heading}: {e}"))),
             }
@@ -310,7 +310,7 @@ impl BusRobot {
     /// rewind (which a SpiNNaker board could not do). `current`: the command whose
     /// wait found the restart (already taken out of `pending` / `prefetched`).
     fn recover_sim(&mut self, current: Option<&Sent>) -> Result<(), NavError> {
-        let pid = self.await_sim()?;
+        let pid = self.await_robot()?;
         self.reset_sim()?;
         let mut inflight: Vec<&Sent> = current
             .into_iter()
@@ -335,15 +335,61 @@ impl BusRobot {
         Ok(())
     }
 
-    /// Before a new command: reset a restarted simulator first.
+    /// robot-link restarted, or refused `current` as restarted (`refused`). A link
+    /// with its journal knows the pose and what its previous life did; one
+    /// without is told the pose by a Reset. The command in flight goes again with
+    /// its seq: a journaled link answers it from the journal (a move whose byte had
+    /// gone out is waited out, not driven again) or carries it out if it never
+    /// reached the robot. No rewind: nothing the run computed was lost. A move in
+    /// flight to a link without a journal cannot be settled (whether the old
+    /// process sent it is unknown), and the run fails saying so.
+    fn recover_link(&mut self, current: Option<&Sent>, refused: bool) -> Result<(), NavError> {
+        let moving = current.and_then(|s| match s.command() {
+            Some(robot::service::Command::Move(d)) => Some((d, s.seq)),
+            _ => None,
+        });
+        if let (Some((d, seq)), true) = (moving, refused) {
+            return Err(robot_err(format!(
+                "{ROBOT_LINK} restarted without a journal while the move {} (seq {seq}) was under way: \
+                 the robot may or may not have made it (the protocol has no acknowledgement), so where it is is not known",
+                d.name()
+            )));
+        }
+        let pid = self.await_robot()?;
+        if moving.is_none() {
+            // A journaled link knows the pose already; this changes nothing then.
+            self.tell_link(self.body).map_err(robot_err)?;
+        }
+        if let Some(s) = current {
+            self.client.resend(s).map_err(robot_err)?;
+        }
+        let msg = format!(
+            "{ROBOT_LINK} restarted (pid {pid}): {} command in flight sent again with its seq; no rewind",
+            if current.is_some() { "its" } else { "no" },
+        );
+        tracing::warn!("{msg}");
+        self.sim_resets.push(msg);
+        Ok(())
+    }
+
+    /// The robot's process restarted or refused `current` as restarted.
+    fn recover_robot(&mut self, current: Option<&Sent>, refused: bool) -> Result<(), NavError> {
+        if self.physical {
+            self.recover_link(current, refused)
+        } else {
+            self.recover_sim(current)
+        }
+    }
+
+    /// Before a new command: bring a restarted robot process up to date first.
     fn recover_if_restarted(&mut self) -> Result<(), NavError> {
         let restarted = {
             let mut p = self.peers.borrow_mut();
             p.poll();
-            !p.pending() && p.sim_restart.is_some()
+            (self.physical || !p.pending()) && p.robot_restart.is_some()
         };
         if restarted {
-            self.recover_sim(None)?;
+            self.recover_robot(None, false)?;
         }
         Ok(())
     }
@@ -359,7 +405,10 @@ impl BusRobot {
             let peers = self.peers.clone();
             let mut watch = self.watch(&peers);
             match finish(&mut self.client, sent, &mut watch) {
-                Err(e) if self.sim_restarted(&e) => self.recover_sim(Some(sent))?,
+                Err(e) if self.robot_restarted(&e) => {
+                    let refused = matches!(e, ClientError::Robot { .. });
+                    self.recover_robot(Some(sent), refused)?
+                }
                 r => return r.map_err(robot_err),
             }
         }

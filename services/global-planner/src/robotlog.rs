@@ -23,12 +23,12 @@
 //! it), not a power loss, like the core's journal without `--journal-sync`.
 use nav::{Heading, Reading};
 use robot::service::Command;
-use std::fs::{File, OpenOptions};
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use robot::textlog::{bad, number_field, TextLog};
+use std::path::Path;
 use vocab::Cell;
 
 pub const MAGIC: &str = "hipponav-robot-log 1";
+const WHAT: &str = "robot log";
 
 /// A command the robot carried out, with what it answered.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -49,21 +49,10 @@ pub struct Loaded {
     pub torn_bytes: usize,
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum LogError {
-    #[error("robot log {file}: {e}")]
-    Io { file: String, e: std::io::Error },
-    #[error("robot log {file}, line {line}: {what}")]
-    Bad {
-        file: String,
-        line: usize,
-        what: String,
-    },
-}
+pub type LogError = robot::textlog::TextLogError;
 
 pub struct RobotLog {
-    path: PathBuf,
-    file: File,
+    file: TextLog,
     /// The command written and not answered yet.
     open: Option<u64>,
 }
@@ -77,33 +66,12 @@ fn header(start: Cell, heading: Heading) -> String {
     )
 }
 
-fn reading_name(r: Reading) -> &'static str {
-    match r {
-        Reading::Free => "free",
-        Reading::Obstacle => "obstacle",
-        Reading::Wall => "wall",
-        Reading::Missing => "missing",
-    }
-}
-
-fn parse_reading(s: &str) -> Option<Reading> {
-    Reading::ALL.into_iter().find(|&r| reading_name(r) == s)
-}
-
 impl RobotLog {
     /// A new, empty log for a run from `start` facing `heading` (an earlier file is
     /// replaced: it belongs to an earlier run).
     pub fn create(path: &Path, start: Cell, heading: Heading) -> Result<RobotLog, LogError> {
-        let io = |e| LogError::Io {
-            file: path.display().to_string(),
-            e,
-        };
-        let mut file = File::create(path).map_err(io)?;
-        file.write_all(format!("{}\n", header(start, heading)).as_bytes())
-            .map_err(io)?;
         Ok(RobotLog {
-            path: path.to_path_buf(),
-            file,
+            file: TextLog::create(WHAT, path, &header(start, heading))?,
             open: None,
         })
     }
@@ -115,39 +83,15 @@ impl RobotLog {
         start: Cell,
         heading: Heading,
     ) -> Result<(RobotLog, Loaded), LogError> {
-        let file_name = path.display().to_string();
-        let io = |e| LogError::Io {
-            file: file_name.clone(),
-            e,
-        };
-        let bytes = std::fs::read(path).map_err(io)?;
-        let (loaded, keep) = parse(&bytes, &file_name, &header(start, heading))?;
-        let mut file = OpenOptions::new().write(true).open(path).map_err(io)?;
-        // Drop a torn last line so that the next record starts on a line of its own.
-        file.set_len(keep as u64).map_err(io)?;
-        std::io::Seek::seek(&mut file, std::io::SeekFrom::End(0)).map_err(io)?;
+        let (file, records) = TextLog::open(WHAT, path, MAGIC, &header(start, heading))?;
+        let mut loaded = parse(&records.lines).map_err(|(line, msg)| bad(WHAT, path, line, msg))?;
+        loaded.torn_bytes = records.torn_bytes;
         let open = loaded.in_flight.map(|(seq, _)| seq);
-        Ok((
-            RobotLog {
-                path: path.to_path_buf(),
-                file,
-                open,
-            },
-            loaded,
-        ))
+        Ok((RobotLog { file, open }, loaded))
     }
 
     pub fn path(&self) -> &Path {
-        &self.path
-    }
-
-    fn write(&mut self, line: String) -> Result<(), LogError> {
-        self.file
-            .write_all(line.as_bytes())
-            .map_err(|e| LogError::Io {
-                file: self.path.display().to_string(),
-                e,
-            })
+        self.file.path()
     }
 
     /// Before `cmd` goes out with `seq`. Only scans and moves are kept (a Reset
@@ -163,78 +107,34 @@ impl RobotLog {
             return Ok(());
         }
         self.open = Some(seq);
-        self.write(format!("c {seq} {what}\n"))
+        self.file.append(&format!("c {seq} {what}"))
     }
 
     /// `seq` was answered with `done`.
     pub fn answered(&mut self, seq: u64, done: Done) -> Result<(), LogError> {
         self.open = None;
         match done {
-            Done::Scan(r) => self.write(format!(
-                "s {seq} {} {} {}\n",
-                reading_name(r[0]),
-                reading_name(r[1]),
-                reading_name(r[2])
+            Done::Scan(r) => self.file.append(&format!(
+                "s {seq} {} {} {}",
+                r[0].name(),
+                r[1].name(),
+                r[2].name()
             )),
-            Done::Move(_) => self.write(format!("m {seq}\n")),
+            Done::Move(_) => self.file.append(&format!("m {seq}")),
         }
     }
 }
 
-/// The records of a log and the length of its complete lines.
-fn parse(bytes: &[u8], file: &str, want_header: &str) -> Result<(Loaded, usize), LogError> {
-    let bad = |line: usize, what: String| LogError::Bad {
-        file: file.to_string(),
-        line,
-        what,
-    };
-    let complete = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-    let mut loaded = Loaded {
-        torn_bytes: bytes.len() - complete,
-        ..Loaded::default()
-    };
-    let text = std::str::from_utf8(&bytes[..complete]).map_err(|e| {
-        let line = bytes[..e.valid_up_to()]
-            .iter()
-            .filter(|&&b| b == b'\n')
-            .count()
-            + 1;
-        bad(line, format!("not UTF-8 text (byte {})", e.valid_up_to()))
-    })?;
-    let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l));
-    match lines.next() {
-        Some((_, h)) if h == want_header => {}
-        Some((_, h)) if h.starts_with(MAGIC) => {
-            return Err(bad(
-                1,
-                format!("the log is of another task: {h:?}, this run is {want_header:?}"),
-            ))
-        }
-        Some((_, h)) => {
-            return Err(bad(
-                1,
-                format!("expected the header {want_header:?}, found {h:?}"),
-            ))
-        }
-        None => {
-            return Err(bad(
-                1,
-                format!("empty: expected the header {want_header:?}"),
-            ))
-        }
-    }
+/// The records of a log; Err (line, what is wrong).
+fn parse(lines: &[(usize, String)]) -> Result<Loaded, (usize, String)> {
+    let mut loaded = Loaded::default();
     // The command written last and not answered: (seq, command, its line).
     let mut open: Option<(u64, Command, usize)> = None;
     for (n, l) in lines {
+        let (n, l) = (*n, l.as_str());
+        let bad = |what: String| (n, what);
         let f: Vec<&str> = l.split(' ').collect();
-        let seq = |i: usize| -> Result<u64, LogError> {
-            f.get(i).and_then(|s| s.parse::<u64>().ok()).ok_or_else(|| {
-                bad(
-                    n,
-                    format!("expected a seq (a number) in field {}: {l:?}", i + 1),
-                )
-            })
-        };
+        let seq = |i: usize| number_field(&f, i, "a seq", l).map_err(bad);
         match f[0] {
             "c" => {
                 let s = seq(1)?;
@@ -242,26 +142,21 @@ fn parse(bytes: &[u8], file: &str, want_header: &str) -> Result<(Loaded, usize),
                     (Some("scan"), None, 3) => Command::Scan,
                     (Some("move"), Some(d), 4) => {
                         Command::Move(Heading::parse(d).ok_or_else(|| {
-                            bad(
-                                n,
-                                format!(
-                                    "expected a direction (up, down, left, right), found {d:?}"
-                                ),
-                            )
+                            bad(format!(
+                                "expected a direction (up, down, left, right), found {d:?}"
+                            ))
                         })?)
                     }
                     _ => {
-                        return Err(bad(
-                            n,
-                            format!("expected \"c SEQ scan\" or \"c SEQ move DIR\", found {l:?}"),
-                        ))
+                        return Err(bad(format!(
+                            "expected \"c SEQ scan\" or \"c SEQ move DIR\", found {l:?}"
+                        )))
                     }
                 };
                 if let Some((o, _, at)) = open {
-                    return Err(bad(
-                        n,
-                        format!("command seq {s} sent while seq {o} (line {at}) had no answer"),
-                    ));
+                    return Err(bad(format!(
+                        "command seq {s} sent while seq {o} (line {at}) had no answer"
+                    )));
                 }
                 open = Some((s, cmd, n));
             }
@@ -269,25 +164,22 @@ fn parse(bytes: &[u8], file: &str, want_header: &str) -> Result<(Loaded, usize),
                 let s = seq(1)?;
                 let done = if f[0] == "s" {
                     if f.len() != 5 {
-                        return Err(bad(n, format!("expected \"s SEQ R F L\", found {l:?}")));
+                        return Err(bad(format!("expected \"s SEQ R F L\", found {l:?}")));
                     }
                     let mut r = [Reading::Missing; 3];
                     for (k, slot) in r.iter_mut().enumerate() {
-                        *slot = parse_reading(f[2 + k]).ok_or_else(|| {
-                            bad(
-                                n,
-                                format!(
-                                    "expected a reading (free, obstacle, wall, missing) in field {}, found {:?}",
-                                    3 + k,
-                                    f[2 + k]
-                                ),
-                            )
+                        *slot = Reading::parse(f[2 + k]).ok_or_else(|| {
+                            bad(format!(
+                                "expected a reading (free, obstacle, wall, missing) in field {}, found {:?}",
+                                3 + k,
+                                f[2 + k]
+                            ))
                         })?;
                     }
                     Done::Scan(r)
                 } else {
                     if f.len() != 2 {
-                        return Err(bad(n, format!("expected \"m SEQ\", found {l:?}")));
+                        return Err(bad(format!("expected \"m SEQ\", found {l:?}")));
                     }
                     Done::Move(Heading::Down)
                 };
@@ -295,38 +187,34 @@ fn parse(bytes: &[u8], file: &str, want_header: &str) -> Result<(Loaded, usize),
                     (Some((o, Command::Scan, _)), d @ Done::Scan(_)) if o == s => d,
                     (Some((o, Command::Move(dir), _)), Done::Move(_)) if o == s => Done::Move(dir),
                     (Some((o, cmd, at)), _) => {
-                        return Err(bad(
-                            n,
-                            format!(
-                                "an answer to seq {s} where seq {o} ({}, line {at}) was awaited",
-                                robot::service::describe(cmd)
-                            ),
-                        ))
+                        return Err(bad(format!(
+                            "an answer to seq {s} where seq {o} ({}, line {at}) was awaited",
+                            robot::service::describe(cmd)
+                        )))
                     }
                     (None, _) => {
-                        return Err(bad(
-                            n,
-                            format!("an answer to seq {s}, which was never sent"),
-                        ))
+                        return Err(bad(format!("an answer to seq {s}, which was never sent")))
                     }
                 };
                 loaded.done.push(done);
             }
             other => {
-                return Err(bad(
-                    n,
-                    format!("expected a record kind c, s or m, found {other:?}"),
-                ))
+                return Err(bad(format!(
+                    "expected a record kind c, s or m, found {other:?}"
+                )))
             }
         }
     }
     loaded.in_flight = open.map(|(s, c, _)| (s, c));
-    Ok((loaded, complete))
+    Ok(loaded)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::fs::OpenOptions;
+    use std::io::Write;
+    use std::path::PathBuf;
 
     fn tmp(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("robotlog-{}-{name}", std::process::id()));
@@ -409,7 +297,7 @@ mod tests {
             .err()
             .unwrap()
             .to_string();
-        assert!(e.contains("line 1: the log is of another task"), "{e}");
+        assert!(e.contains("line 1: the robot log is of another task"), "{e}");
         std::fs::write(&p, "hello\n").unwrap();
         let e = RobotLog::open(&p, (2, 0), Heading::Down)
             .err()

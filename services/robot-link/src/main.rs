@@ -3,6 +3,7 @@
 //! The logic lives in `robot::service` (tested in-process); this is wiring.
 use anyhow::Context;
 use clap::Parser;
+use robot::journal::Journal;
 use robot::link::{LinkConfig, RobotLink};
 use robot::service::{clock_seq, serve, Core, LinkBackend, ServeOptions};
 use runtime::service::{CommonArgs, Service};
@@ -61,6 +62,13 @@ struct Args {
     /// once instead of a run that waits for it. 0: no check.
     #[arg(long, default_value_t = 0, value_name = "MS")]
     probe_ms: u64,
+    /// Journal of every command and reply (docs/protocols.md "robot-link journal").
+    /// A link restarted within a run reads it back: it answers what it already
+    /// did from it, knows the pose without a Reset, and finishes a move it had
+    /// put on the wire instead of leaving the planner unsure whether the robot
+    /// made it. Replaced when the run starts. `none`: no journal.
+    #[arg(long, value_name = "FILE")]
+    journal: Option<PathBuf>,
 }
 
 fn parse_cell(s: &str) -> Result<Cell, String> {
@@ -130,11 +138,46 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
     // Restarted within a run: the planner's rewind says where the robot is (a
     // Reset), and the poses are numbered past the old process's (the map-store
     // drops repeated seqs).
-    let mut core = match runtime::service::Start::of_env() {
-        runtime::service::Start::Restart(_) => {
-            Core::new(LinkBackend::restarted(link, start, heading)).poses_after(clock_seq())
+    let restart = matches!(
+        runtime::service::Start::of_env(),
+        runtime::service::Start::Restart(_)
+    );
+    let journal = a.journal.as_ref().filter(|p| p.as_os_str() != "none");
+    let mut core = match (journal, restart) {
+        // Restarted within a run: the journal says where the robot is and what the
+        // old process answered; the poses are numbered past the old process's (the
+        // map-store drops repeated seqs).
+        (Some(path), true) if path.exists() => {
+            let (journal, resumed) =
+                Journal::open(path, start, heading).map_err(runtime::exit::permanent)?;
+            tracing::info!(
+                journal = %path.display(),
+                commands = resumed.done.len(),
+                open = ?resumed.open.map(|o| (o.cmd.seq, o.on_wire_ms.is_some())),
+                torn_bytes = resumed.torn_bytes,
+                "journal of the previous life read"
+            );
+            Core::resume(LinkBackend::restarted(link, start, heading), journal, resumed)
+                .poses_after(clock_seq())
         }
-        _ => Core::new(LinkBackend::new(link, start, heading)),
+        (journal, restart) => {
+            let backend = if restart {
+                // No journal: the planner's Reset says where the robot is.
+                LinkBackend::restarted(link, start, heading)
+            } else {
+                LinkBackend::new(link, start, heading)
+            };
+            let mut core = Core::new(backend);
+            if let Some(path) = journal {
+                core = core.with_journal(
+                    Journal::create(path, start, heading).map_err(runtime::exit::permanent)?,
+                );
+            }
+            if restart {
+                core = core.poses_after(clock_seq());
+            }
+            core
+        }
     };
     let opts = ServeOptions {
         service: SERVICE.into(),

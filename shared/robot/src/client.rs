@@ -85,6 +85,13 @@ pub struct Sent {
     msg: RobotCmd,
 }
 
+impl Sent {
+    /// The command sent.
+    pub fn command(&self) -> Option<crate::service::Command> {
+        crate::service::Command::decode(&self.msg).ok()
+    }
+}
+
 pub struct RobotClient {
     cmds: Publisher<RobotCmd>,
     replies: Subscriber<RobotReply>,

@@ -14,9 +14,11 @@
 pub mod client;
 pub mod emu;
 pub mod geometry;
+pub mod journal;
 pub mod link;
 pub mod service;
 pub mod sim;
+pub mod textlog;
 pub mod wire;
 
 pub use vocab::{Cell, Heading, Reading, World};

@@ -223,13 +223,21 @@ impl RobotLink {
     }
 
     /// Send a move and wait the move time (the robot does not answer moves).
-    pub fn send_move(&mut self, d: Heading) -> Result<(), LinkError> {
+    /// `on_wire` runs once the byte was handed to the socket (robot-link's journal
+    /// marks it: from then on the robot may be driving).
+    pub fn send_move(&mut self, d: Heading, on_wire: &mut dyn FnMut()) -> Result<(), LinkError> {
         self.health.requests += 1;
         self.health.moves += 1;
         self.drain()?;
         self.send(HostByte::of_direction(d))?;
-        let end = Instant::now() + self.cfg.move_time;
-        // Anything arriving while the robot drives is not an answer to anything.
+        on_wire();
+        self.wait_out(self.cfg.move_time)
+    }
+
+    /// Wait `left` of a move: anything arriving while the robot drives is not an
+    /// answer to anything.
+    pub fn wait_out(&mut self, left: Duration) -> Result<(), LinkError> {
+        let end = Instant::now() + left;
         loop {
             let now = Instant::now();
             if now >= end {

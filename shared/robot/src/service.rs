@@ -9,6 +9,7 @@
 //! gets the kept reply again and is **not** executed a second time (never a second
 //! physical move). The same seq with a different command is refused with an error.
 use crate::geometry;
+use crate::journal::{self, Journal, Resumed};
 use crate::link::{Health, LinkError, RobotLink};
 use crate::sim::SimRobot;
 use bus::{Bus, BusError};
@@ -92,8 +93,20 @@ pub enum Outcome {
 
 /// A robot the service drives.
 pub trait Backend {
-    fn execute(&mut self, cmd: Command) -> Result<Outcome, String>;
+    /// Carry `cmd` out. `on_wire` runs once a physical move's byte went out (a
+    /// journal marks it); a simulator never calls it.
+    fn execute(&mut self, cmd: Command, on_wire: &mut dyn FnMut()) -> Result<Outcome, String>;
     fn pose(&self) -> (Cell, Heading);
+    /// A command a previous life of this process carried out with `reply` (its
+    /// journal): take on what it did to the pose, without touching the robot.
+    fn restore(&mut self, _cmd: Command, _reply: &RobotReply) {}
+    /// Wait for the end of a move a previous life put on the wire at `on_wire_ms`
+    /// (ms since the Unix epoch): the robot may still be driving it.
+    fn await_move(&mut self, _on_wire_ms: u64) {}
+    /// The pose is no longer known (`why`): refuse all but a Reset.
+    fn lose_pose(&mut self, _why: String) {}
+    /// Started again with a journal: the pose comes from it, not from a Reset.
+    fn resumed(&mut self) {}
     /// Why `cmd` cannot be executed now, if so: refused without being executed or
     /// kept for duplicates, so the same seq runs once the backend is ready.
     fn not_ready(&self, _cmd: &Command) -> Option<String> {
@@ -123,7 +136,15 @@ pub struct LinkBackend {
     cell: Cell,
     heading: Heading,
     faulted: Option<String>,
+    /// Started again without a journal: refuses all but a Reset, without keeping
+    /// the refusal ([`LINK_AWAITING_RESET`]).
+    awaiting_reset: bool,
 }
+
+/// Start of the detail of the error reply of a link restarted without a journal
+/// before a Reset told it the pose ([`LinkBackend::restarted`]).
+pub const LINK_AWAITING_RESET: &str =
+    "robot-link restarted without a journal: pose unknown until a Reset";
 
 impl LinkBackend {
     pub fn new(link: RobotLink, cell: Cell, heading: Heading) -> LinkBackend {
@@ -132,13 +153,14 @@ impl LinkBackend {
             cell,
             heading,
             faulted: None,
+            awaiting_reset: false,
         }
     }
-    /// A link started again within a run: where the robot is comes from the
-    /// planner, so it is faulted (refuses all but a Reset) until then.
+    /// A link started again within a run: where the robot is comes from its
+    /// journal ([`Core::resume`]) or, without one, from the planner's Reset.
     pub fn restarted(link: RobotLink, cell: Cell, heading: Heading) -> LinkBackend {
         LinkBackend {
-            faulted: Some("robot-link restarted: pose unknown until a Reset".into()),
+            awaiting_reset: true,
             ..LinkBackend::new(link, cell, heading)
         }
     }
@@ -148,15 +170,35 @@ impl LinkBackend {
     pub fn faulted(&self) -> Option<&str> {
         self.faulted.as_deref()
     }
+    fn step(&mut self, d: Heading) {
+        // Dead reckoning; the link knows no grid. A move off the top or left edge
+        // cannot be represented: the robot hit the arena wall.
+        match d.step(self.cell) {
+            Some(c) => self.cell = c,
+            None => {
+                tracing::warn!(cell = ?self.cell, dir = %d, "robot link: move off the grid edge; pose kept")
+            }
+        }
+        self.heading = d;
+    }
 }
 
 impl Backend for LinkBackend {
-    fn execute(&mut self, cmd: Command) -> Result<Outcome, String> {
+    fn not_ready(&self, cmd: &Command) -> Option<String> {
+        (self.awaiting_reset && !matches!(cmd, Command::Reset { .. })).then(|| {
+            format!(
+                "{LINK_AWAITING_RESET} (sent by the planner); {} refused",
+                describe(*cmd)
+            )
+        })
+    }
+    fn execute(&mut self, cmd: Command, on_wire: &mut dyn FnMut()) -> Result<Outcome, String> {
         // The physical robot's world is what it is: only the pose is taken.
         if let Command::Reset { cell, heading, .. } = cmd {
             if let Some(f) = self.faulted.take() {
                 tracing::info!(was = %f, "robot link: fault cleared by reset");
             }
+            self.awaiting_reset = false;
             self.cell = cell;
             self.heading = heading;
             return Ok(Outcome::Reset);
@@ -167,14 +209,8 @@ impl Backend for LinkBackend {
             ));
         }
         let r = match cmd {
-            Command::Move(d) => self.link.send_move(d).map(|_| {
-                // Dead reckoning; the link knows no grid. A move off the top or
-                // left edge cannot be represented: the robot hit the arena wall.
-                match d.step(self.cell) {
-                    Some(c) => self.cell = c,
-                    None => tracing::warn!(cell = ?self.cell, dir = %d, "robot link: move off the grid edge; pose kept"),
-                }
-                self.heading = d;
+            Command::Move(d) => self.link.send_move(d, on_wire).map(|_| {
+                self.step(d);
                 Outcome::MoveDone
             }),
             Command::Scan => self
@@ -190,12 +226,39 @@ impl Backend for LinkBackend {
             msg
         })
     }
+    fn restore(&mut self, cmd: Command, reply: &RobotReply) {
+        match (cmd, reply.kind()) {
+            (_, Ok(ReplyKind::Error)) => {
+                self.faulted = Some(reply.detail.as_str().into_owned());
+            }
+            (Command::Reset { cell, heading, .. }, _) => {
+                self.faulted = None;
+                self.cell = cell;
+                self.heading = heading;
+            }
+            (Command::Move(d), _) => self.step(d),
+            (Command::Scan, _) => {}
+        }
+    }
+    fn await_move(&mut self, on_wire_ms: u64) {
+        let left = crate::journal::move_left(on_wire_ms, self.link.config().move_time);
+        tracing::info!(left_ms = left.as_millis() as u64, "robot link: waiting out the move the previous life sent");
+        if let Err(e) = self.link.wait_out(left) {
+            tracing::warn!(error = %e, "robot link: waiting out a move");
+        }
+    }
+    fn lose_pose(&mut self, why: String) {
+        self.faulted = Some(why);
+    }
+    fn resumed(&mut self) {
+        self.awaiting_reset = false;
+    }
     fn pose(&self) -> (Cell, Heading) {
         (self.cell, self.heading)
     }
     /// A faulted link's dead reckoning is not trusted.
     fn pose_known(&self) -> bool {
-        self.faulted.is_none()
+        self.faulted.is_none() && !self.awaiting_reset
     }
     fn health(&self) -> Option<&Health> {
         Some(self.link.health())
@@ -245,7 +308,7 @@ impl Backend for SimBackend {
     fn pose_known(&self) -> bool {
         !self.awaiting_reset
     }
-    fn execute(&mut self, cmd: Command) -> Result<Outcome, String> {
+    fn execute(&mut self, cmd: Command, _on_wire: &mut dyn FnMut()) -> Result<Outcome, String> {
         match cmd {
             Command::Move(d) => self.robot.step(d).map(|_| Outcome::MoveDone),
             Command::Scan => Ok(Outcome::Scan(self.robot.scan())),
@@ -309,6 +372,13 @@ pub struct Core<B: Backend> {
     last_pose: Option<(Cell, Heading)>,
     pub executed: u64,
     pub duplicates: u64,
+    /// Every command and reply on disk as well ([`crate::journal`]).
+    journal: Option<Journal>,
+    /// Why the journal can no longer be written: commands are refused.
+    journal_broken: Option<String>,
+    /// A move a previous life put on the wire and did not answer: finished (waited
+    /// out) before any command.
+    under_way: Option<journal::Open>,
 }
 
 fn reply(seq: u64, kind: ReplyKind, readings: [Reading; 3], detail: &str) -> RobotReply {
@@ -341,6 +411,98 @@ impl<B: Backend> Core<B> {
             last_pose: None,
             executed: 0,
             duplicates: 0,
+            journal: None,
+            journal_broken: None,
+            under_way: None,
+        }
+    }
+
+    /// Write every command and reply to `journal` from now on.
+    pub fn with_journal(mut self, journal: Journal) -> Self {
+        self.journal = Some(journal);
+        self
+    }
+
+    /// A process started again with the journal of its previous life: the replies
+    /// it gave are kept for duplicates, the pose is where they lead, and its last
+    /// command, if unanswered, is settled: a move whose byte went out is waited out
+    /// before the next command and then answered as done; a move journaled but
+    /// not marked on the wire (the process died around the send) leaves the pose
+    /// unknown, and its seq is answered with an error saying so. A scan or Reset
+    /// runs again when it is sent again.
+    pub fn resume(backend: B, mut journal: Journal, resumed: Resumed) -> Core<B> {
+        let mut core = Core::new(backend);
+        core.backend.resumed();
+        for (cmd, reply) in &resumed.done {
+            if let Ok(c) = Command::decode(cmd) {
+                core.backend.restore(c, reply);
+            }
+            core.remember(*cmd, *reply);
+        }
+        if let Some(open) = resumed.open {
+            if let Ok(Command::Move(d)) = Command::decode(&open.cmd) {
+                let seq = open.cmd.seq;
+                match open.on_wire_ms {
+                    Some(_) => {
+                        tracing::warn!(seq, dir = %d, "the previous life's move was on the wire: it is finished before the next command");
+                        // The robot is driving there.
+                        let done = reply(seq, ReplyKind::MoveDone, [Reading::Missing; 3], "");
+                        core.backend.restore(Command::Move(d), &done);
+                        core.under_way = Some(open);
+                    }
+                    None => {
+                        let why = format!(
+                            "robot-link stopped while sending the move {} (seq {seq}): the robot may or may not have got it",
+                            d.name()
+                        );
+                        tracing::error!("{why}");
+                        core.backend.lose_pose(why.clone());
+                        let r = error_reply(seq, &why);
+                        if let Err(e) = journal.reply(&r) {
+                            tracing::error!(error = %e, "robot link: journal");
+                        }
+                        core.remember(open.cmd, r);
+                    }
+                }
+            }
+        }
+        core.journal = Some(journal);
+        core
+    }
+
+    fn remember(&mut self, cmd: RobotCmd, r: RobotReply) {
+        self.done.insert(cmd.seq, (cmd, r));
+        self.order.push_back(cmd.seq);
+        while self.order.len() > self.cache_size.max(1) {
+            if let Some(old) = self.order.pop_front() {
+                self.done.remove(&old);
+                self.evicted = Some(self.evicted.map_or(old, |e| e.max(old)));
+            }
+        }
+    }
+
+    /// The previous life's move under way: wait for its end, answer it as done.
+    fn finish_under_way(&mut self) {
+        let Some(open) = self.under_way.take() else {
+            return;
+        };
+        if let Some(t) = open.on_wire_ms {
+            self.backend.await_move(t);
+        }
+        let r = reply(open.cmd.seq, ReplyKind::MoveDone, [Reading::Missing; 3], "");
+        self.journal_write(|j| j.reply(&r));
+        self.remember(open.cmd, r);
+    }
+
+    fn journal_write(
+        &mut self,
+        write: impl FnOnce(&mut Journal) -> Result<(), crate::textlog::TextLogError>,
+    ) {
+        if let Some(j) = &mut self.journal {
+            if let Err(e) = write(j) {
+                tracing::error!(error = %e, "robot link: the journal cannot be written; further commands are refused");
+                self.journal_broken.get_or_insert(e.to_string());
+            }
         }
     }
     pub fn backend(&self) -> &B {
@@ -373,6 +535,14 @@ impl<B: Backend> Core<B> {
 
     pub fn handle(&mut self, cmd: &RobotCmd) -> Handled {
         let seq = cmd.seq;
+        // Whatever comes next, the robot may still be driving that move.
+        self.finish_under_way();
+        let refused = |detail: &str| Handled {
+            reply: error_reply(seq, detail),
+            executed: false,
+            pose: None,
+            log: None,
+        };
         if let Some((old, r)) = self.done.get(&seq) {
             if same_command(old, cmd) {
                 self.duplicates += 1;
@@ -392,12 +562,7 @@ impl<B: Backend> Core<B> {
                 old.kind, old.direction
             );
             tracing::warn!("{msg}");
-            return Handled {
-                reply: error_reply(seq, &msg),
-                executed: false,
-                pose: None,
-                log: None,
-            };
+            return refused(&msg);
         }
         if self.evicted.is_some_and(|e| seq <= e) {
             let msg = format!(
@@ -405,24 +570,19 @@ impl<B: Backend> Core<B> {
                 self.cache_size
             );
             tracing::warn!("{msg}");
-            return Handled {
-                reply: error_reply(seq, &msg),
-                executed: false,
-                pose: None,
-                log: None,
-            };
+            return refused(&msg);
         }
         if let Some(why) = Command::decode(cmd)
             .ok()
             .and_then(|c| self.backend.not_ready(&c))
         {
             tracing::warn!(seq, "{why}");
-            return Handled {
-                reply: error_reply(seq, &why),
-                executed: false,
-                pose: None,
-                log: None,
-            };
+            return refused(&why);
+        }
+        // Written before it is executed: a next life must know it may have run.
+        self.journal_write(|j| j.command(cmd));
+        if let Some(why) = &self.journal_broken {
+            return refused(&format!("robot-link journal: {why}; refused"));
         }
         let before = self.backend.pose();
         let was_known = self.backend.pose_known();
@@ -434,7 +594,18 @@ impl<B: Backend> Core<B> {
             }
             Ok(c) => {
                 let t0 = Instant::now();
-                let out = self.backend.execute(c);
+                let journal = &mut self.journal;
+                let mut mark_failed = None;
+                let out = self.backend.execute(c, &mut || {
+                    if let Some(j) = journal.as_mut() {
+                        if let Err(e) = j.on_wire(seq) {
+                            mark_failed = Some(e);
+                        }
+                    }
+                });
+                if let Some(e) = mark_failed {
+                    self.journal_write(|_| Err(e));
+                }
                 log = Some(Executed {
                     seq,
                     cmd: c,
@@ -453,15 +624,9 @@ impl<B: Backend> Core<B> {
                 }
             }
         };
+        self.journal_write(|j| j.reply(&r));
         self.executed += 1;
-        self.done.insert(seq, (*cmd, r));
-        self.order.push_back(seq);
-        while self.order.len() > self.cache_size.max(1) {
-            if let Some(old) = self.order.pop_front() {
-                self.done.remove(&old);
-                self.evicted = Some(self.evicted.map_or(old, |e| e.max(old)));
-            }
-        }
+        self.remember(*cmd, r);
         // A Reset makes a placeholder pose known: published even if unchanged.
         let pose = (self.backend.pose() != before || !was_known)
             .then(|| self.known_pose_msg())

@@ -2,8 +2,9 @@
 //! with injected faults. Every wait is bounded by the link's own timeouts.
 use protocol::{Heading, Reading, ReplyKind};
 use robot::emu::{EmuConfig, EmuHandle, Emulator, ReplyTo, UdpEmulator};
+use robot::journal::Journal;
 use robot::link::{LinkConfig, LinkError, RobotLink};
-use robot::service::{Command, Core, LinkBackend};
+use robot::service::{Backend, Command, Core, LinkBackend};
 use robot::wire::SensorByte::{self, Free, Obstacle};
 use std::net::UdpSocket;
 use std::time::Duration;
@@ -51,12 +52,12 @@ fn scans_and_moves_match_the_world() {
     let mut l = link(&e);
     // (2,0) facing down: right (1,0), front (2,1), left (3,0) all free.
     assert_eq!(l.scan().unwrap(), [Free, Free, Free]);
-    l.send_move(Heading::Down).unwrap();
+    l.send_move(Heading::Down, &mut || {}).unwrap();
     assert_eq!(l.scan().unwrap(), [Free, Obstacle, Free]);
-    l.send_move(Heading::Left).unwrap();
+    l.send_move(Heading::Left, &mut || {}).unwrap();
     // (1,1) facing left: right = up (1,0) free, front (0,1) free, left = down (1,2) free.
     assert_eq!(l.scan().unwrap(), [Free, Free, Free]);
-    l.send_move(Heading::Left).unwrap();
+    l.send_move(Heading::Left, &mut || {}).unwrap();
     // (0,1) facing left: right (0,0) free, front = wall → obstacle, left (0,2) free.
     assert_eq!(l.scan().unwrap(), [Free, Obstacle, Free]);
     assert_eq!(e.pose(), ((0, 1), Heading::Left));
@@ -166,14 +167,14 @@ fn late_replies_are_discarded_not_mixed() {
     // Scan 1's replies come 180 ms late (after the 150 ms timeout, inside the quiet time).
     let e = emu(&["late:1:180"]);
     let mut l = link(&e);
-    l.send_move(Heading::Down).unwrap(); // so the true readings differ from "all free"
+    l.send_move(Heading::Down, &mut || {}).unwrap(); // so the true readings differ from "all free"
     assert_eq!(l.scan().unwrap(), [Free, Obstacle, Free]);
     assert!(l.health().stale >= 1, "{:?}", l.health());
     // Much later than the quiet time: the retry sees old and new replies interleaved
     // and discards the attempt; it must never return a wrong order.
     let e = emu(&["late:1:400"]);
     let mut l = link(&e);
-    l.send_move(Heading::Down).unwrap();
+    l.send_move(Heading::Down, &mut || {}).unwrap();
     if let Ok(r) = l.scan() {
         assert_eq!(r, [Free, Obstacle, Free]);
     }
@@ -289,4 +290,125 @@ fn duplicate_seq_never_moves_twice() {
     );
     assert_eq!(core.handle(&Command::Scan.encode(8)).reply, scan.reply);
     assert_eq!(e.stats().scans, 1);
+}
+
+fn journal_path(name: &str) -> std::path::PathBuf {
+    let p = std::env::temp_dir().join(format!("link-emu-{}-{name}.journal", std::process::id()));
+    let _ = std::fs::remove_file(&p);
+    p
+}
+
+/// robot-link killed during a move, after the byte went out: the next life's
+/// journal has the move marked on the wire. It answers the planner's resend of
+/// that seq as done once the move time since the mark has passed, without a
+/// second byte; its pose is where the move led; and what the old life answered
+/// is answered again from the journal.
+#[test]
+fn a_restarted_link_finishes_the_move_its_journal_has_on_the_wire() {
+    let e = emu(&[]);
+    let path = journal_path("onwire");
+    let slow = |e: &EmuHandle| {
+        RobotLink::open(LinkConfig {
+            move_time: Duration::from_millis(400),
+            ..link(e).config().clone()
+        })
+        .unwrap()
+    };
+    let j = Journal::create(&path, (2, 0), Heading::Down).unwrap();
+    let mut core = Core::new(LinkBackend::new(link(&e), (2, 0), Heading::Down)).with_journal(j);
+    let scan = Command::Scan.encode(1);
+    let first = core.handle(&scan);
+    assert!(core.handle(&Command::Move(Heading::Down).encode(2)).executed);
+    drop(core);
+    // The third command, a move left, as the dying process left it: journaled,
+    // its byte on the wire (sent here by hand), no reply.
+    let left = Command::Move(Heading::Left).encode(3);
+    let (mut j, _) = Journal::open(&path, (2, 0), Heading::Down).unwrap();
+    j.command(&left).unwrap();
+    UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .send_to(&[2], e.addr)
+        .unwrap();
+    j.on_wire(3).unwrap();
+    drop(j);
+    std::thread::sleep(Duration::from_millis(100));
+    let (j, resumed) = Journal::open(&path, (2, 0), Heading::Down).unwrap();
+    let mut core = Core::resume(LinkBackend::restarted(slow(&e), (2, 0), Heading::Down), j, resumed);
+    // Known without a Reset: the journal's moves, the one under way included.
+    assert_eq!(core.backend().pose(), ((1, 1), Heading::Left));
+    assert!(core.known_pose_msg().is_some());
+    let t = std::time::Instant::now();
+    let h = core.handle(&left);
+    let waited = t.elapsed();
+    assert_eq!(h.reply.kind().unwrap(), ReplyKind::MoveDone);
+    assert!(
+        waited >= Duration::from_millis(200) && waited < Duration::from_millis(400),
+        "waited out the rest of a 400 ms move 100 ms in: {waited:?}"
+    );
+    assert_eq!(e.stats().moves, 1 + 1, "one move by the old life, one by hand: none by the new life");
+    // The old life's scan, sent again: its reply, from the journal.
+    let again = core.handle(&scan);
+    assert!(!again.executed);
+    assert_eq!(again.reply, first.reply);
+    assert_eq!(e.stats().scans, 1);
+    // (1,1) facing left: right = up (1,0) free, front (0,1) free, left = down (1,2) free.
+    let r = core.handle(&Command::Scan.encode(4));
+    assert_eq!(r.reply.readings().unwrap(), [Reading::Free; 3]);
+    drop(core);
+    // Every record is back in a third life, the finished move included.
+    let (_, resumed) = Journal::open(&path, (2, 0), Heading::Down).unwrap();
+    assert_eq!((resumed.done.len(), resumed.open), (4, None));
+    let _ = std::fs::remove_file(&path);
+}
+
+/// A move journaled without its mark: the link died around the send, and
+/// nobody knows whether the robot got the byte. The next life says so for that
+/// seq and refuses everything but a Reset.
+#[test]
+fn a_move_journaled_but_not_marked_on_the_wire_leaves_the_pose_unknown() {
+    let e = emu(&[]);
+    let path = journal_path("unsure");
+    let mut j = Journal::create(&path, (2, 0), Heading::Down).unwrap();
+    let mv = Command::Move(Heading::Down).encode(5);
+    j.command(&mv).unwrap();
+    drop(j);
+    let (j, resumed) = Journal::open(&path, (2, 0), Heading::Down).unwrap();
+    let mut core = Core::resume(LinkBackend::restarted(link(&e), (2, 0), Heading::Down), j, resumed);
+    assert!(core.known_pose_msg().is_none());
+    let r = core.handle(&mv);
+    assert_eq!(r.reply.kind().unwrap(), ReplyKind::Error);
+    assert!(
+        r.reply.detail.as_str().contains("may or may not have got it"),
+        "{:?}",
+        r.reply.detail
+    );
+    let r = core.handle(&Command::Scan.encode(6));
+    assert_eq!(r.reply.kind().unwrap(), ReplyKind::Error);
+    assert_eq!(e.stats().commands, 0);
+    let _ = std::fs::remove_file(&path);
+}
+
+/// Restarted without a journal: every command but a Reset is refused, and the
+/// refusal is not kept, so the same seq runs once the Reset came.
+#[test]
+fn a_link_restarted_without_a_journal_refuses_until_a_reset_and_keeps_no_refusal() {
+    let e = emu(&[]);
+    let mut core = Core::new(LinkBackend::restarted(link(&e), (0, 0), Heading::Down));
+    let scan = Command::Scan.encode(9);
+    let r = core.handle(&scan);
+    assert!(!r.executed);
+    assert!(
+        r.reply.detail.as_str().starts_with(robot::service::LINK_AWAITING_RESET),
+        "{:?}",
+        r.reply.detail
+    );
+    let reset = Command::Reset {
+        cell: (2, 0),
+        heading: Heading::Down,
+        scans: 0,
+    };
+    assert!(core.handle(&reset.encode(10)).executed);
+    let r = core.handle(&scan);
+    assert!(r.executed);
+    assert_eq!(r.reply.readings().unwrap(), [Reading::Free; 3]);
 }

@@ -33,4 +33,16 @@ impl Reading {
     pub fn is_free(self) -> bool {
         self == Reading::Free
     }
+    /// As written in text files (robot logs): free, obstacle, wall, missing.
+    pub fn name(self) -> &'static str {
+        match self {
+            Reading::Free => "free",
+            Reading::Obstacle => "obstacle",
+            Reading::Wall => "wall",
+            Reading::Missing => "missing",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Reading> {
+        Reading::ALL.into_iter().find(|r| r.name() == s)
+    }
 }

@@ -1,0 +1,158 @@
+//! An append-only file of text records: a header line naming the format and the
+//! task, then one record per line, each written with one `write`. A crash can
+//! only tear the last line; reopening drops it, so the next record starts on a
+//! line of its own. The planner's robot log and robot-link's journal are both
+//! such files (what each record means is theirs).
+//!
+//! Not synced to disk: a record survives a crash of the process that wrote it
+//! (the page cache keeps it), not a power loss.
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum TextLogError {
+    #[error("{what} {file}: {e}")]
+    Io {
+        what: &'static str,
+        file: String,
+        e: std::io::Error,
+    },
+    #[error("{what} {file}, line {line}: {msg}")]
+    Bad {
+        what: &'static str,
+        file: String,
+        line: usize,
+        msg: String,
+    },
+}
+
+/// The records of a file opened again (header checked, torn line dropped).
+#[derive(Debug, Default)]
+pub struct Records {
+    /// (line number, text) of every record after the header.
+    pub lines: Vec<(usize, String)>,
+    /// Bytes of a torn last line, dropped (the crash came during its write).
+    pub torn_bytes: usize,
+}
+
+pub struct TextLog {
+    what: &'static str,
+    path: PathBuf,
+    file: File,
+}
+
+impl TextLog {
+    /// A new file holding only `header` (an earlier file is replaced: it belongs to
+    /// an earlier run). `what` names the file in errors ("robot log").
+    pub fn create(what: &'static str, path: &Path, header: &str) -> Result<TextLog, TextLogError> {
+        let io = |e| TextLogError::Io {
+            what,
+            file: path.display().to_string(),
+            e,
+        };
+        let mut file = File::create(path).map_err(io)?;
+        file.write_all(format!("{header}\n").as_bytes())
+            .map_err(io)?;
+        Ok(TextLog {
+            what,
+            path: path.to_path_buf(),
+            file,
+        })
+    }
+
+    /// Open a file of a run in progress to append to it, with its records. Err if
+    /// its first line is not `header` (`magic`, the header's format part, tells a
+    /// file of another task from something else) or it is not text.
+    pub fn open(
+        what: &'static str,
+        path: &Path,
+        magic: &str,
+        header: &str,
+    ) -> Result<(TextLog, Records), TextLogError> {
+        let file_name = path.display().to_string();
+        let io = |e| TextLogError::Io {
+            what,
+            file: file_name.clone(),
+            e,
+        };
+        let bad = |line, msg| bad(what, path, line, msg);
+        let bytes = std::fs::read(path).map_err(io)?;
+        let complete = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+        let text = std::str::from_utf8(&bytes[..complete]).map_err(|e| {
+            let line = bytes[..e.valid_up_to()]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count()
+                + 1;
+            bad(line, format!("not UTF-8 text (byte {})", e.valid_up_to()))
+        })?;
+        let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l));
+        match lines.next() {
+            Some((_, h)) if h == header => {}
+            Some((_, h)) if h.starts_with(magic) => {
+                return Err(bad(
+                    1,
+                    format!("the {what} is of another task: {h:?}, this run is {header:?}"),
+                ))
+            }
+            Some((_, h)) => {
+                return Err(bad(1, format!("expected the header {header:?}, found {h:?}")))
+            }
+            None => return Err(bad(1, format!("empty: expected the header {header:?}"))),
+        }
+        let records = Records {
+            lines: lines.map(|(n, l)| (n, l.to_string())).collect(),
+            torn_bytes: bytes.len() - complete,
+        };
+        let mut file = OpenOptions::new().write(true).open(path).map_err(io)?;
+        file.set_len(complete as u64).map_err(io)?;
+        std::io::Seek::seek(&mut file, std::io::SeekFrom::End(0)).map_err(io)?;
+        Ok((
+            TextLog {
+                what,
+                path: path.to_path_buf(),
+                file,
+            },
+            records,
+        ))
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Append one record (a line without its newline) in one write.
+    pub fn append(&mut self, record: &str) -> Result<(), TextLogError> {
+        self.file
+            .write_all(format!("{record}\n").as_bytes())
+            .map_err(|e| TextLogError::Io {
+                what: self.what,
+                file: self.path.display().to_string(),
+                e,
+            })
+    }
+}
+
+/// A malformed record of `path`'s line `line`.
+pub fn bad(what: &'static str, path: &Path, line: usize, msg: String) -> TextLogError {
+    TextLogError::Bad {
+        what,
+        file: path.display().to_string(),
+        line,
+        msg,
+    }
+}
+
+/// The number in field `i` (0-based) of a record split on spaces.
+pub fn number_field(
+    fields: &[&str],
+    i: usize,
+    what: &str,
+    line: &str,
+) -> Result<u64, String> {
+    fields
+        .get(i)
+        .and_then(|s| s.parse::<u64>().ok())
+        .ok_or_else(|| format!("expected {what} (a number) in field {}: {line:?}", i + 1))
+}
