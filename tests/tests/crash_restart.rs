@@ -469,9 +469,15 @@ fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
     // drives it once (it used to fail the run: nobody knew whether it had).
     let l = launch("emulinkmove", &slow, Some(("robot-link", 6, mid_move())));
     assert_restarted_and_same_as(&base, "robot-link", &l);
-    assert_recovered_without_rewind(&l, "robot_resets", "robot-link", "its command in flight sent again");
+    assert_recovered_without_rewind(
+        &l,
+        "robot_resets",
+        "robot-link",
+        "its command in flight sent again",
+    );
     assert!(
-        l.stderr.contains("the previous life's move was on the wire"),
+        l.stderr
+            .contains("the previous life's move was on the wire"),
         "{}",
         l.stderr
     );
@@ -492,9 +498,9 @@ fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
     let l = launch("emulinkbare", &bare, Some(("robot-link", 6, mid_move())));
     assert!(l.fired && !l.ok, "{}", l.stderr);
     assert!(
-        l.stderr.contains(
-            "restarted without a journal while the move"
-        ) && l.stderr.contains("the robot may or may not have made it"),
+        l.stderr
+            .contains("restarted without a journal while the move")
+            && l.stderr.contains("the robot may or may not have made it"),
         "{}",
         l.stderr
     );

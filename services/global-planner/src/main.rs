@@ -90,6 +90,9 @@ struct Args {
     /// does not ask for them again (docs/architecture.md "Durability and restarts").
     #[arg(long)]
     robot_log: Option<PathBuf>,
+    /// fsync the robot log at every record (survives power loss, not only crashes).
+    #[arg(long, requires = "robot_log")]
+    robot_log_sync: bool,
     /// Also write the summary JSON to this file.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -150,6 +153,7 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<bool> {
         checkpoints: a.checkpoints == OnOff::On,
         overlap_checkpoints: a.overlap_checkpoints == OnOff::On,
         robot_log: a.robot_log.clone(),
+        robot_log_sync: a.robot_log_sync,
         start: runtime::service::Start::of_env(),
     };
     let bus = svc.bus()?;

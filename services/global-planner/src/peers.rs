@@ -152,7 +152,11 @@ impl Peers {
                     self.store_failed = None;
                 }
                 if name == ROBOT_SIM || name == ROBOT_LINK {
-                    self.robot = if name == ROBOT_SIM { ROBOT_SIM } else { ROBOT_LINK };
+                    self.robot = if name == ROBOT_SIM {
+                        ROBOT_SIM
+                    } else {
+                        ROBOT_LINK
+                    };
                     self.robot_restart = Some(s.pid);
                 } else if name == MAP_STORE {
                     self.store_restart = Some(s.pid);
@@ -259,7 +263,11 @@ impl Peers {
     /// rewind resets the robot and publishes everything after its target again).
     pub fn take_restarts(&mut self) -> Vec<(String, u32)> {
         let mut r = std::mem::take(&mut self.restarts);
-        r.extend(self.robot_restart.take().map(|p| (self.robot.to_string(), p)));
+        r.extend(
+            self.robot_restart
+                .take()
+                .map(|p| (self.robot.to_string(), p)),
+        );
         r.extend(
             self.store_restart
                 .take()

@@ -72,6 +72,8 @@ pub struct Options {
     /// so that a restarted planner knows it. Not used with the simulator, which a
     /// rewind resets.
     pub robot_log: Option<PathBuf>,
+    /// fsync it at every record.
+    pub robot_log_sync: bool,
     /// How this process was started: a restart reads the robot log of its
     /// previous life; a first start replaces it.
     pub start: runtime::service::Start,
@@ -97,6 +99,7 @@ impl Default for Options {
             checkpoints: true,
             overlap_checkpoints: true,
             robot_log: None,
+            robot_log_sync: false,
             start: runtime::service::Start::Standalone,
         }
     }
@@ -372,13 +375,13 @@ fn open_robot_log(
             cell: task.start,
             heading: task.heading,
         };
-        robot.resume_log(log, loaded, start);
+        robot.resume_log(log.synced(opts.robot_log_sync), loaded, start);
         return Ok(true);
     }
     if resume {
         tracing::warn!(log = %path.display(), "resuming without a robot log: a physical robot that moved since the checkpoint cannot be followed");
     }
-    robot.keep_log(RobotLog::create(path, task.start, task.heading)?);
+    robot.keep_log(RobotLog::create(path, task.start, task.heading)?.synced(opts.robot_log_sync));
     Ok(false)
 }
 

@@ -19,8 +19,9 @@
 //! m SEQ                      the move done
 //! ```
 //!
-//! Not synced to disk: it survives a crash of the planner (the page cache keeps
-//! it), not a power loss, like the core's journal without `--journal-sync`.
+//! Not synced to disk unless `--robot-log-sync`: it survives a crash of the
+//! planner (the page cache keeps it), not a power loss, like the core's journal
+//! without `--journal-sync`.
 use nav::{Heading, Reading};
 use robot::service::Command;
 use robot::textlog::{bad, number_field, TextLog};
@@ -92,6 +93,14 @@ impl RobotLog {
 
     pub fn path(&self) -> &Path {
         self.file.path()
+    }
+
+    /// fsync every record (`--robot-log-sync`).
+    pub fn synced(self, on: bool) -> Self {
+        RobotLog {
+            file: self.file.synced(on),
+            ..self
+        }
     }
 
     /// Before `cmd` goes out with `seq`. Only scans and moves are kept (a Reset
@@ -297,7 +306,10 @@ mod tests {
             .err()
             .unwrap()
             .to_string();
-        assert!(e.contains("line 1: the robot log is of another task"), "{e}");
+        assert!(
+            e.contains("line 1: the robot log is of another task"),
+            "{e}"
+        );
         std::fs::write(&p, "hello\n").unwrap();
         let e = RobotLog::open(&p, (2, 0), Heading::Down)
             .err()

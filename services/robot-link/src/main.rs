@@ -69,6 +69,9 @@ struct Args {
     /// made it. Replaced when the run starts. `none`: no journal.
     #[arg(long, value_name = "FILE")]
     journal: Option<PathBuf>,
+    /// fsync the journal at every record (survives power loss, not only crashes).
+    #[arg(long, requires = "journal")]
+    journal_sync: bool,
 }
 
 fn parse_cell(s: &str) -> Result<Cell, String> {
@@ -157,8 +160,13 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
                 torn_bytes = resumed.torn_bytes,
                 "journal of the previous life read"
             );
-            Core::resume(LinkBackend::restarted(link, start, heading), journal, resumed)
-                .poses_after(clock_seq())
+            let journal = journal.synced(a.journal_sync);
+            Core::resume(
+                LinkBackend::restarted(link, start, heading),
+                journal,
+                resumed,
+            )
+            .poses_after(clock_seq())
         }
         (journal, restart) => {
             let backend = if restart {
@@ -170,7 +178,9 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
             let mut core = Core::new(backend);
             if let Some(path) = journal {
                 core = core.with_journal(
-                    Journal::create(path, start, heading).map_err(runtime::exit::permanent)?,
+                    Journal::create(path, start, heading)
+                        .map_err(runtime::exit::permanent)?
+                        .synced(a.journal_sync),
                 );
             }
             if restart {

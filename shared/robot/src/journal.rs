@@ -23,6 +23,8 @@
 //! Format ([`crate::textlog`]; codes as in the bus messages `RobotCmd` /
 //! `RobotReply`, docs/protocols.md "Bus messages"):
 //!
+//! Records are not fsynced unless asked (`--journal-sync`).
+//!
 //! ```text
 //! hipponav-link-journal 1 start=X,Y heading=H
 //! c SEQ KIND DIRECTION X Y SCANS     a command, before it is executed
@@ -107,6 +109,13 @@ impl Journal {
         self.file.path()
     }
 
+    /// fsync every record ([`TextLog::synced`]).
+    pub fn synced(self, on: bool) -> Self {
+        Journal {
+            file: self.file.synced(on),
+        }
+    }
+
     /// Before `cmd` is executed.
     pub fn command(&mut self, c: &RobotCmd) -> Result<(), TextLogError> {
         self.file.append(&format!(
@@ -139,14 +148,20 @@ fn parse(lines: &[(usize, String)]) -> Result<Resumed, (usize, String)> {
         let small = |i: usize, what: &str, max: u64| -> Result<u64, (usize, String)> {
             let v = num(i, what)?;
             if v > max {
-                return Err((n, format!("{what} in field {} is {v}, more than {max}", i + 1)));
+                return Err((
+                    n,
+                    format!("{what} in field {} is {v}, more than {max}", i + 1),
+                ));
             }
             Ok(v)
         };
         let int = |i: usize, what: &str| -> Result<i32, (usize, String)> {
-            f.get(i)
-                .and_then(|s| s.parse::<i32>().ok())
-                .ok_or_else(|| (n, format!("expected {what} (an integer) in field {}: {l:?}", i + 1)))
+            f.get(i).and_then(|s| s.parse::<i32>().ok()).ok_or_else(|| {
+                (
+                    n,
+                    format!("expected {what} (an integer) in field {}: {l:?}", i + 1),
+                )
+            })
         };
         let seq = num(1, "a seq")?;
         match f[0] {
@@ -228,7 +243,10 @@ mod tests {
     #[test]
     fn a_journal_comes_back_with_its_replies_and_its_move_on_the_wire() {
         let p = tmp("roundtrip");
-        let mut j = Journal::create(&p, (2, 0), Heading::Down).unwrap();
+        // Synced: every record fsynced, the same records.
+        let mut j = Journal::create(&p, (2, 0), Heading::Down)
+            .unwrap()
+            .synced(true);
         let scan = Command::Scan.encode(7);
         j.command(&scan).unwrap();
         let mut r = RobotReply {
@@ -262,19 +280,46 @@ mod tests {
         let p = tmp("bad");
         let h = header((0, 0), Heading::Down);
         for (body, want) in [
-            ("w 1 5\n", "line 2: a mark for seq 1, which is not the open command"),
-            ("c 1 1 0 0 0 0\nc 2 1 0 0 0 0\n", "line 3: command seq 2 while the move seq 1 (line 2) had no reply"),
-            ("c 1 1 0 0 0 0\nr 2 1 0 0 0\n", "line 3: a reply to seq 2, which is not the open command"),
-            ("c 1 300 0 0 0 0\n", "line 2: a command kind in field 3 is 300, more than 255"),
-            ("c 1 1 0 a 0 0\n", "line 2: expected x (an integer) in field 5"),
+            (
+                "w 1 5\n",
+                "line 2: a mark for seq 1, which is not the open command",
+            ),
+            (
+                "c 1 1 0 0 0 0\nc 2 1 0 0 0 0\n",
+                "line 3: command seq 2 while the move seq 1 (line 2) had no reply",
+            ),
+            (
+                "c 1 1 0 0 0 0\nr 2 1 0 0 0\n",
+                "line 3: a reply to seq 2, which is not the open command",
+            ),
+            (
+                "c 1 300 0 0 0 0\n",
+                "line 2: a command kind in field 3 is 300, more than 255",
+            ),
+            (
+                "c 1 1 0 a 0 0\n",
+                "line 2: expected x (an integer) in field 5",
+            ),
             ("q 1\n", "line 2: expected \"c SEQ KIND"),
         ] {
             std::fs::write(&p, format!("{h}\n{body}")).unwrap();
-            let e = Journal::open(&p, (0, 0), Heading::Down).err().expect(body).to_string();
-            assert!(e.contains("robot-link journal") && e.contains(want), "{body:?}: {e}");
+            let e = Journal::open(&p, (0, 0), Heading::Down)
+                .err()
+                .expect(body)
+                .to_string();
+            assert!(
+                e.contains("robot-link journal") && e.contains(want),
+                "{body:?}: {e}"
+            );
         }
-        let e = Journal::open(&p, (1, 0), Heading::Down).err().unwrap().to_string();
-        assert!(e.contains("line 1: the robot-link journal is of another task"), "{e}");
+        let e = Journal::open(&p, (1, 0), Heading::Down)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("line 1: the robot-link journal is of another task"),
+            "{e}"
+        );
         let _ = std::fs::remove_file(&p);
     }
 
@@ -284,6 +329,9 @@ mod tests {
         assert_eq!(move_left(now_ms() + 60_000, t), t);
         assert_eq!(move_left(0, t), Duration::ZERO);
         let left = move_left(now_ms() - 1000, t);
-        assert!(left <= Duration::from_millis(2200) && left >= Duration::from_millis(2000), "{left:?}");
+        assert!(
+            left <= Duration::from_millis(2200) && left >= Duration::from_millis(2000),
+            "{left:?}"
+        );
     }
 }

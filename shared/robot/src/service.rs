@@ -242,7 +242,10 @@ impl Backend for LinkBackend {
     }
     fn await_move(&mut self, on_wire_ms: u64) {
         let left = crate::journal::move_left(on_wire_ms, self.link.config().move_time);
-        tracing::info!(left_ms = left.as_millis() as u64, "robot link: waiting out the move the previous life sent");
+        tracing::info!(
+            left_ms = left.as_millis() as u64,
+            "robot link: waiting out the move the previous life sent"
+        );
         if let Err(e) = self.link.wait_out(left) {
             tracing::warn!(error = %e, "robot link: waiting out a move");
         }

@@ -4,8 +4,9 @@
 //! line of its own. The planner's robot log and robot-link's journal are both
 //! such files (what each record means is theirs).
 //!
-//! Not synced to disk: a record survives a crash of the process that wrote it
-//! (the page cache keeps it), not a power loss.
+//! Not synced to disk unless asked ([`TextLog::synced`]): a record survives a
+//! crash of the process that wrote it (the page cache keeps it), not a power
+//! loss.
 use std::fs::{File, OpenOptions};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -40,6 +41,7 @@ pub struct TextLog {
     what: &'static str,
     path: PathBuf,
     file: File,
+    sync: bool,
 }
 
 impl TextLog {
@@ -58,6 +60,7 @@ impl TextLog {
             what,
             path: path.to_path_buf(),
             file,
+            sync: false,
         })
     }
 
@@ -97,7 +100,10 @@ impl TextLog {
                 ))
             }
             Some((_, h)) => {
-                return Err(bad(1, format!("expected the header {header:?}, found {h:?}")))
+                return Err(bad(
+                    1,
+                    format!("expected the header {header:?}, found {h:?}"),
+                ))
             }
             None => return Err(bad(1, format!("empty: expected the header {header:?}"))),
         }
@@ -113,6 +119,7 @@ impl TextLog {
                 what,
                 path: path.to_path_buf(),
                 file,
+                sync: false,
             },
             records,
         ))
@@ -122,15 +129,23 @@ impl TextLog {
         &self.path
     }
 
+    /// fsync every record once written (`on`): it then survives a power loss too.
+    pub fn synced(mut self, on: bool) -> Self {
+        self.sync = on;
+        self
+    }
+
     /// Append one record (a line without its newline) in one write.
     pub fn append(&mut self, record: &str) -> Result<(), TextLogError> {
-        self.file
-            .write_all(format!("{record}\n").as_bytes())
-            .map_err(|e| TextLogError::Io {
-                what: self.what,
-                file: self.path.display().to_string(),
-                e,
-            })
+        let mut r = self.file.write_all(format!("{record}\n").as_bytes());
+        if self.sync && r.is_ok() {
+            r = self.file.sync_data();
+        }
+        r.map_err(|e| TextLogError::Io {
+            what: self.what,
+            file: self.path.display().to_string(),
+            e,
+        })
     }
 }
 
@@ -145,12 +160,7 @@ pub fn bad(what: &'static str, path: &Path, line: usize, msg: String) -> TextLog
 }
 
 /// The number in field `i` (0-based) of a record split on spaces.
-pub fn number_field(
-    fields: &[&str],
-    i: usize,
-    what: &str,
-    line: &str,
-) -> Result<u64, String> {
+pub fn number_field(fields: &[&str], i: usize, what: &str, line: &str) -> Result<u64, String> {
     fields
         .get(i)
         .and_then(|s| s.parse::<u64>().ok())

@@ -318,7 +318,10 @@ fn a_restarted_link_finishes_the_move_its_journal_has_on_the_wire() {
     let mut core = Core::new(LinkBackend::new(link(&e), (2, 0), Heading::Down)).with_journal(j);
     let scan = Command::Scan.encode(1);
     let first = core.handle(&scan);
-    assert!(core.handle(&Command::Move(Heading::Down).encode(2)).executed);
+    assert!(
+        core.handle(&Command::Move(Heading::Down).encode(2))
+            .executed
+    );
     drop(core);
     // The third command, a move left, as the dying process left it: journaled,
     // its byte on the wire (sent here by hand), no reply.
@@ -333,7 +336,11 @@ fn a_restarted_link_finishes_the_move_its_journal_has_on_the_wire() {
     drop(j);
     std::thread::sleep(Duration::from_millis(100));
     let (j, resumed) = Journal::open(&path, (2, 0), Heading::Down).unwrap();
-    let mut core = Core::resume(LinkBackend::restarted(slow(&e), (2, 0), Heading::Down), j, resumed);
+    let mut core = Core::resume(
+        LinkBackend::restarted(slow(&e), (2, 0), Heading::Down),
+        j,
+        resumed,
+    );
     // Known without a Reset: the journal's moves, the one under way included.
     assert_eq!(core.backend().pose(), ((1, 1), Heading::Left));
     assert!(core.known_pose_msg().is_some());
@@ -345,7 +352,11 @@ fn a_restarted_link_finishes_the_move_its_journal_has_on_the_wire() {
         waited >= Duration::from_millis(200) && waited < Duration::from_millis(400),
         "waited out the rest of a 400 ms move 100 ms in: {waited:?}"
     );
-    assert_eq!(e.stats().moves, 1 + 1, "one move by the old life, one by hand: none by the new life");
+    assert_eq!(
+        e.stats().moves,
+        1 + 1,
+        "one move by the old life, one by hand: none by the new life"
+    );
     // The old life's scan, sent again: its reply, from the journal.
     let again = core.handle(&scan);
     assert!(!again.executed);
@@ -373,12 +384,19 @@ fn a_move_journaled_but_not_marked_on_the_wire_leaves_the_pose_unknown() {
     j.command(&mv).unwrap();
     drop(j);
     let (j, resumed) = Journal::open(&path, (2, 0), Heading::Down).unwrap();
-    let mut core = Core::resume(LinkBackend::restarted(link(&e), (2, 0), Heading::Down), j, resumed);
+    let mut core = Core::resume(
+        LinkBackend::restarted(link(&e), (2, 0), Heading::Down),
+        j,
+        resumed,
+    );
     assert!(core.known_pose_msg().is_none());
     let r = core.handle(&mv);
     assert_eq!(r.reply.kind().unwrap(), ReplyKind::Error);
     assert!(
-        r.reply.detail.as_str().contains("may or may not have got it"),
+        r.reply
+            .detail
+            .as_str()
+            .contains("may or may not have got it"),
         "{:?}",
         r.reply.detail
     );
@@ -398,7 +416,10 @@ fn a_link_restarted_without_a_journal_refuses_until_a_reset_and_keeps_no_refusal
     let r = core.handle(&scan);
     assert!(!r.executed);
     assert!(
-        r.reply.detail.as_str().starts_with(robot::service::LINK_AWAITING_RESET),
+        r.reply
+            .detail
+            .as_str()
+            .starts_with(robot::service::LINK_AWAITING_RESET),
         "{:?}",
         r.reply.detail
     );

@@ -270,8 +270,9 @@ pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
     );
     let _ = writeln!(t, "|---|---|---|---|");
     // The planner also with a physical robot (its robot log is read back) and on a
-    // board (the rewind is answered from spinnaker-link's history).
-    let rows: [(&str, &str, Option<&str>); 6] = [
+    // board (the rewind is answered from spinnaker-link's history); robot-link
+    // reads its journal (no rewind).
+    let rows: [(&str, &str, Option<&str>); 7] = [
         ("spiking-core", "spiking-core", None),
         ("robot-sim", "robot-sim", None),
         ("map-store", "map-store", None),
@@ -279,6 +280,11 @@ pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
         (
             "global-planner, physical robot (robot-link + robot-emu)",
             "global-planner",
+            Some("robot=robot-link"),
+        ),
+        (
+            "robot-link (physical robot, emulated; its journal read back)",
+            "robot-link",
             Some("robot=robot-link"),
         ),
         (
