@@ -52,10 +52,22 @@ fn keep_dir(tag: &str) -> PathBuf {
 /// `hipponav launch sim-6x6 --set SLOW ...`; `act(out, pid)` runs on process
 /// `target`'s current pid once the planner logs `iteration=N`.
 fn launch(tag: &str, sets: &[&str], trigger: Option<(&'static str, u64, Action)>) -> Launch {
+    launch_with(tag, &[], sets, trigger)
+}
+
+/// [`launch`] with more arguments of `hipponav launch` (`args`).
+fn launch_with(
+    tag: &str,
+    args: &[&str],
+    sets: &[&str],
+    trigger: Option<(&'static str, u64, Action)>,
+) -> Launch {
     let out = keep_dir(tag);
     let mut cmd = Command::new(bin("hipponav"));
     // -v: the trigger and the checks read the children's log lines.
-    cmd.args(["launch", "-v", MANIFEST, "--out"]).arg(&out);
+    cmd.args(["launch", "-v", MANIFEST, "--out"])
+        .arg(&out)
+        .args(args);
     for s in ["process.zenoh-bridge.disabled=true", SLOW]
         .iter()
         .chain(sets)
@@ -506,6 +518,41 @@ fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
     );
     let _ = std::fs::remove_dir_all(&l.out);
     let _ = std::fs::remove_dir_all(&base.out);
+}
+
+/// A recording of a run with restarts holds the rewound stretches twice (and
+/// the Resets of the robot): `hipponav replay --check` follows the run's last
+/// timeline and finds every message of it again, the final map and weights
+/// included. It used to refuse such a recording ("the run was rewound after a
+/// restart").
+#[test]
+fn a_recording_of_a_run_with_restarts_replays_without_a_difference() {
+    for (tag, process, it) in [
+        ("reccore", "spiking-core", 8),
+        ("recsim", "robot-sim", 8),
+        ("recplan", "global-planner", 13),
+    ] {
+        let file = keep_dir(&format!("{tag}-file")).join("run.mcap");
+        std::fs::create_dir_all(file.parent().unwrap()).unwrap();
+        let rec = file.to_str().unwrap();
+        let l = launch_with(
+            tag,
+            &["--record", rec],
+            &[],
+            Some((process, it, kill(libc::SIGKILL))),
+        );
+        assert_restarted_and_same(process, &l);
+        let o = Command::new(bin("hipponav"))
+            .args(["replay", rec, "--check"])
+            .output()
+            .unwrap();
+        let say =
+            String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{process}: {say}");
+        assert!(say.contains(", 0 differences;"), "{process}: {say}");
+        let _ = std::fs::remove_dir_all(&l.out);
+        let _ = std::fs::remove_dir_all(file.parent().unwrap());
+    }
 }
 
 /// (moves, bumps) robot-emu counted: a move driven twice shows here.

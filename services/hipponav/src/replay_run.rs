@@ -12,8 +12,8 @@ use brain::Decoder;
 use experiment::core::{sweep, BrainCore};
 use nav::{Config, Controller, CoreIo, Heading, NavError, Observer, Reading, RobotIo, Spike, Task};
 use protocol::{
-    CmdKind, MapUpdate, Population, Reached, ReplyKind, RobotCmd, RobotReply, SpikeBatch,
-    WeightChunk,
+    grant_flags, CmdKind, Grant, MapUpdate, Population, Reached, ReplyKind, RobotCmd, RobotReply,
+    SpikeBatch, WeightChunk,
 };
 use record::Recording;
 use std::collections::{BTreeMap, HashMap};
@@ -57,43 +57,106 @@ struct Streams {
     last_reached: u64,
 }
 
+/// Batches of `suffix` as the run's last timeline has them: a rewind (a RESTORE
+/// grant to tick N, at `restores`' place in the recording) supersedes every batch
+/// of tick ≥ N received before it, since the rewound run sends them again.
+fn folded_batches(
+    r: &Recording,
+    suffix: &str,
+    restores: &[(usize, u64)],
+) -> anyhow::Result<Vec<(u32, SpikeBatch)>> {
+    let mut out: Vec<(u32, SpikeBatch)> = Vec::new();
+    let mut next = restores.iter().peekable();
+    for (place, seq, b) in r.decode_indexed::<SpikeBatch>(suffix)? {
+        while let Some(&&(_, n)) = next.peek().filter(|(at, _)| *at < place) {
+            out.retain(|(_, x)| x.tick < n);
+            next.next();
+        }
+        out.push((seq, b));
+    }
+    // A rewind after the last batch: what it supersedes is gone too.
+    for &(_, n) in next {
+        out.retain(|(_, x)| x.tick < n);
+    }
+    Ok(out)
+}
+
+/// Robot commands as the run's last timeline has them, each seq once. A Reset
+/// is no command of the controller's. To a simulator it also marks a rewind or
+/// a restarted robot-sim: it puts the robot back `scans` scans into the run, so
+/// the commands from the scan after those on are sent again (with new seqs
+/// after a rewind, with theirs after a robot-sim restart) and the earlier copies
+/// are dropped. A physical robot is never sent a command twice (a rewind
+/// answers them from the planner's log): its Resets only tell robot-link the
+/// pose.
+fn folded_commands(r: &Recording, physical: bool) -> anyhow::Result<Vec<RobotCmd>> {
+    let mut seen = std::collections::HashSet::new();
+    let mut cmds: Vec<RobotCmd> = Vec::new();
+    for c in r.decode::<RobotCmd>("robot/cmd")? {
+        if c.kind == CmdKind::Reset.code() {
+            if !physical {
+                let mut scans = 0u64;
+                let cut = cmds.iter().position(|x| {
+                    scans += u64::from(x.kind == CmdKind::Scan.code());
+                    scans > u64::from(c.scans)
+                });
+                if let Some(i) = cut {
+                    for x in cmds.drain(i..) {
+                        seen.remove(&x.seq);
+                    }
+                }
+            }
+            continue;
+        }
+        if seen.insert(c.seq) {
+            cmds.push(c);
+        }
+    }
+    Ok(cmds)
+}
+
+/// The rewinds of a run: (place in the recording, tick) of every RESTORE grant.
+fn restores(r: &Recording) -> anyhow::Result<Vec<(usize, u64)>> {
+    Ok(r.decode_indexed::<Grant>("core/grant")?
+        .into_iter()
+        .filter(|(_, _, g)| g.flags & grant_flags::RESTORE != 0)
+        .map(|(place, _, g)| (place, g.until))
+        .collect())
+}
+
 fn streams(r: &Recording) -> anyhow::Result<Streams> {
-    let batches: Vec<(u32, SpikeBatch)> = r.decode_seq("core/spikes")?;
+    let restores = restores(r)?;
+    let batches = folded_batches(r, "core/spikes", &restores)?;
     let mut spikes = Vec::new();
     for (seq, b) in &batches {
         for &n in b.neurons.as_slice() {
             spikes.push((b.tick, b.population, n, *seq));
         }
     }
-    let inj: Vec<(u32, SpikeBatch)> = r.decode_seq("core/inject")?;
+    let inj = folded_batches(r, "core/inject", &restores)?;
     let mut inject = Vec::new();
     for (seq, b) in &inj {
         for &n in b.neurons.as_slice() {
             inject.push((b.tick, n, *seq));
         }
     }
-    let mut seen = std::collections::HashSet::new();
-    let cmds: Vec<RobotCmd> = r
-        .decode::<RobotCmd>("robot/cmd")?
-        .into_iter()
-        .filter(|c| seen.insert(c.seq))
-        .collect();
-    if let Some(c) = cmds.iter().find(|c| c.kind == CmdKind::Reset.code()) {
-        bail!(
-            "{}: robot/cmd seq {} is a Reset: the run was rewound after a restart, and a replay follows one unbroken run only",
-            r.path,
-            c.seq
-        );
-    }
+    let physical = r
+        .meta(record::meta::RUN)
+        .and_then(|m| m.get("sensing"))
+        .is_some_and(|s| s == "scan");
+    let cmds = folded_commands(r, physical)?;
     let mut replies = HashMap::new();
     for x in r.decode::<RobotReply>("robot/reply")? {
         replies.entry(x.seq).or_insert(x);
     }
-    let mut seen = std::collections::HashSet::new();
+    // A rewound run issues its updates again with the same seqs: the last copy
+    // of each is the last timeline's.
     let updates: Vec<MapUpdate> = r
         .decode::<MapUpdate>("map/update")?
         .into_iter()
-        .filter(|u| seen.insert(u.seq))
+        .map(|u| (u.seq, u))
+        .collect::<BTreeMap<u64, MapUpdate>>()
+        .into_values()
         .collect();
     // Snapshots: chunks grouped by snapshot id, complete ones only, once each.
     let mut snaps: BTreeMap<u64, (Vec<f32>, u32, u32, u32)> = BTreeMap::new();
@@ -764,4 +827,117 @@ pub fn main(file: &Path, a: ReplayArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::topics;
+
+    fn batch(tick: u64, n: u32) -> SpikeBatch {
+        let mut b = SpikeBatch::new(tick, Population::Ol);
+        b.neurons.extend_from_slice(&[n]).unwrap();
+        b
+    }
+
+    fn grant(until: u64, flags: u32) -> Grant {
+        Grant {
+            seq: until,
+            until,
+            flags,
+            _pad: 0,
+        }
+    }
+
+    /// A run rewound to tick 5 after reaching 8, and a robot-sim reset after two
+    /// scans, as the recorder saw them: the fold leaves the last timeline, each
+    /// message once.
+    #[test]
+    fn a_rewound_stretch_and_a_reset_robot_fold_into_the_last_timeline() {
+        let path = std::env::temp_dir().join(format!("fold-{}.mcap", std::process::id()));
+        let mut w = record::Writer::create(&path, "r1", &[]).unwrap();
+        let mut t = 0u64;
+        let mut put =
+            |w: &mut record::Writer, suffix: &str, f: &dyn Fn(&mut record::Writer, &str, u64)| {
+                t += 1;
+                f(w, suffix, t)
+            };
+        let spikes = topics::CORE_SPIKES.suffix;
+        for tick in 1..=8 {
+            put(&mut w, spikes, &|w, s, t| {
+                w.write(s, t, &batch(tick, 1)).unwrap()
+            });
+        }
+        put(&mut w, topics::CORE_GRANT.suffix, &|w, s, t| {
+            w.write(s, t, &grant(5, grant_flags::RESTORE)).unwrap()
+        });
+        for tick in 5..=9 {
+            put(&mut w, spikes, &|w, s, t| {
+                w.write(s, t, &batch(tick, 2)).unwrap()
+            });
+        }
+        let cmd = |seq: u64, kind: CmdKind, dir: Heading, scans: u32| RobotCmd {
+            seq,
+            kind: kind.code(),
+            direction: dir.code(),
+            scans,
+            ..RobotCmd::default()
+        };
+        let (scan, mv, reset) = (CmdKind::Scan, CmdKind::Move, CmdKind::Reset);
+        for c in [
+            cmd(1, scan, Heading::Up, 0),
+            cmd(2, mv, Heading::Down, 0),
+            cmd(3, scan, Heading::Up, 0),
+            cmd(4, mv, Heading::Left, 0),
+            cmd(5, scan, Heading::Up, 0),
+            // robot-sim restarted after 2 scans: put back, scan 5 sent again.
+            cmd(6, reset, Heading::Left, 2),
+            cmd(5, scan, Heading::Up, 0),
+            cmd(7, mv, Heading::Up, 0),
+            // A rewind to the checkpoint after 1 scan: its commands again, new seqs.
+            cmd(8, reset, Heading::Down, 1),
+            cmd(9, scan, Heading::Up, 0),
+        ] {
+            put(&mut w, topics::ROBOT_CMD.suffix, &|w, s, t| {
+                w.write(s, t, &c).unwrap()
+            });
+        }
+        w.finish().unwrap();
+        let r = Recording::open(&path).unwrap();
+        let restores = restores(&r).unwrap();
+        assert_eq!(restores, vec![(8, 5)]);
+        let b = folded_batches(&r, spikes, &restores).unwrap();
+        let got: Vec<(u64, u32)> = b
+            .iter()
+            .map(|(_, x)| (x.tick, x.neurons.as_slice()[0]))
+            .collect();
+        assert_eq!(
+            got,
+            vec![
+                (1, 1),
+                (2, 1),
+                (3, 1),
+                (4, 1),
+                (5, 2),
+                (6, 2),
+                (7, 2),
+                (8, 2),
+                (9, 2)
+            ]
+        );
+        let seqs: Vec<u64> = folded_commands(&r, false)
+            .unwrap()
+            .iter()
+            .map(|c| c.seq)
+            .collect();
+        assert_eq!(seqs, vec![1, 2, 9]);
+        // A physical robot's Resets only tell robot-link the pose.
+        let seqs: Vec<u64> = folded_commands(&r, true)
+            .unwrap()
+            .iter()
+            .map(|c| c.seq)
+            .collect();
+        assert_eq!(seqs, vec![1, 2, 3, 4, 5, 7, 9]);
+        let _ = std::fs::remove_file(&path);
+    }
 }

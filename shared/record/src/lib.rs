@@ -531,6 +531,30 @@ impl Recording {
         Ok(seqs.into_iter().zip(self.decode::<T>(suffix)?).collect())
     }
 
+    /// Every message of topic `suffix`, decoded, with its place among all the
+    /// recording's messages (the recorder's receive order, across topics) and
+    /// its MCAP sequence number.
+    pub fn decode_indexed<T: DeserializeOwned>(
+        &self,
+        suffix: &str,
+    ) -> Result<Vec<(usize, u32, T)>, RecordError> {
+        let places: Vec<(usize, u32)> = match self.channel(suffix) {
+            Some(c) => self
+                .messages
+                .iter()
+                .enumerate()
+                .filter(|(_, m)| m.channel == c.id)
+                .map(|(i, m)| (i, m.sequence))
+                .collect(),
+            None => Vec::new(),
+        };
+        Ok(places
+            .into_iter()
+            .zip(self.decode::<T>(suffix)?)
+            .map(|((i, seq), m)| (i, seq, m))
+            .collect())
+    }
+
     /// Messages per channel id.
     pub fn counts(&self) -> BTreeMap<u16, u64> {
         let mut n = BTreeMap::new();
