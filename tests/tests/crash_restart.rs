@@ -381,8 +381,16 @@ fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
         ("emustore", "map-store"),
         ("emuplan", "global-planner"),
     ] {
-        let l = launch(tag, &EMU, Some((process, 4, kill(libc::SIGKILL))));
+        // Recorded: the replay follows the rewound run's last timeline.
+        let rec = keep_dir(&format!("{tag}-file")).join("run.mcap");
+        let l = launch_with(
+            tag,
+            &["--record", rec.to_str().unwrap()],
+            &EMU,
+            Some((process, 4, kill(libc::SIGKILL))),
+        );
         assert_restarted_and_same_as(&base, process, &l);
+        assert_replays_without_a_difference(&rec, process);
         if process == "map-store" {
             // Since the ninth round a store restart needs no rewind at all.
             assert_replayed_without_rewind(&l);
@@ -407,12 +415,15 @@ fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
     // A restarted robot-link reads its journal: its dead reckoning goes on from
     // where the old process left it, and the planner needs no rewind (it used to
     // rewind, to tell the new link where the robot is).
-    let l = launch(
+    let rec = keep_dir("emulink-file").join("run.mcap");
+    let l = launch_with(
         "emulink",
+        &["--record", rec.to_str().unwrap()],
         &EMU,
         Some(("robot-link", 4, kill(libc::SIGKILL))),
     );
     assert_restarted_and_same_as(&base, "robot-link", &l);
+    assert_replays_without_a_difference(&rec, "robot-link");
     assert_recovered_without_rewind(&l, "robot_resets", "robot-link", "no rewind");
     assert!(
         l.stderr.contains("journal of the previous life read"),
@@ -533,26 +544,31 @@ fn a_recording_of_a_run_with_restarts_replays_without_a_difference() {
         ("recplan", "global-planner", 13),
     ] {
         let file = keep_dir(&format!("{tag}-file")).join("run.mcap");
-        std::fs::create_dir_all(file.parent().unwrap()).unwrap();
-        let rec = file.to_str().unwrap();
         let l = launch_with(
             tag,
-            &["--record", rec],
+            &["--record", file.to_str().unwrap()],
             &[],
             Some((process, it, kill(libc::SIGKILL))),
         );
         assert_restarted_and_same(process, &l);
-        let o = Command::new(bin("hipponav"))
-            .args(["replay", rec, "--check"])
-            .output()
-            .unwrap();
-        let say =
-            String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
-        assert!(o.status.success(), "{process}: {say}");
-        assert!(say.contains(", 0 differences;"), "{process}: {say}");
+        assert_replays_without_a_difference(&file, process);
         let _ = std::fs::remove_dir_all(&l.out);
-        let _ = std::fs::remove_dir_all(file.parent().unwrap());
     }
+}
+
+/// `hipponav replay --check` of `file` finds no difference (then its directory
+/// is removed).
+fn assert_replays_without_a_difference(file: &Path, process: &str) {
+    let o = Command::new(bin("hipponav"))
+        .arg("replay")
+        .arg(file)
+        .arg("--check")
+        .output()
+        .unwrap();
+    let say = String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{process}: {say}");
+    assert!(say.contains(", 0 differences;"), "{process}: {say}");
+    let _ = std::fs::remove_dir_all(file.parent().unwrap());
 }
 
 /// (moves, bumps) robot-emu counted: a move driven twice shows here.

@@ -155,10 +155,15 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
         .map_err(|e| runtime::exit::permanent(anyhow::anyhow!("{e}")))?;
     let bus = svc.observer_bus().context("opening the local bus")?;
     let mut taps = Vec::new();
-    tap(&bus, topics::CORE_INJECT, &mut taps)?;
+    // Drained in this order at every wake-up. Grants first: a rewind's RESTORE
+    // then lies in the file before anything the rewound run sends after it (the
+    // planner injects only after the core answered the RESTORE, at least two
+    // wake-ups later, while draining a topic takes about a µs), which is how a
+    // replay tells the superseded stretch from the new one.
     tap(&bus, topics::CORE_GRANT, &mut taps)?;
-    tap(&bus, topics::CORE_SPIKES, &mut taps)?;
     tap(&bus, topics::CORE_REACHED, &mut taps)?;
+    tap(&bus, topics::CORE_INJECT, &mut taps)?;
+    tap(&bus, topics::CORE_SPIKES, &mut taps)?;
     tap(&bus, topics::CORE_WEIGHTS, &mut taps)?;
     tap(&bus, topics::ROBOT_CMD, &mut taps)?;
     tap(&bus, topics::ROBOT_REPLY, &mut taps)?;
