@@ -24,12 +24,11 @@
 //! without `--journal-sync`.
 use nav::{Heading, Reading};
 use robot::service::Command;
-use robot::textlog::{bad, number_field, TextLog};
+use robot::textlog::{number_field, TaskFile, TextLog};
 use std::path::Path;
 use vocab::Cell;
 
 pub const MAGIC: &str = "hipponav-robot-log 1";
-const WHAT: &str = "robot log";
 
 /// A command the robot carried out, with what it answered.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -58,13 +57,13 @@ pub struct RobotLog {
     open: Option<u64>,
 }
 
-fn header(start: Cell, heading: Heading) -> String {
-    format!(
-        "{MAGIC} start={},{} heading={}",
-        start.0,
-        start.1,
-        heading.name()
-    )
+fn task(start: Cell, heading: Heading) -> TaskFile {
+    TaskFile {
+        what: "robot log",
+        magic: MAGIC,
+        start,
+        heading,
+    }
 }
 
 impl RobotLog {
@@ -72,7 +71,7 @@ impl RobotLog {
     /// replaced: it belongs to an earlier run).
     pub fn create(path: &Path, start: Cell, heading: Heading) -> Result<RobotLog, LogError> {
         Ok(RobotLog {
-            file: TextLog::create(WHAT, path, &header(start, heading))?,
+            file: task(start, heading).create(path)?,
             open: None,
         })
     }
@@ -84,9 +83,8 @@ impl RobotLog {
         start: Cell,
         heading: Heading,
     ) -> Result<(RobotLog, Loaded), LogError> {
-        let (file, records) = TextLog::open(WHAT, path, MAGIC, &header(start, heading))?;
-        let mut loaded = parse(&records.lines).map_err(|(line, msg)| bad(WHAT, path, line, msg))?;
-        loaded.torn_bytes = records.torn_bytes;
+        let (file, mut loaded, torn) = task(start, heading).open(path, parse)?;
+        loaded.torn_bytes = torn;
         let open = loaded.in_flight.map(|(seq, _)| seq);
         Ok((RobotLog { file, open }, loaded))
     }
@@ -287,7 +285,7 @@ mod tests {
     #[test]
     fn bad_logs_are_refused_naming_the_line_and_what_was_expected() {
         let p = tmp("bad");
-        let h = header((3, 0), Heading::Down);
+        let h = task((3, 0), Heading::Down).header();
         for (body, want) in [
             ("c 1 scan\nm 1\n", "line 3: an answer to seq 1 where seq 1 (scan, line 2) was awaited"),
             ("c 1 scan\nc 2 scan\n", "line 3: command seq 2 sent while seq 1 (line 2) had no answer"),

@@ -31,22 +31,21 @@
 //! w SEQ UNIX_MS                      a move's byte handed to the socket
 //! r SEQ KIND R F L DETAIL…           its reply (detail to the end of the line)
 //! ```
-use crate::textlog::{bad, number_field, TextLog, TextLogError};
+use crate::textlog::{number_field, TaskFile, TextLog, TextLogError};
 use protocol::{CmdKind, FixedStr, RobotCmd, RobotReply};
 use std::path::Path;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use vocab::{Cell, Heading};
 
 pub const MAGIC: &str = "hipponav-link-journal 1";
-const WHAT: &str = "robot-link journal";
 
-fn header(start: Cell, heading: Heading) -> String {
-    format!(
-        "{MAGIC} start={},{} heading={}",
-        start.0,
-        start.1,
-        heading.name()
-    )
+fn task(start: Cell, heading: Heading) -> TaskFile {
+    TaskFile {
+        what: "robot-link journal",
+        magic: MAGIC,
+        start,
+        heading,
+    }
 }
 
 /// The last command of a previous life, without a reply.
@@ -89,7 +88,7 @@ impl Journal {
     /// earlier file belongs to an earlier run and is replaced).
     pub fn create(path: &Path, start: Cell, heading: Heading) -> Result<Journal, TextLogError> {
         Ok(Journal {
-            file: TextLog::create(WHAT, path, &header(start, heading))?,
+            file: task(start, heading).create(path)?,
         })
     }
 
@@ -99,9 +98,8 @@ impl Journal {
         start: Cell,
         heading: Heading,
     ) -> Result<(Journal, Resumed), TextLogError> {
-        let (file, records) = TextLog::open(WHAT, path, MAGIC, &header(start, heading))?;
-        let mut r = parse(&records.lines).map_err(|(line, msg)| bad(WHAT, path, line, msg))?;
-        r.torn_bytes = records.torn_bytes;
+        let (file, mut r, torn) = task(start, heading).open(path, parse)?;
+        r.torn_bytes = torn;
         Ok((Journal { file }, r))
     }
 
@@ -278,7 +276,7 @@ mod tests {
     #[test]
     fn bad_journals_are_refused_naming_the_line() {
         let p = tmp("bad");
-        let h = header((0, 0), Heading::Down);
+        let h = task((0, 0), Heading::Down).header();
         for (body, want) in [
             (
                 "w 1 5\n",

@@ -149,6 +149,46 @@ impl TextLog {
     }
 }
 
+/// A file of the format `magic` for the task of a robot that starts at `start`
+/// facing `heading`: its header names both, so a file of another task is told
+/// apart from one of this run.
+pub struct TaskFile {
+    pub what: &'static str,
+    pub magic: &'static str,
+    pub start: vocab::Cell,
+    pub heading: vocab::Heading,
+}
+
+impl TaskFile {
+    /// Its first line.
+    pub fn header(&self) -> String {
+        format!(
+            "{} start={},{} heading={}",
+            self.magic,
+            self.start.0,
+            self.start.1,
+            self.heading.name()
+        )
+    }
+
+    /// A new file with only the header (an earlier one belongs to an earlier run).
+    pub fn create(&self, path: &Path) -> Result<TextLog, TextLogError> {
+        TextLog::create(self.what, path, &self.header())
+    }
+
+    /// Open the file of a run in progress with its records, read by `parse`
+    /// (Err: the line and what is wrong with it); also the torn bytes dropped.
+    pub fn open<T>(
+        &self,
+        path: &Path,
+        parse: impl FnOnce(&[(usize, String)]) -> Result<T, (usize, String)>,
+    ) -> Result<(TextLog, T, usize), TextLogError> {
+        let (file, records) = TextLog::open(self.what, path, self.magic, &self.header())?;
+        let t = parse(&records.lines).map_err(|(line, msg)| bad(self.what, path, line, msg))?;
+        Ok((file, t, records.torn_bytes))
+    }
+}
+
 /// A malformed record of `path`'s line `line`.
 pub fn bad(what: &'static str, path: &Path, line: usize, msg: String) -> TextLogError {
     TextLogError::Bad {
