@@ -4,7 +4,7 @@
 //! writes it with a JSON copy.
 //!
 //! Verdicts: `same` (every output file and the outcome fields of summary.json
-//! byte-identical), `failed` (the launch failed, saying why: state was lost), and
+//! byte-identical, and with an emulated robot its count of moves and bumps), `failed` (the launch failed, saying why: state was lost), and
 //! `WRONG` (the launch reported a result — success, or an unachievable goal — with
 //! different outputs or another exit code: the one outcome a run must never have).
 //! An undisturbed run that ends unachievable (exit code 2) is a result like a
@@ -20,6 +20,7 @@ use std::time::{Duration, Instant};
 #[derive(clap::Args)]
 #[command(after_help = "Example:
   hipponav chaos launch/sim-6x6.toml --set sim_move_delay_ms=20 --out out/chaos
+  hipponav chaos launch/sim-6x6.toml --set robot=robot-link --set move_time_ms=600 --delay-ms 300
 Writes <out>/chaos.md and <out>/chaos.json; exit code 1 if any row is WRONG
 (a success with different outputs).")]
 pub struct Args {
@@ -40,6 +41,11 @@ pub struct Args {
     /// Limit per launch.
     #[arg(long, default_value_t = 180)]
     pub timeout_s: u64,
+    /// Send the signal this long after the planner logged the iteration, to land
+    /// it inside a long operation: with `--set robot=robot-link --set
+    /// move_time_ms=600`, `--delay-ms 300` kills in the middle of a move.
+    #[arg(long, default_value_t = 0, value_name = "MS")]
+    pub delay_ms: u64,
 }
 
 /// Files compared byte for byte.
@@ -132,6 +138,7 @@ fn launch(
     let stderr = child.stderr.take().expect("piped");
     let report = out.join("launch.json");
     let trigger = signal.map(|(p, sig, it)| (p.to_string(), sig, format!("iteration={it} ")));
+    let delay = Duration::from_millis(a.delay_ms);
     let reader = std::thread::spawn(move || {
         let mut all = String::new();
         let mut fired = false;
@@ -140,8 +147,13 @@ fn launch(
             if let Some((p, sig, pat)) = &trigger {
                 if !fired && line.contains("[global-planner]") && line.contains(pat.as_str()) {
                     if let Some(pid) = last_pid(&report, p) {
-                        // SAFETY: plain kill(2) of a pid we just read from our own launch.
-                        unsafe { libc::kill(pid as i32, *sig) };
+                        let sig = *sig;
+                        // Off this thread: the launch's log must go on being read.
+                        std::thread::spawn(move || {
+                            std::thread::sleep(delay);
+                            // SAFETY: plain kill(2) of a pid we just read from our own launch.
+                            unsafe { libc::kill(pid as i32, sig) };
+                        });
                         fired = true;
                     }
                 }
@@ -216,7 +228,36 @@ pub fn compare(base: &Path, got: &Path) -> Vec<String> {
         }
         _ => differ.push("summary.json".into()),
     }
+    // The emulated firmware's count of what the robot did: a move driven twice
+    // can leave the outputs equal (the second one bumps into a wall).
+    if let Some(m) = robot_motion(base) {
+        match robot_motion(got) {
+            Some(g) if g == m => {}
+            g => differ.push(format!(
+                "robot-emu (moves, bumps) {} (undisturbed {m:?})",
+                g.map_or("not logged".to_string(), |g| format!("{g:?}"))
+            )),
+        }
+    }
     differ
+}
+
+/// (moves, bumps) from robot-emu's last stats line in a launch's logs, if it ran.
+pub fn robot_motion(dir: &Path) -> Option<(u64, u64)> {
+    let log = std::fs::read_to_string(dir.join("logs/robot-emu.log")).ok()?;
+    let stats = log
+        .lines()
+        .rev()
+        .find(|l| l.contains("robot-emu stopped"))?;
+    let field = |name: &str| -> Option<u64> {
+        let i = stats.find(&format!("{name}: "))? + name.len() + 2;
+        stats[i..]
+            .split(|c: char| !c.is_ascii_digit())
+            .next()?
+            .parse()
+            .ok()
+    };
+    Some((field("moves")?, field("bumps")?))
 }
 
 pub fn main(a: Args) -> anyhow::Result<()> {
@@ -374,12 +415,17 @@ fn markdown(a: &Args, rows: &[Row], base_s: f64) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "Kill matrix of {} ({}), undisturbed run {base_s:.2} s\n",
+        "Kill matrix of {} ({}{}), undisturbed run {base_s:.2} s\n",
         a.file.display(),
         if a.set.is_empty() {
             "no --set".to_string()
         } else {
             a.set.join(" ")
+        },
+        if a.delay_ms > 0 {
+            format!("; signals {} ms after the iteration starts", a.delay_ms)
+        } else {
+            String::new()
         }
     );
     let _ = writeln!(
