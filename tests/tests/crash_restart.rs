@@ -515,6 +515,33 @@ fn a_rewound_physical_robot_is_not_asked_to_do_its_commands_again() {
         "the pose trail ends where the robot did"
     );
     let _ = std::fs::remove_dir_all(&l.out);
+    // A journal damaged while robot-link was down: the new link refuses it,
+    // naming the file and the line, and the run fails (permanently: a restart
+    // would read the same file).
+    let l = launch(
+        "emulinkbad",
+        &EMU,
+        Some((
+            "robot-link",
+            4,
+            Box::new(|out: &Path, pid: u32| {
+                unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+                let j = out.join("robot-link.journal");
+                let mut text = std::fs::read_to_string(&j).unwrap();
+                text.push_str("r 12 x\n");
+                std::fs::write(&j, text).unwrap();
+            }),
+        )),
+    );
+    assert!(l.fired && !l.ok, "{}", l.stderr);
+    assert!(
+        l.stderr.contains("robot-link journal")
+            && l.stderr.contains("robot-link.journal, line")
+            && l.stderr.contains("expected"),
+        "{}",
+        l.stderr
+    );
+    let _ = std::fs::remove_dir_all(&l.out);
     // The same without a journal: whether the robot made the move is not known
     // (no acknowledgement on the wire), so the run fails saying so.
     let bare = [slow[0], slow[1], slow[2], "link_journal=none"];
