@@ -11,6 +11,8 @@
 //! The grid world the emulator and simulator move in is `vocab::World`.
 //! * [`service`]: seq-idempotent command handling shared by robot-link and robot-sim.
 //! * [`client`]: the planner side of the robot topics (send a command, await its reply).
+//! * [`journal`]: robot-link's record of what it did, read back by a restarted link.
+//! * [`textlog`]: the line file format under it and the planner's robot log.
 pub mod client;
 pub mod emu;
 pub mod geometry;
