@@ -789,6 +789,7 @@ fn chaos_matrix_on_sim_6x6_has_no_wrong_success() {
             "sim_move_delay_ms=20",
             "--set",
             "watchdog_ms=1500",
+            "--replay",
             "--out",
         ])
         .arg(&out)
@@ -806,8 +807,17 @@ fn chaos_matrix_on_sim_6x6_has_no_wrong_success() {
     assert!(rows.len() >= 4 * 4, "{}", rows.len());
     for r in rows {
         assert_ne!(r["verdict"], "WRONG", "{r:#}");
-        // Every single-process SIGKILL / SIGSTOP in lockstep recovers exactly.
+        // Every single-process SIGKILL / SIGSTOP in lockstep recovers exactly,
+        // and its recording replays message for message.
         assert_eq!(r["verdict"], "same", "{r:#}\n{stdout}");
+        if r["process"] != "recorder" {
+            assert!(
+                r["replay"]
+                    .as_str()
+                    .is_some_and(|s| s.ends_with("messages, 0 differences")),
+                "{r:#}"
+            );
+        }
     }
     println!("{stdout}");
     let _ = std::fs::remove_dir_all(&out);

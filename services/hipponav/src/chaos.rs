@@ -46,6 +46,12 @@ pub struct Args {
     /// move_time_ms=600`, `--delay-ms 300` kills in the middle of a move.
     #[arg(long, default_value_t = 0, value_name = "MS")]
     pub delay_ms: u64,
+    /// Also record every launch (`--record`) and replay the recording of each
+    /// run that ended with a result (`hipponav replay --check`, along the run's
+    /// last timeline): every message must be the one a fresh run gives. A
+    /// divergence makes the row WRONG.
+    #[arg(long)]
+    pub replay: bool,
 }
 
 /// Files compared byte for byte.
@@ -94,6 +100,8 @@ pub struct Row {
     pub wall_s: f64,
     /// First error line of a failed launch.
     pub error: Option<String>,
+    /// With `--replay`: "N messages, 0 differences", or what the replay said.
+    pub replay: Option<String>,
 }
 
 struct Outcome {
@@ -123,6 +131,10 @@ fn launch(
         .arg(&a.file)
         .arg("--out")
         .arg(out);
+    if a.replay {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        cmd.arg("--record").arg(out.join("run.mcap"));
+    }
     for s in &a.set {
         cmd.args(["--set", s]);
     }
@@ -329,6 +341,19 @@ pub fn main(a: Args) -> anyhow::Result<()> {
                 }
                 differ.extend(compare(&base_dir, &dir));
             }
+            // A killed recorder leaves its file short by design: nothing to replay.
+            let replay =
+                (a.replay && ok && p != "recorder").then(|| {
+                    match crate::replay_run::check(&dir.join("run.mcap")) {
+                        Ok(n) => format!("{n} messages, 0 differences"),
+                        Err(e) => {
+                            if e.starts_with("first divergence") {
+                                differ.push(format!("replay: {e}"));
+                            }
+                            e
+                        }
+                    }
+                });
             let verdict = match (ok, differ.is_empty()) {
                 (true, true) => "same",
                 (true, false) => "WRONG",
@@ -350,6 +375,7 @@ pub fn main(a: Args) -> anyhow::Result<()> {
                 verdict: verdict.into(),
                 wall_s: o.wall_s,
                 error,
+                replay,
             });
         }
     }
@@ -458,6 +484,22 @@ fn markdown(a: &Args, rows: &[Row], base_s: f64) -> String {
             r.verdict,
             r.wall_s
         );
+    }
+    if a.replay {
+        let _ = writeln!(
+            s,
+            "\nReplays of the recovered runs (`hipponav replay --check`):\n"
+        );
+        for r in rows.iter().filter(|r| r.replay.is_some()) {
+            let _ = writeln!(
+                s,
+                "* {} {} {}: {}",
+                r.process,
+                r.action,
+                r.point,
+                r.replay.as_deref().unwrap_or("")
+            );
+        }
     }
     let failed: Vec<&Row> = rows.iter().filter(|r| !r.launch_ok).collect();
     if !failed.is_empty() {

@@ -772,7 +772,8 @@ pub struct ReplayArgs {
     pub set: Vec<String>,
 }
 
-pub fn main(file: &Path, a: ReplayArgs) -> anyhow::Result<()> {
+/// A recording that holds a whole run, or a permanent error saying why not.
+pub fn open_whole(file: &Path) -> anyhow::Result<Recording> {
     let r = Recording::open(file).map_err(runtime::exit::permanent)?;
     if let Some((off, why)) = &r.truncated {
         return Err(runtime::exit::permanent(anyhow!(
@@ -787,6 +788,27 @@ pub fn main(file: &Path, a: ReplayArgs) -> anyhow::Result<()> {
             r.path
         )));
     }
+    Ok(r)
+}
+
+/// `hipponav replay FILE --check` as a function: Ok(messages compared) when the
+/// replay finds every recorded message again; Err(the first divergence, or why
+/// it could not replay).
+pub fn check(file: &Path) -> Result<usize, String> {
+    let r = open_whole(file).map_err(|e| e.to_string())?;
+    let setup = setup(&r, &[]).map_err(|e| e.to_string())?;
+    let out = replay(&r, &setup).map_err(|e| e.to_string())?;
+    if let Some(e) = out.error {
+        return Err(format!("replay stopped: {e}"));
+    }
+    match out.divergence {
+        Some(d) => Err(format!("first divergence: {d}")),
+        None => Ok(out.compared.values().sum::<usize>() + out.files.len()),
+    }
+}
+
+pub fn main(file: &Path, a: ReplayArgs) -> anyhow::Result<()> {
+    let r = open_whole(file)?;
     let setup = setup(&r, &a.set).map_err(runtime::exit::permanent)?;
     let t0 = std::time::Instant::now();
     let out = replay(&r, &setup)?;
