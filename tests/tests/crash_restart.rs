@@ -578,6 +578,20 @@ fn a_recording_of_a_run_with_restarts_replays_without_a_difference() {
             Some((process, it, kill(libc::SIGKILL))),
         );
         assert_restarted_and_same(process, &l);
+        // `record info` says what restarted and how the run recovered.
+        let o = Command::new(bin("hipponav"))
+            .args(["record", "info"])
+            .arg(&file)
+            .output()
+            .unwrap();
+        let info = String::from_utf8_lossy(&o.stdout).into_owned();
+        // robot-sim is reset without a rewind; the core and the planner rewind.
+        let rewound = info.contains(" rewind(s) (to tick");
+        assert!(
+            info.contains(&format!("restarts : {process} (2 processes)"))
+                && rewound == (process != "robot-sim"),
+            "{info}"
+        );
         assert_replays_without_a_difference(&file, process);
         let _ = std::fs::remove_dir_all(&l.out);
     }

@@ -41,8 +41,51 @@ pub fn main(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// What a recording shows of restarts: the ticks of the rewinds (RESTORE
+/// grants), the robot Resets, and per service that had more than one process,
+/// how many processes (pids on `status`).
+struct Restarts {
+    rewinds: Vec<u64>,
+    resets: usize,
+    processes: BTreeMap<String, usize>,
+}
+
+fn restarts(r: &Recording) -> Restarts {
+    let rewinds = r
+        .decode::<protocol::Grant>("core/grant")
+        .unwrap_or_default()
+        .into_iter()
+        .filter(|g| g.flags & protocol::grant_flags::RESTORE != 0)
+        .map(|g| g.until)
+        .collect();
+    let resets = r
+        .decode::<protocol::RobotCmd>("robot/cmd")
+        .unwrap_or_default()
+        .iter()
+        .filter(|c| c.kind == protocol::CmdKind::Reset.code())
+        .map(|c| c.seq)
+        .collect::<std::collections::BTreeSet<_>>()
+        .len();
+    let mut pids: BTreeMap<String, std::collections::BTreeSet<u32>> = BTreeMap::new();
+    for st in r.decode::<protocol::Status>("status").unwrap_or_default() {
+        pids.entry(st.service.as_str().into_owned())
+            .or_default()
+            .insert(st.pid);
+    }
+    Restarts {
+        rewinds,
+        resets,
+        processes: pids
+            .into_iter()
+            .filter(|(_, p)| p.len() > 1)
+            .map(|(n, p)| (n, p.len()))
+            .collect(),
+    }
+}
+
 fn info_json(r: &Recording) -> serde_json::Value {
     let counts = r.counts();
+    let rs = restarts(r);
     let topics: serde_json::Map<String, serde_json::Value> = r
         .channels
         .values()
@@ -69,6 +112,9 @@ fn info_json(r: &Recording) -> serde_json::Value {
         "end_ns": span.map(|s| s.1),
         "topics": topics,
         "attachments": r.attachments.keys().cloned().collect::<Vec<_>>(),
+        "rewinds": rs.rewinds,
+        "robot_resets": rs.resets,
+        "restarted": rs.processes,
         "metadata": r.metadata.iter().map(|(n, m)| (n.clone(), m.keys().cloned().collect::<Vec<_>>())).collect::<BTreeMap<_,_>>(),
     })
 }
@@ -110,6 +156,28 @@ fn print_info(r: &Recording, full: bool) {
         "messages : {} ({payload} bytes of JSON payload before compression)",
         r.messages.len()
     );
+    let rs = restarts(r);
+    if !rs.processes.is_empty() || !rs.rewinds.is_empty() || rs.resets > 0 {
+        let procs: Vec<String> = rs
+            .processes
+            .iter()
+            .map(|(n, k)| format!("{n} ({k} processes)"))
+            .collect();
+        println!(
+            "restarts : {}; {} rewind(s){}, {} robot Reset(s); a replay follows the run's last timeline",
+            if procs.is_empty() { "none seen on status".to_string() } else { procs.join(", ") },
+            rs.rewinds.len(),
+            if rs.rewinds.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    " (to tick {})",
+                    rs.rewinds.iter().map(u64::to_string).collect::<Vec<_>>().join(", ")
+                )
+            },
+            rs.resets
+        );
+    }
     let counts = r.counts();
     let w = r
         .channels
