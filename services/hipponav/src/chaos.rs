@@ -485,35 +485,32 @@ fn markdown(a: &Args, rows: &[Row], base_s: f64) -> String {
             r.wall_s
         );
     }
+    // A list of rows with what each said.
+    let list = |s: &mut String, title: &str, rows: Vec<(&Row, &str)>| {
+        if rows.is_empty() {
+            return;
+        }
+        let _ = writeln!(s, "\n{title}:\n");
+        for (r, said) in rows {
+            let _ = writeln!(s, "* {} {} {}: {said}", r.process, r.action, r.point);
+        }
+    };
     if a.replay {
-        let _ = writeln!(
-            s,
-            "\nReplays of the recovered runs (`hipponav replay --check`):\n"
+        list(
+            &mut s,
+            "Replays of the recovered runs (`hipponav replay --check`)",
+            rows.iter()
+                .filter_map(|r| r.replay.as_deref().map(|x| (r, x)))
+                .collect(),
         );
-        for r in rows.iter().filter(|r| r.replay.is_some()) {
-            let _ = writeln!(
-                s,
-                "* {} {} {}: {}",
-                r.process,
-                r.action,
-                r.point,
-                r.replay.as_deref().unwrap_or("")
-            );
-        }
     }
-    let failed: Vec<&Row> = rows.iter().filter(|r| !r.launch_ok).collect();
-    if !failed.is_empty() {
-        let _ = writeln!(s, "\nFailed launches (what they said):\n");
-        for r in failed {
-            let _ = writeln!(
-                s,
-                "* {} {} {}: {}",
-                r.process,
-                r.action,
-                r.point,
-                r.error.as_deref().unwrap_or("")
-            );
-        }
-    }
+    list(
+        &mut s,
+        "Failed launches (what they said)",
+        rows.iter()
+            .filter(|r| !r.launch_ok)
+            .map(|r| (r, r.error.as_deref().unwrap_or("")))
+            .collect(),
+    );
     s
 }
