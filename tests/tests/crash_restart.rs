@@ -615,21 +615,7 @@ fn assert_replays_without_a_difference(file: &Path, process: &str) {
 /// (moves, bumps) robot-emu counted: a move driven twice shows here.
 fn emu_moves(out: &Path) -> (u64, u64) {
     let log = std::fs::read_to_string(out.join("logs/robot-emu.log")).unwrap();
-    let stats = log
-        .lines()
-        .rev()
-        .find(|l| l.contains("robot-emu stopped"))
-        .unwrap_or_else(|| panic!("no robot-emu stats in\n{log}"));
-    let field = |name: &str| -> u64 {
-        let i = stats.find(&format!("{name}: ")).unwrap() + name.len() + 2;
-        stats[i..]
-            .split(|c: char| !c.is_ascii_digit())
-            .next()
-            .unwrap()
-            .parse()
-            .unwrap()
-    };
-    (field("moves"), field("bumps"))
+    robot::emu::logged_motion(&log).unwrap_or_else(|| panic!("no robot-emu stats in\n{log}"))
 }
 
 #[test]

@@ -787,8 +787,8 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
         }
         break;
     }
-    recovery.robot_resets = robot.sim_resets.len() as u64;
-    recovery.log.append(&mut robot.sim_resets);
+    recovery.robot_resets = robot.robot_recoveries.len() as u64;
+    recovery.log.append(&mut robot.robot_recoveries);
     let mut summary = ctl.summary();
     summary.wall_s = t0.elapsed().as_secs_f64();
     let loop_s = loop_s.unwrap_or_default();

@@ -43,8 +43,9 @@ pub struct BusRobot {
     replay: std::collections::VecDeque<Done>,
     /// Scans answered so far in the run (a simulator's world events follow it).
     scans: u64,
-    /// Each reset of a restarted simulator without a rewind, for the outcome.
-    pub sim_resets: Vec<String>,
+    /// Each restarted robot process (simulator or robot-link) brought up to date
+    /// without a rewind, for the outcome.
+    pub robot_recoveries: Vec<String>,
     /// `done` on disk as well, for a restarted planner (a physical robot).
     log: Option<RobotLog>,
     /// The robot is physical (robot-link): its commands are never abandoned for
@@ -161,7 +162,7 @@ impl BusRobot {
             done_scans_before: 0,
             replay: Default::default(),
             scans: 0,
-            sim_resets: Vec::new(),
+            robot_recoveries: Vec::new(),
             log: None,
             in_flight: None,
             physical: false,
@@ -331,7 +332,7 @@ impl BusRobot {
             inflight.len()
         );
         tracing::warn!("{msg}");
-        self.sim_resets.push(msg);
+        self.robot_recoveries.push(msg);
         Ok(())
     }
 
@@ -368,7 +369,7 @@ impl BusRobot {
             if current.is_some() { "its" } else { "no" },
         );
         tracing::warn!("{msg}");
-        self.sim_resets.push(msg);
+        self.robot_recoveries.push(msg);
         Ok(())
     }
 

@@ -254,22 +254,9 @@ pub fn compare(base: &Path, got: &Path) -> Vec<String> {
     differ
 }
 
-/// (moves, bumps) from robot-emu's last stats line in a launch's logs, if it ran.
-pub fn robot_motion(dir: &Path) -> Option<(u64, u64)> {
-    let log = std::fs::read_to_string(dir.join("logs/robot-emu.log")).ok()?;
-    let stats = log
-        .lines()
-        .rev()
-        .find(|l| l.contains("robot-emu stopped"))?;
-    let field = |name: &str| -> Option<u64> {
-        let i = stats.find(&format!("{name}: "))? + name.len() + 2;
-        stats[i..]
-            .split(|c: char| !c.is_ascii_digit())
-            .next()?
-            .parse()
-            .ok()
-    };
-    Some((field("moves")?, field("bumps")?))
+/// (moves, bumps) from robot-emu's log in a launch's output, if it ran.
+fn robot_motion(dir: &Path) -> Option<(u64, u64)> {
+    robot::emu::logged_motion(&std::fs::read_to_string(dir.join("logs/robot-emu.log")).ok()?)
 }
 
 pub fn main(a: Args) -> anyhow::Result<()> {

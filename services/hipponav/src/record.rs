@@ -51,12 +51,10 @@ struct Restarts {
 }
 
 fn restarts(r: &Recording) -> Restarts {
-    let rewinds = r
-        .decode::<protocol::Grant>("core/grant")
+    let rewinds = crate::replay_run::restores(r)
         .unwrap_or_default()
         .into_iter()
-        .filter(|g| g.flags & protocol::grant_flags::RESTORE != 0)
-        .map(|g| g.until)
+        .map(|(_, tick)| tick)
         .collect();
     let resets = r
         .decode::<protocol::RobotCmd>("robot/cmd")

@@ -116,7 +116,7 @@ fn folded_commands(r: &Recording, physical: bool) -> anyhow::Result<Vec<RobotCmd
 }
 
 /// The rewinds of a run: (place in the recording, tick) of every RESTORE grant.
-fn restores(r: &Recording) -> anyhow::Result<Vec<(usize, u64)>> {
+pub(crate) fn restores(r: &Recording) -> anyhow::Result<Vec<(usize, u64)>> {
     Ok(r.decode_indexed::<Grant>("core/grant")?
         .into_iter()
         .filter(|(_, _, g)| g.flags & grant_flags::RESTORE != 0)
@@ -160,7 +160,7 @@ fn streams(r: &Recording) -> anyhow::Result<Streams> {
         .collect();
     // Snapshots: chunks grouped by snapshot id, complete ones only, once each.
     let mut snaps: BTreeMap<u64, (Vec<f32>, u32, u32, u32)> = BTreeMap::new();
-    for (seq, c) in r.decode_seq::<WeightChunk>("core/weights")? {
+    for (_, seq, c) in r.decode_indexed::<WeightChunk>("core/weights")? {
         let e = snaps.entry(c.snapshot).or_insert_with(|| {
             (
                 vec![f32::NAN; (c.cues * c.contents) as usize],

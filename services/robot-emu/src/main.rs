@@ -73,6 +73,6 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
     println!("listening {addr}");
     svc.ready(&format!("listening {addr}"));
     server.run(&svc.stop()).context("robot-emu: socket error")?;
-    tracing::info!(stats = ?server.stats(), "robot-emu stopped");
+    tracing::info!(stats = ?server.stats(), "{}", robot::emu::STOPPED);
     Ok(runtime::exit::OK)
 }

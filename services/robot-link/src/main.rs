@@ -138,19 +138,19 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
     let link = RobotLink::open(cfg).with_context(|| format!("cannot bind {}", a.bind))?;
     let local = link.local_addr()?;
     let bus = svc.bus()?;
-    // Restarted within a run: the planner's rewind says where the robot is (a
-    // Reset), and the poses are numbered past the old process's (the map-store
-    // drops repeated seqs).
     let restart = matches!(
         runtime::service::Start::of_env(),
         runtime::service::Start::Restart(_)
     );
-    let journal = a.journal.as_ref().filter(|p| p.as_os_str() != "none");
-    let mut core = match (journal, restart) {
-        // Restarted within a run: the journal says where the robot is and what the
-        // old process answered; the poses are numbered past the old process's (the
-        // map-store drops repeated seqs).
-        (Some(path), true) if path.exists() => {
+    // Restarted within a run: where the robot is comes from the journal or, without
+    // one, from the planner's Reset.
+    let backend = if restart {
+        LinkBackend::restarted(link, start, heading)
+    } else {
+        LinkBackend::new(link, start, heading)
+    };
+    let mut core = match a.journal.as_ref().filter(|p| p.as_os_str() != "none") {
+        Some(path) if restart && path.exists() => {
             let (journal, resumed) =
                 Journal::open(path, start, heading).map_err(runtime::exit::permanent)?;
             tracing::info!(
@@ -160,35 +160,19 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
                 torn_bytes = resumed.torn_bytes,
                 "journal of the previous life read"
             );
-            let journal = journal.synced(a.journal_sync);
-            Core::resume(
-                LinkBackend::restarted(link, start, heading),
-                journal,
-                resumed,
-            )
-            .poses_after(clock_seq())
+            Core::resume(backend, journal.synced(a.journal_sync), resumed)
         }
-        (journal, restart) => {
-            let backend = if restart {
-                // No journal: the planner's Reset says where the robot is.
-                LinkBackend::restarted(link, start, heading)
-            } else {
-                LinkBackend::new(link, start, heading)
-            };
-            let mut core = Core::new(backend);
-            if let Some(path) = journal {
-                core = core.with_journal(
-                    Journal::create(path, start, heading)
-                        .map_err(runtime::exit::permanent)?
-                        .synced(a.journal_sync),
-                );
-            }
-            if restart {
-                core = core.poses_after(clock_seq());
-            }
-            core
-        }
+        Some(path) => Core::new(backend).with_journal(
+            Journal::create(path, start, heading)
+                .map_err(runtime::exit::permanent)?
+                .synced(a.journal_sync),
+        ),
+        None => Core::new(backend),
     };
+    if restart {
+        // Numbered past the old process's poses (the map-store drops repeated seqs).
+        core = core.poses_after(clock_seq());
+    }
     let opts = ServeOptions {
         service: SERVICE.into(),
         detail: format!(

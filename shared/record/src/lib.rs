@@ -514,23 +514,6 @@ impl Recording {
         Ok(out)
     }
 
-    /// Every message of topic `suffix` with its MCAP sequence number, decoded.
-    pub fn decode_seq<T: DeserializeOwned>(
-        &self,
-        suffix: &str,
-    ) -> Result<Vec<(u32, T)>, RecordError> {
-        let seqs: Vec<u32> = match self.channel(suffix) {
-            Some(c) => self
-                .messages
-                .iter()
-                .filter(|m| m.channel == c.id)
-                .map(|m| m.sequence)
-                .collect(),
-            None => Vec::new(),
-        };
-        Ok(seqs.into_iter().zip(self.decode::<T>(suffix)?).collect())
-    }
-
     /// Every message of topic `suffix`, decoded, with its place among all the
     /// recording's messages (the recorder's receive order, across topics) and
     /// its MCAP sequence number.

@@ -179,6 +179,26 @@ pub struct EmuStats {
     pub restarts: u32,
 }
 
+/// The message of robot-emu's last log line, which carries its [`EmuStats`].
+pub const STOPPED: &str = "robot-emu stopped";
+
+/// (moves, bumps) from the last [`STOPPED`] line of a robot-emu log, if it has
+/// one: what the emulated robot did, for comparing a disturbed run with an
+/// undisturbed one (a move driven twice shows here even where the outputs do
+/// not).
+pub fn logged_motion(log: &str) -> Option<(u64, u64)> {
+    let stats = log.lines().rev().find(|l| l.contains(STOPPED))?;
+    let field = |name: &str| -> Option<u64> {
+        let i = stats.find(&format!("{name}: "))? + name.len() + 2;
+        stats[i..]
+            .split(|c: char| !c.is_ascii_digit())
+            .next()?
+            .parse()
+            .ok()
+    };
+    Some((field("moves")?, field("bumps")?))
+}
+
 pub struct Emulator {
     world: World,
     cell: Cell,

@@ -20,10 +20,9 @@
 //! carried out from the journal (its reply cache), and its dead reckoning is the
 //! previous life's: the start pose, the moves and the Resets.
 //!
-//! Format ([`crate::textlog`]; codes as in the bus messages `RobotCmd` /
-//! `RobotReply`, docs/protocols.md "Bus messages"):
-//!
-//! Records are not fsynced unless asked (`--journal-sync`).
+//! Records are not fsynced unless asked (`--journal-sync`). Format
+//! ([`crate::textlog`]; codes as in the bus messages `RobotCmd` / `RobotReply`,
+//! docs/protocols.md "Bus messages"):
 //!
 //! ```text
 //! hipponav-link-journal 1 start=X,Y heading=H

@@ -433,8 +433,8 @@ impl<B: Backend> Core<B> {
     /// not marked on the wire (the process died around the send) leaves the pose
     /// unknown, and its seq is answered with an error saying so. A scan or Reset
     /// runs again when it is sent again.
-    pub fn resume(backend: B, mut journal: Journal, resumed: Resumed) -> Core<B> {
-        let mut core = Core::new(backend);
+    pub fn resume(backend: B, journal: Journal, resumed: Resumed) -> Core<B> {
+        let mut core = Core::new(backend).with_journal(journal);
         core.backend.resumed();
         for (cmd, reply) in &resumed.done {
             if let Ok(c) = Command::decode(cmd) {
@@ -461,15 +461,12 @@ impl<B: Backend> Core<B> {
                         tracing::error!("{why}");
                         core.backend.lose_pose(why.clone());
                         let r = error_reply(seq, &why);
-                        if let Err(e) = journal.reply(&r) {
-                            tracing::error!(error = %e, "robot link: journal");
-                        }
+                        core.journal_write(|j| j.reply(&r));
                         core.remember(open.cmd, r);
                     }
                 }
             }
         }
-        core.journal = Some(journal);
         core
     }
 
@@ -501,12 +498,14 @@ impl<B: Backend> Core<B> {
         &mut self,
         write: impl FnOnce(&mut Journal) -> Result<(), crate::textlog::TextLogError>,
     ) {
-        if let Some(j) = &mut self.journal {
-            if let Err(e) = write(j) {
-                tracing::error!(error = %e, "robot link: the journal cannot be written; further commands are refused");
-                self.journal_broken.get_or_insert(e.to_string());
-            }
+        if let Some(Err(e)) = self.journal.as_mut().map(write) {
+            self.journal_failed(e);
         }
+    }
+
+    fn journal_failed(&mut self, e: crate::textlog::TextLogError) {
+        tracing::error!(error = %e, "robot link: the journal cannot be written; further commands are refused");
+        self.journal_broken.get_or_insert(e.to_string());
     }
     pub fn backend(&self) -> &B {
         &self.backend
@@ -598,16 +597,14 @@ impl<B: Backend> Core<B> {
             Ok(c) => {
                 let t0 = Instant::now();
                 let journal = &mut self.journal;
-                let mut mark_failed = None;
+                let mut mark = Ok(());
                 let out = self.backend.execute(c, &mut || {
                     if let Some(j) = journal.as_mut() {
-                        if let Err(e) = j.on_wire(seq) {
-                            mark_failed = Some(e);
-                        }
+                        mark = j.on_wire(seq);
                     }
                 });
-                if let Some(e) = mark_failed {
-                    self.journal_write(|_| Err(e));
+                if let Err(e) = mark {
+                    self.journal_failed(e);
                 }
                 log = Some(Executed {
                     seq,

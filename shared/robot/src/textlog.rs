@@ -28,15 +28,6 @@ pub enum TextLogError {
     },
 }
 
-/// The records of a file opened again (header checked, torn line dropped).
-#[derive(Debug, Default)]
-pub struct Records {
-    /// (line number, text) of every record after the header.
-    pub lines: Vec<(usize, String)>,
-    /// Bytes of a torn last line, dropped (the crash came during its write).
-    pub torn_bytes: usize,
-}
-
 pub struct TextLog {
     what: &'static str,
     path: PathBuf,
@@ -45,86 +36,6 @@ pub struct TextLog {
 }
 
 impl TextLog {
-    /// A new file holding only `header` (an earlier file is replaced: it belongs to
-    /// an earlier run). `what` names the file in errors ("robot log").
-    pub fn create(what: &'static str, path: &Path, header: &str) -> Result<TextLog, TextLogError> {
-        let io = |e| TextLogError::Io {
-            what,
-            file: path.display().to_string(),
-            e,
-        };
-        let mut file = File::create(path).map_err(io)?;
-        file.write_all(format!("{header}\n").as_bytes())
-            .map_err(io)?;
-        Ok(TextLog {
-            what,
-            path: path.to_path_buf(),
-            file,
-            sync: false,
-        })
-    }
-
-    /// Open a file of a run in progress to append to it, with its records. Err if
-    /// its first line is not `header` (`magic`, the header's format part, tells a
-    /// file of another task from something else) or it is not text.
-    pub fn open(
-        what: &'static str,
-        path: &Path,
-        magic: &str,
-        header: &str,
-    ) -> Result<(TextLog, Records), TextLogError> {
-        let file_name = path.display().to_string();
-        let io = |e| TextLogError::Io {
-            what,
-            file: file_name.clone(),
-            e,
-        };
-        let bad = |line, msg| bad(what, path, line, msg);
-        let bytes = std::fs::read(path).map_err(io)?;
-        let complete = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-        let text = std::str::from_utf8(&bytes[..complete]).map_err(|e| {
-            let line = bytes[..e.valid_up_to()]
-                .iter()
-                .filter(|&&b| b == b'\n')
-                .count()
-                + 1;
-            bad(line, format!("not UTF-8 text (byte {})", e.valid_up_to()))
-        })?;
-        let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l));
-        match lines.next() {
-            Some((_, h)) if h == header => {}
-            Some((_, h)) if h.starts_with(magic) => {
-                return Err(bad(
-                    1,
-                    format!("the {what} is of another task: {h:?}, this run is {header:?}"),
-                ))
-            }
-            Some((_, h)) => {
-                return Err(bad(
-                    1,
-                    format!("expected the header {header:?}, found {h:?}"),
-                ))
-            }
-            None => return Err(bad(1, format!("empty: expected the header {header:?}"))),
-        }
-        let records = Records {
-            lines: lines.map(|(n, l)| (n, l.to_string())).collect(),
-            torn_bytes: bytes.len() - complete,
-        };
-        let mut file = OpenOptions::new().write(true).open(path).map_err(io)?;
-        file.set_len(complete as u64).map_err(io)?;
-        std::io::Seek::seek(&mut file, std::io::SeekFrom::End(0)).map_err(io)?;
-        Ok((
-            TextLog {
-                what,
-                path: path.to_path_buf(),
-                file,
-                sync: false,
-            },
-            records,
-        ))
-    }
-
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -151,7 +62,7 @@ impl TextLog {
 
 /// A file of the format `magic` for the task of a robot that starts at `start`
 /// facing `heading`: its header names both, so a file of another task is told
-/// apart from one of this run.
+/// apart from one of this run. `what` names the file in errors ("robot log").
 pub struct TaskFile {
     pub what: &'static str,
     pub magic: &'static str,
@@ -171,26 +82,87 @@ impl TaskFile {
         )
     }
 
-    /// A new file with only the header (an earlier one belongs to an earlier run).
-    pub fn create(&self, path: &Path) -> Result<TextLog, TextLogError> {
-        TextLog::create(self.what, path, &self.header())
+    fn io(&self, path: &Path) -> impl Fn(std::io::Error) -> TextLogError {
+        let (what, file) = (self.what, path.display().to_string());
+        move |e| TextLogError::Io {
+            what,
+            file: file.clone(),
+            e,
+        }
     }
 
-    /// Open the file of a run in progress with its records, read by `parse`
-    /// (Err: the line and what is wrong with it); also the torn bytes dropped.
+    /// A new file with only the header (an earlier one belongs to an earlier run).
+    pub fn create(&self, path: &Path) -> Result<TextLog, TextLogError> {
+        let io = self.io(path);
+        let mut file = File::create(path).map_err(&io)?;
+        file.write_all(format!("{}\n", self.header()).as_bytes())
+            .map_err(&io)?;
+        Ok(TextLog {
+            what: self.what,
+            path: path.to_path_buf(),
+            file,
+            sync: false,
+        })
+    }
+
+    /// Open the file of a run in progress to append to it. Its records ((line
+    /// number, text) after the header) are read by `parse` (Err: the line and
+    /// what is wrong with it); also returned: the bytes of a torn last line,
+    /// dropped. Err if the first line is not this task's header (one with the
+    /// same `magic` is of another task) or the file is not text.
     pub fn open<T>(
         &self,
         path: &Path,
         parse: impl FnOnce(&[(usize, String)]) -> Result<T, (usize, String)>,
     ) -> Result<(TextLog, T, usize), TextLogError> {
-        let (file, records) = TextLog::open(self.what, path, self.magic, &self.header())?;
-        let t = parse(&records.lines).map_err(|(line, msg)| bad(self.what, path, line, msg))?;
-        Ok((file, t, records.torn_bytes))
+        let (what, header) = (self.what, self.header());
+        let io = self.io(path);
+        let bad = |line, msg| bad(what, path, line, msg);
+        let bytes = std::fs::read(path).map_err(&io)?;
+        let complete = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+        let text = std::str::from_utf8(&bytes[..complete]).map_err(|e| {
+            let line = bytes[..e.valid_up_to()]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count()
+                + 1;
+            bad(line, format!("not UTF-8 text (byte {})", e.valid_up_to()))
+        })?;
+        let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l));
+        match lines.next() {
+            Some((_, h)) if h == header => {}
+            Some((_, h)) if h.starts_with(self.magic) => {
+                return Err(bad(
+                    1,
+                    format!("the {what} is of another task: {h:?}, this run is {header:?}"),
+                ))
+            }
+            Some((_, h)) => {
+                return Err(bad(
+                    1,
+                    format!("expected the header {header:?}, found {h:?}"),
+                ))
+            }
+            None => return Err(bad(1, format!("empty: expected the header {header:?}"))),
+        }
+        let records: Vec<(usize, String)> = lines.map(|(n, l)| (n, l.to_string())).collect();
+        let t = parse(&records).map_err(|(line, msg)| bad(line, msg))?;
+        let mut file = OpenOptions::new().write(true).open(path).map_err(&io)?;
+        // Drop a torn last line so that the next record starts on a line of its own.
+        file.set_len(complete as u64).map_err(&io)?;
+        std::io::Seek::seek(&mut file, std::io::SeekFrom::End(0)).map_err(&io)?;
+        let log = TextLog {
+            what,
+            path: path.to_path_buf(),
+            file,
+            sync: false,
+        };
+        Ok((log, t, bytes.len() - complete))
     }
 }
 
 /// A malformed record of `path`'s line `line`.
-pub fn bad(what: &'static str, path: &Path, line: usize, msg: String) -> TextLogError {
+fn bad(what: &'static str, path: &Path, line: usize, msg: String) -> TextLogError {
     TextLogError::Bad {
         what,
         file: path.display().to_string(),
