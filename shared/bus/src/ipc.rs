@@ -14,6 +14,7 @@
 //! * Dead nodes (SIGKILLed processes) are cleaned up when a node is created, when
 //!   a service is opened (iceoryx2 defaults), and again before `send` gives up.
 use crate::futex::{self, Watch};
+use crate::lane::Lane;
 use crate::sleepers::{self, Slot};
 use crate::{BusConfig, BusError, Message};
 use iceoryx2::port::publisher::Publisher;
@@ -37,6 +38,7 @@ pub(crate) type Svc = ipc_threadsafe::Service;
 pub(crate) struct IpcNode {
     node: Arc<Mutex<Node<Svc>>>,
     sleepers: Arc<sleepers::Board>,
+    prefix: Option<String>,
     pub(crate) name: String,
 }
 
@@ -106,6 +108,7 @@ impl IpcNode {
         Ok(Self {
             node: Arc::new(Mutex::new(node)),
             sleepers: sleepers::Board::open(cfg.prefix.as_deref())?,
+            prefix: cfg.prefix.clone(),
             name: node_name.to_string(),
         })
     }
@@ -199,10 +202,18 @@ pub(crate) struct IpcPub<T: Message> {
     /// False until the first send of a publisher that waits for its older
     /// subscribers ([`IpcPub::await_subscribers`]).
     met: std::sync::atomic::AtomicBool,
+    /// A direct topic's lane and this publisher's hold on its writer's end
+    /// (0: another live publisher holds it).
+    lane: Option<(Lane, AtomicU64)>,
+    /// The writer's last look at the lane reader's tail (Lane::has_room).
+    seen_tail: AtomicU64,
 }
 
 impl<T: Message> Drop for IpcPub<T> {
     fn drop(&mut self) {
+        if let Some((lane, me)) = &self.lane {
+            lane.release_writer(me.load(Ordering::Relaxed));
+        }
         // iceoryx2 reclaims a dropped publisher's samples from subscribers that have
         // not connected to it yet (they connect on their next receive, i.e. µs after
         // the wake-up): give them that moment instead of losing the last messages.
@@ -237,8 +248,20 @@ impl<T: Message> Drop for IpcPub<T> {
 }
 
 impl<T: Message> IpcPub<T> {
-    pub(crate) fn new(node: &IpcNode, topic: &str, cfg: &BusConfig) -> Result<Self, BusError> {
+    pub(crate) fn new(
+        node: &IpcNode,
+        topic: &str,
+        cfg: &BusConfig,
+        direct: bool,
+    ) -> Result<Self, BusError> {
         let service = node.pubsub::<T>(topic, cfg)?;
+        let lane = if direct {
+            let lane = Lane::open::<T>(node.prefix.as_deref(), topic, cfg.buffer_for::<T>())?;
+            let me = lane.claim_writer().unwrap_or(0);
+            Some((lane, AtomicU64::new(me)))
+        } else {
+            None
+        };
         let timeout = cfg.send_timeout;
         let asleep = node.sleepers.slot(topic);
         let create = || {
@@ -299,7 +322,71 @@ impl<T: Message> IpcPub<T> {
             last_send: AtomicU64::new(0),
             created: sleepers::mono_ns(),
             met: std::sync::atomic::AtomicBool::new(true),
+            lane,
+            seen_tail: AtomicU64::new(0),
         })
+    }
+
+    /// A direct topic: hands `msg` to the lane's reader, if one holds the lane,
+    /// waiting for room like a full queue (see lane.rs).
+    fn lane_send(&self, msg: &T) -> Result<(), BusError> {
+        let Some((lane, me)) = &self.lane else {
+            return Ok(());
+        };
+        if !lane.reader_held() {
+            return Ok(());
+        }
+        if me.load(Ordering::Relaxed) == 0 {
+            // The holder may have gone since this publisher was created.
+            match lane.claim_writer() {
+                Some(id) => me.store(id, Ordering::Relaxed),
+                None => {
+                    let pid = lane.other_writer(None).unwrap_or(0);
+                    return Err(BusError::Send {
+                        topic: self.topic.clone(),
+                        detail: format!(
+                            "a direct topic has one publisher, and process {pid} is it: \
+                             its reader reads only that one's lane"
+                        ),
+                    });
+                }
+            }
+        }
+        let t = Instant::now();
+        let mut rang = false;
+        let mut spins = 0u32;
+        while !lane.has_room(&self.seen_tail) {
+            if lane.drop_dead_reader() {
+                tracing::warn!(topic = %self.topic, "direct lane: its reader died; dropped it");
+                return Ok(());
+            }
+            if !rang {
+                // A full ring: wake its reader now.
+                self.asleep.ring();
+                rang = true;
+            }
+            if t.elapsed() >= self.timeout {
+                return Err(BusError::BufferFull {
+                    topic: self.topic.clone(),
+                    waited: self.timeout,
+                    detail: "the direct lane's reader did not take its messages".into(),
+                });
+            }
+            spins += 1;
+            if spins < 64 {
+                std::thread::yield_now();
+            } else {
+                std::thread::sleep(Duration::from_micros(50));
+            }
+        }
+        lane.push(msg);
+        Ok(())
+    }
+
+    /// Does the queue path have anyone to deliver to? Direct topics skip it when
+    /// the lane's reader is the only one.
+    fn queue_needed(&self) -> bool {
+        self.lane.is_none() || self.service.dynamic_config().number_of_subscribers() > 0
     }
 
     /// Ring (sleepers connect when woken), then wait until every subscriber
@@ -351,7 +438,8 @@ impl<T: Message> IpcPub<T> {
     }
 
     pub(crate) fn subscribers(&self) -> usize {
-        self.service.dynamic_config().number_of_subscribers()
+        let lane = self.lane.as_ref().is_some_and(|(l, _)| l.has_reader());
+        self.service.dynamic_config().number_of_subscribers() + usize::from(lane)
     }
 
     /// Returns how many subscribers got it.
@@ -366,7 +454,7 @@ impl<T: Message> IpcPub<T> {
     /// of a blocking send against a reader that may never come. Nobody got the
     /// message, so sending it again duplicates nothing.
     fn nobody_took(&self, delivered: usize) -> bool {
-        delivered == 0 && self.subscribers() > 0
+        delivered == 0 && self.service.dynamic_config().number_of_subscribers() > 0
     }
 
     fn finish(
@@ -411,6 +499,15 @@ impl<T: Message> IpcPub<T> {
         &self,
         f: impl FnOnce(&mut T) -> Result<R, E>,
     ) -> Result<Result<R, E>, BusError> {
+        if self.lane.is_some() {
+            // Direct topics carry small messages to two places: built once here.
+            // SAFETY: `Message` types are valid for any bit pattern (crate docs).
+            let mut m: T = unsafe { std::mem::MaybeUninit::zeroed().assume_init() };
+            return match f(&mut m) {
+                Ok(r) => self.send(&m).map(|()| Ok(r)),
+                Err(e) => Ok(Err(e)),
+            };
+        }
         self.await_subscribers();
         let s = self.publisher.loan_uninit().map_err(|e| BusError::Send {
             topic: self.topic.clone(),
@@ -437,6 +534,22 @@ impl<T: Message> IpcPub<T> {
     }
 
     pub(crate) fn send(&self, msg: &T) -> Result<(), BusError> {
+        // The lane first: its reader is the one waiting (lane.rs). Like a full
+        // queue, a lane that fails does not keep the message from the others.
+        let lane = self.lane_send(msg);
+        let queue = if self.queue_needed() {
+            self.queue_send(msg)
+        } else {
+            // Nobody to linger for (Drop): only the doorbell.
+            if self.asleep.anyone_asleep() {
+                self.asleep.ring();
+            }
+            Ok(())
+        };
+        lane.and(queue)
+    }
+
+    fn queue_send(&self, msg: &T) -> Result<(), BusError> {
         self.await_subscribers();
         let t = Instant::now();
         let r = loop {
@@ -458,7 +571,9 @@ impl<T: Message> IpcPub<T> {
 }
 
 pub(crate) struct IpcSub<T: Message> {
-    subscriber: Subscriber<Svc, T, ()>,
+    /// Where its messages come from: its own iceoryx2 queue, or the topic's
+    /// direct lane (lane.rs) with this subscriber's hold on the reader's end.
+    source: Source<T>,
     asleep: Slot,
     /// Its seat on the board and the newest publisher generation it reported
     /// connected (what a dropped publisher waits for, IpcPub's Drop).
@@ -466,16 +581,45 @@ pub(crate) struct IpcSub<T: Message> {
     seen: AtomicU64,
     spin: Duration,
     poll: Option<Duration>,
-    _service: ps::PortFactory<Svc, T, ()>,
     topic: String,
 }
 
+enum Source<T: Message> {
+    // The port before its factory (fields drop in order).
+    Queue(
+        Subscriber<Svc, T, ()>,
+        #[allow(dead_code)] ps::PortFactory<Svc, T, ()>,
+    ),
+    Lane(Lane, u64),
+}
+
 impl<T: Message> IpcSub<T> {
-    pub(crate) fn new(node: &IpcNode, topic: &str, cfg: &BusConfig) -> Result<Self, BusError> {
+    pub(crate) fn new(
+        node: &IpcNode,
+        topic: &str,
+        cfg: &BusConfig,
+        direct: bool,
+    ) -> Result<Self, BusError> {
+        let asleep = node.sleepers.slot(topic);
+        // The woken reader of a direct topic takes its lane; observers (pollers)
+        // and a second woken reader read a queue as on any topic.
+        if direct && cfg.direct_lanes && cfg.poll.is_none() {
+            let lane = Lane::open::<T>(node.prefix.as_deref(), topic, cfg.buffer_for::<T>())?;
+            if let Some(me) = lane.claim_reader() {
+                return Ok(Self {
+                    source: Source::Lane(lane, me),
+                    seat: None,
+                    seen: AtomicU64::new(0),
+                    asleep,
+                    spin: cfg.spin,
+                    poll: cfg.poll,
+                    topic: topic.to_string(),
+                });
+            }
+        }
         let service = node.pubsub::<T>(topic, cfg)?;
         // Stamped before the subscriber exists: a send it can receive comes after
         // the stamp, so a dropped publisher sees it as recent (see IpcPub's Drop).
-        let asleep = node.sleepers.slot(topic);
         asleep.subscribed();
         // Creating a subscriber connects it to every publisher registered so far.
         let generation = asleep.generation();
@@ -489,15 +633,42 @@ impl<T: Message> IpcSub<T> {
             })?;
         let seat = asleep.take_seat(generation);
         Ok(Self {
-            subscriber,
+            source: Source::Queue(subscriber, service),
             seat,
             seen: AtomicU64::new(generation),
             asleep,
             spin: cfg.spin,
             poll: cfg.poll,
-            _service: service,
             topic: topic.to_string(),
         })
+    }
+
+    /// Reads the topic's direct lane (not a queue of its own)?
+    pub(crate) fn is_direct(&self) -> bool {
+        matches!(self.source, Source::Lane(..))
+    }
+
+    fn receive_err(&self, e: impl std::fmt::Debug) -> BusError {
+        BusError::Receive {
+            topic: self.topic.clone(),
+            detail: format!("{e:?}"),
+        }
+    }
+
+    /// The next message, handed to `f` where it lies; `f` is left in place
+    /// when there is none.
+    fn take<R, F: FnOnce(&T) -> R>(&self, f: &mut Option<F>) -> Result<Option<R>, BusError> {
+        match &self.source {
+            Source::Lane(lane, _) => Ok(lane.pop_with(f)),
+            Source::Queue(sub, _) => match self.connecting(|| sub.receive()) {
+                Ok(Some(s)) => {
+                    let f = f.take().expect("taken once");
+                    Ok(Some(f(s.payload())))
+                }
+                Ok(None) => Ok(None),
+                Err(e) => Err(self.receive_err(e)),
+            },
+        }
     }
 
     /// A receive or look at the queue: iceoryx2 connects the subscriber to new
@@ -516,14 +687,7 @@ impl<T: Message> IpcSub<T> {
     }
 
     pub(crate) fn try_recv_with<R>(&self, f: impl FnOnce(&T) -> R) -> Result<Option<R>, BusError> {
-        match self.connecting(|| self.subscriber.receive()) {
-            Ok(Some(s)) => Ok(Some(f(s.payload()))),
-            Ok(None) => Ok(None),
-            Err(e) => Err(BusError::Receive {
-                topic: self.topic.clone(),
-                detail: format!("{e:?}"),
-            }),
-        }
+        self.take(&mut Some(f))
     }
 
     pub(crate) fn recv_timeout_with<R>(
@@ -535,18 +699,26 @@ impl<T: Message> IpcSub<T> {
         let deadline = start + d;
         let mut f = Some(f);
         let mut spun = false;
+        if let (Source::Lane(lane, _), None) = (&self.source, self.poll) {
+            // The spinning part on a lane: one load per look, no dispatch.
+            if let Some(r) = lane.pop_with(&mut f) {
+                return Ok(Some(r));
+            }
+            let next = lane.next();
+            let mut spin = Spinner::new(start, self.spin.min(d));
+            while spin.go_on() {
+                if lane.arrived(next) {
+                    SPIN_HITS.fetch_add(1, Ordering::Relaxed);
+                    break;
+                }
+            }
+            spun = true;
+        }
         loop {
             // Check, then wait: a sample sent after the check rings after the
             // check too, so the wait below cannot miss it.
-            if let Some(s) =
-                self.connecting(|| self.subscriber.receive())
-                    .map_err(|e| BusError::Receive {
-                        topic: self.topic.clone(),
-                        detail: format!("{e:?}"),
-                    })?
-            {
-                let f = f.take().expect("returns right after");
-                return Ok(Some(f(s.payload())));
+            if let Some(r) = self.take(&mut f)? {
+                return Ok(Some(r));
             }
             let now = Instant::now();
             if now >= deadline {
@@ -571,17 +743,21 @@ impl<T: Message> IpcSub<T> {
     }
 
     pub(crate) fn has_data(&self) -> Result<bool, BusError> {
-        self.connecting(|| self.subscriber.has_samples())
-            .map_err(|e| BusError::Receive {
-                topic: self.topic.clone(),
-                detail: format!("{e:?}"),
-            })
+        match &self.source {
+            Source::Lane(lane, _) => Ok(lane.pending()),
+            Source::Queue(sub, _) => self
+                .connecting(|| sub.has_samples())
+                .map_err(|e| self.receive_err(e)),
+        }
     }
 }
 
 impl<T: Message> Drop for IpcSub<T> {
     fn drop(&mut self) {
-        self.asleep.leave_seat(self.seat);
+        match &self.source {
+            Source::Lane(lane, me) => lane.release_reader(*me),
+            Source::Queue(..) => self.asleep.leave_seat(self.seat),
+        }
     }
 }
 
@@ -718,24 +894,65 @@ fn spin_for(subs: &[&dyn IpcPending], start: Instant, budget: Duration) -> Resul
     if budget.is_zero() || !subs.iter().any(|s| woken(&s)) {
         return Ok(false);
     }
-    loop {
+    let mut spin = Spinner::new(start, budget);
+    while spin.go_on() {
         for s in subs.iter().filter(woken) {
             if s.has_data()? {
                 SPIN_HITS.fetch_add(1, Ordering::Relaxed);
                 return Ok(true);
             }
         }
-        let spent = start.elapsed();
-        if spent >= budget {
-            return Ok(false);
+    }
+    Ok(false)
+}
+
+/// The pace of a hybrid wait's spinning part: call [`Spinner::go_on`] between
+/// looks until it says the budget is used up.
+struct Spinner {
+    start: Instant,
+    budget: Duration,
+    round: u32,
+    yielding: bool,
+}
+
+impl Spinner {
+    fn new(start: Instant, budget: Duration) -> Self {
+        Self {
+            start,
+            budget,
+            round: 0,
+            yielding: false,
+        }
+    }
+
+    fn go_on(&mut self) -> bool {
+        if self.budget.is_zero() {
+            return false;
+        }
+        if self.round == 0 {
+            self.round = 1;
+            return true;
+        }
+        // The clock costs as much as a look at a lane: while purely spinning,
+        // read it every 16th round.
+        self.round = self.round.wrapping_add(1);
+        if !self.yielding && !self.round.is_multiple_of(16) {
+            std::hint::spin_loop();
+            return true;
+        }
+        let spent = self.start.elapsed();
+        if spent >= self.budget {
+            return false;
         }
         if spent < PURE_SPIN {
             std::hint::spin_loop();
         } else {
+            self.yielding = true;
             // Past the first µs: give the core to any runnable process (on a small
             // machine that may be the very peer this wait is for).
             std::thread::yield_now();
         }
+        true
     }
 }
 

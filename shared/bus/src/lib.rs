@@ -130,6 +130,7 @@ mod ipc;
 pub use futex::stop_waits;
 pub use ipc::ROOT as IPC_ROOT;
 mod futex;
+mod lane;
 mod mem;
 mod sleepers;
 pub mod zenoh;
@@ -243,6 +244,12 @@ pub struct BusConfig {
     /// not scheduled once per message; the price is up to this much latency.
     /// Set for map-store, viewer, recorder and bridges (`Service::observer_bus`).
     pub poll: Option<Duration>,
+    /// Whether a woken subscriber of a direct topic takes its lane
+    /// ([`Bus::publisher_as`], lane.rs in this crate). Publishers always serve a
+    /// lane that has a reader, so processes may differ in this. Default: on,
+    /// unless the `HIPPONAV_BUS_DIRECT` environment variable is `0` (to
+    /// compare, or to rule the lanes out).
+    pub direct_lanes: bool,
 }
 
 /// [`BusConfig::poll`] of the observer processes: far below anything a viewer
@@ -295,6 +302,7 @@ impl Default for BusConfig {
             // parses the same variable; here it must not stop a test or a tool.
             spin: spin_from_env().unwrap_or(DEFAULT_SPIN),
             poll: None,
+            direct_lanes: std::env::var("HIPPONAV_BUS_DIRECT").map_or(true, |v| v.trim() != "0"),
         }
     }
 }
@@ -410,18 +418,36 @@ impl Bus {
     }
 
     pub fn publisher<T: Message>(&self, topic: Topic<T>) -> Result<Publisher<T>, BusError> {
-        self.publisher_named(&topic.name(&self.robot))
+        self.publisher_as(&topic.name(&self.robot), topic.direct)
     }
 
     pub fn subscriber<T: Message>(&self, topic: Topic<T>) -> Result<Subscriber<T>, BusError> {
-        self.subscriber_named(&topic.name(&self.robot))
+        self.subscriber_as(&topic.name(&self.robot), topic.direct)
     }
 
     /// Publisher on an arbitrary full topic name (benchmarks, tools).
     pub fn publisher_named<T: Message>(&self, name: &str) -> Result<Publisher<T>, BusError> {
+        self.publisher_as(name, false)
+    }
+
+    /// Subscriber on an arbitrary full topic name (benchmarks, tools).
+    pub fn subscriber_named<T: Message>(&self, name: &str) -> Result<Subscriber<T>, BusError> {
+        self.subscriber_as(name, false)
+    }
+
+    /// Publisher on a full topic name; `direct`: the topic has one publisher
+    /// and one waiting reader, served through a direct lane on iceoryx2
+    /// ([`protocol::Topic::direct`]). Every process must agree on it per topic.
+    pub fn publisher_as<T: Message>(
+        &self,
+        name: &str,
+        direct: bool,
+    ) -> Result<Publisher<T>, BusError> {
         self.check()?;
         let inner = match &self.inner {
-            Inner::Ipc(n) => PubInner::Ipc(Box::new(ipc::IpcPub::new(n, name, &self.config)?)),
+            Inner::Ipc(n) => {
+                PubInner::Ipc(Box::new(ipc::IpcPub::new(n, name, &self.config, direct)?))
+            }
             Inner::Mem(h) => PubInner::Mem(mem::MemPub::new(h, name, self.config.send_timeout)?),
         };
         Ok(Publisher {
@@ -430,11 +456,17 @@ impl Bus {
         })
     }
 
-    /// Subscriber on an arbitrary full topic name (benchmarks, tools).
-    pub fn subscriber_named<T: Message>(&self, name: &str) -> Result<Subscriber<T>, BusError> {
+    /// Subscriber on a full topic name; see [`Bus::publisher_as`] for `direct`.
+    pub fn subscriber_as<T: Message>(
+        &self,
+        name: &str,
+        direct: bool,
+    ) -> Result<Subscriber<T>, BusError> {
         self.check()?;
         let inner = match &self.inner {
-            Inner::Ipc(n) => SubInner::Ipc(Box::new(ipc::IpcSub::new(n, name, &self.config)?)),
+            Inner::Ipc(n) => {
+                SubInner::Ipc(Box::new(ipc::IpcSub::new(n, name, &self.config, direct)?))
+            }
             Inner::Mem(h) => {
                 SubInner::Mem(mem::MemSub::new(h, name, self.config.buffer_for::<T>())?)
             }
@@ -613,6 +645,15 @@ impl<T: Message> Subscriber<T> {
             n += 1;
         }
         Ok(n)
+    }
+
+    /// Does it read its topic's direct lane ([`Bus::publisher_as`]) rather than a
+    /// queue of its own? Always false on the in-memory bus.
+    pub fn is_direct(&self) -> bool {
+        match &self.inner {
+            SubInner::Ipc(s) => s.is_direct(),
+            SubInner::Mem(_) => false,
+        }
     }
 
     /// True if a message is waiting.

@@ -3,13 +3,18 @@
 //! Child processes are this test binary re-invoked on one `#[ignore]`d test
 //! (`child`) with `BUS_TEST_ROLE` set; they print `READY` once their ports exist.
 use bus::{Bus, BusConfig, BusError};
-use protocol::{topics, Grant, Population, Reached, ServiceState, SpikeBatch, Status};
+use protocol::{topics, Grant, Population, Reached, ServiceState, SpikeBatch, Status, Topic};
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
 const LONG: Duration = Duration::from_secs(10);
+
+/// Topics served by queues only, for the tests of the queues' own behaviour
+/// (core/grant and core/reached give their woken reader a direct lane).
+const QUEUED_GRANTS: Topic<Grant> = Topic::new("test/grants");
+const QUEUED_REACHED: Topic<Reached> = Topic::new("test/reached");
 
 fn unique_robot(tag: &str) -> String {
     static N: AtomicU32 = AtomicU32::new(0);
@@ -141,13 +146,13 @@ fn a_dropped_publisher_waits_only_for_unconnected_subscribers() {
     };
     let a = Bus::iceoryx2_with(&robot, "test-linger-a", cfg(Duration::from_secs(60))).unwrap();
     let b = Bus::iceoryx2_with(&robot, "test-linger-b", cfg(Duration::from_secs(60))).unwrap();
-    let sub = b.subscriber(topics::CORE_GRANT).unwrap();
+    let sub = b.subscriber(QUEUED_GRANTS).unwrap();
     let grant = |seq| Grant {
         seq,
         ..Default::default()
     };
     // Connected: the subscriber received from the publisher.
-    let p = a.publisher(topics::CORE_GRANT).unwrap();
+    let p = a.publisher(QUEUED_GRANTS).unwrap();
     p.send(&grant(1)).unwrap();
     assert_eq!(sub.try_recv().unwrap().map(|g| g.seq), Some(1));
     p.send(&grant(2)).unwrap();
@@ -164,7 +169,7 @@ fn a_dropped_publisher_waits_only_for_unconnected_subscribers() {
     );
     // Not connected: the subscriber has not looked since this publisher appeared.
     let c = Bus::iceoryx2_with(&robot, "test-linger-c", cfg(Duration::from_secs(60))).unwrap();
-    let p = c.publisher(topics::CORE_GRANT).unwrap();
+    let p = c.publisher(QUEUED_GRANTS).unwrap();
     p.send(&grant(3)).unwrap();
     std::thread::scope(|s| {
         let late = s.spawn(|| {
@@ -575,9 +580,9 @@ fn an_older_subscriber_gets_a_new_publishers_whole_burst() {
         ..config()
     };
     let bus = Bus::iceoryx2_with(&robot, "burst", cfg).unwrap();
-    let old = bus.subscriber(topics::CORE_REACHED).unwrap();
-    let tx = bus.publisher(topics::CORE_REACHED).unwrap().bursting();
-    let fresh = bus.subscriber(topics::CORE_REACHED).unwrap();
+    let old = bus.subscriber(QUEUED_REACHED).unwrap();
+    let tx = bus.publisher(QUEUED_REACHED).unwrap().bursting();
+    let fresh = bus.subscriber(QUEUED_REACHED).unwrap();
     const N: u64 = 200;
     let take = |s: &bus::Subscriber<Reached>| {
         let mut got = Vec::new();

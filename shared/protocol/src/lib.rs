@@ -492,6 +492,11 @@ pub struct LinkHealth {
 /// A typed topic: the name suffix under `hipponav/<robot>/` and its payload type.
 pub struct Topic<T> {
     pub suffix: &'static str,
+    /// One publisher, and one reader that waits on every message (a lockstep
+    /// hand-over): the bus gives that reader a direct lane in shared memory
+    /// beside the publish-subscribe queues the observers read (bus crate,
+    /// `lane`).
+    pub direct: bool,
     _t: PhantomData<fn() -> T>,
 }
 
@@ -506,6 +511,15 @@ impl<T> Topic<T> {
     pub const fn new(suffix: &'static str) -> Self {
         Self {
             suffix,
+            direct: false,
+            _t: PhantomData,
+        }
+    }
+    /// A topic with one publisher and one waiting reader ([`Topic::direct`]).
+    pub const fn direct(suffix: &'static str) -> Self {
+        Self {
+            suffix,
+            direct: true,
             _t: PhantomData,
         }
     }
@@ -519,9 +533,11 @@ impl<T> Topic<T> {
 pub mod topics {
     use super::*;
     pub const CORE_INJECT: Topic<SpikeBatch> = Topic::new("core/inject");
-    pub const CORE_GRANT: Topic<Grant> = Topic::new("core/grant");
+    /// The planner's grants, read by the core (spiking-core or spinnaker-link).
+    pub const CORE_GRANT: Topic<Grant> = Topic::direct("core/grant");
     pub const CORE_SPIKES: Topic<SpikeBatch> = Topic::new("core/spikes");
-    pub const CORE_REACHED: Topic<Reached> = Topic::new("core/reached");
+    /// The core's answers to grants, read by the planner.
+    pub const CORE_REACHED: Topic<Reached> = Topic::direct("core/reached");
     pub const CORE_WEIGHTS: Topic<WeightChunk> = Topic::new("core/weights");
     pub const ROBOT_CMD: Topic<RobotCmd> = Topic::new("robot/cmd");
     pub const ROBOT_REPLY: Topic<RobotReply> = Topic::new("robot/reply");

@@ -40,6 +40,10 @@ pub struct Args {
     /// flavours), iceoryx2-blackboard (iceoryx2's blackboard, a value per key
     /// under a sequence lock, no queue: its cheapest path between processes),
     /// iceoryx2 (bus ping-pong, blocking), iceoryx2-hybrid (spin up to --spin-us, then block),
+    /// direct and direct-hybrid (the same on topics with a direct lane: the
+    /// waiting reader reads a ring in shared memory, no queue), direct-observed-hybrid
+    /// (the same with an observer polling both topics every 2 ms, as the
+    /// viewer and recorder do: the publishers then also send through iceoryx2),
     /// lockstep and lockstep-hybrid (grant → 4 spike batches + reached, the planner
     /// waiting with `bus::wait_any`), zenoh, zenoh-tls (TLS + auth + access rules),
     /// zenoh-spikes (spike throughput, TCP vs TLS), setup (what a process pays
@@ -48,7 +52,7 @@ pub struct Args {
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "pipe,spin,iceoryx2-raw,iceoryx2-raw-local,iceoryx2-blackboard,iceoryx2,iceoryx2-hybrid,lockstep,lockstep-hybrid,zenoh,setup,copies"
+        default_value = "pipe,spin,iceoryx2-raw,iceoryx2-raw-local,iceoryx2-blackboard,iceoryx2,iceoryx2-hybrid,direct,direct-hybrid,direct-observed-hybrid,lockstep,lockstep-hybrid,zenoh,setup,copies"
     )]
     transports: Vec<String>,
     /// Spin budget of the hybrid modes, µs (both processes).
@@ -108,7 +112,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             .as_deref()
             .context("--peer is required with --role")?;
         return match role.as_str() {
-            "echo-ipc" => echo_ipc(peer),
+            "echo-ipc" => echo_ipc(peer, false),
+            "echo-ipc-direct" => echo_ipc(peer, true),
             "echo-lockstep" => echo_lockstep(peer),
             "echo-zenoh" => echo_zenoh(peer),
             "echo-pipe" => floor::echo_pipe(),
@@ -124,6 +129,15 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     if args.samples == 0 {
         bail!("--samples must be at least 1");
     }
+    let own = std::env::var("HIPPONAV_BUS_PREFIX").map_or(true, |p| p.is_empty());
+    let r = measure(args);
+    if own {
+        let _ = bus::remove_domain(domain());
+    }
+    r
+}
+
+fn measure(args: Args) -> anyhow::Result<()> {
     let hybrid = Duration::from_micros(args.spin_us);
     let mut all = Vec::new();
     let mut rates = Vec::new();
@@ -159,8 +173,11 @@ pub fn main(args: Args) -> anyhow::Result<()> {
                 "iceoryx2 blackboard, no queue (both spinning)",
                 floor::iceoryx2_blackboard(args.warmup, args.samples)?,
             ),
-            "iceoryx2" => bench_ipc(&args, Duration::ZERO)?,
-            "iceoryx2-hybrid" => bench_ipc(&args, hybrid)?,
+            "iceoryx2" => bench_ipc(&args, Duration::ZERO, Lanes::Queues)?,
+            "iceoryx2-hybrid" => bench_ipc(&args, hybrid, Lanes::Queues)?,
+            "direct" => bench_ipc(&args, Duration::ZERO, Lanes::Direct)?,
+            "direct-hybrid" => bench_ipc(&args, hybrid, Lanes::Direct)?,
+            "direct-observed-hybrid" => bench_ipc(&args, hybrid, Lanes::Observed)?,
             "lockstep" => bench_lockstep(&args, Duration::ZERO)?,
             "lockstep-hybrid" => bench_lockstep(&args, hybrid)?,
             "zenoh" => bench_zenoh(&args, None)?,
@@ -176,7 +193,7 @@ pub fn main(args: Args) -> anyhow::Result<()> {
             }
             other => bail!(
                 "--transports: unknown transport {other:?} (expected pipe, spin, iceoryx2-raw, \
-                 iceoryx2-raw-local, iceoryx2-blackboard, iceoryx2, iceoryx2-hybrid, lockstep, lockstep-hybrid, zenoh, zenoh-tls, zenoh-spikes, setup, copies)"
+                 iceoryx2-raw-local, iceoryx2-blackboard, iceoryx2, iceoryx2-hybrid, direct, direct-hybrid, direct-observed-hybrid, lockstep, lockstep-hybrid, zenoh, zenoh-tls, zenoh-spikes, setup, copies)"
             ),
         };
         all.push(f);
@@ -296,8 +313,9 @@ fn spawn_echo(
     let exe = std::env::current_exe().context("locating the hipponav executable")?;
     let mut child = Command::new(exe)
         .args(["bench", "bus", "--role", role, "--peer", peer])
-        // The echo side waits the same way as this side.
+        // The echo side waits the same way as this side, in the same domain.
         .env("HIPPONAV_BUS_SPIN_US", spin.as_micros().to_string())
+        .env("HIPPONAV_BUS_PREFIX", domain())
         .stdout(Stdio::piped())
         .spawn()
         .context("spawning the echo process")?;
@@ -326,8 +344,22 @@ fn ping(seq: u64) -> Grant {
 fn config(spin: Duration) -> BusConfig {
     BusConfig {
         spin,
+        prefix: Some(domain().to_string()),
         ..BusConfig::default()
     }
+}
+
+/// The bench's own bus domain, shared with its echo processes and removed at
+/// the end (its direct lanes and iceoryx2 files are per topic, and the
+/// topics are per run).
+fn domain() -> &'static str {
+    static D: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    D.get_or_init(|| {
+        std::env::var("HIPPONAV_BUS_PREFIX")
+            .ok()
+            .filter(|p| !p.is_empty())
+            .unwrap_or_else(|| bus::fresh_prefix("hnbenchbus"))
+    })
 }
 
 fn mode(spin: Duration) -> String {
@@ -338,15 +370,89 @@ fn mode(spin: Duration) -> String {
     }
 }
 
-fn bench_ipc(args: &Args, spin: Duration) -> anyhow::Result<Figures> {
-    let robot = format!("bench{}", std::process::id());
+/// How the ping-pong topics deliver.
+#[derive(Clone, Copy, PartialEq)]
+enum Lanes {
+    /// A queue per subscriber (iceoryx2 publish-subscribe).
+    Queues,
+    /// Direct lanes for the two waiting readers, nobody else.
+    Direct,
+    /// Direct lanes plus an observer thread polling both topics' queues.
+    Observed,
+}
+
+fn bench_ipc(args: &Args, spin: Duration, lanes: Lanes) -> anyhow::Result<Figures> {
+    let robot = format!("bench{}{}", std::process::id(), lanes as u8);
+    let direct = lanes != Lanes::Queues;
     let bus = Bus::iceoryx2_with(&robot, "bench-bus", config(spin))?;
-    let tx = bus.publisher_named::<Grant>(&format!("hipponav/{robot}/bench/ping"))?;
-    let rx = bus.subscriber_named::<Grant>(&format!("hipponav/{robot}/bench/pong"))?;
-    let (mut child, _out) = spawn_echo("echo-ipc", &robot, spin)?;
-    if !tx.wait_for_subscribers(1, TIMEOUT) {
+    let ping_topic = format!("hipponav/{robot}/bench/ping");
+    let pong_topic = format!("hipponav/{robot}/bench/pong");
+    let tx = bus.publisher_as::<Grant>(&ping_topic, direct)?;
+    let rx = bus.subscriber_as::<Grant>(&pong_topic, direct)?;
+    if direct != rx.is_direct() {
+        bail!("the pong subscriber did not get the direct lane");
+    }
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let observer = (lanes == Lanes::Observed)
+        .then(|| -> anyhow::Result<_> {
+            let obs = Bus::iceoryx2_with(
+                &robot,
+                "bench-bus-observer",
+                BusConfig {
+                    poll: Some(bus::OBSERVER_POLL),
+                    ..config(spin)
+                },
+            )?;
+            let a = obs.subscriber_as::<Grant>(&ping_topic, true)?;
+            let b = obs.subscriber_as::<Grant>(&pong_topic, true)?;
+            Ok((a, b))
+        })
+        .transpose()?;
+    let echo = if direct {
+        "echo-ipc-direct"
+    } else {
+        "echo-ipc"
+    };
+    let (mut child, _out) = spawn_echo(echo, &robot, spin)?;
+    if !tx.wait_for_subscribers(1 + usize::from(observer.is_some()), TIMEOUT) {
         bail!("the echo process did not subscribe");
     }
+    let seen = std::sync::atomic::AtomicU64::new(0);
+    std::thread::scope(|s| -> anyhow::Result<Figures> {
+        if let Some((a, b)) = &observer {
+            s.spawn(|| -> Result<(), bus::BusError> {
+                let mut got = Vec::new();
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    bus::wait_any(&[a, b], bus::OBSERVER_POLL)?;
+                    got.clear();
+                    a.drain_into(&mut got)?;
+                    b.drain_into(&mut got)?;
+                    seen.fetch_add(got.len() as u64, std::sync::atomic::Ordering::Relaxed);
+                }
+                Ok(())
+            });
+        }
+        let r = ping_pong(args, &tx, &rx, &mut child, spin, lanes);
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let f = r?;
+        Ok(f)
+    })
+    .and_then(|f| {
+        if observer.is_some() && seen.load(std::sync::atomic::Ordering::Relaxed) == 0 {
+            bail!("the observer got nothing");
+        }
+        Ok(f)
+    })
+}
+
+fn ping_pong(
+    args: &Args,
+    tx: &bus::Publisher<Grant>,
+    rx: &bus::Subscriber<Grant>,
+    child: &mut Child,
+    spin: Duration,
+    lanes: Lanes,
+) -> anyhow::Result<Figures> {
     let mut rtt = Vec::with_capacity(args.samples);
     for i in 0..(args.warmup + args.samples) as u64 {
         let t0 = Instant::now();
@@ -362,8 +468,13 @@ fn bench_ipc(args: &Args, spin: Duration) -> anyhow::Result<Figures> {
     }
     tx.send(&ping(STOP))?;
     child.wait()?;
+    let how = match lanes {
+        Lanes::Queues => "",
+        Lanes::Direct => ", direct lane",
+        Lanes::Observed => ", direct lane + observer",
+    };
     Ok(figures(
-        &format!("iceoryx2 ({}, Grant 24 B)", mode(spin)),
+        &format!("iceoryx2 ({}{how}, Grant 24 B)", mode(spin)),
         rtt,
     ))
 }
@@ -421,10 +532,13 @@ fn bench_setup() -> anyhow::Result<Vec<(String, f64, f64)>> {
         .collect())
 }
 
-fn echo_ipc(robot: &str) -> anyhow::Result<()> {
+fn echo_ipc(robot: &str, direct: bool) -> anyhow::Result<()> {
     let bus = Bus::iceoryx2_with(robot, "bench-bus-echo", BusConfig::default())?;
-    let rx = bus.subscriber_named::<Grant>(&format!("hipponav/{robot}/bench/ping"))?;
-    let tx = bus.publisher_named::<Grant>(&format!("hipponav/{robot}/bench/pong"))?;
+    let rx = bus.subscriber_as::<Grant>(&format!("hipponav/{robot}/bench/ping"), direct)?;
+    let tx = bus.publisher_as::<Grant>(&format!("hipponav/{robot}/bench/pong"), direct)?;
+    if direct != rx.is_direct() {
+        bail!("the ping subscriber did not get the direct lane");
+    }
     println!("READY");
     loop {
         let Some(p) = rx.recv_timeout(Duration::from_secs(60))? else {
