@@ -84,6 +84,14 @@
 //!   Timeouts have µs resolution, ending ~70 µs late by default (timer slack),
 //!   ~25 µs after [`precise_timeouts`]. `hipponav bench bus` measures both modes
 //!   against a pipe and a spinning shared-memory ping-pong.
+//! * Direct topics ([`protocol::Topic::direct`]: `core/grant`, `core/reached`):
+//!   the first woken (not polled) subscriber reads a direct lane, a ring in
+//!   shared memory that the topic's one publisher writes before it sends
+//!   through iceoryx2 to the other subscribers (none: no iceoryx2 send). A
+//!   round trip between two spinning processes then costs about what
+//!   iceoryx2's blackboard does, not what a publish-subscribe sample does.
+//!   Same backpressure, no history, same doorbells; a second live publisher's
+//!   `send` fails while a reader holds the lane ([`BusConfig::direct_lanes`]).
 //! * Every process of one system must use the same [`BusConfig`] limits:
 //!   iceoryx2 fixes buffer sizes and port counts when the first process creates a
 //!   topic, and a later process asking for more gets a clear [`BusError::Open`].

@@ -112,6 +112,28 @@ fn child() {
                     .unwrap();
             }
         }
+        // Takes core/grant's direct lane and never reads it, until killed.
+        "lane-reader" => {
+            let grants = bus.subscriber(topics::CORE_GRANT).unwrap();
+            // Not direct: exits before READY, which fails the parent.
+            assert!(grants.is_direct(), "the child did not get the lane");
+            println!("READY");
+            std::thread::sleep(Duration::from_secs(120));
+        }
+        // Writes 3 grants into core/grant's lane, then waits to be killed.
+        "lane-writer" => {
+            let grants = bus.publisher(topics::CORE_GRANT).unwrap();
+            for seq in 1..=3 {
+                grants
+                    .send(&Grant {
+                        seq,
+                        ..Default::default()
+                    })
+                    .unwrap();
+            }
+            println!("READY");
+            std::thread::sleep(Duration::from_secs(120));
+        }
         // Holds the only publisher slot of `status` and a never-drained subscriber, until killed.
         "holder" => {
             let _p = bus.publisher(topics::STATUS).unwrap();
@@ -612,4 +634,117 @@ fn an_older_subscriber_gets_a_new_publishers_whole_burst() {
         assert_eq!(f.join().unwrap(), want);
         assert_eq!(o.join().unwrap(), want);
     });
+}
+
+fn grant(seq: u64) -> Grant {
+    Grant {
+        seq,
+        ..Default::default()
+    }
+}
+
+/// A direct topic's woken reader in another process takes the lane, an
+/// observer keeps its queue and gets every message; the reader killed with a
+/// full lane does not block the publisher (it is found dead, not waited out),
+/// and the next reader starts at the head.
+#[test]
+fn a_direct_lane_outlives_a_killed_reader_and_observers_get_everything() {
+    let robot = unique_robot("dl");
+    let cfg = BusConfig {
+        send_timeout: Duration::from_secs(60),
+        ..config()
+    };
+    let prefix = cfg.prefix.clone().unwrap();
+    let bus = Bus::iceoryx2_with(&robot, "test-lane", cfg.clone()).unwrap();
+    let observer_bus = Bus::iceoryx2_with(
+        &robot,
+        "test-lane-observer",
+        BusConfig {
+            poll: Some(bus::OBSERVER_POLL),
+            ..cfg.clone()
+        },
+    )
+    .unwrap();
+    let observer = observer_bus.subscriber(topics::CORE_GRANT).unwrap();
+    assert!(!observer.is_direct(), "a poller reads a queue");
+    let tx = bus.publisher(topics::CORE_GRANT).unwrap();
+    let (mut child, _out) = spawn_child("lane-reader", &robot, &prefix);
+    assert!(tx.wait_for_subscribers(2, LONG), "lane reader and observer count as subscribers");
+    let cap = cfg.buffer_for::<Grant>() as u64;
+    let mut seen = Vec::new();
+    // Fill the child's lane; the observer drains its queue as it goes.
+    for seq in 0..cap {
+        tx.send(&grant(seq)).unwrap();
+        observer.drain_into(&mut seen).unwrap();
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let t = std::time::Instant::now();
+    tx.send(&grant(cap)).unwrap();
+    assert!(
+        t.elapsed() < Duration::from_secs(30),
+        "waited out its send timeout for a dead reader"
+    );
+    let reader = bus.subscriber(topics::CORE_GRANT).unwrap();
+    assert!(reader.is_direct(), "the dead reader's end is taken over");
+    assert_eq!(reader.try_recv().unwrap(), None, "no history for the new reader");
+    tx.send(&grant(cap + 1)).unwrap();
+    assert_eq!(reader.recv_timeout(LONG).unwrap().map(|g| g.seq), Some(cap + 1));
+    let t = std::time::Instant::now();
+    while seen.len() < cap as usize + 2 && t.elapsed() < LONG {
+        observer.drain_into(&mut seen).unwrap();
+    }
+    let seqs: Vec<u64> = seen.iter().map(|g| g.seq).collect();
+    assert_eq!(seqs, (0..cap + 2).collect::<Vec<_>>(), "the observer got every grant in order");
+}
+
+/// One publisher per direct topic: a second live one cannot reach the lane's
+/// reader, so its send fails naming the first one's pid (the observers still
+/// get it); once the first is gone the second takes the lane over. A writer
+/// killed with messages left unread leaves nothing behind for the next one.
+#[test]
+fn a_direct_topic_has_one_live_publisher_and_a_dead_ones_leftovers_go() {
+    let robot = unique_robot("dp");
+    let cfg = config();
+    let prefix = cfg.prefix.clone().unwrap();
+    let bus = Bus::iceoryx2_with(&robot, "test-lane-pubs", cfg.clone()).unwrap();
+    let observer_bus = Bus::iceoryx2_with(
+        &robot,
+        "test-lane-pubs-observer",
+        BusConfig {
+            poll: Some(bus::OBSERVER_POLL),
+            ..cfg.clone()
+        },
+    )
+    .unwrap();
+    let reader = bus.subscriber(topics::CORE_GRANT).unwrap();
+    assert!(reader.is_direct());
+    let observer = observer_bus.subscriber(topics::CORE_GRANT).unwrap();
+    let first = bus.publisher(topics::CORE_GRANT).unwrap();
+    let second = bus.publisher(topics::CORE_GRANT).unwrap();
+    first.send(&grant(1)).unwrap();
+    let e = second.send(&grant(2)).unwrap_err();
+    assert!(matches!(e, BusError::Send { .. }), "{e:?}");
+    let msg = e.to_string();
+    assert!(msg.contains("one publisher") && msg.contains(&std::process::id().to_string()), "{msg}");
+    assert_eq!(reader.try_recv().unwrap().map(|g| g.seq), Some(1));
+    assert_eq!(reader.try_recv().unwrap(), None);
+    // Looked at before `first` goes (a dropped publisher's samples are taken
+    // back from subscribers that never looked: the crate docs).
+    let mut seen = Vec::new();
+    observer.drain_into(&mut seen).unwrap();
+    drop(first);
+    second.send(&grant(3)).unwrap();
+    assert_eq!(reader.recv_timeout(LONG).unwrap().map(|g| g.seq), Some(3));
+    observer.drain_into(&mut seen).unwrap();
+    assert_eq!(seen.iter().map(|g| g.seq).collect::<Vec<_>>(), vec![1, 2, 3]);
+    drop(second);
+    // Another process writes 3 grants the reader does not take, then dies.
+    let (mut child, _out) = spawn_child("lane-writer", &robot, &prefix);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let next = bus.publisher(topics::CORE_GRANT).unwrap();
+    next.send(&grant(99)).unwrap();
+    assert_eq!(reader.recv_timeout(LONG).unwrap().map(|g| g.seq), Some(99), "the dead writer's 3 are gone");
+    assert_eq!(reader.try_recv().unwrap(), None);
 }
