@@ -31,8 +31,8 @@
 //!
 //! The file: `/dev/shm/<prefix>hipponav_lane_<fnv of the topic>`, removed
 //! with the rest of its bus domain.
+use crate::shm::SharedFile;
 use crate::{BusError, Message};
-use std::os::fd::AsRawFd;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 const MAGIC: u64 = u64::from_le_bytes(*b"HNLANE01");
@@ -85,26 +85,10 @@ fn fnv(s: &str) -> u64 {
 
 /// One topic's lane file, mapped.
 pub(crate) struct Lane {
-    ptr: *mut u8,
-    len: usize,
+    file: SharedFile,
     cap: u64,
     stride: usize,
     topic: String,
-}
-
-// SAFETY: the header is only accessed through atomics; a slot is written only
-// by the writer while it is outside [tail, head) and read only by the reader
-// while inside it (the ring's protocol below).
-unsafe impl Send for Lane {}
-// SAFETY: as above; each end is used by one port, whose methods take &self but
-// are never called concurrently for one end (ports serialize their own use).
-unsafe impl Sync for Lane {}
-
-impl Drop for Lane {
-    fn drop(&mut self) {
-        // SAFETY: maps exactly len bytes at ptr (see open).
-        unsafe { libc::munmap(self.ptr.cast(), self.len) };
-    }
 }
 
 impl Lane {
@@ -124,46 +108,21 @@ impl Lane {
         cap: usize,
     ) -> Result<Self, BusError> {
         let path = Self::path(prefix, topic);
-        let err = |what: &str, e: std::io::Error| BusError::Open {
-            topic: topic.to_string(),
-            detail: format!("direct lane {}: {what}: {e}", path.display()),
-        };
         let slot = std::mem::size_of::<T>().max(1);
         // A slot: its sequence word, then the message, on as few cache lines as
         // fit (one for a grant): the reader spins on the word it then reads.
         let stride = (SEQ + slot).div_ceil(64) * 64;
         let cap = cap.max(2);
         let len = HEADER + cap * stride;
-        let f = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(&path)
-            .map_err(|e| err("opening", e))?;
-        let have = f.metadata().map_err(|e| err("stat", e))?.len();
-        // Racing creators extend to the same length; new bytes read as zero.
-        if have < len as u64 {
-            f.set_len(len as u64).map_err(|e| err("sizing", e))?;
-        }
-        // SAFETY: maps len bytes of a regular file of at least len bytes, shared;
-        // the mapping outlives the descriptor (POSIX) and is unmapped in Drop.
-        let p = unsafe {
-            libc::mmap(
-                std::ptr::null_mut(),
-                len,
-                libc::PROT_READ | libc::PROT_WRITE,
-                libc::MAP_SHARED,
-                f.as_raw_fd(),
-                0,
-            )
-        };
-        if p == libc::MAP_FAILED {
-            return Err(err("mapping", std::io::Error::last_os_error()));
-        }
+        let file = SharedFile::open(&path, len, true).map_err(|e| BusError::Open {
+            topic: topic.to_string(),
+            detail: format!("direct lane: {e}"),
+        })?;
+        // The header only through atomics; a slot written only by the writer
+        // while outside [tail, head) and read only by the reader while inside
+        // it (the ring's protocol below).
         let lane = Self {
-            ptr: p.cast(),
-            len,
+            file,
             cap: cap as u64,
             stride,
             topic: topic.to_string(),
@@ -176,7 +135,7 @@ impl Lane {
         debug_assert!(off + 8 <= HEADER && off.is_multiple_of(8));
         // SAFETY: a header offset inside the page-aligned mapping, 8-aligned; the
         // mapping lives as long as self and the header is only used atomically.
-        unsafe { &*self.ptr.add(off).cast::<AtomicU64>() }
+        unsafe { &*self.file.ptr().add(off).cast::<AtomicU64>() }
     }
 
     /// Writes the layout into a new file, or checks an existing one's: the same
@@ -260,7 +219,7 @@ impl Lane {
     fn slot_ptr(&self, seq: u64) -> *mut u8 {
         let i = (seq % self.cap) as usize;
         // SAFETY: i < cap, so the slot lies inside the mapping (len = HEADER + cap × stride).
-        unsafe { self.ptr.add(HEADER + i * self.stride) }
+        unsafe { self.file.ptr().add(HEADER + i * self.stride) }
     }
 
     /// The sequence word of the slot message `seq` goes to.

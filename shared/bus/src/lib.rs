@@ -140,6 +140,7 @@ pub use ipc::ROOT as IPC_ROOT;
 mod futex;
 mod lane;
 mod mem;
+pub mod shm;
 mod sleepers;
 pub mod zenoh;
 

@@ -16,8 +16,8 @@
 //! sleeper or the receiver sees the sample. A receiver killed while asleep
 //! leaves its slot raised: publishers then ring on every send (a syscall that
 //! finds nobody: slower, never wrong).
+use crate::shm::SharedFile;
 use crate::BusError;
-use std::os::fd::AsRawFd;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -47,19 +47,7 @@ const SEATS: usize = 16;
 const TAKEN: u64 = 1 << 63;
 
 pub(crate) struct Board {
-    ptr: *mut u8,
-}
-
-// SAFETY: the mapping is only ever accessed through atomics.
-unsafe impl Send for Board {}
-// SAFETY: as above.
-unsafe impl Sync for Board {}
-
-impl Drop for Board {
-    fn drop(&mut self) {
-        // SAFETY: maps exactly LEN bytes at ptr (see open); no slot outlives the board.
-        unsafe { libc::munmap(self.ptr.cast(), LEN) };
-    }
+    file: SharedFile,
 }
 
 impl Board {
@@ -73,36 +61,9 @@ impl Board {
 
     pub(crate) fn open(prefix: Option<&str>) -> Result<Arc<Self>, BusError> {
         let path = Self::path(prefix);
-        let err = |what: &str, e: std::io::Error| {
-            BusError::Node(format!("{what} {}: {e}", path.display()))
-        };
-        let f = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(&path)
-            .map_err(|e| err("opening the sleepers board", e))?;
-        // Racing creators all extend to the same length; new bytes read as zero.
-        if f.metadata().map_err(|e| err("stat", e))?.len() < LEN as u64 {
-            f.set_len(LEN as u64).map_err(|e| err("sizing", e))?;
-        }
-        // SAFETY: maps LEN bytes of a regular file of at least LEN bytes, shared;
-        // the mapping outlives the descriptor (POSIX) and is unmapped in Drop.
-        let p = unsafe {
-            libc::mmap(
-                std::ptr::null_mut(),
-                LEN,
-                libc::PROT_READ | libc::PROT_WRITE,
-                libc::MAP_SHARED,
-                f.as_raw_fd(),
-                0,
-            )
-        };
-        if p == libc::MAP_FAILED {
-            return Err(err("mapping", std::io::Error::last_os_error()));
-        }
-        Ok(Arc::new(Self { ptr: p.cast() }))
+        let file = SharedFile::open(&path, LEN, true)
+            .map_err(|e| BusError::Node(format!("the sleepers board: {e}")))?;
+        Ok(Arc::new(Self { file }))
     }
 
     pub(crate) fn slot(self: &Arc<Self>, topic: &str) -> Slot {
@@ -146,7 +107,7 @@ impl Slot {
         // element lies in the page-aligned mapping of LEN bytes, aligned; the
         // mapping lives as long as the board this slot holds, and is only ever
         // accessed through atomics.
-        unsafe { &*self.board.ptr.add(offset).cast::<A>() }
+        unsafe { &*self.board.file.ptr().add(offset).cast::<A>() }
     }
 
     fn counter(&self) -> &AtomicU32 {

@@ -669,7 +669,10 @@ fn a_direct_lane_outlives_a_killed_reader_and_observers_get_everything() {
     assert!(!observer.is_direct(), "a poller reads a queue");
     let tx = bus.publisher(topics::CORE_GRANT).unwrap();
     let (mut child, _out) = spawn_child("lane-reader", &robot, &prefix);
-    assert!(tx.wait_for_subscribers(2, LONG), "lane reader and observer count as subscribers");
+    assert!(
+        tx.wait_for_subscribers(2, LONG),
+        "lane reader and observer count as subscribers"
+    );
     let cap = cfg.buffer_for::<Grant>() as u64;
     let mut seen = Vec::new();
     // Fill the child's lane; the observer drains its queue as it goes.
@@ -687,15 +690,26 @@ fn a_direct_lane_outlives_a_killed_reader_and_observers_get_everything() {
     );
     let reader = bus.subscriber(topics::CORE_GRANT).unwrap();
     assert!(reader.is_direct(), "the dead reader's end is taken over");
-    assert_eq!(reader.try_recv().unwrap(), None, "no history for the new reader");
+    assert_eq!(
+        reader.try_recv().unwrap(),
+        None,
+        "no history for the new reader"
+    );
     tx.send(&grant(cap + 1)).unwrap();
-    assert_eq!(reader.recv_timeout(LONG).unwrap().map(|g| g.seq), Some(cap + 1));
+    assert_eq!(
+        reader.recv_timeout(LONG).unwrap().map(|g| g.seq),
+        Some(cap + 1)
+    );
     let t = std::time::Instant::now();
     while seen.len() < cap as usize + 2 && t.elapsed() < LONG {
         observer.drain_into(&mut seen).unwrap();
     }
     let seqs: Vec<u64> = seen.iter().map(|g| g.seq).collect();
-    assert_eq!(seqs, (0..cap + 2).collect::<Vec<_>>(), "the observer got every grant in order");
+    assert_eq!(
+        seqs,
+        (0..cap + 2).collect::<Vec<_>>(),
+        "the observer got every grant in order"
+    );
 }
 
 /// One publisher per direct topic: a second live one cannot reach the lane's
@@ -726,7 +740,10 @@ fn a_direct_topic_has_one_live_publisher_and_a_dead_ones_leftovers_go() {
     let e = second.send(&grant(2)).unwrap_err();
     assert!(matches!(e, BusError::Send { .. }), "{e:?}");
     let msg = e.to_string();
-    assert!(msg.contains("one publisher") && msg.contains(&std::process::id().to_string()), "{msg}");
+    assert!(
+        msg.contains("one publisher") && msg.contains(&std::process::id().to_string()),
+        "{msg}"
+    );
     assert_eq!(reader.try_recv().unwrap().map(|g| g.seq), Some(1));
     assert_eq!(reader.try_recv().unwrap(), None);
     // Looked at before `first` goes (a dropped publisher's samples are taken
@@ -737,7 +754,10 @@ fn a_direct_topic_has_one_live_publisher_and_a_dead_ones_leftovers_go() {
     second.send(&grant(3)).unwrap();
     assert_eq!(reader.recv_timeout(LONG).unwrap().map(|g| g.seq), Some(3));
     observer.drain_into(&mut seen).unwrap();
-    assert_eq!(seen.iter().map(|g| g.seq).collect::<Vec<_>>(), vec![1, 2, 3]);
+    assert_eq!(
+        seen.iter().map(|g| g.seq).collect::<Vec<_>>(),
+        vec![1, 2, 3]
+    );
     drop(second);
     // Another process writes 3 grants the reader does not take, then dies.
     let (mut child, _out) = spawn_child("lane-writer", &robot, &prefix);
@@ -745,6 +765,10 @@ fn a_direct_topic_has_one_live_publisher_and_a_dead_ones_leftovers_go() {
     child.wait().unwrap();
     let next = bus.publisher(topics::CORE_GRANT).unwrap();
     next.send(&grant(99)).unwrap();
-    assert_eq!(reader.recv_timeout(LONG).unwrap().map(|g| g.seq), Some(99), "the dead writer's 3 are gone");
+    assert_eq!(
+        reader.recv_timeout(LONG).unwrap().map(|g| g.seq),
+        Some(99),
+        "the dead writer's 3 are gone"
+    );
     assert_eq!(reader.try_recv().unwrap(), None);
 }

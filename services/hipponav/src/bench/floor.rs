@@ -76,63 +76,36 @@ const PING: usize = 0;
 const PONG: usize = 16;
 const MAP_LEN: usize = 4096;
 
-/// A shared-memory file in /dev/shm, mapped read-write.
+/// A shared-memory file in /dev/shm, mapped read-write; the owner removes it.
 struct Shm {
-    ptr: *mut AtomicU64,
+    file: bus::shm::SharedFile,
     path: std::path::PathBuf,
     owner: bool,
 }
 
 impl Shm {
     fn open(path: &std::path::Path, create: bool) -> anyhow::Result<Self> {
-        let f = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(create)
-            .truncate(create)
-            .open(path)
-            .with_context(|| format!("opening {}", path.display()))?;
         if create {
-            f.set_len(MAP_LEN as u64)?;
-        }
-        use std::os::fd::AsRawFd;
-        // SAFETY: maps a regular file of MAP_LEN bytes shared; the mapping outlives
-        // the file descriptor (POSIX) and is unmapped in Drop.
-        let p = unsafe {
-            libc::mmap(
-                std::ptr::null_mut(),
-                MAP_LEN,
-                libc::PROT_READ | libc::PROT_WRITE,
-                libc::MAP_SHARED,
-                f.as_raw_fd(),
-                0,
-            )
-        };
-        if p == libc::MAP_FAILED {
-            bail!(
-                "mmap {}: {}",
-                path.display(),
-                std::io::Error::last_os_error()
-            );
+            // A fresh file: a leftover of an earlier run must not hold counters.
+            let _ = std::fs::remove_file(path);
         }
         Ok(Self {
-            ptr: p.cast(),
+            file: bus::shm::SharedFile::open(path, MAP_LEN, create)?,
             path: path.to_path_buf(),
             owner: create,
         })
     }
 
     fn at(&self, i: usize) -> &AtomicU64 {
+        assert!(i < MAP_LEN / 8);
         // SAFETY: i < MAP_LEN / 8, the mapping is page-aligned and lives as long as self;
         // AtomicU64 has the layout of u64 and the file starts zeroed.
-        unsafe { &*self.ptr.add(i) }
+        unsafe { &*self.file.ptr().cast::<AtomicU64>().add(i) }
     }
 }
 
 impl Drop for Shm {
     fn drop(&mut self) {
-        // SAFETY: unmaps exactly the mapping created in open.
-        unsafe { libc::munmap(self.ptr.cast(), MAP_LEN) };
         if self.owner {
             let _ = std::fs::remove_file(&self.path);
         }
