@@ -55,24 +55,61 @@ const HEADER: usize = 576;
 /// number + 1 once written).
 const SEQ: usize = 8;
 
-/// Who holds an end: pid in the high half, a number unique in its process
-/// in the low half (two ports of one process are two holders).
+/// Who holds an end, in one word so that one compare-and-swap claims it: the
+/// pid (Linux pids are below 2^22), the low 30 bits of the process's start
+/// time (so that a pid reused by another process is not taken for the dead
+/// holder), and a number unique in the process (two ports are two holders).
 fn holder_id() -> u64 {
     static NEXT: AtomicU64 = AtomicU64::new(1);
-    (u64::from(std::process::id()) << 32) | (NEXT.fetch_add(1, Ordering::Relaxed) & 0xffff_ffff)
+    let n = NEXT.fetch_add(1, Ordering::Relaxed);
+    holder(std::process::id(), own_start(), n)
+}
+
+fn holder(pid: u32, start: u64, n: u64) -> u64 {
+    (u64::from(pid) << 42) | ((start & START_MASK) << 12) | (n & 0xfff)
+}
+
+const START_MASK: u64 = (1 << 30) - 1;
+
+fn holder_pid(holder: u64) -> u32 {
+    (holder >> 42) as u32
+}
+
+fn holder_start(holder: u64) -> u64 {
+    (holder >> 12) & START_MASK
+}
+
+/// A process's start time in clock ticks after boot (/proc/PID/stat, field
+/// 22); `None` if it cannot be read.
+fn start_time(pid: u32) -> Option<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The command name (field 2) may hold spaces and parentheses: count from
+    // its closing one. Field 3 is the first after it, field 22 the 20th.
+    let rest = &stat[stat.rfind(')')? + 1..];
+    rest.split_whitespace().nth(19)?.parse().ok()
+}
+
+fn own_start() -> u64 {
+    static START: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    *START.get_or_init(|| start_time(std::process::id()).unwrap_or(0))
 }
 
 fn alive(holder: u64) -> bool {
-    let pid = (holder >> 32) as libc::pid_t;
+    let pid = holder_pid(holder);
     if pid == 0 {
         return false;
     }
-    if pid as u32 == std::process::id() {
-        return true;
+    if pid == std::process::id() {
+        return holder_start(holder) == own_start() & START_MASK;
     }
     // SAFETY: signal 0 only checks that the process exists.
-    let r = unsafe { libc::kill(pid, 0) };
-    r == 0 || std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH)
+    let r = unsafe { libc::kill(pid as libc::pid_t, 0) };
+    if r != 0 && std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH) {
+        return false;
+    }
+    // It exists: the holder, unless the pid was reused since. Unreadable: alive
+    // (waiting for a live holder is slower, taking over from one is wrong).
+    start_time(pid).is_none_or(|t| t & START_MASK == holder_start(holder))
 }
 
 fn fnv(s: &str) -> u64 {
@@ -266,7 +303,7 @@ impl Lane {
     /// Does a live publisher other than `me` hold the writer's end?
     pub(crate) fn other_writer(&self, me: Option<u64>) -> Option<u32> {
         let cur = self.word(OFF_WRITER).load(Ordering::SeqCst);
-        (cur != 0 && Some(cur) != me && alive(cur)).then_some((cur >> 32) as u32)
+        (cur != 0 && Some(cur) != me && alive(cur)).then_some(holder_pid(cur))
     }
 
     pub(crate) fn release_writer(&self, me: u64) {
@@ -484,8 +521,11 @@ mod tests {
     #[test]
     fn a_dead_holder_is_replaced_and_a_dead_writers_leftovers_are_dropped() {
         let (prefix, l) = lane("dead", 8);
-        // A pid that cannot be alive: above the kernel's pid_max.
-        let dead = (u64::from(u32::MAX >> 1)) << 32 | 1;
+        // This very process with another start time: the pid reused since
+        // the holder died.
+        let dead = holder(std::process::id(), own_start() + 1, 1);
+        assert!(!alive(dead), "a reused pid is not the holder");
+        assert!(alive(holder_id()));
         l.word(OFF_READER).store(dead, Ordering::SeqCst);
         l.word(OFF_WRITER).store(dead, Ordering::SeqCst);
         assert!(l.reader_held() && !l.has_reader());
