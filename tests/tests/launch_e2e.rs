@@ -232,6 +232,17 @@ fn multi_process_run_equals_in_process_run() {
     );
     let p = read_json(&l.out.join("planner_summary.json"));
     assert!(p.get("robot_realigns").is_none(), "{p:#}");
+    // The planner waited for the core's Reached on the topic's direct lane
+    // (the viewer, an observer, read a queue beside it), and the core for the
+    // planner's grants (its exit line logs its stats). Unless turned off.
+    let lanes = std::env::var("HIPPONAV_BUS_DIRECT").map_or(true, |v| v.trim() != "0");
+    let core_log = std::fs::read_to_string(l.out.join("logs/spiking-core.log")).unwrap();
+    let n = u64::from(lanes);
+    assert_eq!(p["phases"]["bus_waits"]["direct_readers"], n, "{p:#}");
+    assert!(
+        core_log.contains(&format!("direct_readers: {n}")),
+        "the core's direct readers are not {n}: {core_log}"
+    );
     assert_eq!(
         p["robot_requests"].as_u64().unwrap(),
         a["scans"].as_u64().unwrap() + a["moves"].as_u64().unwrap(),

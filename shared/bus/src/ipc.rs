@@ -606,6 +606,8 @@ impl<T: Message> IpcSub<T> {
         if direct && cfg.direct_lanes && cfg.poll.is_none() {
             let lane = Lane::open::<T>(node.prefix.as_deref(), topic, cfg.buffer_for::<T>())?;
             if let Some(me) = lane.claim_reader() {
+                DIRECT_READERS.fetch_add(1, Ordering::Relaxed);
+                tracing::debug!(topic, "reads the topic's direct lane");
                 return Ok(Self {
                     source: Source::Lane(lane, me),
                     seat: None,
@@ -817,6 +819,8 @@ pub(crate) fn wait_any(subs: &[&dyn IpcPending], timeout: Duration) -> Result<bo
 pub(crate) static SPIN_HITS: AtomicU64 = AtomicU64::new(0);
 pub(crate) static SLEEPS: AtomicU64 = AtomicU64::new(0);
 pub(crate) static SLEEP_NS: AtomicU64 = AtomicU64::new(0);
+/// Subscribers of this process that took a direct lane.
+pub(crate) static DIRECT_READERS: AtomicU64 = AtomicU64::new(0);
 
 /// Sleeps on the subscribers' doorbells, announced on their topics' sleeper
 /// slots so publishers ring (pollers: not announced, at most their period);

@@ -115,13 +115,15 @@ use std::fmt::Debug;
 use std::time::{Duration, Instant};
 
 /// This process's blocking receives on iceoryx2 so far: how many found their
-/// message while spinning, how many slept in the kernel, and the time slept.
-/// What a hybrid wait's spin budget buys, measured (the planner reports it).
+/// message while spinning, how many slept in the kernel, and the time slept;
+/// and how many of its subscribers took a direct lane. What a hybrid wait's
+/// spin budget buys, measured (the planner and the core report it).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct WaitStats {
     pub spin_hits: u64,
     pub sleeps: u64,
     pub slept_us: u64,
+    pub direct_readers: u64,
 }
 
 pub fn wait_stats() -> WaitStats {
@@ -130,6 +132,7 @@ pub fn wait_stats() -> WaitStats {
         spin_hits: ipc::SPIN_HITS.load(Relaxed),
         sleeps: ipc::SLEEPS.load(Relaxed),
         slept_us: ipc::SLEEP_NS.load(Relaxed) / 1000,
+        direct_readers: ipc::DIRECT_READERS.load(Relaxed),
     }
 }
 
