@@ -271,33 +271,41 @@ impl Lane {
         unsafe { self.slot_ptr(seq).add(SEQ) }
     }
 
-    /// Takes the writer's end if nobody alive holds it: `Some(id)`, or `None`
-    /// when another live publisher writes the lane.
-    pub(crate) fn claim_writer(&self) -> Option<u64> {
+    /// Takes the end whose holder word is at `off` if nobody alive holds it:
+    /// this port's holder id and the one it replaced (0: the end was free).
+    fn claim(&self, off: usize) -> Option<(u64, u64)> {
         let me = holder_id();
-        let w = self.word(OFF_WRITER);
+        let end = self.word(off);
         loop {
-            let cur = w.load(Ordering::SeqCst);
+            let cur = end.load(Ordering::SeqCst);
             if cur != 0 && alive(cur) {
                 return None;
             }
-            if w.compare_exchange(cur, me, Ordering::SeqCst, Ordering::SeqCst)
+            if end
+                .compare_exchange(cur, me, Ordering::SeqCst, Ordering::SeqCst)
                 .is_ok()
             {
-                // The head word may lag the slots by the one message a writer
-                // that died in push had written: the slots say where it is.
-                let mut head = self.word(OFF_HEAD).load(Ordering::SeqCst);
-                for i in 0..self.cap {
-                    head = head.max(self.slot_seq(i).load(Ordering::SeqCst));
-                }
-                self.word(OFF_HEAD).store(head, Ordering::SeqCst);
-                if cur != 0 {
-                    // A dead writer's unread messages go, as its iceoryx2 samples would.
-                    self.word(OFF_SKIP).fetch_max(head, Ordering::SeqCst);
-                }
-                return Some(me);
+                return Some((me, cur));
             }
         }
+    }
+
+    /// Takes the writer's end if nobody alive holds it: `Some(id)`, or `None`
+    /// when another live publisher writes the lane.
+    pub(crate) fn claim_writer(&self) -> Option<u64> {
+        let (me, before) = self.claim(OFF_WRITER)?;
+        // The head word may lag the slots by the one message a writer that
+        // died in push had written: the slots say where it is.
+        let mut head = self.word(OFF_HEAD).load(Ordering::SeqCst);
+        for i in 0..self.cap {
+            head = head.max(self.slot_seq(i).load(Ordering::SeqCst));
+        }
+        self.word(OFF_HEAD).store(head, Ordering::SeqCst);
+        if before != 0 {
+            // A dead writer's unread messages go, as its iceoryx2 samples would.
+            self.word(OFF_SKIP).fetch_max(head, Ordering::SeqCst);
+        }
+        Some(me)
     }
 
     /// Does a live publisher other than `me` hold the writer's end?
@@ -315,24 +323,13 @@ impl Lane {
     /// Takes the reader's end if nobody alive holds it; the reader starts at the
     /// head (no history).
     pub(crate) fn claim_reader(&self) -> Option<u64> {
-        let me = holder_id();
-        let r = self.word(OFF_READER);
-        loop {
-            let cur = r.load(Ordering::SeqCst);
-            if cur != 0 && alive(cur) {
-                return None;
-            }
-            if r.compare_exchange(cur, me, Ordering::SeqCst, Ordering::SeqCst)
-                .is_ok()
-            {
-                // Until the tail below, a writer sees the previous reader's
-                // (older, so less room: it waits, never overwrites). What is
-                // written before the head is read came before this reader.
-                let head = self.word(OFF_HEAD).load(Ordering::SeqCst);
-                self.word(OFF_TAIL).store(head, Ordering::SeqCst);
-                return Some(me);
-            }
-        }
+        let (me, _) = self.claim(OFF_READER)?;
+        // Until the tail below, a writer sees the previous reader's (older, so
+        // less room: it waits, never overwrites). What is written before the
+        // head is read came before this reader.
+        let head = self.word(OFF_HEAD).load(Ordering::SeqCst);
+        self.word(OFF_TAIL).store(head, Ordering::SeqCst);
+        Some(me)
     }
 
     pub(crate) fn release_reader(&self, me: u64) {
