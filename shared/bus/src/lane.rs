@@ -8,8 +8,9 @@
 //! hand over a value (`hipponav bench bus`, docs/NOTES.md "the floor inside
 //! iceoryx2"). The lockstep grant and its Reached are such hand-overs: one
 //! process waits for exactly one other. A lane is a single-producer,
-//! single-consumer ring of whole messages with a head written by the
-//! publisher and a tail written by the reader; nothing else.
+//! single-consumer ring of whole messages: the publisher writes a message and
+//! then its slot's sequence word, the reader spins on that word (the line it
+//! then reads) and moves its tail; nothing else.
 //!
 //! Who uses it: topics marked direct ([`protocol::Topic::direct`]). Every
 //! publisher of such a topic writes the lane while a reader holds it, then
@@ -23,8 +24,8 @@
 //! Semantics kept from the queues: backpressure (a full ring makes `send`
 //! wait up to the send timeout, then fail with `BufferFull`), no history (a
 //! new reader starts at the head), wake-ups through the topic's doorbell on
-//! the sleepers board. A reader or writer that dies leaves its pid in the
-//! file; the next one to come checks it is gone and takes over. A new writer
+//! the sleepers board. A reader or writer that dies leaves its pid and start
+//! time in the file; the next one to come checks it is gone and takes over. A new writer
 //! discards what a dead one left unread, as iceoryx2 does when it removes a
 //! dead publisher's samples. One writer at a time: a second live publisher
 //! cannot reach the reader and its `send` fails saying so.
