@@ -383,6 +383,14 @@ impl<T: Message> IpcPub<T> {
         Ok(())
     }
 
+    /// After a delivery: rings the topic's doorbell if a receiver sleeps on
+    /// it. Spinning receivers find the message without it (sleepers.rs).
+    fn wake_sleepers(&self) {
+        if self.asleep.anyone_asleep() {
+            self.asleep.ring();
+        }
+    }
+
     /// Does the queue path have anyone to deliver to? Direct topics skip it when
     /// the lane's reader is the only one.
     fn queue_needed(&self) -> bool {
@@ -477,10 +485,7 @@ impl<T: Message> IpcPub<T> {
         };
         self.last_send.store(sleepers::mono_ns(), Ordering::Relaxed);
         // Ring even after a partial delivery: the others did get the message.
-        // Spinning receivers find the sample without the wake-up (sleepers.rs).
-        if self.asleep.anyone_asleep() {
-            self.asleep.ring();
-        }
+        self.wake_sleepers();
         match r {
             Ok(()) => Ok(()),
             Err(SendError::UnableToDeliver) => Err(BusError::BufferFull {
@@ -541,9 +546,7 @@ impl<T: Message> IpcPub<T> {
             self.queue_send(msg)
         } else {
             // Nobody to linger for (Drop): only the doorbell.
-            if self.asleep.anyone_asleep() {
-                self.asleep.ring();
-            }
+            self.wake_sleepers();
             Ok(())
         };
         lane.and(queue)

@@ -169,10 +169,6 @@ fn a_dropped_publisher_waits_only_for_unconnected_subscribers() {
     let a = Bus::iceoryx2_with(&robot, "test-linger-a", cfg(Duration::from_secs(60))).unwrap();
     let b = Bus::iceoryx2_with(&robot, "test-linger-b", cfg(Duration::from_secs(60))).unwrap();
     let sub = b.subscriber(QUEUED_GRANTS).unwrap();
-    let grant = |seq| Grant {
-        seq,
-        ..Default::default()
-    };
     // Connected: the subscriber received from the publisher.
     let p = a.publisher(QUEUED_GRANTS).unwrap();
     p.send(&grant(1)).unwrap();
@@ -643,6 +639,15 @@ fn grant(seq: u64) -> Grant {
     }
 }
 
+/// A bus as the observers have it (polled, not woken per message).
+fn observer_bus(robot: &str, node: &str, cfg: &BusConfig) -> Bus {
+    let cfg = BusConfig {
+        poll: Some(bus::OBSERVER_POLL),
+        ..cfg.clone()
+    };
+    Bus::iceoryx2_with(robot, node, cfg).unwrap()
+}
+
 /// A direct topic's woken reader in another process takes the lane, an
 /// observer keeps its queue and gets every message; the reader killed with a
 /// full lane does not block the publisher (it is found dead, not waited out),
@@ -656,15 +661,7 @@ fn a_direct_lane_outlives_a_killed_reader_and_observers_get_everything() {
     };
     let prefix = cfg.prefix.clone().unwrap();
     let bus = Bus::iceoryx2_with(&robot, "test-lane", cfg.clone()).unwrap();
-    let observer_bus = Bus::iceoryx2_with(
-        &robot,
-        "test-lane-observer",
-        BusConfig {
-            poll: Some(bus::OBSERVER_POLL),
-            ..cfg.clone()
-        },
-    )
-    .unwrap();
+    let observer_bus = observer_bus(&robot, "test-lane-observer", &cfg);
     let observer = observer_bus.subscriber(topics::CORE_GRANT).unwrap();
     assert!(!observer.is_direct(), "a poller reads a queue");
     let tx = bus.publisher(topics::CORE_GRANT).unwrap();
@@ -722,15 +719,7 @@ fn a_direct_topic_has_one_live_publisher_and_a_dead_ones_leftovers_go() {
     let cfg = config();
     let prefix = cfg.prefix.clone().unwrap();
     let bus = Bus::iceoryx2_with(&robot, "test-lane-pubs", cfg.clone()).unwrap();
-    let observer_bus = Bus::iceoryx2_with(
-        &robot,
-        "test-lane-pubs-observer",
-        BusConfig {
-            poll: Some(bus::OBSERVER_POLL),
-            ..cfg.clone()
-        },
-    )
-    .unwrap();
+    let observer_bus = observer_bus(&robot, "test-lane-pubs-observer", &cfg);
     let reader = bus.subscriber(topics::CORE_GRANT).unwrap();
     assert!(reader.is_direct());
     let observer = observer_bus.subscriber(topics::CORE_GRANT).unwrap();

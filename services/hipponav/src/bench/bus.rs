@@ -20,6 +20,7 @@ use serde::Serialize;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 #[derive(clap::Args)]
@@ -129,9 +130,8 @@ pub fn main(args: Args) -> anyhow::Result<()> {
     if args.samples == 0 {
         bail!("--samples must be at least 1");
     }
-    let own = std::env::var("HIPPONAV_BUS_PREFIX").map_or(true, |p| p.is_empty());
     let r = measure(args);
-    if own {
+    if DOMAIN.get().is_some_and(|d| d.own) {
         let _ = bus::remove_domain(domain());
     }
     r
@@ -353,14 +353,27 @@ fn config(spin: Duration) -> BusConfig {
 /// the end (its direct lanes and iceoryx2 files are per topic, and the
 /// topics are per run).
 fn domain() -> &'static str {
-    static D: std::sync::OnceLock<String> = std::sync::OnceLock::new();
-    D.get_or_init(|| {
-        std::env::var("HIPPONAV_BUS_PREFIX")
-            .ok()
-            .filter(|p| !p.is_empty())
-            .unwrap_or_else(|| bus::fresh_prefix("hnbenchbus"))
-    })
+    &DOMAIN
+        .get_or_init(|| match std::env::var("HIPPONAV_BUS_PREFIX") {
+            Ok(p) if !p.is_empty() => Domain {
+                prefix: p,
+                own: false,
+            },
+            _ => Domain {
+                prefix: bus::fresh_prefix("hnbenchbus"),
+                own: true,
+            },
+        })
+        .prefix
 }
+
+/// [`domain`]: the prefix, and whether the bench made it (and so removes it).
+struct Domain {
+    prefix: String,
+    own: bool,
+}
+
+static DOMAIN: std::sync::OnceLock<Domain> = std::sync::OnceLock::new();
 
 fn mode(spin: Duration) -> String {
     if spin.is_zero() {
@@ -392,7 +405,6 @@ fn bench_ipc(args: &Args, spin: Duration, lanes: Lanes) -> anyhow::Result<Figure
     if direct != rx.is_direct() {
         bail!("the pong subscriber did not get the direct lane");
     }
-    let stop = std::sync::atomic::AtomicBool::new(false);
     let observer = (lanes == Lanes::Observed)
         .then(|| -> anyhow::Result<_> {
             let obs = Bus::iceoryx2_with(
@@ -417,32 +429,39 @@ fn bench_ipc(args: &Args, spin: Duration, lanes: Lanes) -> anyhow::Result<Figure
     if !tx.wait_for_subscribers(1 + usize::from(observer.is_some()), TIMEOUT) {
         bail!("the echo process did not subscribe");
     }
-    let seen = std::sync::atomic::AtomicU64::new(0);
-    std::thread::scope(|s| -> anyhow::Result<Figures> {
-        if let Some((a, b)) = &observer {
-            s.spawn(|| -> Result<(), bus::BusError> {
-                let mut got = Vec::new();
-                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-                    bus::wait_any(&[a, b], bus::OBSERVER_POLL)?;
-                    got.clear();
-                    a.drain_into(&mut got)?;
-                    b.drain_into(&mut got)?;
-                    seen.fetch_add(got.len() as u64, std::sync::atomic::Ordering::Relaxed);
-                }
-                Ok(())
-            });
-        }
+    let stop = AtomicBool::new(false);
+    std::thread::scope(|s| {
+        let watcher = observer
+            .as_ref()
+            .map(|(a, b)| s.spawn(|| observe(a, b, &stop)));
         let r = ping_pong(args, &tx, &rx, &mut child, spin, lanes);
-        stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        let f = r?;
-        Ok(f)
-    })
-    .and_then(|f| {
-        if observer.is_some() && seen.load(std::sync::atomic::Ordering::Relaxed) == 0 {
-            bail!("the observer got nothing");
+        stop.store(true, Ordering::Relaxed);
+        if let Some(w) = watcher {
+            let seen = w
+                .join()
+                .map_err(|_| anyhow::anyhow!("the observer thread panicked"))??;
+            if seen == 0 {
+                bail!("the observer got nothing");
+            }
         }
-        Ok(f)
+        r
     })
+}
+
+/// An observer as a launch has them: drains both topics every poll period
+/// until `stop`; how many messages it got.
+fn observe(
+    a: &bus::Subscriber<Grant>,
+    b: &bus::Subscriber<Grant>,
+    stop: &AtomicBool,
+) -> Result<usize, bus::BusError> {
+    let (mut got, mut seen) = (Vec::new(), 0);
+    while !stop.load(Ordering::Relaxed) {
+        bus::wait_any(&[a, b], bus::OBSERVER_POLL)?;
+        got.clear();
+        seen += a.drain_into(&mut got)? + b.drain_into(&mut got)?;
+    }
+    Ok(seen)
 }
 
 fn ping_pong(
