@@ -77,6 +77,7 @@ pub struct Args {
 pub(crate) const DOMAIN_TAG: &str = "hn";
 
 pub fn main(args: Args) -> anyhow::Result<i32> {
+    let t_main = std::time::Instant::now();
     console::set_level(args.quiet, args.verbose as u8);
     let mut manifest = Manifest::load(&args.file).map_err(exit::permanent)?;
     for s in &args.set {
@@ -188,7 +189,10 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
         }
         Err(e) => console::warn(&format!("warning: not watching the status topic: {e:#}")),
     }
+    // Where the command's time goes beside the processes' own (launch.json wall_s).
+    let setup_us = t_main.elapsed().as_micros() as u64;
     let report = supervisor::run(&plan, opts)?;
+    let run_us = t_main.elapsed().as_micros() as u64 - setup_us;
     drop(held);
     let gone = |s: &str| matches!(s, "exited" | "failed" | "not-started");
     if fresh_domain && report.processes.iter().all(|p| gone(&p.state)) {
@@ -211,6 +215,12 @@ pub fn main(args: Args) -> anyhow::Result<i32> {
     }
     let verdict = verdict(&plan, &report);
     print_summary(&plan, &report, &report_path, &verdict);
+    tracing::debug!(
+        setup_us,
+        run_us,
+        end_us = t_main.elapsed().as_micros() as u64 - setup_us - run_us,
+        "launcher phases (manifest to first spawn, supervision, cleanup and summary)"
+    );
     Ok(verdict.exit_code())
 }
 

@@ -521,6 +521,7 @@ impl MapStore {
         let (final_map, _) =
             experiment::core::sweep(w.width, w.height, self.opts.decoder, &weights)?;
         let sweep_s = t.elapsed().as_secs_f64();
+        let t_read = std::time::Instant::now();
         // The map log as of the terminal checkpoint: what the planner learned and the
         // store acknowledged.
         let row = self.store.latest_checkpoint()?;
@@ -581,6 +582,8 @@ impl MapStore {
                     .map(|(x, y)| y as u32 * w.width + x as u32 + 1),
             )
             .collect();
+        let read_us = t_read.elapsed().as_micros() as u64;
+        let t_write = std::time::Instant::now();
         let files = experiment::outputs::write(
             &self.opts.out,
             &experiment::outputs::RunRecord {
@@ -621,9 +624,18 @@ impl MapStore {
                 }),
             },
         )?;
+        let write_us = t_write.elapsed().as_micros() as u64;
+        let t_rec = std::time::Instant::now();
         for f in &files {
             self.store.record_output(f, &self.opts.out.join(f))?;
         }
+        tracing::debug!(
+            sweep_us = (sweep_s * 1e6) as u64,
+            read_us,
+            write_us,
+            record_us = t_rec.elapsed().as_micros() as u64,
+            "outputs timed"
+        );
         Ok(Finished {
             final_map,
             files,
@@ -655,6 +667,36 @@ impl MapStore {
         }
         .map_err(be)?;
         Ok(())
+    }
+
+    /// Close the database, then the ports; the time each took (µs), for the log.
+    pub fn close(self) -> (u64, u64) {
+        let t = std::time::Instant::now();
+        let Self {
+            store,
+            updates,
+            checkpoints,
+            weights,
+            poses,
+            spikes,
+            replay,
+            ack,
+            status,
+            ..
+        } = self;
+        drop(store);
+        let db = t.elapsed().as_micros() as u64;
+        drop((
+            updates,
+            checkpoints,
+            weights,
+            poses,
+            spikes,
+            replay,
+            ack,
+            status,
+        ));
+        (db, t.elapsed().as_micros() as u64 - db)
     }
 
     pub fn run(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {

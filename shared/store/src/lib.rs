@@ -10,6 +10,10 @@
 //! Durability: WAL with `synchronous=NORMAL` survives a crash of any process (what
 //! the restart tests exercise); `Sync::Full` also survives power loss at the price of
 //! an fsync per commit.
+//!
+//! Files: the database is `<db>` with its `<db>-wal` (and `<db>-shm`), also after a
+//! clean close: the writer does not checkpoint on close (see [`Store::open`]). Copy
+//! all three, or fold the WAL in first (`sqlite3 map.db 'PRAGMA wal_checkpoint(TRUNCATE)'`).
 use protocol::{Checkpoint, MapUpdate, Pose, WeightChunk};
 use rusqlite::{params, Connection, OpenFlags, OptionalExtension};
 use std::path::{Path, PathBuf};
@@ -157,6 +161,17 @@ impl Store {
         conn.busy_timeout(std::time::Duration::from_secs(5))
             .map_err(sql)?;
         conn.execute_batch(SCHEMA).map_err(sql)?;
+        // Closing does not fold the WAL into the main file. That checkpoint
+        // (fsync the WAL, copy its pages, fsync the file, unlink the WAL) took
+        // 4-19 ms at the end of every launch, behind the outputs just written;
+        // every later open (a restart, a reader, sqlite3) reads the WAL and folds
+        // it in anyway. Durability is the same: the WAL is what a commit makes
+        // durable, in either Sync mode.
+        conn.set_db_config(
+            rusqlite::config::DbConfig::SQLITE_DBCONFIG_NO_CKPT_ON_CLOSE,
+            true,
+        )
+        .map_err(sql)?;
         Ok(Store {
             conn,
             path: path.to_path_buf(),

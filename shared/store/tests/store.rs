@@ -40,6 +40,37 @@ fn updates_dedup_by_seq_and_survive_reopen() {
     assert_eq!(map.iter().filter(|&&x| x != 0).count(), 3);
 }
 
+/// A clean close leaves the last commits in the WAL (no checkpoint on close: it
+/// cost milliseconds of fsyncs at every launch's end), and whoever opens the
+/// database next reads them: a read-only open, a plain SQLite connection, the
+/// writer again.
+#[test]
+fn a_closed_store_keeps_its_wal_and_every_opener_reads_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("map.db");
+    {
+        let mut s = Store::open(&db, Sync::Normal).unwrap();
+        s.bind_world("w", 6, 6).unwrap();
+        for i in 1..=40u64 {
+            s.apply_update(&upd(i, (i % 36) as u32 + 1, 5)).unwrap();
+        }
+    }
+    let wal = dir.path().join("map.db-wal");
+    let len = std::fs::metadata(&wal).map(|m| m.len()).unwrap_or(0);
+    assert!(len > 0, "the WAL was folded in and removed on close");
+    let ro = Store::open_read_only(&db).unwrap().unwrap();
+    assert_eq!(ro.update_count().unwrap(), 40);
+    drop(ro);
+    let c = rusqlite::Connection::open(&db).unwrap();
+    let n: i64 = c
+        .query_row("SELECT count(*) FROM updates", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!(n, 40);
+    drop(c);
+    let s = Store::open(&db, Sync::Normal).unwrap();
+    assert_eq!(s.max_update_seq().unwrap(), 40);
+}
+
 #[test]
 fn checkpoints_and_read_only_open() {
     let dir = tempfile::tempdir().unwrap();

@@ -510,6 +510,10 @@ fn bench_setup() -> anyhow::Result<Vec<(String, f64, f64)>> {
         "publisher, new topic (creates its service)",
         "subscriber, same topic (opens its service)",
         "publisher, existing topic, second node",
+        "drop: subscriber (connected to 2 publishers)",
+        "drop: publisher (its subscriber connected)",
+        "drop: the last publisher (removes the service)",
+        "drop: bus node",
     ]
     .iter()
     .map(|w| (w.to_string(), Vec::new()))
@@ -537,7 +541,24 @@ fn bench_setup() -> anyhow::Result<Vec<(String, f64, f64)>> {
         let t = Instant::now();
         let p2 = b.publisher_named::<Grant>(&topic)?;
         rows[4].1.push(t.elapsed());
-        drop((p2, s, p));
+        // Connected: the subscriber has received from both publishers, as at the
+        // end of a run.
+        p.send(&Grant::default())?;
+        p2.send(&Grant::default())?;
+        while s.try_recv()?.is_some() {}
+        let t = Instant::now();
+        drop(s);
+        rows[5].1.push(t.elapsed());
+        let t = Instant::now();
+        drop(p2);
+        rows[6].1.push(t.elapsed());
+        let t = Instant::now();
+        drop(p);
+        rows[7].1.push(t.elapsed());
+        let t = Instant::now();
+        drop(a);
+        rows[8].1.push(t.elapsed());
+        drop(b);
     }
     // Its own domain: leave nothing behind (leftovers slow every later node).
     let _ = bus::remove_domain(&prefix);
