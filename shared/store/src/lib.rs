@@ -168,8 +168,10 @@ impl Store {
         // (fsync the WAL, copy its pages, fsync the file, unlink the WAL) took
         // 4-19 ms at the end of every launch, behind the outputs just written;
         // every later open (a restart, a reader, sqlite3) reads the WAL and folds
-        // it in anyway. Durability is the same: the WAL is what a commit makes
-        // durable, in either Sync mode.
+        // it in anyway. A crash of any process loses nothing; a power loss may
+        // take what `synchronous=NORMAL` allows anyway, the commits since the
+        // last checkpoint until the OS writes them back (`Sync::Full` fsyncs
+        // every commit).
         conn.set_db_config(
             rusqlite::config::DbConfig::SQLITE_DBCONFIG_NO_CKPT_ON_CLOSE,
             true,
