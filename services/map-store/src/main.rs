@@ -164,7 +164,9 @@ fn run(a: Args, svc: &mut Service) -> anyhow::Result<i32> {
     let mut ms = MapStore::open(&bus, store, world, opts)?;
     tracing::debug!(us = t.elapsed().as_micros() as u64, "topics opened");
     ms.run(&svc.stop())?;
-    let (db_us, ports_us) = ms.close();
+    let t = std::time::Instant::now();
+    let db_us = ms.close();
+    let ports_us = t.elapsed().as_micros() as u64 - db_us;
     tracing::debug!(db_us, ports_us, "closed");
     Ok(runtime::exit::OK)
 }

@@ -669,34 +669,12 @@ impl MapStore {
         Ok(())
     }
 
-    /// Close the database, then the ports; the time each took (µs), for the log.
-    pub fn close(self) -> (u64, u64) {
+    /// Close the database, then (on return) the ports; the µs the database took.
+    pub fn close(self) -> u64 {
+        let Self { store, .. } = self;
         let t = std::time::Instant::now();
-        let Self {
-            store,
-            updates,
-            checkpoints,
-            weights,
-            poses,
-            spikes,
-            replay,
-            ack,
-            status,
-            ..
-        } = self;
         drop(store);
-        let db = t.elapsed().as_micros() as u64;
-        drop((
-            updates,
-            checkpoints,
-            weights,
-            poses,
-            spikes,
-            replay,
-            ack,
-            status,
-        ));
-        (db, t.elapsed().as_micros() as u64 - db)
+        t.elapsed().as_micros() as u64
     }
 
     pub fn run(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
