@@ -511,7 +511,7 @@ fn bench_setup() -> anyhow::Result<Vec<(String, f64, f64)>> {
         "subscriber, same topic (opens its service)",
         "publisher, existing topic, second node",
         "drop: subscriber (connected to 2 publishers)",
-        "drop: publisher (its subscriber connected)",
+        "drop: publisher (its subscriber dropped before)",
         "drop: the last publisher (removes the service)",
         "drop: bus node",
     ]
@@ -523,41 +523,32 @@ fn bench_setup() -> anyhow::Result<Vec<(String, f64, f64)>> {
         prefix: Some(prefix.clone()),
         ..BusConfig::default()
     };
+    // Runs `f`, adding its time to row `k`.
+    fn timed<R>(rows: &mut [(String, Vec<Duration>)], k: usize, f: impl FnOnce() -> R) -> R {
+        let t = Instant::now();
+        let r = f();
+        rows[k].1.push(t.elapsed());
+        r
+    }
     for i in 0..N {
-        let t = Instant::now();
-        Command::new("true").status().context("running `true`")?;
-        rows[0].1.push(t.elapsed());
-        let t = Instant::now();
-        let a = Bus::iceoryx2_with("setup", &format!("setup-a{i}"), cfg.clone())?;
-        rows[1].1.push(t.elapsed());
+        timed(&mut rows, 0, || Command::new("true").status()).context("running `true`")?;
+        let a = timed(&mut rows, 1, || {
+            Bus::iceoryx2_with("setup", &format!("setup-a{i}"), cfg.clone())
+        })?;
         let topic = format!("hipponav/setup/bench/t{i}");
-        let t = Instant::now();
-        let p = a.publisher_named::<Grant>(&topic)?;
-        rows[2].1.push(t.elapsed());
+        let p = timed(&mut rows, 2, || a.publisher_named::<Grant>(&topic))?;
         let b = Bus::iceoryx2_with("setup", &format!("setup-b{i}"), cfg.clone())?;
-        let t = Instant::now();
-        let s = b.subscriber_named::<Grant>(&topic)?;
-        rows[3].1.push(t.elapsed());
-        let t = Instant::now();
-        let p2 = b.publisher_named::<Grant>(&topic)?;
-        rows[4].1.push(t.elapsed());
+        let s = timed(&mut rows, 3, || b.subscriber_named::<Grant>(&topic))?;
+        let p2 = timed(&mut rows, 4, || b.publisher_named::<Grant>(&topic))?;
         // Connected: the subscriber has received from both publishers, as at the
         // end of a run.
         p.send(&Grant::default())?;
         p2.send(&Grant::default())?;
         while s.try_recv()?.is_some() {}
-        let t = Instant::now();
-        drop(s);
-        rows[5].1.push(t.elapsed());
-        let t = Instant::now();
-        drop(p2);
-        rows[6].1.push(t.elapsed());
-        let t = Instant::now();
-        drop(p);
-        rows[7].1.push(t.elapsed());
-        let t = Instant::now();
-        drop(a);
-        rows[8].1.push(t.elapsed());
+        timed(&mut rows, 5, || drop(s));
+        timed(&mut rows, 6, || drop(p2));
+        timed(&mut rows, 7, || drop(p));
+        timed(&mut rows, 8, || drop(a));
         drop(b);
     }
     // Its own domain: leave nothing behind (leftovers slow every later node).
