@@ -473,3 +473,93 @@ fn relaunch_into_the_same_out_dir_is_a_fresh_run() {
     assert_eq!(prev, 1, "the first run's database was not kept aside");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// `HIPPONAV_BUS_TRACE`: every process of a launch writes its bus events, the
+/// outputs stay those of the untraced run, and `hipponav bench trace --from`
+/// pairs each grant, Reached and robot command with its receive.
+#[test]
+fn a_traced_launch_pairs_every_hand_over_and_changes_no_output() {
+    let tag = "trace";
+    let out = keep_dir(tag);
+    let traces = out.join("traces");
+    let mut cmd = Command::new(bin("hipponav"));
+    cmd.args(["launch", MANIFEST, "--out"])
+        .arg(&out)
+        .args(["--set", "process.zenoh-bridge.disabled=true"])
+        .current_dir(repo())
+        .env("HIPPONAV_BUS_PREFIX", bus_prefix(tag))
+        .env("HIPPONAV_BUS_TRACE", &traces)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let o = wait_output(cmd.spawn().unwrap(), LIMIT);
+    assert!(
+        o.status.success(),
+        "traced launch failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for f in nav::output::RESULT_FILES {
+        same_file(inproc(), &out, f);
+    }
+    let mut nodes: Vec<String> = std::fs::read_dir(&traces)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter_map(|n| {
+            n.strip_suffix(".bustrace")
+                .map(|s| s.rsplit_once('-').unwrap().0.to_string())
+        })
+        .collect();
+    nodes.sort();
+    for p in [
+        "global-planner",
+        "spiking-core",
+        "robot-sim",
+        "map-store",
+        "viewer",
+    ] {
+        assert!(nodes.iter().any(|n| n == p), "no trace of {p}: {nodes:?}");
+    }
+    let json = out.join("trace.json");
+    let st = Command::new(bin("hipponav"))
+        .args(["bench", "trace", "--from"])
+        .arg(&traces)
+        .arg("--json")
+        .arg(&json)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let doc = read_json(&json);
+    let p = read_json(&out.join("planner_summary.json"));
+    let hop = |topic: &str, from: &str, to: &str| -> u64 {
+        doc["rows"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|r| r["topic"] == topic && r["from"] == from && r["to"] == to)
+            .map(|r| {
+                assert!(r["p50_us"].as_f64().unwrap() > 0.0, "{r}");
+                r["messages"].as_u64().unwrap()
+            })
+            .sum()
+    };
+    // Every grant (the final ones too) received by the core, every Reached by the planner.
+    let grants = p["grants"].as_u64().unwrap();
+    assert!(grants > 0);
+    assert_eq!(
+        hop("core/grant", "global-planner", "spiking-core"),
+        grants,
+        "{doc:#}"
+    );
+    assert_eq!(
+        hop("core/reached", "spiking-core", "global-planner"),
+        grants,
+        "{doc:#}"
+    );
+    assert_eq!(
+        hop("robot/cmd", "global-planner", "robot-sim"),
+        p["robot_requests"].as_u64().unwrap(),
+        "{doc:#}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -26,7 +26,7 @@ use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
 use iceoryx2::service::port_factory::publish_subscribe as ps;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -46,6 +46,9 @@ impl IpcNode {
     pub(crate) fn new(node_name: &str, cfg: &BusConfig) -> Result<Self, BusError> {
         // Logging of iceoryx2 itself: warnings and errors only unless IOX2_LOG_LEVEL says otherwise.
         set_log_level_from_env_or(LogLevel::Warn);
+        if cfg.poll.is_some() {
+            OBSERVER.store(true, Ordering::Relaxed);
+        }
         let name = NodeName::new(node_name).map_err(|e| BusError::InvalidName {
             name: node_name.to_string(),
             detail: format!("not a valid iceoryx2 node name: {e:?}"),
@@ -663,6 +666,9 @@ impl<T: Message> IpcSub<T> {
     /// The next message, handed to `f` where it lies; `f` is left in place
     /// when there is none.
     fn take<R, F: FnOnce(&T) -> R>(&self, f: &mut Option<F>) -> Result<Option<R>, BusError> {
+        if OBSERVER.load(Ordering::Relaxed) {
+            courtesy_yield();
+        }
         match &self.source {
             Source::Lane(lane, _) => Ok(lane.pop_with(f)),
             Source::Queue(sub, _) => match self.connecting(|| sub.receive()) {
@@ -830,7 +836,10 @@ pub(crate) static DIRECT_READERS: AtomicU64 = AtomicU64::new(0);
 /// returns at once if data arrived meanwhile.
 fn sleep_on(subs: &[&dyn IpcPending], timeout: Duration) -> Result<Woke, BusError> {
     let t = Instant::now();
+    crate::trace::mark(b'z');
     let r = sleep_on_inner(subs, timeout);
+    crate::trace::mark(b'Z');
+    RESTED.with(|r| r.set(Some(Instant::now())));
     SLEEPS.fetch_add(1, Ordering::Relaxed);
     SLEEP_NS.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
     r
@@ -962,6 +971,35 @@ impl Spinner {
         true
     }
 }
+
+/// This process polls all its subscribers (an observer: `BusConfig::poll`).
+static OBSERVER: AtomicBool = AtomicBool::new(false);
+pub(crate) static COURTESY_YIELDS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    /// When this thread last slept or yielded (pollers: [`courtesy_yield`]).
+    static RESTED: std::cell::Cell<Option<Instant>> = const { std::cell::Cell::new(None) };
+}
+
+/// A poller (an observer, at SCHED_IDLE in a launch) working through a backlog
+/// yields every [`OBSERVER_BURST`]: a loop process spinning on the same CPU
+/// (hybrid waits yield) otherwise gets the CPU back only at the next scheduler
+/// tick, up to 4 ms on a 250 Hz kernel (docs/NOTES.md "Fourteenth round").
+fn courtesy_yield() {
+    let now = Instant::now();
+    RESTED.with(|r| match r.get() {
+        Some(t) if now.duration_since(t) < OBSERVER_BURST => {}
+        Some(_) => {
+            std::thread::yield_now();
+            COURTESY_YIELDS.fetch_add(1, Ordering::Relaxed);
+            r.set(Some(Instant::now()));
+        }
+        None => r.set(Some(now)),
+    });
+}
+
+/// The longest stretch a poller works through messages without yielding.
+const OBSERVER_BURST: Duration = Duration::from_micros(50);
 
 /// How long a hybrid wait polls without yielding the CPU.
 const PURE_SPIN: Duration = Duration::from_micros(5);

@@ -116,14 +116,16 @@ use std::time::{Duration, Instant};
 
 /// This process's blocking receives on iceoryx2 so far: how many found their
 /// message while spinning, how many slept in the kernel, and the time slept;
-/// and how many of its subscribers took a direct lane. What a hybrid wait's
-/// spin budget buys, measured (the planner and the core report it).
+/// and how many of its subscribers took a direct lane; for an observer, how
+/// often it gave way to the loop processes ([`BusConfig::poll`]). What a hybrid
+/// wait's spin budget buys, measured (the planner and the core report it).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct WaitStats {
     pub spin_hits: u64,
     pub sleeps: u64,
     pub slept_us: u64,
     pub direct_readers: u64,
+    pub courtesy_yields: u64,
 }
 
 pub fn wait_stats() -> WaitStats {
@@ -133,6 +135,7 @@ pub fn wait_stats() -> WaitStats {
         sleeps: ipc::SLEEPS.load(Relaxed),
         slept_us: ipc::SLEEP_NS.load(Relaxed) / 1000,
         direct_readers: ipc::DIRECT_READERS.load(Relaxed),
+        courtesy_yields: ipc::COURTESY_YIELDS.load(Relaxed),
     }
 }
 
@@ -145,6 +148,7 @@ mod lane;
 mod mem;
 pub mod shm;
 mod sleepers;
+pub mod trace;
 pub mod zenoh;
 
 pub use mem::MemHub;
@@ -255,6 +259,10 @@ pub struct BusConfig {
     /// publisher then pays no wake-up syscall for this receiver and its process is
     /// not scheduled once per message; the price is up to this much latency.
     /// Set for map-store, viewer, recorder and bridges (`Service::observer_bus`).
+    /// Such a process also gives way while it works through a backlog: every
+    /// 50 µs a receive yields the CPU, so a loop process spinning beside it (at
+    /// SCHED_IDLE in a launch, the observer runs only when picked) gets it back
+    /// at once instead of at the next scheduler tick.
     pub poll: Option<Duration>,
     /// Whether a woken subscriber of a direct topic takes its lane
     /// ([`Bus::publisher_as`], lane.rs in this crate). Publishers always serve a
@@ -374,6 +382,7 @@ impl Bus {
     pub fn iceoryx2_with(robot: &str, node_name: &str, config: BusConfig) -> Result<Bus, BusError> {
         protocol::validate_robot_id(robot).map_err(BusError::InvalidRobotId)?;
         let node = ipc::IpcNode::new(node_name, &config)?;
+        trace::set_node(node_name);
         Ok(Bus {
             robot: robot.to_string(),
             config,
@@ -464,6 +473,7 @@ impl Bus {
         };
         Ok(Publisher {
             topic: name.to_string(),
+            tap: trace::Tap::new(name),
             inner,
         })
     }
@@ -483,8 +493,11 @@ impl Bus {
                 SubInner::Mem(mem::MemSub::new(h, name, self.config.buffer_for::<T>())?)
             }
         };
+        let tap = trace::Tap::new(name);
+        tap.stamp(b'C');
         Ok(Subscriber {
             topic: name.to_string(),
+            tap,
             inner,
         })
     }
@@ -508,6 +521,7 @@ enum PubInner<T: Message> {
 /// Sends messages of type `T` on one topic.
 pub struct Publisher<T: Message> {
     topic: String,
+    tap: trace::Tap,
     inner: PubInner<T>,
 }
 
@@ -532,6 +546,7 @@ impl<T: Message> Publisher<T> {
     /// Copies `msg` into a loaned shared-memory sample and delivers it to every
     /// subscriber (blocking while one's queue is full, see the crate docs).
     pub fn send(&self, msg: &T) -> Result<(), BusError> {
+        self.tap.stamp(b'S');
         match &self.inner {
             PubInner::Ipc(p) => p.send(msg),
             PubInner::Mem(p) => p.send(msg),
@@ -553,6 +568,7 @@ impl<T: Message> Publisher<T> {
     where
         T: Default,
     {
+        self.tap.stamp(b'S');
         match &self.inner {
             PubInner::Ipc(p) => p.send_in_place(f),
             PubInner::Mem(p) => {
@@ -597,6 +613,7 @@ enum SubInner<T: Message> {
 /// Receives messages of type `T` from one topic.
 pub struct Subscriber<T: Message> {
     topic: String,
+    tap: trace::Tap,
     inner: SubInner<T>,
 }
 
@@ -632,10 +649,19 @@ impl<T: Message> Subscriber<T> {
     /// Like [`try_recv`](Self::try_recv) but looks at the message where it lies
     /// (shared memory) instead of copying it out.
     pub fn try_recv_with<R>(&self, f: impl FnOnce(&T) -> R) -> Result<Option<R>, BusError> {
-        match &self.inner {
+        let r = match &self.inner {
             SubInner::Ipc(s) => s.try_recv_with(f),
             SubInner::Mem(s) => Ok(s.try_recv()?.map(|m| f(&m))),
+        };
+        self.taken(r)
+    }
+
+    #[inline]
+    fn taken<R>(&self, r: Result<Option<R>, BusError>) -> Result<Option<R>, BusError> {
+        if let Ok(Some(_)) = &r {
+            self.tap.stamp(b'R');
         }
+        r
     }
 
     pub fn recv_timeout_with<R>(
@@ -643,10 +669,12 @@ impl<T: Message> Subscriber<T> {
         d: Duration,
         f: impl FnOnce(&T) -> R,
     ) -> Result<Option<R>, BusError> {
-        match &self.inner {
+        self.tap.stamp(b'w');
+        let r = match &self.inner {
             SubInner::Ipc(s) => s.recv_timeout_with(d, f),
             SubInner::Mem(s) => Ok(s.recv_timeout(d)?.map(|m| f(&m))),
-        }
+        };
+        self.taken(r)
     }
 
     /// Appends every message waiting now to `out`; returns how many.
@@ -849,6 +877,13 @@ pub fn precise_timeouts() {
 /// Does not consume anything: follow with `try_recv` on each. All subscribers
 /// must belong to the same backend (and the same [`MemHub`]).
 pub fn wait_any(subs: &[&dyn Waitable], timeout: Duration) -> Result<bool, BusError> {
+    trace::mark(b'w');
+    let r = wait_any_of(subs, timeout);
+    trace::mark(b'e');
+    r
+}
+
+fn wait_any_of(subs: &[&dyn Waitable], timeout: Duration) -> Result<bool, BusError> {
     let mut ipcs = Vec::new();
     let mut mems = Vec::new();
     for s in subs {

@@ -80,8 +80,29 @@ fn child() {
     if role == "holder" {
         cfg.max_publishers = 1;
     }
+    if role == "observer" {
+        cfg.poll = Some(Duration::from_millis(2));
+    }
     let bus = Bus::iceoryx2_with(&robot, &format!("child-{role}"), cfg).unwrap();
     match role.as_str() {
+        // Works through 100 queued batches, 20 µs of CPU each, and prints how
+        // often it yielded: an observer (polling bus) gives way, a loop process not.
+        "observer" | "worker" => {
+            let spikes = bus.subscriber(topics::CORE_SPIKES).unwrap();
+            println!("READY");
+            let mut got = 0;
+            while got < 100 {
+                if spikes.recv_timeout(LONG).unwrap().is_none() {
+                    panic!("no spikes");
+                }
+                got += 1;
+                let t = std::time::Instant::now();
+                while t.elapsed() < Duration::from_micros(20) {
+                    std::hint::spin_loop();
+                }
+            }
+            println!("YIELDS {}", bus::wait_stats().courtesy_yields);
+        }
         // Lockstep core stand-in: per grant, 3 spike batches then Reached.
         "echo" => {
             let grants = bus.subscriber(topics::CORE_GRANT).unwrap();
@@ -760,4 +781,41 @@ fn a_direct_topic_has_one_live_publisher_and_a_dead_ones_leftovers_go() {
         "the dead writer's 3 are gone"
     );
     assert_eq!(reader.try_recv().unwrap(), None);
+}
+
+/// An observer working through a backlog yields every 50 µs (a loop process
+/// spinning on its CPU gets it back at once, not at the next scheduler tick); a
+/// process of the loop, on a bus without polling, never does.
+#[test]
+fn an_observer_gives_way_while_it_works_through_a_backlog() {
+    let prefix = format!("hnbusyield{}_", std::process::id());
+    for (role, yields) in [("observer", true), ("worker", false)] {
+        let robot = unique_robot(&role[..2]);
+        let cfg = BusConfig {
+            prefix: Some(prefix.clone()),
+            ..BusConfig::default()
+        };
+        let bus = Bus::iceoryx2_with(&robot, "backlog", cfg).unwrap();
+        let tx = bus.publisher(topics::CORE_SPIKES).unwrap();
+        let (mut child, mut out) = spawn_child(role, &robot, &prefix);
+        for t in 0..100u64 {
+            tx.send(&SpikeBatch::new(t, Population::Ol)).unwrap();
+        }
+        let mut line = String::new();
+        let n = loop {
+            line.clear();
+            assert!(out.read_line(&mut line).unwrap() > 0, "{role} exited early");
+            if let Some(v) = line.trim_end().rsplit_once("YIELDS ") {
+                break v.1.parse::<u64>().unwrap();
+            }
+        };
+        assert!(child.wait().unwrap().success());
+        // 100 × 20 µs of work: about 40 stretches of 50 µs.
+        if yields {
+            assert!(n >= 20, "the observer yielded {n} times");
+        } else {
+            assert_eq!(n, 0, "a loop process yielded");
+        }
+    }
+    let _ = bus::remove_domain(&prefix);
 }

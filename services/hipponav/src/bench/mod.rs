@@ -8,6 +8,7 @@ mod core;
 mod crash;
 mod floor;
 mod run;
+mod trace;
 mod wave;
 
 #[derive(clap::Args)]
@@ -33,6 +34,9 @@ enum Which {
     /// The spiking wavefront planner's cost per plan (ticks, wall time) on 16×16,
     /// 64×64, 256×256.
     Wave(wave::Args),
+    /// Where a launch's hand-overs go: every message's send → receive latency per
+    /// topic, by what the receiver was doing (asleep, waiting, busy) and CPU.
+    Trace(trace::Args),
 }
 
 pub fn main(args: Args) -> anyhow::Result<()> {
@@ -43,5 +47,6 @@ pub fn main(args: Args) -> anyhow::Result<()> {
         Which::Crash(a) => crash::crash(a),
         Which::Realtime(a) => crash::realtime(a),
         Which::Wave(a) => wave::main(a),
+        Which::Trace(a) => trace::main(a),
     }
 }
