@@ -502,28 +502,18 @@ mod tests {
     #[test]
     fn bad_lines_are_named_by_file_and_line() {
         let d = tempfile::tempdir().unwrap();
-        let p = write(d.path(), "a.bustrace", "something else\n");
-        let e = read_file(&p).unwrap_err();
-        assert!(e.contains("a.bustrace:1") && e.contains(MAGIC), "{e}");
-        let p = write(
-            d.path(),
-            "b.bustrace",
-            &format!("{MAGIC}\nprocess p 1\ntopic 0 t\n10 X 0 1 0\n"),
-        );
-        let e = read_file(&p).unwrap_err();
-        assert!(
-            e.contains("b.bustrace:4") && e.contains("a kind among"),
-            "{e}"
-        );
-        let p = write(
-            d.path(),
-            "c.bustrace",
-            &format!("{MAGIC}\nprocess p 1\ntopic 0 t\n10 S 3 1 0\n"),
-        );
-        let e = read_file(&p).unwrap_err();
-        assert!(
-            e.contains("c.bustrace:4") && e.contains("topic index"),
-            "{e}"
-        );
+        let body = |last: &str| format!("{MAGIC}\nprocess p 1\ntopic 0 t\n{last}\n");
+        for (name, text, at, what) in [
+            ("a", "something else\n".to_string(), 1, MAGIC),
+            ("b", body("10 X 0 1 0"), 4, "a kind among"),
+            ("c", body("10 S 3 1 0"), 4, "topic index"),
+        ] {
+            let p = write(d.path(), &format!("{name}.bustrace"), &text);
+            let e = read_file(&p).unwrap_err();
+            assert!(
+                e.contains(&format!("{name}.bustrace:{at}")) && e.contains(what),
+                "{e}"
+            );
+        }
     }
 }

@@ -177,10 +177,7 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
-fn read_json(p: &Path) -> anyhow::Result<serde_json::Value> {
-    let t = std::fs::read_to_string(p).with_context(|| p.display().to_string())?;
-    Ok(serde_json::from_str(&t)?)
-}
+use super::read_json;
 
 pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
     use std::fmt::Write;

@@ -39,6 +39,13 @@ enum Which {
     Trace(trace::Args),
 }
 
+/// A JSON file a run wrote; errors name the file and whether reading or parsing failed.
+fn read_json(p: &std::path::Path) -> anyhow::Result<serde_json::Value> {
+    use anyhow::Context;
+    let t = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    serde_json::from_str(&t).with_context(|| format!("parsing {}", p.display()))
+}
+
 pub fn main(args: Args) -> anyhow::Result<()> {
     match args.which {
         Which::Core(a) => core::main(a),

@@ -119,9 +119,7 @@ fn in_process_fresh(world: &std::path::Path, compact: bool, i: u32) -> anyhow::R
         world.display()
     );
     let p = out.join("summary.json");
-    let t = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&t).with_context(|| format!("parsing {}", p.display()))?;
+    let v = super::read_json(&p)?;
     let _ = std::fs::remove_dir_all(&out);
     v["wall_s"]
         .as_f64()
@@ -259,11 +257,7 @@ fn launch_once(m: &std::path::Path, i: u32, record: bool) -> anyhow::Result<Laun
         "launch {} failed ({st}); run it by hand to see why",
         m.display()
     );
-    let read = |f: &str| -> anyhow::Result<serde_json::Value> {
-        let p = out.join(f);
-        let t = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-        serde_json::from_str(&t).with_context(|| format!("parsing {}", p.display()))
-    };
+    let read = |f: &str| super::read_json(&out.join(f));
     let launch = read("launch.json")?;
     let planner = read("planner_summary.json")?;
     let run = LaunchRun {

@@ -86,10 +86,7 @@ fn launch_traced(manifest: &std::path::Path, dir: &std::path::Path) -> anyhow::R
         "launch {} failed ({st}); run it by hand to see why",
         manifest.display()
     );
-    let p = out.join("planner_summary.json");
-    let t = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&t).with_context(|| format!("parsing {}", p.display()))?;
+    let v = super::read_json(&out.join("planner_summary.json"))?;
     Ok(v["phases"]["loop_s"].as_f64().unwrap_or(f64::NAN))
 }
 
