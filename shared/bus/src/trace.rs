@@ -123,10 +123,16 @@ fn record(topic: u16, kind: u8) {
         tv_sec: 0,
         tv_nsec: 0,
     };
-    // SAFETY: plain syscalls (vDSO) writing into locals.
-    let (tid, cpu) = unsafe {
+    thread_local! {
+        // gettid is a real syscall: once per thread.
+        // SAFETY: gettid has no preconditions.
+        static TID: u32 = unsafe { libc::gettid() } as u32;
+    }
+    let tid = TID.with(|t| *t);
+    // SAFETY: vDSO calls writing into a local.
+    let cpu = unsafe {
         libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts);
-        (libc::gettid() as u32, libc::sched_getcpu())
+        libc::sched_getcpu()
     };
     let rec = Rec {
         t_ns: ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64,
@@ -380,6 +386,17 @@ pub fn hops(files: &[TraceFile]) -> Vec<Hop> {
             }
         }
     }
+    // Each file's events per thread, for what a receiving thread was doing.
+    let by_thread: Vec<BTreeMap<u32, Vec<Event>>> = files
+        .iter()
+        .map(|f| {
+            let mut m: BTreeMap<u32, Vec<Event>> = BTreeMap::new();
+            for e in &f.events {
+                m.entry(e.tid).or_default().push(*e);
+            }
+            m
+        })
+        .collect();
     let mut out = Vec::new();
     for (topic, pubs) in publishers {
         let [pi] = pubs[..] else { continue };
@@ -402,10 +419,7 @@ pub fn hops(files: &[TraceFile]) -> Vec<Hop> {
             };
             let recvs: Vec<&Event> = of_topic(b'R').collect();
             let after: Vec<&&Event> = sends.iter().filter(|s| s.t_ns >= created).collect();
-            let mut threads: BTreeMap<u32, Vec<Event>> = BTreeMap::new();
-            for e in &rf.events {
-                threads.entry(e.tid).or_default().push(*e);
-            }
+            let threads = &by_thread[ri];
             let mut latencies: BTreeMap<(Receiver, bool), Vec<u64>> = BTreeMap::new();
             let matched = after.len().min(recvs.len());
             for (s, r) in after.iter().zip(&recvs) {

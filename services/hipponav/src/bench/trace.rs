@@ -122,6 +122,14 @@ pub fn main(a: Args) -> anyhow::Result<()> {
             println!("traces and outputs kept in {}", root.display());
         }
     }
+    for f in sets.iter().flatten().filter(|f| f.dropped > 0) {
+        println!(
+            "warning: {} kept only the first {} events ({} more not recorded): its later hops are missing",
+            f.path.display(),
+            trace::MAX_RECORDS,
+            f.dropped
+        );
+    }
     let runs = sets.len().max(1) as f64;
     type Key = (String, String, String, Receiver, bool);
     let mut pooled: BTreeMap<Key, Vec<u64>> = BTreeMap::new();
