@@ -19,7 +19,8 @@
 //! by SIGKILL writes nothing). Without the variable each stamp is one load and a
 //! branch. Everything lives in memory until exit, at most [`MAX_RECORDS`] per
 //! process (later events are counted, not kept), so tracing changes the timing a
-//! little (≈ 30 ns per event) and not at all the outputs.
+//! little (30–50 ns per event, measured with `hipponav bench bus`) and not at
+//! all the outputs.
 use std::sync::{Mutex, OnceLock};
 
 /// Records kept per process (32 MiB).
