@@ -39,6 +39,43 @@ enum Which {
     Trace(trace::Args),
 }
 
+/// `hipponav launch MANIFEST --out OUT` as a benchmark runs it: the Zenoh bridge
+/// off, its own bus domain `prefix` (removed afterwards), logs at warn and no
+/// output; `more` adds arguments or environment. Fails if the launch did; returns
+/// how long the command took.
+fn quiet_launch(
+    manifest: &std::path::Path,
+    out: &std::path::Path,
+    prefix: &str,
+    more: impl FnOnce(&mut std::process::Command),
+) -> anyhow::Result<std::time::Duration> {
+    use anyhow::Context;
+    let exe = std::env::current_exe().context("locating the hipponav executable")?;
+    let mut cmd = std::process::Command::new(&exe);
+    cmd.arg("launch")
+        .arg(manifest)
+        .arg("--out")
+        .arg(out)
+        .args(["--set", "process.zenoh-bridge.disabled=true"])
+        .env("HIPPONAV_BUS_PREFIX", prefix)
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+    more(&mut cmd);
+    let t0 = std::time::Instant::now();
+    let st = cmd
+        .status()
+        .with_context(|| format!("running {} launch {}", exe.display(), manifest.display()))?;
+    let took = t0.elapsed();
+    let _ = ::bus::remove_domain(prefix);
+    anyhow::ensure!(
+        st.success(),
+        "launch {} failed ({st}); run it by hand to see why",
+        manifest.display()
+    );
+    Ok(took)
+}
+
 /// A JSON file a run wrote; errors name the file and whether reading or parsing failed.
 fn read_json(p: &std::path::Path) -> anyhow::Result<serde_json::Value> {
     use anyhow::Context;

@@ -222,7 +222,6 @@ struct LaunchRun {
 /// process start-up, network build in the core and the final sweep in the map-store.
 fn launch_once(m: &std::path::Path, i: u32, record: bool) -> anyhow::Result<LaunchRun> {
     use anyhow::Context;
-    let exe = std::env::current_exe().context("locating the hipponav executable")?;
     let out = std::env::temp_dir().join(format!("hipponav-bench-run-{}-{i}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     // A bus domain per launch, removed afterwards (a launch leaves a domain it
@@ -233,30 +232,12 @@ fn launch_once(m: &std::path::Path, i: u32, record: bool) -> anyhow::Result<Laun
         if record { "r" } else { "" }
     );
     let mcap = out.with_extension("mcap");
-    let mut cmd = std::process::Command::new(&exe);
-    cmd.arg("launch")
-        .arg(m)
-        .arg("--out")
-        .arg(&out)
-        .args(["--set", "process.zenoh-bridge.disabled=true"]);
-    if record {
-        cmd.arg("--record").arg(&mcap);
-    }
-    let t0 = std::time::Instant::now();
-    let st = cmd
-        .env("HIPPONAV_BUS_PREFIX", &prefix)
-        .env("RUST_LOG", "warn")
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .status()
-        .with_context(|| format!("running {} launch {}", exe.display(), m.display()))?;
-    let command = t0.elapsed().as_secs_f64();
-    let _ = bus::remove_domain(&prefix);
-    anyhow::ensure!(
-        st.success(),
-        "launch {} failed ({st}); run it by hand to see why",
-        m.display()
-    );
+    let command = super::quiet_launch(m, &out, &prefix, |c| {
+        if record {
+            c.arg("--record").arg(&mcap);
+        }
+    })?
+    .as_secs_f64();
     let read = |f: &str| super::read_json(&out.join(f));
     let launch = read("launch.json")?;
     let planner = read("planner_summary.json")?;

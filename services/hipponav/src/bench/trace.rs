@@ -62,30 +62,12 @@ fn quantile(v: &[u64], q: f64) -> f64 {
 
 /// One traced launch into `dir`; returns the planner's loop time (s).
 fn launch_traced(manifest: &std::path::Path, dir: &std::path::Path) -> anyhow::Result<f64> {
-    let exe = std::env::current_exe().context("locating the hipponav executable")?;
     let out = dir.join("out");
     let traces = dir.join("traces");
     std::fs::create_dir_all(&traces).with_context(|| format!("creating {}", traces.display()))?;
-    let prefix = bus::fresh_prefix("benchtrace");
-    let st = std::process::Command::new(&exe)
-        .arg("launch")
-        .arg(manifest)
-        .arg("--out")
-        .arg(&out)
-        .args(["--set", "process.zenoh-bridge.disabled=true"])
-        .env("HIPPONAV_BUS_TRACE", &traces)
-        .env("HIPPONAV_BUS_PREFIX", &prefix)
-        .env("RUST_LOG", "warn")
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .status()
-        .with_context(|| format!("running {} launch {}", exe.display(), manifest.display()))?;
-    let _ = bus::remove_domain(&prefix);
-    anyhow::ensure!(
-        st.success(),
-        "launch {} failed ({st}); run it by hand to see why",
-        manifest.display()
-    );
+    super::quiet_launch(manifest, &out, &bus::fresh_prefix("benchtrace"), |c| {
+        c.env("HIPPONAV_BUS_TRACE", &traces);
+    })?;
     let v = super::read_json(&out.join("planner_summary.json"))?;
     Ok(v["phases"]["loop_s"].as_f64().unwrap_or(f64::NAN))
 }
