@@ -2,7 +2,9 @@
 //! with the bus traced (`HIPPONAV_BUS_TRACE`, bus::trace) or reads traces written
 //! before, pairs every message's send with its receive, and prints the latency of
 //! each hop by what the receiver was doing when the message was sent (asleep,
-//! waiting, busy) and whether sender and receiver ran on the same CPU.
+//! waiting, busy) and whether sender and receiver ran on the same CPU. Then it
+//! splits each run's lockstep loop by who was working: the core serving a
+//! grant, the planner, both, the robot, or nobody (a hand-over in flight).
 use anyhow::Context;
 use bus::trace::{self, Receiver};
 use std::collections::BTreeMap;
@@ -16,8 +18,9 @@ pub struct Args {
     /// Launches; the hops of all are pooled, totals are per launch.
     #[arg(long, default_value_t = 5)]
     pub repeat: u32,
-    /// Analyse the `.bustrace` files in this directory instead of launching (e.g.
-    /// from `HIPPONAV_BUS_TRACE=DIR hipponav launch ...`).
+    /// Analyse traces written before instead of launching: a directory of
+    /// `.bustrace` files (`HIPPONAV_BUS_TRACE=DIR hipponav launch ...`), or one
+    /// that `--keep` filled (a run per `*/traces` subdirectory).
     #[arg(long, conflicts_with_all = ["repeat"])]
     pub from: Option<PathBuf>,
     /// Only topics whose name contains one of these (default: all).
@@ -60,6 +63,215 @@ fn quantile(v: &[u64], q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q).round() as usize] as f64 / 1e3
 }
 
+/// The runs' traces under `dir`: its own `.bustrace` files as one run, else one
+/// run per subdirectory holding them (or holding a `traces` directory that does,
+/// as `--keep` leaves them), in name order.
+fn read_sets(dir: &std::path::Path) -> anyhow::Result<Vec<Vec<trace::TraceFile>>> {
+    let own = trace::read_dir(dir).map_err(anyhow::Error::msg)?;
+    if !own.is_empty() {
+        return Ok(vec![own]);
+    }
+    let mut subs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    subs.sort();
+    let mut sets = Vec::new();
+    for d in subs {
+        let d = if d.join("traces").is_dir() {
+            d.join("traces")
+        } else {
+            d
+        };
+        let files = trace::read_dir(&d).map_err(anyhow::Error::msg)?;
+        if !files.is_empty() {
+            sets.push(files);
+        }
+    }
+    anyhow::ensure!(
+        !sets.is_empty(),
+        "{}: no .bustrace files, neither here nor in its subdirectories (write some with \
+         HIPPONAV_BUS_TRACE={} hipponav launch ..., or keep a bench's with --keep)",
+        dir.display(),
+        dir.display()
+    );
+    Ok(sets)
+}
+
+/// One run's lockstep loop, from the planner's second grant (the first asks the
+/// core's clock) to its final snapshot grant (where the planner's own `loop_s`
+/// ends), split by who was working at each instant (ms). The core works from taking a
+/// grant to sending its Reached; the planner whenever its grant-sending thread
+/// is not waiting on the bus; the robot from taking a command to replying.
+#[derive(serde::Serialize, Clone, Copy, Debug, Default, PartialEq)]
+struct LoopSplit {
+    loop_ms: f64,
+    /// The core serving a grant while the planner waits: the simulation's share.
+    core_ms: f64,
+    /// The planner working while the core is idle: decoding, deciding, sending.
+    planner_ms: f64,
+    /// Both at once (a checkpoint grant overlapping the robot's requests).
+    both_ms: f64,
+    /// Neither, the robot serving a command.
+    robot_ms: f64,
+    /// Nobody working: messages in flight, processes being woken or scheduled.
+    idle_ms: f64,
+}
+
+/// Intervals `[from, to)` of `f`'s events: opened by an event `open`, closed by the
+/// next event `close` (each on a topic ending in the given name, `None`: no topic).
+fn spans(
+    f: &trace::TraceFile,
+    tid: Option<u32>,
+    open: (u8, Option<&str>),
+    close: (u8, Option<&str>),
+) -> Vec<(u64, u64)> {
+    let is = |e: &trace::Event, (k, t): (u8, Option<&str>)| {
+        e.kind == k
+            && tid.is_none_or(|x| x == e.tid)
+            && match t {
+                None => true,
+                Some(t) => e
+                    .topic
+                    .is_some_and(|i| f.topics[usize::from(i)].ends_with(t)),
+            }
+    };
+    let mut out = Vec::new();
+    let mut start = None;
+    for e in &f.events {
+        if start.is_none() && is(e, open) {
+            start = Some(e.t_ns);
+        } else if let Some(s) = start.filter(|_| is(e, close)) {
+            out.push((s, e.t_ns));
+            start = None;
+        }
+    }
+    out
+}
+
+/// `f`'s events of `kind` on a topic ending in `topic`: (time, thread).
+fn events_on<'a>(
+    f: &'a trace::TraceFile,
+    kind: u8,
+    topic: &'a str,
+) -> impl Iterator<Item = (u64, u32)> + 'a {
+    f.events
+        .iter()
+        .filter(move |e| {
+            e.kind == kind
+                && e.topic
+                    .is_some_and(|i| f.topics[usize::from(i)].ends_with(topic))
+        })
+        .map(|e| (e.t_ns, e.tid))
+}
+
+/// The file with a `kind` event on a topic ending in `topic` (the first such).
+fn who<'a>(files: &'a [trace::TraceFile], kind: u8, topic: &str) -> Option<&'a trace::TraceFile> {
+    files
+        .iter()
+        .find(|f| events_on(f, kind, topic).next().is_some())
+}
+
+/// [`LoopSplit`] of one run; `None` without a planner granting a core.
+fn loop_split(files: &[trace::TraceFile]) -> Option<LoopSplit> {
+    let (grant, reached) = (
+        format!("/{}", protocol::topics::CORE_GRANT.suffix),
+        format!("/{}", protocol::topics::CORE_REACHED.suffix),
+    );
+    let (cmd, reply) = (
+        format!("/{}", protocol::topics::ROBOT_CMD.suffix),
+        format!("/{}", protocol::topics::ROBOT_REPLY.suffix),
+    );
+    let planner = who(files, b'S', &grant)?;
+    let core = who(files, b'R', &grant)?;
+    // The loop proper: the first grant asks the core's clock, the last two are
+    // the final snapshot and the core's release after the outputs.
+    let sends: Vec<(u64, u32)> = events_on(planner, b'S', &grant).collect();
+    let (&(lo, tid), &(hi, _)) = (sends.get(1)?, sends.get(sends.len().checked_sub(2)?)?);
+    if hi <= lo {
+        return None;
+    }
+    let core_busy = spans(core, None, (b'R', Some(&grant)), (b'S', Some(&reached)));
+    // The planner works between the end of a wait and the start of the next.
+    let waits = spans(planner, Some(tid), (b'w', None), (b'e', None));
+    let robot_busy = who(files, b'S', &reply)
+        .map(|r| spans(r, None, (b'R', Some(&cmd)), (b'S', Some(&reply))))
+        .unwrap_or_default();
+    // Sweep the boundaries; at each, +1/-1 on one of the three counters.
+    let mut edges: Vec<(u64, usize, i32)> = Vec::new();
+    for (which, v) in [(0, &core_busy), (1, &waits), (2, &robot_busy)] {
+        for &(a, b) in v {
+            edges.push((a, which, 1));
+            edges.push((b, which, -1));
+        }
+    }
+    edges.sort_unstable();
+    let mut level = [0i32; 3];
+    let mut split = LoopSplit {
+        loop_ms: (hi - lo) as f64 / 1e6,
+        ..LoopSplit::default()
+    };
+    let mut t = lo;
+    let mut account = |from: u64, to: u64, level: &[i32; 3]| {
+        let (a, b) = (from.max(lo), to.min(hi));
+        if b <= a {
+            return;
+        }
+        let ms = (b - a) as f64 / 1e6;
+        let (core, planner, robot) = (level[0] > 0, level[1] == 0, level[2] > 0);
+        *match (core, planner) {
+            (true, true) => &mut split.both_ms,
+            (true, false) => &mut split.core_ms,
+            (false, true) => &mut split.planner_ms,
+            (false, false) if robot => &mut split.robot_ms,
+            (false, false) => &mut split.idle_ms,
+        } += ms;
+    };
+    for (at, which, d) in edges {
+        account(t, at, &level);
+        level[which] += d;
+        t = at;
+    }
+    account(t, hi, &level);
+    Some(split)
+}
+
+fn print_splits(splits: &[LoopSplit], runs: usize) {
+    if splits.is_empty() {
+        println!(
+            "\nno lockstep loop in the traces (no process sent core/grant and got core/reached)"
+        );
+        return;
+    }
+    let med = |f: fn(&LoopSplit) -> f64| {
+        let mut v: Vec<f64> = splits.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let total = med(|s| s.loop_ms);
+    println!(
+        "\nwhere the loop's time goes (the planner's second grant to its final snapshot grant; medians of {} of {runs} runs)",
+        splits.len()
+    );
+    for (what, f) in [
+        (
+            "the loop",
+            (|s: &LoopSplit| s.loop_ms) as fn(&LoopSplit) -> f64,
+        ),
+        ("the core serving a grant, the planner waiting", |s| {
+            s.core_ms
+        }),
+        ("the planner working, the core idle", |s| s.planner_ms),
+        ("both working", |s| s.both_ms),
+        ("the robot serving a command, neither", |s| s.robot_ms),
+        ("nobody working: hand-overs, wake-ups", |s| s.idle_ms),
+    ] {
+        let v = med(f);
+        println!("  {what:<48} {v:>8.2} ms {:>5.1} %", 100.0 * v / total);
+    }
+}
+
 /// One traced launch into `dir`; returns the planner's loop time (s).
 fn launch_traced(manifest: &std::path::Path, dir: &std::path::Path) -> anyhow::Result<f64> {
     let out = dir.join("out");
@@ -76,13 +288,7 @@ pub fn main(a: Args) -> anyhow::Result<()> {
     let mut sets: Vec<Vec<trace::TraceFile>> = Vec::new();
     let mut loops = Vec::new();
     if let Some(dir) = &a.from {
-        sets.push(trace::read_dir(dir).map_err(anyhow::Error::msg)?);
-        anyhow::ensure!(
-            !sets[0].is_empty(),
-            "{}: no .bustrace files (write some with HIPPONAV_BUS_TRACE={} hipponav launch ...)",
-            dir.display(),
-            dir.display()
-        );
+        sets = read_sets(dir)?;
     } else {
         let root = match &a.keep {
             Some(k) => k.clone(),
@@ -193,6 +399,8 @@ pub fn main(a: Args) -> anyhow::Result<()> {
             *ns as f64 / 1e6 / runs
         );
     }
+    let splits: Vec<LoopSplit> = sets.iter().filter_map(|f| loop_split(f)).collect();
+    print_splits(&splits, sets.len());
     if !loops.is_empty() {
         loops.sort_by(f64::total_cmp);
         println!(
@@ -202,9 +410,160 @@ pub fn main(a: Args) -> anyhow::Result<()> {
         );
     }
     if let Some(p) = &a.json {
-        let doc = serde_json::json!({ "bench": "trace", "runs": sets.len(), "rows": rows, "loop_s": loops });
+        let doc = serde_json::json!({
+            "bench": "trace", "runs": sets.len(), "rows": rows, "loop_s": loops, "loop_split": splits,
+        });
         std::fs::write(p, serde_json::to_string_pretty(&doc)? + "\n")
             .with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TOPICS: [&str; 4] = [
+        "hipponav/r1/core/grant",
+        "hipponav/r1/core/reached",
+        "hipponav/r1/robot/cmd",
+        "hipponav/r1/robot/reply",
+    ];
+
+    /// A trace of `node` from (µs, kind, topic index or None) triples.
+    fn file(node: &str, tid: u32, ev: &[(u64, u8, Option<u16>)]) -> trace::TraceFile {
+        trace::TraceFile {
+            path: PathBuf::from(format!("{node}.bustrace")),
+            node: node.into(),
+            pid: tid,
+            dropped: 0,
+            topics: TOPICS.iter().map(|t| t.to_string()).collect(),
+            events: ev
+                .iter()
+                .map(|&(us, kind, topic)| trace::Event {
+                    t_ns: us * 1000,
+                    kind,
+                    topic,
+                    tid,
+                    cpu: 0,
+                })
+                .collect(),
+        }
+    }
+
+    /// Every instant of the loop lands in exactly one bucket, by who was working:
+    /// the sums are the hand-built timeline's.
+    #[test]
+    fn the_loop_is_split_by_who_was_working() {
+        let (g, r, c, y) = (Some(0), Some(1), Some(2), Some(3));
+        let planner = file(
+            "global-planner",
+            1,
+            &[
+                (0, b'S', g), // asks the core's clock: before the loop
+                (1, b'w', None),
+                (5, b'e', None),
+                (5, b'R', r),
+                (100, b'S', g), // the loop starts
+                (101, b'w', None),
+                (200, b'e', None),
+                (200, b'R', r),
+                (250, b'S', c),
+                (251, b'w', None),
+                (300, b'e', None),
+                (300, b'R', y),
+                (400, b'S', g),
+                (401, b'w', None),
+                (500, b'e', None),
+                (500, b'R', r),
+                (600, b'S', g), // the final snapshot: the loop ends
+                (601, b'w', None),
+                (700, b'e', None),
+                (700, b'R', r),
+                (800, b'S', g), // the release after the outputs
+            ],
+        );
+        let core = file(
+            "spiking-core",
+            2,
+            &[
+                (2, b'R', g),
+                (4, b'S', r),
+                (110, b'R', g),
+                (190, b'S', r),
+                (410, b'R', g),
+                (490, b'S', r),
+                (610, b'R', g),
+                (690, b'S', r),
+            ],
+        );
+        // An observer of robot/cmd is not the robot: the robot replies.
+        let viewer = file("viewer", 4, &[(255, b'R', c)]);
+        let robot = file("robot-sim", 3, &[(260, b'R', c), (290, b'S', y)]);
+        let s = loop_split(&[planner.clone(), core.clone(), viewer, robot]).unwrap();
+        let ms = |us: f64| us / 1000.0;
+        assert_eq!(s.loop_ms, ms(500.0));
+        assert_eq!(s.core_ms, ms(160.0), "110-190 and 410-490");
+        assert_eq!(
+            s.planner_ms,
+            ms(253.0),
+            "100-101, 200-251, 300-401, 500-600"
+        );
+        assert_eq!(s.both_ms, 0.0);
+        assert_eq!(s.robot_ms, ms(30.0), "260-290, the planner waiting");
+        assert!((s.idle_ms - ms(57.0)).abs() < 1e-9, "{}", s.idle_ms);
+        // Without a robot its time is nobody's; without a core there is no loop.
+        let s = loop_split(&[planner.clone(), core]).unwrap();
+        assert!((s.idle_ms - ms(87.0)).abs() < 1e-9, "{}", s.idle_ms);
+        assert_eq!(loop_split(&[planner]), None);
+    }
+
+    /// `--from` reads a directory of traces as one run, and a `--keep` directory as
+    /// one run per `*/traces`; a directory with neither is an error naming it.
+    #[test]
+    fn traces_are_read_from_a_directory_or_a_kept_bench() {
+        let root = std::env::temp_dir().join(format!("hipponav-trace-sets-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let write = |dir: &std::path::Path, node: &str, pid: u32| {
+            std::fs::create_dir_all(dir).unwrap();
+            std::fs::write(
+                dir.join(format!("{node}-{pid}.bustrace")),
+                format!(
+                    "{}\nprocess {node} {pid}\ndropped 0\ntopic 0 hipponav/r1/core/grant\n10 S 0 {pid} 1\n",
+                    trace::MAGIC
+                ),
+            )
+            .unwrap();
+        };
+        for (i, run) in ["run0", "run1"].iter().enumerate() {
+            write(
+                &root.join(run).join("traces"),
+                "global-planner",
+                10 + i as u32,
+            );
+            write(
+                &root.join(run).join("traces"),
+                "spiking-core",
+                20 + i as u32,
+            );
+        }
+        std::fs::create_dir_all(root.join("run1").join("out")).unwrap();
+        let sets = read_sets(&root).unwrap();
+        assert_eq!(sets.len(), 2);
+        assert_eq!(
+            sets.iter()
+                .map(|s| s.iter().map(|f| f.pid).collect::<Vec<_>>())
+                .collect::<Vec<_>>(),
+            [[10, 20], [11, 21]]
+        );
+        let one = read_sets(&root.join("run1").join("traces")).unwrap();
+        assert_eq!(one.len(), 1);
+        let empty = root.join("run1").join("out");
+        let e = read_sets(&empty).unwrap_err().to_string();
+        assert!(
+            e.contains(&empty.display().to_string()) && e.contains("no .bustrace"),
+            "{e}"
+        );
+        let _ = std::fs::remove_dir_all(&root);
+    }
 }
