@@ -173,7 +173,8 @@ fn who<'a>(files: &'a [trace::TraceFile], kind: u8, topic: &str) -> Option<&'a t
         .find(|f| events_on(f, kind, topic).next().is_some())
 }
 
-/// [`LoopSplit`] of one run; `None` without a planner granting a core.
+/// [`LoopSplit`] of one run; `None` without a planner granting a core at least
+/// three times.
 fn loop_split(files: &[trace::TraceFile]) -> Option<LoopSplit> {
     let (grant, reached) = (
         format!("/{}", protocol::topics::CORE_GRANT.suffix),
@@ -240,7 +241,7 @@ fn loop_split(files: &[trace::TraceFile]) -> Option<LoopSplit> {
 fn print_splits(splits: &[LoopSplit], runs: usize) {
     if splits.is_empty() {
         println!(
-            "\nno lockstep loop in the traces (no process sent core/grant and got core/reached)"
+            "\nno lockstep loop in the traces (that takes a process sending core/grant three times or more, and a core taking the grants)"
         );
         return;
     }
