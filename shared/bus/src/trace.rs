@@ -222,6 +222,13 @@ pub struct TraceFile {
     pub events: Vec<Event>,
 }
 
+impl TraceFile {
+    /// The full name of `e`'s topic (`None`: a sleep or a multi-topic wait).
+    pub fn topic_of(&self, e: &Event) -> Option<&str> {
+        e.topic.map(|i| self.topics[usize::from(i)].as_str())
+    }
+}
+
 /// Reads one `.bustrace` file; errors name the file, the line and what was expected.
 pub fn read_file(path: &std::path::Path) -> Result<TraceFile, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
@@ -366,10 +373,6 @@ fn state_at(thread: &[Event], t: u64) -> Receiver {
     Receiver::Busy
 }
 
-fn name<'a>(f: &'a TraceFile, e: &Event) -> Option<&'a str> {
-    e.topic.map(|i| f.topics[usize::from(i)].as_str())
-}
-
 /// Pairs every topic's sends with its receives, for topics with one publishing
 /// process: a subscriber gets the messages sent after it was created, in order
 /// (what the bus promises without drops).
@@ -379,7 +382,7 @@ pub fn hops(files: &[TraceFile]) -> Vec<Hop> {
     let mut publishers: BTreeMap<&str, Vec<usize>> = BTreeMap::new();
     for (fi, f) in files.iter().enumerate() {
         for e in f.events.iter().filter(|e| e.kind == b'S') {
-            if let Some(n) = name(f, e) {
+            if let Some(n) = f.topic_of(e) {
                 let v = publishers.entry(n).or_default();
                 if !v.contains(&fi) {
                     v.push(fi);
@@ -404,7 +407,7 @@ pub fn hops(files: &[TraceFile]) -> Vec<Hop> {
         let sends: Vec<&Event> = files[pi]
             .events
             .iter()
-            .filter(|e| e.kind == b'S' && name(&files[pi], e) == Some(topic))
+            .filter(|e| e.kind == b'S' && files[pi].topic_of(e) == Some(topic))
             .collect();
         for (ri, rf) in files.iter().enumerate() {
             if ri == pi {
@@ -413,7 +416,7 @@ pub fn hops(files: &[TraceFile]) -> Vec<Hop> {
             let of_topic = |k: u8| {
                 rf.events
                     .iter()
-                    .filter(move |e| e.kind == k && name(rf, e) == Some(topic))
+                    .filter(move |e| e.kind == k && rf.topic_of(e) == Some(topic))
             };
             let Some(created) = of_topic(b'C').map(|e| e.t_ns).next() else {
                 continue;

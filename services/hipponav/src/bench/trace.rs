@@ -130,12 +130,7 @@ fn spans(
     let is = |e: &trace::Event, (k, t): (u8, Option<&str>)| {
         e.kind == k
             && tid.is_none_or(|x| x == e.tid)
-            && match t {
-                None => true,
-                Some(t) => e
-                    .topic
-                    .is_some_and(|i| f.topics[usize::from(i)].ends_with(t)),
-            }
+            && t.is_none_or(|t| f.topic_of(e).is_some_and(|n| n.ends_with(t)))
     };
     let mut out = Vec::new();
     let mut start = None;
@@ -158,11 +153,7 @@ fn events_on<'a>(
 ) -> impl Iterator<Item = (u64, u32)> + 'a {
     f.events
         .iter()
-        .filter(move |e| {
-            e.kind == kind
-                && e.topic
-                    .is_some_and(|i| f.topics[usize::from(i)].ends_with(topic))
-        })
+        .filter(move |e| e.kind == kind && f.topic_of(e).is_some_and(|n| n.ends_with(topic)))
         .map(|e| (e.t_ns, e.tid))
 }
 
