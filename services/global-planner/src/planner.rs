@@ -668,11 +668,19 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                 }
                 return Err(Interrupted { iteration: it }.into());
             }
-            let r = ctl
-                .step_deferred(&mut core, &mut robot, &mut sink)
-                // The last step's checkpoint goes out in today's order: before the
-                // final grants, which the map-store finishes the run on.
-                .and_then(|()| release(&mut held, ctl.done(), &mut core, &mut robot, &mut sink));
+            let r = ctl.step_deferred(&mut core, &mut robot, &mut sink);
+            // With a grant sent ahead below, the checkpoints held so far go out after
+            // it: the core simulates while this process serializes them. The last
+            // step's checkpoint goes out before the final grants, which the
+            // map-store finishes the run on.
+            let ahead = overlap && !ctl.done();
+            let r = r.and_then(|()| {
+                if ahead {
+                    Ok(())
+                } else {
+                    release(&mut held, ctl.done(), &mut core, &mut robot, &mut sink)
+                }
+            });
             if let Err(e) = r {
                 if peers.borrow().pending() {
                     tracing::warn!(error = %e, "step abandoned for a rewind");
@@ -700,7 +708,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
             // and the checkpoint; with nothing left to simulate it is answered at once.
             // Sent ahead, it overlaps the next step's robot requests; the last one is
             // waited for (the map-store finishes on the final checkpoint).
-            if overlap && !ctl.done() && (flags != 0 || ctl.ungranted().is_some()) {
+            if ahead && (flags != 0 || ctl.ungranted().is_some()) {
                 let r = core
                     .send_grant(cp.tick.saturating_sub(1), flags)
                     .and_then(|seq| {
@@ -711,6 +719,7 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                             moves: robot.moves_sent(),
                             cp,
                         });
+                        release(&mut held, false, &mut core, &mut robot, &mut sink)?;
                         // Every step starts with a scan; the simulator makes the move and
                         // answers it while the core simulates.
                         robot.prefetch_scan()

@@ -390,6 +390,8 @@ impl BusRobot {
             (self.physical || !p.pending()) && p.robot_restart.is_some()
         };
         if restarted {
+            // The recovery waits for replies: its commands must ring.
+            self.client.hold_rings(false);
             self.recover_robot(None, false)?;
         }
         Ok(())
@@ -583,9 +585,14 @@ impl BusRobot {
         if !self.defer_moves || self.prefetched.is_some() {
             return Ok(());
         }
-        self.send_unsent()?;
-        self.prefetched = Some(self.send(robot::service::Command::Scan)?);
-        Ok(())
+        // The move and the scan: one wake-up of the simulator for both.
+        self.client.hold_rings(true);
+        let r = self.send_unsent().and_then(|()| {
+            self.prefetched = Some(self.send(robot::service::Command::Scan)?);
+            Ok(())
+        });
+        self.client.hold_rings(false);
+        r
     }
 
     fn send_unsent(&mut self) -> Result<(), NavError> {

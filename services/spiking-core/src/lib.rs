@@ -118,8 +118,8 @@ pub struct Core {
     /// The clock and injection count at the last CHECKPOINT grant: without a journal a
     /// RESTORE to exactly that point (nothing injected since) is still exact.
     last_checkpoint: Option<(u64, u64)>,
-    /// When core_timing.json was last written (checkpoints refresh it at most
-    /// once per TIMING_EVERY; snapshots and the finish always).
+    /// When core_timing.json was last written, or the core started (checkpoints
+    /// refresh it at most once per TIMING_EVERY; the finish always).
     timing_written: Option<Instant>,
     /// core_timing.json is to be rewritten once the current grant is answered.
     timing_due: bool,
@@ -195,7 +195,7 @@ impl Core {
             rebase: false,
             late_us: Vec::new(),
             last_checkpoint: None,
-            timing_written: None,
+            timing_written: Some(Instant::now()),
             timing_due: false,
             rt_started: None,
             wall_ms_before: 0.0,
@@ -463,17 +463,17 @@ impl Core {
             }
         }
         // A write is a file replaced on disk (~0.3 ms): at every checkpoint that
-        // was a third of a 6×6 run's grant time. What a crash can lose of it is
-        // rewritten by the restarted core.
+        // was a third of a 6×6 run's grant time, and even after Reached it holds
+        // up the next grant, sent a few µs later. So it is refreshed once a
+        // TIMING_EVERY of the core's life (a short run writes it at the finish
+        // only); what a crash can lose of it is rewritten by the restarted core.
         let due = self
             .timing_written
             .is_none_or(|t| t.elapsed() >= TIMING_EVERY);
         if g.flags & grant_flags::FINISH != 0 {
             // Before the final snapshot: the map-store reads it with that snapshot.
             self.write_timing();
-        } else if g.flags & grant_flags::SNAPSHOT != 0
-            || (g.flags & grant_flags::CHECKPOINT != 0 && due)
-        {
+        } else if g.flags & grant_flags::CHECKPOINT != 0 && due {
             // After Reached (after_reached): off the planner's critical path.
             self.timing_due = true;
         }

@@ -53,9 +53,10 @@ struct Args {
     /// begins a new journal; a restart (or a run outside the launcher) resumes it.
     #[arg(long, conflicts_with = "restore_db")]
     journal: Option<PathBuf>,
-    /// Write the core's figures to this JSON file at every checkpoint: real time tick
-    /// lateness p50/p99/max, late injections and drift; checkpoint count, journal bytes
-    /// and write time (the map-store copies it into summary.json as `core_timing`).
+    /// Write the core's figures to this JSON file at the finish, and refreshed at a
+    /// checkpoint once a second of a longer run: real time tick lateness p50/p99/max,
+    /// late injections and drift; checkpoint count, journal bytes and write time (the
+    /// map-store copies it into summary.json as `core_timing`).
     #[arg(long)]
     timing_out: Option<PathBuf>,
     /// fsync the journal at every checkpoint (survives power loss, not only crashes).

@@ -210,6 +210,9 @@ pub(crate) struct IpcPub<T: Message> {
     lane: Option<(Lane, AtomicU64)>,
     /// The writer's last look at the lane reader's tail (Lane::has_room).
     seen_tail: AtomicU64,
+    /// Rings held back ([`crate::Publisher::hold_rings`]), and whether one is owed.
+    hold: std::sync::atomic::AtomicBool,
+    owed: std::sync::atomic::AtomicBool,
 }
 
 impl<T: Message> Drop for IpcPub<T> {
@@ -327,6 +330,8 @@ impl<T: Message> IpcPub<T> {
             met: std::sync::atomic::AtomicBool::new(true),
             lane,
             seen_tail: AtomicU64::new(0),
+            hold: std::sync::atomic::AtomicBool::new(false),
+            owed: std::sync::atomic::AtomicBool::new(false),
         })
     }
 
@@ -389,8 +394,20 @@ impl<T: Message> IpcPub<T> {
     /// After a delivery: rings the topic's doorbell if a receiver sleeps on
     /// it. Spinning receivers find the message without it (sleepers.rs).
     fn wake_sleepers(&self) {
+        if self.hold.load(Ordering::Relaxed) {
+            self.owed.store(true, Ordering::Relaxed);
+            return;
+        }
         if self.asleep.anyone_asleep() {
             self.asleep.ring();
+        }
+    }
+
+    /// See [`crate::Publisher::hold_rings`].
+    pub(crate) fn hold_rings(&self, hold: bool) {
+        self.hold.store(hold, Ordering::Relaxed);
+        if !hold && self.owed.swap(false, Ordering::Relaxed) {
+            self.wake_sleepers();
         }
     }
 

@@ -581,6 +581,18 @@ impl<T: Message> Publisher<T> {
         }
     }
 
+    /// Holds back the doorbell of the sends that follow (`true`) until it is
+    /// released (`false`), which rings once for all of them: a receiver asleep
+    /// wakes once and finds them all, instead of waking (and, on a shared CPU,
+    /// preempting the sender) per message. The in-memory bus notifies per send
+    /// as before. Release it on every path: a held ring leaves a sleeping
+    /// receiver to its recheck (50 ms).
+    pub fn hold_rings(&self, hold: bool) {
+        if let PubInner::Ipc(p) = &self.inner {
+            p.hold_rings(hold);
+        }
+    }
+
     /// Subscribers currently connected to the topic (all processes).
     pub fn subscriber_count(&self) -> usize {
         match &self.inner {

@@ -604,6 +604,61 @@ fn a_poller_is_not_woken_by_a_doorbell_rung_for_another_receiver() {
     panic!("the poller was woken at the send in every round");
 }
 
+/// Rings held back (`Publisher::hold_rings`): a receiver asleep on the topic
+/// sleeps through the held sends, and the release wakes it once for all of them
+/// (the planner sends a move and a scan to a sleeping robot simulator this way).
+#[test]
+fn held_rings_wake_a_sleeper_once_for_all_the_held_messages() {
+    use std::time::Instant;
+    let robot = unique_robot("hr");
+    let cfg = BusConfig {
+        spin: Duration::ZERO,
+        ..config()
+    };
+    let bus = Bus::iceoryx2_with(&robot, "held", cfg).unwrap();
+    let tx = bus.publisher(QUEUED_GRANTS).unwrap();
+    let rx = bus.subscriber(QUEUED_GRANTS).unwrap();
+    // Held for 20 ms: well below the bus's 50 ms recheck, which bounds every
+    // sleep. A round counts if the receiver was asleep before the first send (a
+    // loaded machine may start its thread late).
+    for round in 0..5u64 {
+        let (start, got, sent, released) = std::thread::scope(|s| {
+            let woke = s.spawn(|| {
+                let t = Instant::now();
+                let a = rx.recv_timeout(LONG).unwrap().map(|g| g.seq);
+                let at = Instant::now();
+                let b = rx.recv_timeout(LONG).unwrap().map(|g| g.seq);
+                (t, at, [a, b])
+            });
+            std::thread::sleep(Duration::from_millis(15));
+            let sent = Instant::now();
+            tx.hold_rings(true);
+            tx.send(&grant(2 * round)).unwrap();
+            tx.send(&grant(2 * round + 1)).unwrap();
+            std::thread::sleep(Duration::from_millis(20));
+            let released = Instant::now();
+            tx.hold_rings(false);
+            let (start, at, seqs) = woke.join().unwrap();
+            assert_eq!(
+                seqs,
+                [Some(2 * round), Some(2 * round + 1)],
+                "both, in order"
+            );
+            (start, at, sent, released)
+        });
+        if start < sent && sent.duration_since(start) >= Duration::from_millis(5) {
+            assert!(
+                got >= released,
+                "woken {:?} after the first held send, before the release at {:?}",
+                got - sent,
+                released - sent
+            );
+            return;
+        }
+    }
+    panic!("the receiver never got to sleep before the sends");
+}
+
 /// A subscriber older than a publisher connects to it on its next receive;
 /// until then iceoryx2 gives it no backpressure, and a burst longer than its
 /// queue, taken by another subscriber meanwhile, was lost for it (a restarted

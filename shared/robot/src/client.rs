@@ -173,6 +173,14 @@ impl RobotClient {
         Ok(sent)
     }
 
+    /// Holds back the commands' doorbell (`true`) until released (`false`),
+    /// which rings once: the robot service wakes once for a move and the scan
+    /// after it ([`bus::Publisher::hold_rings`]). Waiting for a reply while held
+    /// would leave the service asleep: release first.
+    pub fn hold_rings(&mut self, hold: bool) {
+        self.cmds.hold_rings(hold);
+    }
+
     /// Send a command again with its seq, as in flight again: to a restarted robot
     /// service, whose reply cache is empty (not counted as a re-send after a
     /// timeout).
