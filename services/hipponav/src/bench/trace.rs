@@ -164,9 +164,40 @@ fn who<'a>(files: &'a [trace::TraceFile], kind: u8, topic: &str) -> Option<&'a t
         .find(|f| events_on(f, kind, topic).next().is_some())
 }
 
+/// The planner's share of one run's loop (its "working, the core idle" time) by
+/// the two events of its grant thread around it: ("took core/spikes → took
+/// core/spikes", ns, how many such stretches). Tells what the planner was doing
+/// while the core waited for it.
+type PlannerShare = BTreeMap<String, (u64, usize)>;
+
+/// What an event was, for [`PlannerShare`]: its kind and short topic.
+fn event_label(f: &trace::TraceFile, e: &trace::Event) -> String {
+    let what = match e.kind {
+        b'S' => "sent",
+        b'R' => "took",
+        b'C' => "subscribed",
+        b'w' => "wait",
+        b'e' => "woke",
+        b'z' => "sleep",
+        b'Z' => "slept",
+        _ => "?",
+    };
+    match f.topic_of(e) {
+        Some(t) => format!("{what} {}", t.splitn(3, '/').nth(2).unwrap_or(t)),
+        None => what.to_string(),
+    }
+}
+
 /// [`LoopSplit`] of one run; `None` without a planner granting a core at least
 /// three times.
+#[cfg(test)]
 fn loop_split(files: &[trace::TraceFile]) -> Option<LoopSplit> {
+    loop_split_and_share(files).map(|(s, _)| s)
+}
+
+/// The [`LoopSplit`] and the [`PlannerShare`] of one run; `None` without a
+/// planner granting a core at least three times.
+fn loop_split_and_share(files: &[trace::TraceFile]) -> Option<(LoopSplit, PlannerShare)> {
     let (grant, reached) = (
         format!("/{}", protocol::topics::CORE_GRANT.suffix),
         format!("/{}", protocol::topics::CORE_REACHED.suffix),
@@ -205,6 +236,8 @@ fn loop_split(files: &[trace::TraceFile]) -> Option<LoopSplit> {
         ..LoopSplit::default()
     };
     let mut t = lo;
+    // The stretches counted as the planner's (sorted, disjoint).
+    let mut planner_only: Vec<(u64, u64)> = Vec::new();
     let mut account = |from: u64, to: u64, level: &[i32; 3]| {
         let (a, b) = (from.max(lo), to.min(hi));
         if b <= a {
@@ -212,6 +245,9 @@ fn loop_split(files: &[trace::TraceFile]) -> Option<LoopSplit> {
         }
         let ms = (b - a) as f64 / 1e6;
         let (core, planner, robot) = (level[0] > 0, level[1] == 0, level[2] > 0);
+        if planner && !core {
+            planner_only.push((a, b));
+        }
         *match (core, planner) {
             (true, true) => &mut split.both_ms,
             (true, false) => &mut split.core_ms,
@@ -226,7 +262,38 @@ fn loop_split(files: &[trace::TraceFile]) -> Option<LoopSplit> {
         t = at;
     }
     account(t, hi, &level);
-    Some(split)
+    // Each stretch between two consecutive events of the grant thread gets its
+    // overlap with the planner's time (both lists are in time order).
+    let mine: Vec<&trace::Event> = planner
+        .events
+        .iter()
+        .filter(|e| e.tid == tid && e.t_ns >= lo && e.t_ns <= hi)
+        .collect();
+    let mut share = PlannerShare::new();
+    let mut k = 0;
+    for w in mine.windows(2) {
+        let (a, b) = (w[0].t_ns, w[1].t_ns);
+        while k < planner_only.len() && planner_only[k].1 <= a {
+            k += 1;
+        }
+        let mut ns = 0;
+        let mut j = k;
+        while j < planner_only.len() && planner_only[j].0 < b {
+            ns += planner_only[j].1.min(b) - planner_only[j].0.max(a);
+            j += 1;
+        }
+        if ns > 0 {
+            let key = format!(
+                "{} → {}",
+                event_label(planner, w[0]),
+                event_label(planner, w[1])
+            );
+            let e = share.entry(key).or_default();
+            e.0 += ns;
+            e.1 += 1;
+        }
+    }
+    Some((split, share))
 }
 
 fn print_splits(splits: &[LoopSplit], runs: usize) {
@@ -261,6 +328,58 @@ fn print_splits(splits: &[LoopSplit], runs: usize) {
     ] {
         let v = med(f);
         println!("  {what:<48} {v:>8.2} ms {:>5.1} %", 100.0 * v / total);
+    }
+}
+
+/// One row of the planner's share, pooled over the runs (per run).
+#[derive(serde::Serialize, Debug, PartialEq)]
+struct ShareRow {
+    between: String,
+    ms_per_run: f64,
+    stretches_per_run: f64,
+    mean_us: f64,
+}
+
+/// The runs' [`PlannerShare`]s pooled, largest first.
+fn pool_shares(shares: &[PlannerShare]) -> Vec<ShareRow> {
+    let runs = shares.len().max(1) as f64;
+    let mut all: BTreeMap<&str, (u64, usize)> = BTreeMap::new();
+    for s in shares {
+        for (k, &(ns, n)) in s {
+            let e = all.entry(k).or_default();
+            e.0 += ns;
+            e.1 += n;
+        }
+    }
+    let mut rows: Vec<ShareRow> = all
+        .into_iter()
+        .map(|(k, (ns, n))| ShareRow {
+            between: k.to_string(),
+            ms_per_run: ns as f64 / 1e6 / runs,
+            stretches_per_run: n as f64 / runs,
+            mean_us: ns as f64 / 1e3 / n.max(1) as f64,
+        })
+        .collect();
+    rows.sort_by(|a, b| b.ms_per_run.total_cmp(&a.ms_per_run));
+    rows
+}
+
+fn print_share(rows: &[ShareRow], runs: usize) {
+    if rows.is_empty() {
+        return;
+    }
+    println!(
+        "\nthe planner working while the core idles, by the planner's events around it (means per run over {runs} runs; the 10 largest)"
+    );
+    println!(
+        "  {:<56} {:>8} {:>8} {:>8}",
+        "between", "ms", "times", "each µs"
+    );
+    for r in rows.iter().take(10) {
+        println!(
+            "  {:<56} {:>8.3} {:>8.1} {:>8.1}",
+            r.between, r.ms_per_run, r.stretches_per_run, r.mean_us
+        );
     }
 }
 
@@ -391,8 +510,11 @@ pub fn main(a: Args) -> anyhow::Result<()> {
             *ns as f64 / 1e6 / runs
         );
     }
-    let splits: Vec<LoopSplit> = sets.iter().filter_map(|f| loop_split(f)).collect();
+    let (splits, shares): (Vec<LoopSplit>, Vec<PlannerShare>) =
+        sets.iter().filter_map(|f| loop_split_and_share(f)).unzip();
     print_splits(&splits, sets.len());
+    let share = pool_shares(&shares);
+    print_share(&share, shares.len());
     if !loops.is_empty() {
         loops.sort_by(f64::total_cmp);
         println!(
@@ -404,6 +526,7 @@ pub fn main(a: Args) -> anyhow::Result<()> {
     if let Some(p) = &a.json {
         let doc = serde_json::json!({
             "bench": "trace", "runs": sets.len(), "rows": rows, "loop_s": loops, "loop_split": splits,
+            "planner_share": share,
         });
         std::fs::write(p, serde_json::to_string_pretty(&doc)? + "\n")
             .with_context(|| format!("writing {}", p.display()))?;
@@ -504,6 +627,31 @@ mod tests {
         assert_eq!(s.both_ms, 0.0);
         assert_eq!(s.robot_ms, ms(30.0), "260-290, the planner waiting");
         assert!((s.idle_ms - ms(57.0)).abs() < 1e-9, "{}", s.idle_ms);
+        // The planner's 253 µs by the events around them; they add up to its share.
+        let (_, share) = loop_split_and_share(&[
+            planner.clone(),
+            core.clone(),
+            file("robot-sim", 3, &[(260, b'R', c), (290, b'S', y)]),
+        ])
+        .unwrap();
+        let got: Vec<(&str, u64, usize)> = share
+            .iter()
+            .map(|(k, &(ns, n))| (k.as_str(), ns, n))
+            .collect();
+        assert_eq!(
+            got,
+            vec![
+                ("sent core/grant → wait", 2000, 2),
+                ("sent robot/cmd → wait", 1000, 1),
+                ("took core/reached → sent core/grant", 100_000, 1),
+                ("took core/reached → sent robot/cmd", 50_000, 1),
+                ("took robot/reply → sent core/grant", 100_000, 1),
+            ]
+        );
+        assert_eq!(share.values().map(|v| v.0).sum::<u64>(), 253_000);
+        let rows = pool_shares(&[share.clone(), share]);
+        assert_eq!(rows[0].ms_per_run, 0.1);
+        assert_eq!(rows[0].stretches_per_run, 1.0);
         // Without a robot its time is nobody's; without a core there is no loop.
         let s = loop_split(&[planner.clone(), core]).unwrap();
         assert!((s.idle_ms - ms(87.0)).abs() < 1e-9, "{}", s.idle_ms);
