@@ -26,6 +26,16 @@ fn unique_robot(tag: &str) -> String {
     )
 }
 
+/// A bus of a fresh robot id whose waits block at once (no spinning): for the
+/// tests of who gets woken.
+fn blocking_bus(tag: &str, node: &str) -> Bus {
+    let cfg = BusConfig {
+        spin: Duration::ZERO,
+        ..config()
+    };
+    Bus::iceoryx2_with(&unique_robot(tag), node, cfg).unwrap()
+}
+
 fn config() -> BusConfig {
     // A fixed prefix: each run also cleans up dead nodes left by crashed earlier runs
     // (robot ids carry the pid, so concurrent runs do not meet).
@@ -563,12 +573,7 @@ fn hybrid_wait_delivers_in_both_phases_and_honours_timeouts() {
 #[test]
 fn a_poller_is_not_woken_by_a_doorbell_rung_for_another_receiver() {
     use std::time::Instant;
-    let robot = unique_robot("po");
-    let cfg = BusConfig {
-        spin: Duration::ZERO,
-        ..config()
-    };
-    let bus = Bus::iceoryx2_with(&robot, "poller", cfg).unwrap();
+    let bus = blocking_bus("po", "poller");
     let tx = bus.publisher(topics::CORE_REACHED).unwrap();
     let sleeper = bus.subscriber(topics::CORE_REACHED).unwrap();
     // Below the bus's 50 ms recheck, which bounds every sleep.
@@ -610,12 +615,7 @@ fn a_poller_is_not_woken_by_a_doorbell_rung_for_another_receiver() {
 #[test]
 fn held_rings_wake_a_sleeper_once_for_all_the_held_messages() {
     use std::time::Instant;
-    let robot = unique_robot("hr");
-    let cfg = BusConfig {
-        spin: Duration::ZERO,
-        ..config()
-    };
-    let bus = Bus::iceoryx2_with(&robot, "held", cfg).unwrap();
+    let bus = blocking_bus("hr", "held");
     let tx = bus.publisher(QUEUED_GRANTS).unwrap();
     let rx = bus.subscriber(QUEUED_GRANTS).unwrap();
     // Held for 20 ms: well below the bus's 50 ms recheck, which bounds every
