@@ -668,19 +668,15 @@ pub fn run(bus: &Bus, task: Task, opts: &Options, stop: &AtomicBool) -> anyhow::
                 }
                 return Err(Interrupted { iteration: it }.into());
             }
-            let r = ctl.step_deferred(&mut core, &mut robot, &mut sink);
+            let mut r = ctl.step_deferred(&mut core, &mut robot, &mut sink);
             // With a grant sent ahead below, the checkpoints held so far go out after
             // it: the core simulates while this process serializes them. The last
             // step's checkpoint goes out before the final grants, which the
             // map-store finishes the run on.
             let ahead = overlap && !ctl.done();
-            let r = r.and_then(|()| {
-                if ahead {
-                    Ok(())
-                } else {
-                    release(&mut held, ctl.done(), &mut core, &mut robot, &mut sink)
-                }
-            });
+            if r.is_ok() && !ahead {
+                r = release(&mut held, ctl.done(), &mut core, &mut robot, &mut sink);
+            }
             if let Err(e) = r {
                 if peers.borrow().pending() {
                     tracing::warn!(error = %e, "step abandoned for a rewind");

@@ -529,6 +529,12 @@ impl<T> Topic<T> {
     }
 }
 
+/// The suffix of a full topic name (`core/spikes` of `hipponav/r1/core/spikes`,
+/// the inverse of [`Topic::name`]); a name of another form as it is.
+pub fn topic_suffix(name: &str) -> &str {
+    name.splitn(3, '/').nth(2).unwrap_or(name)
+}
+
 /// Every topic of the system (docs/architecture.md).
 pub mod topics {
     use super::*;
@@ -659,6 +665,13 @@ mod tests {
         assert_eq!(topics::CORE_SPIKES.name("r1"), "hipponav/r1/core/spikes");
         assert!(validate_robot_id("r1-a_b").is_ok());
         assert!(validate_robot_id("a/b").is_err());
+    }
+
+    #[test]
+    fn a_topic_suffix_is_the_name_without_its_robot() {
+        let name = topics::CORE_SPIKES.name("r1");
+        assert_eq!(topic_suffix(&name), topics::CORE_SPIKES.suffix);
+        assert_eq!(topic_suffix("status"), "status");
     }
 
     #[test]

@@ -225,9 +225,7 @@ impl ChannelInfo {
         if let Some(s) = self.metadata.get("suffix") {
             return s;
         }
-        let mut it = self.topic.splitn(3, '/');
-        let (_, _, rest) = (it.next(), it.next(), it.next());
-        rest.unwrap_or(&self.topic)
+        protocol::topic_suffix(&self.topic)
     }
 
     /// The robot of a `hipponav/<robot>/...` topic (None for other topics).

@@ -183,7 +183,7 @@ fn event_label(f: &trace::TraceFile, e: &trace::Event) -> String {
         _ => "?",
     };
     match f.topic_of(e) {
-        Some(t) => format!("{what} {}", t.splitn(3, '/').nth(2).unwrap_or(t)),
+        Some(t) => format!("{what} {}", protocol::topic_suffix(t)),
         None => what.to_string(),
     }
 }
@@ -435,12 +435,7 @@ pub fn main(a: Args) -> anyhow::Result<()> {
     let mut unmatched: BTreeMap<(String, String, String), usize> = BTreeMap::new();
     for files in &sets {
         for h in trace::hops(files) {
-            let short = h
-                .topic
-                .splitn(3, '/')
-                .nth(2)
-                .unwrap_or(&h.topic)
-                .to_string();
+            let short = protocol::topic_suffix(&h.topic).to_string();
             if !a.topics.is_empty() && !a.topics.iter().any(|t| h.topic.contains(t.as_str())) {
                 continue;
             }
