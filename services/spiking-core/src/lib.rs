@@ -49,6 +49,9 @@ pub struct Options {
     /// Real time: write tick lateness / late injections / drift to this JSON file at
     /// every checkpoint and snapshot grant (the map-store puts it in summary.json).
     pub timing_out: Option<std::path::PathBuf>,
+    /// Real time: the tick thread's scheduling policy as set at the start (`other`,
+    /// `fifo:50`, ...), reported in core_timing.json.
+    pub tick_sched: String,
 }
 
 impl Default for Options {
@@ -59,6 +62,7 @@ impl Default for Options {
             exit_on_finish: true,
             echo_il: true,
             timing_out: None,
+            tick_sched: "other".into(),
         }
     }
 }
@@ -152,6 +156,8 @@ pub struct Timing {
     pub checkpoint_write_us_total: u64,
     pub checkpoint_write_us_max: u64,
     pub restores: u64,
+    /// Real time: the tick thread's scheduling policy (`other`, `fifo:50`, ...).
+    pub tick_sched: String,
 }
 
 /// Longest a checkpoint leaves core_timing.json unrefreshed.
@@ -431,6 +437,7 @@ impl Core {
             checkpoint_write_us_total: self.stats.checkpoint_write_us_total,
             checkpoint_write_us_max: self.stats.checkpoint_write_us_max,
             restores: self.stats.restores,
+            tick_sched: self.opts.tick_sched.clone(),
         }
     }
 

@@ -3,6 +3,7 @@ use anyhow::Context;
 use brain::{Brain, BrainConfig, Decoder};
 use clap::Parser;
 use runtime::cli::Clock as ClockArg;
+use runtime::placement::{self, Sched};
 use runtime::service::{CommonArgs, Service};
 use spiking_core::{journal, restore_from_db, restore_from_file, Clock, Core, Options};
 use std::path::PathBuf;
@@ -62,6 +63,51 @@ struct Args {
     /// fsync the journal at every checkpoint (survives power loss, not only crashes).
     #[arg(long, requires = "journal")]
     journal_sync: bool,
+    /// Real-time clock: the tick thread's scheduling policy (`fifo:N`, `rr:N`,
+    /// `other`), if this user may use it; else a warning and the normal policy.
+    /// At the normal policy a busy machine starts the 1 ms ticks milliseconds late
+    /// (launch/README.md, "CPUs and scheduling"). `none`: leave the policy alone.
+    /// Not applied when the launcher placed the process (its manifest's `sched`).
+    #[arg(long, default_value = "fifo:50", value_parser = parse_rt_sched)]
+    rt_sched: RtSched,
+}
+
+/// `--rt-sched`: a policy, or `none`.
+#[derive(Clone, Copy, Debug)]
+struct RtSched(Option<Sched>);
+
+fn parse_rt_sched(s: &str) -> Result<RtSched, String> {
+    if s.trim() == "none" {
+        return Ok(RtSched(None));
+    }
+    Sched::parse(s).map(|p| RtSched(Some(p)))
+}
+
+/// The real-time tick thread's policy, as `--rt-sched` asks, unless the launcher
+/// gave one; returns what the thread runs under, for core_timing.json.
+fn tick_policy(asked: Option<Sched>) -> String {
+    if let Ok(given) = std::env::var(placement::SCHED_ENV) {
+        tracing::info!(policy = %given, "real time: the policy the launcher gave this process");
+        return given;
+    }
+    let Some(s) = asked else {
+        return "other".into();
+    };
+    match placement::set_this_thread(s) {
+        Ok(()) => {
+            tracing::info!(policy = %s, "real time: the tick thread runs at a real-time policy");
+            s.to_string()
+        }
+        Err(e) => {
+            tracing::warn!(
+                policy = %s,
+                "real time: the tick thread stays at the normal policy ({e}); on a busy \
+                 machine its ticks start late. Run as root, with CAP_SYS_NICE or an rtprio \
+                 limit, or pass --rt-sched none to silence this"
+            );
+            "other".into()
+        }
+    }
 }
 
 fn main() {
@@ -125,6 +171,10 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
         }
     };
     let bus = svc.bus()?;
+    let tick_sched = match args.clock {
+        ClockArg::Realtime => tick_policy(args.rt_sched.0),
+        ClockArg::Lockstep => "other".into(),
+    };
     let opts = Options {
         clock: match args.clock {
             ClockArg::Lockstep => Clock::Lockstep,
@@ -134,6 +184,7 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
         exit_on_finish: !args.stay,
         echo_il: !args.no_il_echo,
         timing_out: args.timing_out.clone(),
+        tick_sched,
     };
     let mut core = Core::open(&bus, brain, opts)?;
     if let Some(j) = journal {
@@ -144,4 +195,41 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
     core.stats.bus_waits = bus::wait_stats();
     tracing::info!(?core.stats, "spiking-core exiting");
     Ok(runtime::exit::OK)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_command_line_parses_with_its_defaults_and_a_chosen_policy() {
+        let a = Args::try_parse_from(["spiking-core", "--width", "4", "--height", "4"]).unwrap();
+        assert_eq!(a.rt_sched.0, Some(Sched::Fifo(50)));
+        let a = Args::try_parse_from([
+            "spiking-core",
+            "--width",
+            "4",
+            "--height",
+            "4",
+            "--rt-sched",
+            "none",
+        ])
+        .unwrap();
+        assert_eq!(a.rt_sched.0, None);
+        let e = Args::try_parse_from([
+            "spiking-core",
+            "--width",
+            "4",
+            "--height",
+            "4",
+            "--rt-sched",
+            "fifo:0",
+        ])
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("--rt-sched") && e.contains("from 1 to 99"),
+            "{e}"
+        );
+    }
 }

@@ -40,9 +40,16 @@ pub struct RealtimeArgs {
     /// Real-time runs per case and load.
     #[arg(long, default_value_t = 10)]
     pub runs: usize,
-    /// Skip the loaded (two `yes > /dev/null`) pass.
+    /// Skip the loaded (two `yes > /dev/null`) passes.
     #[arg(long)]
     pub idle_only: bool,
+    /// A further loaded pass with spiking-core placed under this policy by the
+    /// launcher (`--set process.spiking-core.sched=...`: `other`, `batch`,
+    /// `fifo:N`, `rr:N`), if this user may use it; `none` to skip it. The default,
+    /// `other`, shows what the core's own real-time policy (`spiking-core
+    /// --rt-sched`, on by default where permitted) is worth under load.
+    #[arg(long, default_value = "other")]
+    pub core_sched: String,
     #[arg(long, default_value = "out/bench-realtime")]
     pub out: PathBuf,
     #[arg(long)]
@@ -362,9 +369,21 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
         "Real-time multi-process runs (`--set clock=realtime`), {} per case and load:\n",
         a.runs
     );
-    let _ = writeln!(t, "| world | load | reference map | self-check ok | late p50 µs | late p99 µs (target < 100, idle) | late max µs | late injections (total) | drift % (median; target within ±0.1) | ppc fallbacks |");
-    let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|---|");
-    let loads: &[usize] = if a.idle_only { &[0] } else { &[0, 2] };
+    let _ = writeln!(t, "| world | load | tick thread | reference map | self-check ok | late p50 µs | late p99 µs (target < 100, idle) | late max µs | late injections (total) | drift % (median; target within ±0.1) | ppc fallbacks |");
+    let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|---|---|");
+    // (burners, the core's policy): idle, loaded, loaded with the core at `core_sched`.
+    let mut loads: Vec<(usize, Option<String>)> = vec![(0, None)];
+    if !a.idle_only {
+        loads.push((2, None));
+        if a.core_sched != "none" {
+            let s = runtime::placement::Sched::parse(&a.core_sched)
+                .map_err(|e| anyhow::anyhow!("--core-sched {}: {e}", a.core_sched))?;
+            match runtime::placement::check_sched(s) {
+                Ok(()) => loads.push((2, Some(s.to_string()))),
+                Err(e) => eprintln!("bench realtime: no pass with the core at {s}: {e}"),
+            }
+        }
+    }
     for (m, w) in &cases {
         // The reference: the lockstep in-process run of the same world.
         let world = std::fs::canonicalize(w).with_context(|| w.clone())?;
@@ -384,22 +403,25 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
             world.display()
         );
         let reference = std::fs::read(refdir.join("final_map.txt"))?;
-        for &load in loads {
+        for (load, sched) in &loads {
+            let load = *load;
             let mut b = burners(load)?;
             let (mut ok_map, mut ok_check) = (0, 0);
             let (mut p50, mut p99, mut mx, mut drift) = (Vec::new(), Vec::new(), 0u64, Vec::new());
             let (mut late, mut fallbacks) = (0u64, 0u64);
+            let mut policies = std::collections::BTreeSet::new();
             for i in 0..a.runs {
                 let out = a.out.join(format!("rt-{i}"));
-                let r = launch(
-                    Path::new(m),
-                    &out,
-                    &[
-                        "clock=realtime".into(),
-                        format!("world={}", world.display()),
-                    ],
-                    None,
-                )?;
+                let mut sets = vec![
+                    "clock=realtime".to_string(),
+                    format!("world={}", world.display()),
+                ];
+                sets.extend(
+                    sched
+                        .iter()
+                        .map(|s| format!("process.spiking-core.sched={s}")),
+                );
+                let r = launch(Path::new(m), &out, &sets, None)?;
                 if !r.ok {
                     eprintln!(
                         "bench realtime: {m} run {i} failed:\n{}",
@@ -427,6 +449,7 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
                 late += c["late_injections"].as_u64().unwrap_or(0);
                 drift.push(c["drift_pct"].as_f64().unwrap_or(f64::NAN));
                 fallbacks += s["ppc_fallbacks"].as_u64().unwrap_or(0);
+                policies.insert(c["tick_sched"].as_str().unwrap_or("?").to_string());
             }
             for mut c in b.drain(..) {
                 let _ = c.kill();
@@ -436,16 +459,27 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
             let verdict = |ok: bool| if ok { "met" } else { "MISSED" };
             let _ = writeln!(
                 t,
-                "| {} | {} | {ok_map}/{} | {ok_check}/{} | {:.0} | {p99m:.0} {} | {mx} | {late} | {driftm:.3} {} | {fallbacks} |",
+                "| {} | {} | {} | {ok_map}/{} | {ok_check}/{} | {:.0} | {p99m:.0} {} | {mx} | {late} | {driftm:.3} {} | {fallbacks} |",
                 world.file_stem().unwrap_or_default().to_string_lossy(),
-                if load == 0 { "idle".to_string() } else { format!("{load} × yes") },
+                match (load, sched) {
+                    (0, _) => "idle".to_string(),
+                    (_, None) => format!("{load} × yes"),
+                    (_, Some(s)) => format!("{load} × yes, core placed at {s}"),
+                },
+                policies.into_iter().collect::<Vec<_>>().join(", "),
                 a.runs,
                 a.runs,
                 median(&mut p50),
                 if load == 0 { verdict(p99m < 100.0) } else { "" },
                 verdict(driftm.abs() <= 0.1),
             );
-            eprintln!("bench realtime: {m} load {load} done");
+            eprintln!(
+                "bench realtime: {m} load {load}{} done",
+                sched
+                    .as_ref()
+                    .map(|s| format!(" (core {s})"))
+                    .unwrap_or_default()
+            );
         }
     }
     println!("{t}");

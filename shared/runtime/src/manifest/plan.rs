@@ -69,6 +69,8 @@ pub struct ProcSpec {
     pub early: bool,
     /// SCHED_IDLE once ready ([`crate::manifest::schema::ProcessDef::background`]).
     pub background: bool,
+    /// CPUs and scheduling policy, applied before exec ([`crate::placement`]).
+    pub placement: crate::placement::Placement,
     pub ready: Readiness,
     pub restart: Restart,
     pub optional: bool,

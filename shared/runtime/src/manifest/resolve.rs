@@ -301,6 +301,7 @@ impl Manifest {
         let restart = self.restart(name, &p.restart)?;
         let claims = self.claims_of(name, p, vars)?;
         let inputs = self.inputs_of(name, p, vars)?;
+        let placement = self.placement_of(name, p, vars)?;
         Ok(ProcSpec {
             name: name.to_string(),
             role: p.role.clone(),
@@ -311,6 +312,7 @@ impl Manifest {
             after,
             early: p.early,
             background: p.background,
+            placement,
             ready,
             restart,
             optional: p.optional,
@@ -319,6 +321,45 @@ impl Manifest {
             claims,
             inputs,
         })
+    }
+
+    /// `cpus` and `sched` of process `name`: substituted, parsed, and checked
+    /// against this machine and user (a CPU the launcher cannot use, a real-time
+    /// priority it may not give, are errors here, before anything starts).
+    fn placement_of(
+        &self,
+        name: &str,
+        p: &ProcessDef,
+        vars: &BTreeMap<String, String>,
+    ) -> Result<crate::placement::Placement, ManifestError> {
+        use crate::placement::{check_cpus, check_sched, parse_cpus, Placement, Sched};
+        let key = |k: &str| format!("process.{name}.{k}");
+        let value = |k: &str, v: &Option<String>| -> Result<Option<String>, ManifestError> {
+            v.as_ref()
+                .map(|v| substitute(v, vars).map_err(|m| self.err(key(k), m)))
+                .transpose()
+        };
+        let cpus = value("cpus", &p.cpus)?
+            .map(|v| {
+                parse_cpus(&v)
+                    .and_then(|c| check_cpus(&c).map(|_| c))
+                    .map_err(|m| self.err(key("cpus"), m))
+            })
+            .transpose()?;
+        let sched = value("sched", &p.sched)?
+            .map(|v| {
+                Sched::parse(&v)
+                    .and_then(|s| check_sched(s).map(|_| s))
+                    .map_err(|m| self.err(key("sched"), m))
+            })
+            .transpose()?;
+        if sched.is_some() && p.background {
+            return Err(self.err(
+                key("sched"),
+                "set together with `background = true`, which already gives the process its policy (SCHED_IDLE once ready): keep one of the two",
+            ));
+        }
+        Ok(Placement { cpus, sched })
     }
 
     /// `after` of process `name`: role names replaced by the process filling

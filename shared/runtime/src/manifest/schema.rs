@@ -234,6 +234,14 @@ pub struct ProcessDef {
     /// delayed.
     #[serde(default)]
     pub background: bool,
+    /// CPUs the process may run on, as `taskset -c` takes them (`"1"`, `"0,2-3"`;
+    /// variables allowed). Default: every CPU the launcher may use.
+    pub cpus: Option<String>,
+    /// Scheduling policy from its start on: `other`, `batch`, `fifo:N` or `rr:N`
+    /// (N a real-time priority, 1–99; variables allowed). A real-time policy must
+    /// be permitted to the user (root, CAP_SYS_NICE or an rtprio limit), which the
+    /// launcher checks before anything starts. Not with `background`.
+    pub sched: Option<String>,
     /// This process is a candidate for the role: it runs only if `roles.ROLE` names it.
     pub role: Option<String>,
     /// Variables this process sets while it is active, over `[vars]` (not over

@@ -11,7 +11,7 @@ impl Manifest {
     /// to the current directory), `zenoh.tls.mutual`, `zenoh.users`,
     /// `zenoh.roles.viewer` / `zenoh.roles.operator` (comma-separated users),
     /// `process.NAME.disabled`, `process.NAME.optional`, `process.NAME.early`,
-    /// `process.NAME.background`,
+    /// `process.NAME.background`, `process.NAME.cpus`, `process.NAME.sched`,
     /// `process.NAME.binary`.
     /// A bare name is looked up as a role first, then as a variable.
     pub fn set(&mut self, assignment: &str) -> Result<(), ManifestError> {
@@ -106,7 +106,7 @@ impl Manifest {
                     let Some((name, field)) = rest.rsplit_once('.') else {
                         return Err(bad(
                             self,
-                            "expected process.NAME.disabled, process.NAME.optional, process.NAME.early, process.NAME.background or process.NAME.binary".into(),
+                            "expected process.NAME.disabled, process.NAME.optional, process.NAME.early, process.NAME.background, process.NAME.binary, process.NAME.cpus or process.NAME.sched".into(),
                         ));
                     };
                     let flag = match field {
@@ -133,11 +133,13 @@ impl Manifest {
                         ("early", Some(e)) => p.early = e,
                         ("background", Some(b)) => p.background = b,
                         ("binary", _) => p.binary = Some(value),
+                        ("cpus", _) => p.cpus = Some(value).filter(|v| !v.trim().is_empty()),
+                        ("sched", _) => p.sched = Some(value).filter(|v| !v.trim().is_empty()),
                         _ => {
                             return Err(bad(
                                 self,
                                 format!(
-                                    "process field {field:?} cannot be set here (use disabled, optional, early, background or binary)"
+                                    "process field {field:?} cannot be set here (use disabled, optional, early, background, binary, cpus or sched)"
                                 ),
                             ))
                         }

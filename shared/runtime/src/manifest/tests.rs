@@ -368,6 +368,82 @@ fn background_is_read_from_the_manifest_and_settable() {
 }
 
 #[test]
+fn cpus_and_sched_are_read_substituted_settable_and_checked() {
+    use crate::placement::{allowed_cpus, Sched};
+    let cpu = allowed_cpus().unwrap()[0];
+    let mut m = parse(&SIM.replace(
+        "[process.planner]",
+        "[process.planner]\ncpus = \"{planner_cpus}\"\nsched = \"other\"",
+    ));
+    m.set(&format!("vars.planner_cpus={cpu}")).unwrap();
+    let p = planner(&m);
+    assert_eq!(p.placement.cpus, Some(vec![cpu]));
+    assert_eq!(p.placement.sched, Some(Sched::Other));
+    m.set("process.planner.sched=batch").unwrap();
+    assert_eq!(planner(&m).placement.sched, Some(Sched::Batch));
+    // An empty value is "as the launcher".
+    m.set("process.planner.cpus=").unwrap();
+    m.set("process.planner.sched=").unwrap();
+    assert!(planner(&m).placement.is_default());
+
+    let e = err_of(SIM, &["process.planner.sched=fifo"]);
+    assert!(
+        e.starts_with(
+            "launch/test.toml: process.planner.sched: \"fifo\" needs a real-time priority"
+        ),
+        "{e}"
+    );
+    let e = err_of(SIM, &["process.planner.cpus=1-0"]);
+    assert!(e.contains("process.planner.cpus: range \"1-0\""), "{e}");
+    let e = err_of(SIM, &["process.planner.cpus=4096"]);
+    assert!(
+        e.contains("process.planner.cpus: CPU 4096 is not available here"),
+        "{e}"
+    );
+    let e = err_of(
+        SIM,
+        &[
+            "process.planner.background=true",
+            "process.planner.sched=batch",
+        ],
+    );
+    assert!(
+        e.contains("process.planner.sched: set together with `background = true`"),
+        "{e}"
+    );
+    let e = Manifest::parse("[process.a]\ncpus = [1]\n", Path::new("t.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("process.a.cpus"), "{e}");
+}
+
+/// A real-time policy is checked against what this user may do before anything
+/// starts: granted (root, CAP_SYS_NICE, an rtprio limit), or refused with the
+/// ways to get it.
+#[test]
+fn a_real_time_policy_is_granted_or_refused_before_the_start() {
+    let permitted = crate::placement::check_sched(crate::placement::Sched::Fifo(10)).is_ok();
+    let mut m = parse(SIM);
+    m.set("process.planner.sched=fifo:10").unwrap();
+    match m.resolve(None, &bins()) {
+        Ok(plan) => {
+            assert!(permitted, "resolved although the probe was refused");
+            let p = plan.processes.iter().find(|p| p.name == "planner").unwrap();
+            assert_eq!(p.placement.sched, Some(crate::placement::Sched::Fifo(10)));
+        }
+        Err(e) => {
+            assert!(!permitted, "refused although the probe passed: {e}");
+            let e = e.to_string();
+            assert!(
+                e.contains("process.planner.sched: cannot use fifo:10"),
+                "{e}"
+            );
+            assert!(e.contains("ulimit -r 10"), "{e}");
+        }
+    }
+}
+
+#[test]
 fn early_start_is_read_from_the_manifest_and_settable() {
     let mut m = parse(SIM);
     assert!(!planner(&m).early);

@@ -38,6 +38,10 @@ pub struct ProcReport {
     pub role: Option<String>,
     pub program: String,
     pub args: Vec<String>,
+    /// CPUs it was given (`taskset -c` form) and its scheduling policy, if the
+    /// manifest set them (`cpus`, `sched`).
+    pub cpus: Option<String>,
+    pub sched: Option<String>,
     /// Every pid it had, in order (restarts add one each).
     pub pids: Vec<u32>,
     pub restarts: u32,
@@ -153,6 +157,13 @@ impl Sup<'_> {
                     role: p.spec.role.clone(),
                     program: p.spec.program.display().to_string(),
                     args: p.spec.args.clone(),
+                    cpus: p
+                        .spec
+                        .placement
+                        .cpus
+                        .as_deref()
+                        .map(crate::placement::format_cpus),
+                    sched: p.spec.placement.sched.map(|s| s.to_string()),
                     pids: p.pids.clone(),
                     restarts: p.restarts,
                     ready_s: p.ready_s,

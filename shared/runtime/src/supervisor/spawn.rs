@@ -56,6 +56,16 @@ impl Sup<'_> {
                 Ok(())
             });
         }
+        if let Some(s) = spec.placement.sched {
+            cmd.env(crate::placement::SCHED_ENV, s.to_string());
+        }
+        if !spec.placement.is_default() {
+            // SAFETY: the closure makes two syscalls on the child and allocates
+            // nothing (its CPU set was built here, before the fork).
+            unsafe {
+                cmd.pre_exec(spec.placement.pre_exec());
+            }
+        }
         if spec.early {
             cmd.env(crate::service::START_GATE_ENV, "stdin");
         }
@@ -134,8 +144,14 @@ impl Sup<'_> {
                     format!("restarted (restart {restarts})")
                 };
                 let gated = self.procs[i].state == State::Gated;
+                let placed = &self.procs[i].spec.placement;
+                let placed = if placed.is_default() {
+                    String::new()
+                } else {
+                    format!(" ({placed})")
+                };
                 self.status(format!(
-                    "{what} {name} pid {pid}{}",
+                    "{what} {name} pid {pid}{placed}{}",
                     if gated { " (at its start gate)" } else { "" }
                 ));
                 if ready == Readiness::Started && !gated {
@@ -143,7 +159,15 @@ impl Sup<'_> {
                 }
             }
             Err(e) => {
-                let why = format!("cannot start {}: {e}", spec.program.display());
+                let why = if spec.placement.is_default() {
+                    format!("cannot start {}: {e}", spec.program.display())
+                } else {
+                    format!(
+                        "cannot start {} with {}: {e}",
+                        spec.program.display(),
+                        spec.placement
+                    )
+                };
                 p.state = State::Failed;
                 self.dirty = true;
                 self.status(format!("{name}: {why}"));

@@ -557,6 +557,46 @@ after = ["bg"]
     assert!(!r.process("bg").unwrap().killed_after_grace, "{lines:#?}");
 }
 
+/// `cpus` and `sched` hold in the child from its first instruction on, for
+/// every process it starts too (here `sh` and the `cut` and `grep` it runs), and
+/// are in the report. The real-time policy only where this user may use one.
+#[test]
+fn a_process_runs_on_its_cpus_under_its_policy_from_the_start() {
+    use crate::placement::{allowed_cpus, check_sched, Sched};
+    let cpu = *allowed_cpus().unwrap().last().unwrap();
+    let rt = check_sched(Sched::Fifo(10)).is_ok();
+    let (sched, want_policy, want_prio) = if rt {
+        ("fifo:10", libc::SCHED_FIFO, 10)
+    } else {
+        ("batch", libc::SCHED_BATCH, 0)
+    };
+    let p = plan(&format!(
+        r#"
+main = "m"
+[process.m]
+binary = "sh"
+args = ["-c", "echo pol $(cut -d' ' -f40,41 /proc/$$/stat); grep Cpus_allowed_list /proc/self/status"]
+cpus = "{cpu}"
+sched = "{sched}"
+"#
+    ));
+    let (r, lines) = run_plan(&p);
+    assert!(r.success, "{lines:#?}");
+    pos(&lines, &format!("[m] pol {want_prio} {want_policy}"));
+    let allowed = &lines[pos(&lines, "Cpus_allowed_list")];
+    assert!(allowed.ends_with(&format!("\t{cpu}")), "{allowed}");
+    pos(
+        &lines,
+        &format!(
+            "pid {} (cpus {cpu}, sched {sched})",
+            r.process("m").unwrap().pids[0]
+        ),
+    );
+    let m = r.process("m").unwrap();
+    assert_eq!(m.cpus.as_deref(), Some(cpu.to_string().as_str()));
+    assert_eq!(m.sched.as_deref(), Some(sched));
+}
+
 /// A sink that shows only notable lines (the launcher's console without -v).
 struct Notable(MemSink);
 
