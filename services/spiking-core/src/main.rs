@@ -201,32 +201,19 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
 mod tests {
     use super::*;
 
+    /// The command line with `--rt-sched` as given (None: its default).
+    fn parse(rt_sched: Option<&str>) -> Result<Args, clap::Error> {
+        let mut argv = vec!["spiking-core", "--width", "4", "--height", "4"];
+        argv.extend(rt_sched.map(|v| ["--rt-sched", v]).into_iter().flatten());
+        Args::try_parse_from(argv)
+    }
+
     #[test]
     fn the_command_line_parses_with_its_defaults_and_a_chosen_policy() {
-        let a = Args::try_parse_from(["spiking-core", "--width", "4", "--height", "4"]).unwrap();
-        assert_eq!(a.rt_sched.0, Some(Sched::Fifo(50)));
-        let a = Args::try_parse_from([
-            "spiking-core",
-            "--width",
-            "4",
-            "--height",
-            "4",
-            "--rt-sched",
-            "none",
-        ])
-        .unwrap();
-        assert_eq!(a.rt_sched.0, None);
-        let e = Args::try_parse_from([
-            "spiking-core",
-            "--width",
-            "4",
-            "--height",
-            "4",
-            "--rt-sched",
-            "fifo:0",
-        ])
-        .unwrap_err()
-        .to_string();
+        assert_eq!(parse(None).unwrap().rt_sched.0, Some(Sched::Fifo(50)));
+        assert_eq!(parse(Some("none")).unwrap().rt_sched.0, None);
+        assert_eq!(parse(Some("rr:7")).unwrap().rt_sched.0, Some(Sched::Rr(7)));
+        let e = parse(Some("fifo:0")).unwrap_err().to_string();
         assert!(
             e.contains("--rt-sched") && e.contains("from 1 to 99"),
             "{e}"
