@@ -59,17 +59,28 @@ fn the_real_time_core_runs_at_the_policy_it_may_use_and_says_so() {
     let (stdout, timing) = realtime_launch(&own, "rtown", &[]);
     assert_eq!(timing["tick_sched"], want, "{timing}");
     let line = realtime_line(&stdout);
-    assert!(line.ends_with(&format!("tick thread {want}")), "{line}");
+    assert!(
+        line.ends_with(&format!(
+            "tick thread {want}, polling the last 200 µs before a tick"
+        )),
+        "{line}"
+    );
+    assert_eq!(timing["tick_spin_us"], 200, "{timing}");
     assert!(timing["ticks"].as_u64().unwrap() > 1000, "{timing}");
     assert_eq!(std::fs::read(own.join("final_map.txt")).unwrap(), want_map);
 
     // A policy from the manifest wins: the launcher sets it before exec, and the
-    // core leaves it alone.
+    // core leaves it alone. A tick thread that never sleeps keeps the map too.
     let placed = dir.path().join("placed");
-    let (stdout, timing) =
-        realtime_launch(&placed, "rtplaced", &["process.spiking-core.sched=other"]);
+    let (stdout, timing) = realtime_launch(
+        &placed,
+        "rtplaced",
+        &["process.spiking-core.sched=other", "rt_spin_us=1000"],
+    );
     assert_eq!(timing["tick_sched"], "other", "{timing}");
-    assert!(realtime_line(&stdout).ends_with("tick thread other"));
+    assert_eq!(timing["tick_spin_us"], 1000, "{timing}");
+    assert!(realtime_line(&stdout)
+        .ends_with("tick thread other, polling the last 1000 µs before a tick"));
     let report = read_json(&placed.join("launch.json"));
     assert_eq!(proc(&report, "spiking-core")["sched"], "other", "{report}");
     assert_eq!(

@@ -620,7 +620,8 @@ fn realtime_line(plan: &Plan, report: &Report) -> Option<String> {
     let f = |k: &str| t[k].as_f64().unwrap_or(f64::NAN);
     Some(format!(
         "real-time clock: {} ticks, lateness p50 {} µs, p99 {} µs (target < 100), max {} µs, \
-         {} late injections, drift {:+.1} ms ({:+.3} % of the ticks); tick thread {}",
+         {} late injections, drift {:+.1} ms ({:+.3} % of the ticks); tick thread {}, \
+         polling the last {} µs before a tick",
         u("ticks"),
         u("late_p50_us"),
         u("late_p99_us"),
@@ -628,7 +629,8 @@ fn realtime_line(plan: &Plan, report: &Report) -> Option<String> {
         u("late_injections"),
         f("drift_ms"),
         f("drift_pct"),
-        t["tick_sched"].as_str().unwrap_or("other")
+        t["tick_sched"].as_str().unwrap_or("other"),
+        u("tick_spin_us")
     ))
 }
 

@@ -13,13 +13,18 @@
 //!   injections are applied at their tick, or at the next simulated tick if they
 //!   arrive late (counted). Grants are answered once their tick has passed, and a
 //!   `reached{seq: 0}` with the worst lateness goes out every `report_every` ticks.
+use anyhow::Context as _;
 use brain::{Brain, OutSpike};
 use bus::{Bus, BusError, Publisher, Subscriber};
 use protocol::{
     grant_flags, topics, Grant, Population, Reached, ServiceState, SpikeBatch, Status, WeightChunk,
     MAX_SPIKES, WEIGHT_CHUNK,
 };
+use runtime::pacing::{self, Lateness};
+use runtime::placement;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 pub mod journal;
@@ -52,6 +57,9 @@ pub struct Options {
     /// Real time: the tick thread's scheduling policy as set at the start (`other`,
     /// `fifo:50`, ...), reported in core_timing.json.
     pub tick_sched: String,
+    /// Real time: how long before a tick the wait stops sleeping and polls
+    /// (≥ the tick: it never sleeps).
+    pub deadline_spin: Duration,
 }
 
 impl Default for Options {
@@ -63,6 +71,7 @@ impl Default for Options {
             echo_il: true,
             timing_out: None,
             tick_sched: "other".into(),
+            deadline_spin: pacing::DEADLINE_SPIN,
         }
     }
 }
@@ -117,11 +126,13 @@ pub struct Core {
     factory: Option<BrainFactory>,
     /// Real time: the time base was reset (a RESTORE moved the clock).
     rebase: bool,
-    /// Real time: lateness of every tick start, µs, and when the clock started.
-    late_us: Vec<u32>,
+    /// Real time: lateness of the tick starts, µs.
+    late_us: Lateness,
     /// The clock and injection count at the last CHECKPOINT grant: without a journal a
     /// RESTORE to exactly that point (nothing injected since) is still exact.
     last_checkpoint: Option<(u64, u64)>,
+    /// Writes core_timing.json (None: no --timing-out).
+    timing_file: Option<TimingFile>,
     /// When core_timing.json was last written, or the core started (checkpoints
     /// refresh it at most once per TIMING_EVERY; the finish always).
     timing_written: Option<Instant>,
@@ -158,6 +169,77 @@ pub struct Timing {
     pub restores: u64,
     /// Real time: the tick thread's scheduling policy (`other`, `fifo:50`, ...).
     pub tick_sched: String,
+    /// Real time: the last µs before each tick polled, not slept (--rt-spin-us).
+    pub tick_spin_us: u64,
+}
+
+/// Real time: a tick this late (µs) is logged with where the time went.
+const LATE_WARN_US: u64 = 1000;
+
+/// The thread that replaces core_timing.json. A write and rename takes ~0.3 ms
+/// and at times 3 ms (seen in real-time runs): on the tick thread that started
+/// the next ticks as late. It runs at the normal policy, whatever the core's.
+struct TimingFile {
+    tx: Option<mpsc::SyncSender<(Timing, Option<mpsc::SyncSender<()>>)>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl TimingFile {
+    fn spawn(path: PathBuf) -> anyhow::Result<TimingFile> {
+        let (tx, rx) = mpsc::sync_channel::<(Timing, Option<mpsc::SyncSender<()>>)>(1);
+        let thread = std::thread::Builder::new()
+            .name("core-timing".into())
+            .spawn(move || {
+                // Threads inherit the creator's policy: file writes are not real-time work.
+                let _ = placement::set_this_thread(placement::Sched::Other);
+                for (t, done) in rx {
+                    write_timing_file(&path, &t);
+                    if let Some(d) = done {
+                        let _ = d.send(());
+                    }
+                }
+            })
+            .context("starting the core_timing.json writer thread")?;
+        Ok(TimingFile {
+            tx: Some(tx),
+            thread: Some(thread),
+        })
+    }
+
+    fn write(&self, t: Timing, wait: bool) {
+        let Some(tx) = &self.tx else { return };
+        if wait {
+            let (done, on_disk) = mpsc::sync_channel(1);
+            if tx.send((t, Some(done))).is_ok() {
+                let _ = on_disk.recv();
+            }
+        } else {
+            // Full: a write is under way; the next refresh (≤ TIMING_EVERY) or the
+            // finish carries newer figures.
+            let _ = tx.try_send((t, None));
+        }
+    }
+}
+
+impl Drop for TimingFile {
+    /// The last write finishes before the core goes (no .tmp file left behind).
+    fn drop(&mut self) {
+        drop(self.tx.take());
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn write_timing_file(f: &Path, t: &Timing) {
+    let tmp = f.with_extension("json.tmp");
+    let r = serde_json::to_string_pretty(t)
+        .map_err(anyhow::Error::from)
+        .and_then(|j| std::fs::write(&tmp, j + "\n").map_err(anyhow::Error::from))
+        .and_then(|_| std::fs::rename(&tmp, f).map_err(anyhow::Error::from));
+    if let Err(e) = r {
+        tracing::warn!(file = %f.display(), "timing not written: {e}");
+    }
 }
 
 /// Longest a checkpoint leaves core_timing.json unrefreshed.
@@ -176,6 +258,10 @@ impl Core {
             ServiceState::Starting,
             "opening topics",
         ));
+        let timing_file = match &opts.timing_out {
+            Some(f) => Some(TimingFile::spawn(f.clone())?),
+            None => None,
+        };
         let core = Core {
             injects: bus.subscriber(topics::CORE_INJECT).map_err(bus_err)?,
             grants: bus.subscriber(topics::CORE_GRANT).map_err(bus_err)?,
@@ -199,8 +285,9 @@ impl Core {
             journal: None,
             factory: None,
             rebase: false,
-            late_us: Vec::new(),
+            late_us: Lateness::default(),
             last_checkpoint: None,
+            timing_file,
             timing_written: Some(Instant::now()),
             timing_due: false,
             rt_started: None,
@@ -404,15 +491,7 @@ impl Core {
 
     /// The real-time figures so far.
     pub fn timing(&self) -> Timing {
-        let mut v = self.late_us.clone();
-        v.sort_unstable();
-        let q = |f: f64| -> u64 {
-            if v.is_empty() {
-                0
-            } else {
-                v[((v.len() - 1) as f64 * f).round() as usize] as u64
-            }
-        };
+        let l = &self.late_us;
         let (wall_ms, ticks) = match self.rt_started {
             Some((at, t0)) => (
                 self.wall_ms_before + at.elapsed().as_secs_f64() * 1000.0,
@@ -421,10 +500,10 @@ impl Core {
             None => (self.wall_ms_before, self.ticks_before),
         };
         Timing {
-            ticks: v.len() as u64,
-            late_p50_us: q(0.5),
-            late_p99_us: q(0.99),
-            late_max_us: v.last().copied().unwrap_or(0) as u64,
+            ticks: l.count(),
+            late_p50_us: l.quantile(0.5),
+            late_p99_us: l.quantile(0.99),
+            late_max_us: l.max(),
             late_injections: self.stats.late,
             drift_ms: wall_ms - ticks as f64,
             drift_pct: if ticks > 0 {
@@ -438,22 +517,19 @@ impl Core {
             checkpoint_write_us_max: self.stats.checkpoint_write_us_max,
             restores: self.stats.restores,
             tick_sched: self.opts.tick_sched.clone(),
+            tick_spin_us: self.opts.deadline_spin.as_micros() as u64,
         }
     }
 
-    fn write_timing(&mut self) {
+    /// core_timing.json brought up to date: `wait` until it is on disk (the
+    /// finish), else handed to its writer (a write still in progress skips this one).
+    fn write_timing(&mut self, wait: bool) {
         self.timing_written = Some(Instant::now());
-        let Some(f) = &self.opts.timing_out else {
-            return;
-        };
-        let t = self.timing();
-        let tmp = f.with_extension("json.tmp");
-        let r = serde_json::to_string_pretty(&t)
-            .map_err(anyhow::Error::from)
-            .and_then(|j| std::fs::write(&tmp, j + "\n").map_err(anyhow::Error::from))
-            .and_then(|_| std::fs::rename(&tmp, f).map_err(anyhow::Error::from));
-        if let Err(e) = r {
-            tracing::warn!(file = %f.display(), "timing not written: {e}");
+        if self.timing_file.is_some() {
+            let t = self.timing();
+            if let Some(f) = &self.timing_file {
+                f.write(t, wait);
+            }
         }
     }
 
@@ -479,7 +555,7 @@ impl Core {
             .is_none_or(|t| t.elapsed() >= TIMING_EVERY);
         if g.flags & grant_flags::FINISH != 0 {
             // Before the final snapshot: the map-store reads it with that snapshot.
-            self.write_timing();
+            self.write_timing(true);
         } else if g.flags & grant_flags::CHECKPOINT != 0 && due {
             // After Reached (after_reached): off the planner's critical path.
             self.timing_due = true;
@@ -576,7 +652,7 @@ impl Core {
 
     fn after_reached(&mut self, g: &Grant) {
         if std::mem::take(&mut self.timing_due) {
-            self.write_timing();
+            self.write_timing(false);
         }
         if g.flags & grant_flags::FINISH != 0 {
             self.finished = true;
@@ -671,6 +747,8 @@ impl Core {
         let mut pending: Vec<Grant> = Vec::new();
         let mut late_window = 0u64;
         let mut next_report = t0 + self.opts.report_every.max(1);
+        // The previous tick's work (simulate, answer grants), for the late-tick warning.
+        let (mut last_work, mut last_grants) = (Duration::ZERO, 0u32);
         while !self.done(stop) {
             // A RESTORE is answered at once (it moves the clock, so it cannot wait for
             // a tick), and the wall-clock time base restarts at the restored tick.
@@ -695,24 +773,33 @@ impl Core {
             }
             let k = self.brain.now();
             let due = start + Duration::from_millis(k - t0);
+            // The longest one step of the wait took beyond the sleep it asked for
+            // (a late wake-up, or the CPU given to someone else between polls).
+            let (mut overrun, mut overrun_in_sleep) = (Duration::ZERO, false);
             loop {
                 let now = Instant::now();
                 if now >= due {
                     break;
                 }
                 let left = due - now;
-                if left > DEADLINE_SPIN {
+                let spin = self.opts.deadline_spin;
+                let asked = if left > spin {
                     // Sleeps on the topic's doorbell (bus futex): wakes early for a message.
-                    bus::wait_any(&[&self.grants, &self.injects], left - DEADLINE_SPIN)
-                        .map_err(bus_err)?;
+                    bus::wait_any(&[&self.grants, &self.injects], left - spin).map_err(bus_err)?;
+                    Some(left - spin)
                 } else {
                     // The last stretch before the tick is polled, not slept: a kernel
                     // wake-up is tens of µs late on a VM, a yield loop a few µs.
                     std::thread::yield_now();
-                }
+                    None
+                };
                 self.drain_injects()?;
                 while let Some(g) = self.grants.try_recv().map_err(bus_err)? {
                     pending.push(g);
+                }
+                let over = now.elapsed().saturating_sub(asked.unwrap_or_default());
+                if over > overrun {
+                    (overrun, overrun_in_sleep) = (over, asked.is_some());
                 }
                 if stop.load(Ordering::Relaxed) {
                     return Ok(());
@@ -728,11 +815,27 @@ impl Core {
             if pending.iter().any(|g| g.flags & grant_flags::RESTORE != 0) {
                 continue;
             }
-            let late = Instant::now().saturating_duration_since(due).as_micros() as u64;
-            self.late_us.push(late.min(u32::MAX as u64) as u32);
+            let now = Instant::now();
+            let late = now.saturating_duration_since(due).as_micros() as u64;
+            self.late_us.record(late);
             late_window = late_window.max(late);
             self.stats.max_late_us = self.stats.max_late_us.max(late);
+            if late >= LATE_WARN_US {
+                // Where the time went: the previous tick's own work, or the
+                // wait for this one (a late wake-up, a CPU given to someone else).
+                tracing::warn!(
+                    tick = k,
+                    late_us = late,
+                    prev_work_us = last_work.as_micros() as u64,
+                    prev_grants = last_grants,
+                    wait_overrun_us = overrun.as_micros() as u64,
+                    overrun_in = if overrun_in_sleep { "sleep" } else { "poll" },
+                    "real time: a tick started late"
+                );
+            }
+            let work = Instant::now();
             self.simulate(k)?;
+            last_grants = 0;
             // Grants whose tick has passed are answered now, in arrival order.
             let mut i = 0;
             while i < pending.len() {
@@ -743,6 +846,7 @@ impl Core {
                     self.finish_flags(&g)?;
                     self.send_reached(g.seq, late_window)?;
                     self.after_reached(&g);
+                    last_grants += 1;
                 } else {
                     i += 1;
                 }
@@ -752,6 +856,7 @@ impl Core {
                 late_window = 0;
                 next_report = k + 1 + self.opts.report_every.max(1);
             }
+            last_work = work.elapsed();
         }
         Ok(())
     }
@@ -821,8 +926,3 @@ pub fn restore_from_db(brain: &mut Brain, db: &std::path::Path) -> anyhow::Resul
     tracing::info!(db = %db.display(), tick = s.tick, "CA3 weights restored from snapshot");
     Ok(Some(s.tick))
 }
-
-/// Real-time clock: how long before a tick is due the core stops sleeping and
-/// polls (yielding) instead, so ticks start within µs of their deadline; costs
-/// up to this much CPU per 1 ms tick. docs/NOTES.md ("bus latency").
-const DEADLINE_SPIN: Duration = Duration::from_micros(200);

@@ -70,6 +70,14 @@ struct Args {
     /// Not applied when the launcher placed the process (its manifest's `sched`).
     #[arg(long, default_value = "fifo:50", value_parser = parse_rt_sched)]
     rt_sched: RtSched,
+    /// Real-time clock: the last this many µs before a tick are polled (yielding),
+    /// not slept. 1000 or more: the tick thread never sleeps, a whole CPU spent
+    /// for ticks that do not wait for a wake-up from idle (on this kind of VM 1 in
+    /// a few thousand such wake-ups comes 1–3 ms late; `hipponav bench realtime`
+    /// measures both). Spinning at a real-time policy, leave the other processes
+    /// a CPU of their own.
+    #[arg(long, default_value_t = 200)]
+    rt_spin_us: u64,
 }
 
 /// `--rt-sched`: a policy, or `none`.
@@ -185,6 +193,7 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
         echo_il: !args.no_il_echo,
         timing_out: args.timing_out.clone(),
         tick_sched,
+        deadline_spin: std::time::Duration::from_micros(args.rt_spin_us),
     };
     let mut core = Core::open(&bus, brain, opts)?;
     if let Some(j) = journal {

@@ -50,6 +50,10 @@ pub struct RealtimeArgs {
     /// --rt-sched`, on by default where permitted) is worth under load.
     #[arg(long, default_value = "other")]
     pub core_sched: String,
+    /// Seconds of each pass of the floor (a bare 1 ms pacing loop, no bus, no
+    /// network, at the tick thread's policy); 0 skips it.
+    #[arg(long, default_value_t = 10)]
+    pub floor_s: u64,
     #[arg(long, default_value = "out/bench-realtime")]
     pub out: PathBuf,
     #[arg(long)]
@@ -325,6 +329,61 @@ pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The floor rows: a bare pacing loop (runtime::pacing::floor) idle, idle never
+/// sleeping, and under two CPU burners; what the core's rows cannot beat here.
+fn floor_table(
+    t: &mut String,
+    ticks: u64,
+    sched: Option<runtime::placement::Sched>,
+    idle_only: bool,
+) -> anyhow::Result<()> {
+    use runtime::pacing::{floor, DEADLINE_SPIN};
+    use std::fmt::Write;
+    let _ = writeln!(
+        t,
+        "Floor: a bare 1 ms pacing loop on one thread (no bus, no network, nothing to \
+         compute), {ticks} ticks per pass:\n"
+    );
+    let _ = writeln!(t, "| load | thread | polls the last µs | late p50 µs | late p99 µs | late max µs | ticks ≥ 1 ms late |");
+    let _ = writeln!(t, "|---|---|---|---|---|---|---|");
+    let mut passes = vec![(0, DEADLINE_SPIN), (0, Duration::from_millis(1))];
+    if !idle_only {
+        passes.push((2, DEADLINE_SPIN));
+    }
+    for (load, spin) in passes {
+        let mut b = burners(load)?;
+        let l = floor(ticks, sched, spin);
+        for mut c in b.drain(..) {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        let l = l.context("the pacing floor")?;
+        let _ = writeln!(
+            t,
+            "| {} | {} | {} | {} | {} | {} | {} |",
+            if load == 0 {
+                "idle".to_string()
+            } else {
+                format!("{load} × yes")
+            },
+            sched
+                .map(|s| s.to_string())
+                .unwrap_or_else(|| "other".into()),
+            spin.as_micros(),
+            l.quantile(0.5),
+            l.quantile(0.99),
+            l.max(),
+            l.at_least(1000)
+        );
+        eprintln!(
+            "bench realtime: floor, load {load}, spin {} µs done",
+            spin.as_micros()
+        );
+    }
+    let _ = writeln!(t);
+    Ok(())
+}
+
 fn burners(n: usize) -> anyhow::Result<Vec<Child>> {
     (0..n)
         .map(|_| {
@@ -364,6 +423,14 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
             .collect()
     };
     let mut t = String::new();
+    // The tick thread's policy where this user may use it (as spiking-core asks).
+    let fifo = runtime::placement::Sched::Fifo(50);
+    let rt = runtime::placement::check_sched(fifo)
+        .is_ok()
+        .then_some(fifo);
+    if a.floor_s > 0 {
+        floor_table(&mut t, a.floor_s * 1000, rt, a.idle_only)?;
+    }
     let _ = writeln!(
         t,
         "Real-time multi-process runs (`--set clock=realtime`), {} per case and load:\n",
@@ -371,15 +438,17 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
     );
     let _ = writeln!(t, "| world | load | tick thread | reference map | self-check ok | late p50 µs | late p99 µs (target < 100, idle) | late max µs | late injections (total) | drift % (median; target within ±0.1) | ppc fallbacks |");
     let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|---|---|");
-    // (burners, the core's policy): idle, loaded, loaded with the core at `core_sched`.
-    let mut loads: Vec<(usize, Option<String>)> = vec![(0, None)];
+    // (burners, the core's policy, its --rt-spin-us): idle, idle never sleeping,
+    // loaded, loaded with the core at `core_sched`.
+    let mut loads: Vec<(usize, Option<String>, Option<u64>)> =
+        vec![(0, None, None), (0, None, Some(1000))];
     if !a.idle_only {
-        loads.push((2, None));
+        loads.push((2, None, None));
         if a.core_sched != "none" {
             let s = runtime::placement::Sched::parse(&a.core_sched)
                 .map_err(|e| anyhow::anyhow!("--core-sched {}: {e}", a.core_sched))?;
             match runtime::placement::check_sched(s) {
-                Ok(()) => loads.push((2, Some(s.to_string()))),
+                Ok(()) => loads.push((2, Some(s.to_string()), None)),
                 Err(e) => eprintln!("bench realtime: no pass with the core at {s}: {e}"),
             }
         }
@@ -403,7 +472,7 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
             world.display()
         );
         let reference = std::fs::read(refdir.join("final_map.txt"))?;
-        for (load, sched) in &loads {
+        for (load, sched, spin) in &loads {
             let load = *load;
             let mut b = burners(load)?;
             let (mut ok_map, mut ok_check) = (0, 0);
@@ -421,6 +490,7 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
                         .iter()
                         .map(|s| format!("process.spiking-core.sched={s}")),
                 );
+                sets.extend(spin.iter().map(|us| format!("rt_spin_us={us}")));
                 let r = launch(Path::new(m), &out, &sets, None)?;
                 if !r.ok {
                     eprintln!(
@@ -461,10 +531,11 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
                 t,
                 "| {} | {} | {} | {ok_map}/{} | {ok_check}/{} | {:.0} | {p99m:.0} {} | {mx} | {late} | {driftm:.3} {} | {fallbacks} |",
                 world.file_stem().unwrap_or_default().to_string_lossy(),
-                match (load, sched) {
-                    (0, _) => "idle".to_string(),
-                    (_, None) => format!("{load} × yes"),
-                    (_, Some(s)) => format!("{load} × yes, core placed at {s}"),
+                match (load, sched, spin) {
+                    (0, _, None) => "idle".to_string(),
+                    (0, _, Some(us)) => format!("idle, core polling the last {us} µs"),
+                    (_, None, _) => format!("{load} × yes"),
+                    (_, Some(s), _) => format!("{load} × yes, core placed at {s}"),
                 },
                 policies.into_iter().collect::<Vec<_>>().join(", "),
                 a.runs,
@@ -474,10 +545,12 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
                 verdict(driftm.abs() <= 0.1),
             );
             eprintln!(
-                "bench realtime: {m} load {load}{} done",
+                "bench realtime: {m} load {load}{}{} done",
                 sched
                     .as_ref()
                     .map(|s| format!(" (core {s})"))
+                    .unwrap_or_default(),
+                spin.map(|us| format!(" (spin {us} µs)"))
                     .unwrap_or_default()
             );
         }
