@@ -156,6 +156,26 @@ pub fn progress_line(w: &World, r: &IterationReport) -> String {
     )
 }
 
+/// The in-process real-time clock's figures in one line (as the launcher's).
+fn realtime_line(l: &clock::Lateness, s: &nav::Summary) -> String {
+    let drift_ms = s.wall_s * 1000.0 - s.ticks as f64;
+    format!(
+        "real-time clock: {} ticks, lateness p50 {} µs, p99 {} µs (target < 100), max {} µs, \
+         {} ≥ 1 ms late; wall {:+.1} ms from the ticks ({:+.3} %)",
+        l.count(),
+        l.quantile(0.5),
+        l.quantile(0.99),
+        l.max(),
+        l.at_least(1000),
+        drift_ms,
+        if s.ticks > 0 {
+            100.0 * drift_ms / s.ticks as f64
+        } else {
+            0.0
+        }
+    )
+}
+
 /// Write every output of a run into `out`; returns the file names.
 pub fn write_outputs(
     world: &World,
@@ -276,6 +296,9 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
         r.sweep_s,
         s.path
     );
+    if let Some(l) = &r.lateness {
+        say!("{}", realtime_line(l, s));
+    }
     if s.counts.ppc_fallbacks > 0 {
         crate::console::warn(&format!(
             "warning: {} moves derived from geometry (no PPC output)",

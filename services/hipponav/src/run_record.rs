@@ -395,6 +395,7 @@ pub fn run(
             weights,
             recorder,
             sweep_s: t.elapsed().as_secs_f64(),
+            lateness: None,
         },
         Recording { w: r.w },
     ))

@@ -16,11 +16,11 @@
 use anyhow::Context as _;
 use brain::{Brain, OutSpike};
 use bus::{Bus, BusError, Publisher, Subscriber};
+use clock::Lateness;
 use protocol::{
     grant_flags, topics, Grant, Population, Reached, ServiceState, SpikeBatch, Status, WeightChunk,
     MAX_SPIKES, WEIGHT_CHUNK,
 };
-use runtime::pacing::{self, Lateness};
 use runtime::placement;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -71,7 +71,7 @@ impl Default for Options {
             echo_il: true,
             timing_out: None,
             tick_sched: "other".into(),
-            deadline_spin: pacing::DEADLINE_SPIN,
+            deadline_spin: clock::DEADLINE_SPIN,
         }
     }
 }
@@ -173,8 +173,14 @@ pub struct Timing {
     pub tick_spin_us: u64,
 }
 
-/// Real time: a tick this late (µs) is logged with where the time went.
+/// Real time: a tick this late (µs) is logged with where the time went: the
+/// first of each [`LATE_WARN_EVERY`], and within it one twice as late as the
+/// last logged (so the worst is logged within 2×, in at most ~20 lines a
+/// second). A warning per late tick would slow a core that fell behind so much
+/// that it never caught up (seen: 17 s behind on a loaded machine at the normal
+/// policy).
 const LATE_WARN_US: u64 = 1000;
+const LATE_WARN_EVERY: Duration = Duration::from_secs(1);
 
 /// The thread that replaces core_timing.json. A write and rename takes ~0.3 ms
 /// and at times 3 ms (seen in real-time runs): on the tick thread that started
@@ -749,6 +755,9 @@ impl Core {
         let mut next_report = t0 + self.opts.report_every.max(1);
         // The previous tick's work (simulate, answer grants), for the late-tick warning.
         let (mut last_work, mut last_grants) = (Duration::ZERO, 0u32);
+        // When this window of late-tick warnings began, the latest logged in it,
+        // and late ticks not logged since the last warning.
+        let (mut warned, mut warned_late, mut unwarned) = (None::<Instant>, 0u64, 0u64);
         while !self.done(stop) {
             // A RESTORE is answered at once (it moves the clock, so it cannot wait for
             // a tick), and the wall-clock time base restarts at the restored tick.
@@ -821,11 +830,20 @@ impl Core {
             late_window = late_window.max(late);
             self.stats.max_late_us = self.stats.max_late_us.max(late);
             if late >= LATE_WARN_US {
+                unwarned += 1;
+            }
+            let new_window = warned.is_none_or(|t| t.elapsed() >= LATE_WARN_EVERY);
+            if late >= LATE_WARN_US && (new_window || late >= 2 * warned_late) {
+                if new_window {
+                    warned = Some(now);
+                }
+                warned_late = late;
                 // Where the time went: the previous tick's own work, or the
                 // wait for this one (a late wake-up, a CPU given to someone else).
                 tracing::warn!(
                     tick = k,
                     late_us = late,
+                    late_ticks = std::mem::take(&mut unwarned),
                     prev_work_us = last_work.as_micros() as u64,
                     prev_grants = last_grants,
                     wait_overrun_us = overrun.as_micros() as u64,

@@ -46,6 +46,8 @@ pub struct RunResult {
     pub recorder: Recorder,
     /// Wall seconds of the sweep.
     pub sweep_s: f64,
+    /// Real-time clock: lateness of the tick starts, µs (None in lockstep).
+    pub lateness: Option<clock::Lateness>,
 }
 
 /// Run `world`; `rec` collects spikes/reports (pass `Recorder::default()`).
@@ -63,19 +65,16 @@ pub fn run_world(
     }
     let mut robot = SimRobotIo::new(world);
     let mut ctl = crate::wave::controller(Task::from_world(world), opts.config.clone())?;
-    let (summary, weights) = match opts.clock {
+    let (summary, weights, lateness) = match opts.clock {
         ClockMode::Lockstep => {
             let mut b = brain;
             let s = ctl.run(&mut b as &mut dyn CoreIo, &mut robot, &mut rec)?;
-            (s, b.ca3_weights())
+            (s, b.ca3_weights(), None)
         }
         ClockMode::Realtime => {
             let mut rt = Realtime::new(brain);
             let s = ctl.run(&mut rt, &mut robot, &mut rec)?;
-            if rt.late_ticks > 0 {
-                tracing::warn!(late_ticks = rt.late_ticks, max_lateness = ?rt.max_lateness, "real-time ticks started late");
-            }
-            (s, rt.inner.ca3_weights())
+            (s, rt.inner.ca3_weights(), Some(rt.lateness))
         }
     };
     let t = std::time::Instant::now();
@@ -90,5 +89,6 @@ pub fn run_world(
         weights,
         recorder: rec,
         sweep_s: t.elapsed().as_secs_f64(),
+        lateness,
     })
 }

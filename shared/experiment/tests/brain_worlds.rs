@@ -273,6 +273,8 @@ fn realtime_pacing_gives_the_same_spikes() {
     assert_eq!(sa.path, sb.path);
     assert_eq!(a.spikes, b.spikes);
     assert!(sb.wall_s >= sb.ticks as f64 / 1000.0 * 0.99);
+    // Every tick's start is measured once (ticks 0 .. the clock at the end).
+    assert_eq!(rt.lateness.count(), sb.ticks);
 }
 
 #[test]

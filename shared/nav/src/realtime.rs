@@ -7,9 +7,8 @@ pub struct Realtime<C> {
     pub inner: C,
     start: Instant,
     next: u64,
-    /// Ticks that started more than 1 ms late.
-    pub late_ticks: u64,
-    pub max_lateness: Duration,
+    /// Lateness of every tick start, µs.
+    pub lateness: clock::Lateness,
 }
 
 impl<C: CoreIo> Realtime<C> {
@@ -18,8 +17,7 @@ impl<C: CoreIo> Realtime<C> {
             inner,
             start: Instant::now(),
             next: 0,
-            late_ticks: 0,
-            max_lateness: Duration::ZERO,
+            lateness: clock::Lateness::default(),
         }
     }
 }
@@ -31,16 +29,8 @@ impl<C: CoreIo> CoreIo for Realtime<C> {
     fn run_until(&mut self, tick: u64, sink: &mut dyn FnMut(Spike)) -> Result<(), NavError> {
         while self.next <= tick {
             let due = self.start + Duration::from_millis(self.next);
-            let now = Instant::now();
-            if now < due {
-                std::thread::sleep(due - now);
-            } else {
-                let late = now - due;
-                if late > Duration::from_millis(1) {
-                    self.late_ticks += 1;
-                }
-                self.max_lateness = self.max_lateness.max(late);
-            }
+            clock::sleep_until(due, clock::DEADLINE_SPIN);
+            self.lateness.record(due.elapsed().as_micros() as u64);
             self.inner.run_until(self.next, sink)?;
             self.next += 1;
         }

@@ -7,7 +7,6 @@ pub mod cli;
 pub mod exit;
 pub mod logging;
 pub mod manifest;
-pub mod pacing;
 pub mod placement;
 pub mod service;
 pub mod shutdown;

@@ -167,6 +167,37 @@ fn log_time(line: &str) -> Option<f64> {
     Some(day + h * 3600.0 + m * 60.0 + s)
 }
 
+/// A late tick the core logged ("a tick started late", spiking-core), and
+/// where its time went.
+struct LateTick {
+    late_us: u64,
+    cause: &'static str,
+}
+
+/// The worst late tick in a core's log.
+fn worst_late_tick(log: &Path) -> Option<LateTick> {
+    let text = std::fs::read_to_string(log).ok()?;
+    let field = |l: &str, k: &str| -> Option<String> {
+        let v = l.split(&format!(" {k}=")).nth(1)?;
+        Some(v.split(' ').next()?.trim_matches('"').to_string())
+    };
+    text.lines()
+        .filter(|l| l.contains("a tick started late"))
+        .filter_map(|l| {
+            let late_us: u64 = field(l, "late_us")?.parse().ok()?;
+            let work: u64 = field(l, "prev_work_us")?.parse().ok()?;
+            let cause = if 2 * work >= late_us {
+                "the previous tick's work"
+            } else if field(l, "overrun_in")? == "sleep" {
+                "a sleep woken late"
+            } else {
+                "a poll that lost the CPU"
+            };
+            Some(LateTick { late_us, cause })
+        })
+        .max_by_key(|t| t.late_us)
+}
+
 /// Kill → the planner's first `iteration=` line after it (the run moving again).
 fn restart_cost(r: &Run) -> Option<f64> {
     let k = r.killed_at?;
@@ -329,7 +360,7 @@ pub fn crash(a: CrashArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The floor rows: a bare pacing loop (runtime::pacing::floor) idle, idle never
+/// The floor rows: a bare pacing loop (bench::floor::pacing) idle, idle never
 /// sleeping, and under two CPU burners; what the core's rows cannot beat here.
 fn floor_table(
     t: &mut String,
@@ -337,7 +368,8 @@ fn floor_table(
     sched: Option<runtime::placement::Sched>,
     idle_only: bool,
 ) -> anyhow::Result<()> {
-    use runtime::pacing::{floor, DEADLINE_SPIN};
+    use super::floor::pacing as floor;
+    use clock::DEADLINE_SPIN;
     use std::fmt::Write;
     let _ = writeln!(
         t,
@@ -436,8 +468,8 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
         "Real-time multi-process runs (`--set clock=realtime`), {} per case and load:\n",
         a.runs
     );
-    let _ = writeln!(t, "| world | load | tick thread | reference map | self-check ok | late p50 µs | late p99 µs (target < 100, idle) | late max µs | late injections (total) | drift % (median; target within ±0.1) | ppc fallbacks |");
-    let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(t, "| world | load | tick thread | reference map | self-check ok | late p50 µs | late p99 µs (target < 100, idle) | late max µs | the worst tick's time went to | late injections (total) | drift % (median; target within ±0.1) | ppc fallbacks |");
+    let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     // (burners, the core's policy, its --rt-spin-us): idle, idle never sleeping,
     // loaded, loaded with the core at `core_sched`.
     let mut loads: Vec<(usize, Option<String>, Option<u64>)> =
@@ -479,6 +511,7 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
             let (mut p50, mut p99, mut mx, mut drift) = (Vec::new(), Vec::new(), 0u64, Vec::new());
             let (mut late, mut fallbacks) = (0u64, 0u64);
             let mut policies = std::collections::BTreeSet::new();
+            let mut worst: Option<LateTick> = None;
             for i in 0..a.runs {
                 let out = a.out.join(format!("rt-{i}"));
                 let mut sets = vec![
@@ -520,6 +553,11 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
                 drift.push(c["drift_pct"].as_f64().unwrap_or(f64::NAN));
                 fallbacks += s["ppc_fallbacks"].as_u64().unwrap_or(0);
                 policies.insert(c["tick_sched"].as_str().unwrap_or("?").to_string());
+                if let Some(w) = worst_late_tick(&out.join("logs/spiking-core.log")) {
+                    if worst.as_ref().is_none_or(|x| w.late_us > x.late_us) {
+                        worst = Some(w);
+                    }
+                }
             }
             for mut c in b.drain(..) {
                 let _ = c.kill();
@@ -529,7 +567,7 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
             let verdict = |ok: bool| if ok { "met" } else { "MISSED" };
             let _ = writeln!(
                 t,
-                "| {} | {} | {} | {ok_map}/{} | {ok_check}/{} | {:.0} | {p99m:.0} {} | {mx} | {late} | {driftm:.3} {} | {fallbacks} |",
+                "| {} | {} | {} | {ok_map}/{} | {ok_check}/{} | {:.0} | {p99m:.0} {} | {mx} | {} | {late} | {driftm:.3} {} | {fallbacks} |",
                 world.file_stem().unwrap_or_default().to_string_lossy(),
                 match (load, sched, spin) {
                     (0, _, None) => "idle".to_string(),
@@ -542,6 +580,10 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
                 a.runs,
                 median(&mut p50),
                 if load == 0 { verdict(p99m < 100.0) } else { "" },
+                match &worst {
+                    Some(w) => format!("{} ({} µs)", w.cause, w.late_us),
+                    None => "no tick ≥ 1 ms late".into(),
+                },
                 verdict(driftm.abs() <= 0.1),
             );
             eprintln!(

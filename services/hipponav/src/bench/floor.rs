@@ -13,6 +13,10 @@
 //! * **iceoryx2's blackboard** (`iceoryx2-blackboard`): two blackboards, one
 //!   written by each side, both sides spinning on the other's entry: a value
 //!   under a sequence lock, no queue, no sample to release.
+//!
+//! And the floor `bench realtime` compares the core's tick lateness with:
+//!
+//! * **pacing**: a bare 1 ms pacing loop on one thread, nothing else in it.
 use anyhow::{bail, Context};
 use std::io::{Read, Write};
 use std::process::{Command, Stdio};
@@ -20,6 +24,32 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 pub const STOP: u64 = u64::MAX;
+
+/// A bare 1 ms pacing loop (the core's wait, [`clock::sleep_until`]) run for `ticks` ticks on a thread of its own at
+/// `sched`, polling the last `spin` before each tick: the floor a paced service
+/// cannot beat on this machine (what is left is the kernel's and the
+/// hypervisor's). Lateness of each tick start, µs.
+pub fn pacing(
+    ticks: u64,
+    sched: Option<runtime::placement::Sched>,
+    spin: Duration,
+) -> std::io::Result<clock::Lateness> {
+    std::thread::spawn(move || {
+        if let Some(s) = sched {
+            runtime::placement::set_this_thread(s)?;
+        }
+        let mut l = clock::Lateness::default();
+        let start = Instant::now();
+        for k in 1..=ticks {
+            let due = start + Duration::from_millis(k);
+            clock::sleep_until(due, spin);
+            l.record(due.elapsed().as_micros() as u64);
+        }
+        Ok(l)
+    })
+    .join()
+    .map_err(|_| std::io::Error::other("the pacing floor's thread panicked"))?
+}
 
 fn exe() -> anyhow::Result<std::path::PathBuf> {
     std::env::current_exe().context("locating the hipponav executable")

@@ -1,9 +1,8 @@
-//! Real-time pacing: how a tick thread waits for its deadline, how its lateness
-//! is kept (a fixed-size histogram, so a day-long run does not grow a vector of
-//! 86 million samples, and a report does not sort one on the tick thread), and a
-//! bare pacing loop with nothing else in it, the floor a paced service is
-//! measured against (`hipponav bench realtime`).
-use crate::placement::{self, Sched};
+//! Real-time pacing, for every 1 ms clock of hipponav (spiking-core's tick
+//! thread, the in-process `hipponav run --clock realtime`, the bench's floor):
+//! how a thread waits for a tick's deadline, and how lateness is kept (a
+//! fixed-size histogram, so a day-long run does not grow a vector of 86 million
+//! samples, and a report does not sort one on the tick thread).
 use std::time::{Duration, Instant};
 
 /// The last stretch before a deadline is polled (yield loop), not slept: a
@@ -118,31 +117,18 @@ pub fn sleep_until(due: Instant, spin: Duration) -> Duration {
     }
 }
 
-/// A bare 1 ms pacing loop run for `ticks` ticks on a thread of its own at
-/// `sched`, polling the last `spin` before each tick: the floor a paced service
-/// cannot beat on this machine (what is left is the kernel's and the
-/// hypervisor's). Lateness of each tick start, µs.
-pub fn floor(ticks: u64, sched: Option<Sched>, spin: Duration) -> std::io::Result<Lateness> {
-    std::thread::spawn(move || {
-        if let Some(s) = sched {
-            placement::set_this_thread(s)?;
-        }
-        let mut l = Lateness::default();
-        let start = Instant::now();
-        for k in 1..=ticks {
-            let due = start + Duration::from_millis(k);
-            sleep_until(due, spin);
-            l.record(due.elapsed().as_micros() as u64);
-        }
-        Ok(l)
-    })
-    .join()
-    .map_err(|_| std::io::Error::other("the pacing floor's thread panicked"))?
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_wait_ends_at_its_deadline_not_before() {
+        for spin in [Duration::ZERO, DEADLINE_SPIN, Duration::from_millis(5)] {
+            let due = Instant::now() + Duration::from_millis(3);
+            sleep_until(due, spin);
+            assert!(Instant::now() >= due);
+        }
+    }
 
     #[test]
     fn quantiles_are_exact_below_1024_and_within_a_bucket_above() {
@@ -177,14 +163,5 @@ mod tests {
         let q = h.quantile(0.0);
         assert!((1500..=1500 + 1500 / 32).contains(&q), "{q}");
         assert_eq!(upper(BUCKETS - 1), u64::MAX);
-    }
-
-    #[test]
-    fn the_floor_paces_one_tick_per_ms() {
-        let t = Instant::now();
-        let l = floor(50, None, DEADLINE_SPIN).unwrap();
-        assert_eq!(l.count(), 50);
-        // 50 ticks of 1 ms cannot end before 50 ms have passed.
-        assert!(t.elapsed() >= Duration::from_millis(50));
     }
 }
