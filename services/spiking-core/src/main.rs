@@ -71,11 +71,11 @@ struct Args {
     #[arg(long, default_value = "fifo:50", value_parser = parse_rt_sched)]
     rt_sched: RtSched,
     /// Real-time clock: the last this many µs before a tick are polled (yielding),
-    /// not slept. 1000 or more: the tick thread never sleeps, a whole CPU spent
-    /// for ticks that do not wait for a wake-up from idle (on this kind of VM 1 in
-    /// a few thousand such wake-ups comes 1–3 ms late; `hipponav bench realtime`
-    /// measures both). Spinning at a real-time policy, leave the other processes
-    /// a CPU of their own.
+    /// not slept. 1000 or more: the tick thread never sleeps and takes a whole
+    /// CPU, so no tick waits for a wake-up from idle (on a VM 1 in a few thousand
+    /// comes 1–3 ms late). The kernel still preempts a real-time thread that never
+    /// sleeps for its CPU's normal tasks, so only with a CPU to spare
+    /// (`hipponav bench realtime` measures both ways).
     #[arg(long, default_value_t = 200)]
     rt_spin_us: u64,
 }
