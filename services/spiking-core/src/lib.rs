@@ -531,11 +531,8 @@ impl Core {
     /// finish), else handed to its writer (a write still in progress skips this one).
     fn write_timing(&mut self, wait: bool) {
         self.timing_written = Some(Instant::now());
-        if self.timing_file.is_some() {
-            let t = self.timing();
-            if let Some(f) = &self.timing_file {
-                f.write(t, wait);
-            }
+        if let Some(f) = &self.timing_file {
+            f.write(self.timing(), wait);
         }
     }
 
