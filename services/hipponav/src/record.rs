@@ -54,7 +54,7 @@ fn restarts(r: &Recording) -> Restarts {
     let rewinds = crate::replay_run::restores(r)
         .unwrap_or_default()
         .into_iter()
-        .map(|(_, tick)| tick)
+        .map(|x| x.tick)
         .collect();
     let resets = r
         .decode::<protocol::RobotCmd>("robot/cmd")

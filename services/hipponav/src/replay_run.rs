@@ -58,17 +58,19 @@ struct Streams {
 }
 
 /// Batches of `suffix` as the run's last timeline has them: a rewind (a RESTORE
-/// grant to tick N, at `restores`' place in the recording) supersedes every batch
-/// of tick ≥ N received before it, since the rewound run sends them again.
+/// to tick N, `cuts` gives (where it lies in the run's order, N)) supersedes
+/// every batch of tick ≥ N sent before it, since the rewound run sends them
+/// again. In the run's order ([`Recording::decode_ordered`]): the publishers'
+/// send times where the recorder kept them, else the file order.
 fn folded_batches(
     r: &Recording,
     suffix: &str,
-    restores: &[(usize, u64)],
+    cuts: &[(u64, u64)],
 ) -> anyhow::Result<Vec<(u32, SpikeBatch)>> {
     let mut out: Vec<(u32, SpikeBatch)> = Vec::new();
-    let mut next = restores.iter().peekable();
-    for (place, seq, b) in r.decode_indexed::<SpikeBatch>(suffix)? {
-        while let Some(&&(_, n)) = next.peek().filter(|(at, _)| *at < place) {
+    let mut next = cuts.iter().peekable();
+    for (at, seq, b) in r.decode_ordered::<SpikeBatch>(suffix)? {
+        while let Some(&&(_, n)) = next.peek().filter(|(cut, _)| *cut < at) {
             out.retain(|(_, x)| x.tick < n);
             next.next();
         }
@@ -92,7 +94,9 @@ fn folded_batches(
 fn folded_commands(r: &Recording, physical: bool) -> anyhow::Result<Vec<RobotCmd>> {
     let mut seen = std::collections::HashSet::new();
     let mut cmds: Vec<RobotCmd> = Vec::new();
-    for c in r.decode::<RobotCmd>("robot/cmd")? {
+    // In the order sent: a restarted planner's commands may be received before
+    // the last of its predecessor's.
+    for (_, _, c) in r.decode_ordered::<RobotCmd>("robot/cmd")? {
         if c.kind == CmdKind::Reset.code() {
             if !physical {
                 let mut scans = 0u64;
@@ -115,25 +119,54 @@ fn folded_commands(r: &Recording, physical: bool) -> anyhow::Result<Vec<RobotCmd
     Ok(cmds)
 }
 
-/// The rewinds of a run: (place in the recording, tick) of every RESTORE grant.
-pub(crate) fn restores(r: &Recording) -> anyhow::Result<Vec<(usize, u64)>> {
-    Ok(r.decode_indexed::<Grant>("core/grant")?
+/// A rewind of the run: a RESTORE grant to next tick `tick`, where it lies in
+/// the run's order ([`Recording::decode_ordered`]), and where the core's answer
+/// to it lies. What the planner sends after the rewind comes after `sent`; what
+/// the core publishes before its answer is the old timeline's even when sent
+/// after the grant (the core was still busy), so core outputs are cut at
+/// `answered`. Without send stamps (older files) both are the grant's place.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Rewind {
+    pub sent: u64,
+    pub answered: u64,
+    pub tick: u64,
+}
+
+/// The rewinds of a run, in its order.
+pub(crate) fn restores(r: &Recording) -> anyhow::Result<Vec<Rewind>> {
+    let stamped = r.ordered_by_publish_time();
+    let answers = r.decode_ordered::<Reached>("core/reached")?;
+    Ok(r.decode_ordered::<Grant>("core/grant")?
         .into_iter()
         .filter(|(_, _, g)| g.flags & grant_flags::RESTORE != 0)
-        .map(|(place, _, g)| (place, g.until))
+        .map(|(sent, _, g)| {
+            // A restarted planner counts its seqs from 1 again: the first answer
+            // with the grant's seq after it is the one.
+            let answered = answers
+                .iter()
+                .find(|(at, _, x)| stamped && *at >= sent && x.seq == g.seq)
+                .map_or(sent, |(at, _, _)| *at);
+            Rewind {
+                sent,
+                answered,
+                tick: g.until,
+            }
+        })
         .collect())
 }
 
 fn streams(r: &Recording) -> anyhow::Result<Streams> {
     let restores = restores(r)?;
-    let batches = folded_batches(r, "core/spikes", &restores)?;
+    let at_answer: Vec<(u64, u64)> = restores.iter().map(|x| (x.answered, x.tick)).collect();
+    let at_grant: Vec<(u64, u64)> = restores.iter().map(|x| (x.sent, x.tick)).collect();
+    let batches = folded_batches(r, "core/spikes", &at_answer)?;
     let mut spikes = Vec::new();
     for (seq, b) in &batches {
         for &n in b.neurons.as_slice() {
             spikes.push((b.tick, b.population, n, *seq));
         }
     }
-    let inj = folded_batches(r, "core/inject", &restores)?;
+    let inj = folded_batches(r, "core/inject", &at_grant)?;
     let mut inject = Vec::new();
     for (seq, b) in &inj {
         for &n in b.neurons.as_slice() {
@@ -146,21 +179,21 @@ fn streams(r: &Recording) -> anyhow::Result<Streams> {
         .is_some_and(|s| s == "scan");
     let cmds = folded_commands(r, physical)?;
     let mut replies = HashMap::new();
-    for x in r.decode::<RobotReply>("robot/reply")? {
+    for (_, _, x) in r.decode_ordered::<RobotReply>("robot/reply")? {
         replies.entry(x.seq).or_insert(x);
     }
     // A rewound run issues its updates again with the same seqs: the last copy
     // of each is the last timeline's.
     let updates: Vec<MapUpdate> = r
-        .decode::<MapUpdate>("map/update")?
+        .decode_ordered::<MapUpdate>("map/update")?
         .into_iter()
-        .map(|u| (u.seq, u))
+        .map(|(_, _, u)| (u.seq, u))
         .collect::<BTreeMap<u64, MapUpdate>>()
         .into_values()
         .collect();
     // Snapshots: chunks grouped by snapshot id, complete ones only, once each.
     let mut snaps: BTreeMap<u64, (Vec<f32>, u32, u32, u32)> = BTreeMap::new();
-    for (_, seq, c) in r.decode_indexed::<WeightChunk>("core/weights")? {
+    for (_, seq, c) in r.decode_ordered::<WeightChunk>("core/weights")? {
         let e = snaps.entry(c.snapshot).or_insert_with(|| {
             (
                 vec![f32::NAN; (c.cues * c.contents) as usize],
@@ -927,8 +960,15 @@ mod tests {
         w.finish().unwrap();
         let r = Recording::open(&path).unwrap();
         let restores = restores(&r).unwrap();
-        assert_eq!(restores, vec![(8, 5)]);
-        let b = folded_batches(&r, spikes, &restores).unwrap();
+        assert_eq!(
+            restores,
+            vec![Rewind {
+                sent: 8,
+                answered: 8,
+                tick: 5
+            }]
+        );
+        let b = folded_batches(&r, spikes, &[(8, 5)]).unwrap();
         let got: Vec<(u64, u32)> = b
             .iter()
             .map(|(_, x)| (x.tick, x.neurons.as_slice()[0]))
@@ -960,6 +1000,92 @@ mod tests {
             .map(|c| c.seq)
             .collect();
         assert_eq!(seqs, vec![1, 2, 3, 4, 5, 7, 9]);
+        let _ = std::fs::remove_file(&path);
+    }
+
+    /// The recorder drains one topic after another: on a loaded host it wrote a
+    /// rewind's RESTORE before spikes the core had sent long before it, and the
+    /// rewound run's first spikes before the RESTORE (CI, a chaos row). With the
+    /// publishers' send times the fold follows the order things were sent, not
+    /// the file's; a batch the busy core sent after the grant but before its
+    /// answer is still the old timeline's.
+    #[test]
+    fn the_fold_follows_send_times_not_the_recorders_drain_order() {
+        let path = std::env::temp_dir().join(format!("fold-sent-{}.mcap", std::process::id()));
+        let mut meta = BTreeMap::new();
+        meta.insert(
+            record::meta::ORDER.to_string(),
+            record::meta::ORDER_PUBLISH_TIME.to_string(),
+        );
+        let mut w =
+            record::Writer::create(&path, "r1", &[(record::meta::HIPPONAV.into(), meta)]).unwrap();
+        let spikes = topics::CORE_SPIKES.suffix;
+        let put = |w: &mut record::Writer, suffix: &str, sent: u64, json: Vec<u8>| {
+            w.write_json_at(suffix, 1_000, sent, &json).unwrap()
+        };
+        let b = |tick: u64, n: u32| serde_json::to_vec(&batch(tick, n)).unwrap();
+        // The file order: the RESTORE (sent at 100) and two of the rewound run's
+        // batches first, then the old timeline, the answer (110), the rest.
+        put(
+            &mut w,
+            topics::CORE_GRANT.suffix,
+            100,
+            serde_json::to_vec(&grant(5, grant_flags::RESTORE)).unwrap(),
+        );
+        put(&mut w, spikes, 120, b(5, 2));
+        put(&mut w, spikes, 130, b(6, 2));
+        for tick in 1..=7 {
+            put(&mut w, spikes, tick * 10, b(tick, 1));
+        }
+        // The core was still on its last grant when the RESTORE came.
+        put(&mut w, spikes, 105, b(8, 1));
+        let answer = Reached {
+            seq: 5,
+            tick: 4,
+            batches: 8,
+            max_late_us: 0,
+        };
+        put(
+            &mut w,
+            topics::CORE_REACHED.suffix,
+            110,
+            serde_json::to_vec(&answer).unwrap(),
+        );
+        for (i, tick) in (7..=9).enumerate() {
+            put(&mut w, spikes, 140 + i as u64, b(tick, 2));
+        }
+        w.finish().unwrap();
+        let r = Recording::open(&path).unwrap();
+        assert!(r.ordered_by_publish_time());
+        let rw = restores(&r).unwrap();
+        assert_eq!(
+            rw,
+            vec![Rewind {
+                sent: 100,
+                answered: 110,
+                tick: 5
+            }]
+        );
+        let got: Vec<(u64, u32)> = folded_batches(&r, spikes, &[(rw[0].answered, 5)])
+            .unwrap()
+            .iter()
+            .map(|(_, x)| (x.tick, x.neurons.as_slice()[0]))
+            .collect();
+        let want: Vec<(u64, u32)> = (1..=4)
+            .map(|t| (t, 1))
+            .chain((5..=9).map(|t| (t, 2)))
+            .collect();
+        assert_eq!(got, want);
+        // The file order alone (an older recording) would have kept old batches
+        // and dropped new ones.
+        let mut plain = r.clone();
+        plain.metadata.clear();
+        let old: Vec<(u64, u32)> = folded_batches(&plain, spikes, &[(0, 5)])
+            .unwrap()
+            .iter()
+            .map(|(_, x)| (x.tick, x.neurons.as_slice()[0]))
+            .collect();
+        assert_ne!(old, want);
         let _ = std::fs::remove_file(&path);
     }
 }

@@ -123,9 +123,10 @@ fn play_file(a: &Args, file: &std::path::Path) -> anyhow::Result<i32> {
         .clone()
         .or_else(|| rec.meta(record::meta::HIPPONAV)?.get("robot").cloned())
         .unwrap_or_else(|| "r1".into());
-    // Log time is the recorder's receive time: the order the run's topics interleaved.
+    // Publish time is the publisher's send time (the receive time in older files):
+    // the order the run's topics interleaved.
     let mut order: Vec<&record::Message> = rec.messages.iter().collect();
-    order.sort_by_key(|m| m.log_time);
+    order.sort_by_key(|m| m.publish_time);
     let messages: Vec<(u64, String, Vec<u8>)> = order
         .iter()
         .filter_map(|m| {

@@ -45,30 +45,57 @@ fn main() {
     runtime::service::main("recorder", a.common.clone(), |svc| run(a, svc))
 }
 
-/// One received message: topic index, receive time, JSON.
-type Item = (usize, u64, Vec<u8>);
+/// One received message: topic index, receive time, publish time, JSON.
+type Item = (usize, u64, u64, Vec<u8>);
+
+/// Turns the bus's send stamps (monotonic clock) into MCAP publish times (ns
+/// since the Unix epoch) with one offset taken at the start, so they keep the
+/// stamps' order whatever the wall clock does during the run.
+#[derive(Clone, Copy)]
+struct Clock {
+    epoch_minus_mono: i128,
+}
+
+impl Clock {
+    fn now() -> Self {
+        Self {
+            epoch_minus_mono: i128::from(record::now_ns()) - i128::from(bus::stamp_now()),
+        }
+    }
+    fn publish_time(&self, stamp: bus::Stamp, received: u64) -> u64 {
+        if stamp == 0 {
+            return received;
+        }
+        (i128::from(stamp) + self.epoch_minus_mono).max(0) as u64
+    }
+}
 
 trait Tap: Send {
     /// Moves everything waiting into `tx`; returns how many.
-    fn drain(&self, idx: usize, tx: &mpsc::Sender<Item>) -> Result<usize, BusError>;
+    fn drain(&self, idx: usize, clock: Clock, tx: &mpsc::Sender<Item>) -> Result<usize, BusError>;
     fn waitable(&self) -> &dyn Waitable;
 }
 
 struct Sub<T: Message>(Subscriber<T>);
 
 impl<T: Message> Tap for Sub<T> {
-    fn drain(&self, idx: usize, tx: &mpsc::Sender<Item>) -> Result<usize, BusError> {
+    fn drain(&self, idx: usize, clock: Clock, tx: &mpsc::Sender<Item>) -> Result<usize, BusError> {
         let mut n = 0;
         loop {
             // Serialize where the message lies (checkpoints are 60 KiB of fixed
             // capacity; their JSON is only the used part).
-            let got = self.0.try_recv_with(|m| serde_json::to_vec(m))?;
+            let got = self
+                .0
+                .try_recv_stamped_with(|m, stamp| (stamp, serde_json::to_vec(m)))?;
             match got {
-                Some(Ok(data)) => {
+                Some((stamp, Ok(data))) => {
                     n += 1;
-                    let _ = tx.send((idx, record::now_ns(), data));
+                    let now = record::now_ns();
+                    let _ = tx.send((idx, now, clock.publish_time(stamp, now), data));
                 }
-                Some(Err(e)) => tracing::warn!(topic = self.0.topic(), "cannot serialize: {e}"),
+                Some((_, Err(e))) => {
+                    tracing::warn!(topic = self.0.topic(), "cannot serialize: {e}")
+                }
                 None => return Ok(n),
             }
         }
@@ -109,6 +136,10 @@ fn metadata(args: &Args, robot: &str) -> anyhow::Result<Vec<(String, BTreeMap<St
             );
             m.insert("robot".into(), robot.into());
             m.insert("recorder".into(), "recorder service".into());
+            m.insert(
+                record::meta::ORDER.into(),
+                record::meta::ORDER_PUBLISH_TIME.into(),
+            );
         }
     }
     if let Some(w) = &args.world {
@@ -155,11 +186,12 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
         .map_err(|e| runtime::exit::permanent(anyhow::anyhow!("{e}")))?;
     let bus = svc.observer_bus().context("opening the local bus")?;
     let mut taps = Vec::new();
-    // Drained in this order at every wake-up. Grants first: a rewind's RESTORE
-    // then lies in the file before anything the rewound run sends after it (the
-    // planner injects only after the core answered the RESTORE, at least two
-    // wake-ups later, while draining a topic takes about a µs), which is how a
-    // replay tells the superseded stretch from the new one.
+    // Drained one topic after another, so the file order across topics is not
+    // the order things happened: a recorder descheduled between two topics (a
+    // background process on a loaded host, for hundreds of ms) writes a rewind's
+    // RESTORE before spikes sent long before it. Each message's publish time is
+    // its publisher's send stamp instead, which a replay orders by (meta
+    // `order = publish_time`, docs/recording.md).
     tap(&bus, topics::CORE_GRANT, &mut taps)?;
     tap(&bus, topics::CORE_REACHED, &mut taps)?;
     tap(&bus, topics::CORE_INJECT, &mut taps)?;
@@ -186,7 +218,7 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
             let mut last_flush = Instant::now();
             loop {
                 match rx.recv_timeout(Duration::from_millis(100)) {
-                    Ok((i, t, data)) => writer.write_json(suffixes[i], t, &data)?,
+                    Ok((i, t, sent, data)) => writer.write_json_at(suffixes[i], t, sent, &data)?,
                     Err(mpsc::RecvTimeoutError::Timeout) => {}
                     Err(mpsc::RecvTimeoutError::Disconnected) => break,
                 }
@@ -204,9 +236,10 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
 
     svc.ready(&format!("recording to {file}"));
     let waitables: Vec<&dyn Waitable> = taps.iter().map(|(_, t)| t.waitable()).collect();
+    let clock = Clock::now();
     let drain_all = |tx: &mpsc::Sender<Item>| {
         for (i, (s, t)) in taps.iter().enumerate() {
-            if let Err(e) = t.drain(i, tx) {
+            if let Err(e) = t.drain(i, clock, tx) {
                 tracing::warn!(topic = s, "receive failed: {e}");
             }
         }

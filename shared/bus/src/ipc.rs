@@ -136,12 +136,13 @@ impl IpcNode {
         &self,
         topic: &str,
         cfg: &BusConfig,
-    ) -> Result<ps::PortFactory<Svc, T, ()>, BusError> {
+    ) -> Result<ps::PortFactory<Svc, T, Stamp>, BusError> {
         let name = Self::service_name(topic)?;
         let node = self.lock();
         let r = node
             .service_builder(&name)
             .publish_subscribe::<T>()
+            .user_header::<Stamp>()
             .enable_safe_overflow(false)
             .subscriber_max_buffer_size(cfg.buffer_for::<T>())
             .subscriber_max_borrowed_samples(2)
@@ -188,12 +189,12 @@ fn map_open_error<T: Message>(topic: &str, e: PublishSubscribeOpenOrCreateError)
 
 pub(crate) struct IpcPub<T: Message> {
     // Ports before their factories (fields drop in order).
-    publisher: Publisher<Svc, T, ()>,
+    publisher: Publisher<Svc, T, Stamp>,
     /// Receivers asleep on this topic: ring only if there are any.
     asleep: Slot,
     /// Its generation on the board (Slot::published).
     generation: u64,
-    service: ps::PortFactory<Svc, T, ()>,
+    service: ps::PortFactory<Svc, T, Stamp>,
     node: IpcNode,
     topic: String,
     timeout: Duration,
@@ -202,9 +203,12 @@ pub(crate) struct IpcPub<T: Message> {
     /// [`sleepers::mono_ns`] of the last send (0: none) and of the creation.
     last_send: AtomicU64,
     created: u64,
-    /// False until the first send of a publisher that waits for its older
-    /// subscribers ([`IpcPub::await_subscribers`]).
+    /// False while a publisher that waits for its older subscribers has not
+    /// seen them all connected ([`IpcPub::await_subscribers`]).
     met: std::sync::atomic::AtomicBool,
+    /// Queue sends so far while not `met`, and a subscriber's queue length.
+    sends: AtomicU64,
+    capacity: u64,
     /// A direct topic's lane and this publisher's hold on its writer's end
     /// (0: another live publisher holds it).
     lane: Option<(Lane, AtomicU64)>,
@@ -328,6 +332,8 @@ impl<T: Message> IpcPub<T> {
             last_send: AtomicU64::new(0),
             created: sleepers::mono_ns(),
             met: std::sync::atomic::AtomicBool::new(true),
+            sends: AtomicU64::new(0),
+            capacity: cfg.buffer_for::<T>() as u64,
             lane,
             seen_tail: AtomicU64::new(0),
             hold: std::sync::atomic::AtomicBool::new(false),
@@ -439,30 +445,62 @@ impl<T: Message> IpcPub<T> {
         *self.met.get_mut() = false;
     }
 
-    /// Before the first send, if asked for. A subscriber older than this publisher connects to
-    /// it on its next receive, and until then iceoryx2 applies no backpressure
-    /// for it: once its queue is full, the samples it has not taken are dropped
-    /// for it, silently. A restarted spiking-core replaying hundreds of spike
-    /// batches before a starved map-store looked again lost the map-store all of
-    /// them (docs/NOTES.md, "Seventh round"). So wait, ringing once, until every
-    /// subscriber reports this generation, at most `connect_wait` (every receive
-    /// loop looks at least every RECHECK); not when a subscriber has no seat on
-    /// the board (it cannot tell).
+    /// Before every queue send of a publisher that asked for it, until all its
+    /// subscribers are connected. A subscriber older than this publisher
+    /// connects to it on its next receive, and until then iceoryx2 applies no
+    /// backpressure for it: once its queue is full, the samples it has not
+    /// taken are dropped for it, silently. A restarted spiking-core replaying
+    /// hundreds of spike batches before a starved map-store looked again lost
+    /// the map-store all of them (docs/NOTES.md, "Seventh round"). So the first
+    /// send waits, ringing once, until every subscriber reports this generation
+    /// on the board, at most `connect_wait` (every receive loop looks at least
+    /// every RECHECK). Should one still not have connected (a background
+    /// observer starved on a loaded host: it lost the one batch that overflowed
+    /// its queue, in a chaos run under 2 × `yes`), the send that would overflow
+    /// its queue waits for it like a full queue, up to the send timeout, and a
+    /// subscriber that never comes is reported once. Not when a subscriber has
+    /// no seat on the board (it cannot tell).
     fn await_subscribers(&self) {
         if self.met.load(Ordering::Relaxed) {
             return;
         }
-        if self.asleep.all_seated() && !self.asleep.all_connected(self.generation) {
-            let t = sleepers::mono_ns();
-            let all = self.await_connected(t + self.connect_wait.as_nanos() as u64);
+        let sent = self.sends.fetch_add(1, Ordering::Relaxed);
+        if !self.asleep.all_seated() || self.asleep.all_connected(self.generation) {
+            self.met.store(true, Ordering::Relaxed);
+            return;
+        }
+        let first = sent == 0;
+        if !first && sent < self.capacity {
+            // Room left in the queue of one that has not looked yet.
+            return;
+        }
+        let t = sleepers::mono_ns();
+        let wait = if first {
+            self.connect_wait
+        } else {
+            self.timeout
+        };
+        let all = self.await_connected(t + wait.as_nanos() as u64);
+        let waited_us = (sleepers::mono_ns() - t) / 1000;
+        if first {
             tracing::debug!(
                 topic = %self.topic,
                 all_connected = all,
-                waited_us = (sleepers::mono_ns() - t) / 1000,
+                waited_us,
                 "first send waited for the subscribers to connect"
             );
+        } else if !all {
+            tracing::warn!(
+                topic = %self.topic,
+                waited_us,
+                queue = self.capacity,
+                "a subscriber older than this publisher has not looked at its queue: \
+                 what does not fit in it is lost for it (or it died)"
+            );
         }
-        self.met.store(true, Ordering::Relaxed);
+        if all || !first {
+            self.met.store(true, Ordering::Relaxed);
+        }
     }
 
     pub(crate) fn subscribers(&self) -> usize {
@@ -472,7 +510,8 @@ impl<T: Message> IpcPub<T> {
 
     /// Returns how many subscribers got it.
     fn send_once(&self, msg: &T) -> Result<usize, SendError> {
-        let s = self.publisher.loan_uninit()?;
+        let mut s = self.publisher.loan_uninit()?;
+        *s.user_header_mut() = sleepers::mono_ns();
         s.write_payload(*msg).send()
     }
 
@@ -548,6 +587,7 @@ impl<T: Message> IpcPub<T> {
             // Dropping an unsent sample returns it to the publisher.
             Err(e) => return Ok(Err(e)),
         };
+        *s.user_header_mut() = sleepers::mono_ns();
         // Built in place, it cannot be sent again: a drop for every subscriber
         // (see nobody_took) is reported as a full buffer.
         let sent = match s.send() {
@@ -610,8 +650,8 @@ pub(crate) struct IpcSub<T: Message> {
 enum Source<T: Message> {
     // The port before its factory (fields drop in order).
     Queue(
-        Subscriber<Svc, T, ()>,
-        #[allow(dead_code)] ps::PortFactory<Svc, T, ()>,
+        Subscriber<Svc, T, Stamp>,
+        #[allow(dead_code)] ps::PortFactory<Svc, T, Stamp>,
     ),
     Lane(Lane, u64),
 }
@@ -718,6 +758,27 @@ impl<T: Message> IpcSub<T> {
         self.take(&mut Some(f))
     }
 
+    /// [`IpcSub::try_recv_with`], also handing over the publisher's send stamp
+    /// (0 from a direct lane, which carries none).
+    pub(crate) fn try_recv_stamped_with<R>(
+        &self,
+        f: impl FnOnce(&T, Stamp) -> R,
+    ) -> Result<Option<R>, BusError> {
+        match &self.source {
+            Source::Lane(..) => self.take(&mut Some(|m: &T| f(m, 0))),
+            Source::Queue(sub, _) => {
+                if OBSERVER.load(Ordering::Relaxed) {
+                    courtesy_yield();
+                }
+                match self.connecting(|| sub.receive()) {
+                    Ok(Some(s)) => Ok(Some(f(s.payload(), *s.user_header()))),
+                    Ok(None) => Ok(None),
+                    Err(e) => Err(self.receive_err(e)),
+                }
+            }
+        }
+    }
+
     pub(crate) fn recv_timeout_with<R>(
         &self,
         d: Duration,
@@ -788,6 +849,13 @@ impl<T: Message> Drop for IpcSub<T> {
         }
     }
 }
+
+/// The user header of every iceoryx2 sample: [`sleepers::mono_ns`] when the
+/// publisher sent it (CLOCK_MONOTONIC, one clock for every process of the host).
+/// Within one publisher, and between messages one caused, later means greater,
+/// which no receiver's order across topics can give: a recorder drains one topic
+/// after another, and a stamp is what puts a rewind before what it caused.
+pub type Stamp = u64;
 
 /// Where iceoryx2's files go unless `HIPPONAV_BUS_ROOT` says otherwise.
 pub const ROOT: &str = "/dev/shm/iceoryx2/";

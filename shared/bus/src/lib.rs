@@ -142,6 +142,12 @@ pub fn wait_stats() -> WaitStats {
 pub mod heartbeat;
 mod ipc;
 pub use futex::stop_waits;
+pub use ipc::Stamp;
+
+/// The host's monotonic clock in ns: the clock of [`Stamp`]s.
+pub fn stamp_now() -> Stamp {
+    sleepers::mono_ns()
+}
 pub use ipc::ROOT as IPC_ROOT;
 mod futex;
 mod lane;
@@ -664,6 +670,22 @@ impl<T: Message> Subscriber<T> {
         let r = match &self.inner {
             SubInner::Ipc(s) => s.try_recv_with(f),
             SubInner::Mem(s) => Ok(s.try_recv()?.map(|m| f(&m))),
+        };
+        self.taken(r)
+    }
+
+    /// Like [`try_recv_with`](Self::try_recv_with), also handing `f` the
+    /// message's [`Stamp`]: when its publisher sent it, on the host's monotonic
+    /// clock, so messages of several topics can be put in the order they were
+    /// sent (the recorder does). 0 where the transport carries none (Zenoh, a
+    /// direct lane).
+    pub fn try_recv_stamped_with<R>(
+        &self,
+        f: impl FnOnce(&T, Stamp) -> R,
+    ) -> Result<Option<R>, BusError> {
+        let r = match &self.inner {
+            SubInner::Ipc(s) => s.try_recv_stamped_with(f),
+            SubInner::Mem(s) => Ok(s.try_recv_stamped()?.map(|(t, m)| f(&m, t))),
         };
         self.taken(r)
     }

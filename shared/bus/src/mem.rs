@@ -44,7 +44,7 @@ struct Slot {
 }
 
 struct Queues<T> {
-    by_sub: HashMap<u64, (VecDeque<T>, usize)>,
+    by_sub: HashMap<u64, (VecDeque<(crate::Stamp, T)>, usize)>,
 }
 
 impl MemHub {
@@ -116,9 +116,10 @@ impl<T: Message> MemPub<T> {
         let mut st = self.hub.lock();
         loop {
             let q = queues::<T>(&mut st, &self.topic)?;
+            let stamp = crate::sleepers::mono_ns();
             if q.by_sub.values().all(|(b, cap)| b.len() < *cap) {
                 for (b, _) in q.by_sub.values_mut() {
-                    b.push_back(*msg);
+                    b.push_back((stamp, *msg));
                 }
                 self.hub.inner.cv.notify_all();
                 return Ok(());
@@ -129,7 +130,7 @@ impl<T: Message> MemPub<T> {
                 let mut full = 0;
                 for (b, cap) in q.by_sub.values_mut() {
                     if b.len() < *cap {
-                        b.push_back(*msg);
+                        b.push_back((stamp, *msg));
                     } else {
                         full += 1;
                     }
@@ -175,7 +176,7 @@ impl<T: Message> MemSub<T> {
         })
     }
 
-    fn pop(&self, st: &mut HubState) -> Result<Option<T>, BusError> {
+    fn pop(&self, st: &mut HubState) -> Result<Option<(crate::Stamp, T)>, BusError> {
         let q = queues::<T>(st, &self.topic)?;
         let m = q.by_sub.get_mut(&self.id).and_then(|(b, _)| b.pop_front());
         if m.is_some() {
@@ -186,6 +187,10 @@ impl<T: Message> MemSub<T> {
     }
 
     pub(crate) fn try_recv(&self) -> Result<Option<T>, BusError> {
+        Ok(self.try_recv_stamped()?.map(|(_, m)| m))
+    }
+
+    pub(crate) fn try_recv_stamped(&self) -> Result<Option<(crate::Stamp, T)>, BusError> {
         self.pop(&mut self.hub.lock())
     }
 
@@ -193,7 +198,7 @@ impl<T: Message> MemSub<T> {
         let deadline = Instant::now() + d;
         let mut st = self.hub.lock();
         loop {
-            if let Some(m) = self.pop(&mut st)? {
+            if let Some((_, m)) = self.pop(&mut st)? {
                 return Ok(Some(m));
             }
             let now = Instant::now();

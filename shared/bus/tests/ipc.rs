@@ -708,6 +708,85 @@ fn an_older_subscriber_gets_a_new_publishers_whole_burst() {
     });
 }
 
+/// The same when the old subscriber looks again only well after the first
+/// send's wait (a background observer starved on a loaded host): the send that
+/// would overflow its queue waits for it like a full queue, instead of dropping
+/// one batch for it (a chaos run under 2 × `yes` lost the map-store one).
+#[test]
+fn a_subscriber_that_looks_again_after_the_connect_wait_still_gets_the_whole_burst() {
+    let robot = unique_robot("ol");
+    let cfg = BusConfig {
+        min_buffer: 16,
+        max_buffer: 16,
+        spin: Duration::ZERO,
+        connect_wait: Duration::from_millis(10),
+        ..config()
+    };
+    let late = cfg.connect_wait * 20;
+    let bus = Bus::iceoryx2_with(&robot, "burst", cfg).unwrap();
+    let old = bus.subscriber(QUEUED_REACHED).unwrap();
+    let tx = bus.publisher(QUEUED_REACHED).unwrap().bursting();
+    let fresh = bus.subscriber(QUEUED_REACHED).unwrap();
+    const N: u64 = 100;
+    let take = |s: &bus::Subscriber<Reached>| {
+        let mut got = Vec::new();
+        while (got.len() as u64) < N {
+            match s.recv_timeout(LONG).unwrap() {
+                Some(r) => got.push(r.seq),
+                None => break,
+            }
+        }
+        got
+    };
+    std::thread::scope(|s| {
+        let f = s.spawn(|| take(&fresh));
+        let o = s.spawn(|| {
+            std::thread::sleep(late);
+            take(&old)
+        });
+        for seq in 0..N {
+            tx.send(&Reached {
+                seq,
+                ..Default::default()
+            })
+            .unwrap();
+        }
+        let want: Vec<u64> = (0..N).collect();
+        assert_eq!(f.join().unwrap(), want);
+        assert_eq!(o.join().unwrap(), want);
+    });
+}
+
+/// Every sample carries its send stamp: read topic by topic, the stamps still
+/// tell the order the messages were sent in, on both backends.
+#[test]
+fn send_stamps_order_messages_across_topics() {
+    let robot = unique_robot("st");
+    let hub = bus::MemHub::new();
+    for bus in [
+        Bus::iceoryx2_with(&robot, "stamps", config()).unwrap(),
+        Bus::in_memory(&robot, &hub),
+    ] {
+        let grants = bus.subscriber(QUEUED_GRANTS).unwrap();
+        let reached = bus.subscriber(QUEUED_REACHED).unwrap();
+        let g = bus.publisher(QUEUED_GRANTS).unwrap();
+        let r = bus.publisher(QUEUED_REACHED).unwrap();
+        let before = bus::stamp_now();
+        g.send(&grant(1)).unwrap();
+        r.send(&Reached::default()).unwrap();
+        g.send(&grant(2)).unwrap();
+        let stamp = |s: Option<u64>| s.expect("a message");
+        // Drained in the other order: the reply first.
+        let tr = stamp(reached.try_recv_stamped_with(|_, t| t).unwrap());
+        let tg1 = stamp(grants.try_recv_stamped_with(|_, t| t).unwrap());
+        let tg2 = stamp(grants.try_recv_stamped_with(|_, t| t).unwrap());
+        assert!(
+            before <= tg1 && tg1 < tr && tr < tg2 && tg2 <= bus::stamp_now(),
+            "{before} {tg1} {tr} {tg2}"
+        );
+    }
+}
+
 fn grant(seq: u64) -> Grant {
     Grant {
         seq,

@@ -30,6 +30,13 @@ pub mod meta {
     pub const MANIFEST: &str = "manifest";
     /// the controller/core options the replay needs (sensing, timing, quirks, decoder)
     pub const RUN: &str = "run";
+    /// Key of [`HIPPONAV`]: what orders messages across topics. `publish_time`
+    /// (the recorder's, from the bus's send stamps): a message's publish time
+    /// is when its publisher sent it, on one clock for every process. Absent
+    /// (older files): only the file order, the recorder's receive order, which
+    /// drains one topic after another.
+    pub const ORDER: &str = "order";
+    pub const ORDER_PUBLISH_TIME: &str = "publish_time";
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -136,11 +143,23 @@ impl Writer {
         self.write_json(suffix, time_ns, &data)
     }
 
-    /// Writes an already serialized message.
+    /// Writes an already serialized message (log and publish time `time_ns`).
     pub fn write_json(
         &mut self,
         suffix: &str,
         time_ns: u64,
+        data: &[u8],
+    ) -> Result<(), RecordError> {
+        self.write_json_at(suffix, time_ns, time_ns, data)
+    }
+
+    /// Writes an already serialized message received at `log_time` that its
+    /// publisher sent at `publish_time` (both ns since the Unix epoch).
+    pub fn write_json_at(
+        &mut self,
+        suffix: &str,
+        log_time: u64,
+        publish_time: u64,
         data: &[u8],
     ) -> Result<(), RecordError> {
         let (id, seq) = self
@@ -151,8 +170,8 @@ impl Writer {
         let header = mcap::records::MessageHeader {
             channel_id: *id,
             sequence: *seq,
-            log_time: time_ns,
-            publish_time: time_ns,
+            log_time,
+            publish_time,
         };
         self.w.write_to_known_channel(&header, data).map_err(werr)?;
         self.messages += 1;
@@ -534,6 +553,40 @@ impl Recording {
             .zip(self.decode::<T>(suffix)?)
             .map(|((i, seq), m)| (i, seq, m))
             .collect())
+    }
+
+    /// Do publish times order the messages across topics ([`meta::ORDER`])?
+    pub fn ordered_by_publish_time(&self) -> bool {
+        self.meta(meta::HIPPONAV)
+            .and_then(|m| m.get(meta::ORDER))
+            .is_some_and(|v| v == meta::ORDER_PUBLISH_TIME)
+    }
+
+    /// Every message of topic `suffix`, decoded, in the order they were sent,
+    /// each with its place in that order across topics and its MCAP sequence
+    /// number. The place is the publish time where the recording has the
+    /// publishers' stamps ([`Recording::ordered_by_publish_time`]), else the
+    /// place in the file. Two messages of one publisher keep their order.
+    pub fn decode_ordered<T: DeserializeOwned>(
+        &self,
+        suffix: &str,
+    ) -> Result<Vec<(u64, u32, T)>, RecordError> {
+        let by_time = self.ordered_by_publish_time();
+        let mut out: Vec<(u64, u32, T)> = self
+            .decode_indexed::<T>(suffix)?
+            .into_iter()
+            .map(|(i, seq, m)| {
+                let at = if by_time {
+                    self.messages[i].publish_time
+                } else {
+                    i as u64
+                };
+                (at, seq, m)
+            })
+            .collect();
+        // Stable: equal stamps keep the file order.
+        out.sort_by_key(|(at, _, _)| *at);
+        Ok(out)
     }
 
     /// Messages per channel id.
