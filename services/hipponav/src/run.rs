@@ -64,6 +64,13 @@ pub struct Args {
     /// this MCAP file (docs/recording.md); lockstep only.
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Real-time clock: the run's thread (engine, controller and the pacing of
+    /// the 1 ms ticks) asks for this scheduling policy (`fifo:N`, `rr:N`,
+    /// `other`), as spiking-core's tick thread does; a policy this user may not
+    /// give is a warning and the normal policy. `none`: leave it alone. The
+    /// memory sweep after the run goes back to the normal policy.
+    #[arg(long, default_value = "fifo:50", value_parser = runtime::placement::RtSched::parse)]
+    pub rt_sched: runtime::placement::RtSched,
 }
 
 pub fn options(a: &Args) -> RunOptions {
@@ -269,7 +276,25 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
         },
         a.out.display()
     );
+    let realtime = matches!(opts.clock, ClockMode::Realtime);
+    // Real time: only the run at the policy asked for, not the CPU-bound sweep.
+    let policy = realtime.then(|| a.rt_sched.apply_here());
     let (r, recording) = match &a.record {
+        None if realtime => {
+            let sweep_after = std::mem::replace(&mut opts.sweep, false);
+            let mut r = run_world(&world, &opts, rec)
+                .with_context(|| format!("running {}", a.world.display()))?;
+            if a.rt_sched.0.is_some() {
+                let _ = runtime::placement::set_this_thread(runtime::placement::Sched::Other);
+            }
+            if sweep_after {
+                let t = std::time::Instant::now();
+                r.final_map =
+                    experiment::core::sweep(world.width, world.height, opts.decoder, &r.weights)?.0;
+                r.sweep_s = t.elapsed().as_secs_f64();
+            }
+            (r, None)
+        }
         None => (
             run_world(&world, &opts, rec)
                 .with_context(|| format!("running {}", a.world.display()))?,
@@ -297,7 +322,11 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
         s.path
     );
     if let Some(l) = &r.lateness {
-        say!("{}", realtime_line(l, s));
+        say!(
+            "{}, the run's thread at {}",
+            realtime_line(l, s),
+            policy.as_deref().unwrap_or("other")
+        );
     }
     if s.counts.ppc_fallbacks > 0 {
         crate::console::warn(&format!(

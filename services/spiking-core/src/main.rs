@@ -3,7 +3,7 @@ use anyhow::Context;
 use brain::{Brain, BrainConfig, Decoder};
 use clap::Parser;
 use runtime::cli::Clock as ClockArg;
-use runtime::placement::{self, Sched};
+use runtime::placement::RtSched;
 use runtime::service::{CommonArgs, Service};
 use spiking_core::{journal, restore_from_db, restore_from_file, Clock, Core, Options};
 use std::path::PathBuf;
@@ -68,7 +68,7 @@ struct Args {
     /// At the normal policy a busy machine starts the 1 ms ticks milliseconds late
     /// (launch/README.md, "CPUs and scheduling"). `none`: leave the policy alone.
     /// Not applied when the launcher placed the process (its manifest's `sched`).
-    #[arg(long, default_value = "fifo:50", value_parser = parse_rt_sched)]
+    #[arg(long, default_value = "fifo:50", value_parser = RtSched::parse)]
     rt_sched: RtSched,
     /// Real-time clock: the last this many µs before a tick are polled (yielding),
     /// not slept. 1000 or more: the tick thread never sleeps and takes a whole
@@ -78,44 +78,6 @@ struct Args {
     /// (`hipponav bench realtime` measures both ways).
     #[arg(long, default_value_t = 200)]
     rt_spin_us: u64,
-}
-
-/// `--rt-sched`: a policy, or `none`.
-#[derive(Clone, Copy, Debug)]
-struct RtSched(Option<Sched>);
-
-fn parse_rt_sched(s: &str) -> Result<RtSched, String> {
-    if s.trim() == "none" {
-        return Ok(RtSched(None));
-    }
-    Sched::parse(s).map(|p| RtSched(Some(p)))
-}
-
-/// The real-time tick thread's policy, as `--rt-sched` asks, unless the launcher
-/// gave one; returns what the thread runs under, for core_timing.json.
-fn tick_policy(asked: Option<Sched>) -> String {
-    if let Ok(given) = std::env::var(placement::SCHED_ENV) {
-        tracing::info!(policy = %given, "real time: the policy the launcher gave this process");
-        return given;
-    }
-    let Some(s) = asked else {
-        return "other".into();
-    };
-    match placement::set_this_thread(s) {
-        Ok(()) => {
-            tracing::info!(policy = %s, "real time: the tick thread runs at a real-time policy");
-            s.to_string()
-        }
-        Err(e) => {
-            tracing::warn!(
-                policy = %s,
-                "real time: the tick thread stays at the normal policy ({e}); on a busy \
-                 machine its ticks start late. Run as root, with CAP_SYS_NICE or an rtprio \
-                 limit, or pass --rt-sched none to silence this"
-            );
-            "other".into()
-        }
-    }
 }
 
 fn main() {
@@ -180,7 +142,7 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
     };
     let bus = svc.bus()?;
     let tick_sched = match args.clock {
-        ClockArg::Realtime => tick_policy(args.rt_sched.0),
+        ClockArg::Realtime => args.rt_sched.apply_here(),
         ClockArg::Lockstep => "other".into(),
     };
     let opts = Options {
@@ -209,6 +171,7 @@ fn run(args: Args, svc: &mut Service) -> anyhow::Result<i32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use runtime::placement::Sched;
 
     /// The command line with `--rt-sched` as given (None: its default).
     fn parse(rt_sched: Option<&str>) -> Result<Args, clap::Error> {

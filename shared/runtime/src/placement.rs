@@ -165,6 +165,51 @@ pub fn set_this_thread(s: Sched) -> std::io::Result<()> {
     Ok(())
 }
 
+/// A real-time thread's policy as asked on a command line (`--rt-sched`): a
+/// policy, or `none` (leave it alone).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RtSched(pub Option<Sched>);
+
+impl RtSched {
+    /// The clap value parser.
+    pub fn parse(s: &str) -> Result<RtSched, String> {
+        if s.trim() == "none" {
+            return Ok(RtSched(None));
+        }
+        Sched::parse(s).map(|p| RtSched(Some(p)))
+    }
+
+    /// Puts the calling thread, the one that keeps a real-time clock, under the
+    /// policy asked for, unless the launcher placed the process
+    /// ([`SCHED_ENV`]); returns the policy it runs under (for the run's report).
+    /// A policy this user may not give is a warning, not an error: the run goes
+    /// on at the normal policy, whose ticks start late on a busy machine.
+    pub fn apply_here(self) -> String {
+        if let Ok(given) = std::env::var(SCHED_ENV) {
+            tracing::info!(policy = %given, "real time: the policy the launcher gave this process");
+            return given;
+        }
+        let Some(s) = self.0 else {
+            return "other".into();
+        };
+        match set_this_thread(s) {
+            Ok(()) => {
+                tracing::info!(policy = %s, "real time: the clock's thread runs at a real-time policy");
+                s.to_string()
+            }
+            Err(e) => {
+                tracing::warn!(
+                    policy = %s,
+                    "real time: the clock's thread stays at the normal policy ({e}); on a busy \
+                     machine its ticks start late. Run as root, with CAP_SYS_NICE or an rtprio \
+                     limit, or pass --rt-sched none to silence this"
+                );
+                "other".into()
+            }
+        }
+    }
+}
+
 /// A process's placement, checked: what the launcher applies before `exec`.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Placement {

@@ -77,6 +77,34 @@ fn unix_now() -> f64 {
 
 /// `hipponav launch` of `manifest` with `sets`; optionally SIGKILL `process` when the
 /// planner logs `iteration=N`.
+/// The restarts of one launch from its launch.json: "run I: NAME ×N (H hangs,
+/// first exit ...)" per restarted process.
+fn restarts_why(out: &Path, run: usize) -> Vec<String> {
+    let Ok(j) = read_json(&out.join("launch.json")) else {
+        return Vec::new();
+    };
+    let mut v = Vec::new();
+    for p in j["processes"].as_array().into_iter().flatten() {
+        let n = p["restarts"].as_u64().unwrap_or(0);
+        if n == 0 {
+            continue;
+        }
+        let hangs = p["hangs"].as_u64().unwrap_or(0);
+        let first = &p["exits"][0];
+        let exit = match (first["signal"].as_i64(), first["code"].as_i64()) {
+            (Some(sig), _) => format!("signal {sig}"),
+            (None, Some(c)) => format!("exit {c}"),
+            _ => "?".into(),
+        };
+        v.push(format!(
+            "run {run}: {} ×{n} ({hangs} by the watchdog, first: {exit} at {:.1} s)",
+            p["name"].as_str().unwrap_or("?"),
+            first["at_s"].as_f64().unwrap_or(f64::NAN)
+        ));
+    }
+    v
+}
+
 fn launch(
     manifest: &Path,
     out: &Path,
@@ -468,8 +496,8 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
         "Real-time multi-process runs (`--set clock=realtime`), {} per case and load:\n",
         a.runs
     );
-    let _ = writeln!(t, "| world | load | tick thread | reference map | self-check ok | late p50 µs | late p99 µs (target < 100, idle) | late max µs | the worst tick's time went to | late injections (total) | drift % (median; target within ±0.1) | ppc fallbacks |");
-    let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(t, "| world | load | tick thread | reference map | self-check ok | late p50 µs | late p99 µs (target < 100, idle) | late max µs | the worst tick's time went to | late injections (total) | drift % (median; target within ±0.1) | ppc fallbacks | restarts (why) |");
+    let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     // (burners, the core's policy, its --rt-spin-us): idle, idle never sleeping,
     // loaded, loaded with the core at `core_sched`.
     let mut loads: Vec<(usize, Option<String>, Option<u64>)> =
@@ -512,8 +540,18 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
             let (mut late, mut fallbacks) = (0u64, 0u64);
             let mut policies = std::collections::BTreeSet::new();
             let mut worst: Option<LateTick> = None;
+            let mut restarted: Vec<String> = Vec::new();
+            // Every launch keeps its directory (logs, launch.json): a restart or a
+            // failure in one pass must still be readable after the later ones.
+            let pass = match (load, sched, spin) {
+                (0, _, None) => "idle".to_string(),
+                (0, _, Some(us)) => format!("idle-spin{us}"),
+                (n, None, _) => format!("{n}yes"),
+                (n, Some(s), _) => format!("{n}yes-{}", s.replace(':', "")),
+            };
+            let stem = world.file_stem().unwrap_or_default().to_string_lossy();
             for i in 0..a.runs {
-                let out = a.out.join(format!("rt-{i}"));
+                let out = a.out.join(format!("rt-{stem}-{pass}-{i}"));
                 let mut sets = vec![
                     "clock=realtime".to_string(),
                     format!("world={}", world.display()),
@@ -525,9 +563,11 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
                 );
                 sets.extend(spin.iter().map(|us| format!("rt_spin_us={us}")));
                 let r = launch(Path::new(m), &out, &sets, None)?;
+                restarted.extend(restarts_why(&out, i));
                 if !r.ok {
                     eprintln!(
-                        "bench realtime: {m} run {i} failed:\n{}",
+                        "bench realtime: {m} run {i} failed (logs in {}):\n{}",
+                        out.join("logs").display(),
                         r.stderr
                             .lines()
                             .rev()
@@ -567,7 +607,7 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
             let verdict = |ok: bool| if ok { "met" } else { "MISSED" };
             let _ = writeln!(
                 t,
-                "| {} | {} | {} | {ok_map}/{} | {ok_check}/{} | {:.0} | {p99m:.0} {} | {mx} | {} | {late} | {driftm:.3} {} | {fallbacks} |",
+                "| {} | {} | {} | {ok_map}/{} | {ok_check}/{} | {:.0} | {p99m:.0} {} | {mx} | {} | {late} | {driftm:.3} {} | {fallbacks} | {} |",
                 world.file_stem().unwrap_or_default().to_string_lossy(),
                 match (load, sched, spin) {
                     (0, _, None) => "idle".to_string(),
@@ -585,6 +625,11 @@ pub fn realtime(a: RealtimeArgs) -> anyhow::Result<()> {
                     None => "no tick ≥ 1 ms late".into(),
                 },
                 verdict(driftm.abs() <= 0.1),
+                if restarted.is_empty() {
+                    "none".to_string()
+                } else {
+                    restarted.join("; ")
+                },
             );
             eprintln!(
                 "bench realtime: {m} load {load}{}{} done",
