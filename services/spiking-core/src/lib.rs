@@ -745,6 +745,11 @@ impl Core {
     }
 
     fn run_realtime(&mut self, stop: &AtomicBool) -> anyhow::Result<()> {
+        // Before the clock starts: the first batch's wait for observers that have
+        // not looked at the topic yet (up to the connect wait, 50 ms) made tick
+        // 80 start 49 ms late on a loaded host.
+        self.spikes.connect_subscribers_now();
+        self.weights.connect_subscribers_now();
         let mut start = Instant::now();
         let mut t0 = self.brain.now();
         let mut pending: Vec<Grant> = Vec::new();

@@ -460,7 +460,7 @@ impl<T: Message> IpcPub<T> {
     /// its queue waits for it like a full queue, up to the send timeout, and a
     /// subscriber that never comes is reported once. Not when a subscriber has
     /// no seat on the board (it cannot tell).
-    fn await_subscribers(&self) {
+    pub(crate) fn await_subscribers(&self) {
         if self.met.load(Ordering::Relaxed) {
             return;
         }

@@ -549,6 +549,16 @@ impl<T: Message> Publisher<T> {
         &self.topic
     }
 
+    /// A [`bursting`](Self::bursting) publisher's wait for its older
+    /// subscribers, done now rather than at the first send: for a sender on a
+    /// clock (the real-time core), whose first send must not wait. It counts as
+    /// a send for the queue guard (one message's room less, never more).
+    pub fn connect_subscribers_now(&self) {
+        if let PubInner::Ipc(p) = &self.inner {
+            p.await_subscribers();
+        }
+    }
+
     /// Copies `msg` into a loaned shared-memory sample and delivers it to every
     /// subscriber (blocking while one's queue is full, see the crate docs).
     pub fn send(&self, msg: &T) -> Result<(), BusError> {
