@@ -134,7 +134,7 @@ fn play_file(a: &Args, file: &std::path::Path) -> anyhow::Result<i32> {
             if c.robot().is_some_and(|r| r != robot) {
                 return None;
             }
-            Some((m.log_time, c.suffix().to_string(), m.data.clone()))
+            Some((m.publish_time, c.suffix().to_string(), m.data.clone()))
         })
         .collect();
     let duration_ns = match (messages.first(), messages.last()) {
