@@ -659,28 +659,25 @@ fn held_rings_wake_a_sleeper_once_for_all_the_held_messages() {
     panic!("the receiver never got to sleep before the sends");
 }
 
-/// A subscriber older than a publisher connects to it on its next receive;
-/// until then iceoryx2 gives it no backpressure, and a burst longer than its
-/// queue, taken by another subscriber meanwhile, was lost for it (a restarted
-/// core's replay, a map-store looking again later). A bursting publisher's
-/// first send waits for it to connect, so it gets the whole burst.
-#[test]
-fn an_older_subscriber_gets_a_new_publishers_whole_burst() {
-    let robot = unique_robot("ob");
+/// A bursting publisher sends `n` messages to a subscriber created before it,
+/// which looks at the topic again only after `late`, and to a fresh one; both
+/// must get every message.
+fn old_subscriber_gets_the_whole_burst(tag: &str, connect_wait: Duration, late: Duration, n: u64) {
+    let robot = unique_robot(tag);
     let cfg = BusConfig {
         min_buffer: 16,
         max_buffer: 16,
         spin: Duration::ZERO,
+        connect_wait,
         ..config()
     };
     let bus = Bus::iceoryx2_with(&robot, "burst", cfg).unwrap();
     let old = bus.subscriber(QUEUED_REACHED).unwrap();
     let tx = bus.publisher(QUEUED_REACHED).unwrap().bursting();
     let fresh = bus.subscriber(QUEUED_REACHED).unwrap();
-    const N: u64 = 200;
     let take = |s: &bus::Subscriber<Reached>| {
         let mut got = Vec::new();
-        while (got.len() as u64) < N {
+        while (got.len() as u64) < n {
             match s.recv_timeout(LONG).unwrap() {
                 Some(r) => got.push(r.seq),
                 None => break,
@@ -692,20 +689,31 @@ fn an_older_subscriber_gets_a_new_publishers_whole_burst() {
         let f = s.spawn(|| take(&fresh));
         let o = s.spawn(|| {
             // Busy elsewhere for a while before it looks at the topic again.
-            std::thread::sleep(Duration::from_millis(20));
+            std::thread::sleep(late);
             take(&old)
         });
-        for seq in 0..N {
+        for seq in 0..n {
             tx.send(&Reached {
                 seq,
                 ..Default::default()
             })
             .unwrap();
         }
-        let want: Vec<u64> = (0..N).collect();
+        let want: Vec<u64> = (0..n).collect();
         assert_eq!(f.join().unwrap(), want);
         assert_eq!(o.join().unwrap(), want);
     });
+}
+
+/// A subscriber older than a publisher connects to it on its next receive;
+/// until then iceoryx2 gives it no backpressure, and a burst longer than its
+/// queue, taken by another subscriber meanwhile, was lost for it (a restarted
+/// core's replay, a map-store looking again later). A bursting publisher's
+/// first send waits for it to connect, so it gets the whole burst.
+#[test]
+fn an_older_subscriber_gets_a_new_publishers_whole_burst() {
+    let wait = BusConfig::default().connect_wait;
+    old_subscriber_gets_the_whole_burst("ob", wait, Duration::from_millis(20), 200);
 }
 
 /// The same when the old subscriber looks again only well after the first
@@ -714,47 +722,8 @@ fn an_older_subscriber_gets_a_new_publishers_whole_burst() {
 /// one batch for it (a chaos run under 2 × `yes` lost the map-store one).
 #[test]
 fn a_subscriber_that_looks_again_after_the_connect_wait_still_gets_the_whole_burst() {
-    let robot = unique_robot("ol");
-    let cfg = BusConfig {
-        min_buffer: 16,
-        max_buffer: 16,
-        spin: Duration::ZERO,
-        connect_wait: Duration::from_millis(10),
-        ..config()
-    };
-    let late = cfg.connect_wait * 20;
-    let bus = Bus::iceoryx2_with(&robot, "burst", cfg).unwrap();
-    let old = bus.subscriber(QUEUED_REACHED).unwrap();
-    let tx = bus.publisher(QUEUED_REACHED).unwrap().bursting();
-    let fresh = bus.subscriber(QUEUED_REACHED).unwrap();
-    const N: u64 = 100;
-    let take = |s: &bus::Subscriber<Reached>| {
-        let mut got = Vec::new();
-        while (got.len() as u64) < N {
-            match s.recv_timeout(LONG).unwrap() {
-                Some(r) => got.push(r.seq),
-                None => break,
-            }
-        }
-        got
-    };
-    std::thread::scope(|s| {
-        let f = s.spawn(|| take(&fresh));
-        let o = s.spawn(|| {
-            std::thread::sleep(late);
-            take(&old)
-        });
-        for seq in 0..N {
-            tx.send(&Reached {
-                seq,
-                ..Default::default()
-            })
-            .unwrap();
-        }
-        let want: Vec<u64> = (0..N).collect();
-        assert_eq!(f.join().unwrap(), want);
-        assert_eq!(o.join().unwrap(), want);
-    });
+    let wait = Duration::from_millis(10);
+    old_subscriber_gets_the_whole_burst("ol", wait, wait * 20, 100);
 }
 
 /// Every sample carries its send stamp: read topic by topic, the stamps still
