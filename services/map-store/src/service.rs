@@ -5,9 +5,10 @@
 use bus::{Bus, BusError, Publisher, Subscriber};
 use nav::{Spike, World};
 use protocol::{
-    topics, Checkpoint, MapAck, MapUpdate, Population, Pose, ServiceState, SpikeBatch, Status,
-    WeightChunk,
+    topics, Checkpoint, MapAck, MapUpdate, Population, Pose, Reached, ServiceState, SpikeBatch,
+    Status, WeightChunk,
 };
+use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -107,6 +108,96 @@ pub struct Stats {
     pub spikes: u64,
 }
 
+/// Counts the spike batches that arrive against the core's own count of those
+/// it published (`Reached::batches`), so that a batch lost for this store fails
+/// it instead of leaving a hole in its outputs. A batch is before an answer if
+/// its send stamp is (one publisher: the core's tick thread sends both). Off
+/// where that cannot be told: a restarted store (its missed batches come from
+/// the planner's replay), a restarted core (its count starts again), batches
+/// without stamps (a transport that carries none).
+#[derive(Debug, Default)]
+struct BatchCheck {
+    on: bool,
+    /// Batches sent before the latest answer judged, and the send stamps of
+    /// those received since (in order: one publisher).
+    counted: u64,
+    since: VecDeque<bus::Stamp>,
+    /// The core's count at its latest answer, and answers judged so far.
+    core_batches: u64,
+    judged: u64,
+    /// Answers read, judged after the next full drain of the batches.
+    pending: VecDeque<(bus::Stamp, Reached)>,
+}
+
+impl BatchCheck {
+    fn off(&mut self, why: &str) {
+        if self.on {
+            tracing::info!(
+                why,
+                "spike batches no longer counted against the core's count"
+            );
+        }
+        self.on = false;
+        self.pending.clear();
+        self.since.clear();
+    }
+
+    /// A batch sent at `stamp`.
+    fn batch(&mut self, stamp: bus::Stamp) {
+        if stamp == 0 {
+            self.off("batches without send stamps");
+        }
+        if self.on {
+            self.since.push_back(stamp);
+        }
+    }
+
+    /// After a full drain of the batches: every batch sent before an answer read
+    /// before the drain has arrived by now, if it was not lost. A batch received
+    /// before its answer was read may have been sent after it, hence the stamps.
+    fn settle(&mut self) -> anyhow::Result<()> {
+        while let Some((at, r)) = self.pending.pop_front() {
+            if !self.on {
+                break;
+            }
+            while self.since.front().is_some_and(|t| *t < at) {
+                self.since.pop_front();
+                self.counted += 1;
+            }
+            if r.batches < self.core_batches {
+                let why = format!(
+                    "the core restarted (its count of batches started again: {} at tick {} seq {} after {})",
+                    r.batches, r.tick, r.seq, self.core_batches
+                );
+                self.off(&why);
+                break;
+            }
+            self.core_batches = r.batches;
+            if self.counted > r.batches {
+                let why = format!(
+                    "{} batches arrived where the core counted {} by tick {} (a second publisher?)",
+                    self.counted, r.batches, r.tick
+                );
+                self.off(&why);
+            } else if self.counted < r.batches {
+                anyhow::bail!(
+                    "core/spikes: {} of the {} spike batches the core had published by tick {} \
+                     arrived here; {} lost for this store (a subscriber that did not connect \
+                     to the core in time). Exiting: restarted, the store gets what it \
+                     missed from the planner's replay",
+                    self.counted,
+                    r.batches,
+                    r.tick,
+                    r.batches - self.counted
+                );
+            } else {
+                self.judged += 1;
+            }
+        }
+        Ok(())
+    }
+}
+
 pub struct MapStore {
     pub store: Store,
     world: World,
@@ -118,6 +209,9 @@ pub struct MapStore {
     spikes: Option<Subscriber<SpikeBatch>>,
     /// `map/replay` (with `spikes`): the planner's copy of what this store missed.
     replay: Option<Subscriber<SpikeBatch>>,
+    /// `core/reached` (with `spikes`), for [`BatchCheck`].
+    reached: Option<Subscriber<Reached>>,
+    check: BatchCheck,
     /// Waiting for the end of a replay ([`Options::awaiting_replay`]), with the
     /// newest checkpoint held meanwhile and the batches replayed so far.
     awaiting_replay: bool,
@@ -156,21 +250,28 @@ impl MapStore {
         // The planner starts beside this process and begins the run once map/update
         // and map/checkpoint have a subscriber: open everything else before them,
         // or the first spikes, weights and poses would go by unrecorded.
-        let (spikes, replay) = if opts.record_spikes {
+        let (spikes, replay, reached) = if opts.record_spikes {
             (
                 Some(bus.subscriber(topics::CORE_SPIKES).map_err(be)?),
                 Some(bus.subscriber(topics::MAP_REPLAY).map_err(be)?),
+                Some(bus.subscriber(topics::CORE_REACHED).map_err(be)?),
             )
         } else {
-            (None, None)
+            (None, None, None)
         };
         let awaiting_replay = opts.awaiting_replay && opts.record_spikes;
+        let check = BatchCheck {
+            on: opts.record_spikes && !opts.awaiting_replay,
+            ..BatchCheck::default()
+        };
         let weights = bus.subscriber(topics::CORE_WEIGHTS).map_err(be)?;
         let poses = bus.subscriber(topics::ROBOT_POSE).map_err(be)?;
         let checkpoints = bus.subscriber(topics::MAP_CHECKPOINT).map_err(be)?;
         let ms = MapStore {
             spikes,
             replay,
+            reached,
+            check,
             awaiting_replay,
             held: None,
             replayed: 0,
@@ -407,8 +508,21 @@ impl MapStore {
     /// Receive every queued spike batch and commit it (one transaction).
     fn drain_spikes(&mut self) -> anyhow::Result<usize> {
         let mut n = 0;
+        // The core's answers first: every batch it sent before one is queued by now.
+        if let Some(r) = &self.reached {
+            while let Some(x) = r.try_recv_stamped_with(|x, t| (t, *x)).map_err(be)? {
+                if x.0 == 0 {
+                    // Read from the topic's direct lane: no stamp to order it by.
+                    self.check.off("answers without send stamps");
+                }
+                if self.check.on {
+                    self.check.pending.push_back(x);
+                }
+            }
+        }
         if let Some(s) = &self.spikes {
-            while let Some(b) = s.try_recv().map_err(be)? {
+            while let Some((stamp, b)) = s.try_recv_stamped_with(|b, t| (t, *b)).map_err(be)? {
+                self.check.batch(stamp);
                 n += 1;
                 match b.population() {
                     Ok(Population::Il | Population::Ol | Population::PpcOut) => {}
@@ -419,6 +533,7 @@ impl MapStore {
                 }
             }
         }
+        self.check.settle()?;
         if !self.recorded.is_empty() {
             self.stats.spikes += self.store.add_spikes(&self.recorded)?;
             self.recorded.clear();
@@ -693,7 +808,11 @@ impl MapStore {
                 break;
             }
         }
-        tracing::info!(?self.stats, "map-store exiting");
+        tracing::info!(
+            ?self.stats,
+            batch_counts_checked = self.check.judged,
+            "map-store exiting"
+        );
         Ok(())
     }
 }

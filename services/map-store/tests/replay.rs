@@ -131,3 +131,52 @@ fn a_store_on_its_first_start_does_not_wait_for_a_replay() {
     ms.poll().unwrap();
     assert_eq!(acks(&ack), vec![(1, 2)]);
 }
+
+fn reached(batches: u64, tick: u64) -> protocol::Reached {
+    protocol::Reached {
+        seq: 1,
+        tick,
+        batches,
+        max_late_us: 0,
+    }
+}
+
+/// A store counts the batches that reach it against the core's own count: one
+/// lost for it (a subscriber that did not connect in time) fails it, naming the
+/// counts, instead of leaving a hole in spikes.csv; an exact count passes, and
+/// a restarted store (whose missed batches come from the replay) does not count.
+#[test]
+fn a_spike_batch_lost_for_the_store_fails_it_instead_of_a_hole_in_its_outputs() {
+    for (restarted, sent, counted, fails) in [
+        (false, 3, 3, false),
+        (false, 3, 4, true),
+        (true, 3, 4, false),
+    ] {
+        let Rig { bus, mut ms, _dir } = rig(restarted);
+        let live = bus.publisher(topics::CORE_SPIKES).unwrap();
+        let answers = bus.publisher(topics::CORE_REACHED).unwrap();
+        for t in 0..sent {
+            live.send(&batch(t, 1)).unwrap();
+        }
+        answers.send(&reached(counted, 10)).unwrap();
+        // Sent after the answer: not the answer's.
+        live.send(&batch(11, 1)).unwrap();
+        let r = ms.poll();
+        match (fails, r) {
+            (false, Ok(_)) => {}
+            (true, Err(e)) => {
+                let e = e.to_string();
+                assert!(e.contains("3 of the 4 spike batches"), "{e}");
+                assert!(e.contains("by tick 10"), "{e}");
+            }
+            (f, r) => panic!(
+                "restarted {restarted}, {sent} sent, {counted} counted: fails {f}, got {r:?}"
+            ),
+        }
+        // The next answer, after the batch sent behind the first one.
+        if !fails {
+            answers.send(&reached(counted + 1, 12)).unwrap();
+            assert!(ms.poll().is_ok(), "restarted {restarted}");
+        }
+    }
+}
