@@ -279,22 +279,8 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
     let realtime = matches!(opts.clock, ClockMode::Realtime);
     // Real time: only the run at the policy asked for, not the CPU-bound sweep.
     let policy = realtime.then(|| a.rt_sched.apply_here());
-    let (r, recording) = match &a.record {
-        None if realtime => {
-            let sweep_after = std::mem::replace(&mut opts.sweep, false);
-            let mut r = run_world(&world, &opts, rec)
-                .with_context(|| format!("running {}", a.world.display()))?;
-            if a.rt_sched.0.is_some() {
-                let _ = runtime::placement::set_this_thread(runtime::placement::Sched::Other);
-            }
-            if sweep_after {
-                let t = std::time::Instant::now();
-                r.final_map =
-                    experiment::core::sweep(world.width, world.height, opts.decoder, &r.weights)?.0;
-                r.sweep_s = t.elapsed().as_secs_f64();
-            }
-            (r, None)
-        }
+    let sweep_after = realtime && std::mem::replace(&mut opts.sweep, false);
+    let (mut r, recording) = match &a.record {
         None => (
             run_world(&world, &opts, rec)
                 .with_context(|| format!("running {}", a.world.display()))?,
@@ -306,6 +292,15 @@ pub fn main(a: Args) -> anyhow::Result<i32> {
             (r, Some((w, f)))
         }
     };
+    if realtime && a.rt_sched.0.is_some() {
+        let _ = runtime::placement::set_this_thread(runtime::placement::Sched::Other);
+    }
+    if sweep_after {
+        let t = std::time::Instant::now();
+        r.final_map =
+            experiment::core::sweep(world.width, world.height, opts.decoder, &r.weights)?.0;
+        r.sweep_s = t.elapsed().as_secs_f64();
+    }
     let s = &r.summary;
     say!("\nfinal map (memory sweep):");
     say!(

@@ -22,6 +22,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::SendError;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
 use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
@@ -728,15 +729,19 @@ impl<T: Message> IpcSub<T> {
         }
         match &self.source {
             Source::Lane(lane, _) => Ok(lane.pop_with(f)),
-            Source::Queue(sub, _) => match self.connecting(|| sub.receive()) {
-                Ok(Some(s)) => {
-                    let f = f.take().expect("taken once");
-                    Ok(Some(f(s.payload())))
-                }
-                Ok(None) => Ok(None),
-                Err(e) => Err(self.receive_err(e)),
-            },
+            Source::Queue(sub, _) => Ok(self
+                .receive(sub)?
+                .map(|s| f.take().expect("taken once")(s.payload()))),
         }
+    }
+
+    /// The queue's next sample.
+    fn receive(
+        &self,
+        sub: &Subscriber<Svc, T, Stamp>,
+    ) -> Result<Option<Sample<Svc, T, Stamp>>, BusError> {
+        self.connecting(|| sub.receive())
+            .map_err(|e| self.receive_err(e))
     }
 
     /// A receive or look at the queue: iceoryx2 connects the subscriber to new
@@ -770,11 +775,7 @@ impl<T: Message> IpcSub<T> {
                 if OBSERVER.load(Ordering::Relaxed) {
                     courtesy_yield();
                 }
-                match self.connecting(|| sub.receive()) {
-                    Ok(Some(s)) => Ok(Some(f(s.payload(), *s.user_header()))),
-                    Ok(None) => Ok(None),
-                    Err(e) => Err(self.receive_err(e)),
-                }
+                Ok(self.receive(sub)?.map(|s| f(s.payload(), *s.user_header())))
             }
         }
     }

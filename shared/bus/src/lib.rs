@@ -143,11 +143,6 @@ pub mod heartbeat;
 mod ipc;
 pub use futex::stop_waits;
 pub use ipc::Stamp;
-
-/// The host's monotonic clock in ns: the clock of [`Stamp`]s.
-pub fn stamp_now() -> Stamp {
-    sleepers::mono_ns()
-}
 pub use ipc::ROOT as IPC_ROOT;
 mod futex;
 mod lane;
@@ -159,6 +154,11 @@ pub mod zenoh;
 
 pub use mem::MemHub;
 pub use protocol::Topic;
+
+/// The host's monotonic clock in ns: the clock of [`Stamp`]s.
+pub fn stamp_now() -> Stamp {
+    sleepers::mono_ns()
+}
 
 /// A payload that can travel on the bus. Blanket-implemented; see the crate docs
 /// for the "any bit pattern is valid" requirement.
